@@ -1,0 +1,174 @@
+//! Errors as values: every failure the engine can meet has a variant that says what was expected and
+//! what was found, so flight software can log it and the CLI can print it and exit non-zero.
+
+use std::path::PathBuf;
+
+/// Any failure of the engine, its model files or its CLI.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// A net configuration (arch, channels, size, batch) outside what the nets support.
+    #[error("invalid net configuration: {0}")]
+    Config(#[from] ConfigError),
+    /// A model file that does not match what it claims to be.
+    #[error("model file {path}: {error}")]
+    Model {
+        /// The file (or `<memory>` for a model held in memory).
+        path: String,
+        /// What is wrong with it.
+        error: ModelError,
+    },
+    /// A file that could not be read or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The operating system's error.
+        source: std::io::Error,
+    },
+    /// An image that could not be decoded or does not fit the model.
+    #[error("image {path}: {message}")]
+    Image {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+    /// A caller's buffer or option that does not fit the engine (wrong length, unsupported option).
+    #[error("invalid argument: {0}")]
+    InvalidArgument(String),
+    /// No GPU adapter could be found or opened.
+    #[error("no GPU device: {0}")]
+    NoDevice(String),
+    /// The GPU failed while running (device lost, out of memory, validation error).
+    #[error("GPU error: {0}")]
+    Gpu(String),
+}
+
+/// A net configuration the plan cannot be built for.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum ConfigError {
+    /// Height or width is not a positive multiple of 8 (the nets halve the map three times).
+    #[error("{dim} must be a positive multiple of 8, found {found}")]
+    SizeNotMultipleOf8 {
+        /// `height` or `width`.
+        dim: &'static str,
+        /// The value given.
+        found: usize,
+    },
+    /// A size, batch or pixel count beyond what the engine plans for.
+    #[error("{what} must be at most {max}, found {found}")]
+    TooLarge {
+        /// What was too large.
+        what: &'static str,
+        /// The largest accepted value.
+        max: usize,
+        /// The value given.
+        found: usize,
+    },
+    /// A channel count or batch outside its supported range.
+    #[error("{what} must be in {min}..={max}, found {found}")]
+    OutOfRange {
+        /// What was out of range.
+        what: &'static str,
+        /// The smallest accepted value.
+        min: usize,
+        /// The largest accepted value.
+        max: usize,
+        /// The value given.
+        found: usize,
+    },
+    /// An unknown name for an enumerated option (arch, task, ...).
+    #[error("unknown {what} '{found}', expected one of: {expected}")]
+    UnknownName {
+        /// The option.
+        what: &'static str,
+        /// The accepted names.
+        expected: &'static str,
+        /// The name given.
+        found: String,
+    },
+    /// A size string that is not `HxW`.
+    #[error("size must be HxW (e.g. 240x320), found '{0}'")]
+    BadSize(String),
+}
+
+/// What is wrong with a model file.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ModelError {
+    /// Not a readable safetensors file (truncated, corrupted header, offsets out of range).
+    #[error("not a valid safetensors file: {0}")]
+    Format(String),
+    /// A tensor the net needs is not in the file.
+    #[error("missing tensor '{name}' (expected shape {expected:?})")]
+    MissingTensor {
+        /// state_dict name.
+        name: String,
+        /// The shape the net needs.
+        expected: Vec<usize>,
+    },
+    /// A tensor the net does not have.
+    #[error("unexpected tensor '{name}' with shape {found:?}: the {arch} net has no such parameter")]
+    UnexpectedTensor {
+        /// state_dict name.
+        name: String,
+        /// Its shape in the file.
+        found: Vec<usize>,
+        /// The net named by the metadata.
+        arch: String,
+    },
+    /// A tensor with the wrong shape.
+    #[error("tensor '{name}': expected shape {expected:?}, found {found:?}")]
+    ShapeMismatch {
+        /// state_dict name.
+        name: String,
+        /// The shape the net needs.
+        expected: Vec<usize>,
+        /// The shape in the file.
+        found: Vec<usize>,
+    },
+    /// A tensor stored in a dtype other than f32 or f16.
+    #[error("tensor '{name}': expected dtype F32 or F16, found {found}")]
+    UnsupportedDtype {
+        /// state_dict name.
+        name: String,
+        /// The dtype in the file.
+        found: String,
+    },
+    /// A NaN or infinite parameter.
+    #[error("tensor '{name}': value {value} at flat index {index} is not finite")]
+    NonFinite {
+        /// state_dict name.
+        name: String,
+        /// Flat (row-major) index of the first bad value.
+        index: usize,
+        /// The value (NaN or +-inf).
+        value: f32,
+    },
+    /// A required metadata key is absent.
+    #[error("missing metadata key '{key}' ({expected})")]
+    MissingMetadata {
+        /// The key.
+        key: &'static str,
+        /// What it should hold.
+        expected: &'static str,
+    },
+    /// A metadata value that cannot be parsed or contradicts another.
+    #[error("metadata '{key}': expected {expected}, found '{found}'")]
+    BadMetadata {
+        /// The key.
+        key: String,
+        /// What it should hold.
+        expected: String,
+        /// What it holds.
+        found: String,
+    },
+}
+
+/// Result with the crate's [`Error`].
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+impl Error {
+    pub(crate) fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+        Error::Io { path: path.into(), source }
+    }
+}

@@ -1,0 +1,5 @@
+//! safeuav: the SafeUAV nets (depth and HVO segmentation of aerial frames) on wgpu and on the CPU.
+pub mod error;
+pub mod net;
+pub use error::{ConfigError, Error, ModelError, Result};
+pub use net::{Arch, NetConfig, Plan};
