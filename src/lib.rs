@@ -3,3 +3,5 @@ pub mod error;
 pub mod net;
 pub use error::{ConfigError, Error, ModelError, Result};
 pub use net::{Arch, NetConfig, Plan};
+pub mod model;
+pub use model::Model;

@@ -1,0 +1,270 @@
+//! The `__metadata__` of a model file: what the weights alone cannot say (DESIGN.md §4).
+
+use crate::error::ModelError;
+use crate::net::Arch;
+use std::collections::BTreeMap;
+use std::fmt;
+
+/// Format version this engine writes and reads.
+pub const FORMAT_VERSION: u32 = 1;
+
+/// What the net predicts.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Task {
+    /// Depth regression, one channel, in units of `depth_scale` metres.
+    Depth,
+    /// Per-pixel logits of H(orizontal), V(ertical), O(ther).
+    Hvo,
+}
+
+impl Task {
+    /// The name used in model files and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Task::Depth => "depth",
+            Task::Hvo => "hvo",
+        }
+    }
+    /// Output channels the task needs.
+    pub fn out_channels(self) -> usize {
+        match self {
+            Task::Depth => 1,
+            Task::Hvo => 3,
+        }
+    }
+}
+
+/// Channel order of the RGB planes the model was trained on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ColorOrder {
+    /// Red, green, blue.
+    Rgb,
+    /// Blue, green, red (OpenCV frames).
+    Bgr,
+}
+
+/// How a frame's 8-bit values become the net's input.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Normalize {
+    /// `x / 255` (training).
+    Div255,
+    /// `(x - min) / (max - min)` over the whole frame (the live-camera script).
+    MinMaxFrame,
+}
+
+/// The maps that make up the input channels, in order.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum InputMap {
+    /// Three colour channels.
+    Rgb,
+    /// One grey channel.
+    Gray,
+    /// One depth map (e.g. a first-stage net's output).
+    Depth,
+    /// Three HVO maps.
+    Hvo,
+}
+
+impl InputMap {
+    fn parse(s: &str) -> Option<Self> {
+        Some(match s {
+            "rgb" => InputMap::Rgb,
+            "gray" => InputMap::Gray,
+            "depth" => InputMap::Depth,
+            "hvo" => InputMap::Hvo,
+            _ => return None,
+        })
+    }
+    /// Its name in `safeuav.inputs`.
+    pub fn name(self) -> &'static str {
+        match self {
+            InputMap::Rgb => "rgb",
+            InputMap::Gray => "gray",
+            InputMap::Depth => "depth",
+            InputMap::Hvo => "hvo",
+        }
+    }
+    /// Channels it takes.
+    pub fn channels(self) -> usize {
+        match self {
+            InputMap::Rgb | InputMap::Hvo => 3,
+            InputMap::Gray | InputMap::Depth => 1,
+        }
+    }
+}
+
+/// Everything a model file declares besides its tensors.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ModelMeta {
+    /// Which net.
+    pub arch: Arch,
+    /// Input channels.
+    pub in_channels: usize,
+    /// Output channels.
+    pub out_channels: usize,
+    /// What it predicts.
+    pub task: Task,
+    /// The maps that make up the input channels.
+    pub inputs: Vec<InputMap>,
+    /// Colour order of the RGB input.
+    pub color_order: ColorOrder,
+    /// Normalisation of 8-bit frames.
+    pub normalize: Normalize,
+    /// Metres per output unit (depth models).
+    pub depth_scale: Option<f32>,
+    /// Every other key (provenance: source file, its sha256, converter version, ...).
+    pub extra: BTreeMap<String, String>,
+}
+
+const KEYS: [&str; 9] = [
+    "safeuav.format_version",
+    "safeuav.arch",
+    "safeuav.in_channels",
+    "safeuav.out_channels",
+    "safeuav.task",
+    "safeuav.inputs",
+    "safeuav.color_order",
+    "safeuav.normalize",
+    "safeuav.depth_scale",
+];
+
+fn bad(key: &str, expected: impl Into<String>, found: impl Into<String>) -> ModelError {
+    ModelError::BadMetadata { key: key.into(), expected: expected.into(), found: found.into() }
+}
+
+impl ModelMeta {
+    /// Defaults for a net and task: RGB (plus one depth map per extra channel), div255, rgb order.
+    pub fn new(arch: Arch, task: Task, in_channels: usize) -> Self {
+        let mut inputs = vec![InputMap::Rgb];
+        inputs.extend(std::iter::repeat_n(InputMap::Depth, in_channels.saturating_sub(3)));
+        ModelMeta {
+            arch,
+            in_channels,
+            out_channels: task.out_channels(),
+            task,
+            inputs,
+            color_order: ColorOrder::Rgb,
+            normalize: Normalize::Div255,
+            depth_scale: (task == Task::Depth).then_some(323.485),
+            extra: BTreeMap::new(),
+        }
+    }
+
+    /// Parses and cross-checks the metadata map.
+    pub fn from_map(map: &BTreeMap<String, String>) -> Result<Self, ModelError> {
+        let get = |key: &'static str, expected: &'static str| {
+            map.get(key).map(String::as_str).ok_or(ModelError::MissingMetadata { key, expected })
+        };
+        let int = |key: &'static str| -> Result<usize, ModelError> {
+            let v = get(key, "an integer")?;
+            v.parse().map_err(|_| bad(key, "an integer", v))
+        };
+        let version = get("safeuav.format_version", "the format version, 1")?;
+        if version != FORMAT_VERSION.to_string() {
+            return Err(bad("safeuav.format_version", FORMAT_VERSION.to_string(), version));
+        }
+        let arch = get("safeuav.arch", "large or small")?;
+        let arch = arch.parse::<Arch>().map_err(|_| bad("safeuav.arch", "large or small", arch))?;
+        let in_channels = int("safeuav.in_channels")?;
+        let out_channels = int("safeuav.out_channels")?;
+        let task = match get("safeuav.task", "depth or hvo")? {
+            "depth" => Task::Depth,
+            "hvo" => Task::Hvo,
+            other => return Err(bad("safeuav.task", "depth or hvo", other)),
+        };
+        let inputs_s = get("safeuav.inputs", "comma-separated maps, e.g. rgb or rgb,depth")?;
+        let inputs = inputs_s
+            .split(',')
+            .map(|s| InputMap::parse(s.trim()).ok_or_else(|| bad("safeuav.inputs", "maps from rgb, gray, depth, hvo", inputs_s)))
+            .collect::<Result<Vec<_>, _>>()?;
+        let color_order = match get("safeuav.color_order", "rgb or bgr")? {
+            "rgb" => ColorOrder::Rgb,
+            "bgr" => ColorOrder::Bgr,
+            other => return Err(bad("safeuav.color_order", "rgb or bgr", other)),
+        };
+        let normalize = match get("safeuav.normalize", "div255 or minmax-frame")? {
+            "div255" => Normalize::Div255,
+            "minmax-frame" => Normalize::MinMaxFrame,
+            other => return Err(bad("safeuav.normalize", "div255 or minmax-frame", other)),
+        };
+        let depth_scale = match map.get("safeuav.depth_scale") {
+            None => None,
+            Some(v) => match v.parse::<f32>() {
+                Ok(x) if x.is_finite() && x > 0.0 => Some(x),
+                _ => return Err(bad("safeuav.depth_scale", "a positive number of metres per output unit", v)),
+            },
+        };
+        let extra = map.iter().filter(|(k, _)| !KEYS.contains(&k.as_str())).map(|(k, v)| (k.clone(), v.clone())).collect();
+        let meta = ModelMeta { arch, in_channels, out_channels, task, inputs, color_order, normalize, depth_scale, extra };
+        meta.check()?;
+        Ok(meta)
+    }
+
+    /// The fields agree with one another (channels with inputs and task, depth scale with task).
+    pub fn check(&self) -> Result<(), ModelError> {
+        let from_inputs: usize = self.inputs.iter().map(|m| m.channels()).sum();
+        if from_inputs != self.in_channels {
+            return Err(bad(
+                "safeuav.inputs",
+                format!("maps totalling safeuav.in_channels = {} channels", self.in_channels),
+                format!("{} ({from_inputs} channels)", self.inputs_string()),
+            ));
+        }
+        if self.out_channels != self.task.out_channels() {
+            return Err(bad(
+                "safeuav.out_channels",
+                format!("{} for task {}", self.task.out_channels(), self.task.name()),
+                self.out_channels.to_string(),
+            ));
+        }
+        match (self.task, self.depth_scale) {
+            (Task::Depth, None) => Err(ModelError::MissingMetadata {
+                key: "safeuav.depth_scale",
+                expected: "metres per output unit, required for depth models",
+            }),
+            (Task::Hvo, Some(s)) => Err(bad("safeuav.depth_scale", "absent for an hvo model", s.to_string())),
+            _ => Ok(()),
+        }
+    }
+
+    /// `safeuav.inputs` as written in the file.
+    pub fn inputs_string(&self) -> String {
+        self.inputs.iter().map(|m| m.name()).collect::<Vec<_>>().join(",")
+    }
+
+    /// The metadata map to write.
+    pub fn to_map(&self) -> BTreeMap<String, String> {
+        let mut m = self.extra.clone();
+        let mut put = |k: &str, v: String| m.insert(k.to_string(), v);
+        put("safeuav.format_version", FORMAT_VERSION.to_string());
+        put("safeuav.arch", self.arch.name().into());
+        put("safeuav.in_channels", self.in_channels.to_string());
+        put("safeuav.out_channels", self.out_channels.to_string());
+        put("safeuav.task", self.task.name().into());
+        put("safeuav.inputs", self.inputs_string());
+        put("safeuav.color_order", self.color_order.to_string());
+        put("safeuav.normalize", self.normalize.to_string());
+        if let Some(s) = self.depth_scale {
+            put("safeuav.depth_scale", s.to_string());
+        }
+        m
+    }
+}
+
+impl fmt::Display for ColorOrder {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            ColorOrder::Rgb => "rgb",
+            ColorOrder::Bgr => "bgr",
+        })
+    }
+}
+
+impl fmt::Display for Normalize {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Normalize::Div255 => "div255",
+            Normalize::MinMaxFrame => "minmax-frame",
+        })
+    }
+}
