@@ -5,3 +5,5 @@ pub use error::{ConfigError, Error, ModelError, Result};
 pub use net::{Arch, NetConfig, Plan};
 pub mod model;
 pub use model::Model;
+pub mod cpu;
+pub mod compare;

@@ -1,0 +1,177 @@
+//! Reference convolutions: 3x3 (stride, dilation), stride-2 transposed 3x3, and the 1x1 head.
+//!
+//! All three are one gather: for each output pixel, each kernel tap either selects an input pixel or
+//! falls outside the input (padding, or a transposed-conv tap off the stride grid). [`TapMap`] says
+//! which, per axis. Weights are repacked once to `[tap][ci][co]` so the inner loop is a contiguous
+//! axpy over output channels that the compiler vectorises.
+
+use rayon::prelude::*;
+
+/// How an output coordinate and a kernel tap select an input coordinate along one axis.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TapMap {
+    /// `i = o*stride + k*dilation - pad`.
+    Conv {
+        /// Stride.
+        stride: usize,
+        /// Zero padding on each side.
+        pad: usize,
+        /// Dilation.
+        dilation: usize,
+    },
+    /// PyTorch ConvTranspose2d: input `i` feeds output `i*stride + k - pad`.
+    Transposed {
+        /// Stride.
+        stride: usize,
+        /// PyTorch's `padding`.
+        pad: usize,
+    },
+}
+
+impl TapMap {
+    /// The input coordinate that tap `k` of output `o` reads, if any (`n` = input extent).
+    #[inline]
+    pub fn source(self, o: usize, k: usize, n: usize) -> Option<usize> {
+        let i = match self {
+            TapMap::Conv { stride, pad, dilation } => (o * stride + k * dilation) as isize - pad as isize,
+            TapMap::Transposed { stride, pad } => {
+                let t = (o + pad) as isize - k as isize;
+                if t < 0 || t % stride as isize != 0 {
+                    return None;
+                }
+                t / stride as isize
+            }
+        };
+        (i >= 0 && (i as usize) < n).then_some(i as usize)
+    }
+}
+
+/// Conv weights repacked for the gather: `taps[(ky*k + kx)*cin*cout + ci*cout + co]`.
+#[derive(Clone, Debug)]
+pub struct ConvWeights {
+    /// Kernel side (1 or 3).
+    pub kernel: usize,
+    /// Input channels.
+    pub cin: usize,
+    /// Output channels.
+    pub cout: usize,
+    /// Repacked weights.
+    pub taps: Vec<f32>,
+    /// Bias, `[cout]`.
+    pub bias: Vec<f32>,
+}
+
+impl ConvWeights {
+    /// From a PyTorch Conv2d weight `[cout, cin, k, k]`.
+    pub fn from_conv(weight: &[f32], bias: &[f32], cin: usize, cout: usize, kernel: usize) -> Self {
+        Self::repack(bias, cin, cout, kernel, |co, ci, tap| weight[(co * cin + ci) * kernel * kernel + tap])
+    }
+
+    /// From a PyTorch ConvTranspose2d weight `[cin, cout, k, k]`.
+    pub fn from_transposed(weight: &[f32], bias: &[f32], cin: usize, cout: usize, kernel: usize) -> Self {
+        Self::repack(bias, cin, cout, kernel, |co, ci, tap| weight[(ci * cout + co) * kernel * kernel + tap])
+    }
+
+    fn repack(bias: &[f32], cin: usize, cout: usize, kernel: usize, at: impl Fn(usize, usize, usize) -> f32) -> Self {
+        let mut taps = vec![0.0; kernel * kernel * cin * cout];
+        for tap in 0..kernel * kernel {
+            for ci in 0..cin {
+                for co in 0..cout {
+                    taps[(tap * cin + ci) * cout + co] = at(co, ci, tap);
+                }
+            }
+        }
+        ConvWeights { kernel, cin, cout, taps, bias: bias.to_vec() }
+    }
+}
+
+/// A read-only NHWC batch, seen through a channel slice: pixel `p` of image `n`, channel `c` is
+/// `data[(n*height*width + p)*stride + offset + c]`.
+#[derive(Clone, Copy, Debug)]
+pub struct View<'a> {
+    /// The whole tensor.
+    pub data: &'a [f32],
+    /// Channels per pixel in `data`.
+    pub stride: usize,
+    /// First channel of the slice.
+    pub offset: usize,
+    /// Height.
+    pub height: usize,
+    /// Width.
+    pub width: usize,
+}
+
+impl<'a> View<'a> {
+    /// A dense tensor with `channels` channels.
+    pub fn dense(data: &'a [f32], channels: usize, height: usize, width: usize) -> Self {
+        View { data, stride: channels, offset: 0, height, width }
+    }
+}
+
+/// What the store of a conv does: ReLU inside `valid`, zero outside it.
+#[derive(Clone, Copy, Debug)]
+pub struct ConvOut {
+    /// Output height.
+    pub height: usize,
+    /// Output width.
+    pub width: usize,
+    /// Rows and columns really computed; beyond them the output is 0 (Small's transposed-conv pad).
+    pub valid: (usize, usize),
+    /// Apply ReLU.
+    pub relu: bool,
+}
+
+/// Output pixels that share one pass over the weights (weight reuse in cache).
+const PIXEL_BLOCK: usize = 8;
+
+/// Runs a conv over a batch into a dense `[batch, height, width, cout]` buffer.
+pub fn conv(w: &ConvWeights, map: TapMap, input: View<'_>, out: ConvOut, dst: &mut [f32]) {
+    let row_len = out.width * w.cout;
+    assert_eq!(dst.len() % row_len, 0, "output buffer is not whole rows");
+    dst.par_chunks_mut(row_len).enumerate().for_each(|(row, dst_row)| {
+        let (n, oy) = (row / out.height, row % out.height);
+        conv_row(w, map, &input, &out, n, oy, dst_row);
+    });
+}
+
+fn conv_row(w: &ConvWeights, map: TapMap, input: &View<'_>, out: &ConvOut, n: usize, oy: usize, dst_row: &mut [f32]) {
+    let (k, cin, cout) = (w.kernel, w.cin, w.cout);
+    let image_base = n * input.height * input.width;
+    for ox0 in (0..out.width).step_by(PIXEL_BLOCK) {
+        let block = PIXEL_BLOCK.min(out.width - ox0);
+        let acc = &mut dst_row[ox0 * cout..(ox0 + block) * cout];
+        for px in acc.chunks_exact_mut(cout) {
+            px.copy_from_slice(&w.bias);
+        }
+        for ky in 0..k {
+            let Some(iy) = map.source(oy, ky, input.height) else { continue };
+            for kx in 0..k {
+                let mut src = [None; PIXEL_BLOCK];
+                for (p, s) in src.iter_mut().enumerate().take(block) {
+                    *s = map.source(ox0 + p, kx, input.width).map(|ix| (image_base + iy * input.width + ix) * input.stride + input.offset);
+                }
+                if src.iter().all(Option::is_none) {
+                    continue;
+                }
+                let tap = &w.taps[(ky * k + kx) * cin * cout..][..cin * cout];
+                for (ci, wrow) in tap.chunks_exact(cout).enumerate() {
+                    for (p, px) in acc.chunks_exact_mut(cout).enumerate() {
+                        if let Some(base) = src[p] {
+                            let a = input.data[base + ci];
+                            for (o, wv) in px.iter_mut().zip(wrow) {
+                                *o += a * wv;
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        for (p, px) in acc.chunks_exact_mut(cout).enumerate() {
+            if oy >= out.valid.0 || ox0 + p >= out.valid.1 {
+                px.fill(0.0);
+            } else if out.relu {
+                px.iter_mut().for_each(|v| *v = v.max(0.0));
+            }
+        }
+    }
+}

@@ -1,0 +1,139 @@
+//! The CPU reference engine: every op in plain Rust, and a runner that walks the plan.
+//!
+//! Clear before fast: each layer computes into a dense scratch buffer, then a store step applies the
+//! epilogue (skip add, running sum) and writes the channel slice the plan names. Everything is
+//! allocated when the engine is built; [`CpuEngine::run`] allocates nothing.
+
+pub mod conv;
+pub mod pool;
+
+use crate::error::{Error, Result};
+use crate::model::Model;
+use crate::net::{Layer, Op, Plan, Slice};
+use conv::{ConvOut, ConvWeights, TapMap, View};
+
+/// Runs one model's plan on the CPU.
+pub struct CpuEngine {
+    plan: Plan,
+    /// Repacked weights, one entry per layer (`None` for pools).
+    weights: Vec<Option<ConvWeights>>,
+    /// One buffer per plan tensor, `[batch, H, W, C]`.
+    tensors: Vec<Vec<f32>>,
+    /// Dense output of the layer being run, sized for the largest layer.
+    scratch: Vec<f32>,
+}
+
+impl CpuEngine {
+    /// Repacks the model's weights for `plan` and allocates every buffer.
+    pub fn new(model: &Model, plan: Plan) -> Result<Self> {
+        let weights = plan.layers.iter().map(|l| layer_weights(model, l)).collect();
+        let batch = plan.config.batch;
+        let tensors = plan.tensors.iter().map(|t| vec![0.0; t.image_len() * batch]).collect();
+        let scratch_len = plan.layers.iter().map(|l| l.out_size.0 * l.out_size.1 * l.output.channels * batch).max().unwrap_or(0);
+        Ok(CpuEngine { plan, weights, tensors, scratch: vec![0.0; scratch_len] })
+    }
+
+    /// The plan it runs.
+    pub fn plan(&self) -> &Plan {
+        &self.plan
+    }
+
+    /// Runs the net: `input` is `[batch, H, W, Cin]`, `output` receives `[batch, H, W, Cout]`.
+    pub fn run(&mut self, input: &[f32], output: &mut [f32]) -> Result<()> {
+        check_len("input", input.len(), self.plan.input_len())?;
+        check_len("output", output.len(), self.plan.output_len())?;
+        self.tensors[self.plan.input].copy_from_slice(input);
+        for i in 0..self.plan.layers.len() {
+            self.run_layer(i);
+        }
+        output.copy_from_slice(&self.tensors[self.plan.output]);
+        Ok(())
+    }
+
+    fn view(&self, s: Slice) -> View<'_> {
+        let t = &self.plan.tensors[s.tensor];
+        View { data: &self.tensors[s.tensor], stride: t.channels, offset: s.offset, height: t.height, width: t.width }
+    }
+
+    fn run_layer(&mut self, index: usize) {
+        let layer = &self.plan.layers[index];
+        let batch = self.plan.config.batch;
+        let (oh, ow) = layer.out_size;
+        let cout = layer.output.channels;
+        let mut scratch = std::mem::take(&mut self.scratch);
+        let len = batch * oh * ow * cout;
+        let dst = &mut scratch[..len];
+        let input = self.view(layer.input);
+        match (layer.op, &self.weights[index]) {
+            (Op::MaxPool2x2, _) => pool::max_pool_2x2(input, cout, dst),
+            (op, Some(w)) => {
+                let out = ConvOut { height: oh, width: ow, valid: layer.valid_out(), relu: layer.epilogue.relu };
+                conv::conv(w, tap_map(op), input, out, dst);
+            }
+            (_, None) => unreachable!("conv layer without weights"),
+        }
+        self.store(index, &scratch[..len]);
+        self.scratch = scratch;
+    }
+
+    /// Writes the dense layer result into its slice, adding the skip and feeding the running sum.
+    fn store(&mut self, index: usize, result: &[f32]) {
+        let layer = &self.plan.layers[index];
+        let (out, ep) = (layer.output, layer.epilogue);
+        let c = out.channels;
+        let stride_of = |s: Slice| self.plan.tensors[s.tensor].channels;
+        let (out_stride, add_stride) = (stride_of(out), ep.add.map(stride_of).unwrap_or(0));
+        let sum_stride = ep.sum_into.map(|s| stride_of(s.dst)).unwrap_or(0);
+        let mut dst = std::mem::take(&mut self.tensors[out.tensor]);
+        let mut sum = ep.sum_into.map(|s| (s, std::mem::take(&mut self.tensors[s.dst.tensor])));
+        let add = ep.add.map(|a| (a, &self.tensors[a.tensor]));
+        for (px, values) in result.chunks_exact(c).enumerate() {
+            let d = &mut dst[px * out_stride + out.offset..][..c];
+            d.copy_from_slice(values);
+            if let Some((a, data)) = add {
+                d.iter_mut().zip(&data[px * add_stride + a.offset..][..c]).for_each(|(v, s)| *v += s);
+            }
+            if let Some((s, buf)) = &mut sum {
+                let sd = &mut buf[px * sum_stride + s.dst.offset..][..c];
+                if s.first {
+                    sd.copy_from_slice(d);
+                } else {
+                    sd.iter_mut().zip(d.iter()).for_each(|(v, x)| *v += x);
+                }
+            }
+        }
+        self.tensors[out.tensor] = dst;
+        if let Some((s, buf)) = sum {
+            self.tensors[s.dst.tensor] = buf;
+        }
+    }
+}
+
+/// The gather rule of a conv-like op.
+pub fn tap_map(op: Op) -> TapMap {
+    match op {
+        Op::Conv3x3 { stride, dilation } => TapMap::Conv { stride, pad: dilation, dilation },
+        Op::ConvTranspose3x3 { padding } => TapMap::Transposed { stride: 2, pad: padding },
+        Op::Conv1x1 => TapMap::Conv { stride: 1, pad: 0, dilation: 1 },
+        Op::MaxPool2x2 => unreachable!("a pool has no taps"),
+    }
+}
+
+fn layer_weights(model: &Model, layer: &Layer) -> Option<ConvWeights> {
+    let (w, b) = layer.params.as_ref()?;
+    let (w, b) = (&model.tensor(&w.name).values, &model.tensor(&b.name).values);
+    let (cin, cout) = (layer.input.channels, layer.output.channels);
+    Some(match layer.op {
+        Op::ConvTranspose3x3 { .. } => ConvWeights::from_transposed(w, b, cin, cout, 3),
+        Op::Conv1x1 => ConvWeights::from_conv(w, b, cin, cout, 1),
+        _ => ConvWeights::from_conv(w, b, cin, cout, 3),
+    })
+}
+
+pub(crate) fn check_len(what: &str, found: usize, expected: usize) -> Result<()> {
+    if found == expected {
+        Ok(())
+    } else {
+        Err(Error::InvalidArgument(format!("{what} buffer: expected {expected} f32 elements, found {found}")))
+    }
+}
