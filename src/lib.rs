@@ -1,9 +1,13 @@
 //! safeuav: the SafeUAV nets (depth and HVO segmentation of aerial frames) on wgpu and on the CPU.
-pub mod error;
-pub mod net;
-pub use error::{ConfigError, Error, ModelError, Result};
-pub use net::{Arch, NetConfig, Plan};
-pub mod model;
-pub use model::Model;
-pub mod cpu;
 pub mod compare;
+pub mod cpu;
+pub mod engine;
+pub mod error;
+pub mod frame;
+pub mod model;
+pub mod net;
+
+pub use engine::{Backend, Engine, EngineConfig, Precision};
+pub use error::{ConfigError, Error, ModelError, Result};
+pub use model::Model;
+pub use net::{Arch, NetConfig, Plan};

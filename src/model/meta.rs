@@ -133,10 +133,12 @@ fn bad(key: &str, expected: impl Into<String>, found: impl Into<String>) -> Mode
 }
 
 impl ModelMeta {
-    /// Defaults for a net and task: RGB (plus one depth map per extra channel), div255, rgb order.
+    /// Defaults for a net and task: RGB (grey below 3 channels) plus one depth map per extra
+    /// channel, div255, rgb order.
     pub fn new(arch: Arch, task: Task, in_channels: usize) -> Self {
-        let mut inputs = vec![InputMap::Rgb];
-        inputs.extend(std::iter::repeat_n(InputMap::Depth, in_channels.saturating_sub(3)));
+        let (first, rest) = if in_channels >= 3 { (InputMap::Rgb, in_channels - 3) } else { (InputMap::Gray, in_channels.saturating_sub(1)) };
+        let mut inputs = vec![first];
+        inputs.extend(std::iter::repeat_n(InputMap::Depth, rest));
         ModelMeta {
             arch,
             in_channels,

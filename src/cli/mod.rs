@@ -1,0 +1,39 @@
+//! Subcommands of the `safeuav` binary, one file each.
+
+mod infer;
+mod plan;
+mod seeded;
+
+use clap::{Parser, Subcommand};
+use safeuav::Result;
+
+/// SafeUAV inference engine: depth and Horizontal/Vertical/Other maps from aerial RGB frames.
+#[derive(Parser, Debug)]
+#[command(version, about, long_about = None)]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Print the per-layer plan of a net: shapes, parameters, MACs.
+    Plan(plan::Args),
+    /// Run a model on PNG/JPEG frames and write depth or HVO pictures.
+    Infer(infer::Args),
+    /// Write a model file with seeded (meaningless) weights, for trying the engine without trained ones.
+    SeededModel(seeded::Args),
+}
+
+pub fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Plan(a) => plan::run(a),
+        Command::Infer(a) => infer::run(a),
+        Command::SeededModel(a) => seeded::run(a),
+    }
+}
+
+/// `HxW` for clap.
+pub fn parse_size(s: &str) -> std::result::Result<(usize, usize), String> {
+    safeuav::net::parse_size(s).map_err(|e| e.to_string())
+}

@@ -1,0 +1,48 @@
+//! `safeuav seeded-model`: a model file with seeded weights (same stream as the golden tests).
+
+use safeuav::model::{DType, ModelMeta, Task};
+use safeuav::{Arch, Error, Model, Result};
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Which net: large or small.
+    #[arg(long)]
+    arch: Arch,
+    /// depth or hvo.
+    #[arg(long, value_parser = ["depth", "hvo"])]
+    task: String,
+    /// Input channels (3 = RGB; 4 = RGB + depth).
+    #[arg(long, default_value_t = 3)]
+    in_channels: usize,
+    /// Seed of the weights.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Storage type: f32 or f16.
+    #[arg(long, default_value = "f32", value_parser = ["f32", "f16"])]
+    dtype: String,
+    /// Where to write the model file.
+    #[arg(short, long)]
+    out: std::path::PathBuf,
+}
+
+pub fn run(a: Args) -> Result<()> {
+    let task = if a.task == "depth" { Task::Depth } else { Task::Hvo };
+    let dtype = if a.dtype == "f16" { DType::F16 } else { DType::F32 };
+    if !safeuav::net::IN_CHANNELS.contains(&a.in_channels) {
+        return Err(Error::InvalidArgument(format!("--in-channels must be in 1..=8, found {}", a.in_channels)));
+    }
+    let model = Model::seeded(ModelMeta::new(a.arch, task, a.in_channels), a.seed, dtype)?;
+    model.save(&a.out, dtype)?;
+    println!(
+        "wrote {} ({} {} {}->{}, {} parameters, {}, seed {}): seeded weights, its output is meaningless",
+        a.out.display(),
+        a.arch,
+        task.name(),
+        a.in_channels,
+        task.out_channels(),
+        model.param_count(),
+        dtype.name(),
+        a.seed
+    );
+    Ok(())
+}
