@@ -4,6 +4,7 @@
 use crate::cpu::{check_len, CpuEngine};
 use crate::error::{Error, Result};
 use crate::frame;
+use crate::gpu::{describe, DeviceMemory, GpuEngine, GpuInput, GpuOutput};
 use crate::model::{InputMap, Model, ModelMeta};
 use crate::net::Plan;
 use std::str::FromStr;
@@ -66,16 +67,47 @@ pub struct EngineConfig {
     pub backend: Backend,
     /// Kernel precision.
     pub precision: Precision,
+    /// GPU adapter by index, name fragment or `cpu` (default: `SAFEUAV_ADAPTER`, else the best).
+    pub adapter: Option<String>,
+    /// Return softmax probabilities instead of logits (HVO models).
+    pub softmax: bool,
 }
 
 impl Default for EngineConfig {
     fn default() -> Self {
-        EngineConfig { height: 240, width: 320, batch: 1, backend: Backend::Auto, precision: Precision::F32 }
+        EngineConfig { height: 240, width: 320, batch: 1, backend: Backend::Auto, precision: Precision::F32, adapter: None, softmax: false }
     }
 }
 
+/// What one run reads.
+pub enum Input<'a> {
+    /// `[batch, H, W, Cin]` f32, already normalised.
+    F32(&'a [f32]),
+    /// `batch` RGB8 frames one after another, each `H` rows of `row_stride` bytes; normalised as
+    /// the model file declares (RGB-only models).
+    Rgb8 {
+        /// The frames.
+        data: &'a [u8],
+        /// Bytes from one row to the next (at least `W * 3`).
+        row_stride: usize,
+    },
+}
+
+/// What one run writes.
+pub enum Output<'a> {
+    /// `[batch, H, W, Cout]` f32: logits (probabilities with softmax), or depth.
+    F32(&'a mut [f32]),
+    /// `[batch, H, W]` class indices, the argmax over the channels (first on ties).
+    Classes(&'a mut [u8]),
+}
+
 enum Runner {
-    Cpu(CpuEngine),
+    Cpu {
+        engine: CpuEngine,
+        /// Logits when the caller wants classes.
+        logits: Vec<f32>,
+    },
+    Gpu(GpuEngine),
 }
 
 /// A model ready to run at one size and batch.
@@ -83,27 +115,63 @@ pub struct Engine {
     meta: ModelMeta,
     plan: Plan,
     runner: Runner,
-    /// Reused by [`Engine::run_rgb8`] for the normalised frames.
+    /// Reused for normalised frames (CPU) or compacted RGB8 rows (GPU).
     input: Vec<f32>,
+    rgb: Vec<u8>,
     device: String,
+    softmax: bool,
 }
 
 impl Engine {
-    /// Builds the engine: plan, weights, every buffer.
+    /// Builds the engine: plan, weights, every buffer (and, on the GPU, every pipeline, warmed).
     pub fn new(model: &Model, config: &EngineConfig) -> Result<Engine> {
         let plan = model.plan(config.height, config.width, config.batch)?;
-        let (runner, device) = match config.backend {
-            Backend::Cpu | Backend::Auto => {
-                if config.precision != Precision::F32 {
-                    return Err(Error::InvalidArgument("the CPU backend runs f32 only; found precision f16".into()));
-                }
-                let threads = rayon::current_num_threads();
-                (Runner::Cpu(CpuEngine::new(model, plan.clone())?), format!("cpu reference ({threads} threads)"))
-            }
-            Backend::Gpu => return Err(Error::NoDevice("this build has no GPU backend".into())),
+        if config.softmax && plan.config.out_channels < 2 {
+            return Err(Error::InvalidArgument("softmax needs a model with several output channels; this one has 1".into()));
+        }
+        let gpu = |adapter: Option<&str>| -> Result<(Runner, String)> {
+            let e = GpuEngine::new(model, plan.clone(), config.precision, adapter, config.softmax)?;
+            let device = format!("gpu {} [{}]", describe(e.adapter()), if config.precision == Precision::F16 { "f16" } else { "f32" });
+            Ok((Runner::Gpu(e), device))
         };
+        let cpu = |why: Option<String>| -> Result<(Runner, String)> {
+            if config.precision != Precision::F32 {
+                return Err(Error::InvalidArgument("the CPU backend runs f32 only; found precision f16".into()));
+            }
+            let threads = rayon::current_num_threads();
+            let logits = vec![0.0; if plan.config.out_channels > 1 { plan.output_len() } else { 0 }];
+            let mut device = format!("cpu reference ({threads} threads)");
+            if let Some(why) = why {
+                device.push_str(&format!("; no GPU: {why}"));
+            }
+            Ok((Runner::Cpu { engine: CpuEngine::new(model, plan.clone())?, logits }, device))
+        };
+        let (runner, device) = match config.backend {
+            Backend::Cpu => cpu(None)?,
+            Backend::Gpu => gpu(config.adapter.as_deref())?,
+            Backend::Auto => match gpu(config.adapter.as_deref()) {
+                Ok(r) => r,
+                Err(Error::NoDevice(why)) => cpu(Some(why))?,
+                Err(e) => return Err(e),
+            },
+        };
+        let c = plan.config;
         let input = vec![0.0; plan.input_len()];
-        Ok(Engine { meta: model.meta.clone(), plan, runner, input, device })
+        let rgb = vec![0; c.batch * c.height * c.width * 3];
+        Ok(Engine { meta: model.meta.clone(), plan, runner, input, rgb, device, softmax: config.softmax })
+    }
+
+    /// Device memory the GPU engine allocated (`None` on the CPU).
+    pub fn device_memory(&self) -> Option<DeviceMemory> {
+        match &self.runner {
+            Runner::Gpu(e) => Some(e.memory()),
+            Runner::Cpu { .. } => None,
+        }
+    }
+
+    /// True when the net runs on a GPU adapter.
+    pub fn is_gpu(&self) -> bool {
+        matches!(self.runner, Runner::Gpu(_))
     }
 
     /// The plan it runs.
@@ -129,14 +197,70 @@ impl Engine {
 
     /// Runs on `[batch, H, W, Cin]` f32 input, writing `[batch, H, W, Cout]` f32 output.
     pub fn run(&mut self, input: &[f32], output: &mut [f32]) -> Result<()> {
+        self.infer(Input::F32(input), Output::F32(output))
+    }
+
+    /// Runs on `batch` RGB8 frames stacked one after another (each `H` rows of `row_stride` bytes).
+    pub fn run_rgb8(&mut self, rgb: &[u8], row_stride: usize, output: &mut [f32]) -> Result<()> {
+        self.infer(Input::Rgb8 { data: rgb, row_stride }, Output::F32(output))
+    }
+
+    /// One run, any input form to any output form.
+    pub fn infer(&mut self, input: Input<'_>, output: Output<'_>) -> Result<()> {
+        let c = self.plan.config;
+        if let Input::Rgb8 { data, row_stride } = input {
+            self.check_rgb8(data, row_stride)?;
+        }
+        match &output {
+            Output::F32(y) => check_len("output", y.len(), self.plan.output_len())?,
+            Output::Classes(y) => check_len("class map", y.len(), c.batch * c.height * c.width)?,
+        }
         match &mut self.runner {
-            Runner::Cpu(e) => e.run(input, output),
+            Runner::Gpu(e) => {
+                let gpu_input = match input {
+                    Input::F32(x) => GpuInput::F32(x),
+                    Input::Rgb8 { data, row_stride } => {
+                        compact_rows(data, row_stride, c.width * 3, &mut self.rgb);
+                        GpuInput::Rgb8(&self.rgb)
+                    }
+                };
+                let gpu_output = match output {
+                    Output::F32(y) => GpuOutput::F32(y),
+                    Output::Classes(y) => GpuOutput::Classes(y),
+                };
+                e.run(gpu_input, gpu_output)
+            }
+            Runner::Cpu { engine, logits } => {
+                let x = match input {
+                    Input::F32(x) => x,
+                    Input::Rgb8 { data, row_stride } => {
+                        let frame_len = c.height * c.width * c.in_channels;
+                        for (n, dst) in self.input.chunks_exact_mut(frame_len).enumerate() {
+                            let src = &data[n * row_stride * c.height..];
+                            frame::normalize_rgb8(&self.meta, src, c.height, c.width, row_stride, c.in_channels, dst);
+                        }
+                        &self.input[..]
+                    }
+                };
+                match output {
+                    Output::F32(y) => {
+                        engine.run(x, y)?;
+                        if self.softmax {
+                            y.chunks_exact_mut(c.out_channels).for_each(softmax);
+                        }
+                        Ok(())
+                    }
+                    Output::Classes(y) => {
+                        engine.run(x, logits)?;
+                        y.iter_mut().zip(frame::classes(logits, c.out_channels)).for_each(|(d, k)| *d = k as u8);
+                        Ok(())
+                    }
+                }
+            }
         }
     }
 
-    /// Runs on `batch` RGB8 frames stacked one after another (each `H` rows of `row_stride` bytes),
-    /// normalised as the model file declares. Only for models whose input is RGB alone.
-    pub fn run_rgb8(&mut self, rgb: &[u8], row_stride: usize, output: &mut [f32]) -> Result<()> {
+    fn check_rgb8(&self, rgb: &[u8], row_stride: usize) -> Result<()> {
         let c = self.plan.config;
         if self.meta.inputs != [InputMap::Rgb] {
             return Err(Error::InvalidArgument(format!(
@@ -147,20 +271,28 @@ impl Engine {
         if row_stride < c.width * 3 {
             return Err(Error::InvalidArgument(format!("row stride must be at least {} bytes, found {row_stride}", c.width * 3)));
         }
-        let frame_bytes = row_stride * (c.height - 1) + c.width * 3;
-        let expected = row_stride * c.height * (c.batch - 1) + frame_bytes;
+        let expected = row_stride * c.height * (c.batch - 1) + row_stride * (c.height - 1) + c.width * 3;
         if rgb.len() < expected {
             return Err(Error::InvalidArgument(format!("rgb buffer: expected at least {expected} bytes, found {}", rgb.len())));
         }
-        check_len("output", output.len(), self.plan.output_len())?;
-        let frame_len = c.height * c.width * c.in_channels;
-        let mut input = std::mem::take(&mut self.input);
-        for (n, dst) in input.chunks_exact_mut(frame_len).enumerate() {
-            let src = &rgb[n * row_stride * c.height..];
-            frame::normalize_rgb8(&self.meta, src, c.height, c.width, row_stride, c.in_channels, dst);
-        }
-        let result = self.run(&input, output);
-        self.input = input;
-        result
+        Ok(())
     }
+}
+
+/// Copies rows of `row_bytes` at `row_stride` into `dst` back to back.
+fn compact_rows(src: &[u8], row_stride: usize, row_bytes: usize, dst: &mut [u8]) {
+    for (i, row) in dst.chunks_exact_mut(row_bytes).enumerate() {
+        row.copy_from_slice(&src[i * row_stride..][..row_bytes]);
+    }
+}
+
+/// Softmax in place over one pixel's channels.
+pub fn softmax(v: &mut [f32]) {
+    let m = v.iter().cloned().fold(f32::NEG_INFINITY, f32::max);
+    let mut total = 0.0;
+    for x in v.iter_mut() {
+        *x = (*x - m).exp();
+        total += *x;
+    }
+    v.iter_mut().for_each(|x| *x /= total);
 }

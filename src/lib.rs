@@ -11,3 +11,4 @@ pub use engine::{Backend, Engine, EngineConfig, Precision};
 pub use error::{ConfigError, Error, ModelError, Result};
 pub use model::Model;
 pub use net::{Arch, NetConfig, Plan};
+pub mod gpu;

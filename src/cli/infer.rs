@@ -18,6 +18,9 @@ pub struct Args {
     /// Kernel precision on the GPU: f32 or f16.
     #[arg(long, default_value = "f32")]
     precision: Precision,
+    /// GPU adapter: index, part of its name, or `cpu` for a software one (default: $SAFEUAV_ADAPTER, else the best).
+    #[arg(long)]
+    adapter: Option<String>,
     /// Size HxW the net runs at; frames of another size are resized (bilinear).
     #[arg(long, default_value = "240x320", value_parser = super::parse_size)]
     size: (usize, usize),
@@ -35,7 +38,7 @@ pub struct Args {
 pub fn run(a: Args) -> Result<()> {
     let model = Model::load(&a.model)?;
     let (height, width) = a.size;
-    let config = EngineConfig { height, width, batch: 1, backend: a.backend, precision: a.precision };
+    let config = EngineConfig { height, width, batch: 1, backend: a.backend, precision: a.precision, adapter: a.adapter.clone(), softmax: false };
     let mut engine = Engine::new(&model, &config)?;
     let stems = check_inputs(&a.images)?;
     std::fs::create_dir_all(&a.out).map_err(|e| Error::Io { path: a.out.clone(), source: e })?;

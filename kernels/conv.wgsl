@@ -1,0 +1,176 @@
+// 3x3 conv (stride, dilation), stride-2 transposed 3x3 by output parity, and the 1x1 head.
+//
+// Register-blocked direct conv over NHWC: one invocation computes PX output pixels along a row times
+// 4*COV output channels, as vec4 accumulators. The output-channel block comes from workgroup_id.z, so
+// every weight load is uniform across the workgroup. Weights are packed [tap][ci][co] with co padded
+// to a multiple of 4*COV.
+//
+// Transposed conv (MODE 1): workgroup_id.z also carries the output parity (py, px). For one parity,
+// output row oy = 2*qy + py only meets kernel rows ky with (oy + PAD - ky) even, so each parity is a
+// dense sub-conv over the q grid; no zeros are inserted. Large's crop = the q grid stops at h (never
+// computes row 2h); Small's pad = rows/cols >= VALID_* store 0 before the skip add.
+//
+// Taps that fall wholly outside the input (padding, dilation past the map) are skipped.
+// Placeholders in double braces are filled per adapter and precision by src/gpu/kernels.rs;
+// shapes are override constants.
+{{ENABLE_F16}}
+
+const PX: u32 = {{PX}}u;
+const COV: u32 = {{COV}}u;
+
+override MODE: u32;          // 0 = conv, 1 = transposed conv (stride 2)
+override KSIZE: u32;         // 3, or 1 for the head
+override STRIDE: u32;
+override DILATION: u32;
+override PAD: i32;
+override IN_H: u32;
+override IN_W: u32;
+override IN_STRIDE: u32;     // channels per pixel of the source tensor
+override IN_OFFSET: u32;     // first channel of the source slice
+override CIN: u32;
+override GRID_H: u32;        // rows of the dispatch grid (output rows, or q rows for MODE 1)
+override GRID_W: u32;
+override OUT_H: u32;
+override OUT_W: u32;
+override OUT_STRIDE: u32;
+override OUT_OFFSET: u32;
+override COUT: u32;
+override COUT_PAD: u32;      // COUT rounded up to 4*COV
+override IMAGES: u32;
+override ROW_INVOCATIONS: u32; // invocations per dispatch row (the grid is 2D past 65535 workgroups)
+override RELU: bool;
+override VALID_H: u32;       // outside [0, VALID_H) x [0, VALID_W) the conv value is 0
+override VALID_W: u32;
+override HAS_SKIP: bool;     // add skip[pixel, SKIP_OFFSET + co] after the ReLU
+override SKIP_STRIDE: u32;
+override SKIP_OFFSET: u32;
+override SUM_MODE: u32;      // 0 none, 1 sum = value, 2 sum += value
+override SUM_STRIDE: u32;
+override SUM_OFFSET: u32;
+
+@group(0) @binding(0) var<storage, {{SRC_ACCESS}}> src: array<{{SRC_T}}>;
+@group(0) @binding(1) var<storage, read> weights: array<vec4<{{W_T}}>>;
+@group(0) @binding(2) var<storage, read> bias: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read_write> dst: array<{{DST_T}}>;
+@group(0) @binding(4) var<storage, read> skip: array<{{SKIP_T}}>;
+@group(0) @binding(5) var<storage, read_write> sum: array<{{SUM_T}}>;
+
+// Input coordinate read by tap k of output coordinate o, or -1.
+fn source(o: u32, k: u32, n: u32) -> i32 {
+    var i: i32;
+    if (MODE == 0u) {
+        i = i32(o * STRIDE + k * DILATION) - PAD;
+    } else {
+        let t = i32(o) + PAD - i32(k);
+        if ((t & 1) != 0) {
+            return -1;
+        }
+        i = t >> 1u;
+    }
+    return select(-1, i, i >= 0 && i < i32(n));
+}
+
+@compute @workgroup_size(64, 1, 1)
+fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) wid: vec3<u32>) {
+    let tiles_x = (GRID_W + PX - 1u) / PX;
+    let tile = gid.y * ROW_INVOCATIONS + gid.x;
+    if (tile >= tiles_x * GRID_H * IMAGES) {
+        return;
+    }
+    let gx0 = (tile % tiles_x) * PX;
+    let row = tile / tiles_x;
+    let n = row / GRID_H;
+    var cob = wid.z;
+    var py = 0u;
+    var px = 0u;
+    if (MODE == 1u) {
+        cob = wid.z / 4u;
+        py = (wid.z / 2u) % 2u;
+        px = wid.z % 2u;
+    }
+    let oy = select(row % GRID_H, 2u * (row % GRID_H) + py, MODE == 1u);
+    let co4 = cob * COV;
+
+    var acc: array<vec4<f32>, {{ACC}}>;
+    for (var j = 0u; j < COV; j++) {
+        let b = bias[co4 + j];
+        for (var p = 0u; p < PX; p++) {
+            acc[p * COV + j] = b;
+        }
+    }
+    var ox: array<u32, PX>;
+    for (var p = 0u; p < PX; p++) {
+        ox[p] = select(gx0 + p, 2u * (gx0 + p) + px, MODE == 1u);
+    }
+
+    for (var ky = 0u; ky < KSIZE; ky++) {
+        let iy = source(oy, ky, IN_H);
+        if (iy < 0) {
+            continue;
+        }
+        let row_base = (n * IN_H + u32(iy)) * IN_W;
+        for (var kx = 0u; kx < KSIZE; kx++) {
+            // Invalid pixels read element 0 and are masked to zero: no branch in the inner loop.
+            var base: array<u32, PX>;
+            var mask: array<f32, PX>;
+            var any = false;
+            for (var p = 0u; p < PX; p++) {
+                let ix = source(ox[p], kx, IN_W);
+                let ok = ix >= 0 && gx0 + p < GRID_W;
+                any = any || ok;
+                base[p] = select(0u, (row_base + u32(ix)) * IN_STRIDE + IN_OFFSET, ok);
+                mask[p] = select(0.0, 1.0, ok);
+            }
+            if (!any) {
+                continue;
+            }
+            var w_at = ((ky * KSIZE + kx) * CIN * COUT_PAD) / 4u + co4;
+            for (var ci = 0u; ci < CIN; ci++) {
+                var w: array<vec4<f32>, COV>;
+                for (var j = 0u; j < COV; j++) {
+                    w[j] = vec4<f32>(weights[w_at + j]);
+                }
+                for (var p = 0u; p < PX; p++) {
+                    let a = f32(src[base[p] + ci]) * mask[p];
+                    for (var j = 0u; j < COV; j++) {
+                        acc[p * COV + j] = fma(vec4<f32>(a), w[j], acc[p * COV + j]);
+                    }
+                }
+                w_at += COUT_PAD / 4u;
+            }
+        }
+    }
+
+    for (var p = 0u; p < PX; p++) {
+        let x = ox[p];
+        if (gx0 + p >= GRID_W || x >= OUT_W) {
+            continue;
+        }
+        let inside = oy < VALID_H && x < VALID_W;
+        let pixel = (n * OUT_H + oy) * OUT_W + x;
+        for (var j = 0u; j < COV; j++) {
+            var v = acc[p * COV + j];
+            if (RELU) {
+                v = max(v, vec4<f32>(0.0));
+            }
+            v = select(vec4<f32>(0.0), v, inside);
+            for (var e = 0u; e < 4u; e++) {
+                let co = (co4 + j) * 4u + e;
+                if (co >= COUT) {
+                    break;
+                }
+                var value = v[e];
+                if (HAS_SKIP) {
+                    value += f32(skip[pixel * SKIP_STRIDE + SKIP_OFFSET + co]);
+                }
+                dst[pixel * OUT_STRIDE + OUT_OFFSET + co] = {{DST_T}}(value);
+                if (SUM_MODE == 1u) {
+                    sum[pixel * SUM_STRIDE + SUM_OFFSET + co] = {{SUM_T}}(value);
+                } else if (SUM_MODE == 2u) {
+                    let at = pixel * SUM_STRIDE + SUM_OFFSET + co;
+                    sum[at] = sum[at] + {{SUM_T}}(value);
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,57 @@
+// Input normalisation of RGB8 frames on the GPU.
+// Frames arrive as packed bytes (4 per u32), rows of WIDTH*3 bytes, frames one after another.
+
+override WIDTH: u32;
+override HEIGHT: u32;
+override CHANNELS: u32;      // input channels of the net (RGB goes to 0..3)
+override PIXELS: u32;        // images * height * width
+override BGR: bool;
+override MINMAX: bool;       // per-frame (x - min) / (max - min), else x / 255
+override ROW_INVOCATIONS: u32;
+
+@group(0) @binding(0) var<storage, read> rgb: array<u32>;
+@group(0) @binding(1) var<storage, read_write> ranges: array<atomic<u32>>; // per frame: [255 - min, max]
+@group(0) @binding(2) var<storage, read_write> net_input: array<f32>;
+
+fn byte_at(i: u32) -> u32 {
+    return (rgb[i / 4u] >> ((i % 4u) * 8u)) & 255u;
+}
+
+// Pass 1 (MINMAX only): per-frame min and max by atomics; `ranges` is cleared to 0 before.
+@compute @workgroup_size(64, 1, 1)
+fn frame_range(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let p = gid.y * ROW_INVOCATIONS + gid.x;
+    if (p >= PIXELS) {
+        return;
+    }
+    let frame = p / (WIDTH * HEIGHT);
+    var lo = 255u;
+    var hi = 0u;
+    for (var c = 0u; c < 3u; c++) {
+        let v = byte_at(p * 3u + c);
+        lo = min(lo, v);
+        hi = max(hi, v);
+    }
+    atomicMax(&ranges[2u * frame], 255u - lo);
+    atomicMax(&ranges[2u * frame + 1u], hi);
+}
+
+@compute @workgroup_size(64, 1, 1)
+fn normalize(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let p = gid.y * ROW_INVOCATIONS + gid.x;
+    if (p >= PIXELS) {
+        return;
+    }
+    var lo = 0.0;
+    var span = 255.0;
+    if (MINMAX) {
+        let frame = p / (WIDTH * HEIGHT);
+        lo = f32(255u - atomicLoad(&ranges[2u * frame]));
+        let hi = f32(atomicLoad(&ranges[2u * frame + 1u]));
+        span = select(1.0, hi - lo, hi > lo);
+    }
+    for (var c = 0u; c < 3u; c++) {
+        let chan = select(c, 2u - c, BGR);
+        net_input[p * CHANNELS + c] = (f32(byte_at(p * 3u + chan)) - lo) / span;
+    }
+}

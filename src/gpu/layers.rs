@@ -1,0 +1,223 @@
+//! One recorded dispatch per plan layer: pipeline (shapes baked in), bind group, grid. Built once.
+
+use super::kernels::{self, grid_1d, PipelineFactory};
+use super::Tiles;
+use crate::cpu::conv::ConvWeights;
+use crate::net::{Layer, Op, Plan, Slice};
+use wgpu::util::DeviceExt;
+
+/// A dispatch ready to record.
+pub struct Dispatch {
+    /// Layer name, for errors and profiles.
+    pub label: String,
+    /// Kernel variant, for profiles (e.g. `conv-px8co8`, `convT-phase-px8co8`).
+    pub kernel: String,
+    /// The pipeline.
+    pub pipeline: wgpu::ComputePipeline,
+    /// Its bindings.
+    pub bind_group: wgpu::BindGroup,
+    /// Workgroups (x, y, z).
+    pub groups: (u32, u32, u32),
+}
+
+impl Dispatch {
+    /// Records it into a pass.
+    pub fn record(&self, pass: &mut wgpu::ComputePass<'_>) {
+        pass.set_pipeline(&self.pipeline);
+        pass.set_bind_group(0, &self.bind_group, &[]);
+        pass.dispatch_workgroups(self.groups.0, self.groups.1, self.groups.2);
+    }
+}
+
+/// Where each plan tensor lives on the device and in which type.
+pub struct Tensors<'a> {
+    /// The plan.
+    pub plan: &'a Plan,
+    /// Device buffer holding each tensor.
+    pub buffer: Vec<&'a wgpu::Buffer>,
+    /// WGSL scalar type of each tensor (`f32` or `f16`).
+    pub ty: Vec<&'static str>,
+    /// Bound where a kernel has no skip input.
+    pub dummy_read: &'a wgpu::Buffer,
+    /// Bound where a kernel has no running sum.
+    pub dummy_rw: &'a wgpu::Buffer,
+}
+
+impl Tensors<'_> {
+    /// Bytes of a tensor for the whole batch.
+    pub fn bytes(&self, t: usize) -> u64 {
+        let elem = if self.ty[t] == "f16" { 2 } else { 4 };
+        (self.plan.tensors[t].image_len() * self.plan.config.batch * elem) as u64
+    }
+
+    fn binding(&self, t: usize) -> wgpu::BindingResource<'_> {
+        wgpu::BindingResource::Buffer(wgpu::BufferBinding { buffer: self.buffer[t], offset: 0, size: wgpu::BufferSize::new(self.bytes(t)) })
+    }
+
+    fn stride(&self, s: Slice) -> f64 {
+        self.plan.tensors[s.tensor].channels as f64
+    }
+}
+
+/// Conv weights as the kernel reads them: `[tap][ci][co padded to 4*cov]` (f32 or f16), bias f32.
+fn pack_weights(w: &ConvWeights, cout_pad: usize, f16: bool) -> (Vec<u8>, Vec<u8>) {
+    let mut packed = vec![0.0f32; w.kernel * w.kernel * w.cin * cout_pad];
+    for (row, src) in packed.chunks_exact_mut(cout_pad).zip(w.taps.chunks_exact(w.cout)) {
+        row[..w.cout].copy_from_slice(src);
+    }
+    let mut bias = w.bias.clone();
+    bias.resize(cout_pad, 0.0);
+    let weights = if f16 {
+        packed.iter().flat_map(|v| half::f16::from_f32(*v).to_le_bytes()).collect()
+    } else {
+        bytemuck::cast_slice(&packed).to_vec()
+    };
+    (weights, bytemuck::cast_slice(&bias).to_vec())
+}
+
+/// Weight buffers of one conv layer (kept alive by the engine).
+pub struct LayerWeights {
+    /// `[tap][ci][co_pad]`.
+    pub weights: wgpu::Buffer,
+    /// `[co_pad]` f32.
+    pub bias: wgpu::Buffer,
+}
+
+/// Uploads a layer's weights; errors if they exceed the adapter's binding size.
+pub fn upload_weights(device: &wgpu::Device, limits: &wgpu::Limits, layer: &Layer, w: &ConvWeights, tiles: Tiles, f16: bool) -> crate::Result<LayerWeights> {
+    let (weights, bias) = pack_weights(w, cout_pad(layer, tiles), f16);
+    if weights.len() as u64 > limits.max_storage_buffer_binding_size as u64 {
+        return Err(crate::Error::Gpu(format!(
+            "{}: weights take {} bytes, the adapter binds at most {}",
+            layer.name,
+            weights.len(),
+            limits.max_storage_buffer_binding_size
+        )));
+    }
+    let make = |label: &str, contents: &[u8]| {
+        device.create_buffer_init(&wgpu::util::BufferInitDescriptor { label: Some(label), contents, usage: wgpu::BufferUsages::STORAGE })
+    };
+    Ok(LayerWeights { weights: make(&format!("{} weights", layer.name), &weights), bias: make(&format!("{} bias", layer.name), &bias) })
+}
+
+fn cout_pad(layer: &Layer, tiles: Tiles) -> usize {
+    let block = 4 * tiles.cov as usize;
+    layer.output.channels.div_ceil(block) * block
+}
+
+/// The conv kernel for a conv, transposed-conv or head layer.
+pub fn conv(f: &mut PipelineFactory<'_>, t: &Tensors<'_>, layer: &Layer, w: &LayerWeights, tiles: Tiles, max_groups: u32) -> Dispatch {
+    let (input, output, ep) = (layer.input, layer.output, layer.epilogue);
+    // A slice read and written in one dispatch (Large's bottleneck) must be bound read_write twice:
+    // wgpu forbids one buffer as both read-only and writable storage in a dispatch.
+    let src_rw = t.buffer[input.tensor] == t.buffer[output.tensor];
+    let skip_ty = ep.add.map_or("f32", |s| t.ty[s.tensor]);
+    let sum_ty = ep.sum_into.map_or("f32", |s| t.ty[s.dst.tensor]);
+    let source = kernels::instantiate(
+        kernels::CONV,
+        &[
+            ("PX", tiles.px.to_string()),
+            ("COV", tiles.cov.to_string()),
+            ("ACC", (tiles.px * tiles.cov).to_string()),
+            ("SRC_T", t.ty[input.tensor].into()),
+            ("SRC_ACCESS", if src_rw { "read_write" } else { "read" }.into()),
+            ("DST_T", t.ty[output.tensor].into()),
+            ("W_T", if t.ty.contains(&"f16") { "f16" } else { "f32" }.into()),
+            ("SKIP_T", skip_ty.into()),
+            ("SUM_T", sum_ty.into()),
+        ],
+    );
+    let (in_h, in_w) = layer.in_size;
+    let (out_h, out_w) = layer.out_size;
+    let transposed = matches!(layer.op, Op::ConvTranspose3x3 { .. });
+    let (mode, ksize, stride, dilation, pad) = match layer.op {
+        Op::Conv3x3 { stride, dilation } => (0, 3, stride, dilation, dilation as i64),
+        Op::ConvTranspose3x3 { padding } => (1, 3, 2, 1, padding as i64),
+        Op::Conv1x1 => (0, 1, 1, 1, 0),
+        Op::MaxPool2x2 => unreachable!("pools use their own kernel"),
+    };
+    let (grid_h, grid_w) = if transposed { (out_h / 2, out_w / 2) } else { (out_h, out_w) };
+    let images = t.plan.config.batch;
+    let co_pad = cout_pad(layer, tiles);
+    let co_blocks = (co_pad / (4 * tiles.cov as usize)) as u32;
+    let tiles_x = grid_w.div_ceil(tiles.px as usize);
+    let (gx, gy, row_inv) = grid_1d((tiles_x * grid_h * images) as u64, max_groups);
+    let (valid_h, valid_w) = layer.valid_out();
+    let b = |v: bool| if v { 1.0 } else { 0.0 };
+    let constants: Vec<(&str, f64)> = vec![
+        ("MODE", mode as f64),
+        ("KSIZE", ksize as f64),
+        ("STRIDE", stride as f64),
+        ("DILATION", dilation as f64),
+        ("PAD", pad as f64),
+        ("IN_H", in_h as f64),
+        ("IN_W", in_w as f64),
+        ("IN_STRIDE", t.stride(input)),
+        ("IN_OFFSET", input.offset as f64),
+        ("CIN", input.channels as f64),
+        ("GRID_H", grid_h as f64),
+        ("GRID_W", grid_w as f64),
+        ("OUT_H", out_h as f64),
+        ("OUT_W", out_w as f64),
+        ("OUT_STRIDE", t.stride(output)),
+        ("OUT_OFFSET", output.offset as f64),
+        ("COUT", output.channels as f64),
+        ("COUT_PAD", co_pad as f64),
+        ("IMAGES", images as f64),
+        ("ROW_INVOCATIONS", row_inv as f64),
+        ("RELU", b(ep.relu)),
+        ("VALID_H", valid_h as f64),
+        ("VALID_W", valid_w as f64),
+        ("HAS_SKIP", b(ep.add.is_some())),
+        ("SKIP_STRIDE", ep.add.map_or(0.0, |s| t.stride(s))),
+        ("SKIP_OFFSET", ep.add.map_or(0.0, |s| s.offset as f64)),
+        ("SUM_MODE", ep.sum_into.map_or(0.0, |s| if s.first { 1.0 } else { 2.0 })),
+        ("SUM_STRIDE", ep.sum_into.map_or(0.0, |s| t.stride(s.dst))),
+        ("SUM_OFFSET", ep.sum_into.map_or(0.0, |s| s.dst.offset as f64)),
+    ];
+    let bindings = [!src_rw, true, true, false, true, false];
+    let pipeline = f.pipeline(&layer.name, &source, "main", &bindings, &constants);
+    let skip = ep.add.map_or(t.dummy_read.as_entire_binding(), |s| t.binding(s.tensor));
+    let sum = ep.sum_into.map_or(t.dummy_rw.as_entire_binding(), |s| t.binding(s.dst.tensor));
+    let resources = [t.binding(input.tensor), w.weights.as_entire_binding(), w.bias.as_entire_binding(), t.binding(output.tensor), skip, sum];
+    let bind_group = bind(f, &bindings, &layer.name, resources);
+    let variant = format!("px{}co{}", tiles.px, 4 * tiles.cov);
+    Dispatch {
+        label: layer.name.clone(),
+        kernel: if transposed { format!("convT-phase-{variant}") } else { format!("conv-{variant}") },
+        pipeline,
+        bind_group,
+        groups: (gx, gy, if transposed { co_blocks * 4 } else { co_blocks }),
+    }
+}
+
+/// The 2x2 max pool.
+pub fn max_pool(f: &mut PipelineFactory<'_>, t: &Tensors<'_>, layer: &Layer, max_groups: u32) -> Dispatch {
+    let (input, output) = (layer.input, layer.output);
+    let source = kernels::instantiate(kernels::MAXPOOL, &[("SRC_T", t.ty[input.tensor].into()), ("DST_T", t.ty[output.tensor].into())]);
+    let (in_h, in_w) = layer.in_size;
+    let total = (t.plan.config.batch * layer.out_size.0 * layer.out_size.1 * output.channels) as u64;
+    let (gx, gy, row_inv) = grid_1d(total, max_groups);
+    let constants = [
+        ("IN_H", in_h as f64),
+        ("IN_W", in_w as f64),
+        ("IN_STRIDE", t.stride(input)),
+        ("IN_OFFSET", input.offset as f64),
+        ("CHANNELS", output.channels as f64),
+        ("OUT_STRIDE", t.stride(output)),
+        ("OUT_OFFSET", output.offset as f64),
+        ("TOTAL", total as f64),
+        ("ROW_INVOCATIONS", row_inv as f64),
+    ];
+    let bindings = [true, false];
+    let pipeline = f.pipeline(&layer.name, &source, "main", &bindings, &constants);
+    let bind_group = bind(f, &bindings, &layer.name, [t.binding(input.tensor), t.binding(output.tensor)]);
+    Dispatch { label: layer.name.clone(), kernel: "maxpool2x2".into(), pipeline, bind_group, groups: (gx, gy, 1) }
+}
+
+/// A bind group of storage buffers in binding order.
+pub fn bind<'a>(f: &mut PipelineFactory<'_>, bindings: &[bool], label: &str, resources: impl IntoIterator<Item = wgpu::BindingResource<'a>>) -> wgpu::BindGroup {
+    let entries: Vec<_> = resources.into_iter().enumerate().map(|(i, resource)| wgpu::BindGroupEntry { binding: i as u32, resource }).collect();
+    let layout = f.layout(bindings).clone();
+    f.device().create_bind_group(&wgpu::BindGroupDescriptor { label: Some(label), layout: &layout, entries: &entries })
+}

@@ -1,0 +1,300 @@
+//! The wgpu engine: the plan's layers as hand-written WGSL dispatches, recorded into one command
+//! encoder per run and submitted once.
+//!
+//! Built once: device, memory plan and buffers (lifetime reuse), weights, pipelines with shapes as
+//! override constants, bind groups, staging buffers; every pipeline is warmed by a first run so no
+//! frame pays a shader compile.
+
+mod device;
+mod frame;
+mod kernels;
+mod layers;
+pub mod memory;
+
+pub use device::{adapters, describe, Gpu, Tiles};
+
+use crate::cpu::conv::ConvWeights;
+use crate::engine::Precision;
+use crate::error::{Error, Result};
+use crate::model::Model;
+use crate::net::{Op, Plan};
+use layers::{Dispatch, LayerWeights, Tensors};
+use std::sync::atomic::{AtomicU8, Ordering};
+use std::sync::Arc;
+
+/// Input of one GPU run.
+pub enum GpuInput<'a> {
+    /// `[batch, H, W, Cin]` f32, already normalised.
+    F32(&'a [f32]),
+    /// `batch` packed RGB8 frames (`H*W*3` bytes each), normalised on the GPU.
+    Rgb8(&'a [u8]),
+}
+
+/// Output of one GPU run.
+pub enum GpuOutput<'a> {
+    /// `[batch, H, W, Cout]` f32 (logits, or probabilities with softmax on).
+    F32(&'a mut [f32]),
+    /// `[batch, H, W]` class indices (argmax on the GPU).
+    Classes(&'a mut [u8]),
+}
+
+/// Device memory the engine allocated, in bytes.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct DeviceMemory {
+    /// Packed weights and biases.
+    pub weights: u64,
+    /// Activation buffers after lifetime reuse.
+    pub activations: u64,
+    /// Upload, class-map and readback buffers.
+    pub staging: u64,
+}
+
+impl DeviceMemory {
+    /// Everything.
+    pub fn total(&self) -> u64 {
+        self.weights + self.activations + self.staging
+    }
+}
+
+/// Runs one model's plan on a wgpu device.
+pub struct GpuEngine {
+    gpu: Gpu,
+    plan: Plan,
+    buffers: Vec<wgpu::Buffer>,
+    _weights: Vec<LayerWeights>,
+    layers: Vec<Dispatch>,
+    frame: frame::FrameInput,
+    head: frame::HeadPost,
+    input: (usize, u64),
+    output: (usize, u64),
+    staging: wgpu::Buffer,
+    class_staging: wgpu::Buffer,
+    memory: DeviceMemory,
+    softmax: bool,
+}
+
+/// Longest a run may take before it is reported as hung.
+const RUN_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(600);
+
+impl GpuEngine {
+    /// Opens the adapter (`adapter` as in [`Gpu::open`]) and builds everything for `plan`.
+    pub fn new(model: &Model, plan: Plan, precision: Precision, adapter: Option<&str>, softmax: bool) -> Result<Self> {
+        let gpu = Gpu::open(adapter)?;
+        let f16 = precision == Precision::F16;
+        if f16 && !gpu.features.contains(wgpu::Features::SHADER_F16) {
+            return Err(Error::InvalidArgument(format!("precision f16 needs SHADER_F16, which {} lacks; use f32", describe(&gpu.info))));
+        }
+        let limits = gpu.limits.clone();
+        let max_binding = limits.max_storage_buffer_binding_size as u64;
+        let max_groups = limits.max_compute_workgroups_per_dimension;
+
+        // f16 keeps f32 where precision or the caller needs it: input, output, Small's running sum.
+        let mut ty = vec![if f16 { "f16" } else { "f32" }; plan.tensors.len()];
+        ty[plan.input] = "f32";
+        ty[plan.output] = "f32";
+        for l in &plan.layers {
+            if let Some(s) = l.epilogue.sum_into {
+                ty[s.dst.tensor] = "f32";
+            }
+        }
+        let elem = |t: usize| if ty[t] == "f16" { 2 } else { 4 };
+        let bytes = |t: usize| (plan.tensors[t].image_len() * plan.config.batch * elem(t)) as u64;
+        for t in 0..plan.tensors.len() {
+            if bytes(t) > max_binding {
+                return Err(Error::InvalidArgument(format!(
+                    "tensor '{}' takes {} MB at batch {}, the adapter binds at most {} MB; use a smaller batch or size",
+                    plan.tensors[t].name,
+                    bytes(t) >> 20,
+                    plan.config.batch,
+                    max_binding >> 20
+                )));
+            }
+        }
+        let mem = memory::plan_memory(&plan, bytes);
+        let device = &gpu.device;
+        let storage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::COPY_SRC;
+        let buffers: Vec<wgpu::Buffer> = mem
+            .buffers
+            .iter()
+            .enumerate()
+            .map(|(i, &size)| device.create_buffer(&wgpu::BufferDescriptor { label: Some(&format!("activations {i}")), size, usage: storage, mapped_at_creation: false }))
+            .collect();
+        let dummy = |label| device.create_buffer(&wgpu::BufferDescriptor { label: Some(label), size: 16, usage: wgpu::BufferUsages::STORAGE, mapped_at_creation: false });
+        let (dummy_read, dummy_rw) = (dummy("unused read"), dummy("unused read_write"));
+        let tensors = Tensors {
+            plan: &plan,
+            buffer: mem.buffer_of.iter().map(|&b| &buffers[b]).collect(),
+            ty: ty.clone(),
+            dummy_read: &dummy_read,
+            dummy_rw: &dummy_rw,
+        };
+
+        let mut factory = kernels::PipelineFactory::new(device);
+        let mut weights = Vec::new();
+        let mut layers = Vec::new();
+        for layer in &plan.layers {
+            let dispatch = if layer.op == Op::MaxPool2x2 {
+                layers::max_pool(&mut factory, &tensors, layer, max_groups)
+            } else {
+                let (w, b) = layer.params.as_ref().expect("conv layers have weights");
+                let (w, b) = (&model.tensor(&w.name).values, &model.tensor(&b.name).values);
+                let (cin, cout) = (layer.input.channels, layer.output.channels);
+                let cw = match layer.op {
+                    Op::ConvTranspose3x3 { .. } => ConvWeights::from_transposed(w, b, cin, cout, 3),
+                    Op::Conv1x1 => ConvWeights::from_conv(w, b, cin, cout, 1),
+                    _ => ConvWeights::from_conv(w, b, cin, cout, 3),
+                };
+                let lw = layers::upload_weights(device, &limits, layer, &cw, gpu.tiles, f16)?;
+                let d = layers::conv(&mut factory, &tensors, layer, &lw, gpu.tiles, max_groups);
+                weights.push(lw);
+                d
+            };
+            layers.push(dispatch);
+        }
+        let input = (mem.buffer_of[plan.input], bytes(plan.input));
+        let output = (mem.buffer_of[plan.output], bytes(plan.output));
+        let frame = frame::FrameInput::new(&mut factory, &plan, &model.meta, &buffers[input.0], input.1, max_groups);
+        let head = frame::HeadPost::new(&mut factory, &plan, &buffers[output.0], output.1, softmax, max_groups);
+        let readback = |label, size| {
+            device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(label),
+                size,
+                usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            })
+        };
+        let staging = readback("output readback", output.1);
+        let class_staging = readback("class readback", head.classes.size());
+        let memory = DeviceMemory {
+            weights: weights.iter().map(|w| w.weights.size() + w.bias.size()).sum(),
+            activations: mem.total(),
+            staging: staging.size() + class_staging.size() + frame.upload.size() + frame.ranges.size() + head.classes.size(),
+        };
+        drop(tensors);
+        let mut engine = GpuEngine {
+            gpu,
+            plan,
+            buffers,
+            _weights: weights,
+            layers,
+            frame,
+            head,
+            input,
+            output,
+            staging,
+            class_staging,
+            memory,
+            softmax,
+        };
+        engine.gpu.check()?;
+        engine.warm_up()?;
+        Ok(engine)
+    }
+
+    /// One run through every pipeline (input stage, layers, head), so drivers that compile lazily
+    /// (lavapipe JITs at first dispatch) do it now rather than on the first frame.
+    fn warm_up(&mut self) -> Result<()> {
+        let mut encoder = self.gpu.device.create_command_encoder(&Default::default());
+        {
+            let mut pass = encoder.begin_compute_pass(&Default::default());
+            let f = &self.frame;
+            f.range_pass.iter().chain([&f.normalize]).chain(&self.layers).chain(&self.head.softmax).chain([&self.head.argmax]).for_each(|d| d.record(&mut pass));
+        }
+        let index = self.gpu.queue.submit([encoder.finish()]);
+        self.wait(index)
+    }
+
+    /// The adapter it runs on.
+    pub fn adapter(&self) -> &wgpu::AdapterInfo {
+        &self.gpu.info
+    }
+
+    /// Device memory allocated.
+    pub fn memory(&self) -> DeviceMemory {
+        self.memory
+    }
+
+    /// The plan it runs.
+    pub fn plan(&self) -> &Plan {
+        &self.plan
+    }
+
+    /// Kernel variant of each layer, in plan order.
+    pub fn kernels(&self) -> impl Iterator<Item = &str> {
+        self.layers.iter().map(|d| d.kernel.as_str())
+    }
+
+    /// One run: upload, every dispatch in one pass, readback, one submit.
+    pub fn run(&mut self, input: GpuInput<'_>, output: GpuOutput<'_>) -> Result<()> {
+        let c = self.plan.config;
+        let pixels = c.batch * c.height * c.width;
+        match input {
+            GpuInput::F32(x) => {
+                crate::cpu::check_len("input", x.len(), self.plan.input_len())?;
+                self.gpu.queue.write_buffer(&self.buffers[self.input.0], 0, bytemuck::cast_slice(x));
+            }
+            GpuInput::Rgb8(rgb) => {
+                crate::cpu::check_len("rgb8 input (bytes)", rgb.len(), pixels * 3)?;
+                // Frame sizes are multiples of 64 pixels, so the byte count is a multiple of 4.
+                self.gpu.queue.write_buffer(&self.frame.upload, 0, rgb);
+            }
+        }
+        match &output {
+            GpuOutput::F32(y) => crate::cpu::check_len("output", y.len(), self.plan.output_len())?,
+            GpuOutput::Classes(y) => crate::cpu::check_len("class map", y.len(), pixels)?,
+        }
+        let mut encoder = self.gpu.device.create_command_encoder(&Default::default());
+        if matches!(input, GpuInput::Rgb8(_)) && self.frame.range_pass.is_some() {
+            encoder.clear_buffer(&self.frame.ranges, 0, None);
+        }
+        {
+            let mut pass = encoder.begin_compute_pass(&Default::default());
+            if matches!(input, GpuInput::Rgb8(_)) {
+                self.frame.range_pass.iter().chain([&self.frame.normalize]).for_each(|d| d.record(&mut pass));
+            }
+            self.layers.iter().for_each(|d| d.record(&mut pass));
+            if let Some(s) = &self.head.softmax {
+                s.record(&mut pass);
+            }
+            if matches!(output, GpuOutput::Classes(_)) {
+                self.head.argmax.record(&mut pass);
+            }
+        }
+        let (src, staging, bytes) = match &output {
+            GpuOutput::F32(_) => (&self.buffers[self.output.0], &self.staging, self.output.1),
+            GpuOutput::Classes(_) => (&self.head.classes, &self.class_staging, self.head.classes.size()),
+        };
+        encoder.copy_buffer_to_buffer(src, 0, staging, 0, bytes);
+        let index = self.gpu.queue.submit([encoder.finish()]);
+        let staging = staging.clone();
+        let state = Arc::new(AtomicU8::new(0));
+        let done = state.clone();
+        staging.slice(..bytes).map_async(wgpu::MapMode::Read, move |r| done.store(if r.is_ok() { 1 } else { 2 }, Ordering::Release));
+        self.wait(index)?;
+        if state.load(Ordering::Acquire) != 1 {
+            return Err(Error::Gpu("reading the output back failed (device lost?)".into()));
+        }
+        {
+            let view = staging.slice(..bytes).get_mapped_range().map_err(|e| Error::Gpu(format!("cannot map the output: {e}")))?;
+            match output {
+                GpuOutput::F32(y) => y.copy_from_slice(bytemuck::cast_slice(&view[..])),
+                GpuOutput::Classes(y) => y.copy_from_slice(&view[..pixels]),
+            }
+        }
+        staging.unmap();
+        Ok(())
+    }
+
+    fn wait(&self, index: wgpu::SubmissionIndex) -> Result<()> {
+        self.gpu
+            .device
+            .poll(wgpu::PollType::Wait { submission_index: Some(index), timeout: Some(RUN_TIMEOUT) })
+            .map_err(|e| Error::Gpu(format!("waiting for the GPU: {e}")))?;
+        self.gpu.check()
+    }
+
+    /// Whether this engine returns softmax probabilities instead of logits.
+    pub fn softmax(&self) -> bool {
+        self.softmax
+    }
+}
