@@ -91,17 +91,14 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) wi
     let oy = select(row % GRID_H, 2u * (row % GRID_H) + py, MODE == 1u);
     let co4 = cob * COV;
 
-    var acc: array<vec4<f32>, {{ACC}}>;
-    for (var j = 0u; j < COV; j++) {
-        let b = bias[co4 + j];
-        for (var p = 0u; p < PX; p++) {
-            acc[p * COV + j] = b;
-        }
-    }
-    var ox: array<u32, PX>;
-    for (var p = 0u; p < PX; p++) {
-        ox[p] = select(gx0 + p, 2u * (gx0 + p) + px, MODE == 1u);
-    }
+    // Accumulators and per-pixel state are unrolled into named registers (`// @unroll(v, N)` repeats
+    // its lines with {v} = 0..N-1): private arrays indexed in loops end up in memory on some drivers.
+    // @unroll(p, PX)
+    // @unroll(j, COV)
+    var acc_{p}_{j} = bias[co4 + {j}u];
+    // @end
+    let ox_{p} = select(gx0 + {p}u, 2u * (gx0 + {p}u) + px, MODE == 1u);
+    // @end
 
     for (var ky = 0u; ky < KSIZE; ky++) {
         let iy = source(oy, ky, IN_H);
@@ -111,66 +108,129 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) wi
         let row_base = (n * IN_H + u32(iy)) * IN_W;
         for (var kx = 0u; kx < KSIZE; kx++) {
             // Invalid pixels read element 0 and are masked to zero: no branch in the inner loop.
-            var base: array<u32, PX>;
-            var mask: array<f32, PX>;
             var any = false;
-            for (var p = 0u; p < PX; p++) {
-                let ix = source(ox[p], kx, IN_W);
-                let ok = ix >= 0 && gx0 + p < GRID_W;
-                any = any || ok;
-                base[p] = select(0u, (row_base + u32(ix)) * IN_STRIDE + IN_OFFSET, ok);
-                mask[p] = select(0.0, 1.0, ok);
-            }
+            // @unroll(p, PX)
+            let ix_{p} = source(ox_{p}, kx, IN_W);
+            let ok_{p} = ix_{p} >= 0 && gx0 + {p}u < GRID_W;
+            any = any || ok_{p};
+            let base_{p} = select(0u, (row_base + u32(ix_{p})) * IN_STRIDE + IN_OFFSET, ok_{p});
+            let mask_{p} = select(0.0, 1.0, ok_{p});
+            // @end
             if (!any) {
                 continue;
             }
             var w_at = ((ky * KSIZE + kx) * CIN * COUT_PAD) / 4u + co4;
             for (var ci = 0u; ci < CIN; ci++) {
-                var w: array<vec4<f32>, COV>;
-                for (var j = 0u; j < COV; j++) {
-                    w[j] = vec4<f32>(weights[w_at + j]);
-                }
-                for (var p = 0u; p < PX; p++) {
-                    let a = f32(src[base[p] + ci]) * mask[p];
-                    for (var j = 0u; j < COV; j++) {
-                        acc[p * COV + j] = fma(vec4<f32>(a), w[j], acc[p * COV + j]);
-                    }
-                }
+                // @unroll(j, COV)
+                let w_{j} = vec4<f32>(weights[w_at + {j}u]);
+                // @end
+                // @unroll(p, PX)
+                let a_{p} = vec4<f32>(f32(src[base_{p} + ci]) * mask_{p});
+                // @unroll(j, COV)
+                acc_{p}_{j} = fma(a_{p}, w_{j}, acc_{p}_{j});
+                // @end
+                // @end
                 w_at += COUT_PAD / 4u;
             }
         }
     }
 
-    for (var p = 0u; p < PX; p++) {
-        let x = ox[p];
-        if (gx0 + p >= GRID_W || x >= OUT_W) {
+    // @unroll(p, PX)
+    // @unroll(j, COV)
+    store(n, oy, ox_{p}, gx0 + {p}u, co4 + {j}u, acc_{p}_{j});
+    // @end
+    // @end
+}
+
+// Stride-1 convs with small dilation D as a sliding window: per kernel row and input channel,
+// PX+2D input values serve all three taps of PX outputs (PX+2D loads, not 3*PX). D is baked into
+// the source ({{WIN_D}}) because the window offsets must be constants of the unrolled code.
+@compute @workgroup_size(64, 1, 1)
+fn main_window(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) wid: vec3<u32>) {
+    let tiles_x = (GRID_W + PX - 1u) / PX;
+    let tile = gid.y * ROW_INVOCATIONS + gid.x;
+    if (tile >= tiles_x * GRID_H * IMAGES) {
+        return;
+    }
+    let gx0 = (tile % tiles_x) * PX;
+    let row = tile / tiles_x;
+    let n = row / GRID_H;
+    let oy = row % GRID_H;
+    let co4 = wid.z * COV;
+    // @unroll(p, PX)
+    // @unroll(j, COV)
+    var acc_{p}_{j} = bias[co4 + {j}u];
+    // @end
+    // @end
+    // @unroll(t, PX2)
+    let x_{t} = i32(gx0 + {t}u) - {{WIN_D}};
+    let ok_{t} = x_{t} >= 0 && x_{t} < i32(IN_W);
+    let mask_{t} = select(0.0, 1.0, ok_{t});
+    // @end
+    let tap_step = CIN * COUT_PAD / 4u;
+    for (var ky = 0u; ky < 3u; ky++) {
+        let iy = i32(oy + ky * {{WIN_D}}u) - {{WIN_D}};
+        if (iy < 0 || iy >= i32(IN_H)) {
             continue;
         }
-        let inside = oy < VALID_H && x < VALID_W;
-        let pixel = (n * OUT_H + oy) * OUT_W + x;
-        for (var j = 0u; j < COV; j++) {
-            var v = acc[p * COV + j];
-            if (RELU) {
-                v = max(v, vec4<f32>(0.0));
-            }
-            v = select(vec4<f32>(0.0), v, inside);
-            for (var e = 0u; e < 4u; e++) {
-                let co = (co4 + j) * 4u + e;
-                if (co >= COUT) {
-                    break;
-                }
-                var value = v[e];
-                if (HAS_SKIP) {
-                    value += f32(skip[pixel * SKIP_STRIDE + SKIP_OFFSET + co]);
-                }
-                dst[pixel * OUT_STRIDE + OUT_OFFSET + co] = {{DST_T}}(value);
-                if (SUM_MODE == 1u) {
-                    sum[pixel * SUM_STRIDE + SUM_OFFSET + co] = {{SUM_T}}(value);
-                } else if (SUM_MODE == 2u) {
-                    let at = pixel * SUM_STRIDE + SUM_OFFSET + co;
-                    sum[at] = sum[at] + {{SUM_T}}(value);
-                }
-            }
+        let row_base = (n * IN_H + u32(iy)) * IN_W;
+        // @unroll(t, PX2)
+        let base_{t} = select(0u, (row_base + u32(x_{t})) * IN_STRIDE + IN_OFFSET, ok_{t});
+        // @end
+        var w_at = ky * 3u * tap_step + co4;
+        for (var ci = 0u; ci < CIN; ci++) {
+            // @unroll(t, PX2)
+            let a_{t} = vec4<f32>(f32(src[base_{t} + ci]) * mask_{t});
+            // @end
+            // @unroll(j, COV)
+            let w0_{j} = vec4<f32>(weights[w_at + {j}u]);
+            let w1_{j} = vec4<f32>(weights[w_at + tap_step + {j}u]);
+            let w2_{j} = vec4<f32>(weights[w_at + 2u * tap_step + {j}u]);
+            // @end
+            // @unroll(p, PX)
+            // @unroll(j, COV)
+            acc_{p}_{j} = fma(a_{p}, w0_{j}, acc_{p}_{j});
+            acc_{p}_{j} = fma(a_{p+{{WIN_D}}}, w1_{j}, acc_{p}_{j});
+            acc_{p}_{j} = fma(a_{p+{{WIN_2D}}}, w2_{j}, acc_{p}_{j});
+            // @end
+            // @end
+            w_at += COUT_PAD / 4u;
+        }
+    }
+    // @unroll(p, PX)
+    // @unroll(j, COV)
+    store(n, oy, gx0 + {p}u, gx0 + {p}u, co4 + {j}u, acc_{p}_{j});
+    // @end
+    // @end
+}
+
+// Epilogue of one vec4 of output channels at one pixel: ReLU, valid region, skip add, running sum.
+fn store(n: u32, oy: u32, x: u32, gx: u32, co_group: u32, acc: vec4<f32>) {
+    if (gx >= GRID_W || x >= OUT_W) {
+        return;
+    }
+    let inside = oy < VALID_H && x < VALID_W;
+    let pixel = (n * OUT_H + oy) * OUT_W + x;
+    var v = acc;
+    if (RELU) {
+        v = max(v, vec4<f32>(0.0));
+    }
+    v = select(vec4<f32>(0.0), v, inside);
+    for (var e = 0u; e < 4u; e++) {
+        let co = co_group * 4u + e;
+        if (co >= COUT) {
+            break;
+        }
+        var value = v[e];
+        if (HAS_SKIP) {
+            value += f32(skip[pixel * SKIP_STRIDE + SKIP_OFFSET + co]);
+        }
+        dst[pixel * OUT_STRIDE + OUT_OFFSET + co] = {{DST_T}}(value);
+        if (SUM_MODE == 1u) {
+            sum[pixel * SUM_STRIDE + SUM_OFFSET + co] = {{SUM_T}}(value);
+        } else if (SUM_MODE == 2u) {
+            let at = pixel * SUM_STRIDE + SUM_OFFSET + co;
+            sum[at] = sum[at] + {{SUM_T}}(value);
         }
     }
 }

@@ -27,6 +27,11 @@ impl CpuEngine {
     /// Repacks the model's weights for `plan` and allocates every buffer.
     pub fn new(model: &Model, plan: Plan) -> Result<Self> {
         let weights = plan.layers.iter().map(|l| layer_weights(model, l)).collect();
+        Self::with_weights(plan, weights)
+    }
+
+    /// An engine for any plan (e.g. one op alone, for tests) with repacked weights per layer.
+    pub fn with_weights(plan: Plan, weights: Vec<Option<ConvWeights>>) -> Result<Self> {
         let batch = plan.config.batch;
         let tensors = plan.tensors.iter().map(|t| vec![0.0; t.image_len() * batch]).collect();
         let scratch_len = plan.layers.iter().map(|l| l.out_size.0 * l.out_size.1 * l.output.channels * batch).max().unwrap_or(0);
@@ -47,6 +52,13 @@ impl CpuEngine {
             self.run_layer(i);
         }
         output.copy_from_slice(&self.tensors[self.plan.output]);
+        Ok(())
+    }
+
+    /// Overwrites a whole tensor (e.g. a skip input of a one-op plan) before [`CpuEngine::run`].
+    pub fn write_tensor(&mut self, tensor: usize, data: &[f32]) -> Result<()> {
+        check_len("tensor", data.len(), self.tensors[tensor].len())?;
+        self.tensors[tensor].copy_from_slice(data);
         Ok(())
     }
 
@@ -119,7 +131,8 @@ pub fn tap_map(op: Op) -> TapMap {
     }
 }
 
-fn layer_weights(model: &Model, layer: &Layer) -> Option<ConvWeights> {
+/// The layer's weights from a model, repacked for the gather (`None` for pools).
+pub fn layer_weights(model: &Model, layer: &Layer) -> Option<ConvWeights> {
     let (w, b) = layer.params.as_ref()?;
     let (w, b) = (&model.tensor(&w.name).values, &model.tensor(&b.name).values);
     let (cin, cout) = (layer.input.channels, layer.output.channels);

@@ -86,6 +86,19 @@ fn pick(choice: Option<&str>) -> Result<wgpu::Adapter> {
     }
 }
 
+/// `SAFEUAV_TILES=PXxCO` (e.g. `8x8`: 8 pixels by 8 output channels per invocation) overrides the
+/// tile shape, for tuning on a new adapter.
+fn tiles_from_env() -> Result<Option<Tiles>> {
+    let Ok(v) = std::env::var("SAFEUAV_TILES") else { return Ok(None) };
+    let bad = || Error::InvalidArgument(format!("SAFEUAV_TILES must be PXxCO with PX in 1..=16 and CO in 4, 8, 12, 16; found '{v}'"));
+    let (px, co) = v.split_once('x').ok_or_else(bad)?;
+    let (px, co): (u32, u32) = (px.parse().map_err(|_| bad())?, co.parse().map_err(|_| bad())?);
+    if !(1..=16).contains(&px) || co % 4 != 0 || !(4..=16).contains(&co) {
+        return Err(bad());
+    }
+    Ok(Some(Tiles { px, cov: co / 4 }))
+}
+
 impl Gpu {
     /// Opens the chosen adapter with every feature the engine can use that it has, and its own limits.
     pub fn open(choice: Option<&str>) -> Result<Gpu> {
@@ -113,10 +126,10 @@ impl Gpu {
         }));
         // lavapipe runs a workgroup on one CPU thread: wide register tiles pay there (lavapipe.md §5).
         // On GPUs smaller tiles keep more invocations in flight.
-        let tiles = match info.device_type {
+        let tiles = tiles_from_env()?.unwrap_or(match info.device_type {
             wgpu::DeviceType::Cpu => Tiles { px: 8, cov: 2 },
             _ => Tiles { px: 4, cov: 2 },
-        };
+        });
         Ok(Gpu { device, queue, info, limits, features, tiles, error })
     }
 

@@ -21,6 +21,65 @@ pub fn instantiate(source: &str, subs: &[(&str, String)]) -> String {
         out = out.replace(&format!("{{{{{k}}}}}"), v);
     }
     assert!(!out.contains("{{"), "unfilled placeholder in kernel: {}", &out[out.find("{{").unwrap()..][..30]);
+    let counts: HashMap<String, usize> = subs.iter().filter_map(|(k, v)| Some((k.to_string(), v.parse().ok()?))).collect();
+    let lines: Vec<&str> = out.lines().collect();
+    unroll(&lines, &counts).join("\n")
+}
+
+/// Replaces `{var}` by `k` and `{var+N}` by `k + N` (neighbours in a sliding window).
+fn substitute(line: &str, var: &str, k: usize) -> String {
+    let open = format!("{{{var}");
+    let mut out = String::new();
+    let mut rest = line;
+    while let Some(at) = rest.find(&open) {
+        let tail = &rest[at + open.len()..];
+        let Some(close) = tail.find('}') else { break };
+        let inner = &tail[..close];
+        let offset = if inner.is_empty() { Some(0) } else { inner.strip_prefix('+').and_then(|n| n.parse::<usize>().ok()) };
+        match offset {
+            Some(n) => {
+                out.push_str(&rest[..at]);
+                out.push_str(&(k + n).to_string());
+                rest = &tail[close + 1..];
+            }
+            None => {
+                out.push_str(&rest[..at + open.len()]);
+                rest = tail;
+            }
+        }
+    }
+    out.push_str(rest);
+    out
+}
+
+/// Expands `// @unroll(v, N)` ... `// @end` blocks (nestable): the lines in between repeated with
+/// `{v}` replaced by 0..N-1 (and `{v+K}` by the K-th next one), N being a numeric placeholder value (e.g. PX). Register tiles stay
+/// registers this way on drivers that would not unroll the loop themselves.
+fn unroll(lines: &[&str], counts: &HashMap<String, usize>) -> Vec<String> {
+    let mut out = Vec::new();
+    let mut i = 0;
+    while i < lines.len() {
+        let line = lines[i].trim();
+        if let Some(args) = line.strip_prefix("// @unroll(").and_then(|r| r.strip_suffix(')')) {
+            let (var, count) = args.split_once(',').expect("@unroll(var, COUNT)");
+            let n = counts[count.trim()];
+            let (mut depth, mut j) = (1, i + 1);
+            while depth > 0 {
+                let l = lines[j].trim();
+                depth += l.starts_with("// @unroll(") as i32 - (l == "// @end") as i32;
+                j += 1;
+            }
+            let body = unroll(&lines[i + 1..j - 1], counts);
+            let var = var.trim();
+            for k in 0..n {
+                out.extend(body.iter().map(|l| substitute(l, var, k)));
+            }
+            i = j;
+        } else {
+            out.push(lines[i].to_string());
+            i += 1;
+        }
+    }
     out
 }
 

@@ -113,12 +113,21 @@ pub fn conv(f: &mut PipelineFactory<'_>, t: &Tensors<'_>, layer: &Layer, w: &Lay
     let src_rw = t.buffer[input.tensor] == t.buffer[output.tensor];
     let skip_ty = ep.add.map_or("f32", |s| t.ty[s.tensor]);
     let sum_ty = ep.sum_into.map_or("f32", |s| t.ty[s.dst.tensor]);
+    // Stride-1 convs with dilation up to 4 use the sliding window: its PX+2D loads beat the
+    // generic kernel's 3*PX until D reaches PX.
+    let window = match layer.op {
+        Op::Conv3x3 { stride: 1, dilation } if dilation <= 4 && (dilation as u32) < tiles.px => Some(dilation),
+        _ => None,
+    };
+    let d = window.unwrap_or(1);
     let source = kernels::instantiate(
         kernels::CONV,
         &[
             ("PX", tiles.px.to_string()),
+            ("PX2", (tiles.px as usize + 2 * d).to_string()),
+            ("WIN_D", d.to_string()),
+            ("WIN_2D", (2 * d).to_string()),
             ("COV", tiles.cov.to_string()),
-            ("ACC", (tiles.px * tiles.cov).to_string()),
             ("SRC_T", t.ty[input.tensor].into()),
             ("SRC_ACCESS", if src_rw { "read_write" } else { "read" }.into()),
             ("DST_T", t.ty[output.tensor].into()),
@@ -176,7 +185,7 @@ pub fn conv(f: &mut PipelineFactory<'_>, t: &Tensors<'_>, layer: &Layer, w: &Lay
         ("SUM_OFFSET", ep.sum_into.map_or(0.0, |s| s.dst.offset as f64)),
     ];
     let bindings = [!src_rw, true, true, false, true, false];
-    let pipeline = f.pipeline(&layer.name, &source, "main", &bindings, &constants);
+    let pipeline = f.pipeline(&layer.name, &source, if window.is_some() { "main_window" } else { "main" }, &bindings, &constants);
     let skip = ep.add.map_or(t.dummy_read.as_entire_binding(), |s| t.binding(s.tensor));
     let sum = ep.sum_into.map_or(t.dummy_rw.as_entire_binding(), |s| t.binding(s.dst.tensor));
     let resources = [t.binding(input.tensor), w.weights.as_entire_binding(), w.bias.as_entire_binding(), t.binding(output.tensor), skip, sum];
@@ -184,7 +193,11 @@ pub fn conv(f: &mut PipelineFactory<'_>, t: &Tensors<'_>, layer: &Layer, w: &Lay
     let variant = format!("px{}co{}", tiles.px, 4 * tiles.cov);
     Dispatch {
         label: layer.name.clone(),
-        kernel: if transposed { format!("convT-phase-{variant}") } else { format!("conv-{variant}") },
+        kernel: match (transposed, window) {
+            (true, _) => format!("convT-phase-{variant}"),
+            (false, Some(d)) => format!("conv-window-d{d}-{variant}"),
+            (false, None) => format!("conv-{variant}"),
+        },
         pipeline,
         bind_group,
         groups: (gx, gy, if transposed { co_blocks * 4 } else { co_blocks }),

@@ -16,7 +16,7 @@ pub use device::{adapters, describe, Gpu, Tiles};
 use crate::cpu::conv::ConvWeights;
 use crate::engine::Precision;
 use crate::error::{Error, Result};
-use crate::model::Model;
+use crate::model::{Model, ModelMeta};
 use crate::net::{Op, Plan};
 use layers::{Dispatch, LayerWeights, Tensors};
 use std::sync::atomic::{AtomicU8, Ordering};
@@ -71,6 +71,8 @@ pub struct GpuEngine {
     class_staging: wgpu::Buffer,
     memory: DeviceMemory,
     softmax: bool,
+    buffer_of: Vec<usize>,
+    tensor_types: Vec<&'static str>,
 }
 
 /// Longest a run may take before it is reported as hung.
@@ -79,6 +81,20 @@ const RUN_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(600);
 impl GpuEngine {
     /// Opens the adapter (`adapter` as in [`Gpu::open`]) and builds everything for `plan`.
     pub fn new(model: &Model, plan: Plan, precision: Precision, adapter: Option<&str>, softmax: bool) -> Result<Self> {
+        let weights = plan.layers.iter().map(|l| crate::cpu::layer_weights(model, l)).collect();
+        Self::with_weights(plan, weights, &model.meta, precision, adapter, softmax)
+    }
+
+    /// An engine for any plan (e.g. one op alone, for tests) with repacked weights per layer;
+    /// `meta` says how RGB8 frames are normalised.
+    pub fn with_weights(
+        plan: Plan,
+        conv_weights: Vec<Option<ConvWeights>>,
+        meta: &ModelMeta,
+        precision: Precision,
+        adapter: Option<&str>,
+        softmax: bool,
+    ) -> Result<Self> {
         let gpu = Gpu::open(adapter)?;
         let f16 = precision == Precision::F16;
         if f16 && !gpu.features.contains(wgpu::Features::SHADER_F16) {
@@ -132,19 +148,12 @@ impl GpuEngine {
         let mut factory = kernels::PipelineFactory::new(device);
         let mut weights = Vec::new();
         let mut layers = Vec::new();
-        for layer in &plan.layers {
+        for (layer, cw) in plan.layers.iter().zip(&conv_weights) {
             let dispatch = if layer.op == Op::MaxPool2x2 {
                 layers::max_pool(&mut factory, &tensors, layer, max_groups)
             } else {
-                let (w, b) = layer.params.as_ref().expect("conv layers have weights");
-                let (w, b) = (&model.tensor(&w.name).values, &model.tensor(&b.name).values);
-                let (cin, cout) = (layer.input.channels, layer.output.channels);
-                let cw = match layer.op {
-                    Op::ConvTranspose3x3 { .. } => ConvWeights::from_transposed(w, b, cin, cout, 3),
-                    Op::Conv1x1 => ConvWeights::from_conv(w, b, cin, cout, 1),
-                    _ => ConvWeights::from_conv(w, b, cin, cout, 3),
-                };
-                let lw = layers::upload_weights(device, &limits, layer, &cw, gpu.tiles, f16)?;
+                let cw = cw.as_ref().ok_or_else(|| Error::InvalidArgument(format!("layer {} has no weights", layer.name)))?;
+                let lw = layers::upload_weights(device, &limits, layer, cw, gpu.tiles, f16)?;
                 let d = layers::conv(&mut factory, &tensors, layer, &lw, gpu.tiles, max_groups);
                 weights.push(lw);
                 d
@@ -153,7 +162,7 @@ impl GpuEngine {
         }
         let input = (mem.buffer_of[plan.input], bytes(plan.input));
         let output = (mem.buffer_of[plan.output], bytes(plan.output));
-        let frame = frame::FrameInput::new(&mut factory, &plan, &model.meta, &buffers[input.0], input.1, max_groups);
+        let frame = frame::FrameInput::new(&mut factory, &plan, meta, &buffers[input.0], input.1, max_groups);
         let head = frame::HeadPost::new(&mut factory, &plan, &buffers[output.0], output.1, softmax, max_groups);
         let readback = |label, size| {
             device.create_buffer(&wgpu::BufferDescriptor {
@@ -185,6 +194,8 @@ impl GpuEngine {
             class_staging,
             memory,
             softmax,
+            buffer_of: mem.buffer_of.clone(),
+            tensor_types: ty,
         };
         engine.gpu.check()?;
         engine.warm_up()?;
@@ -291,6 +302,35 @@ impl GpuEngine {
             .poll(wgpu::PollType::Wait { submission_index: Some(index), timeout: Some(RUN_TIMEOUT) })
             .map_err(|e| Error::Gpu(format!("waiting for the GPU: {e}")))?;
         self.gpu.check()
+    }
+
+    /// Overwrites a whole f32 tensor (e.g. a skip input of a one-op plan) before [`GpuEngine::run`].
+    /// The tensor must not share its buffer with one written earlier in the run.
+    pub fn write_tensor(&mut self, tensor: usize, data: &[f32]) -> Result<()> {
+        let len = self.plan.tensors[tensor].image_len() * self.plan.config.batch;
+        crate::cpu::check_len("tensor", data.len(), len)?;
+        if self.tensor_types[tensor] != "f32" {
+            return Err(Error::InvalidArgument("write_tensor takes f32 tensors; this one is stored as f16".into()));
+        }
+        self.gpu.queue.write_buffer(&self.buffers[self.buffer_of[tensor]], 0, bytemuck::cast_slice(data));
+        Ok(())
+    }
+
+    /// Wall-clock time of each layer alone (one submit and wait per layer, best of `iters`), in
+    /// seconds: a coarse per-layer view that needs no timestamp queries.
+    pub fn layer_wall_times(&mut self, iters: usize) -> Result<Vec<f64>> {
+        let mut best = vec![f64::INFINITY; self.layers.len()];
+        for _ in 0..iters.max(1) {
+            for (i, d) in self.layers.iter().enumerate() {
+                let start = std::time::Instant::now();
+                let mut encoder = self.gpu.device.create_command_encoder(&Default::default());
+                d.record(&mut encoder.begin_compute_pass(&Default::default()));
+                let index = self.gpu.queue.submit([encoder.finish()]);
+                self.wait(index)?;
+                best[i] = best[i].min(start.elapsed().as_secs_f64());
+            }
+        }
+        Ok(best)
     }
 
     /// Whether this engine returns softmax probabilities instead of logits.

@@ -93,3 +93,68 @@ pub fn net_cases() -> Vec<NetCase> {
         })
         .collect()
 }
+
+use safeuav::cpu::conv::ConvWeights;
+use safeuav::net::{Epilogue, Layer, NetConfig, Op, Plan, Slice, TensorSpec};
+
+/// One op fixture as a one-layer plan, so the engines' own runners (store epilogue included) run it.
+pub struct OpCase {
+    pub name: String,
+    pub plan: Plan,
+    pub weights: Vec<Option<ConvWeights>>,
+    /// Tensor id and values of the skip input (transposed conv with pad-then-add).
+    pub skip: Option<(usize, Vec<f32>)>,
+    pub input: Vec<f32>,
+    pub output: Vec<f32>,
+}
+
+pub fn op_cases() -> Vec<OpCase> {
+    let fx = Fixtures::load("ops.safetensors");
+    fx.cases()
+        .into_iter()
+        .map(|(name, f)| {
+            let (xs, x) = fx.get(&format!("{name}/input"));
+            let (ys, y) = fx.get(&format!("{name}/output"));
+            let (n, h, w, cin) = (xs[0], xs[1], xs[2], xs[3]);
+            let (oh, ow, cout) = (ys[1], ys[2], ys[3]);
+            let p = |k: &str| f[k].parse::<usize>().unwrap();
+            let params = || (fx.get(&format!("{name}/weight")).1.clone(), fx.get(&format!("{name}/bias")).1.clone());
+            let (op, relu, weights) = match f["op"].as_str() {
+                "conv" => {
+                    let (wt, b) = params();
+                    (Op::Conv3x3 { stride: p("stride"), dilation: p("dilation") }, p("relu") == 1, Some(ConvWeights::from_conv(&wt, &b, cin, cout, 3)))
+                }
+                "convT" => {
+                    let (wt, b) = params();
+                    (Op::ConvTranspose3x3 { padding: p("padding") }, true, Some(ConvWeights::from_transposed(&wt, &b, cin, cout, 3)))
+                }
+                "head" => {
+                    let (wt, b) = params();
+                    (Op::Conv1x1, false, Some(ConvWeights::from_conv(&wt, &b, cin, cout, 1)))
+                }
+                "maxpool" => (Op::MaxPool2x2, false, None),
+                other => panic!("{name}: unknown op {other}"),
+            };
+            let spec = |name: &str, channels, height, width| TensorSpec { name: name.into(), channels, height, width };
+            let mut tensors = vec![spec("input", cin, h, w), spec("output", cout, oh, ow)];
+            let skip = fx.try_get(&format!("{name}/skip")).map(|(_, s)| {
+                tensors.push(spec("skip", cout, oh, ow));
+                (2, s.clone())
+            });
+            let epilogue = Epilogue { relu, add: skip.as_ref().map(|_| Slice { tensor: 2, offset: 0, channels: cout }), sum_into: None };
+            let layer = Layer {
+                name: name.clone(),
+                op,
+                input: Slice { tensor: 0, offset: 0, channels: cin },
+                output: Slice { tensor: 1, offset: 0, channels: cout },
+                epilogue,
+                params: None,
+                in_size: (h, w),
+                out_size: (oh, ow),
+            };
+            let config = NetConfig { arch: Arch::Small, in_channels: cin, out_channels: cout, height: h, width: w, batch: n };
+            let plan = Plan { config, tensors, layers: vec![layer], input: 0, output: 1 };
+            OpCase { name, plan, weights: vec![weights], skip, input: x.clone(), output: y.clone() }
+        })
+        .collect()
+}
