@@ -14,8 +14,18 @@ fn main() -> safeuav::Result<()> {
     let kernels: Vec<String> = e.kernels().map(String::from).collect();
     let total: f64 = times.iter().sum();
     for ((l, t), k) in plan.layers.iter().zip(&times).zip(&kernels) {
-        println!("{:<55} {:<24} {:>9.2} ms {:>6.1} GFLOP/s", l.name, k, t * 1e3, 2.0 * l.macs() as f64 / t / 1e9);
+        println!(
+            "{:<55} {:<24} {:>9.2} ms {:>6.1} GFLOP/s",
+            l.name,
+            k,
+            t * 1e3,
+            2.0 * l.macs() as f64 / t / 1e9
+        );
     }
-    println!("sum {:.1} ms, {:.1} GFLOP/s", total * 1e3, 2.0 * plan.macs() as f64 / total / 1e9);
+    println!(
+        "sum {:.1} ms, {:.1} GFLOP/s",
+        total * 1e3,
+        2.0 * plan.macs() as f64 / total / 1e9
+    );
     Ok(())
 }

@@ -28,7 +28,9 @@ impl FromStr for Backend {
             "auto" => Ok(Backend::Auto),
             "gpu" => Ok(Backend::Gpu),
             "cpu" => Ok(Backend::Cpu),
-            _ => Err(Error::InvalidArgument(format!("backend must be auto, gpu or cpu, found '{s}'"))),
+            _ => Err(Error::InvalidArgument(format!(
+                "backend must be auto, gpu or cpu, found '{s}'"
+            ))),
         }
     }
 }
@@ -49,7 +51,9 @@ impl FromStr for Precision {
         match s {
             "f32" => Ok(Precision::F32),
             "f16" => Ok(Precision::F16),
-            _ => Err(Error::InvalidArgument(format!("precision must be f32 or f16, found '{s}'"))),
+            _ => Err(Error::InvalidArgument(format!(
+                "precision must be f32 or f16, found '{s}'"
+            ))),
         }
     }
 }
@@ -75,7 +79,15 @@ pub struct EngineConfig {
 
 impl Default for EngineConfig {
     fn default() -> Self {
-        EngineConfig { height: 240, width: 320, batch: 1, backend: Backend::Auto, precision: Precision::F32, adapter: None, softmax: false }
+        EngineConfig {
+            height: 240,
+            width: 320,
+            batch: 1,
+            backend: Backend::Auto,
+            precision: Precision::F32,
+            adapter: None,
+            softmax: false,
+        }
     }
 }
 
@@ -127,24 +139,55 @@ impl Engine {
     pub fn new(model: &Model, config: &EngineConfig) -> Result<Engine> {
         let plan = model.plan(config.height, config.width, config.batch)?;
         if config.softmax && plan.config.out_channels < 2 {
-            return Err(Error::InvalidArgument("softmax needs a model with several output channels; this one has 1".into()));
+            return Err(Error::InvalidArgument(
+                "softmax needs a model with several output channels; this one has 1".into(),
+            ));
         }
         let gpu = |adapter: Option<&str>| -> Result<(Runner, String)> {
-            let e = GpuEngine::new(model, plan.clone(), config.precision, adapter, config.softmax)?;
-            let device = format!("gpu {} [{}]", describe(e.adapter()), if config.precision == Precision::F16 { "f16" } else { "f32" });
+            let e = GpuEngine::new(
+                model,
+                plan.clone(),
+                config.precision,
+                adapter,
+                config.softmax,
+            )?;
+            let device = format!(
+                "gpu {} [{}]",
+                describe(e.adapter()),
+                if config.precision == Precision::F16 {
+                    "f16"
+                } else {
+                    "f32"
+                }
+            );
             Ok((Runner::Gpu(e), device))
         };
         let cpu = |why: Option<String>| -> Result<(Runner, String)> {
             if config.precision != Precision::F32 {
-                return Err(Error::InvalidArgument("the CPU backend runs f32 only; found precision f16".into()));
+                return Err(Error::InvalidArgument(
+                    "the CPU backend runs f32 only; found precision f16".into(),
+                ));
             }
             let threads = rayon::current_num_threads();
-            let logits = vec![0.0; if plan.config.out_channels > 1 { plan.output_len() } else { 0 }];
+            let logits = vec![
+                0.0;
+                if plan.config.out_channels > 1 {
+                    plan.output_len()
+                } else {
+                    0
+                }
+            ];
             let mut device = format!("cpu reference ({threads} threads)");
             if let Some(why) = why {
                 device.push_str(&format!("; no GPU: {why}"));
             }
-            Ok((Runner::Cpu { engine: CpuEngine::new(model, plan.clone())?, logits }, device))
+            Ok((
+                Runner::Cpu {
+                    engine: CpuEngine::new(model, plan.clone())?,
+                    logits,
+                },
+                device,
+            ))
         };
         let (runner, device) = match config.backend {
             Backend::Cpu => cpu(None)?,
@@ -158,7 +201,15 @@ impl Engine {
         let c = plan.config;
         let input = vec![0.0; plan.input_len()];
         let rgb = vec![0; c.batch * c.height * c.width * 3];
-        Ok(Engine { meta: model.meta.clone(), plan, runner, input, rgb, device, softmax: config.softmax })
+        Ok(Engine {
+            meta: model.meta.clone(),
+            plan,
+            runner,
+            input,
+            rgb,
+            device,
+            softmax: config.softmax,
+        })
     }
 
     /// Device memory the GPU engine allocated (`None` on the CPU).
@@ -202,7 +253,13 @@ impl Engine {
 
     /// Runs on `batch` RGB8 frames stacked one after another (each `H` rows of `row_stride` bytes).
     pub fn run_rgb8(&mut self, rgb: &[u8], row_stride: usize, output: &mut [f32]) -> Result<()> {
-        self.infer(Input::Rgb8 { data: rgb, row_stride }, Output::F32(output))
+        self.infer(
+            Input::Rgb8 {
+                data: rgb,
+                row_stride,
+            },
+            Output::F32(output),
+        )
     }
 
     /// One run, any input form to any output form.
@@ -237,7 +294,15 @@ impl Engine {
                         let frame_len = c.height * c.width * c.in_channels;
                         for (n, dst) in self.input.chunks_exact_mut(frame_len).enumerate() {
                             let src = &data[n * row_stride * c.height..];
-                            frame::normalize_rgb8(&self.meta, src, c.height, c.width, row_stride, c.in_channels, dst);
+                            frame::normalize_rgb8(
+                                &self.meta,
+                                src,
+                                c.height,
+                                c.width,
+                                row_stride,
+                                c.in_channels,
+                                dst,
+                            );
                         }
                         &self.input[..]
                     }
@@ -252,7 +317,9 @@ impl Engine {
                     }
                     Output::Classes(y) => {
                         engine.run(x, logits)?;
-                        y.iter_mut().zip(frame::classes(logits, c.out_channels)).for_each(|(d, k)| *d = k as u8);
+                        y.iter_mut()
+                            .zip(frame::classes(logits, c.out_channels))
+                            .for_each(|(d, k)| *d = k as u8);
                         Ok(())
                     }
                 }
@@ -269,11 +336,18 @@ impl Engine {
             )));
         }
         if row_stride < c.width * 3 {
-            return Err(Error::InvalidArgument(format!("row stride must be at least {} bytes, found {row_stride}", c.width * 3)));
+            return Err(Error::InvalidArgument(format!(
+                "row stride must be at least {} bytes, found {row_stride}",
+                c.width * 3
+            )));
         }
-        let expected = row_stride * c.height * (c.batch - 1) + row_stride * (c.height - 1) + c.width * 3;
+        let expected =
+            row_stride * c.height * (c.batch - 1) + row_stride * (c.height - 1) + c.width * 3;
         if rgb.len() < expected {
-            return Err(Error::InvalidArgument(format!("rgb buffer: expected at least {expected} bytes, found {}", rgb.len())));
+            return Err(Error::InvalidArgument(format!(
+                "rgb buffer: expected at least {expected} bytes, found {}",
+                rgb.len()
+            )));
         }
         Ok(())
     }
@@ -283,6 +357,17 @@ impl Engine {
 fn compact_rows(src: &[u8], row_stride: usize, row_bytes: usize, dst: &mut [u8]) {
     for (i, row) in dst.chunks_exact_mut(row_bytes).enumerate() {
         row.copy_from_slice(&src[i * row_stride..][..row_bytes]);
+    }
+}
+
+impl std::fmt::Debug for Engine {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let c = self.plan.config;
+        write!(
+            f,
+            "Engine({} {}x{} batch {} on {})",
+            c.arch, c.height, c.width, c.batch, self.device
+        )
     }
 }
 

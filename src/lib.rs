@@ -7,7 +7,7 @@ pub mod frame;
 pub mod model;
 pub mod net;
 
-pub use engine::{Backend, Engine, EngineConfig, Precision};
+pub use engine::{Backend, Engine, EngineConfig, Input, Output, Precision};
 pub use error::{ConfigError, Error, ModelError, Result};
 pub use model::Model;
 pub use net::{Arch, NetConfig, Plan};

@@ -38,24 +38,68 @@ fn every_op_matches_pytorch() {
             "conv" => {
                 let (wt, b) = weights();
                 let d = param("dilation");
-                let map = TapMap::Conv { stride: param("stride"), pad: d, dilation: d };
-                let out = ConvOut { height: oh, width: ow, valid: (oh, ow), relu: param("relu") == 1 };
-                conv(&ConvWeights::from_conv(wt, b, cin, cout, 3), map, input, out, &mut got);
+                let map = TapMap::Conv {
+                    stride: param("stride"),
+                    pad: d,
+                    dilation: d,
+                };
+                let out = ConvOut {
+                    height: oh,
+                    width: ow,
+                    valid: (oh, ow),
+                    relu: param("relu") == 1,
+                };
+                conv(
+                    &ConvWeights::from_conv(wt, b, cin, cout, 3),
+                    map,
+                    input,
+                    out,
+                    &mut got,
+                );
             }
             "convT" => {
                 let (wt, b) = weights();
                 let pad = param("padding");
-                let valid = ((2 * h + 1 - 2 * pad).min(2 * h), (2 * w + 1 - 2 * pad).min(2 * w));
-                let out = ConvOut { height: oh, width: ow, valid, relu: true };
-                conv(&ConvWeights::from_transposed(wt, b, cin, cout, 3), TapMap::Transposed { stride: 2, pad }, input, out, &mut got);
+                let valid = (
+                    (2 * h + 1 - 2 * pad).min(2 * h),
+                    (2 * w + 1 - 2 * pad).min(2 * w),
+                );
+                let out = ConvOut {
+                    height: oh,
+                    width: ow,
+                    valid,
+                    relu: true,
+                };
+                conv(
+                    &ConvWeights::from_transposed(wt, b, cin, cout, 3),
+                    TapMap::Transposed { stride: 2, pad },
+                    input,
+                    out,
+                    &mut got,
+                );
                 if let Some((_, skip)) = fx.try_get(&format!("{name}/skip")) {
                     got.iter_mut().zip(skip).for_each(|(g, s)| *g += s);
                 }
             }
             "head" => {
                 let (wt, b) = weights();
-                let out = ConvOut { height: oh, width: ow, valid: (oh, ow), relu: false };
-                conv(&ConvWeights::from_conv(wt, b, cin, cout, 1), TapMap::Conv { stride: 1, pad: 0, dilation: 1 }, input, out, &mut got);
+                let out = ConvOut {
+                    height: oh,
+                    width: ow,
+                    valid: (oh, ow),
+                    relu: false,
+                };
+                conv(
+                    &ConvWeights::from_conv(wt, b, cin, cout, 1),
+                    TapMap::Conv {
+                        stride: 1,
+                        pad: 0,
+                        dilation: 1,
+                    },
+                    input,
+                    out,
+                    &mut got,
+                );
             }
             "maxpool" => max_pool_2x2(input, cin, &mut got),
             other => panic!("{name}: unknown op {other}"),

@@ -1,11 +1,11 @@
 //! `safeuav infer`: frames in, depth or HVO pictures (and optionally raw outputs) out.
 
+use image::ImageEncoder;
+use npyz::WriterBuilder;
 use safeuav::model::{write_atomic, Task};
 use safeuav::{frame, Backend, Engine, EngineConfig, Error, Model, Precision, Result};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
-use image::ImageEncoder;
-use npyz::WriterBuilder;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
@@ -38,10 +38,21 @@ pub struct Args {
 pub fn run(a: Args) -> Result<()> {
     let model = Model::load(&a.model)?;
     let (height, width) = a.size;
-    let config = EngineConfig { height, width, batch: 1, backend: a.backend, precision: a.precision, adapter: a.adapter.clone(), softmax: false };
+    let config = EngineConfig {
+        height,
+        width,
+        batch: 1,
+        backend: a.backend,
+        precision: a.precision,
+        adapter: a.adapter.clone(),
+        softmax: false,
+    };
     let mut engine = Engine::new(&model, &config)?;
     let stems = check_inputs(&a.images)?;
-    std::fs::create_dir_all(&a.out).map_err(|e| Error::Io { path: a.out.clone(), source: e })?;
+    std::fs::create_dir_all(&a.out).map_err(|e| Error::Io {
+        path: a.out.clone(),
+        source: e,
+    })?;
     eprintln!(
         "{} ({} {}) at {height}x{width} on {}",
         a.model.display(),
@@ -82,16 +93,30 @@ pub fn run(a: Args) -> Result<()> {
 fn check_inputs(images: &[PathBuf]) -> Result<Vec<String>> {
     let mut stems = Vec::new();
     for p in images {
-        let bad = |m: String| Error::Image { path: p.clone(), message: m };
-        let reader = image::ImageReader::open(p).map_err(|e| Error::Io { path: p.clone(), source: e })?;
-        let reader = reader.with_guessed_format().map_err(|e| Error::Io { path: p.clone(), source: e })?;
+        let bad = |m: String| Error::Image {
+            path: p.clone(),
+            message: m,
+        };
+        let reader = image::ImageReader::open(p).map_err(|e| Error::Io {
+            path: p.clone(),
+            source: e,
+        })?;
+        let reader = reader.with_guessed_format().map_err(|e| Error::Io {
+            path: p.clone(),
+            source: e,
+        })?;
         if reader.format().is_none() {
             return Err(bad("not a PNG or JPEG file".into()));
         }
         reader.into_dimensions().map_err(|e| bad(e.to_string()))?;
-        let stem = p.file_stem().map(|s| s.to_string_lossy().into_owned()).ok_or_else(|| bad("no file name".into()))?;
+        let stem = p
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .ok_or_else(|| bad("no file name".into()))?;
         if stems.contains(&stem) {
-            return Err(bad(format!("another input has the same stem '{stem}': their outputs would collide")));
+            return Err(bad(format!(
+                "another input has the same stem '{stem}': their outputs would collide"
+            )));
         }
         stems.push(stem);
     }
@@ -99,36 +124,80 @@ fn check_inputs(images: &[PathBuf]) -> Result<Vec<String>> {
 }
 
 /// Decodes a frame to RGB8 at the net's size, resizing (and saying so) when it differs.
-fn load_frame(path: &Path, height: usize, width: usize, bar: &indicatif::ProgressBar) -> Result<Vec<u8>> {
+fn load_frame(
+    path: &Path,
+    height: usize,
+    width: usize,
+    bar: &indicatif::ProgressBar,
+) -> Result<Vec<u8>> {
     let img = image::ImageReader::open(path)
         .and_then(|r| r.with_guessed_format())
-        .map_err(|e| Error::Io { path: path.into(), source: e })?
+        .map_err(|e| Error::Io {
+            path: path.into(),
+            source: e,
+        })?
         .decode()
-        .map_err(|e| Error::Image { path: path.into(), message: e.to_string() })?
+        .map_err(|e| Error::Image {
+            path: path.into(),
+            message: e.to_string(),
+        })?
         .to_rgb8();
     if (img.height() as usize, img.width() as usize) == (height, width) {
         return Ok(img.into_raw());
     }
     bar.suspend(|| {
-        eprintln!("{}: {}x{} resized to {height}x{width} (bilinear)", path.display(), img.height(), img.width());
+        eprintln!(
+            "{}: {}x{} resized to {height}x{width} (bilinear)",
+            path.display(),
+            img.height(),
+            img.width()
+        );
     });
-    let resized = image::imageops::resize(&img, width as u32, height as u32, image::imageops::FilterType::Triangle);
+    let resized = image::imageops::resize(
+        &img,
+        width as u32,
+        height as u32,
+        image::imageops::FilterType::Triangle,
+    );
     Ok(resized.into_raw())
 }
 
-fn write_outputs(dir: &Path, stem: &str, model: &Model, rgb: &[u8], output: &[f32], (h, w): (usize, usize), raw: bool) -> Result<()> {
+fn write_outputs(
+    dir: &Path,
+    stem: &str,
+    model: &Model,
+    rgb: &[u8],
+    output: &[f32],
+    (h, w): (usize, usize),
+    raw: bool,
+) -> Result<()> {
     match model.meta.task {
-        Task::Depth => write_png(&dir.join(format!("{stem}.depth.png")), &frame::depth_picture(output), h, w)?,
+        Task::Depth => write_png(
+            &dir.join(format!("{stem}.depth.png")),
+            &frame::depth_picture(output),
+            h,
+            w,
+        )?,
         Task::Hvo => {
             let classes = frame::hvo_picture(output);
             write_png(&dir.join(format!("{stem}.hvo.png")), &classes, h, w)?;
-            write_png(&dir.join(format!("{stem}.overlay.png")), &frame::blend(rgb, &classes, 0.45), h, w)?;
+            write_png(
+                &dir.join(format!("{stem}.overlay.png")),
+                &frame::blend(rgb, &classes, 0.45),
+                h,
+                w,
+            )?;
         }
     }
     if raw {
         let mut bytes = Vec::new();
         let shape = [h as u64, w as u64, model.meta.out_channels as u64];
-        let mut writer = npyz::WriteOptions::<f32>::new().default_dtype().shape(&shape).writer(&mut bytes).begin_nd().map_err(npy_err)?;
+        let mut writer = npyz::WriteOptions::<f32>::new()
+            .default_dtype()
+            .shape(&shape)
+            .writer(&mut bytes)
+            .begin_nd()
+            .map_err(npy_err)?;
         writer.extend(output.iter().copied()).map_err(npy_err)?;
         writer.finish().map_err(npy_err)?;
         write_atomic(&dir.join(format!("{stem}.npy")), &bytes)?;
@@ -144,8 +213,9 @@ fn write_png(path: &Path, rgb: &[u8], h: usize, w: usize) -> Result<()> {
     let mut bytes = Vec::new();
     image::codecs::png::PngEncoder::new(&mut bytes)
         .write_image(rgb, w as u32, h as u32, image::ExtendedColorType::Rgb8)
-        .map_err(|e| Error::Image { path: path.into(), message: e.to_string() })?;
+        .map_err(|e| Error::Image {
+            path: path.into(),
+            message: e.to_string(),
+        })?;
     write_atomic(path, &bytes)
 }
-
-

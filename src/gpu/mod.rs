@@ -80,8 +80,18 @@ const RUN_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(600);
 
 impl GpuEngine {
     /// Opens the adapter (`adapter` as in [`Gpu::open`]) and builds everything for `plan`.
-    pub fn new(model: &Model, plan: Plan, precision: Precision, adapter: Option<&str>, softmax: bool) -> Result<Self> {
-        let weights = plan.layers.iter().map(|l| crate::cpu::layer_weights(model, l)).collect();
+    pub fn new(
+        model: &Model,
+        plan: Plan,
+        precision: Precision,
+        adapter: Option<&str>,
+        softmax: bool,
+    ) -> Result<Self> {
+        let weights = plan
+            .layers
+            .iter()
+            .map(|l| crate::cpu::layer_weights(model, l))
+            .collect();
         Self::with_weights(plan, weights, &model.meta, precision, adapter, softmax)
     }
 
@@ -98,7 +108,10 @@ impl GpuEngine {
         let gpu = Gpu::open(adapter)?;
         let f16 = precision == Precision::F16;
         if f16 && !gpu.features.contains(wgpu::Features::SHADER_F16) {
-            return Err(Error::InvalidArgument(format!("precision f16 needs SHADER_F16, which {} lacks; use f32", describe(&gpu.info))));
+            return Err(Error::InvalidArgument(format!(
+                "precision f16 needs SHADER_F16, which {} lacks; use f32",
+                describe(&gpu.info)
+            )));
         }
         let limits = gpu.limits.clone();
         let max_binding = limits.max_storage_buffer_binding_size as u64;
@@ -128,14 +141,30 @@ impl GpuEngine {
         }
         let mem = memory::plan_memory(&plan, bytes);
         let device = &gpu.device;
-        let storage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::COPY_SRC;
+        let storage = wgpu::BufferUsages::STORAGE
+            | wgpu::BufferUsages::COPY_DST
+            | wgpu::BufferUsages::COPY_SRC;
         let buffers: Vec<wgpu::Buffer> = mem
             .buffers
             .iter()
             .enumerate()
-            .map(|(i, &size)| device.create_buffer(&wgpu::BufferDescriptor { label: Some(&format!("activations {i}")), size, usage: storage, mapped_at_creation: false }))
+            .map(|(i, &size)| {
+                device.create_buffer(&wgpu::BufferDescriptor {
+                    label: Some(&format!("activations {i}")),
+                    size,
+                    usage: storage,
+                    mapped_at_creation: false,
+                })
+            })
             .collect();
-        let dummy = |label| device.create_buffer(&wgpu::BufferDescriptor { label: Some(label), size: 16, usage: wgpu::BufferUsages::STORAGE, mapped_at_creation: false });
+        let dummy = |label| {
+            device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(label),
+                size: 16,
+                usage: wgpu::BufferUsages::STORAGE,
+                mapped_at_creation: false,
+            })
+        };
         let (dummy_read, dummy_rw) = (dummy("unused read"), dummy("unused read_write"));
         let tensors = Tensors {
             plan: &plan,
@@ -152,7 +181,9 @@ impl GpuEngine {
             let dispatch = if layer.op == Op::MaxPool2x2 {
                 layers::max_pool(&mut factory, &tensors, layer, max_groups)
             } else {
-                let cw = cw.as_ref().ok_or_else(|| Error::InvalidArgument(format!("layer {} has no weights", layer.name)))?;
+                let cw = cw.as_ref().ok_or_else(|| {
+                    Error::InvalidArgument(format!("layer {} has no weights", layer.name))
+                })?;
                 let lw = layers::upload_weights(device, &limits, layer, cw, gpu.tiles, f16)?;
                 let d = layers::conv(&mut factory, &tensors, layer, &lw, gpu.tiles, max_groups);
                 weights.push(lw);
@@ -162,8 +193,22 @@ impl GpuEngine {
         }
         let input = (mem.buffer_of[plan.input], bytes(plan.input));
         let output = (mem.buffer_of[plan.output], bytes(plan.output));
-        let frame = frame::FrameInput::new(&mut factory, &plan, meta, &buffers[input.0], input.1, max_groups);
-        let head = frame::HeadPost::new(&mut factory, &plan, &buffers[output.0], output.1, softmax, max_groups);
+        let frame = frame::FrameInput::new(
+            &mut factory,
+            &plan,
+            meta,
+            &buffers[input.0],
+            input.1,
+            max_groups,
+        );
+        let head = frame::HeadPost::new(
+            &mut factory,
+            &plan,
+            &buffers[output.0],
+            output.1,
+            softmax,
+            max_groups,
+        );
         let readback = |label, size| {
             device.create_buffer(&wgpu::BufferDescriptor {
                 label: Some(label),
@@ -175,9 +220,16 @@ impl GpuEngine {
         let staging = readback("output readback", output.1);
         let class_staging = readback("class readback", head.classes.size());
         let memory = DeviceMemory {
-            weights: weights.iter().map(|w| w.weights.size() + w.bias.size()).sum(),
+            weights: weights
+                .iter()
+                .map(|w| w.weights.size() + w.bias.size())
+                .sum(),
             activations: mem.total(),
-            staging: staging.size() + class_staging.size() + frame.upload.size() + frame.ranges.size() + head.classes.size(),
+            staging: staging.size()
+                + class_staging.size()
+                + frame.upload.size()
+                + frame.ranges.size()
+                + head.classes.size(),
         };
         drop(tensors);
         let mut engine = GpuEngine {
@@ -209,7 +261,13 @@ impl GpuEngine {
         {
             let mut pass = encoder.begin_compute_pass(&Default::default());
             let f = &self.frame;
-            f.range_pass.iter().chain([&f.normalize]).chain(&self.layers).chain(&self.head.softmax).chain([&self.head.argmax]).for_each(|d| d.record(&mut pass));
+            f.range_pass
+                .iter()
+                .chain([&f.normalize])
+                .chain(&self.layers)
+                .chain(&self.head.softmax)
+                .chain([&self.head.argmax])
+                .for_each(|d| d.record(&mut pass));
         }
         let index = self.gpu.queue.submit([encoder.finish()]);
         self.wait(index)
@@ -242,7 +300,11 @@ impl GpuEngine {
         match input {
             GpuInput::F32(x) => {
                 crate::cpu::check_len("input", x.len(), self.plan.input_len())?;
-                self.gpu.queue.write_buffer(&self.buffers[self.input.0], 0, bytemuck::cast_slice(x));
+                self.gpu.queue.write_buffer(
+                    &self.buffers[self.input.0],
+                    0,
+                    bytemuck::cast_slice(x),
+                );
             }
             GpuInput::Rgb8(rgb) => {
                 crate::cpu::check_len("rgb8 input (bytes)", rgb.len(), pixels * 3)?;
@@ -261,7 +323,11 @@ impl GpuEngine {
         {
             let mut pass = encoder.begin_compute_pass(&Default::default());
             if matches!(input, GpuInput::Rgb8(_)) {
-                self.frame.range_pass.iter().chain([&self.frame.normalize]).for_each(|d| d.record(&mut pass));
+                self.frame
+                    .range_pass
+                    .iter()
+                    .chain([&self.frame.normalize])
+                    .for_each(|d| d.record(&mut pass));
             }
             self.layers.iter().for_each(|d| d.record(&mut pass));
             if let Some(s) = &self.head.softmax {
@@ -273,20 +339,33 @@ impl GpuEngine {
         }
         let (src, staging, bytes) = match &output {
             GpuOutput::F32(_) => (&self.buffers[self.output.0], &self.staging, self.output.1),
-            GpuOutput::Classes(_) => (&self.head.classes, &self.class_staging, self.head.classes.size()),
+            GpuOutput::Classes(_) => (
+                &self.head.classes,
+                &self.class_staging,
+                self.head.classes.size(),
+            ),
         };
         encoder.copy_buffer_to_buffer(src, 0, staging, 0, bytes);
         let index = self.gpu.queue.submit([encoder.finish()]);
         let staging = staging.clone();
         let state = Arc::new(AtomicU8::new(0));
         let done = state.clone();
-        staging.slice(..bytes).map_async(wgpu::MapMode::Read, move |r| done.store(if r.is_ok() { 1 } else { 2 }, Ordering::Release));
+        staging
+            .slice(..bytes)
+            .map_async(wgpu::MapMode::Read, move |r| {
+                done.store(if r.is_ok() { 1 } else { 2 }, Ordering::Release)
+            });
         self.wait(index)?;
         if state.load(Ordering::Acquire) != 1 {
-            return Err(Error::Gpu("reading the output back failed (device lost?)".into()));
+            return Err(Error::Gpu(
+                "reading the output back failed (device lost?)".into(),
+            ));
         }
         {
-            let view = staging.slice(..bytes).get_mapped_range().map_err(|e| Error::Gpu(format!("cannot map the output: {e}")))?;
+            let view = staging
+                .slice(..bytes)
+                .get_mapped_range()
+                .map_err(|e| Error::Gpu(format!("cannot map the output: {e}")))?;
             match output {
                 GpuOutput::F32(y) => y.copy_from_slice(bytemuck::cast_slice(&view[..])),
                 GpuOutput::Classes(y) => y.copy_from_slice(&view[..pixels]),
@@ -299,7 +378,10 @@ impl GpuEngine {
     fn wait(&self, index: wgpu::SubmissionIndex) -> Result<()> {
         self.gpu
             .device
-            .poll(wgpu::PollType::Wait { submission_index: Some(index), timeout: Some(RUN_TIMEOUT) })
+            .poll(wgpu::PollType::Wait {
+                submission_index: Some(index),
+                timeout: Some(RUN_TIMEOUT),
+            })
             .map_err(|e| Error::Gpu(format!("waiting for the GPU: {e}")))?;
         self.gpu.check()
     }
@@ -310,9 +392,15 @@ impl GpuEngine {
         let len = self.plan.tensors[tensor].image_len() * self.plan.config.batch;
         crate::cpu::check_len("tensor", data.len(), len)?;
         if self.tensor_types[tensor] != "f32" {
-            return Err(Error::InvalidArgument("write_tensor takes f32 tensors; this one is stored as f16".into()));
+            return Err(Error::InvalidArgument(
+                "write_tensor takes f32 tensors; this one is stored as f16".into(),
+            ));
         }
-        self.gpu.queue.write_buffer(&self.buffers[self.buffer_of[tensor]], 0, bytemuck::cast_slice(data));
+        self.gpu.queue.write_buffer(
+            &self.buffers[self.buffer_of[tensor]],
+            0,
+            bytemuck::cast_slice(data),
+        );
         Ok(())
     }
 

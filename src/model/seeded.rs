@@ -50,10 +50,20 @@ pub fn seeded_params(plan: &Plan, seed: u64) -> Vec<(String, Vec<usize>, Vec<f32
     let mut rng = SplitMix64(seed);
     let mut out = Vec::new();
     for layer in &plan.layers {
-        let Some((w, b)) = &layer.params else { continue };
+        let Some((w, b)) = &layer.params else {
+            continue;
+        };
         let bound = weight_bound(layer);
-        out.push((w.name.clone(), w.shape.clone(), (0..w.len()).map(|_| rng.symmetric(bound)).collect()));
-        out.push((b.name.clone(), b.shape.clone(), (0..b.len()).map(|_| rng.symmetric(BIAS_BOUND)).collect()));
+        out.push((
+            w.name.clone(),
+            w.shape.clone(),
+            (0..w.len()).map(|_| rng.symmetric(bound)).collect(),
+        ));
+        out.push((
+            b.name.clone(),
+            b.shape.clone(),
+            (0..b.len()).map(|_| rng.symmetric(BIAS_BOUND)).collect(),
+        ));
     }
     out
 }

@@ -1,0 +1,217 @@
+//! The Engine API on both backends: RGB8 frames normalised on the GPU as on the CPU, class maps and
+//! softmax, adapter choice, and errors for buffers that do not fit.
+
+use safeuav::compare::Agreement;
+use safeuav::model::{ColorOrder, DType, ModelMeta, Normalize, Task};
+use safeuav::{Arch, Backend, Engine, EngineConfig, Error, Model, Output, Precision};
+
+fn require_gpu() -> bool {
+    std::env::var("SAFEUAV_REQUIRE_GPU").as_deref() == Ok("1")
+}
+
+fn engine(model: &Model, backend: Backend, batch: usize, softmax: bool) -> Option<Engine> {
+    let config = EngineConfig {
+        height: 16,
+        width: 24,
+        batch,
+        backend,
+        softmax,
+        ..Default::default()
+    };
+    match Engine::new(model, &config) {
+        Ok(e) => Some(e),
+        Err(Error::NoDevice(why)) if !require_gpu() => {
+            eprintln!("skipped: no GPU adapter ({why})");
+            None
+        }
+        Err(e) => panic!("{e}"),
+    }
+}
+
+/// A frame with a row stride wider than the row, and values that do not span 0..255.
+fn frames(batch: usize, stride: usize) -> Vec<u8> {
+    let (h, w) = (16, 24);
+    let mut rng = safeuav::model::seeded::SplitMix64(5);
+    (0..batch * h * stride)
+        .map(|i| {
+            if i % stride < w * 3 {
+                40 + (rng.next_u64() % 150) as u8
+            } else {
+                0
+            }
+        })
+        .collect()
+}
+
+#[test]
+fn rgb8_frames_are_normalised_alike_on_both_backends() {
+    for (order, norm) in [
+        (ColorOrder::Rgb, Normalize::Div255),
+        (ColorOrder::Bgr, Normalize::MinMaxFrame),
+    ] {
+        let mut meta = ModelMeta::new(Arch::Small, Task::Hvo, 3);
+        meta.color_order = order;
+        meta.normalize = norm;
+        let model = Model::seeded(meta, 3, DType::F32).unwrap();
+        let stride = 24 * 3 + 5;
+        let rgb = frames(2, stride);
+        let mut cpu = engine(&model, Backend::Cpu, 2, false).unwrap();
+        let Some(mut gpu) = engine(&model, Backend::Gpu, 2, false) else {
+            return;
+        };
+        let (mut a, mut b) = (vec![0.0; 2 * 16 * 24 * 3], vec![0.0; 2 * 16 * 24 * 3]);
+        cpu.run_rgb8(&rgb, stride, &mut a).unwrap();
+        gpu.run_rgb8(&rgb, stride, &mut b).unwrap();
+        let agree = Agreement::of(&b, &a, 3);
+        assert!(
+            agree.within_f32() && agree.argmax >= 0.999,
+            "{order:?} {norm:?}: {agree}"
+        );
+        // The second frame normalised on its own: running it alone gives the same output.
+        let mut single = engine(&model, Backend::Cpu, 1, false).unwrap();
+        let mut c = vec![0.0; 16 * 24 * 3];
+        single
+            .run_rgb8(&rgb[16 * stride..], stride, &mut c)
+            .unwrap();
+        assert_eq!(&a[16 * 24 * 3..], &c[..]);
+    }
+}
+
+#[test]
+fn class_maps_and_softmax_agree_across_backends() {
+    let model = Model::seeded(ModelMeta::new(Arch::Small, Task::Hvo, 3), 9, DType::F32).unwrap();
+    let input = safeuav::model::seeded::seeded_input(11, 2 * 16 * 24 * 3);
+    let mut cpu = engine(&model, Backend::Cpu, 2, true).unwrap();
+    let Some(mut gpu) = engine(&model, Backend::Gpu, 2, true) else {
+        return;
+    };
+    let (mut pc, mut pg) = (vec![0.0; input.len()], vec![0.0; input.len()]);
+    cpu.run(&input, &mut pc).unwrap();
+    gpu.run(&input, &mut pg).unwrap();
+    let a = Agreement::of(&pg, &pc, 3);
+    assert!(a.max_abs < 1e-5, "softmax {a}");
+    for px in pc.chunks_exact(3) {
+        assert!((px.iter().sum::<f32>() - 1.0).abs() < 1e-5 && px.iter().all(|&p| p >= 0.0));
+    }
+    let (mut kc, mut kg) = (vec![9u8; 2 * 16 * 24], vec![9u8; 2 * 16 * 24]);
+    cpu.infer(safeuav::Input::F32(&input), Output::Classes(&mut kc))
+        .unwrap();
+    gpu.infer(safeuav::Input::F32(&input), Output::Classes(&mut kg))
+        .unwrap();
+    let same = kc.iter().zip(&kg).filter(|(a, b)| a == b).count();
+    assert!(
+        same as f64 >= 0.999 * kc.len() as f64,
+        "{same} of {}",
+        kc.len()
+    );
+    assert!(kc.iter().all(|&k| k < 3) && kc.iter().any(|&k| k != kc[0]));
+    let from_probs: Vec<u8> = pc
+        .chunks_exact(3)
+        .map(|p| safeuav::compare::argmax(p) as u8)
+        .collect();
+    assert_eq!(from_probs, kc);
+}
+
+#[test]
+fn f16_runs_stay_close_to_f32_and_are_repeatable() {
+    let model = Model::seeded(ModelMeta::new(Arch::Large, Task::Depth, 4), 2, DType::F32).unwrap();
+    let input = safeuav::model::seeded::seeded_input(12, 16 * 24 * 4);
+    let config = EngineConfig {
+        height: 16,
+        width: 24,
+        backend: Backend::Gpu,
+        precision: Precision::F16,
+        ..Default::default()
+    };
+    let mut gpu = match Engine::new(&model, &config) {
+        Ok(e) => e,
+        Err(Error::NoDevice(_)) if !require_gpu() => return,
+        Err(e) => panic!("{e}"),
+    };
+    let mut cpu = engine(&model, Backend::Cpu, 1, false).unwrap();
+    let (mut a, mut b, mut c) = (vec![0.0; 16 * 24], vec![0.0; 16 * 24], vec![0.0; 16 * 24]);
+    cpu.run(&input, &mut a).unwrap();
+    gpu.run(&input, &mut b).unwrap();
+    gpu.run(&input, &mut c).unwrap();
+    assert!(
+        Agreement::of(&b, &a, 1).nmse <= 1e-4,
+        "{}",
+        Agreement::of(&b, &a, 1)
+    );
+    assert!(b == c, "two f16 runs differ");
+    let mem = gpu.device_memory().unwrap();
+    assert!(mem.weights > 0 && mem.activations > 0 && mem.staging > 0);
+}
+
+#[test]
+fn bad_buffers_options_and_adapters_are_errors() {
+    let model = Model::seeded(ModelMeta::new(Arch::Small, Task::Depth, 3), 1, DType::F32).unwrap();
+    let mut cpu = engine(&model, Backend::Cpu, 1, false).unwrap();
+    let mut out = vec![0.0; 16 * 24];
+    let short = cpu.run(&[0.0; 10], &mut out).unwrap_err().to_string();
+    assert!(
+        short.contains("expected 1152") && short.contains("found 10"),
+        "{short}"
+    );
+    assert!(cpu
+        .run_rgb8(&[0; 100], 72, &mut out)
+        .unwrap_err()
+        .to_string()
+        .contains("expected at least 1152 bytes"));
+    assert!(cpu
+        .run_rgb8(&[0; 2000], 10, &mut out)
+        .unwrap_err()
+        .to_string()
+        .contains("row stride"));
+    let config = EngineConfig {
+        height: 16,
+        width: 24,
+        backend: Backend::Cpu,
+        softmax: true,
+        ..Default::default()
+    };
+    assert!(matches!(
+        Engine::new(&model, &config),
+        Err(Error::InvalidArgument(_))
+    ));
+    let config = EngineConfig {
+        height: 12,
+        width: 24,
+        backend: Backend::Cpu,
+        ..Default::default()
+    };
+    assert!(Engine::new(&model, &config)
+        .unwrap_err()
+        .to_string()
+        .contains("height must be a positive multiple of 8, found 12"));
+
+    let config = EngineConfig {
+        height: 16,
+        width: 24,
+        backend: Backend::Gpu,
+        adapter: Some("no-such-adapter-xyz".into()),
+        ..Default::default()
+    };
+    match Engine::new(&model, &config) {
+        Err(Error::NoDevice(msg)) => assert!(
+            msg.contains("no-such-adapter-xyz") || msg.contains("no adapter"),
+            "{msg}"
+        ),
+        Err(e) => panic!("{e}"),
+        Ok(_) => panic!("a missing adapter was found"),
+    }
+    // auto falls back to the CPU, and says why, when the chosen adapter does not exist.
+    let config = EngineConfig {
+        adapter: Some("no-such-adapter-xyz".into()),
+        backend: Backend::Auto,
+        height: 16,
+        width: 24,
+        ..Default::default()
+    };
+    let auto = Engine::new(&model, &config).unwrap();
+    assert!(
+        !auto.is_gpu() && auto.device().contains("no GPU"),
+        "{}",
+        auto.device()
+    );
+}
