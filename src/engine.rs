@@ -220,6 +220,76 @@ impl Engine {
         }
     }
 
+    /// Kernel variant of each layer (GPU), or the CPU reference's routine.
+    pub fn kernels(&self) -> Vec<String> {
+        match &self.runner {
+            Runner::Gpu(e) => e.kernels().map(String::from).collect(),
+            Runner::Cpu { .. } => self
+                .plan
+                .layers
+                .iter()
+                .map(|l| {
+                    if l.op == crate::net::Op::MaxPool2x2 {
+                        "cpu-maxpool"
+                    } else {
+                        "cpu-gather"
+                    }
+                    .to_string()
+                })
+                .collect(),
+        }
+    }
+
+    /// Runs one layer alone on what its inputs hold (after a full run), waiting for it to finish.
+    pub fn run_layer(&mut self, index: usize) -> Result<()> {
+        match &mut self.runner {
+            Runner::Gpu(e) => e.run_layer(index),
+            Runner::Cpu { engine, .. } => {
+                engine.run_layer(index);
+                Ok(())
+            }
+        }
+    }
+
+    /// Per-layer seconds over `iters` separate profiled runs, and how they were taken.
+    pub fn profile_layers(&mut self, iters: usize) -> Result<(String, Vec<Vec<f64>>)> {
+        match &mut self.runner {
+            Runner::Gpu(e) => e
+                .profile_layers(iters)
+                .map(|(m, t)| (m.describe().to_string(), t)),
+            Runner::Cpu { engine, .. } => Ok((
+                "wall clock per layer (CPU reference)".into(),
+                (0..iters).map(|_| engine.layer_times()).collect(),
+            )),
+        }
+    }
+
+    /// `(weights, activations, staging)` bytes: on the device for the GPU, in host memory for the CPU.
+    pub fn memory(&self) -> (u64, u64, u64) {
+        match &self.runner {
+            Runner::Gpu(e) => {
+                let m = e.memory();
+                (m.weights, m.activations, m.staging)
+            }
+            Runner::Cpu { engine, logits } => {
+                let (w, a) = engine.memory();
+                (
+                    w,
+                    a,
+                    (logits.len() * 4 + self.input.len() * 4 + self.rgb.len()) as u64,
+                )
+            }
+        }
+    }
+
+    /// The GPU adapter's details, when on the GPU.
+    pub fn adapter(&self) -> Option<&wgpu::AdapterInfo> {
+        match &self.runner {
+            Runner::Gpu(e) => Some(e.adapter()),
+            Runner::Cpu { .. } => None,
+        }
+    }
+
     /// True when the net runs on a GPU adapter.
     pub fn is_gpu(&self) -> bool {
         matches!(self.runner, Runner::Gpu(_))

@@ -1,4 +1,5 @@
 //! safeuav: the SafeUAV nets (depth and HVO segmentation of aerial frames) on wgpu and on the CPU.
+pub mod bench;
 pub mod compare;
 pub mod cpu;
 pub mod engine;

@@ -1,5 +1,6 @@
 //! Subcommands of the `safeuav` binary, one file each.
 
+mod bench;
 mod infer;
 mod plan;
 mod seeded;
@@ -21,6 +22,8 @@ enum Command {
     Plan(plan::Args),
     /// Run a model on PNG/JPEG frames and write depth or HVO pictures.
     Infer(infer::Args),
+    /// Benchmark a net: latency, throughput, memory, and per-layer GPU times.
+    Bench(bench::Args),
     /// Write a model file with seeded (meaningless) weights, for trying the engine without trained ones.
     SeededModel(seeded::Args),
 }
@@ -28,6 +31,7 @@ enum Command {
 pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Plan(a) => plan::run(a),
+        Command::Bench(a) => bench::run(a),
         Command::Infer(a) => infer::run(a),
         Command::SeededModel(a) => seeded::run(a),
     }

@@ -91,7 +91,31 @@ impl CpuEngine {
         }
     }
 
-    fn run_layer(&mut self, index: usize) {
+    /// Bytes held: `(repacked weights, activations and scratch)`.
+    pub fn memory(&self) -> (u64, u64) {
+        let weights = self
+            .weights
+            .iter()
+            .flatten()
+            .map(|w| (w.taps.len() + w.bias.len()) * 4)
+            .sum::<usize>();
+        let activations = self.tensors.iter().map(Vec::len).sum::<usize>() + self.scratch.len();
+        (weights as u64, activations as u64 * 4)
+    }
+
+    /// Seconds each layer takes, run alone on what the last [`CpuEngine::run`] left in its inputs.
+    pub fn layer_times(&mut self) -> Vec<f64> {
+        (0..self.plan.layers.len())
+            .map(|i| {
+                let start = std::time::Instant::now();
+                self.run_layer(i);
+                start.elapsed().as_secs_f64()
+            })
+            .collect()
+    }
+
+    /// Runs one layer alone on what its inputs hold.
+    pub fn run_layer(&mut self, index: usize) {
         let layer = &self.plan.layers[index];
         let batch = self.plan.config.batch;
         let (oh, ow) = layer.out_size;

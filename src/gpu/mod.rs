@@ -10,8 +10,10 @@ mod frame;
 mod kernels;
 mod layers;
 pub mod memory;
+mod profile;
 
 pub use device::{adapters, describe, Gpu, Tiles};
+pub use profile::ProfileMethod;
 
 use crate::cpu::conv::ConvWeights;
 use crate::engine::Precision;
@@ -404,18 +406,23 @@ impl GpuEngine {
         Ok(())
     }
 
+    /// Runs one layer alone (one submit, waited for), on whatever its input buffers hold.
+    pub fn run_layer(&mut self, index: usize) -> Result<()> {
+        let mut encoder = self.gpu.device.create_command_encoder(&Default::default());
+        self.layers[index].record(&mut encoder.begin_compute_pass(&Default::default()));
+        let submitted = self.gpu.queue.submit([encoder.finish()]);
+        self.wait(submitted)
+    }
+
     /// Wall-clock time of each layer alone (one submit and wait per layer, best of `iters`), in
     /// seconds: a coarse per-layer view that needs no timestamp queries.
     pub fn layer_wall_times(&mut self, iters: usize) -> Result<Vec<f64>> {
         let mut best = vec![f64::INFINITY; self.layers.len()];
         for _ in 0..iters.max(1) {
-            for (i, d) in self.layers.iter().enumerate() {
+            for (i, b) in best.iter_mut().enumerate() {
                 let start = std::time::Instant::now();
-                let mut encoder = self.gpu.device.create_command_encoder(&Default::default());
-                d.record(&mut encoder.begin_compute_pass(&Default::default()));
-                let index = self.gpu.queue.submit([encoder.finish()]);
-                self.wait(index)?;
-                best[i] = best[i].min(start.elapsed().as_secs_f64());
+                self.run_layer(i)?;
+                *b = b.min(start.elapsed().as_secs_f64());
             }
         }
         Ok(best)

@@ -1,0 +1,149 @@
+//! `safeuav bench`: end-to-end latency, throughput and (with --per-layer) a per-layer profile.
+
+use safeuav::bench::BenchReport;
+use safeuav::model::{DType, ModelMeta, Task};
+use safeuav::{Arch, Backend, EngineConfig, Error, Model, Precision, Result};
+use std::path::PathBuf;
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Which net (with seeded weights unless --model is given).
+    #[arg(long)]
+    arch: Option<Arch>,
+    /// A model file to benchmark instead of seeded weights.
+    #[arg(long)]
+    model: Option<PathBuf>,
+    /// gpu, cpu, or auto.
+    #[arg(long, default_value = "gpu")]
+    backend: Backend,
+    /// f32 or f16 (GPU).
+    #[arg(long, default_value = "f32")]
+    precision: Precision,
+    /// GPU adapter (index, name fragment or cpu).
+    #[arg(long)]
+    adapter: Option<String>,
+    /// Frame size HxW.
+    #[arg(long, default_value = "240x320", value_parser = super::parse_size)]
+    size: (usize, usize),
+    /// Batches to run, comma-separated (e.g. 1,8,16).
+    #[arg(long, default_value = "1", value_delimiter = ',')]
+    batch: Vec<usize>,
+    /// Untimed runs before timing.
+    #[arg(long, default_value_t = 2)]
+    warmup: usize,
+    /// Timed runs (and profiled runs with --per-layer).
+    #[arg(long, default_value_t = 10)]
+    iters: usize,
+    /// Also profile every layer in a separate run.
+    #[arg(long)]
+    per_layer: bool,
+    /// Write the report(s) as JSON: one object for one batch, an array for several.
+    #[arg(long)]
+    json: Option<PathBuf>,
+}
+
+pub fn run(a: Args) -> Result<()> {
+    let model = match (&a.model, a.arch) {
+        (Some(path), _) => Model::load(path)?,
+        (None, Some(arch)) => Model::seeded(ModelMeta::new(arch, Task::Depth, 3), 1, DType::F32)?,
+        (None, None) => {
+            return Err(Error::InvalidArgument(
+                "give --arch large|small (seeded weights) or --model FILE".into(),
+            ))
+        }
+    };
+    if a.iters == 0 {
+        return Err(Error::InvalidArgument("--iters must be at least 1".into()));
+    }
+    let mut reports = Vec::new();
+    for &batch in &a.batch {
+        let config = EngineConfig {
+            height: a.size.0,
+            width: a.size.1,
+            batch,
+            backend: a.backend,
+            precision: a.precision,
+            adapter: a.adapter.clone(),
+            softmax: false,
+        };
+        let r = safeuav::bench::run(&model, &config, a.warmup, a.iters, a.per_layer)?;
+        print_report(&r);
+        reports.push(r);
+    }
+    if let Some(path) = &a.json {
+        let value = if reports.len() == 1 {
+            serde_json::to_value(&reports[0])
+        } else {
+            serde_json::to_value(&reports)
+        };
+        let text = serde_json::to_string_pretty(&value.expect("report serialises"))
+            .expect("report serialises");
+        safeuav::model::write_atomic(path, text.as_bytes())?;
+        eprintln!("wrote {}", path.display());
+    }
+    Ok(())
+}
+
+fn print_report(r: &BenchReport) {
+    let (n, d, e) = (&r.net, &r.device, &r.end_to_end);
+    println!(
+        "=== SafeUAV-Net-{} {}->{} {}x{} batch {} ({:.2} GMAC) on {} ===",
+        n.arch,
+        n.in_channels,
+        n.out_channels,
+        n.height,
+        n.width,
+        n.batch,
+        n.macs as f64 / 1e9,
+        d.description
+    );
+    println!(
+        "latency ms: min {:.2}  median {:.2}  p95 {:.2}  max {:.2}  mean {:.2}  ({} runs after {} warm-up)",
+        e.min_ms, e.median_ms, e.p95_ms, e.max_ms, e.mean_ms, e.iterations, e.warmup
+    );
+    println!(
+        "throughput {:.2} images/s, {:.1} GFLOP/s; build {:.0} ms, first frame {:.1} ms",
+        e.images_per_s,
+        2.0 * n.macs as f64 / (e.median_ms * 1e-3) / 1e9,
+        e.build_ms,
+        e.first_frame_ms
+    );
+    let mb = |b: u64| b as f64 / (1 << 20) as f64;
+    println!(
+        "memory: weights {:.1} MiB, activations {:.1} MiB, staging {:.1} MiB, total {:.1} MiB",
+        mb(d.weights_bytes),
+        mb(d.activations_bytes),
+        mb(d.staging_bytes),
+        mb(d.weights_bytes + d.activations_bytes + d.staging_bytes)
+    );
+    if r.layers.is_empty() {
+        return;
+    }
+    println!("per layer ({}):", r.profile_method.as_deref().unwrap_or(""));
+    println!(
+        "{:>3}  {:<52} {:<14} {:<22} {:>20} -> {:<18} {:>9} {:>11} {:>11} {:>6} {:>8}",
+        "#", "name", "op", "kernel", "in", "out", "MMAC", "min us", "median us", "%", "GFLOP/s"
+    );
+    for l in &r.layers {
+        println!(
+            "{:>3}  {:<52} {:<14} {:<22} {:>20} -> {:<18} {:>9.1} {:>11.1} {:>11.1} {:>6.2} {:>8.2}",
+            l.index,
+            l.name,
+            l.op,
+            l.kernel,
+            l.input,
+            l.output,
+            l.macs as f64 / 1e6,
+            l.min_ms * 1e3,
+            l.median_ms * 1e3,
+            l.percentage,
+            l.gflops
+        );
+    }
+    let sum: f64 = r.layers.iter().map(|l| l.median_ms).sum();
+    println!(
+        "     sum of layer medians {:.2} ms; unaccounted (end-to-end median - sum) {:.2} ms",
+        sum,
+        r.unaccounted_ms.unwrap_or(0.0)
+    );
+}
