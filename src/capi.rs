@@ -1,0 +1,294 @@
+//! The C ABI (`include/safeuav.h`): an engine handle, status codes, and the last error's message per
+//! thread. No panic crosses the boundary: every entry point catches it and returns
+//! `SUAV_ERR_INTERNAL`.
+//!
+//! Threading: one engine must not be used from two threads at once; different engines may run on
+//! different threads. `suav_last_error` is per thread.
+
+#![allow(non_camel_case_types)]
+
+use crate::engine::{Backend, Engine, EngineConfig, Input, Output, Precision};
+use crate::error::Error;
+use crate::model::Model;
+use std::cell::RefCell;
+use std::ffi::{c_char, CStr, CString};
+use std::panic::{catch_unwind, AssertUnwindSafe};
+
+/// Status of every call (`suav_status` in C).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum suav_status {
+    /// Success.
+    SUAV_OK = 0,
+    /// A null pointer, a wrong length or an unsupported configuration.
+    SUAV_ERR_INVALID_ARGUMENT,
+    /// A file could not be read.
+    SUAV_ERR_IO,
+    /// The model file is not valid.
+    SUAV_ERR_MODEL,
+    /// No GPU adapter (with the GPU backend).
+    SUAV_ERR_NO_DEVICE,
+    /// The GPU failed while running.
+    SUAV_ERR_DEVICE_LOST,
+    /// A bug: an internal panic was caught.
+    SUAV_ERR_INTERNAL,
+}
+
+/// Backend choice (`suav_backend`).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum suav_backend {
+    /// GPU if found, else CPU.
+    SUAV_BACKEND_AUTO = 0,
+    /// GPU only.
+    SUAV_BACKEND_GPU,
+    /// CPU reference.
+    SUAV_BACKEND_CPU,
+}
+
+/// Precision (`suav_precision`).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum suav_precision {
+    /// f32.
+    SUAV_PRECISION_F32 = 0,
+    /// f16 storage, f32 accumulation (GPU with SHADER_F16).
+    SUAV_PRECISION_F16,
+}
+
+/// Engine configuration (`suav_config`).
+#[repr(C)]
+#[derive(Clone, Copy, Debug)]
+pub struct suav_config {
+    /// Frame height, a multiple of 8.
+    pub height: u32,
+    /// Frame width, a multiple of 8.
+    pub width: u32,
+    /// Frames per run.
+    pub batch: u32,
+    /// Backend (an int in C; out-of-range values are rejected).
+    pub backend: u32,
+    /// Precision (likewise).
+    pub precision: u32,
+}
+
+/// An engine behind an opaque pointer.
+pub struct suav_engine {
+    engine: Engine,
+}
+
+thread_local! {
+    static LAST_ERROR: RefCell<CString> = RefCell::new(CString::default());
+}
+
+fn set_error(msg: &str) {
+    let c = CString::new(msg.replace('\0', " ")).unwrap_or_default();
+    LAST_ERROR.with(|e| *e.borrow_mut() = c);
+}
+
+fn status_of(e: &Error) -> suav_status {
+    match e {
+        Error::Config(_) | Error::InvalidArgument(_) | Error::Image { .. } => suav_status::SUAV_ERR_INVALID_ARGUMENT,
+        Error::Io { .. } => suav_status::SUAV_ERR_IO,
+        Error::Model { .. } => suav_status::SUAV_ERR_MODEL,
+        Error::NoDevice(_) => suav_status::SUAV_ERR_NO_DEVICE,
+        Error::Gpu(_) => suav_status::SUAV_ERR_DEVICE_LOST,
+    }
+}
+
+/// Runs `f`, turning errors and panics into a status and the thread's last error.
+fn guard(f: impl FnOnce() -> Result<(), Error>) -> suav_status {
+    match catch_unwind(AssertUnwindSafe(f)) {
+        Ok(Ok(())) => {
+            set_error("");
+            suav_status::SUAV_OK
+        }
+        Ok(Err(e)) => {
+            set_error(&e.to_string());
+            status_of(&e)
+        }
+        Err(panic) => {
+            let what = panic.downcast_ref::<&str>().map(|s| s.to_string()).or_else(|| panic.downcast_ref::<String>().cloned());
+            set_error(&format!("internal error: {}", what.unwrap_or_else(|| "panic".into())));
+            suav_status::SUAV_ERR_INTERNAL
+        }
+    }
+}
+
+fn null(what: &str) -> Error {
+    Error::InvalidArgument(format!("{what} is null"))
+}
+
+fn engine_config(config: *const suav_config) -> Result<EngineConfig, Error> {
+    // SAFETY: the caller passes a valid pointer or null (checked).
+    let c = unsafe { config.as_ref() }.ok_or_else(|| null("config"))?;
+    let backend = match c.backend {
+        0 => Backend::Auto,
+        1 => Backend::Gpu,
+        2 => Backend::Cpu,
+        other => return Err(Error::InvalidArgument(format!("backend must be 0 (auto), 1 (gpu) or 2 (cpu), found {other}"))),
+    };
+    let precision = match c.precision {
+        0 => Precision::F32,
+        1 => Precision::F16,
+        other => return Err(Error::InvalidArgument(format!("precision must be 0 (f32) or 1 (f16), found {other}"))),
+    };
+    Ok(EngineConfig { height: c.height as usize, width: c.width as usize, batch: c.batch as usize, backend, precision, ..Default::default() })
+}
+
+fn create(model: Model, config: *const suav_config, out: *mut *mut suav_engine) -> Result<(), Error> {
+    let config = engine_config(config)?;
+    let engine = Engine::new(&model, &config)?;
+    // SAFETY: `out` was checked non-null by the callers.
+    unsafe { *out = Box::into_raw(Box::new(suav_engine { engine })) };
+    Ok(())
+}
+
+/// Loads a model file and builds an engine into `*out`.
+///
+/// # Safety
+/// `model_path` is a NUL-terminated string, `config` and `out` valid pointers (or null: an error).
+#[no_mangle]
+pub unsafe extern "C" fn suav_engine_create(model_path: *const c_char, config: *const suav_config, out: *mut *mut suav_engine) -> suav_status {
+    guard(|| {
+        if out.is_null() {
+            return Err(null("out"));
+        }
+        // SAFETY: checked non-null; the caller promises NUL termination.
+        let path = unsafe { model_path.as_ref().map(|p| CStr::from_ptr(p)) }.ok_or_else(|| null("model_path"))?;
+        let path = path.to_str().map_err(|_| Error::InvalidArgument("model_path is not UTF-8".into()))?;
+        create(Model::load(path)?, config, out)
+    })
+}
+
+/// Builds an engine from a model file held in memory (`len` bytes at `data`).
+///
+/// # Safety
+/// `data` points to `len` readable bytes; `config` and `out` are valid pointers (or null: an error).
+#[no_mangle]
+pub unsafe extern "C" fn suav_engine_create_from_memory(data: *const u8, len: usize, config: *const suav_config, out: *mut *mut suav_engine) -> suav_status {
+    guard(|| {
+        if out.is_null() {
+            return Err(null("out"));
+        }
+        if data.is_null() {
+            return Err(null("data"));
+        }
+        // SAFETY: the caller promises `len` readable bytes at `data`.
+        let bytes = unsafe { std::slice::from_raw_parts(data, len) };
+        create(Model::from_bytes(bytes, "<memory>")?, config, out)
+    })
+}
+
+/// Writes one output frame's height, width and channels.
+///
+/// # Safety
+/// `e` is an engine from `suav_engine_create*`; the others are valid pointers or null.
+#[no_mangle]
+pub unsafe extern "C" fn suav_engine_output_shape(e: *const suav_engine, height: *mut u32, width: *mut u32, channels: *mut u32) -> suav_status {
+    guard(|| {
+        // SAFETY: the caller passes an engine from create, or null (checked).
+        let e = unsafe { e.as_ref() }.ok_or_else(|| null("engine"))?;
+        if height.is_null() || width.is_null() || channels.is_null() {
+            return Err(null("an output pointer"));
+        }
+        let (h, w, c) = e.engine.output_shape();
+        // SAFETY: checked non-null.
+        unsafe {
+            *height = h as u32;
+            *width = w as u32;
+            *channels = c as u32;
+        }
+        Ok(())
+    })
+}
+
+fn engine_mut<'a>(e: *mut suav_engine) -> Result<&'a mut Engine, Error> {
+    // SAFETY: the caller passes an engine from create (not in use on another thread), or null.
+    unsafe { e.as_mut() }.map(|e| &mut e.engine).ok_or_else(|| null("engine"))
+}
+
+fn rgb_frames<'a>(e: &Engine, rgb: *const u8, row_stride: usize) -> Result<&'a [u8], Error> {
+    if rgb.is_null() {
+        return Err(null("rgb"));
+    }
+    let c = e.plan().config;
+    if row_stride < c.width * 3 {
+        return Err(Error::InvalidArgument(format!("row_stride_bytes must be at least {}, found {row_stride}", c.width * 3)));
+    }
+    // SAFETY: the header documents that `rgb` holds batch * height rows of `row_stride` bytes.
+    Ok(unsafe { std::slice::from_raw_parts(rgb, row_stride * c.height * c.batch) })
+}
+
+/// Runs on `batch` RGB8 frames (rows of `row_stride_bytes`, frames back to back), normalised as the
+/// model declares; writes `out_len` floats `[batch, H, W, Cout]`.
+///
+/// # Safety
+/// `rgb` holds `batch * height * row_stride_bytes` bytes; `out` holds `out_len` floats.
+#[no_mangle]
+pub unsafe extern "C" fn suav_engine_run_rgb8(e: *mut suav_engine, rgb: *const u8, row_stride_bytes: usize, out: *mut f32, out_len: usize) -> suav_status {
+    guard(|| {
+        let e = engine_mut(e)?;
+        let frames = rgb_frames(e, rgb, row_stride_bytes)?;
+        if out.is_null() {
+            return Err(null("out"));
+        }
+        // SAFETY: the caller promises `out_len` writable floats.
+        let out = unsafe { std::slice::from_raw_parts_mut(out, out_len) };
+        e.infer(Input::Rgb8 { data: frames, row_stride: row_stride_bytes }, Output::F32(out))
+    })
+}
+
+/// Like `suav_engine_run_rgb8`, writing the class of each pixel (argmax, `[batch, H, W]` bytes).
+///
+/// # Safety
+/// As `suav_engine_run_rgb8`; `classes` holds `classes_len` bytes.
+#[no_mangle]
+pub unsafe extern "C" fn suav_engine_run_rgb8_classes(e: *mut suav_engine, rgb: *const u8, row_stride_bytes: usize, classes: *mut u8, classes_len: usize) -> suav_status {
+    guard(|| {
+        let e = engine_mut(e)?;
+        let frames = rgb_frames(e, rgb, row_stride_bytes)?;
+        if classes.is_null() {
+            return Err(null("classes"));
+        }
+        // SAFETY: the caller promises `classes_len` writable bytes.
+        let classes = unsafe { std::slice::from_raw_parts_mut(classes, classes_len) };
+        e.infer(Input::Rgb8 { data: frames, row_stride: row_stride_bytes }, Output::Classes(classes))
+    })
+}
+
+/// Runs on `in_len` floats `[batch, H, W, Cin]`, writing `out_len` floats `[batch, H, W, Cout]`.
+///
+/// # Safety
+/// `nhwc` holds `in_len` floats and `out` holds `out_len` floats.
+#[no_mangle]
+pub unsafe extern "C" fn suav_engine_run_f32(e: *mut suav_engine, nhwc: *const f32, in_len: usize, out: *mut f32, out_len: usize) -> suav_status {
+    guard(|| {
+        let e = engine_mut(e)?;
+        if nhwc.is_null() || out.is_null() {
+            return Err(null(if nhwc.is_null() { "nhwc" } else { "out" }));
+        }
+        // SAFETY: the caller promises the lengths.
+        let (input, out) = unsafe { (std::slice::from_raw_parts(nhwc, in_len), std::slice::from_raw_parts_mut(out, out_len)) };
+        e.run(input, out)
+    })
+}
+
+/// The message of the last failed call on this thread ("" after a success); valid until the next
+/// call on this thread.
+#[no_mangle]
+pub extern "C" fn suav_last_error() -> *const c_char {
+    LAST_ERROR.with(|e| e.borrow().as_ptr())
+}
+
+/// Frees an engine (null is ignored).
+///
+/// # Safety
+/// `e` comes from `suav_engine_create*` and is not used afterwards.
+#[no_mangle]
+pub unsafe extern "C" fn suav_engine_destroy(e: *mut suav_engine) {
+    if !e.is_null() {
+        // SAFETY: created by Box::into_raw in `create`.
+        let _ = catch_unwind(AssertUnwindSafe(|| drop(unsafe { Box::from_raw(e) })));
+    }
+}
