@@ -6,10 +6,7 @@ use safeuav::{Arch, Backend, Engine, EngineConfig, Error, Model};
 
 /// 240x320 (the paper's size) unless `SAFEUAV_BENCH_SIZE=HxW` says otherwise.
 pub fn size() -> (usize, usize) {
-    std::env::var("SAFEUAV_BENCH_SIZE")
-        .ok()
-        .map(|s| safeuav::net::parse_size(&s).expect("SAFEUAV_BENCH_SIZE=HxW"))
-        .unwrap_or((240, 320))
+    std::env::var("SAFEUAV_BENCH_SIZE").ok().map(|s| safeuav::net::parse_size(&s).expect("SAFEUAV_BENCH_SIZE=HxW")).unwrap_or((240, 320))
 }
 
 pub fn model(arch: Arch) -> Model {
@@ -19,13 +16,7 @@ pub fn model(arch: Arch) -> Model {
 /// An engine, or `None` (with a note) when the backend has no device here.
 pub fn engine(model: &Model, backend: Backend, batch: usize) -> Option<Engine> {
     let (height, width) = size();
-    let config = EngineConfig {
-        height,
-        width,
-        batch,
-        backend,
-        ..Default::default()
-    };
+    let config = EngineConfig { height, width, batch, backend, ..Default::default() };
     match Engine::new(model, &config) {
         Ok(e) => Some(e),
         Err(Error::NoDevice(why)) => {

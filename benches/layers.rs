@@ -18,30 +18,17 @@ fn layers(c: &mut Criterion) {
             let input = vec![0.5; plan.input_len()];
             let mut output = vec![0.0; plan.output_len()];
             engine.run(&input, &mut output).unwrap();
-            let mut group = c.benchmark_group(format!(
-                "{arch}/{}",
-                if backend == Backend::Gpu {
-                    "gpu"
-                } else {
-                    "cpu"
-                }
-            ));
+            let mut group = c.benchmark_group(format!("{arch}/{}", if backend == Backend::Gpu { "gpu" } else { "cpu" }));
             group.sample_size(10);
             let mut seen = Vec::new();
             for (i, l) in plan.layers.iter().enumerate() {
-                let key = (
-                    l.op,
-                    plan.slice_shape(&l.input),
-                    plan.slice_shape(&l.output),
-                );
+                let key = (l.op, plan.slice_shape(&l.input), plan.slice_shape(&l.output));
                 if seen.contains(&key) {
                     continue;
                 }
                 seen.push(key);
                 group.throughput(Throughput::Elements(2 * l.macs().max(1)));
-                group.bench_function(format!("{i:02}-{}", l.name), |b| {
-                    b.iter(|| engine.run_layer(i).unwrap())
-                });
+                group.bench_function(format!("{i:02}-{}", l.name), |b| b.iter(|| engine.run_layer(i).unwrap()));
             }
             group.finish();
         }

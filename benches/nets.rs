@@ -10,14 +10,7 @@ fn nets(c: &mut Criterion) {
     for arch in [Arch::Small, Arch::Large] {
         let model = common::model(arch);
         for backend in [Backend::Gpu, Backend::Cpu] {
-            let mut group = c.benchmark_group(format!(
-                "{arch}/{}",
-                if backend == Backend::Gpu {
-                    "gpu"
-                } else {
-                    "cpu"
-                }
-            ));
+            let mut group = c.benchmark_group(format!("{arch}/{}", if backend == Backend::Gpu { "gpu" } else { "cpu" }));
             group.sample_size(10);
             for batch in [1, 8] {
                 let Some(mut engine) = common::engine(&model, backend, batch) else {
@@ -26,9 +19,7 @@ fn nets(c: &mut Criterion) {
                 let input = vec![0.5; engine.plan().input_len()];
                 let mut output = vec![0.0; engine.plan().output_len()];
                 group.throughput(Throughput::Elements(batch as u64));
-                group.bench_function(format!("batch{batch}"), |b| {
-                    b.iter(|| engine.run(&input, &mut output).unwrap())
-                });
+                group.bench_function(format!("batch{batch}"), |b| b.iter(|| engine.run(&input, &mut output).unwrap()));
             }
             group.finish();
         }

@@ -131,30 +131,14 @@ pub fn stats(times: &[f64]) -> (f64, f64, f64, f64, f64) {
     let mut t = times.to_vec();
     t.sort_by(f64::total_cmp);
     let n = t.len();
-    let median = if n % 2 == 1 {
-        t[n / 2]
-    } else {
-        (t[n / 2 - 1] + t[n / 2]) / 2.0
-    };
+    let median = if n % 2 == 1 { t[n / 2] } else { (t[n / 2 - 1] + t[n / 2]) / 2.0 };
     let p95 = t[((0.95 * n as f64).ceil() as usize).clamp(1, n) - 1];
-    (
-        t[0],
-        median,
-        p95,
-        t[n - 1],
-        t.iter().sum::<f64>() / n as f64,
-    )
+    (t[0], median, p95, t[n - 1], t.iter().sum::<f64>() / n as f64)
 }
 
 /// Builds an engine for `config`, times `iters` runs after `warmup`, then (with `per_layer`)
 /// profiles each layer over `iters` separate runs.
-pub fn run(
-    model: &Model,
-    config: &EngineConfig,
-    warmup: usize,
-    iters: usize,
-    per_layer: bool,
-) -> Result<BenchReport> {
+pub fn run(model: &Model, config: &EngineConfig, warmup: usize, iters: usize, per_layer: bool) -> Result<BenchReport> {
     let iters = iters.max(1);
     let start = Instant::now();
     let mut engine = Engine::new(model, config)?;
@@ -235,12 +219,7 @@ pub fn run(
         driver: info.map(|i| format!("{} {}", i.driver, i.driver_info).trim().to_string()),
         api: info.map(|i| format!("{:?}", i.backend)),
         device_type: info.map(|i| format!("{:?}", i.device_type)),
-        precision: if config.precision == Precision::F16 {
-            "f16"
-        } else {
-            "f32"
-        }
-        .into(),
+        precision: if config.precision == Precision::F16 { "f16" } else { "f32" }.into(),
         weights_bytes,
         activations_bytes,
         staging_bytes,
@@ -256,14 +235,7 @@ pub fn run(
         params: plan.param_count(),
         macs: plan.macs(),
     };
-    Ok(BenchReport {
-        end_to_end,
-        layers,
-        unaccounted_ms,
-        profile_method,
-        device,
-        net,
-    })
+    Ok(BenchReport { end_to_end, layers, unaccounted_ms, profile_method, device, net })
 }
 
 #[cfg(test)]

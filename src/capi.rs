@@ -133,7 +133,14 @@ fn engine_config(config: *const suav_config) -> Result<EngineConfig, Error> {
         1 => Precision::F16,
         other => return Err(Error::InvalidArgument(format!("precision must be 0 (f32) or 1 (f16), found {other}"))),
     };
-    Ok(EngineConfig { height: c.height as usize, width: c.width as usize, batch: c.batch as usize, backend, precision, ..Default::default() })
+    Ok(EngineConfig {
+        height: c.height as usize,
+        width: c.width as usize,
+        batch: c.batch as usize,
+        backend,
+        precision,
+        ..Default::default()
+    })
 }
 
 fn create(model: Model, config: *const suav_config, out: *mut *mut suav_engine) -> Result<(), Error> {
@@ -149,7 +156,11 @@ fn create(model: Model, config: *const suav_config, out: *mut *mut suav_engine) 
 /// # Safety
 /// `model_path` is a NUL-terminated string, `config` and `out` valid pointers (or null: an error).
 #[no_mangle]
-pub unsafe extern "C" fn suav_engine_create(model_path: *const c_char, config: *const suav_config, out: *mut *mut suav_engine) -> suav_status {
+pub unsafe extern "C" fn suav_engine_create(
+    model_path: *const c_char,
+    config: *const suav_config,
+    out: *mut *mut suav_engine,
+) -> suav_status {
     guard(|| {
         if out.is_null() {
             return Err(null("out"));
@@ -166,7 +177,12 @@ pub unsafe extern "C" fn suav_engine_create(model_path: *const c_char, config: *
 /// # Safety
 /// `data` points to `len` readable bytes; `config` and `out` are valid pointers (or null: an error).
 #[no_mangle]
-pub unsafe extern "C" fn suav_engine_create_from_memory(data: *const u8, len: usize, config: *const suav_config, out: *mut *mut suav_engine) -> suav_status {
+pub unsafe extern "C" fn suav_engine_create_from_memory(
+    data: *const u8,
+    len: usize,
+    config: *const suav_config,
+    out: *mut *mut suav_engine,
+) -> suav_status {
     guard(|| {
         if out.is_null() {
             return Err(null("out"));
@@ -185,7 +201,12 @@ pub unsafe extern "C" fn suav_engine_create_from_memory(data: *const u8, len: us
 /// # Safety
 /// `e` is an engine from `suav_engine_create*`; the others are valid pointers or null.
 #[no_mangle]
-pub unsafe extern "C" fn suav_engine_output_shape(e: *const suav_engine, height: *mut u32, width: *mut u32, channels: *mut u32) -> suav_status {
+pub unsafe extern "C" fn suav_engine_output_shape(
+    e: *const suav_engine,
+    height: *mut u32,
+    width: *mut u32,
+    channels: *mut u32,
+) -> suav_status {
     guard(|| {
         // SAFETY: the caller passes an engine from create, or null (checked).
         let e = unsafe { e.as_ref() }.ok_or_else(|| null("engine"))?;
@@ -226,7 +247,13 @@ fn rgb_frames<'a>(e: &Engine, rgb: *const u8, row_stride: usize) -> Result<&'a [
 /// # Safety
 /// `rgb` holds `batch * height * row_stride_bytes` bytes; `out` holds `out_len` floats.
 #[no_mangle]
-pub unsafe extern "C" fn suav_engine_run_rgb8(e: *mut suav_engine, rgb: *const u8, row_stride_bytes: usize, out: *mut f32, out_len: usize) -> suav_status {
+pub unsafe extern "C" fn suav_engine_run_rgb8(
+    e: *mut suav_engine,
+    rgb: *const u8,
+    row_stride_bytes: usize,
+    out: *mut f32,
+    out_len: usize,
+) -> suav_status {
     guard(|| {
         let e = engine_mut(e)?;
         let frames = rgb_frames(e, rgb, row_stride_bytes)?;
@@ -244,7 +271,13 @@ pub unsafe extern "C" fn suav_engine_run_rgb8(e: *mut suav_engine, rgb: *const u
 /// # Safety
 /// As `suav_engine_run_rgb8`; `classes` holds `classes_len` bytes.
 #[no_mangle]
-pub unsafe extern "C" fn suav_engine_run_rgb8_classes(e: *mut suav_engine, rgb: *const u8, row_stride_bytes: usize, classes: *mut u8, classes_len: usize) -> suav_status {
+pub unsafe extern "C" fn suav_engine_run_rgb8_classes(
+    e: *mut suav_engine,
+    rgb: *const u8,
+    row_stride_bytes: usize,
+    classes: *mut u8,
+    classes_len: usize,
+) -> suav_status {
     guard(|| {
         let e = engine_mut(e)?;
         let frames = rgb_frames(e, rgb, row_stride_bytes)?;
@@ -262,7 +295,13 @@ pub unsafe extern "C" fn suav_engine_run_rgb8_classes(e: *mut suav_engine, rgb: 
 /// # Safety
 /// `nhwc` holds `in_len` floats and `out` holds `out_len` floats.
 #[no_mangle]
-pub unsafe extern "C" fn suav_engine_run_f32(e: *mut suav_engine, nhwc: *const f32, in_len: usize, out: *mut f32, out_len: usize) -> suav_status {
+pub unsafe extern "C" fn suav_engine_run_f32(
+    e: *mut suav_engine,
+    nhwc: *const f32,
+    in_len: usize,
+    out: *mut f32,
+    out_len: usize,
+) -> suav_status {
     guard(|| {
         let e = engine_mut(e)?;
         if nhwc.is_null() || out.is_null() {

@@ -39,21 +39,8 @@ impl Agreement {
             err / norm
         };
         let pixels = a.len() / channels.max(1);
-        let same = a
-            .chunks_exact(channels)
-            .zip(b.chunks_exact(channels))
-            .filter(|(p, q)| argmax(p) == argmax(q))
-            .count();
-        Agreement {
-            nmse,
-            max_abs,
-            max_ref,
-            argmax: if pixels == 0 {
-                1.0
-            } else {
-                same as f64 / pixels as f64
-            },
-        }
+        let same = a.chunks_exact(channels).zip(b.chunks_exact(channels)).filter(|(p, q)| argmax(p) == argmax(q)).count();
+        Agreement { nmse, max_abs, max_ref, argmax: if pixels == 0 { 1.0 } else { same as f64 / pixels as f64 } }
     }
 
     /// f32 tolerance of the tests: nmse <= 1e-9 and max-abs <= 1e-4 x max |reference|.

@@ -28,9 +28,7 @@ impl FromStr for Backend {
             "auto" => Ok(Backend::Auto),
             "gpu" => Ok(Backend::Gpu),
             "cpu" => Ok(Backend::Cpu),
-            _ => Err(Error::InvalidArgument(format!(
-                "backend must be auto, gpu or cpu, found '{s}'"
-            ))),
+            _ => Err(Error::InvalidArgument(format!("backend must be auto, gpu or cpu, found '{s}'"))),
         }
     }
 }
@@ -51,9 +49,7 @@ impl FromStr for Precision {
         match s {
             "f32" => Ok(Precision::F32),
             "f16" => Ok(Precision::F16),
-            _ => Err(Error::InvalidArgument(format!(
-                "precision must be f32 or f16, found '{s}'"
-            ))),
+            _ => Err(Error::InvalidArgument(format!("precision must be f32 or f16, found '{s}'"))),
         }
     }
 }
@@ -79,15 +75,7 @@ pub struct EngineConfig {
 
 impl Default for EngineConfig {
     fn default() -> Self {
-        EngineConfig {
-            height: 240,
-            width: 320,
-            batch: 1,
-            backend: Backend::Auto,
-            precision: Precision::F32,
-            adapter: None,
-            softmax: false,
-        }
+        EngineConfig { height: 240, width: 320, batch: 1, backend: Backend::Auto, precision: Precision::F32, adapter: None, softmax: false }
     }
 }
 
@@ -139,55 +127,24 @@ impl Engine {
     pub fn new(model: &Model, config: &EngineConfig) -> Result<Engine> {
         let plan = model.plan(config.height, config.width, config.batch)?;
         if config.softmax && plan.config.out_channels < 2 {
-            return Err(Error::InvalidArgument(
-                "softmax needs a model with several output channels; this one has 1".into(),
-            ));
+            return Err(Error::InvalidArgument("softmax needs a model with several output channels; this one has 1".into()));
         }
         let gpu = |adapter: Option<&str>| -> Result<(Runner, String)> {
-            let e = GpuEngine::new(
-                model,
-                plan.clone(),
-                config.precision,
-                adapter,
-                config.softmax,
-            )?;
-            let device = format!(
-                "gpu {} [{}]",
-                describe(e.adapter()),
-                if config.precision == Precision::F16 {
-                    "f16"
-                } else {
-                    "f32"
-                }
-            );
+            let e = GpuEngine::new(model, plan.clone(), config.precision, adapter, config.softmax)?;
+            let device = format!("gpu {} [{}]", describe(e.adapter()), if config.precision == Precision::F16 { "f16" } else { "f32" });
             Ok((Runner::Gpu(e), device))
         };
         let cpu = |why: Option<String>| -> Result<(Runner, String)> {
             if config.precision != Precision::F32 {
-                return Err(Error::InvalidArgument(
-                    "the CPU backend runs f32 only; found precision f16".into(),
-                ));
+                return Err(Error::InvalidArgument("the CPU backend runs f32 only; found precision f16".into()));
             }
-            let threads = rayon::current_num_threads();
-            let logits = vec![
-                0.0;
-                if plan.config.out_channels > 1 {
-                    plan.output_len()
-                } else {
-                    0
-                }
-            ];
-            let mut device = format!("cpu reference ({threads} threads)");
+            let logits = vec![0.0; if plan.config.out_channels > 1 { plan.output_len() } else { 0 }];
+            let engine = CpuEngine::new(model, plan.clone())?;
+            let mut device = format!("cpu reference ({} threads)", engine.threads());
             if let Some(why) = why {
                 device.push_str(&format!("; no GPU: {why}"));
             }
-            Ok((
-                Runner::Cpu {
-                    engine: CpuEngine::new(model, plan.clone())?,
-                    logits,
-                },
-                device,
-            ))
+            Ok((Runner::Cpu { engine, logits }, device))
         };
         let (runner, device) = match config.backend {
             Backend::Cpu => cpu(None)?,
@@ -201,15 +158,7 @@ impl Engine {
         let c = plan.config;
         let input = vec![0.0; plan.input_len()];
         let rgb = vec![0; c.batch * c.height * c.width * 3];
-        Ok(Engine {
-            meta: model.meta.clone(),
-            plan,
-            runner,
-            input,
-            rgb,
-            device,
-            softmax: config.softmax,
-        })
+        Ok(Engine { meta: model.meta.clone(), plan, runner, input, rgb, device, softmax: config.softmax })
     }
 
     /// Device memory the GPU engine allocated (`None` on the CPU).
@@ -228,14 +177,7 @@ impl Engine {
                 .plan
                 .layers
                 .iter()
-                .map(|l| {
-                    if l.op == crate::net::Op::MaxPool2x2 {
-                        "cpu-maxpool"
-                    } else {
-                        "cpu-gather"
-                    }
-                    .to_string()
-                })
+                .map(|l| if l.op == crate::net::Op::MaxPool2x2 { "cpu-maxpool" } else { "cpu-gather" }.to_string())
                 .collect(),
         }
     }
@@ -254,13 +196,10 @@ impl Engine {
     /// Per-layer seconds over `iters` separate profiled runs, and how they were taken.
     pub fn profile_layers(&mut self, iters: usize) -> Result<(String, Vec<Vec<f64>>)> {
         match &mut self.runner {
-            Runner::Gpu(e) => e
-                .profile_layers(iters)
-                .map(|(m, t)| (m.describe().to_string(), t)),
-            Runner::Cpu { engine, .. } => Ok((
-                "wall clock per layer (CPU reference)".into(),
-                (0..iters).map(|_| engine.layer_times()).collect(),
-            )),
+            Runner::Gpu(e) => e.profile_layers(iters).map(|(m, t)| (m.describe().to_string(), t)),
+            Runner::Cpu { engine, .. } => {
+                Ok(("wall clock per layer (CPU reference)".into(), (0..iters).map(|_| engine.layer_times()).collect()))
+            }
         }
     }
 
@@ -273,11 +212,7 @@ impl Engine {
             }
             Runner::Cpu { engine, logits } => {
                 let (w, a) = engine.memory();
-                (
-                    w,
-                    a,
-                    (logits.len() * 4 + self.input.len() * 4 + self.rgb.len()) as u64,
-                )
+                (w, a, (logits.len() * 4 + self.input.len() * 4 + self.rgb.len()) as u64)
             }
         }
     }
@@ -323,13 +258,7 @@ impl Engine {
 
     /// Runs on `batch` RGB8 frames stacked one after another (each `H` rows of `row_stride` bytes).
     pub fn run_rgb8(&mut self, rgb: &[u8], row_stride: usize, output: &mut [f32]) -> Result<()> {
-        self.infer(
-            Input::Rgb8 {
-                data: rgb,
-                row_stride,
-            },
-            Output::F32(output),
-        )
+        self.infer(Input::Rgb8 { data: rgb, row_stride }, Output::F32(output))
     }
 
     /// One run, any input form to any output form.
@@ -364,15 +293,7 @@ impl Engine {
                         let frame_len = c.height * c.width * c.in_channels;
                         for (n, dst) in self.input.chunks_exact_mut(frame_len).enumerate() {
                             let src = &data[n * row_stride * c.height..];
-                            frame::normalize_rgb8(
-                                &self.meta,
-                                src,
-                                c.height,
-                                c.width,
-                                row_stride,
-                                c.in_channels,
-                                dst,
-                            );
+                            frame::normalize_rgb8(&self.meta, src, c.height, c.width, row_stride, c.in_channels, dst);
                         }
                         &self.input[..]
                     }
@@ -387,9 +308,7 @@ impl Engine {
                     }
                     Output::Classes(y) => {
                         engine.run(x, logits)?;
-                        y.iter_mut()
-                            .zip(frame::classes(logits, c.out_channels))
-                            .for_each(|(d, k)| *d = k as u8);
+                        y.iter_mut().zip(frame::classes(logits, c.out_channels)).for_each(|(d, k)| *d = k as u8);
                         Ok(())
                     }
                 }
@@ -406,18 +325,11 @@ impl Engine {
             )));
         }
         if row_stride < c.width * 3 {
-            return Err(Error::InvalidArgument(format!(
-                "row stride must be at least {} bytes, found {row_stride}",
-                c.width * 3
-            )));
+            return Err(Error::InvalidArgument(format!("row stride must be at least {} bytes, found {row_stride}", c.width * 3)));
         }
-        let expected =
-            row_stride * c.height * (c.batch - 1) + row_stride * (c.height - 1) + c.width * 3;
+        let expected = row_stride * c.height * (c.batch - 1) + row_stride * (c.height - 1) + c.width * 3;
         if rgb.len() < expected {
-            return Err(Error::InvalidArgument(format!(
-                "rgb buffer: expected at least {expected} bytes, found {}",
-                rgb.len()
-            )));
+            return Err(Error::InvalidArgument(format!("rgb buffer: expected at least {expected} bytes, found {}", rgb.len())));
         }
         Ok(())
     }
@@ -433,11 +345,7 @@ fn compact_rows(src: &[u8], row_stride: usize, row_bytes: usize, dst: &mut [u8])
 impl std::fmt::Debug for Engine {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         let c = self.plan.config;
-        write!(
-            f,
-            "Engine({} {}x{} batch {} on {})",
-            c.arch, c.height, c.width, c.batch, self.device
-        )
+        write!(f, "Engine({} {}x{} batch {} on {})", c.arch, c.height, c.width, c.batch, self.device)
     }
 }
 

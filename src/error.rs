@@ -107,9 +107,7 @@ pub enum ModelError {
         expected: Vec<usize>,
     },
     /// A tensor the net does not have.
-    #[error(
-        "unexpected tensor '{name}' with shape {found:?}: the {arch} net has no such parameter"
-    )]
+    #[error("unexpected tensor '{name}' with shape {found:?}: the {arch} net has no such parameter")]
     UnexpectedTensor {
         /// state_dict name.
         name: String,
@@ -171,9 +169,6 @@ pub type Result<T, E = Error> = std::result::Result<T, E>;
 
 impl Error {
     pub(crate) fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
-        Error::Io {
-            path: path.into(),
-            source,
-        }
+        Error::Io { path: path.into(), source }
     }
 }

@@ -4,10 +4,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 fn safeuav(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_safeuav"))
-        .args(args)
-        .output()
-        .expect("run safeuav")
+    Command::new(env!("CARGO_BIN_EXE_safeuav")).args(args).output().expect("run safeuav")
 }
 
 fn stderr(o: &Output) -> String {
@@ -27,22 +24,15 @@ fn frame(name: &str) -> String {
 }
 
 fn seeded(dir: &Path, arch: &str, task: &str) -> String {
-    let path = dir
-        .join(format!("{arch}-{task}.safetensors"))
-        .display()
-        .to_string();
+    let path = dir.join(format!("{arch}-{task}.safetensors")).display().to_string();
     let o = safeuav(&["seeded-model", "--arch", arch, "--task", task, "-o", &path]);
     assert!(o.status.success(), "{}", stderr(&o));
     path
 }
 
 fn files(dir: &Path) -> Vec<String> {
-    let mut v: Vec<_> = std::fs::read_dir(dir)
-        .map(|d| {
-            d.map(|e| e.unwrap().file_name().into_string().unwrap())
-                .collect()
-        })
-        .unwrap_or_default();
+    let mut v: Vec<_> =
+        std::fs::read_dir(dir).map(|d| d.map(|e| e.unwrap().file_name().into_string().unwrap()).collect()).unwrap_or_default();
     v.sort();
     v
 }
@@ -52,35 +42,14 @@ fn plan_prints_table_and_json() {
     let o = safeuav(&["plan", "--arch", "large"]);
     assert!(o.status.success());
     let text = String::from_utf8(o.stdout).unwrap();
-    assert!(
-        text.contains("23894977 parameters") && text.contains("63.84 GMAC"),
-        "{text}"
-    );
-    let o = safeuav(&[
-        "plan",
-        "--arch",
-        "small",
-        "--in-channels",
-        "4",
-        "--out-channels",
-        "3",
-        "--size",
-        "16x24",
-        "--batch",
-        "2",
-        "--json",
-    ]);
+    assert!(text.contains("23894977 parameters") && text.contains("63.84 GMAC"), "{text}");
+    let o = safeuav(&["plan", "--arch", "small", "--in-channels", "4", "--out-channels", "3", "--size", "16x24", "--batch", "2", "--json"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["layers"].as_array().unwrap().len(), 19);
     assert_eq!(v["layers"][0]["name"], "down1");
     assert_eq!(v["layers"][0]["params"], 4 * 16 * 9 + 16);
-    let total: u64 = v["layers"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|l| l["macs"].as_u64().unwrap())
-        .sum();
+    let total: u64 = v["layers"].as_array().unwrap().iter().map(|l| l["macs"].as_u64().unwrap()).sum();
     assert_eq!(v["macs"].as_u64().unwrap(), total);
     assert!(v["params"].as_u64().is_some() && v["layers"][6]["op"] == "conv3x3");
 }
@@ -88,14 +57,8 @@ fn plan_prints_table_and_json() {
 #[test]
 fn plan_rejects_bad_sizes_and_channels() {
     for (args, msg) in [
-        (
-            vec!["--size", "100x320"],
-            "height must be a positive multiple of 8, found 100",
-        ),
-        (
-            vec!["--in-channels", "9"],
-            "in_channels must be in 1..=8, found 9",
-        ),
+        (vec!["--size", "100x320"], "height must be a positive multiple of 8, found 100"),
+        (vec!["--in-channels", "9"], "in_channels must be in 1..=8, found 9"),
         (vec!["--size", "240"], "size must be HxW"),
     ] {
         let mut all = vec!["plan", "--arch", "small"];
@@ -124,54 +87,22 @@ fn infer_writes_pictures_and_raw_output() {
         &frame("farm.jpg"),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
-    assert!(
-        stderr(&o).contains("farm.jpg: 480x640 resized to 240x320"),
-        "{}",
-        stderr(&o)
-    );
+    assert!(stderr(&o).contains("farm.jpg: 480x640 resized to 240x320"), "{}", stderr(&o));
     assert!(stderr(&o).contains("2 frame(s)"), "{}", stderr(&o));
-    assert_eq!(
-        files(&out),
-        [
-            "farm.hvo.png",
-            "farm.npy",
-            "farm.overlay.png",
-            "village.hvo.png",
-            "village.npy",
-            "village.overlay.png"
-        ]
-    );
+    assert_eq!(files(&out), ["farm.hvo.png", "farm.npy", "farm.overlay.png", "village.hvo.png", "village.npy", "village.overlay.png"]);
     let img = image::open(out.join("village.hvo.png")).unwrap().to_rgb8();
     assert_eq!(img.dimensions(), (320, 240));
     let npy = std::fs::read(out.join("village.npy")).unwrap();
     let header = String::from_utf8_lossy(&npy[..128]);
-    assert!(
-        header.contains("'shape': (240, 320, 3") && header.contains("<f4"),
-        "{header}"
-    );
+    assert!(header.contains("'shape': (240, 320, 3") && header.contains("<f4"), "{header}");
     let header_len = u16::from_le_bytes([npy[8], npy[9]]) as usize;
     assert_eq!(npy.len(), 10 + header_len + 240 * 320 * 3 * 4);
 
     let depth = seeded(&dir, "small", "depth");
-    let o = safeuav(&[
-        "infer",
-        "--model",
-        &depth,
-        "--size",
-        "64x96",
-        "--out",
-        out.to_str().unwrap(),
-        &frame("village.png"),
-    ]);
+    let o = safeuav(&["infer", "--model", &depth, "--size", "64x96", "--out", out.to_str().unwrap(), &frame("village.png")]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(stderr(&o).contains("resized to 64x96"));
-    assert_eq!(
-        image::open(out.join("village.depth.png"))
-            .unwrap()
-            .to_rgb8()
-            .dimensions(),
-        (96, 64)
-    );
+    assert_eq!(image::open(out.join("village.depth.png")).unwrap().to_rgb8().dimensions(), (96, 64));
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
@@ -190,42 +121,13 @@ fn infer_fails_cleanly_on_bad_models_and_images() {
 
     let village = frame("village.png");
     let cases: Vec<(Vec<&str>, &str)> = vec![
-        (
-            vec!["--model", truncated.to_str().unwrap(), &village],
-            "not a valid safetensors file",
-        ),
-        (
-            vec!["--model", "/no/such/model.safetensors", &village],
-            "No such file",
-        ),
-        (
-            vec!["--model", &model, not_image.to_str().unwrap()],
-            "notes.png",
-        ),
-        (
-            vec!["--model", &model, &village, "/no/such.png"],
-            "/no/such.png",
-        ),
-        (
-            vec!["--model", &model, "--size", "250x320", &village],
-            "height must be a positive multiple of 8, found 250",
-        ),
-        (
-            vec![
-                "--model",
-                &model,
-                "--backend",
-                "cpu",
-                "--precision",
-                "f16",
-                &village,
-            ],
-            "f32 only",
-        ),
-        (
-            vec!["--model", &model, "--backend", "tpu", &village],
-            "backend must be auto, gpu or cpu",
-        ),
+        (vec!["--model", truncated.to_str().unwrap(), &village], "not a valid safetensors file"),
+        (vec!["--model", "/no/such/model.safetensors", &village], "No such file"),
+        (vec!["--model", &model, not_image.to_str().unwrap()], "notes.png"),
+        (vec!["--model", &model, &village, "/no/such.png"], "/no/such.png"),
+        (vec!["--model", &model, "--size", "250x320", &village], "height must be a positive multiple of 8, found 250"),
+        (vec!["--model", &model, "--backend", "cpu", "--precision", "f16", &village], "f32 only"),
+        (vec!["--model", &model, "--backend", "tpu", &village], "backend must be auto, gpu or cpu"),
     ];
     for (args, msg) in cases {
         let mut all = vec!["infer", "--out", out_s];
@@ -238,31 +140,10 @@ fn infer_fails_cleanly_on_bad_models_and_images() {
     }
 
     let rgbd = dir.join("rgbd.safetensors");
-    let o = safeuav(&[
-        "seeded-model",
-        "--arch",
-        "small",
-        "--task",
-        "hvo",
-        "--in-channels",
-        "4",
-        "-o",
-        rgbd.to_str().unwrap(),
-    ]);
+    let o = safeuav(&["seeded-model", "--arch", "small", "--task", "hvo", "--in-channels", "4", "-o", rgbd.to_str().unwrap()]);
     assert!(o.status.success());
-    let o = safeuav(&[
-        "infer",
-        "--out",
-        out_s,
-        "--model",
-        rgbd.to_str().unwrap(),
-        &frame("village.png"),
-    ]);
-    assert!(
-        !o.status.success() && stderr(&o).contains("takes inputs 'rgb,depth'"),
-        "{}",
-        stderr(&o)
-    );
+    let o = safeuav(&["infer", "--out", out_s, "--model", rgbd.to_str().unwrap(), &frame("village.png")]);
+    assert!(!o.status.success() && stderr(&o).contains("takes inputs 'rgb,depth'"), "{}", stderr(&o));
     assert!(files(&out).is_empty());
     std::fs::remove_dir_all(&dir).unwrap();
 }
@@ -275,16 +156,7 @@ fn infer_on_the_gpu_draws_the_cpu_pictures() {
         let mut pictures = Vec::new();
         for backend in ["cpu", "gpu"] {
             let out = dir.join(backend);
-            let o = safeuav(&[
-                "infer",
-                "--model",
-                &model,
-                "--backend",
-                backend,
-                "--out",
-                out.to_str().unwrap(),
-                &frame("village.png"),
-            ]);
+            let o = safeuav(&["infer", "--model", &model, "--backend", backend, "--out", out.to_str().unwrap(), &frame("village.png")]);
             if backend == "gpu"
                 && !o.status.success()
                 && stderr(&o).contains("no GPU device")
@@ -294,32 +166,46 @@ fn infer_on_the_gpu_draws_the_cpu_pictures() {
                 return;
             }
             assert!(o.status.success(), "{backend}: {}", stderr(&o));
-            assert!(
-                stderr(&o).contains(if backend == "gpu" {
-                    "on gpu "
-                } else {
-                    "on cpu reference"
-                }),
-                "{}",
-                stderr(&o)
-            );
-            pictures.push(
-                image::open(out.join(format!("village.{picture}.png")))
-                    .unwrap()
-                    .to_rgb8()
-                    .into_raw(),
-            );
+            assert!(stderr(&o).contains(if backend == "gpu" { "on gpu " } else { "on cpu reference" }), "{}", stderr(&o));
+            pictures.push(image::open(out.join(format!("village.{picture}.png"))).unwrap().to_rgb8().into_raw());
         }
         let close = pictures[0]
             .chunks(3)
             .zip(pictures[1].chunks(3))
             .filter(|(a, b)| a.iter().zip(b.iter()).all(|(x, y)| x.abs_diff(*y) <= 1))
             .count();
-        assert!(
-            close as f64 >= 0.999 * (pictures[0].len() / 3) as f64,
-            "{task}: {close} of {} pixels agree",
-            pictures[0].len() / 3
-        );
+        assert!(close as f64 >= 0.999 * (pictures[0].len() / 3) as f64, "{task}: {close} of {} pixels agree", pictures[0].len() / 3);
     }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn infer_runs_two_stages() {
+    let dir = scratch("stage2");
+    let depth = seeded(&dir, "small", "depth");
+    let rgbd = dir.join("rgbd-hvo.safetensors");
+    let o = safeuav(&["seeded-model", "--arch", "small", "--task", "hvo", "--in-channels", "4", "-o", rgbd.to_str().unwrap()]);
+    assert!(o.status.success());
+    let out = dir.join("out");
+    let o = safeuav(&[
+        "infer",
+        "--backend",
+        "cpu",
+        "--model",
+        &depth,
+        "--stage2",
+        rgbd.to_str().unwrap(),
+        "--raw",
+        "--out",
+        out.to_str().unwrap(),
+        &frame("village.png"),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(files(&out), ["village.hvo.png", "village.npy", "village.overlay.png", "village.stage1.depth.png", "village.stage1.npy"]);
+    // An RGB-only second stage cannot take the depth.
+    let hvo = seeded(&dir, "small", "hvo");
+    let o = safeuav(&["infer", "--model", &depth, "--stage2", &hvo, "--out", dir.join("bad").to_str().unwrap(), &frame("village.png")]);
+    assert!(!o.status.success() && stderr(&o).contains("second stage must take RGB plus"), "{}", stderr(&o));
+    assert!(files(&dir.join("bad")).is_empty());
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -10,14 +10,7 @@ fn require_gpu() -> bool {
 }
 
 fn engine(model: &Model, backend: Backend, batch: usize, softmax: bool) -> Option<Engine> {
-    let config = EngineConfig {
-        height: 16,
-        width: 24,
-        batch,
-        backend,
-        softmax,
-        ..Default::default()
-    };
+    let config = EngineConfig { height: 16, width: 24, batch, backend, softmax, ..Default::default() };
     match Engine::new(model, &config) {
         Ok(e) => Some(e),
         Err(Error::NoDevice(why)) if !require_gpu() => {
@@ -32,23 +25,12 @@ fn engine(model: &Model, backend: Backend, batch: usize, softmax: bool) -> Optio
 fn frames(batch: usize, stride: usize) -> Vec<u8> {
     let (h, w) = (16, 24);
     let mut rng = safeuav::model::seeded::SplitMix64(5);
-    (0..batch * h * stride)
-        .map(|i| {
-            if i % stride < w * 3 {
-                40 + (rng.next_u64() % 150) as u8
-            } else {
-                0
-            }
-        })
-        .collect()
+    (0..batch * h * stride).map(|i| if i % stride < w * 3 { 40 + (rng.next_u64() % 150) as u8 } else { 0 }).collect()
 }
 
 #[test]
 fn rgb8_frames_are_normalised_alike_on_both_backends() {
-    for (order, norm) in [
-        (ColorOrder::Rgb, Normalize::Div255),
-        (ColorOrder::Bgr, Normalize::MinMaxFrame),
-    ] {
+    for (order, norm) in [(ColorOrder::Rgb, Normalize::Div255), (ColorOrder::Bgr, Normalize::MinMaxFrame)] {
         let mut meta = ModelMeta::new(Arch::Small, Task::Hvo, 3);
         meta.color_order = order;
         meta.normalize = norm;
@@ -63,16 +45,11 @@ fn rgb8_frames_are_normalised_alike_on_both_backends() {
         cpu.run_rgb8(&rgb, stride, &mut a).unwrap();
         gpu.run_rgb8(&rgb, stride, &mut b).unwrap();
         let agree = Agreement::of(&b, &a, 3);
-        assert!(
-            agree.within_f32() && agree.argmax >= 0.999,
-            "{order:?} {norm:?}: {agree}"
-        );
+        assert!(agree.within_f32() && agree.argmax >= 0.999, "{order:?} {norm:?}: {agree}");
         // The second frame normalised on its own: running it alone gives the same output.
         let mut single = engine(&model, Backend::Cpu, 1, false).unwrap();
         let mut c = vec![0.0; 16 * 24 * 3];
-        single
-            .run_rgb8(&rgb[16 * stride..], stride, &mut c)
-            .unwrap();
+        single.run_rgb8(&rgb[16 * stride..], stride, &mut c).unwrap();
         assert_eq!(&a[16 * 24 * 3..], &c[..]);
     }
 }
@@ -94,21 +71,12 @@ fn class_maps_and_softmax_agree_across_backends() {
         assert!((px.iter().sum::<f32>() - 1.0).abs() < 1e-5 && px.iter().all(|&p| p >= 0.0));
     }
     let (mut kc, mut kg) = (vec![9u8; 2 * 16 * 24], vec![9u8; 2 * 16 * 24]);
-    cpu.infer(safeuav::Input::F32(&input), Output::Classes(&mut kc))
-        .unwrap();
-    gpu.infer(safeuav::Input::F32(&input), Output::Classes(&mut kg))
-        .unwrap();
+    cpu.infer(safeuav::Input::F32(&input), Output::Classes(&mut kc)).unwrap();
+    gpu.infer(safeuav::Input::F32(&input), Output::Classes(&mut kg)).unwrap();
     let same = kc.iter().zip(&kg).filter(|(a, b)| a == b).count();
-    assert!(
-        same as f64 >= 0.999 * kc.len() as f64,
-        "{same} of {}",
-        kc.len()
-    );
+    assert!(same as f64 >= 0.999 * kc.len() as f64, "{same} of {}", kc.len());
     assert!(kc.iter().all(|&k| k < 3) && kc.iter().any(|&k| k != kc[0]));
-    let from_probs: Vec<u8> = pc
-        .chunks_exact(3)
-        .map(|p| safeuav::compare::argmax(p) as u8)
-        .collect();
+    let from_probs: Vec<u8> = pc.chunks_exact(3).map(|p| safeuav::compare::argmax(p) as u8).collect();
     assert_eq!(from_probs, kc);
 }
 
@@ -116,13 +84,7 @@ fn class_maps_and_softmax_agree_across_backends() {
 fn f16_runs_stay_close_to_f32_and_are_repeatable() {
     let model = Model::seeded(ModelMeta::new(Arch::Large, Task::Depth, 4), 2, DType::F32).unwrap();
     let input = safeuav::model::seeded::seeded_input(12, 16 * 24 * 4);
-    let config = EngineConfig {
-        height: 16,
-        width: 24,
-        backend: Backend::Gpu,
-        precision: Precision::F16,
-        ..Default::default()
-    };
+    let config = EngineConfig { height: 16, width: 24, backend: Backend::Gpu, precision: Precision::F16, ..Default::default() };
     let mut gpu = match Engine::new(&model, &config) {
         Ok(e) => e,
         Err(Error::NoDevice(_)) if !require_gpu() => return,
@@ -133,11 +95,7 @@ fn f16_runs_stay_close_to_f32_and_are_repeatable() {
     cpu.run(&input, &mut a).unwrap();
     gpu.run(&input, &mut b).unwrap();
     gpu.run(&input, &mut c).unwrap();
-    assert!(
-        Agreement::of(&b, &a, 1).nmse <= 1e-4,
-        "{}",
-        Agreement::of(&b, &a, 1)
-    );
+    assert!(Agreement::of(&b, &a, 1).nmse <= 1e-4, "{}", Agreement::of(&b, &a, 1));
     assert!(b == c, "two f16 runs differ");
     let mem = gpu.device_memory().unwrap();
     assert!(mem.weights > 0 && mem.activations > 0 && mem.staging > 0);
@@ -149,69 +107,24 @@ fn bad_buffers_options_and_adapters_are_errors() {
     let mut cpu = engine(&model, Backend::Cpu, 1, false).unwrap();
     let mut out = vec![0.0; 16 * 24];
     let short = cpu.run(&[0.0; 10], &mut out).unwrap_err().to_string();
-    assert!(
-        short.contains("expected 1152") && short.contains("found 10"),
-        "{short}"
-    );
-    assert!(cpu
-        .run_rgb8(&[0; 100], 72, &mut out)
-        .unwrap_err()
-        .to_string()
-        .contains("expected at least 1152 bytes"));
-    assert!(cpu
-        .run_rgb8(&[0; 2000], 10, &mut out)
-        .unwrap_err()
-        .to_string()
-        .contains("row stride"));
-    let config = EngineConfig {
-        height: 16,
-        width: 24,
-        backend: Backend::Cpu,
-        softmax: true,
-        ..Default::default()
-    };
-    assert!(matches!(
-        Engine::new(&model, &config),
-        Err(Error::InvalidArgument(_))
-    ));
-    let config = EngineConfig {
-        height: 12,
-        width: 24,
-        backend: Backend::Cpu,
-        ..Default::default()
-    };
-    assert!(Engine::new(&model, &config)
-        .unwrap_err()
-        .to_string()
-        .contains("height must be a positive multiple of 8, found 12"));
+    assert!(short.contains("expected 1152") && short.contains("found 10"), "{short}");
+    assert!(cpu.run_rgb8(&[0; 100], 72, &mut out).unwrap_err().to_string().contains("expected at least 1152 bytes"));
+    assert!(cpu.run_rgb8(&[0; 2000], 10, &mut out).unwrap_err().to_string().contains("row stride"));
+    let config = EngineConfig { height: 16, width: 24, backend: Backend::Cpu, softmax: true, ..Default::default() };
+    assert!(matches!(Engine::new(&model, &config), Err(Error::InvalidArgument(_))));
+    let config = EngineConfig { height: 12, width: 24, backend: Backend::Cpu, ..Default::default() };
+    assert!(Engine::new(&model, &config).unwrap_err().to_string().contains("height must be a positive multiple of 8, found 12"));
 
-    let config = EngineConfig {
-        height: 16,
-        width: 24,
-        backend: Backend::Gpu,
-        adapter: Some("no-such-adapter-xyz".into()),
-        ..Default::default()
-    };
+    let config =
+        EngineConfig { height: 16, width: 24, backend: Backend::Gpu, adapter: Some("no-such-adapter-xyz".into()), ..Default::default() };
     match Engine::new(&model, &config) {
-        Err(Error::NoDevice(msg)) => assert!(
-            msg.contains("no-such-adapter-xyz") || msg.contains("no adapter"),
-            "{msg}"
-        ),
+        Err(Error::NoDevice(msg)) => assert!(msg.contains("no-such-adapter-xyz") || msg.contains("no adapter"), "{msg}"),
         Err(e) => panic!("{e}"),
         Ok(_) => panic!("a missing adapter was found"),
     }
     // auto falls back to the CPU, and says why, when the chosen adapter does not exist.
-    let config = EngineConfig {
-        adapter: Some("no-such-adapter-xyz".into()),
-        backend: Backend::Auto,
-        height: 16,
-        width: 24,
-        ..Default::default()
-    };
+    let config =
+        EngineConfig { adapter: Some("no-such-adapter-xyz".into()), backend: Backend::Auto, height: 16, width: 24, ..Default::default() };
     let auto = Engine::new(&model, &config).unwrap();
-    assert!(
-        !auto.is_gpu() && auto.device().contains("no GPU"),
-        "{}",
-        auto.device()
-    );
+    assert!(!auto.is_gpu() && auto.device().contains("no GPU"), "{}", auto.device());
 }

@@ -9,21 +9,8 @@ use safeuav::compare::Agreement;
 use safeuav::{Backend, Engine, EngineConfig, Error, Precision};
 
 /// An engine on the GPU, or `None` (skip) when there is no adapter and none is required.
-fn gpu_engine(
-    model: &safeuav::Model,
-    h: usize,
-    w: usize,
-    batch: usize,
-    precision: Precision,
-) -> Option<Engine> {
-    let config = EngineConfig {
-        height: h,
-        width: w,
-        batch,
-        backend: Backend::Gpu,
-        precision,
-        ..Default::default()
-    };
+fn gpu_engine(model: &safeuav::Model, h: usize, w: usize, batch: usize, precision: Precision) -> Option<Engine> {
+    let config = EngineConfig { height: h, width: w, batch, backend: Backend::Gpu, precision, ..Default::default() };
     match Engine::new(model, &config) {
         Ok(e) => Some(e),
         Err(Error::NoDevice(why)) if std::env::var("SAFEUAV_REQUIRE_GPU").as_deref() != Ok("1") => {
@@ -38,8 +25,7 @@ fn gpu_engine(
 fn whole_nets_f32_match_pytorch_and_the_cpu_reference() {
     for case in net_cases() {
         let model = case.model();
-        let Some(mut gpu) = gpu_engine(&model, case.height, case.width, case.batch, Precision::F32)
-        else {
+        let Some(mut gpu) = gpu_engine(&model, case.height, case.width, case.batch, Precision::F32) else {
             return;
         };
         let mut got = vec![0.0; case.output.len()];
@@ -50,13 +36,8 @@ fn whole_nets_f32_match_pytorch_and_the_cpu_reference() {
         if case.cout == 3 {
             assert!(vs_torch.argmax >= 0.999, "{}: {vs_torch}", case.name);
         }
-        let config = EngineConfig {
-            height: case.height,
-            width: case.width,
-            batch: case.batch,
-            backend: Backend::Cpu,
-            ..Default::default()
-        };
+        let config =
+            EngineConfig { height: case.height, width: case.width, batch: case.batch, backend: Backend::Cpu, ..Default::default() };
         let mut cpu = Engine::new(&model, &config).unwrap();
         let mut reference = vec![0.0; got.len()];
         cpu.run(&case.input, &mut reference).unwrap();
@@ -72,8 +53,7 @@ fn whole_nets_f32_match_pytorch_and_the_cpu_reference() {
 fn whole_nets_f16_stay_close() {
     for case in net_cases() {
         let model = case.model();
-        let Some(mut gpu) = gpu_engine(&model, case.height, case.width, case.batch, Precision::F16)
-        else {
+        let Some(mut gpu) = gpu_engine(&model, case.height, case.width, case.batch, Precision::F16) else {
             return;
         };
         let mut got = vec![0.0; case.output.len()];

@@ -29,18 +29,9 @@ fn every_op_on_the_cpu_matches_pytorch() {
 fn every_op_on_the_gpu_matches_pytorch_and_the_cpu() {
     let meta = ModelMeta::new(Arch::Small, Task::Hvo, 3);
     for case in op_cases() {
-        let mut gpu = match GpuEngine::with_weights(
-            case.plan.clone(),
-            case.weights.clone(),
-            &meta,
-            Precision::F32,
-            None,
-            false,
-        ) {
+        let mut gpu = match GpuEngine::with_weights(case.plan.clone(), case.weights.clone(), &meta, Precision::F32, None, false) {
             Ok(e) => e,
-            Err(Error::NoDevice(why))
-                if std::env::var("SAFEUAV_REQUIRE_GPU").as_deref() != Ok("1") =>
-            {
+            Err(Error::NoDevice(why)) if std::env::var("SAFEUAV_REQUIRE_GPU").as_deref() != Ok("1") => {
                 eprintln!("skipped: no GPU adapter ({why})");
                 return;
             }
@@ -52,11 +43,7 @@ fn every_op_on_the_gpu_matches_pytorch_and_the_cpu() {
             cpu.write_tensor(*t, s).unwrap();
         }
         let mut got = vec![f32::NAN; case.output.len()];
-        gpu.run(
-            safeuav::gpu::GpuInput::F32(&case.input),
-            safeuav::gpu::GpuOutput::F32(&mut got),
-        )
-        .unwrap();
+        gpu.run(safeuav::gpu::GpuInput::F32(&case.input), safeuav::gpu::GpuOutput::F32(&mut got)).unwrap();
         let a = Agreement::of(&got, &case.output, 1);
         assert!(a.within_f32(), "{} vs PyTorch: {a}", case.name);
         let mut reference = vec![0.0; got.len()];

@@ -46,11 +46,7 @@ pub fn run(a: Args) -> Result<()> {
     let model = match (&a.model, a.arch) {
         (Some(path), _) => Model::load(path)?,
         (None, Some(arch)) => Model::seeded(ModelMeta::new(arch, Task::Depth, 3), 1, DType::F32)?,
-        (None, None) => {
-            return Err(Error::InvalidArgument(
-                "give --arch large|small (seeded weights) or --model FILE".into(),
-            ))
-        }
+        (None, None) => return Err(Error::InvalidArgument("give --arch large|small (seeded weights) or --model FILE".into())),
     };
     if a.iters == 0 {
         return Err(Error::InvalidArgument("--iters must be at least 1".into()));
@@ -71,13 +67,8 @@ pub fn run(a: Args) -> Result<()> {
         reports.push(r);
     }
     if let Some(path) = &a.json {
-        let value = if reports.len() == 1 {
-            serde_json::to_value(&reports[0])
-        } else {
-            serde_json::to_value(&reports)
-        };
-        let text = serde_json::to_string_pretty(&value.expect("report serialises"))
-            .expect("report serialises");
+        let value = if reports.len() == 1 { serde_json::to_value(&reports[0]) } else { serde_json::to_value(&reports) };
+        let text = serde_json::to_string_pretty(&value.expect("report serialises")).expect("report serialises");
         safeuav::model::write_atomic(path, text.as_bytes())?;
         eprintln!("wrote {}", path.display());
     }
@@ -141,9 +132,5 @@ fn print_report(r: &BenchReport) {
         );
     }
     let sum: f64 = r.layers.iter().map(|l| l.median_ms).sum();
-    println!(
-        "     sum of layer medians {:.2} ms; unaccounted (end-to-end median - sum) {:.2} ms",
-        sum,
-        r.unaccounted_ms.unwrap_or(0.0)
-    );
+    println!("     sum of layer medians {:.2} ms; unaccounted (end-to-end median - sum) {:.2} ms", sum, r.unaccounted_ms.unwrap_or(0.0));
 }

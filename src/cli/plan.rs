@@ -25,14 +25,10 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> Result<()> {
-    let config = NetConfig::new(a.arch, a.in_channels, a.out_channels)
-        .with_size(a.size.0, a.size.1, a.batch);
+    let config = NetConfig::new(a.arch, a.in_channels, a.out_channels).with_size(a.size.0, a.size.1, a.batch);
     let plan = Plan::new(config)?;
     if a.json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&to_json(&plan)).expect("plan serialises")
-        );
+        println!("{}", serde_json::to_string_pretty(&to_json(&plan)).expect("plan serialises"));
     } else {
         print_table(&plan);
     }
@@ -45,14 +41,8 @@ fn shape(s: [usize; 3], batch: usize) -> String {
 
 fn print_table(plan: &Plan) {
     let c = plan.config;
-    println!(
-        "SafeUAV-Net-{} {}->{} at {}x{}, batch {} (shapes NHWC)",
-        c.arch, c.in_channels, c.out_channels, c.height, c.width, c.batch
-    );
-    println!(
-        "{:>3}  {:<54} {:<14} {:>24}    {:<16} {:>10} {:>10}",
-        "#", "name", "op", "in", "out", "params", "MMAC"
-    );
+    println!("SafeUAV-Net-{} {}->{} at {}x{}, batch {} (shapes NHWC)", c.arch, c.in_channels, c.out_channels, c.height, c.width, c.batch);
+    println!("{:>3}  {:<54} {:<14} {:>24}    {:<16} {:>10} {:>10}", "#", "name", "op", "in", "out", "params", "MMAC");
     for (i, l) in plan.layers.iter().enumerate() {
         println!(
             "{:>3}  {:<54} {:<14} {:>24} -> {:<16} {:>10} {:>10.2}",

@@ -26,21 +26,10 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> Result<()> {
-    let task = if a.task == "depth" {
-        Task::Depth
-    } else {
-        Task::Hvo
-    };
-    let dtype = if a.dtype == "f16" {
-        DType::F16
-    } else {
-        DType::F32
-    };
+    let task = if a.task == "depth" { Task::Depth } else { Task::Hvo };
+    let dtype = if a.dtype == "f16" { DType::F16 } else { DType::F32 };
     if !safeuav::net::IN_CHANNELS.contains(&a.in_channels) {
-        return Err(Error::InvalidArgument(format!(
-            "--in-channels must be in 1..=8, found {}",
-            a.in_channels
-        )));
+        return Err(Error::InvalidArgument(format!("--in-channels must be in 1..=8, found {}", a.in_channels)));
     }
     let model = Model::seeded(ModelMeta::new(a.arch, task, a.in_channels), a.seed, dtype)?;
     model.save(&a.out, dtype)?;

@@ -5,7 +5,7 @@
 //! which, per axis. Weights are repacked once to `[tap][ci][co]` so the inner loop is a contiguous
 //! axpy over output channels that the compiler vectorises.
 
-use rayon::prelude::*;
+use super::threads::{RowPool, RowSlice};
 
 /// How an output coordinate and a kernel tap select an input coordinate along one axis.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -33,11 +33,7 @@ impl TapMap {
     #[inline]
     pub fn source(self, o: usize, k: usize, n: usize) -> Option<usize> {
         let i = match self {
-            TapMap::Conv {
-                stride,
-                pad,
-                dilation,
-            } => (o * stride + k * dilation) as isize - pad as isize,
+            TapMap::Conv { stride, pad, dilation } => (o * stride + k * dilation) as isize - pad as isize,
             TapMap::Transposed { stride, pad } => {
                 let t = (o + pad) as isize - k as isize;
                 if t < 0 || t % stride as isize != 0 {
@@ -68,31 +64,15 @@ pub struct ConvWeights {
 impl ConvWeights {
     /// From a PyTorch Conv2d weight `[cout, cin, k, k]`.
     pub fn from_conv(weight: &[f32], bias: &[f32], cin: usize, cout: usize, kernel: usize) -> Self {
-        Self::repack(bias, cin, cout, kernel, |co, ci, tap| {
-            weight[(co * cin + ci) * kernel * kernel + tap]
-        })
+        Self::repack(bias, cin, cout, kernel, |co, ci, tap| weight[(co * cin + ci) * kernel * kernel + tap])
     }
 
     /// From a PyTorch ConvTranspose2d weight `[cin, cout, k, k]`.
-    pub fn from_transposed(
-        weight: &[f32],
-        bias: &[f32],
-        cin: usize,
-        cout: usize,
-        kernel: usize,
-    ) -> Self {
-        Self::repack(bias, cin, cout, kernel, |co, ci, tap| {
-            weight[(ci * cout + co) * kernel * kernel + tap]
-        })
+    pub fn from_transposed(weight: &[f32], bias: &[f32], cin: usize, cout: usize, kernel: usize) -> Self {
+        Self::repack(bias, cin, cout, kernel, |co, ci, tap| weight[(ci * cout + co) * kernel * kernel + tap])
     }
 
-    fn repack(
-        bias: &[f32],
-        cin: usize,
-        cout: usize,
-        kernel: usize,
-        at: impl Fn(usize, usize, usize) -> f32,
-    ) -> Self {
+    fn repack(bias: &[f32], cin: usize, cout: usize, kernel: usize, at: impl Fn(usize, usize, usize) -> f32) -> Self {
         let mut taps = vec![0.0; kernel * kernel * cin * cout];
         for tap in 0..kernel * kernel {
             for ci in 0..cin {
@@ -101,13 +81,7 @@ impl ConvWeights {
                 }
             }
         }
-        ConvWeights {
-            kernel,
-            cin,
-            cout,
-            taps,
-            bias: bias.to_vec(),
-        }
+        ConvWeights { kernel, cin, cout, taps, bias: bias.to_vec() }
     }
 }
 
@@ -130,13 +104,7 @@ pub struct View<'a> {
 impl<'a> View<'a> {
     /// A dense tensor with `channels` channels.
     pub fn dense(data: &'a [f32], channels: usize, height: usize, width: usize) -> Self {
-        View {
-            data,
-            stride: channels,
-            offset: 0,
-            height,
-            width,
-        }
+        View { data, stride: channels, offset: 0, height, width }
     }
 }
 
@@ -156,27 +124,21 @@ pub struct ConvOut {
 /// Output pixels that share one pass over the weights (weight reuse in cache).
 const PIXEL_BLOCK: usize = 8;
 
-/// Runs a conv over a batch into a dense `[batch, height, width, cout]` buffer.
-pub fn conv(w: &ConvWeights, map: TapMap, input: View<'_>, out: ConvOut, dst: &mut [f32]) {
+/// Runs a conv over a batch into a dense `[batch, height, width, cout]` buffer, rows spread over
+/// the pool's threads.
+pub fn conv(pool: &RowPool, w: &ConvWeights, map: TapMap, input: View<'_>, out: ConvOut, dst: &mut [f32]) {
     let row_len = out.width * w.cout;
     assert_eq!(dst.len() % row_len, 0, "output buffer is not whole rows");
-    dst.par_chunks_mut(row_len)
-        .enumerate()
-        .for_each(|(row, dst_row)| {
-            let (n, oy) = (row / out.height, row % out.height);
-            conv_row(w, map, &input, &out, n, oy, dst_row);
-        });
+    let rows = dst.len() / row_len;
+    let dst = RowSlice::new(dst);
+    pool.for_each_row(rows, &|row| {
+        // SAFETY: the pool hands out each row index once, so the ranges never overlap.
+        let dst_row = unsafe { dst.range(row * row_len, row_len) };
+        conv_row(w, map, &input, &out, row / out.height, row % out.height, dst_row);
+    });
 }
 
-fn conv_row(
-    w: &ConvWeights,
-    map: TapMap,
-    input: &View<'_>,
-    out: &ConvOut,
-    n: usize,
-    oy: usize,
-    dst_row: &mut [f32],
-) {
+fn conv_row(w: &ConvWeights, map: TapMap, input: &View<'_>, out: &ConvOut, n: usize, oy: usize, dst_row: &mut [f32]) {
     let (k, cin, cout) = (w.kernel, w.cin, w.cout);
     let image_base = n * input.height * input.width;
     for ox0 in (0..out.width).step_by(PIXEL_BLOCK) {
@@ -192,9 +154,7 @@ fn conv_row(
             for kx in 0..k {
                 let mut src = [None; PIXEL_BLOCK];
                 for (p, s) in src.iter_mut().enumerate().take(block) {
-                    *s = map.source(ox0 + p, kx, input.width).map(|ix| {
-                        (image_base + iy * input.width + ix) * input.stride + input.offset
-                    });
+                    *s = map.source(ox0 + p, kx, input.width).map(|ix| (image_base + iy * input.width + ix) * input.stride + input.offset);
                 }
                 if src.iter().all(Option::is_none) {
                     continue;

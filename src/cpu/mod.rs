@@ -6,6 +6,7 @@
 
 pub mod conv;
 pub mod pool;
+pub mod threads;
 
 use crate::error::{Error, Result};
 use crate::model::Model;
@@ -21,39 +22,30 @@ pub struct CpuEngine {
     tensors: Vec<Vec<f32>>,
     /// Dense output of the layer being run, sized for the largest layer.
     scratch: Vec<f32>,
+    /// Worker threads for the row loops.
+    pool: threads::RowPool,
 }
 
 impl CpuEngine {
     /// Repacks the model's weights for `plan` and allocates every buffer.
     pub fn new(model: &Model, plan: Plan) -> Result<Self> {
-        let weights = plan
-            .layers
-            .iter()
-            .map(|l| layer_weights(model, l))
-            .collect();
+        let weights = plan.layers.iter().map(|l| layer_weights(model, l)).collect();
         Self::with_weights(plan, weights)
     }
 
     /// An engine for any plan (e.g. one op alone, for tests) with repacked weights per layer.
     pub fn with_weights(plan: Plan, weights: Vec<Option<ConvWeights>>) -> Result<Self> {
         let batch = plan.config.batch;
-        let tensors = plan
-            .tensors
-            .iter()
-            .map(|t| vec![0.0; t.image_len() * batch])
-            .collect();
-        let scratch_len = plan
-            .layers
-            .iter()
-            .map(|l| l.out_size.0 * l.out_size.1 * l.output.channels * batch)
-            .max()
-            .unwrap_or(0);
-        Ok(CpuEngine {
-            plan,
-            weights,
-            tensors,
-            scratch: vec![0.0; scratch_len],
-        })
+        let tensors = plan.tensors.iter().map(|t| vec![0.0; t.image_len() * batch]).collect();
+        let scratch_len = plan.layers.iter().map(|l| l.out_size.0 * l.out_size.1 * l.output.channels * batch).max().unwrap_or(0);
+        let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let pool = threads::RowPool::new(threads);
+        Ok(CpuEngine { plan, weights, tensors, scratch: vec![0.0; scratch_len], pool })
+    }
+
+    /// Threads its row loops use.
+    pub fn threads(&self) -> usize {
+        self.pool.threads()
     }
 
     /// The plan it runs.
@@ -82,23 +74,12 @@ impl CpuEngine {
 
     fn view(&self, s: Slice) -> View<'_> {
         let t = &self.plan.tensors[s.tensor];
-        View {
-            data: &self.tensors[s.tensor],
-            stride: t.channels,
-            offset: s.offset,
-            height: t.height,
-            width: t.width,
-        }
+        View { data: &self.tensors[s.tensor], stride: t.channels, offset: s.offset, height: t.height, width: t.width }
     }
 
     /// Bytes held: `(repacked weights, activations and scratch)`.
     pub fn memory(&self) -> (u64, u64) {
-        let weights = self
-            .weights
-            .iter()
-            .flatten()
-            .map(|w| (w.taps.len() + w.bias.len()) * 4)
-            .sum::<usize>();
+        let weights = self.weights.iter().flatten().map(|w| (w.taps.len() + w.bias.len()) * 4).sum::<usize>();
         let activations = self.tensors.iter().map(Vec::len).sum::<usize>() + self.scratch.len();
         (weights as u64, activations as u64 * 4)
     }
@@ -127,13 +108,8 @@ impl CpuEngine {
         match (layer.op, &self.weights[index]) {
             (Op::MaxPool2x2, _) => pool::max_pool_2x2(input, cout, dst),
             (op, Some(w)) => {
-                let out = ConvOut {
-                    height: oh,
-                    width: ow,
-                    valid: layer.valid_out(),
-                    relu: layer.epilogue.relu,
-                };
-                conv::conv(w, tap_map(op), input, out, dst);
+                let out = ConvOut { height: oh, width: ow, valid: layer.valid_out(), relu: layer.epilogue.relu };
+                conv::conv(&self.pool, w, tap_map(op), input, out, dst);
             }
             (_, None) => unreachable!("conv layer without weights"),
         }
@@ -150,17 +126,13 @@ impl CpuEngine {
         let (out_stride, add_stride) = (stride_of(out), ep.add.map(stride_of).unwrap_or(0));
         let sum_stride = ep.sum_into.map(|s| stride_of(s.dst)).unwrap_or(0);
         let mut dst = std::mem::take(&mut self.tensors[out.tensor]);
-        let mut sum = ep
-            .sum_into
-            .map(|s| (s, std::mem::take(&mut self.tensors[s.dst.tensor])));
+        let mut sum = ep.sum_into.map(|s| (s, std::mem::take(&mut self.tensors[s.dst.tensor])));
         let add = ep.add.map(|a| (a, &self.tensors[a.tensor]));
         for (px, values) in result.chunks_exact(c).enumerate() {
             let d = &mut dst[px * out_stride + out.offset..][..c];
             d.copy_from_slice(values);
             if let Some((a, data)) = add {
-                d.iter_mut()
-                    .zip(&data[px * add_stride + a.offset..][..c])
-                    .for_each(|(v, s)| *v += s);
+                d.iter_mut().zip(&data[px * add_stride + a.offset..][..c]).for_each(|(v, s)| *v += s);
             }
             if let Some((s, buf)) = &mut sum {
                 let sd = &mut buf[px * sum_stride + s.dst.offset..][..c];
@@ -181,20 +153,9 @@ impl CpuEngine {
 /// The gather rule of a conv-like op.
 pub fn tap_map(op: Op) -> TapMap {
     match op {
-        Op::Conv3x3 { stride, dilation } => TapMap::Conv {
-            stride,
-            pad: dilation,
-            dilation,
-        },
-        Op::ConvTranspose3x3 { padding } => TapMap::Transposed {
-            stride: 2,
-            pad: padding,
-        },
-        Op::Conv1x1 => TapMap::Conv {
-            stride: 1,
-            pad: 0,
-            dilation: 1,
-        },
+        Op::Conv3x3 { stride, dilation } => TapMap::Conv { stride, pad: dilation, dilation },
+        Op::ConvTranspose3x3 { padding } => TapMap::Transposed { stride: 2, pad: padding },
+        Op::Conv1x1 => TapMap::Conv { stride: 1, pad: 0, dilation: 1 },
         Op::MaxPool2x2 => unreachable!("a pool has no taps"),
     }
 }
@@ -215,8 +176,6 @@ pub(crate) fn check_len(what: &str, found: usize, expected: usize) -> Result<()>
     if found == expected {
         Ok(())
     } else {
-        Err(Error::InvalidArgument(format!(
-            "{what} buffer: expected {expected} f32 elements, found {found}"
-        )))
+        Err(Error::InvalidArgument(format!("{what} buffer: expected {expected} f32 elements, found {found}")))
     }
 }

@@ -44,24 +44,13 @@ fn rank(t: wgpu::DeviceType) -> u8 {
 
 /// One line about an adapter, for messages and reports.
 pub fn describe(info: &wgpu::AdapterInfo) -> String {
-    let driver = if info.driver_info.is_empty() {
-        info.driver.clone()
-    } else {
-        format!("{} {}", info.driver, info.driver_info)
-    };
-    format!(
-        "{} ({:?}, {:?}, driver {})",
-        info.name,
-        info.backend,
-        info.device_type,
-        driver.trim()
-    )
+    let driver = if info.driver_info.is_empty() { info.driver.clone() } else { format!("{} {}", info.driver, info.driver_info) };
+    format!("{} ({:?}, {:?}, driver {})", info.name, info.backend, info.device_type, driver.trim())
 }
 
 /// Every adapter wgpu finds, best first.
 pub fn adapters() -> Vec<wgpu::Adapter> {
-    let instance =
-        wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
+    let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
     let mut list = pollster::block_on(instance.enumerate_adapters(wgpu::Backends::all()));
     list.sort_by_key(|a| rank(a.get_info().device_type));
     list
@@ -72,11 +61,7 @@ pub fn adapters() -> Vec<wgpu::Adapter> {
 fn pick(choice: Option<&str>) -> Result<wgpu::Adapter> {
     let mut list = adapters();
     let names = |list: &[wgpu::Adapter]| {
-        list.iter()
-            .enumerate()
-            .map(|(i, a)| format!("  {i}: {}", describe(&a.get_info())))
-            .collect::<Vec<_>>()
-            .join("\n")
+        list.iter().enumerate().map(|(i, a)| format!("  {i}: {}", describe(&a.get_info()))).collect::<Vec<_>>().join("\n")
     };
     if list.is_empty() {
         return Err(Error::NoDevice(
@@ -90,19 +75,14 @@ fn pick(choice: Option<&str>) -> Result<wgpu::Adapter> {
     let found = if let Ok(i) = choice.parse::<usize>() {
         (i < list.len()).then_some(i)
     } else if choice.eq_ignore_ascii_case("cpu") || choice.eq_ignore_ascii_case("software") {
-        list.iter()
-            .position(|a| a.get_info().device_type == wgpu::DeviceType::Cpu)
+        list.iter().position(|a| a.get_info().device_type == wgpu::DeviceType::Cpu)
     } else {
         let c = choice.to_lowercase();
-        list.iter()
-            .position(|a| a.get_info().name.to_lowercase().contains(&c))
+        list.iter().position(|a| a.get_info().name.to_lowercase().contains(&c))
     };
     match found {
         Some(i) => Ok(list.remove(i)),
-        None => Err(Error::NoDevice(format!(
-            "no adapter matches '{choice}'; found:\n{}",
-            names(&list)
-        ))),
+        None => Err(Error::NoDevice(format!("no adapter matches '{choice}'; found:\n{}", names(&list)))),
     }
 }
 
@@ -112,16 +92,9 @@ fn tiles_from_env() -> Result<Option<Tiles>> {
     let Ok(v) = std::env::var("SAFEUAV_TILES") else {
         return Ok(None);
     };
-    let bad = || {
-        Error::InvalidArgument(format!(
-            "SAFEUAV_TILES must be PXxCO with PX in 1..=16 and CO in 4, 8, 12, 16; found '{v}'"
-        ))
-    };
+    let bad = || Error::InvalidArgument(format!("SAFEUAV_TILES must be PXxCO with PX in 1..=16 and CO in 4, 8, 12, 16; found '{v}'"));
     let (px, co) = v.split_once('x').ok_or_else(bad)?;
-    let (px, co): (u32, u32) = (
-        px.parse().map_err(|_| bad())?,
-        co.parse().map_err(|_| bad())?,
-    );
+    let (px, co): (u32, u32) = (px.parse().map_err(|_| bad())?, co.parse().map_err(|_| bad())?);
     if !(1..=16).contains(&px) || co % 4 != 0 || !(4..=16).contains(&co) {
         return Err(bad());
     }
@@ -145,9 +118,8 @@ impl Gpu {
             required_limits: limits.clone(),
             ..Default::default()
         };
-        let (device, queue) = pollster::block_on(adapter.request_device(&desc)).map_err(|e| {
-            Error::NoDevice(format!("{}: cannot open device: {e}", describe(&info)))
-        })?;
+        let (device, queue) = pollster::block_on(adapter.request_device(&desc))
+            .map_err(|e| Error::NoDevice(format!("{}: cannot open device: {e}", describe(&info))))?;
         let error = Arc::new(Mutex::new(None));
         let sink = error.clone();
         device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
@@ -160,15 +132,7 @@ impl Gpu {
             wgpu::DeviceType::Cpu => Tiles { px: 8, cov: 2 },
             _ => Tiles { px: 4, cov: 2 },
         });
-        Ok(Gpu {
-            device,
-            queue,
-            info,
-            limits,
-            features,
-            tiles,
-            error,
-        })
+        Ok(Gpu { device, queue, info, limits, features, tiles, error })
     }
 
     /// The first device error since it was opened, as an [`Error::Gpu`].

@@ -56,41 +56,16 @@ impl FrameInput {
         ];
         let source = kernels::instantiate(kernels::FRAME, &[]);
         let bindings = [true, false, false];
-        let input_binding = || {
-            wgpu::BindingResource::Buffer(wgpu::BufferBinding {
-                buffer: input,
-                offset: 0,
-                size: wgpu::BufferSize::new(input_bytes),
-            })
-        };
+        let input_binding =
+            || wgpu::BindingResource::Buffer(wgpu::BufferBinding { buffer: input, offset: 0, size: wgpu::BufferSize::new(input_bytes) });
         let mut make = |entry: &str| {
             let pipeline = f.pipeline(entry, &source, entry, &bindings, &constants);
-            let bind_group = bind(
-                f,
-                &bindings,
-                entry,
-                [
-                    upload.as_entire_binding(),
-                    ranges.as_entire_binding(),
-                    input_binding(),
-                ],
-            );
-            Dispatch {
-                label: entry.into(),
-                kernel: entry.into(),
-                pipeline,
-                bind_group,
-                groups: (gx, gy, 1),
-            }
+            let bind_group = bind(f, &bindings, entry, [upload.as_entire_binding(), ranges.as_entire_binding(), input_binding()]);
+            Dispatch { label: entry.into(), kernel: entry.into(), pipeline, bind_group, groups: (gx, gy, 1) }
         };
         let range_pass = minmax.then(|| make("frame_range"));
         let normalize = make("normalize");
-        FrameInput {
-            upload,
-            ranges,
-            range_pass,
-            normalize,
-        }
+        FrameInput { upload, ranges, range_pass, normalize }
     }
 }
 
@@ -106,14 +81,7 @@ pub struct HeadPost {
 
 impl HeadPost {
     /// Builds the post-processing of `output` (the plan's f32 output tensor).
-    pub fn new(
-        f: &mut PipelineFactory<'_>,
-        plan: &Plan,
-        output: &wgpu::Buffer,
-        output_bytes: u64,
-        softmax: bool,
-        max_groups: u32,
-    ) -> Self {
+    pub fn new(f: &mut PipelineFactory<'_>, plan: &Plan, output: &wgpu::Buffer, output_bytes: u64, softmax: bool, max_groups: u32) -> Self {
         let c = plan.config;
         let pixels = (c.batch * c.height * c.width) as u64;
         let classes = f.device().create_buffer(&wgpu::BufferDescriptor {
@@ -124,41 +92,17 @@ impl HeadPost {
         });
         let source = kernels::instantiate(kernels::HEAD, &[]);
         let bindings = [false, false];
-        let out_binding = || {
-            wgpu::BindingResource::Buffer(wgpu::BufferBinding {
-                buffer: output,
-                offset: 0,
-                size: wgpu::BufferSize::new(output_bytes),
-            })
-        };
+        let out_binding =
+            || wgpu::BindingResource::Buffer(wgpu::BufferBinding { buffer: output, offset: 0, size: wgpu::BufferSize::new(output_bytes) });
         let mut make = |entry: &str, items: u64| {
             let (gx, gy, row_inv) = grid_1d(items, max_groups);
-            let constants = [
-                ("PIXELS", pixels as f64),
-                ("CLASSES", c.out_channels as f64),
-                ("ROW_INVOCATIONS", row_inv as f64),
-            ];
+            let constants = [("PIXELS", pixels as f64), ("CLASSES", c.out_channels as f64), ("ROW_INVOCATIONS", row_inv as f64)];
             let pipeline = f.pipeline(entry, &source, entry, &bindings, &constants);
-            let bind_group = bind(
-                f,
-                &bindings,
-                entry,
-                [out_binding(), classes.as_entire_binding()],
-            );
-            Dispatch {
-                label: entry.into(),
-                kernel: entry.into(),
-                pipeline,
-                bind_group,
-                groups: (gx, gy, 1),
-            }
+            let bind_group = bind(f, &bindings, entry, [out_binding(), classes.as_entire_binding()]);
+            Dispatch { label: entry.into(), kernel: entry.into(), pipeline, bind_group, groups: (gx, gy, 1) }
         };
         let softmax = softmax.then(|| make("softmax", pixels));
         let argmax = make("argmax", pixels.div_ceil(4));
-        HeadPost {
-            softmax,
-            argmax,
-            classes,
-        }
+        HeadPost { softmax, argmax, classes }
     }
 }

@@ -11,6 +11,8 @@ pub const MAXPOOL: &str = include_str!("../../kernels/maxpool.wgsl");
 pub const FRAME: &str = include_str!("../../kernels/frame.wgsl");
 /// Softmax and argmax of the head.
 pub const HEAD: &str = include_str!("../../kernels/head.wgsl");
+/// Channel placement between tensors (two-stage pipeline).
+pub const CHANNELS: &str = include_str!("../../kernels/channels.wgsl");
 
 /// Fills `{{NAME}}` placeholders. `ENABLE_F16` is set from whether any type is f16.
 pub fn instantiate(source: &str, subs: &[(&str, String)]) -> String {
@@ -20,15 +22,8 @@ pub fn instantiate(source: &str, subs: &[(&str, String)]) -> String {
     for (k, v) in subs {
         out = out.replace(&format!("{{{{{k}}}}}"), v);
     }
-    assert!(
-        !out.contains("{{"),
-        "unfilled placeholder in kernel: {}",
-        &out[out.find("{{").unwrap()..][..30]
-    );
-    let counts: HashMap<String, usize> = subs
-        .iter()
-        .filter_map(|(k, v)| Some((k.to_string(), v.parse().ok()?)))
-        .collect();
+    assert!(!out.contains("{{"), "unfilled placeholder in kernel: {}", &out[out.find("{{").unwrap()..][..30]);
+    let counts: HashMap<String, usize> = subs.iter().filter_map(|(k, v)| Some((k.to_string(), v.parse().ok()?))).collect();
     let lines: Vec<&str> = out.lines().collect();
     unroll(&lines, &counts).join("\n")
 }
@@ -42,13 +37,7 @@ fn substitute(line: &str, var: &str, k: usize) -> String {
         let tail = &rest[at + open.len()..];
         let Some(close) = tail.find('}') else { break };
         let inner = &tail[..close];
-        let offset = if inner.is_empty() {
-            Some(0)
-        } else {
-            inner
-                .strip_prefix('+')
-                .and_then(|n| n.parse::<usize>().ok())
-        };
+        let offset = if inner.is_empty() { Some(0) } else { inner.strip_prefix('+').and_then(|n| n.parse::<usize>().ok()) };
         match offset {
             Some(n) => {
                 out.push_str(&rest[..at]);
@@ -73,10 +62,7 @@ fn unroll(lines: &[&str], counts: &HashMap<String, usize>) -> Vec<String> {
     let mut i = 0;
     while i < lines.len() {
         let line = lines[i].trim();
-        if let Some(args) = line
-            .strip_prefix("// @unroll(")
-            .and_then(|r| r.strip_suffix(')'))
-        {
+        if let Some(args) = line.strip_prefix("// @unroll(").and_then(|r| r.strip_suffix(')')) {
             let (var, count) = args.split_once(',').expect("@unroll(var, COUNT)");
             let n = counts[count.trim()];
             let (mut depth, mut j) = (1, i + 1);
@@ -112,11 +98,7 @@ pub struct PipelineFactory<'a> {
 impl<'a> PipelineFactory<'a> {
     /// A factory on `device`.
     pub fn new(device: &'a wgpu::Device) -> Self {
-        PipelineFactory {
-            device,
-            modules: HashMap::new(),
-            layouts: HashMap::new(),
-        }
+        PipelineFactory { device, modules: HashMap::new(), layouts: HashMap::new() }
     }
 
     /// The device it builds on.
@@ -129,10 +111,7 @@ impl<'a> PipelineFactory<'a> {
         &self.layouts_for(bindings).0
     }
 
-    fn layouts_for(
-        &mut self,
-        bindings: Bindings<'_>,
-    ) -> &(wgpu::BindGroupLayout, wgpu::PipelineLayout) {
+    fn layouts_for(&mut self, bindings: Bindings<'_>) -> &(wgpu::BindGroupLayout, wgpu::PipelineLayout) {
         let device = self.device;
         self.layouts.entry(bindings.to_vec()).or_insert_with(|| {
             let entries: Vec<_> = bindings
@@ -149,10 +128,7 @@ impl<'a> PipelineFactory<'a> {
                     count: None,
                 })
                 .collect();
-            let bgl = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-                label: None,
-                entries: &entries,
-            });
+            let bgl = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor { label: None, entries: &entries });
             let pl = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
                 label: None,
                 bind_group_layouts: &[Some(&bgl)],
@@ -188,10 +164,7 @@ impl<'a> PipelineFactory<'a> {
             layout: Some(&layout),
             module: &module,
             entry_point: Some(entry),
-            compilation_options: wgpu::PipelineCompilationOptions {
-                constants,
-                zero_initialize_workgroup_memory: false,
-            },
+            compilation_options: wgpu::PipelineCompilationOptions { constants, zero_initialize_workgroup_memory: false },
             cache: None,
         })
     }

@@ -51,11 +51,7 @@ impl Tensors<'_> {
     }
 
     fn binding(&self, t: usize) -> wgpu::BindingResource<'_> {
-        wgpu::BindingResource::Buffer(wgpu::BufferBinding {
-            buffer: self.buffer[t],
-            offset: 0,
-            size: wgpu::BufferSize::new(self.bytes(t)),
-        })
+        wgpu::BindingResource::Buffer(wgpu::BufferBinding { buffer: self.buffer[t], offset: 0, size: wgpu::BufferSize::new(self.bytes(t)) })
     }
 
     fn stride(&self, s: Slice) -> f64 {
@@ -66,19 +62,13 @@ impl Tensors<'_> {
 /// Conv weights as the kernel reads them: `[tap][ci][co padded to 4*cov]` (f32 or f16), bias f32.
 fn pack_weights(w: &ConvWeights, cout_pad: usize, f16: bool) -> (Vec<u8>, Vec<u8>) {
     let mut packed = vec![0.0f32; w.kernel * w.kernel * w.cin * cout_pad];
-    for (row, src) in packed
-        .chunks_exact_mut(cout_pad)
-        .zip(w.taps.chunks_exact(w.cout))
-    {
+    for (row, src) in packed.chunks_exact_mut(cout_pad).zip(w.taps.chunks_exact(w.cout)) {
         row[..w.cout].copy_from_slice(src);
     }
     let mut bias = w.bias.clone();
     bias.resize(cout_pad, 0.0);
     let weights = if f16 {
-        packed
-            .iter()
-            .flat_map(|v| half::f16::from_f32(*v).to_le_bytes())
-            .collect()
+        packed.iter().flat_map(|v| half::f16::from_f32(*v).to_le_bytes()).collect()
     } else {
         bytemuck::cast_slice(&packed).to_vec()
     };
@@ -112,16 +102,9 @@ pub fn upload_weights(
         )));
     }
     let make = |label: &str, contents: &[u8]| {
-        device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-            label: Some(label),
-            contents,
-            usage: wgpu::BufferUsages::STORAGE,
-        })
+        device.create_buffer_init(&wgpu::util::BufferInitDescriptor { label: Some(label), contents, usage: wgpu::BufferUsages::STORAGE })
     };
-    Ok(LayerWeights {
-        weights: make(&format!("{} weights", layer.name), &weights),
-        bias: make(&format!("{} bias", layer.name), &bias),
-    })
+    Ok(LayerWeights { weights: make(&format!("{} weights", layer.name), &weights), bias: make(&format!("{} bias", layer.name), &bias) })
 }
 
 fn cout_pad(layer: &Layer, tiles: Tiles) -> usize {
@@ -130,14 +113,7 @@ fn cout_pad(layer: &Layer, tiles: Tiles) -> usize {
 }
 
 /// The conv kernel for a conv, transposed-conv or head layer.
-pub fn conv(
-    f: &mut PipelineFactory<'_>,
-    t: &Tensors<'_>,
-    layer: &Layer,
-    w: &LayerWeights,
-    tiles: Tiles,
-    max_groups: u32,
-) -> Dispatch {
+pub fn conv(f: &mut PipelineFactory<'_>, t: &Tensors<'_>, layer: &Layer, w: &LayerWeights, tiles: Tiles, max_groups: u32) -> Dispatch {
     let (input, output, ep) = (layer.input, layer.output, layer.epilogue);
     // A slice read and written in one dispatch (Large's bottleneck) must be bound read_write twice:
     // wgpu forbids one buffer as both read-only and writable storage in a dispatch.
@@ -147,10 +123,7 @@ pub fn conv(
     // Stride-1 convs with dilation up to 4 use the sliding window: its PX+2D loads beat the
     // generic kernel's 3*PX until D reaches PX.
     let window = match layer.op {
-        Op::Conv3x3 {
-            stride: 1,
-            dilation,
-        } if dilation <= 4 && (dilation as u32) < tiles.px => Some(dilation),
+        Op::Conv3x3 { stride: 1, dilation } if dilation <= 4 && (dilation as u32) < tiles.px => Some(dilation),
         _ => None,
     };
     let d = window.unwrap_or(1);
@@ -163,15 +136,9 @@ pub fn conv(
             ("WIN_2D", (2 * d).to_string()),
             ("COV", tiles.cov.to_string()),
             ("SRC_T", t.ty[input.tensor].into()),
-            (
-                "SRC_ACCESS",
-                if src_rw { "read_write" } else { "read" }.into(),
-            ),
+            ("SRC_ACCESS", if src_rw { "read_write" } else { "read" }.into()),
             ("DST_T", t.ty[output.tensor].into()),
-            (
-                "W_T",
-                if t.ty.contains(&"f16") { "f16" } else { "f32" }.into(),
-            ),
+            ("W_T", if t.ty.contains(&"f16") { "f16" } else { "f32" }.into()),
             ("SKIP_T", skip_ty.into()),
             ("SUM_T", sum_ty.into()),
         ],
@@ -185,11 +152,7 @@ pub fn conv(
         Op::Conv1x1 => (0, 1, 1, 1, 0),
         Op::MaxPool2x2 => unreachable!("pools use their own kernel"),
     };
-    let (grid_h, grid_w) = if transposed {
-        (out_h / 2, out_w / 2)
-    } else {
-        (out_h, out_w)
-    };
+    let (grid_h, grid_w) = if transposed { (out_h / 2, out_w / 2) } else { (out_h, out_w) };
     let images = t.plan.config.batch;
     let co_pad = cout_pad(layer, tiles);
     let co_blocks = (co_pad / (4 * tiles.cov as usize)) as u32;
@@ -224,42 +187,16 @@ pub fn conv(
         ("HAS_SKIP", b(ep.add.is_some())),
         ("SKIP_STRIDE", ep.add.map_or(0.0, |s| t.stride(s))),
         ("SKIP_OFFSET", ep.add.map_or(0.0, |s| s.offset as f64)),
-        (
-            "SUM_MODE",
-            ep.sum_into.map_or(0.0, |s| if s.first { 1.0 } else { 2.0 }),
-        ),
+        ("SUM_MODE", ep.sum_into.map_or(0.0, |s| if s.first { 1.0 } else { 2.0 })),
         ("SUM_STRIDE", ep.sum_into.map_or(0.0, |s| t.stride(s.dst))),
-        (
-            "SUM_OFFSET",
-            ep.sum_into.map_or(0.0, |s| s.dst.offset as f64),
-        ),
+        ("SUM_OFFSET", ep.sum_into.map_or(0.0, |s| s.dst.offset as f64)),
     ];
     let bindings = [!src_rw, true, true, false, true, false];
-    let pipeline = f.pipeline(
-        &layer.name,
-        &source,
-        if window.is_some() {
-            "main_window"
-        } else {
-            "main"
-        },
-        &bindings,
-        &constants,
-    );
-    let skip = ep
-        .add
-        .map_or(t.dummy_read.as_entire_binding(), |s| t.binding(s.tensor));
-    let sum = ep
-        .sum_into
-        .map_or(t.dummy_rw.as_entire_binding(), |s| t.binding(s.dst.tensor));
-    let resources = [
-        t.binding(input.tensor),
-        w.weights.as_entire_binding(),
-        w.bias.as_entire_binding(),
-        t.binding(output.tensor),
-        skip,
-        sum,
-    ];
+    let pipeline = f.pipeline(&layer.name, &source, if window.is_some() { "main_window" } else { "main" }, &bindings, &constants);
+    let skip = ep.add.map_or(t.dummy_read.as_entire_binding(), |s| t.binding(s.tensor));
+    let sum = ep.sum_into.map_or(t.dummy_rw.as_entire_binding(), |s| t.binding(s.dst.tensor));
+    let resources =
+        [t.binding(input.tensor), w.weights.as_entire_binding(), w.bias.as_entire_binding(), t.binding(output.tensor), skip, sum];
     let bind_group = bind(f, &bindings, &layer.name, resources);
     let variant = format!("px{}co{}", tiles.px, 4 * tiles.cov);
     Dispatch {
@@ -276,23 +213,11 @@ pub fn conv(
 }
 
 /// The 2x2 max pool.
-pub fn max_pool(
-    f: &mut PipelineFactory<'_>,
-    t: &Tensors<'_>,
-    layer: &Layer,
-    max_groups: u32,
-) -> Dispatch {
+pub fn max_pool(f: &mut PipelineFactory<'_>, t: &Tensors<'_>, layer: &Layer, max_groups: u32) -> Dispatch {
     let (input, output) = (layer.input, layer.output);
-    let source = kernels::instantiate(
-        kernels::MAXPOOL,
-        &[
-            ("SRC_T", t.ty[input.tensor].into()),
-            ("DST_T", t.ty[output.tensor].into()),
-        ],
-    );
+    let source = kernels::instantiate(kernels::MAXPOOL, &[("SRC_T", t.ty[input.tensor].into()), ("DST_T", t.ty[output.tensor].into())]);
     let (in_h, in_w) = layer.in_size;
-    let total =
-        (t.plan.config.batch * layer.out_size.0 * layer.out_size.1 * output.channels) as u64;
+    let total = (t.plan.config.batch * layer.out_size.0 * layer.out_size.1 * output.channels) as u64;
     let (gx, gy, row_inv) = grid_1d(total, max_groups);
     let constants = [
         ("IN_H", in_h as f64),
@@ -307,19 +232,8 @@ pub fn max_pool(
     ];
     let bindings = [true, false];
     let pipeline = f.pipeline(&layer.name, &source, "main", &bindings, &constants);
-    let bind_group = bind(
-        f,
-        &bindings,
-        &layer.name,
-        [t.binding(input.tensor), t.binding(output.tensor)],
-    );
-    Dispatch {
-        label: layer.name.clone(),
-        kernel: "maxpool2x2".into(),
-        pipeline,
-        bind_group,
-        groups: (gx, gy, 1),
-    }
+    let bind_group = bind(f, &bindings, &layer.name, [t.binding(input.tensor), t.binding(output.tensor)]);
+    Dispatch { label: layer.name.clone(), kernel: "maxpool2x2".into(), pipeline, bind_group, groups: (gx, gy, 1) }
 }
 
 /// A bind group of storage buffers in binding order.
@@ -329,18 +243,8 @@ pub fn bind<'a>(
     label: &str,
     resources: impl IntoIterator<Item = wgpu::BindingResource<'a>>,
 ) -> wgpu::BindGroup {
-    let entries: Vec<_> = resources
-        .into_iter()
-        .enumerate()
-        .map(|(i, resource)| wgpu::BindGroupEntry {
-            binding: i as u32,
-            resource,
-        })
-        .collect();
+    let entries: Vec<_> =
+        resources.into_iter().enumerate().map(|(i, resource)| wgpu::BindGroupEntry { binding: i as u32, resource }).collect();
     let layout = f.layout(bindings).clone();
-    f.device().create_bind_group(&wgpu::BindGroupDescriptor {
-        label: Some(label),
-        layout: &layout,
-        entries: &entries,
-    })
+    f.device().create_bind_group(&wgpu::BindGroupDescriptor { label: Some(label), layout: &layout, entries: &entries })
 }

@@ -23,12 +23,7 @@ impl MemoryPlan {
 pub fn lifetimes(plan: &Plan) -> Vec<(usize, usize)> {
     let mut life = vec![(usize::MAX, 0); plan.tensors.len()];
     for (i, l) in plan.layers.iter().enumerate() {
-        let used = [
-            Some(l.input),
-            Some(l.output),
-            l.epilogue.add,
-            l.epilogue.sum_into.map(|s| s.dst),
-        ];
+        let used = [Some(l.input), Some(l.output), l.epilogue.add, l.epilogue.sum_into.map(|s| s.dst)];
         for s in used.into_iter().flatten() {
             let (f, e) = &mut life[s.tensor];
             *f = (*f).min(i);
@@ -52,14 +47,8 @@ pub fn plan_memory(plan: &Plan, bytes: impl Fn(usize) -> u64) -> MemoryPlan {
     for t in order {
         let (first, last) = life[t];
         let need = bytes(t);
-        let free: Vec<usize> = (0..buffers.len())
-            .filter(|&b| busy_until[b] < first)
-            .collect();
-        let fit = free
-            .iter()
-            .copied()
-            .filter(|&b| buffers[b] >= need)
-            .min_by_key(|&b| buffers[b]);
+        let free: Vec<usize> = (0..buffers.len()).filter(|&b| busy_until[b] < first).collect();
+        let fit = free.iter().copied().filter(|&b| buffers[b] >= need).min_by_key(|&b| buffers[b]);
         let chosen = fit.or_else(|| free.iter().copied().max_by_key(|&b| buffers[b]));
         let b = match chosen {
             Some(b) => b,
@@ -101,11 +90,7 @@ mod tests {
                 }
             }
             let naive: u64 = (0..plan.tensors.len()).map(bytes).sum();
-            assert!(
-                m.total() < naive * 3 / 4,
-                "{arch}: {} of {naive}",
-                m.total()
-            );
+            assert!(m.total() < naive * 3 / 4, "{arch}: {} of {naive}", m.total());
         }
     }
 }

@@ -11,9 +11,11 @@ mod kernels;
 mod layers;
 pub mod memory;
 mod profile;
+mod two_stage;
 
 pub use device::{adapters, describe, Gpu, Tiles};
 pub use profile::ProfileMethod;
+pub use two_stage::GpuTwoStage;
 
 use crate::cpu::conv::ConvWeights;
 use crate::engine::Precision;
@@ -60,7 +62,7 @@ impl DeviceMemory {
 
 /// Runs one model's plan on a wgpu device.
 pub struct GpuEngine {
-    gpu: Gpu,
+    gpu: Arc<Gpu>,
     plan: Plan,
     buffers: Vec<wgpu::Buffer>,
     _weights: Vec<LayerWeights>,
@@ -75,6 +77,7 @@ pub struct GpuEngine {
     softmax: bool,
     buffer_of: Vec<usize>,
     tensor_types: Vec<&'static str>,
+    map_state: Arc<AtomicU8>,
 }
 
 /// Longest a run may take before it is reported as hung.
@@ -82,18 +85,8 @@ const RUN_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(600);
 
 impl GpuEngine {
     /// Opens the adapter (`adapter` as in [`Gpu::open`]) and builds everything for `plan`.
-    pub fn new(
-        model: &Model,
-        plan: Plan,
-        precision: Precision,
-        adapter: Option<&str>,
-        softmax: bool,
-    ) -> Result<Self> {
-        let weights = plan
-            .layers
-            .iter()
-            .map(|l| crate::cpu::layer_weights(model, l))
-            .collect();
+    pub fn new(model: &Model, plan: Plan, precision: Precision, adapter: Option<&str>, softmax: bool) -> Result<Self> {
+        let weights = plan.layers.iter().map(|l| crate::cpu::layer_weights(model, l)).collect();
         Self::with_weights(plan, weights, &model.meta, precision, adapter, softmax)
     }
 
@@ -107,13 +100,22 @@ impl GpuEngine {
         adapter: Option<&str>,
         softmax: bool,
     ) -> Result<Self> {
-        let gpu = Gpu::open(adapter)?;
+        Self::on_device(Arc::new(Gpu::open(adapter)?), plan, conv_weights, meta, precision, softmax)
+    }
+
+    /// As [`GpuEngine::with_weights`], on a device already open (several engines can share one,
+    /// as the two stages of [`crate::pipeline::TwoStage`] do).
+    pub fn on_device(
+        gpu: Arc<Gpu>,
+        plan: Plan,
+        conv_weights: Vec<Option<ConvWeights>>,
+        meta: &ModelMeta,
+        precision: Precision,
+        softmax: bool,
+    ) -> Result<Self> {
         let f16 = precision == Precision::F16;
         if f16 && !gpu.features.contains(wgpu::Features::SHADER_F16) {
-            return Err(Error::InvalidArgument(format!(
-                "precision f16 needs SHADER_F16, which {} lacks; use f32",
-                describe(&gpu.info)
-            )));
+            return Err(Error::InvalidArgument(format!("precision f16 needs SHADER_F16, which {} lacks; use f32", describe(&gpu.info))));
         }
         let limits = gpu.limits.clone();
         let max_binding = limits.max_storage_buffer_binding_size as u64;
@@ -143,9 +145,7 @@ impl GpuEngine {
         }
         let mem = memory::plan_memory(&plan, bytes);
         let device = &gpu.device;
-        let storage = wgpu::BufferUsages::STORAGE
-            | wgpu::BufferUsages::COPY_DST
-            | wgpu::BufferUsages::COPY_SRC;
+        let storage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::COPY_SRC;
         let buffers: Vec<wgpu::Buffer> = mem
             .buffers
             .iter()
@@ -183,9 +183,7 @@ impl GpuEngine {
             let dispatch = if layer.op == Op::MaxPool2x2 {
                 layers::max_pool(&mut factory, &tensors, layer, max_groups)
             } else {
-                let cw = cw.as_ref().ok_or_else(|| {
-                    Error::InvalidArgument(format!("layer {} has no weights", layer.name))
-                })?;
+                let cw = cw.as_ref().ok_or_else(|| Error::InvalidArgument(format!("layer {} has no weights", layer.name)))?;
                 let lw = layers::upload_weights(device, &limits, layer, cw, gpu.tiles, f16)?;
                 let d = layers::conv(&mut factory, &tensors, layer, &lw, gpu.tiles, max_groups);
                 weights.push(lw);
@@ -195,22 +193,8 @@ impl GpuEngine {
         }
         let input = (mem.buffer_of[plan.input], bytes(plan.input));
         let output = (mem.buffer_of[plan.output], bytes(plan.output));
-        let frame = frame::FrameInput::new(
-            &mut factory,
-            &plan,
-            meta,
-            &buffers[input.0],
-            input.1,
-            max_groups,
-        );
-        let head = frame::HeadPost::new(
-            &mut factory,
-            &plan,
-            &buffers[output.0],
-            output.1,
-            softmax,
-            max_groups,
-        );
+        let frame = frame::FrameInput::new(&mut factory, &plan, meta, &buffers[input.0], input.1, max_groups);
+        let head = frame::HeadPost::new(&mut factory, &plan, &buffers[output.0], output.1, softmax, max_groups);
         let readback = |label, size| {
             device.create_buffer(&wgpu::BufferDescriptor {
                 label: Some(label),
@@ -222,16 +206,9 @@ impl GpuEngine {
         let staging = readback("output readback", output.1);
         let class_staging = readback("class readback", head.classes.size());
         let memory = DeviceMemory {
-            weights: weights
-                .iter()
-                .map(|w| w.weights.size() + w.bias.size())
-                .sum(),
+            weights: weights.iter().map(|w| w.weights.size() + w.bias.size()).sum(),
             activations: mem.total(),
-            staging: staging.size()
-                + class_staging.size()
-                + frame.upload.size()
-                + frame.ranges.size()
-                + head.classes.size(),
+            staging: staging.size() + class_staging.size() + frame.upload.size() + frame.ranges.size() + head.classes.size(),
         };
         drop(tensors);
         let mut engine = GpuEngine {
@@ -250,6 +227,7 @@ impl GpuEngine {
             softmax,
             buffer_of: mem.buffer_of.clone(),
             tensor_types: ty,
+            map_state: Arc::new(AtomicU8::new(0)),
         };
         engine.gpu.check()?;
         engine.warm_up()?;
@@ -297,93 +275,120 @@ impl GpuEngine {
 
     /// One run: upload, every dispatch in one pass, readback, one submit.
     pub fn run(&mut self, input: GpuInput<'_>, output: GpuOutput<'_>) -> Result<()> {
+        let rgb = matches!(input, GpuInput::Rgb8(_));
+        let classes = matches!(output, GpuOutput::Classes(_));
+        self.upload(input)?;
+        self.check_output(&output)?;
+        let mut encoder = self.gpu.device.create_command_encoder(&Default::default());
+        self.record(&mut encoder, rgb, classes);
+        let read = self.copy_out(&mut encoder, classes);
+        let index = self.gpu.queue.submit([encoder.finish()]);
+        self.read_back(index, read, output)
+    }
+
+    /// Writes the run's input: f32 into the input tensor, or RGB8 bytes into the upload buffer.
+    pub(crate) fn upload(&self, input: GpuInput<'_>) -> Result<()> {
         let c = self.plan.config;
-        let pixels = c.batch * c.height * c.width;
         match input {
             GpuInput::F32(x) => {
                 crate::cpu::check_len("input", x.len(), self.plan.input_len())?;
-                self.gpu.queue.write_buffer(
-                    &self.buffers[self.input.0],
-                    0,
-                    bytemuck::cast_slice(x),
-                );
+                self.gpu.queue.write_buffer(&self.buffers[self.input.0], 0, bytemuck::cast_slice(x));
             }
             GpuInput::Rgb8(rgb) => {
-                crate::cpu::check_len("rgb8 input (bytes)", rgb.len(), pixels * 3)?;
+                crate::cpu::check_len("rgb8 input (bytes)", rgb.len(), c.batch * c.height * c.width * 3)?;
                 // Frame sizes are multiples of 64 pixels, so the byte count is a multiple of 4.
                 self.gpu.queue.write_buffer(&self.frame.upload, 0, rgb);
             }
         }
-        match &output {
-            GpuOutput::F32(y) => crate::cpu::check_len("output", y.len(), self.plan.output_len())?,
-            GpuOutput::Classes(y) => crate::cpu::check_len("class map", y.len(), pixels)?,
+        Ok(())
+    }
+
+    pub(crate) fn check_output(&self, output: &GpuOutput<'_>) -> Result<()> {
+        let c = self.plan.config;
+        match output {
+            GpuOutput::F32(y) => crate::cpu::check_len("output", y.len(), self.plan.output_len()),
+            GpuOutput::Classes(y) => crate::cpu::check_len("class map", y.len(), c.batch * c.height * c.width),
         }
-        let mut encoder = self.gpu.device.create_command_encoder(&Default::default());
-        if matches!(input, GpuInput::Rgb8(_)) && self.frame.range_pass.is_some() {
+    }
+
+    /// Records the run into `encoder`: the input stage (for RGB8 input), every layer, softmax, argmax.
+    pub(crate) fn record(&self, encoder: &mut wgpu::CommandEncoder, rgb: bool, classes: bool) {
+        if rgb && self.frame.range_pass.is_some() {
             encoder.clear_buffer(&self.frame.ranges, 0, None);
         }
-        {
-            let mut pass = encoder.begin_compute_pass(&Default::default());
-            if matches!(input, GpuInput::Rgb8(_)) {
-                self.frame
-                    .range_pass
-                    .iter()
-                    .chain([&self.frame.normalize])
-                    .for_each(|d| d.record(&mut pass));
-            }
-            self.layers.iter().for_each(|d| d.record(&mut pass));
-            if let Some(s) = &self.head.softmax {
-                s.record(&mut pass);
-            }
-            if matches!(output, GpuOutput::Classes(_)) {
-                self.head.argmax.record(&mut pass);
-            }
+        let mut pass = encoder.begin_compute_pass(&Default::default());
+        if rgb {
+            self.frame.range_pass.iter().chain([&self.frame.normalize]).for_each(|d| d.record(&mut pass));
         }
-        let (src, staging, bytes) = match &output {
-            GpuOutput::F32(_) => (&self.buffers[self.output.0], &self.staging, self.output.1),
-            GpuOutput::Classes(_) => (
-                &self.head.classes,
-                &self.class_staging,
-                self.head.classes.size(),
-            ),
+        self.layers.iter().for_each(|d| d.record(&mut pass));
+        if let Some(s) = &self.head.softmax {
+            s.record(&mut pass);
+        }
+        if classes {
+            self.head.argmax.record(&mut pass);
+        }
+    }
+
+    /// Copies the output (or the class map) to its readback buffer; returns `(buffer, bytes)`.
+    pub(crate) fn copy_out(&self, encoder: &mut wgpu::CommandEncoder, classes: bool) -> (wgpu::Buffer, u64) {
+        let (src, staging, bytes) = if classes {
+            (&self.head.classes, &self.class_staging, self.head.classes.size())
+        } else {
+            (&self.buffers[self.output.0], &self.staging, self.output.1)
         };
         encoder.copy_buffer_to_buffer(src, 0, staging, 0, bytes);
-        let index = self.gpu.queue.submit([encoder.finish()]);
-        let staging = staging.clone();
-        let state = Arc::new(AtomicU8::new(0));
-        let done = state.clone();
-        staging
-            .slice(..bytes)
-            .map_async(wgpu::MapMode::Read, move |r| {
-                done.store(if r.is_ok() { 1 } else { 2 }, Ordering::Release)
-            });
+        // A wgpu::Buffer is a reference-counted handle: the clone does not allocate.
+        (staging.clone(), bytes)
+    }
+
+    /// Waits for `index`, maps the readback buffer and copies it into `output`.
+    pub(crate) fn read_back(
+        &self,
+        index: wgpu::SubmissionIndex,
+        (staging, bytes): (wgpu::Buffer, u64),
+        output: GpuOutput<'_>,
+    ) -> Result<()> {
+        // The map status flag is made once and reused (an Arc clone does not allocate).
+        self.map_state.store(0, Ordering::Relaxed);
+        let done = self.map_state.clone();
+        staging.slice(..bytes).map_async(wgpu::MapMode::Read, move |r| done.store(if r.is_ok() { 1 } else { 2 }, Ordering::Release));
         self.wait(index)?;
-        if state.load(Ordering::Acquire) != 1 {
-            return Err(Error::Gpu(
-                "reading the output back failed (device lost?)".into(),
-            ));
+        if self.map_state.load(Ordering::Acquire) != 1 {
+            return Err(Error::Gpu("reading the output back failed (device lost?)".into()));
         }
         {
-            let view = staging
-                .slice(..bytes)
-                .get_mapped_range()
-                .map_err(|e| Error::Gpu(format!("cannot map the output: {e}")))?;
+            let view = staging.slice(..bytes).get_mapped_range().map_err(|e| Error::Gpu(format!("cannot map the output: {e}")))?;
             match output {
                 GpuOutput::F32(y) => y.copy_from_slice(bytemuck::cast_slice(&view[..])),
-                GpuOutput::Classes(y) => y.copy_from_slice(&view[..pixels]),
+                GpuOutput::Classes(y) => {
+                    let n = y.len();
+                    y.copy_from_slice(&view[..n]);
+                }
             }
         }
         staging.unmap();
         Ok(())
     }
 
-    fn wait(&self, index: wgpu::SubmissionIndex) -> Result<()> {
+    /// The device it runs on.
+    pub fn gpu(&self) -> &Arc<Gpu> {
+        &self.gpu
+    }
+
+    /// The buffer and byte size of the output tensor (f32).
+    pub(crate) fn output_buffer(&self) -> (&wgpu::Buffer, u64) {
+        (&self.buffers[self.output.0], self.output.1)
+    }
+
+    /// The buffer and byte size of the input tensor (f32).
+    pub(crate) fn input_buffer(&self) -> (&wgpu::Buffer, u64) {
+        (&self.buffers[self.input.0], self.input.1)
+    }
+
+    pub(crate) fn wait(&self, index: wgpu::SubmissionIndex) -> Result<()> {
         self.gpu
             .device
-            .poll(wgpu::PollType::Wait {
-                submission_index: Some(index),
-                timeout: Some(RUN_TIMEOUT),
-            })
+            .poll(wgpu::PollType::Wait { submission_index: Some(index), timeout: Some(RUN_TIMEOUT) })
             .map_err(|e| Error::Gpu(format!("waiting for the GPU: {e}")))?;
         self.gpu.check()
     }
@@ -394,15 +399,9 @@ impl GpuEngine {
         let len = self.plan.tensors[tensor].image_len() * self.plan.config.batch;
         crate::cpu::check_len("tensor", data.len(), len)?;
         if self.tensor_types[tensor] != "f32" {
-            return Err(Error::InvalidArgument(
-                "write_tensor takes f32 tensors; this one is stored as f16".into(),
-            ));
+            return Err(Error::InvalidArgument("write_tensor takes f32 tensors; this one is stored as f16".into()));
         }
-        self.gpu.queue.write_buffer(
-            &self.buffers[self.buffer_of[tensor]],
-            0,
-            bytemuck::cast_slice(data),
-        );
+        self.gpu.queue.write_buffer(&self.buffers[self.buffer_of[tensor]], 0, bytemuck::cast_slice(data));
         Ok(())
     }
 

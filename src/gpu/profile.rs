@@ -33,9 +33,7 @@ impl GpuEngine {
     /// The method [`GpuEngine::profile_layers`] will use on this adapter.
     pub fn profile_method(&self) -> ProfileMethod {
         let f = self.gpu.features;
-        if f.contains(
-            wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::TIMESTAMP_QUERY_INSIDE_PASSES,
-        ) {
+        if f.contains(wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::TIMESTAMP_QUERY_INSIDE_PASSES) {
             ProfileMethod::InsidePasses
         } else if f.contains(wgpu::Features::TIMESTAMP_QUERY) {
             ProfileMethod::PassPerLayer
@@ -55,17 +53,10 @@ impl GpuEngine {
             return Ok((method, all));
         }
         let n = self.layers.len();
-        let count = if method == ProfileMethod::InsidePasses {
-            n as u32 + 1
-        } else {
-            2 * n as u32
-        };
+        let count = if method == ProfileMethod::InsidePasses { n as u32 + 1 } else { 2 * n as u32 };
         let device = &self.gpu.device;
-        let queries = device.create_query_set(&wgpu::QuerySetDescriptor {
-            label: Some("layer timestamps"),
-            ty: wgpu::QueryType::Timestamp,
-            count,
-        });
+        let queries =
+            device.create_query_set(&wgpu::QuerySetDescriptor { label: Some("layer timestamps"), ty: wgpu::QueryType::Timestamp, count });
         let bytes = 8 * count as u64;
         let resolve = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("timestamp resolve"),
@@ -96,10 +87,8 @@ impl GpuEngine {
                         beginning_of_pass_write_index: Some(2 * i as u32),
                         end_of_pass_write_index: Some(2 * i as u32 + 1),
                     };
-                    let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                        label: Some(&d.label),
-                        timestamp_writes: Some(writes),
-                    });
+                    let mut pass =
+                        encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some(&d.label), timestamp_writes: Some(writes) });
                     d.record(&mut pass);
                 }
             }
@@ -108,18 +97,13 @@ impl GpuEngine {
             let index = self.gpu.queue.submit([encoder.finish()]);
             let state = Arc::new(AtomicU8::new(0));
             let done = state.clone();
-            readback.slice(..).map_async(wgpu::MapMode::Read, move |r| {
-                done.store(if r.is_ok() { 1 } else { 2 }, Ordering::Release)
-            });
+            readback.slice(..).map_async(wgpu::MapMode::Read, move |r| done.store(if r.is_ok() { 1 } else { 2 }, Ordering::Release));
             self.wait(index)?;
             if state.load(Ordering::Acquire) != 1 {
                 return Err(Error::Gpu("reading timestamps back failed".into()));
             }
             let ticks: Vec<u64> = {
-                let view = readback
-                    .slice(..)
-                    .get_mapped_range()
-                    .map_err(|e| Error::Gpu(format!("cannot map timestamps: {e}")))?;
+                let view = readback.slice(..).get_mapped_range().map_err(|e| Error::Gpu(format!("cannot map timestamps: {e}")))?;
                 bytemuck::cast_slice(&view[..]).to_vec()
             };
             readback.unmap();

@@ -129,22 +129,15 @@ const KEYS: [&str; 9] = [
 ];
 
 fn bad(key: &str, expected: impl Into<String>, found: impl Into<String>) -> ModelError {
-    ModelError::BadMetadata {
-        key: key.into(),
-        expected: expected.into(),
-        found: found.into(),
-    }
+    ModelError::BadMetadata { key: key.into(), expected: expected.into(), found: found.into() }
 }
 
 impl ModelMeta {
     /// Defaults for a net and task: RGB (grey below 3 channels) plus one depth map per extra
     /// channel, div255, rgb order.
     pub fn new(arch: Arch, task: Task, in_channels: usize) -> Self {
-        let (first, rest) = if in_channels >= 3 {
-            (InputMap::Rgb, in_channels - 3)
-        } else {
-            (InputMap::Gray, in_channels.saturating_sub(1))
-        };
+        let (first, rest) =
+            if in_channels >= 3 { (InputMap::Rgb, in_channels - 3) } else { (InputMap::Gray, in_channels.saturating_sub(1)) };
         let mut inputs = vec![first];
         inputs.extend(std::iter::repeat_n(InputMap::Depth, rest));
         ModelMeta {
@@ -163,9 +156,7 @@ impl ModelMeta {
     /// Parses and cross-checks the metadata map.
     pub fn from_map(map: &BTreeMap<String, String>) -> Result<Self, ModelError> {
         let get = |key: &'static str, expected: &'static str| {
-            map.get(key)
-                .map(String::as_str)
-                .ok_or(ModelError::MissingMetadata { key, expected })
+            map.get(key).map(String::as_str).ok_or(ModelError::MissingMetadata { key, expected })
         };
         let int = |key: &'static str| -> Result<usize, ModelError> {
             let v = get(key, "an integer")?;
@@ -173,16 +164,10 @@ impl ModelMeta {
         };
         let version = get("safeuav.format_version", "the format version, 1")?;
         if version != FORMAT_VERSION.to_string() {
-            return Err(bad(
-                "safeuav.format_version",
-                FORMAT_VERSION.to_string(),
-                version,
-            ));
+            return Err(bad("safeuav.format_version", FORMAT_VERSION.to_string(), version));
         }
         let arch = get("safeuav.arch", "large or small")?;
-        let arch = arch
-            .parse::<Arch>()
-            .map_err(|_| bad("safeuav.arch", "large or small", arch))?;
+        let arch = arch.parse::<Arch>().map_err(|_| bad("safeuav.arch", "large or small", arch))?;
         let in_channels = int("safeuav.in_channels")?;
         let out_channels = int("safeuav.out_channels")?;
         let task = match get("safeuav.task", "depth or hvo")? {
@@ -190,21 +175,10 @@ impl ModelMeta {
             "hvo" => Task::Hvo,
             other => return Err(bad("safeuav.task", "depth or hvo", other)),
         };
-        let inputs_s = get(
-            "safeuav.inputs",
-            "comma-separated maps, e.g. rgb or rgb,depth",
-        )?;
+        let inputs_s = get("safeuav.inputs", "comma-separated maps, e.g. rgb or rgb,depth")?;
         let inputs = inputs_s
             .split(',')
-            .map(|s| {
-                InputMap::parse(s.trim()).ok_or_else(|| {
-                    bad(
-                        "safeuav.inputs",
-                        "maps from rgb, gray, depth, hvo",
-                        inputs_s,
-                    )
-                })
-            })
+            .map(|s| InputMap::parse(s.trim()).ok_or_else(|| bad("safeuav.inputs", "maps from rgb, gray, depth, hvo", inputs_s)))
             .collect::<Result<Vec<_>, _>>()?;
         let color_order = match get("safeuav.color_order", "rgb or bgr")? {
             "rgb" => ColorOrder::Rgb,
@@ -220,31 +194,11 @@ impl ModelMeta {
             None => None,
             Some(v) => match v.parse::<f32>() {
                 Ok(x) if x.is_finite() && x > 0.0 => Some(x),
-                _ => {
-                    return Err(bad(
-                        "safeuav.depth_scale",
-                        "a positive number of metres per output unit",
-                        v,
-                    ))
-                }
+                _ => return Err(bad("safeuav.depth_scale", "a positive number of metres per output unit", v)),
             },
         };
-        let extra = map
-            .iter()
-            .filter(|(k, _)| !KEYS.contains(&k.as_str()))
-            .map(|(k, v)| (k.clone(), v.clone()))
-            .collect();
-        let meta = ModelMeta {
-            arch,
-            in_channels,
-            out_channels,
-            task,
-            inputs,
-            color_order,
-            normalize,
-            depth_scale,
-            extra,
-        };
+        let extra = map.iter().filter(|(k, _)| !KEYS.contains(&k.as_str())).map(|(k, v)| (k.clone(), v.clone())).collect();
+        let meta = ModelMeta { arch, in_channels, out_channels, task, inputs, color_order, normalize, depth_scale, extra };
         meta.check()?;
         Ok(meta)
     }
@@ -255,10 +209,7 @@ impl ModelMeta {
         if from_inputs != self.in_channels {
             return Err(bad(
                 "safeuav.inputs",
-                format!(
-                    "maps totalling safeuav.in_channels = {} channels",
-                    self.in_channels
-                ),
+                format!("maps totalling safeuav.in_channels = {} channels", self.in_channels),
                 format!("{} ({from_inputs} channels)", self.inputs_string()),
             ));
         }
@@ -274,22 +225,14 @@ impl ModelMeta {
                 key: "safeuav.depth_scale",
                 expected: "metres per output unit, required for depth models",
             }),
-            (Task::Hvo, Some(s)) => Err(bad(
-                "safeuav.depth_scale",
-                "absent for an hvo model",
-                s.to_string(),
-            )),
+            (Task::Hvo, Some(s)) => Err(bad("safeuav.depth_scale", "absent for an hvo model", s.to_string())),
             _ => Ok(()),
         }
     }
 
     /// `safeuav.inputs` as written in the file.
     pub fn inputs_string(&self) -> String {
-        self.inputs
-            .iter()
-            .map(|m| m.name())
-            .collect::<Vec<_>>()
-            .join(",")
+        self.inputs.iter().map(|m| m.name()).collect::<Vec<_>>().join(",")
     }
 
     /// The metadata map to write.

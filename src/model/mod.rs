@@ -55,10 +55,7 @@ pub struct Model {
 }
 
 fn model_err(path: &str, error: ModelError) -> Error {
-    Error::Model {
-        path: path.to_string(),
-        error,
-    }
+    Error::Model { path: path.to_string(), error }
 }
 
 impl Model {
@@ -71,16 +68,10 @@ impl Model {
 
     /// Parses and validates a model file held in memory; `label` names it in errors.
     pub fn from_bytes(bytes: &[u8], label: &str) -> Result<Model> {
-        let st = safetensors::SafeTensors::deserialize(bytes)
-            .map_err(|e| model_err(label, ModelError::Format(e.to_string())))?;
-        let (_, header) = safetensors::SafeTensors::read_metadata(bytes)
-            .map_err(|e| model_err(label, ModelError::Format(e.to_string())))?;
-        let map: BTreeMap<String, String> = header
-            .metadata()
-            .clone()
-            .unwrap_or_default()
-            .into_iter()
-            .collect();
+        let st = safetensors::SafeTensors::deserialize(bytes).map_err(|e| model_err(label, ModelError::Format(e.to_string())))?;
+        let (_, header) =
+            safetensors::SafeTensors::read_metadata(bytes).map_err(|e| model_err(label, ModelError::Format(e.to_string())))?;
+        let map: BTreeMap<String, String> = header.metadata().clone().unwrap_or_default().into_iter().collect();
         let meta = ModelMeta::from_map(&map).map_err(|e| model_err(label, e))?;
         let mut tensors = BTreeMap::new();
         for (name, view) in st.tensors() {
@@ -101,31 +92,16 @@ impl Model {
 
     /// A model with seeded weights (see [`seeded`]): runs like a trained one, predicts nothing useful.
     pub fn seeded(mut meta: ModelMeta, seed: u64, dtype: DType) -> Result<Model> {
-        let plan = Plan::new(
-            NetConfig::new(meta.arch, meta.in_channels, meta.out_channels).with_size(8, 8, 1),
-        )?;
-        meta.extra.insert(
-            "safeuav.source".into(),
-            format!("seeded weights, seed {seed}: output is meaningless"),
-        );
+        let plan = Plan::new(NetConfig::new(meta.arch, meta.in_channels, meta.out_channels).with_size(8, 8, 1))?;
+        meta.extra.insert("safeuav.source".into(), format!("seeded weights, seed {seed}: output is meaningless"));
         let tensors = seeded::seeded_params(&plan, seed)
             .into_iter()
             .map(|(name, shape, values)| {
                 let values = match dtype {
                     DType::F32 => values,
-                    DType::F16 => values
-                        .into_iter()
-                        .map(|v| half::f16::from_f32(v).to_f32())
-                        .collect(),
+                    DType::F16 => values.into_iter().map(|v| half::f16::from_f32(v).to_f32()).collect(),
                 };
-                (
-                    name,
-                    Tensor {
-                        shape,
-                        dtype,
-                        values,
-                    },
-                )
+                (name, Tensor { shape, dtype, values })
             })
             .collect();
         Model::new(meta, tensors).map_err(|e| model_err("<seeded>", e))
@@ -134,9 +110,7 @@ impl Model {
     /// The plan of this model's net at a size and batch.
     pub fn plan(&self, height: usize, width: usize, batch: usize) -> Result<Plan> {
         let m = &self.meta;
-        Ok(Plan::new(
-            NetConfig::new(m.arch, m.in_channels, m.out_channels).with_size(height, width, batch),
-        )?)
+        Ok(Plan::new(NetConfig::new(m.arch, m.in_channels, m.out_channels).with_size(height, width, batch))?)
     }
 
     /// Checks the tensors against the net the metadata names.
@@ -153,36 +127,16 @@ impl Model {
             let t = self
                 .tensors
                 .get(&spec.name)
-                .ok_or_else(|| ModelError::MissingTensor {
-                    name: spec.name.clone(),
-                    expected: spec.shape.clone(),
-                })?;
+                .ok_or_else(|| ModelError::MissingTensor { name: spec.name.clone(), expected: spec.shape.clone() })?;
             if t.shape != spec.shape {
-                return Err(ModelError::ShapeMismatch {
-                    name: spec.name.clone(),
-                    expected: spec.shape.clone(),
-                    found: t.shape.clone(),
-                });
+                return Err(ModelError::ShapeMismatch { name: spec.name.clone(), expected: spec.shape.clone(), found: t.shape.clone() });
             }
-            if let Some((index, &value)) = t.values.iter().enumerate().find(|(_, v)| !v.is_finite())
-            {
-                return Err(ModelError::NonFinite {
-                    name: spec.name.clone(),
-                    index,
-                    value,
-                });
+            if let Some((index, &value)) = t.values.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+                return Err(ModelError::NonFinite { name: spec.name.clone(), index, value });
             }
         }
-        if let Some((name, t)) = self
-            .tensors
-            .iter()
-            .find(|(n, _)| !plan.params().any(|s| &s.name == *n))
-        {
-            return Err(ModelError::UnexpectedTensor {
-                name: name.clone(),
-                found: t.shape.clone(),
-                arch: m.arch.to_string(),
-            });
+        if let Some((name, t)) = self.tensors.iter().find(|(n, _)| !plan.params().any(|s| &s.name == *n)) {
+            return Err(ModelError::UnexpectedTensor { name: name.clone(), found: t.shape.clone(), arch: m.arch.to_string() });
         }
         Ok(())
     }
@@ -205,11 +159,7 @@ impl Model {
             .map(|(name, t)| {
                 let bytes = match dtype {
                     DType::F32 => t.values.iter().flat_map(|v| v.to_le_bytes()).collect(),
-                    DType::F16 => t
-                        .values
-                        .iter()
-                        .flat_map(|v| half::f16::from_f32(*v).to_le_bytes())
-                        .collect(),
+                    DType::F16 => t.values.iter().flat_map(|v| half::f16::from_f32(*v).to_le_bytes()).collect(),
                 };
                 (name.clone(), t.shape.clone(), bytes)
             })
@@ -224,8 +174,7 @@ impl Model {
             .collect::<std::result::Result<Vec<_>, _>>()
             .map_err(|e| Error::InvalidArgument(format!("cannot serialise tensors: {e}")))?;
         let meta = self.meta.to_map().into_iter().collect();
-        safetensors::serialize(views, Some(meta))
-            .map_err(|e| Error::InvalidArgument(format!("cannot serialise model: {e}")))
+        safetensors::serialize(views, Some(meta)).map_err(|e| Error::InvalidArgument(format!("cannot serialise model: {e}")))
     }
 
     /// Writes the model atomically: a temporary file beside `path`, renamed over it when complete.
@@ -237,47 +186,19 @@ impl Model {
 fn read_tensor(name: &str, view: &TensorView<'_>) -> Result<Tensor, ModelError> {
     let data = view.data();
     let (dtype, values) = match view.dtype() {
-        Dtype::F32 => (
-            DType::F32,
-            data.chunks_exact(4)
-                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-                .collect(),
-        ),
-        Dtype::F16 => (
-            DType::F16,
-            data.chunks_exact(2)
-                .map(|c| half::f16::from_le_bytes([c[0], c[1]]).to_f32())
-                .collect(),
-        ),
-        other => {
-            return Err(ModelError::UnsupportedDtype {
-                name: name.into(),
-                found: format!("{other:?}"),
-            })
-        }
+        Dtype::F32 => (DType::F32, data.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect()),
+        Dtype::F16 => (DType::F16, data.chunks_exact(2).map(|c| half::f16::from_le_bytes([c[0], c[1]]).to_f32()).collect()),
+        other => return Err(ModelError::UnsupportedDtype { name: name.into(), found: format!("{other:?}") }),
     };
-    Ok(Tensor {
-        shape: view.shape().to_vec(),
-        dtype,
-        values,
-    })
+    Ok(Tensor { shape: view.shape().to_vec(), dtype, values })
 }
 
 /// Writes `bytes` to `path` through a temporary file in the same folder, so a reader (or a failed
 /// write) never sees a half-written file.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let dir = path
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    let name = path
-        .file_name()
-        .ok_or_else(|| Error::InvalidArgument(format!("{} is not a file path", path.display())))?;
-    let tmp = dir.join(format!(
-        ".{}.tmp{}",
-        name.to_string_lossy(),
-        std::process::id()
-    ));
+    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let name = path.file_name().ok_or_else(|| Error::InvalidArgument(format!("{} is not a file path", path.display())))?;
+    let tmp = dir.join(format!(".{}.tmp{}", name.to_string_lossy(), std::process::id()));
     let result = std::fs::write(&tmp, bytes).and_then(|_| std::fs::rename(&tmp, path));
     if let Err(e) = result {
         let _ = std::fs::remove_file(&tmp);

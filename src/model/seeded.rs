@@ -54,16 +54,8 @@ pub fn seeded_params(plan: &Plan, seed: u64) -> Vec<(String, Vec<usize>, Vec<f32
             continue;
         };
         let bound = weight_bound(layer);
-        out.push((
-            w.name.clone(),
-            w.shape.clone(),
-            (0..w.len()).map(|_| rng.symmetric(bound)).collect(),
-        ));
-        out.push((
-            b.name.clone(),
-            b.shape.clone(),
-            (0..b.len()).map(|_| rng.symmetric(BIAS_BOUND)).collect(),
-        ));
+        out.push((w.name.clone(), w.shape.clone(), (0..w.len()).map(|_| rng.symmetric(bound)).collect()));
+        out.push((b.name.clone(), b.shape.clone(), (0..b.len()).map(|_| rng.symmetric(BIAS_BOUND)).collect()));
     }
     out
 }

@@ -13,10 +13,7 @@ pub(crate) fn build(b: &mut Builder) {
     let cat2 = b.tensor("cat2 = [d2, u2]", 256, 2);
     let cat3 = b.tensor("cat3 = [d3, u3]", 512, 4);
     let mut x = input;
-    for (i, (cat, ch, scale)) in [(cat1, 64, 1), (cat2, 128, 2), (cat3, 256, 4)]
-        .into_iter()
-        .enumerate()
-    {
+    for (i, (cat, ch, scale)) in [(cat1, 64, 1), (cat2, 128, 2), (cat3, 256, 4)].into_iter().enumerate() {
         let n = i + 1;
         let mid = b.tensor(&format!("downBlock{n}.conv1 out"), ch, scale);
         b.conv(&format!("downBlock{n}.conv1"), x, mid, 1, 1);
@@ -34,29 +31,13 @@ pub(crate) fn build(b: &mut Builder) {
         b.conv(&format!("bottleneck.dilateLayers.{i}"), x, out, 1, 1 << i);
         x = out;
     }
-    b.conv_t(
-        "bottleneck.finalLayer.convt.upSampleLayer.upSample",
-        bneck,
-        cat3.sub(256, 256),
-        0,
-        None,
-    );
+    b.conv_t("bottleneck.finalLayer.convt.upSampleLayer.upSample", bneck, cat3.sub(256, 256), 0, None);
 
     // Decoder: (up-conv name before the block, concat it writes, block, channels, scale).
     let mut x = cat3;
-    for (up, cat, n, ch, scale) in [
-        (None, cat3, 3, 256, 4),
-        (Some("up2"), cat2, 2, 128, 2),
-        (Some("up1"), cat1, 1, 64, 1),
-    ] {
+    for (up, cat, n, ch, scale) in [(None, cat3, 3, 256, 4), (Some("up2"), cat2, 2, 128, 2), (Some("up1"), cat1, 1, 64, 1)] {
         if let Some(up) = up {
-            b.conv_t(
-                &format!("{up}.convt.upSampleLayer.upSample"),
-                x,
-                cat.sub(ch, ch),
-                0,
-                None,
-            );
+            b.conv_t(&format!("{up}.convt.upSampleLayer.upSample"), x, cat.sub(ch, ch), 0, None);
         }
         let mid = b.tensor(&format!("upBlock{n}.conv1 out"), ch, scale);
         b.conv(&format!("upBlock{n}.conv1"), cat, mid, 1, 1);

@@ -46,11 +46,7 @@ impl FromStr for Arch {
         match s {
             "large" => Ok(Arch::Large),
             "small" => Ok(Arch::Small),
-            _ => Err(ConfigError::UnknownName {
-                what: "arch",
-                expected: "large, small",
-                found: s.into(),
-            }),
+            _ => Err(ConfigError::UnknownName { what: "arch", expected: "large, small", found: s.into() }),
         }
     }
 }
@@ -86,24 +82,12 @@ pub struct NetConfig {
 impl NetConfig {
     /// The training resolution of the paper: 240x320, batch 1.
     pub fn new(arch: Arch, in_channels: usize, out_channels: usize) -> Self {
-        NetConfig {
-            arch,
-            in_channels,
-            out_channels,
-            height: 240,
-            width: 320,
-            batch: 1,
-        }
+        NetConfig { arch, in_channels, out_channels, height: 240, width: 320, batch: 1 }
     }
 
     /// The same net at another size and batch.
     pub fn with_size(self, height: usize, width: usize, batch: usize) -> Self {
-        NetConfig {
-            height,
-            width,
-            batch,
-            ..self
-        }
+        NetConfig { height, width, batch, ..self }
     }
 
     /// Checks every field against what the nets support.
@@ -112,12 +96,7 @@ impl NetConfig {
             if r.contains(&found) {
                 Ok(())
             } else {
-                Err(ConfigError::OutOfRange {
-                    what,
-                    min: *r.start(),
-                    max: *r.end(),
-                    found,
-                })
+                Err(ConfigError::OutOfRange { what, min: *r.start(), max: *r.end(), found })
             }
         };
         range("in_channels", &IN_CHANNELS, self.in_channels)?;
@@ -128,20 +107,12 @@ impl NetConfig {
                 return Err(ConfigError::SizeNotMultipleOf8 { dim, found });
             }
             if found > MAX_SIDE {
-                return Err(ConfigError::TooLarge {
-                    what: dim,
-                    max: MAX_SIDE,
-                    found,
-                });
+                return Err(ConfigError::TooLarge { what: dim, max: MAX_SIDE, found });
             }
         }
         let pixels = self.batch * self.height * self.width;
         if pixels > MAX_PIXELS {
-            return Err(ConfigError::TooLarge {
-                what: "batch x height x width",
-                max: MAX_PIXELS,
-                found: pixels,
-            });
+            return Err(ConfigError::TooLarge { what: "batch x height x width", max: MAX_PIXELS, found: pixels });
         }
         Ok(())
     }
@@ -151,10 +122,7 @@ impl NetConfig {
 pub fn parse_size(s: &str) -> Result<(usize, usize), ConfigError> {
     let bad = || ConfigError::BadSize(s.to_string());
     let (h, w) = s.split_once(['x', 'X']).ok_or_else(bad)?;
-    Ok((
-        h.trim().parse().map_err(|_| bad())?,
-        w.trim().parse().map_err(|_| bad())?,
-    ))
+    Ok((h.trim().parse().map_err(|_| bad())?, w.trim().parse().map_err(|_| bad())?))
 }
 
 /// Index of a tensor in [`Plan::tensors`].
@@ -218,18 +186,9 @@ impl Op {
     /// Short name for tables: `conv3x3`, `conv3x3/s2`, `conv3x3/d4`, `convT3x3/p0`, `maxpool2x2`, `conv1x1`.
     pub fn label(&self) -> String {
         match *self {
-            Op::Conv3x3 {
-                stride: 1,
-                dilation: 1,
-            } => "conv3x3".into(),
-            Op::Conv3x3 {
-                stride,
-                dilation: 1,
-            } => format!("conv3x3/s{stride}"),
-            Op::Conv3x3 {
-                stride: 1,
-                dilation,
-            } => format!("conv3x3/d{dilation}"),
+            Op::Conv3x3 { stride: 1, dilation: 1 } => "conv3x3".into(),
+            Op::Conv3x3 { stride, dilation: 1 } => format!("conv3x3/s{stride}"),
+            Op::Conv3x3 { stride: 1, dilation } => format!("conv3x3/d{dilation}"),
             Op::Conv3x3 { stride, dilation } => format!("conv3x3/s{stride}d{dilation}"),
             Op::ConvTranspose3x3 { padding } => format!("convT3x3/s2p{padding}"),
             Op::MaxPool2x2 => "maxpool2x2".into(),
@@ -363,10 +322,7 @@ impl Plan {
 
     /// All parameters in PyTorch registration order (weight, then bias, layer by layer).
     pub fn params(&self) -> impl Iterator<Item = &ParamSpec> {
-        self.layers
-            .iter()
-            .filter_map(|l| l.params.as_ref())
-            .flat_map(|(w, b)| [w, b])
+        self.layers.iter().filter_map(|l| l.params.as_ref()).flat_map(|(w, b)| [w, b])
     }
 
     /// Total parameter count.
@@ -406,12 +362,7 @@ pub(crate) struct Builder {
 
 impl Builder {
     fn new(config: NetConfig) -> Self {
-        let mut b = Builder {
-            config,
-            tensors: Vec::new(),
-            layers: Vec::new(),
-            output: None,
-        };
+        let mut b = Builder { config, tensors: Vec::new(), layers: Vec::new(), output: None };
         b.tensor("input", config.in_channels, 1);
         b
     }
@@ -433,21 +384,12 @@ impl Builder {
 
     /// A new tensor at `1/scale` of the frame size, returned whole.
     pub(crate) fn tensor(&mut self, name: &str, channels: usize, scale: usize) -> Slice {
-        self.tensors.push(TensorSpec {
-            name: name.into(),
-            channels,
-            height: self.config.height / scale,
-            width: self.config.width / scale,
-        });
+        self.tensors.push(TensorSpec { name: name.into(), channels, height: self.config.height / scale, width: self.config.width / scale });
         self.whole(self.tensors.len() - 1)
     }
 
     pub(crate) fn whole(&self, id: TensorId) -> Slice {
-        Slice {
-            tensor: id,
-            offset: 0,
-            channels: self.tensors[id].channels,
-        }
+        Slice { tensor: id, offset: 0, channels: self.tensors[id].channels }
     }
 
     fn size(&self, s: Slice) -> (usize, usize) {
@@ -463,87 +405,26 @@ impl Builder {
             Op::ConvTranspose3x3 { .. } => Some(vec![cin, cout, 3, 3]),
             Op::Conv1x1 => Some(vec![cout, cin, 1, 1]),
         }
-        .map(|shape| {
-            (
-                ParamSpec {
-                    name: format!("{name}.weight"),
-                    shape,
-                },
-                ParamSpec {
-                    name: format!("{name}.bias"),
-                    shape: vec![cout],
-                },
-            )
-        });
+        .map(|shape| (ParamSpec { name: format!("{name}.weight"), shape }, ParamSpec { name: format!("{name}.bias"), shape: vec![cout] }));
         let (in_size, out_size) = (self.size(input), self.size(output));
-        self.layers.push(Layer {
-            name: name.into(),
-            op,
-            input,
-            output,
-            epilogue,
-            params,
-            in_size,
-            out_size,
-        });
+        self.layers.push(Layer { name: name.into(), op, input, output, epilogue, params, in_size, out_size });
     }
 
     /// 3x3 conv + ReLU, padding = dilation.
-    pub(crate) fn conv(
-        &mut self,
-        name: &str,
-        input: Slice,
-        output: Slice,
-        stride: usize,
-        dilation: usize,
-    ) {
-        let ep = Epilogue {
-            relu: true,
-            ..Default::default()
-        };
+    pub(crate) fn conv(&mut self, name: &str, input: Slice, output: Slice, stride: usize, dilation: usize) {
+        let ep = Epilogue { relu: true, ..Default::default() };
         self.push(name, Op::Conv3x3 { stride, dilation }, input, output, ep);
     }
 
     /// 3x3 conv + ReLU whose result is also summed into `sum`.
-    pub(crate) fn conv_summed(
-        &mut self,
-        name: &str,
-        input: Slice,
-        output: Slice,
-        dilation: usize,
-        sum: SumInto,
-    ) {
-        let ep = Epilogue {
-            relu: true,
-            add: None,
-            sum_into: Some(sum),
-        };
-        self.push(
-            name,
-            Op::Conv3x3 {
-                stride: 1,
-                dilation,
-            },
-            input,
-            output,
-            ep,
-        );
+    pub(crate) fn conv_summed(&mut self, name: &str, input: Slice, output: Slice, dilation: usize, sum: SumInto) {
+        let ep = Epilogue { relu: true, add: None, sum_into: Some(sum) };
+        self.push(name, Op::Conv3x3 { stride: 1, dilation }, input, output, ep);
     }
 
     /// 3x3 stride-2 transposed conv + ReLU, then `add` (if any).
-    pub(crate) fn conv_t(
-        &mut self,
-        name: &str,
-        input: Slice,
-        output: Slice,
-        padding: usize,
-        add: Option<Slice>,
-    ) {
-        let ep = Epilogue {
-            relu: true,
-            add,
-            sum_into: None,
-        };
+    pub(crate) fn conv_t(&mut self, name: &str, input: Slice, output: Slice, padding: usize, add: Option<Slice>) {
+        let ep = Epilogue { relu: true, add, sum_into: None };
         self.push(name, Op::ConvTranspose3x3 { padding }, input, output, ep);
     }
 
@@ -563,11 +444,7 @@ impl Slice {
     /// Channels `offset..offset+channels` of this slice.
     pub fn sub(self, offset: usize, channels: usize) -> Slice {
         debug_assert!(offset + channels <= self.channels);
-        Slice {
-            tensor: self.tensor,
-            offset: self.offset + offset,
-            channels,
-        }
+        Slice { tensor: self.tensor, offset: self.offset + offset, channels }
     }
 }
 

@@ -22,16 +22,7 @@ pub(crate) fn build(b: &mut Builder) {
     let sum = b.tensor("sum of dilate1..6", 128, 8);
     for i in 0..6 {
         let out = b.tensor(&format!("dilate{} out", i + 1), 128, 8);
-        b.conv_summed(
-            &format!("dilate{}", i + 1),
-            x,
-            out,
-            1 << i,
-            SumInto {
-                dst: sum,
-                first: i == 0,
-            },
-        );
+        b.conv_summed(&format!("dilate{}", i + 1), x, out, 1 << i, SumInto { dst: sum, first: i == 0 });
         x = out;
     }
 

@@ -22,10 +22,7 @@ fn macs_at_240x320_match_the_paper() {
 fn largest_weight_is_the_bottleneck_transposed_conv() {
     let p = plan(Arch::Large, 3, 1, 240, 320);
     let biggest = p.params().max_by_key(|s| s.len()).unwrap();
-    assert_eq!(
-        biggest.name,
-        "bottleneck.finalLayer.convt.upSampleLayer.upSample.weight"
-    );
+    assert_eq!(biggest.name, "bottleneck.finalLayer.convt.upSampleLayer.upSample.weight");
     assert_eq!(biggest.shape, vec![3072, 256, 3, 3]);
 }
 
@@ -43,20 +40,8 @@ fn every_slice_is_inside_its_tensor_and_shapes_chain() {
     for arch in [Arch::Large, Arch::Small] {
         let p = plan(arch, 4, 3, 24, 40);
         for l in &p.layers {
-            for s in [
-                Some(l.input),
-                Some(l.output),
-                l.epilogue.add,
-                l.epilogue.sum_into.map(|s| s.dst),
-            ]
-            .into_iter()
-            .flatten()
-            {
-                assert!(
-                    s.offset + s.channels <= p.tensors[s.tensor].channels,
-                    "{}",
-                    l.name
-                );
+            for s in [Some(l.input), Some(l.output), l.epilogue.add, l.epilogue.sum_into.map(|s| s.dst)].into_iter().flatten() {
+                assert!(s.offset + s.channels <= p.tensors[s.tensor].channels, "{}", l.name);
             }
             let (ih, iw) = l.in_size;
             let expect = match l.op {
@@ -74,76 +59,26 @@ fn every_slice_is_inside_its_tensor_and_shapes_chain() {
 #[test]
 fn transposed_conv_regions_follow_crop_and_pad() {
     let large = plan(Arch::Large, 3, 1, 16, 24);
-    let t = large
-        .layers
-        .iter()
-        .find(|l| l.name == "up1.convt.upSampleLayer.upSample")
-        .unwrap();
-    assert_eq!(
-        (t.in_size, t.out_size, t.valid_out()),
-        ((8, 12), (16, 24), (16, 24))
-    );
+    let t = large.layers.iter().find(|l| l.name == "up1.convt.upSampleLayer.upSample").unwrap();
+    assert_eq!((t.in_size, t.out_size, t.valid_out()), ((8, 12), (16, 24), (16, 24)));
     let small = plan(Arch::Small, 3, 1, 16, 24);
     let t = small.layers.iter().find(|l| l.name == "up1_tr").unwrap();
-    assert_eq!(
-        (t.in_size, t.out_size, t.valid_out()),
-        ((8, 12), (16, 24), (15, 23))
-    );
+    assert_eq!((t.in_size, t.out_size, t.valid_out()), ((8, 12), (16, 24), (15, 23)));
 }
 
 #[test]
 fn bad_configs_are_typed_errors() {
     let base = NetConfig::new(Arch::Small, 3, 1);
-    assert_eq!(
-        Plan::new(base.with_size(100, 320, 1)).unwrap_err(),
-        ConfigError::SizeNotMultipleOf8 {
-            dim: "height",
-            found: 100
-        }
-    );
-    assert!(matches!(
-        Plan::new(base.with_size(240, 0, 1)),
-        Err(ConfigError::SizeNotMultipleOf8 { dim: "width", .. })
-    ));
-    assert!(matches!(
-        Plan::new(base.with_size(8192, 8, 1)),
-        Err(ConfigError::TooLarge { what: "height", .. })
-    ));
-    assert!(matches!(
-        Plan::new(base.with_size(4096, 4096, 2)),
-        Err(ConfigError::TooLarge { .. })
-    ));
-    assert!(matches!(
-        Plan::new(base.with_size(240, 320, 0)),
-        Err(ConfigError::OutOfRange { what: "batch", .. })
-    ));
-    let bad_cin = NetConfig {
-        in_channels: 9,
-        ..base
-    };
-    assert!(matches!(
-        Plan::new(bad_cin),
-        Err(ConfigError::OutOfRange {
-            what: "in_channels",
-            found: 9,
-            ..
-        })
-    ));
-    let bad_cout = NetConfig {
-        out_channels: 0,
-        ..base
-    };
-    assert!(matches!(
-        Plan::new(bad_cout),
-        Err(ConfigError::OutOfRange {
-            what: "out_channels",
-            ..
-        })
-    ));
-    assert_eq!(
-        "medium".parse::<Arch>().unwrap_err().to_string(),
-        "unknown arch 'medium', expected one of: large, small"
-    );
+    assert_eq!(Plan::new(base.with_size(100, 320, 1)).unwrap_err(), ConfigError::SizeNotMultipleOf8 { dim: "height", found: 100 });
+    assert!(matches!(Plan::new(base.with_size(240, 0, 1)), Err(ConfigError::SizeNotMultipleOf8 { dim: "width", .. })));
+    assert!(matches!(Plan::new(base.with_size(8192, 8, 1)), Err(ConfigError::TooLarge { what: "height", .. })));
+    assert!(matches!(Plan::new(base.with_size(4096, 4096, 2)), Err(ConfigError::TooLarge { .. })));
+    assert!(matches!(Plan::new(base.with_size(240, 320, 0)), Err(ConfigError::OutOfRange { what: "batch", .. })));
+    let bad_cin = NetConfig { in_channels: 9, ..base };
+    assert!(matches!(Plan::new(bad_cin), Err(ConfigError::OutOfRange { what: "in_channels", found: 9, .. })));
+    let bad_cout = NetConfig { out_channels: 0, ..base };
+    assert!(matches!(Plan::new(bad_cout), Err(ConfigError::OutOfRange { what: "out_channels", .. })));
+    assert_eq!("medium".parse::<Arch>().unwrap_err().to_string(), "unknown arch 'medium', expected one of: large, small");
     assert_eq!(parse_size("240x320").unwrap(), (240, 320));
     assert!(parse_size("240").is_err() && parse_size("ax3").is_err());
 }

@@ -17,21 +17,12 @@ impl Fixtures {
         let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
         let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
         let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).unwrap();
-        let meta = header
-            .metadata()
-            .clone()
-            .unwrap_or_default()
-            .into_iter()
-            .collect();
+        let meta = header.metadata().clone().unwrap_or_default().into_iter().collect();
         let tensors = st
             .tensors()
             .into_iter()
             .map(|(name, v)| {
-                let values = v
-                    .data()
-                    .chunks_exact(4)
-                    .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-                    .collect();
+                let values = v.data().chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
                 (name, (v.shape().to_vec(), values))
             })
             .collect();
@@ -39,9 +30,7 @@ impl Fixtures {
     }
 
     pub fn get(&self, name: &str) -> &(Vec<usize>, Vec<f32>) {
-        self.tensors
-            .get(name)
-            .unwrap_or_else(|| panic!("fixture tensor {name} missing"))
+        self.tensors.get(name).unwrap_or_else(|| panic!("fixture tensor {name} missing"))
     }
 
     pub fn try_get(&self, name: &str) -> Option<&(Vec<usize>, Vec<f32>)> {
@@ -54,11 +43,7 @@ impl Fixtures {
             .iter()
             .filter(|(_, v)| v.contains('='))
             .map(|(k, v)| {
-                let fields = v
-                    .split(';')
-                    .filter_map(|kv| kv.split_once('='))
-                    .map(|(a, b)| (a.to_string(), b.to_string()))
-                    .collect();
+                let fields = v.split(';').filter_map(|kv| kv.split_once('=')).map(|(a, b)| (a.to_string(), b.to_string())).collect();
                 (k.clone(), fields)
             })
             .collect()
@@ -82,17 +67,8 @@ pub struct NetCase {
 impl NetCase {
     /// The seeded model the fixture's PyTorch weights were generated from.
     pub fn model(&self) -> Model {
-        let task = if self.cout == 1 {
-            Task::Depth
-        } else {
-            Task::Hvo
-        };
-        Model::seeded(
-            ModelMeta::new(self.arch, task, self.cin),
-            self.seed,
-            DType::F32,
-        )
-        .unwrap()
+        let task = if self.cout == 1 { Task::Depth } else { Task::Hvo };
+        Model::seeded(ModelMeta::new(self.arch, task, self.cin), self.seed, DType::F32).unwrap()
     }
 }
 
@@ -142,106 +118,47 @@ pub fn op_cases() -> Vec<OpCase> {
             let (n, h, w, cin) = (xs[0], xs[1], xs[2], xs[3]);
             let (oh, ow, cout) = (ys[1], ys[2], ys[3]);
             let p = |k: &str| f[k].parse::<usize>().unwrap();
-            let params = || {
-                (
-                    fx.get(&format!("{name}/weight")).1.clone(),
-                    fx.get(&format!("{name}/bias")).1.clone(),
-                )
-            };
+            let params = || (fx.get(&format!("{name}/weight")).1.clone(), fx.get(&format!("{name}/bias")).1.clone());
             let (op, relu, weights) = match f["op"].as_str() {
                 "conv" => {
                     let (wt, b) = params();
                     (
-                        Op::Conv3x3 {
-                            stride: p("stride"),
-                            dilation: p("dilation"),
-                        },
+                        Op::Conv3x3 { stride: p("stride"), dilation: p("dilation") },
                         p("relu") == 1,
                         Some(ConvWeights::from_conv(&wt, &b, cin, cout, 3)),
                     )
                 }
                 "convT" => {
                     let (wt, b) = params();
-                    (
-                        Op::ConvTranspose3x3 {
-                            padding: p("padding"),
-                        },
-                        true,
-                        Some(ConvWeights::from_transposed(&wt, &b, cin, cout, 3)),
-                    )
+                    (Op::ConvTranspose3x3 { padding: p("padding") }, true, Some(ConvWeights::from_transposed(&wt, &b, cin, cout, 3)))
                 }
                 "head" => {
                     let (wt, b) = params();
-                    (
-                        Op::Conv1x1,
-                        false,
-                        Some(ConvWeights::from_conv(&wt, &b, cin, cout, 1)),
-                    )
+                    (Op::Conv1x1, false, Some(ConvWeights::from_conv(&wt, &b, cin, cout, 1)))
                 }
                 "maxpool" => (Op::MaxPool2x2, false, None),
                 other => panic!("{name}: unknown op {other}"),
             };
-            let spec = |name: &str, channels, height, width| TensorSpec {
-                name: name.into(),
-                channels,
-                height,
-                width,
-            };
+            let spec = |name: &str, channels, height, width| TensorSpec { name: name.into(), channels, height, width };
             let mut tensors = vec![spec("input", cin, h, w), spec("output", cout, oh, ow)];
             let skip = fx.try_get(&format!("{name}/skip")).map(|(_, s)| {
                 tensors.push(spec("skip", cout, oh, ow));
                 (2, s.clone())
             });
-            let epilogue = Epilogue {
-                relu,
-                add: skip.as_ref().map(|_| Slice {
-                    tensor: 2,
-                    offset: 0,
-                    channels: cout,
-                }),
-                sum_into: None,
-            };
+            let epilogue = Epilogue { relu, add: skip.as_ref().map(|_| Slice { tensor: 2, offset: 0, channels: cout }), sum_into: None };
             let layer = Layer {
                 name: name.clone(),
                 op,
-                input: Slice {
-                    tensor: 0,
-                    offset: 0,
-                    channels: cin,
-                },
-                output: Slice {
-                    tensor: 1,
-                    offset: 0,
-                    channels: cout,
-                },
+                input: Slice { tensor: 0, offset: 0, channels: cin },
+                output: Slice { tensor: 1, offset: 0, channels: cout },
                 epilogue,
                 params: None,
                 in_size: (h, w),
                 out_size: (oh, ow),
             };
-            let config = NetConfig {
-                arch: Arch::Small,
-                in_channels: cin,
-                out_channels: cout,
-                height: h,
-                width: w,
-                batch: n,
-            };
-            let plan = Plan {
-                config,
-                tensors,
-                layers: vec![layer],
-                input: 0,
-                output: 1,
-            };
-            OpCase {
-                name,
-                plan,
-                weights: vec![weights],
-                skip,
-                input: x.clone(),
-                output: y.clone(),
-            }
+            let config = NetConfig { arch: Arch::Small, in_channels: cin, out_channels: cout, height: h, width: w, batch: n };
+            let plan = Plan { config, tensors, layers: vec![layer], input: 0, output: 1 };
+            OpCase { name, plan, weights: vec![weights], skip, input: x.clone(), output: y.clone() }
         })
         .collect()
 }

@@ -1,0 +1,85 @@
+/* safeuav — C interface to the SafeUAV inference engine (depth / HVO segmentation of aerial frames).
+ *
+ * Link against the static library (libsafeuav.a, plus -lm -ldl -lpthread on Linux) or the shared
+ * one (libsafeuav.so / .dylib / .dll), both built by `cargo build --release`.
+ *
+ * Every call returns a status; on failure suav_last_error() says what was expected and what was
+ * found. No call panics or aborts: an internal failure is SUAV_ERR_INTERNAL.
+ *
+ * Threading: an engine must not be used from two threads at once (calls on one engine are not
+ * synchronised); different engines may be used from different threads. suav_last_error() is per
+ * thread and valid until the next call on that thread.
+ *
+ * Lengths are element counts. Buffers are owned by the caller; the engine allocates everything it
+ * needs when it is created, so a run allocates no engine memory.
+ */
+#ifndef SAFEUAV_H
+#define SAFEUAV_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+typedef struct suav_engine suav_engine;
+
+typedef enum suav_status {
+    SUAV_OK = 0,
+    SUAV_ERR_INVALID_ARGUMENT = 1, /* null pointer, wrong length, bad config */
+    SUAV_ERR_IO = 2,               /* a file could not be read */
+    SUAV_ERR_MODEL = 3,            /* the model file is not valid */
+    SUAV_ERR_NO_DEVICE = 4,        /* no GPU adapter (SUAV_BACKEND_GPU) */
+    SUAV_ERR_DEVICE_LOST = 5,      /* the GPU failed while running */
+    SUAV_ERR_INTERNAL = 6          /* a bug in the engine */
+} suav_status;
+
+typedef enum suav_backend {
+    SUAV_BACKEND_AUTO = 0, /* a GPU adapter if one exists, else the CPU */
+    SUAV_BACKEND_GPU = 1,
+    SUAV_BACKEND_CPU = 2
+} suav_backend;
+
+typedef enum suav_precision {
+    SUAV_PRECISION_F32 = 0,
+    SUAV_PRECISION_F16 = 1 /* f16 storage, f32 accumulation; GPU with SHADER_F16 only */
+} suav_precision;
+
+typedef struct suav_config {
+    uint32_t height, width, batch; /* height and width multiples of 8 */
+    suav_backend backend;
+    suav_precision precision;
+} suav_config;
+
+/* Loads and validates a model file (safetensors, see weights/README.md) and builds an engine. */
+suav_status suav_engine_create(const char *model_path, const suav_config *config, suav_engine **out);
+
+/* The same from a model file held in memory (len bytes). */
+suav_status suav_engine_create_from_memory(const uint8_t *data, size_t len, const suav_config *config, suav_engine **out);
+
+/* One output frame: height, width and channels (1 = depth, 3 = HVO logits). */
+suav_status suav_engine_output_shape(const suav_engine *e, uint32_t *height, uint32_t *width, uint32_t *channels);
+
+/* batch RGB8 frames, each `height` rows of row_stride_bytes (>= width * 3), frames back to back;
+ * normalised as the model file declares. out: [batch, H, W, Cout] float32, out_len elements. */
+suav_status suav_engine_run_rgb8(suav_engine *e, const uint8_t *rgb, size_t row_stride_bytes, float *out, size_t out_len);
+
+/* As suav_engine_run_rgb8, writing each pixel's class (argmax; 0 = H, 1 = V, 2 = O for HVO models):
+ * classes: [batch, H, W] bytes, classes_len elements. */
+suav_status suav_engine_run_rgb8_classes(suav_engine *e, const uint8_t *rgb, size_t row_stride_bytes, uint8_t *classes, size_t classes_len);
+
+/* Normalised input [batch, H, W, Cin] float32 (in_len elements) to [batch, H, W, Cout] (out_len). */
+suav_status suav_engine_run_f32(suav_engine *e, const float *nhwc, size_t in_len, float *out, size_t out_len);
+
+/* The message of the last failed call on this thread ("" after a success). */
+const char *suav_last_error(void);
+
+/* Frees an engine; NULL is ignored. */
+void suav_engine_destroy(suav_engine *e);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif /* SAFEUAV_H */

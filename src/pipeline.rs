@@ -1,0 +1,134 @@
+//! The two-stage pipeline: a first model (e.g. depth from RGB) whose output, with the RGB frame,
+//! feeds a second model (e.g. HVO from RGB + depth). On the GPU both run in one submit and the
+//! intermediate never leaves the device; on the CPU the same computation runs step by step.
+
+use crate::engine::{Backend, Engine, EngineConfig, Output};
+use crate::error::{Error, Result};
+use crate::frame;
+use crate::gpu::{describe, GpuOutput, GpuTwoStage};
+use crate::model::{InputMap, Model, ModelMeta};
+
+enum Stages {
+    Gpu { stages: GpuTwoStage, rgb: Vec<u8> },
+    Cpu { first: Engine, second: Engine, input: Vec<f32> },
+}
+
+/// Two models run as one.
+pub struct TwoStage {
+    second_meta: ModelMeta,
+    config: EngineConfig,
+    out_channels: (usize, usize),
+    stages: Stages,
+    device: String,
+}
+
+/// The second model must take RGB followed by exactly the first model's output channels.
+fn check_models(first: &Model, second: &Model) -> Result<()> {
+    if first.meta.inputs != [InputMap::Rgb] {
+        return Err(Error::InvalidArgument(format!("the first stage must take RGB alone; it takes '{}'", first.meta.inputs_string())));
+    }
+    let expected = 3 + first.meta.out_channels;
+    if second.meta.inputs.first() != Some(&InputMap::Rgb) || second.meta.in_channels != expected {
+        return Err(Error::InvalidArgument(format!(
+            "the second stage must take RGB plus the first stage's {} channel(s) ({expected} channels, e.g. rgb,depth); it takes '{}' ({} channels)",
+            first.meta.out_channels,
+            second.meta.inputs_string(),
+            second.meta.in_channels
+        )));
+    }
+    Ok(())
+}
+
+impl TwoStage {
+    /// Builds both stages at `config`'s size and batch (GPU: on one device).
+    pub fn new(first: &Model, second: &Model, config: &EngineConfig) -> Result<TwoStage> {
+        check_models(first, second)?;
+        let (h, w, b) = (config.height, config.width, config.batch);
+        let gpu = || -> Result<(Stages, String)> {
+            let stages = GpuTwoStage::new(
+                (first, first.plan(h, w, b)?),
+                (second, second.plan(h, w, b)?),
+                config.precision,
+                config.adapter.as_deref(),
+            )?;
+            let precision = if config.precision == crate::engine::Precision::F16 { "f16" } else { "f32" };
+            let device = format!("gpu {} [{precision}]", describe(stages.first().adapter()));
+            Ok((Stages::Gpu { stages, rgb: vec![0; b * h * w * 3] }, device))
+        };
+        let cpu = |why: Option<String>| -> Result<(Stages, String)> {
+            let cfg = EngineConfig { backend: Backend::Cpu, softmax: false, ..config.clone() };
+            let (first, second) = (Engine::new(first, &cfg)?, Engine::new(second, &cfg)?);
+            let mut device = first.device().to_string();
+            if let Some(why) = why {
+                device.push_str(&format!("; no GPU: {why}"));
+            }
+            let input = vec![0.0; second.plan().input_len()];
+            Ok((Stages::Cpu { first, second, input }, device))
+        };
+        let (stages, device) = match config.backend {
+            Backend::Cpu => cpu(None)?,
+            Backend::Gpu => gpu()?,
+            Backend::Auto => match gpu() {
+                Ok(s) => s,
+                Err(Error::NoDevice(why)) => cpu(Some(why))?,
+                Err(e) => return Err(e),
+            },
+        };
+        Ok(TwoStage {
+            second_meta: second.meta.clone(),
+            config: config.clone(),
+            out_channels: (first.meta.out_channels, second.meta.out_channels),
+            stages,
+            device,
+        })
+    }
+
+    /// What it runs on.
+    pub fn device(&self) -> &str {
+        &self.device
+    }
+
+    /// Output channels of (first, second).
+    pub fn out_channels(&self) -> (usize, usize) {
+        self.out_channels
+    }
+
+    /// Runs both stages on `batch` RGB8 frames (rows of `row_stride` bytes). `first_out` receives the
+    /// first model's output `[batch, H, W, C1]`; `second_out` the second's, as values or classes.
+    pub fn run_rgb8(&mut self, rgb: &[u8], row_stride: usize, first_out: &mut [f32], second_out: Output<'_>) -> Result<()> {
+        let c = &self.config;
+        let row = c.width * 3;
+        let needed = row_stride * c.height * c.batch;
+        if row_stride < row || rgb.len() < needed - (row_stride - row) {
+            return Err(Error::InvalidArgument(format!(
+                "rgb frames: expected {} rows of at least {row} bytes (row stride {row_stride}), found {} bytes",
+                c.height * c.batch,
+                rgb.len()
+            )));
+        }
+        match &mut self.stages {
+            Stages::Gpu { stages, rgb: packed } => {
+                for (i, dst) in packed.chunks_exact_mut(row).enumerate() {
+                    dst.copy_from_slice(&rgb[i * row_stride..][..row]);
+                }
+                let out = match second_out {
+                    Output::F32(y) => GpuOutput::F32(y),
+                    Output::Classes(y) => GpuOutput::Classes(y),
+                };
+                stages.run(packed, first_out, out)
+            }
+            Stages::Cpu { first, second, input } => {
+                first.run_rgb8(rgb, row_stride, first_out)?;
+                let (cin, c1) = (self.second_meta.in_channels, self.out_channels.0);
+                let frame_len = c.height * c.width * cin;
+                for (n, dst) in input.chunks_exact_mut(frame_len).enumerate() {
+                    frame::normalize_rgb8(&self.second_meta, &rgb[n * row_stride * c.height..], c.height, c.width, row_stride, cin, dst);
+                }
+                for (px, extra) in input.chunks_exact_mut(cin).zip(first_out.chunks_exact(c1)) {
+                    px[3..].copy_from_slice(extra);
+                }
+                second.infer(crate::engine::Input::F32(input), second_out)
+            }
+        }
+    }
+}

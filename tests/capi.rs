@@ -1,0 +1,190 @@
+//! The C ABI: the header matches the exported functions, every bad argument is a status with a
+//! message, and the C example (built here with `cc` against the static library) prints what the
+//! Rust API computes.
+
+use safeuav::capi::*;
+use safeuav::model::{DType, ModelMeta, Task};
+use safeuav::{Arch, Backend, Engine, EngineConfig, Model};
+use std::ffi::{CStr, CString};
+use std::path::PathBuf;
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn last_error() -> String {
+    unsafe { CStr::from_ptr(suav_last_error()) }.to_string_lossy().into_owned()
+}
+
+#[test]
+fn header_declares_exactly_the_exported_functions_and_values() {
+    let header = std::fs::read_to_string(root().join("include/safeuav.h")).unwrap();
+    let source = std::fs::read_to_string(root().join("src/capi.rs")).unwrap();
+    let exported: Vec<&str> =
+        source.lines().filter_map(|l| l.split("extern \"C\" fn ").nth(1)).map(|rest| rest.split('(').next().unwrap().trim()).collect();
+    assert!(exported.len() >= 8, "{exported:?}");
+    for f in &exported {
+        assert!(header.contains(&format!(" {f}(")), "include/safeuav.h does not declare {f}");
+    }
+    let declared: Vec<&str> = header
+        .lines()
+        .filter(|l| !l.trim_start().starts_with("/*") && !l.trim_start().starts_with('*') && l.contains("suav_") && l.contains('('))
+        .filter_map(|l| l.split('(').next()?.split_whitespace().last())
+        .map(|n| n.trim_start_matches('*'))
+        .collect();
+    for f in &declared {
+        assert!(exported.contains(f), "the header declares {f}, which src/capi.rs does not export");
+    }
+    // Enum values as the header spells them.
+    let values = [
+        ("SUAV_OK", suav_status::SUAV_OK as i32),
+        ("SUAV_ERR_INVALID_ARGUMENT", suav_status::SUAV_ERR_INVALID_ARGUMENT as i32),
+        ("SUAV_ERR_IO", suav_status::SUAV_ERR_IO as i32),
+        ("SUAV_ERR_MODEL", suav_status::SUAV_ERR_MODEL as i32),
+        ("SUAV_ERR_NO_DEVICE", suav_status::SUAV_ERR_NO_DEVICE as i32),
+        ("SUAV_ERR_DEVICE_LOST", suav_status::SUAV_ERR_DEVICE_LOST as i32),
+        ("SUAV_ERR_INTERNAL", suav_status::SUAV_ERR_INTERNAL as i32),
+        ("SUAV_BACKEND_AUTO", suav_backend::SUAV_BACKEND_AUTO as i32),
+        ("SUAV_BACKEND_GPU", suav_backend::SUAV_BACKEND_GPU as i32),
+        ("SUAV_BACKEND_CPU", suav_backend::SUAV_BACKEND_CPU as i32),
+        ("SUAV_PRECISION_F32", suav_precision::SUAV_PRECISION_F32 as i32),
+        ("SUAV_PRECISION_F16", suav_precision::SUAV_PRECISION_F16 as i32),
+    ];
+    for (name, v) in values {
+        assert!(header.contains(&format!("{name} = {v}")), "header: {name} should be {v}");
+    }
+    let fields = ["uint32_t height, width, batch;", "suav_backend backend;", "suav_precision precision;", "} suav_config;"];
+    let at: Vec<usize> = fields.iter().map(|f| header.find(f).unwrap_or_else(|| panic!("header lacks {f}"))).collect();
+    assert!(at.windows(2).all(|w| w[0] < w[1]), "suav_config fields out of order");
+}
+
+fn seeded_file(name: &str, task: Task) -> (PathBuf, Model) {
+    let model = Model::seeded(ModelMeta::new(Arch::Small, task, 3), 21, DType::F32).unwrap();
+    let path = std::env::temp_dir().join(format!("safeuav-capi-{}-{name}.safetensors", std::process::id()));
+    model.save(&path, DType::F32).unwrap();
+    (path, model)
+}
+
+#[test]
+fn bad_arguments_are_statuses_with_messages() {
+    let (path, _) = seeded_file("args", Task::Hvo);
+    let cpath = CString::new(path.to_str().unwrap()).unwrap();
+    let config = suav_config { height: 16, width: 24, batch: 1, backend: 2, precision: 0 };
+    let mut e: *mut suav_engine = std::ptr::null_mut();
+    unsafe {
+        assert_eq!(suav_engine_create(std::ptr::null(), &config, &mut e), suav_status::SUAV_ERR_INVALID_ARGUMENT);
+        assert!(last_error().contains("model_path is null"));
+        assert_eq!(suav_engine_create(cpath.as_ptr(), std::ptr::null(), &mut e), suav_status::SUAV_ERR_INVALID_ARGUMENT);
+        let bad = suav_config { backend: 7, ..config };
+        assert_eq!(suav_engine_create(cpath.as_ptr(), &bad, &mut e), suav_status::SUAV_ERR_INVALID_ARGUMENT);
+        assert!(last_error().contains("backend must be 0 (auto), 1 (gpu) or 2 (cpu), found 7"), "{}", last_error());
+        let bad = suav_config { height: 17, ..config };
+        assert_eq!(suav_engine_create(cpath.as_ptr(), &bad, &mut e), suav_status::SUAV_ERR_INVALID_ARGUMENT);
+        assert!(last_error().contains("height must be a positive multiple of 8, found 17"));
+        let missing = CString::new("/no/such/model.safetensors").unwrap();
+        assert_eq!(suav_engine_create(missing.as_ptr(), &config, &mut e), suav_status::SUAV_ERR_IO);
+        let junk = b"not a model";
+        assert_eq!(suav_engine_create_from_memory(junk.as_ptr(), junk.len(), &config, &mut e), suav_status::SUAV_ERR_MODEL);
+        assert!(last_error().contains("not a valid safetensors file"));
+        assert!(e.is_null());
+
+        let bytes = std::fs::read(&path).unwrap();
+        assert_eq!(suav_engine_create_from_memory(bytes.as_ptr(), bytes.len(), &config, &mut e), suav_status::SUAV_OK);
+        assert_eq!(last_error(), "");
+        let (mut h, mut w, mut c) = (0, 0, 0);
+        assert_eq!(suav_engine_output_shape(e, &mut h, &mut w, &mut c), suav_status::SUAV_OK);
+        assert_eq!((h, w, c), (16, 24, 3));
+        let rgb = vec![100u8; 16 * 24 * 3];
+        let mut out = vec![0.0f32; 16 * 24 * 3];
+        assert_eq!(suav_engine_run_rgb8(e, rgb.as_ptr(), 24 * 3, out.as_mut_ptr(), 5), suav_status::SUAV_ERR_INVALID_ARGUMENT);
+        assert!(last_error().contains("expected 1152 f32 elements, found 5"), "{}", last_error());
+        assert_eq!(suav_engine_run_rgb8(e, rgb.as_ptr(), 10, out.as_mut_ptr(), out.len()), suav_status::SUAV_ERR_INVALID_ARGUMENT);
+        assert_eq!(suav_engine_run_rgb8(e, std::ptr::null(), 72, out.as_mut_ptr(), out.len()), suav_status::SUAV_ERR_INVALID_ARGUMENT);
+        assert_eq!(suav_engine_run_f32(e, std::ptr::null(), 0, out.as_mut_ptr(), out.len()), suav_status::SUAV_ERR_INVALID_ARGUMENT);
+        assert_eq!(
+            suav_engine_run_f32(std::ptr::null_mut(), std::ptr::null(), 0, out.as_mut_ptr(), out.len()),
+            suav_status::SUAV_ERR_INVALID_ARGUMENT
+        );
+        let input = vec![0.5f32; 16 * 24 * 3];
+        assert_eq!(
+            suav_engine_run_f32(e, input.as_ptr(), input.len() - 1, out.as_mut_ptr(), out.len()),
+            suav_status::SUAV_ERR_INVALID_ARGUMENT
+        );
+        assert_eq!(suav_engine_run_f32(e, input.as_ptr(), input.len(), out.as_mut_ptr(), out.len()), suav_status::SUAV_OK);
+        let mut classes = vec![0u8; 16 * 24];
+        assert_eq!(suav_engine_run_rgb8_classes(e, rgb.as_ptr(), 72, classes.as_mut_ptr(), classes.len()), suav_status::SUAV_OK);
+        assert_eq!(suav_engine_output_shape(e, std::ptr::null_mut(), &mut w, &mut c), suav_status::SUAV_ERR_INVALID_ARGUMENT);
+        suav_engine_destroy(e);
+        suav_engine_destroy(std::ptr::null_mut());
+    }
+    std::fs::remove_file(path).unwrap();
+}
+
+/// The frame the C example draws.
+fn example_frame(h: usize, w: usize) -> Vec<u8> {
+    let mut rgb = vec![0u8; h * w * 3];
+    for y in 0..h {
+        for x in 0..w {
+            let square = y > h / 4 && y < h / 2 && x > w / 4 && x < w / 2;
+            let p = &mut rgb[(y * w + x) * 3..][..3];
+            p.copy_from_slice(&[(x * 255 / w) as u8, (y * 255 / h) as u8, if square { 250 } else { 40 }]);
+        }
+    }
+    rgb
+}
+
+#[test]
+fn the_c_example_prints_what_the_rust_api_computes() {
+    // The static library: this profile's if `cargo build` made one, else the release one (.ci/run
+    // builds it before the tests).
+    let profile_dir = std::env::current_exe().unwrap().parent().unwrap().parent().unwrap().to_path_buf();
+    let lib = [profile_dir.join("libsafeuav.a"), root().join("target/release/libsafeuav.a")]
+        .into_iter()
+        .find(|p| p.exists())
+        .unwrap_or_else(|| profile_dir.join("libsafeuav.a"));
+    if !lib.exists() || std::process::Command::new("cc").arg("--version").output().is_err() {
+        assert!(std::env::var("CI").is_err(), "CI must build the C example: no {} or no cc", lib.display());
+        eprintln!("skipped: no static library at {} or no cc", lib.display());
+        return;
+    }
+    let exe = profile_dir.join("suav_example_test");
+    let status = std::process::Command::new("cc")
+        .args(["-O2", "-Wall", "-Werror", "-I"])
+        .arg(root().join("include"))
+        .arg(root().join("examples/c/main.c"))
+        .arg(&lib)
+        .args(["-lm", "-ldl", "-lpthread", "-o"])
+        .arg(&exe)
+        .status()
+        .unwrap();
+    assert!(status.success(), "cc failed");
+    let (path, model) = seeded_file("example", Task::Hvo);
+    let out = std::process::Command::new(&exe).arg(&path).args(["cpu", "32", "48"]).output().unwrap();
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(out.status.success(), "{text}{}", String::from_utf8_lossy(&out.stderr));
+
+    let config = EngineConfig { height: 32, width: 48, backend: Backend::Cpu, ..Default::default() };
+    let mut engine = Engine::new(&model, &config).unwrap();
+    let mut logits = vec![0.0; 32 * 48 * 3];
+    engine.run_rgb8(&example_frame(32, 48), 48 * 3, &mut logits).unwrap();
+    for ch in 0..3 {
+        let v: Vec<f64> = logits.iter().skip(ch).step_by(3).map(|&x| x as f64).collect();
+        let (lo, hi) = v.iter().fold((f64::MAX, f64::MIN), |(a, b), &x| (a.min(x), b.max(x)));
+        let mean = v.iter().sum::<f64>() / v.len() as f64;
+        let line = format!("channel {ch}: min {lo:.6e} max {hi:.6e} mean {mean:.6e}");
+        assert!(c_format_matches(&text, ch, lo, hi, mean), "C printed:\n{text}\nRust: {line}");
+    }
+    let mut count = [0usize; 3];
+    safeuav::frame::classes(&logits, 3).for_each(|k| count[k] += 1);
+    assert!(text.contains(&format!("classes: H {} V {} O {}", count[0], count[1], count[2])), "{text}");
+    assert!(text.contains("wrong length -> status 1: invalid argument"), "{text}");
+    std::fs::remove_file(path).unwrap();
+}
+
+/// C's `%.6e` writes a two-digit exponent with a sign (`1.234560e-01`); parse the C line and compare.
+fn c_format_matches(text: &str, ch: usize, lo: f64, hi: f64, mean: f64) -> bool {
+    let Some(line) = text.lines().find(|l| l.starts_with(&format!("channel {ch}:"))) else { return false };
+    let nums: Vec<f64> = line.split_whitespace().filter_map(|t| t.parse().ok()).collect();
+    let close = |a: f64, b: f64| (a - b).abs() <= 1e-6 * b.abs().max(1e-30);
+    nums.len() == 3 && close(nums[0], lo) && close(nums[1], hi) && close(nums[2], mean)
+}

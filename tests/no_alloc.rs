@@ -1,0 +1,88 @@
+//! The frame loop allocates nothing: a counting global allocator around many runs after the engine
+//! is built (and warmed by one run). On the GPU the engine itself allocates nothing per frame, but
+//! wgpu 30 does inside its calls (command encoder, pass, submit, the map callback): that test pins
+//! the count per frame as bounded and every byte freed again, so nothing grows over a flight.
+
+use safeuav::model::{DType, ModelMeta, Task};
+use safeuav::{Arch, Backend, Engine, EngineConfig, Error, Input, Model, Output};
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+struct Counting;
+
+static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+static LIVE_BYTES: AtomicUsize = AtomicUsize::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        LIVE_BYTES.fetch_add(layout.size(), Ordering::Relaxed);
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        LIVE_BYTES.fetch_sub(layout.size(), Ordering::Relaxed);
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        LIVE_BYTES.fetch_add(new_size, Ordering::Relaxed);
+        LIVE_BYTES.fetch_sub(layout.size(), Ordering::Relaxed);
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+/// The counters are global: the two tests must not run at the same time.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn allocations_in(runs: usize, engine: &mut Engine, rgb: &[u8], out: &mut [f32], classes: &mut [u8]) -> usize {
+    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    for i in 0..runs {
+        if i % 2 == 0 {
+            engine.run_rgb8(rgb, 24 * 3, out).unwrap();
+        } else {
+            engine.infer(Input::Rgb8 { data: rgb, row_stride: 24 * 3 }, Output::Classes(classes)).unwrap();
+        }
+    }
+    ALLOCATIONS.load(Ordering::Relaxed) - before
+}
+
+fn setup(backend: Backend) -> Option<(Engine, Vec<u8>, Vec<f32>, Vec<u8>)> {
+    let model = Model::seeded(ModelMeta::new(Arch::Small, Task::Hvo, 3), 4, DType::F32).unwrap();
+    let config = EngineConfig { height: 16, width: 24, backend, ..Default::default() };
+    let engine = match Engine::new(&model, &config) {
+        Ok(e) => e,
+        Err(Error::NoDevice(why)) if std::env::var("SAFEUAV_REQUIRE_GPU").as_deref() != Ok("1") => {
+            eprintln!("skipped: {why}");
+            return None;
+        }
+        Err(e) => panic!("{e}"),
+    };
+    Some((engine, (0..16 * 24 * 3).map(|i| (i * 7 % 256) as u8).collect(), vec![0.0; 16 * 24 * 3], vec![0; 16 * 24]))
+}
+
+#[test]
+fn cpu_frame_loop_allocates_nothing() {
+    let _serial = SERIAL.lock().unwrap_or_else(|p| p.into_inner());
+    let (mut e, rgb, mut out, mut classes) = setup(Backend::Cpu).unwrap();
+    allocations_in(2, &mut e, &rgb, &mut out, &mut classes);
+    let n = allocations_in(200, &mut e, &rgb, &mut out, &mut classes);
+    assert_eq!(n, 0, "{n} allocations in 200 CPU runs");
+}
+
+#[test]
+fn gpu_frame_loop_allocations_are_bounded_and_freed() {
+    let _serial = SERIAL.lock().unwrap_or_else(|p| p.into_inner());
+    let Some((mut e, rgb, mut out, mut classes)) = setup(Backend::Gpu) else { return };
+    // wgpu's internal vectors reach their steady size within the first few hundred frames.
+    allocations_in(1000, &mut e, &rgb, &mut out, &mut classes);
+    let live = LIVE_BYTES.load(Ordering::Relaxed);
+    let first = allocations_in(200, &mut e, &rgb, &mut out, &mut classes);
+    let second = allocations_in(200, &mut e, &rgb, &mut out, &mut classes);
+    let grown = LIVE_BYTES.load(Ordering::Relaxed) as i64 - live as i64;
+    eprintln!("wgpu allocations: {first} then {second} in 200 runs; live bytes grew by {grown}");
+    assert!(first <= 200 * 100 && second <= first + 200, "allocations per run grow: {first} then {second}");
+    assert!(grown <= 0, "live heap grew by {grown} bytes over 400 runs");
+}
