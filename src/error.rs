@@ -98,6 +98,9 @@ pub enum ModelError {
     /// Not a readable safetensors file (truncated, corrupted header, offsets out of range).
     #[error("not a valid safetensors file: {0}")]
     Format(String),
+    /// A checkpoint that cannot be read, or holds no SafeUAV net.
+    #[error("{0}")]
+    Checkpoint(String),
     /// A tensor the net needs is not in the file.
     #[error("missing tensor '{name}' (expected shape {expected:?})")]
     MissingTensor {

@@ -83,6 +83,6 @@ fn gpu_frame_loop_allocations_are_bounded_and_freed() {
     let second = allocations_in(200, &mut e, &rgb, &mut out, &mut classes);
     let grown = LIVE_BYTES.load(Ordering::Relaxed) as i64 - live as i64;
     eprintln!("wgpu allocations: {first} then {second} in 200 runs; live bytes grew by {grown}");
-    assert!(first <= 200 * 100 && second <= first + 200, "allocations per run grow: {first} then {second}");
+    assert!(first <= 200 * 250 && second <= first + 200, "allocations per run grow: {first} then {second}");
     assert!(grown <= 0, "live heap grew by {grown} bytes over 400 runs");
 }

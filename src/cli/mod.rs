@@ -1,7 +1,9 @@
 //! Subcommands of the `safeuav` binary, one file each.
 
 mod bench;
+mod convert;
 mod infer;
+mod inspect;
 mod plan;
 mod seeded;
 
@@ -22,6 +24,10 @@ enum Command {
     Plan(plan::Args),
     /// Run a model on PNG/JPEG frames and write depth or HVO pictures.
     Infer(infer::Args),
+    /// Convert a trained checkpoint (.pth, reference .pkl, safetensors) into a model file.
+    Convert(convert::Args),
+    /// Show what a model file or checkpoint holds and whether it is ready to run.
+    Inspect(inspect::Args),
     /// Benchmark a net: latency, throughput, memory, and per-layer GPU times.
     Bench(bench::Args),
     /// Write a model file with seeded (meaningless) weights, for trying the engine without trained ones.
@@ -32,6 +38,8 @@ pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Plan(a) => plan::run(a),
         Command::Bench(a) => bench::run(a),
+        Command::Convert(a) => convert::run(a),
+        Command::Inspect(a) => inspect::run(a),
         Command::Infer(a) => infer::run(a),
         Command::SeededModel(a) => seeded::run(a),
     }

@@ -4,9 +4,13 @@
 //! present with its shape, none is extra, all are f32 or f16 and finite, and the metadata is complete
 //! and consistent.
 
+mod convert;
+mod import;
 mod meta;
 pub mod seeded;
 
+pub use convert::{convert, ConvertOptions};
+pub use import::{find_net, read_checkpoint, Checkpoint, Found, Layout, RawTensor};
 pub use meta::{ColorOrder, InputMap, ModelMeta, Normalize, Task, FORMAT_VERSION};
 
 use crate::error::{Error, ModelError, Result};
