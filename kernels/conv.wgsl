@@ -55,6 +55,22 @@ override SUM_OFFSET: u32;
 @group(0) @binding(4) var<storage, read> skip: array<{{SKIP_T}}>;
 @group(0) @binding(5) var<storage, read_write> sum: array<{{SUM_T}}>;
 
+// The invocation's tile: PX grid columns from gx0 on grid row gy of image n (the dispatch grid is
+// 2D past 65535 workgroups, so the linear index folds gid.y in).
+struct Tile {
+    valid: bool,
+    gx0: u32,
+    gy: u32,
+    n: u32,
+}
+
+fn tile_at(gid: vec3<u32>) -> Tile {
+    let tiles_x = (GRID_W + PX - 1u) / PX;
+    let tile = gid.y * ROW_INVOCATIONS + gid.x;
+    let row = tile / tiles_x;
+    return Tile(tile < tiles_x * GRID_H * IMAGES, (tile % tiles_x) * PX, row % GRID_H, row / GRID_H);
+}
+
 // Input coordinate read by tap k of output coordinate o, or -1.
 fn source(o: u32, k: u32, n: u32) -> i32 {
     var i: i32;
@@ -72,14 +88,12 @@ fn source(o: u32, k: u32, n: u32) -> i32 {
 
 @compute @workgroup_size(64, 1, 1)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) wid: vec3<u32>) {
-    let tiles_x = (GRID_W + PX - 1u) / PX;
-    let tile = gid.y * ROW_INVOCATIONS + gid.x;
-    if (tile >= tiles_x * GRID_H * IMAGES) {
+    let tile = tile_at(gid);
+    if (!tile.valid) {
         return;
     }
-    let gx0 = (tile % tiles_x) * PX;
-    let row = tile / tiles_x;
-    let n = row / GRID_H;
+    let gx0 = tile.gx0;
+    let n = tile.n;
     var cob = wid.z;
     var py = 0u;
     var px = 0u;
@@ -88,7 +102,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) wi
         py = (wid.z / 2u) % 2u;
         px = wid.z % 2u;
     }
-    let oy = select(row % GRID_H, 2u * (row % GRID_H) + py, MODE == 1u);
+    let oy = select(tile.gy, 2u * tile.gy + py, MODE == 1u);
     let co4 = cob * COV;
 
     // Accumulators and per-pixel state are unrolled into named registers (`// @unroll(v, N)` repeats
@@ -147,15 +161,13 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) wi
 // the source ({{WIN_D}}) because the window offsets must be constants of the unrolled code.
 @compute @workgroup_size(64, 1, 1)
 fn main_window(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) wid: vec3<u32>) {
-    let tiles_x = (GRID_W + PX - 1u) / PX;
-    let tile = gid.y * ROW_INVOCATIONS + gid.x;
-    if (tile >= tiles_x * GRID_H * IMAGES) {
+    let tile = tile_at(gid);
+    if (!tile.valid) {
         return;
     }
-    let gx0 = (tile % tiles_x) * PX;
-    let row = tile / tiles_x;
-    let n = row / GRID_H;
-    let oy = row % GRID_H;
+    let gx0 = tile.gx0;
+    let n = tile.n;
+    let oy = tile.gy;
     let co4 = wid.z * COV;
     // @unroll(p, PX)
     // @unroll(j, COV)

@@ -254,15 +254,32 @@ pub unsafe extern "C" fn suav_engine_run_rgb8(
     out: *mut f32,
     out_len: usize,
 ) -> suav_status {
+    // SAFETY: forwarded from this function's contract.
+    unsafe { run_rgb8_into(e, rgb, row_stride_bytes, out, out_len, "out", |o| Output::F32(o)) }
+}
+
+/// The shared body of the RGB8 entry points: check, wrap the caller's output, run.
+///
+/// # Safety
+/// As `suav_engine_run_rgb8`, with `out` holding `len` elements of `T`.
+unsafe fn run_rgb8_into<T>(
+    e: *mut suav_engine,
+    rgb: *const u8,
+    row_stride: usize,
+    out: *mut T,
+    len: usize,
+    what: &str,
+    wrap: fn(&mut [T]) -> Output<'_>,
+) -> suav_status {
     guard(|| {
         let e = engine_mut(e)?;
-        let frames = rgb_frames(e, rgb, row_stride_bytes)?;
+        let frames = rgb_frames(e, rgb, row_stride)?;
         if out.is_null() {
-            return Err(null("out"));
+            return Err(null(what));
         }
-        // SAFETY: the caller promises `out_len` writable floats.
-        let out = unsafe { std::slice::from_raw_parts_mut(out, out_len) };
-        e.infer(Input::Rgb8 { data: frames, row_stride: row_stride_bytes }, Output::F32(out))
+        // SAFETY: the caller promises `len` writable elements at `out`.
+        let out = unsafe { std::slice::from_raw_parts_mut(out, len) };
+        e.infer(Input::Rgb8 { data: frames, row_stride }, wrap(out))
     })
 }
 
@@ -278,16 +295,8 @@ pub unsafe extern "C" fn suav_engine_run_rgb8_classes(
     classes: *mut u8,
     classes_len: usize,
 ) -> suav_status {
-    guard(|| {
-        let e = engine_mut(e)?;
-        let frames = rgb_frames(e, rgb, row_stride_bytes)?;
-        if classes.is_null() {
-            return Err(null("classes"));
-        }
-        // SAFETY: the caller promises `classes_len` writable bytes.
-        let classes = unsafe { std::slice::from_raw_parts_mut(classes, classes_len) };
-        e.infer(Input::Rgb8 { data: frames, row_stride: row_stride_bytes }, Output::Classes(classes))
-    })
+    // SAFETY: forwarded from this function's contract.
+    unsafe { run_rgb8_into(e, rgb, row_stride_bytes, classes, classes_len, "classes", |o| Output::Classes(o)) }
 }
 
 /// Runs on `in_len` floats `[batch, H, W, Cin]`, writing `out_len` floats `[batch, H, W, Cout]`.

@@ -2,7 +2,7 @@
 
 use safeuav::bench::BenchReport;
 use safeuav::model::{DType, ModelMeta, Task};
-use safeuav::{Arch, Backend, EngineConfig, Error, Model, Precision, Result};
+use safeuav::{Arch, Error, Model, Result};
 use std::path::PathBuf;
 
 #[derive(clap::Args, Debug)]
@@ -13,15 +13,8 @@ pub struct Args {
     /// A model file to benchmark instead of seeded weights.
     #[arg(long)]
     model: Option<PathBuf>,
-    /// gpu, cpu, or auto.
-    #[arg(long, default_value = "gpu")]
-    backend: Backend,
-    /// f32 or f16 (GPU).
-    #[arg(long, default_value = "f32")]
-    precision: Precision,
-    /// GPU adapter (index, name fragment or cpu).
-    #[arg(long)]
-    adapter: Option<String>,
+    #[command(flatten)]
+    device: super::DeviceArgs,
     /// Frame size HxW.
     #[arg(long, default_value = "240x320", value_parser = super::parse_size)]
     size: (usize, usize),
@@ -53,15 +46,7 @@ pub fn run(a: Args) -> Result<()> {
     }
     let mut reports = Vec::new();
     for &batch in &a.batch {
-        let config = EngineConfig {
-            height: a.size.0,
-            width: a.size.1,
-            batch,
-            backend: a.backend,
-            precision: a.precision,
-            adapter: a.adapter.clone(),
-            softmax: false,
-        };
+        let config = a.device.config(a.size, batch);
         let r = safeuav::bench::run(&model, &config, a.warmup, a.iters, a.per_layer)?;
         print_report(&r);
         reports.push(r);

@@ -3,7 +3,7 @@
 use image::ImageEncoder;
 use npyz::WriterBuilder;
 use safeuav::model::{write_atomic, Task};
-use safeuav::{frame, Backend, Engine, EngineConfig, Error, Model, Output, Precision, Result, TwoStage};
+use safeuav::{frame, Engine, Error, Model, Output, Result, TwoStage};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -12,15 +12,8 @@ pub struct Args {
     /// The model file (safetensors, see weights/README.md).
     #[arg(long)]
     model: PathBuf,
-    /// auto (GPU if found, else CPU), gpu or cpu.
-    #[arg(long, default_value = "auto")]
-    backend: Backend,
-    /// Kernel precision on the GPU: f32 or f16.
-    #[arg(long, default_value = "f32")]
-    precision: Precision,
-    /// GPU adapter: index, part of its name, or `cpu` for a software one (default: $SAFEUAV_ADAPTER, else the best).
-    #[arg(long)]
-    adapter: Option<String>,
+    #[command(flatten)]
+    device: super::DeviceArgs,
     /// Size HxW the net runs at; frames of another size are resized (bilinear).
     #[arg(long, default_value = "240x320", value_parser = super::parse_size)]
     size: (usize, usize),
@@ -49,8 +42,7 @@ enum Runner {
 pub fn run(a: Args) -> Result<()> {
     let model = Model::load(&a.model)?;
     let (height, width) = a.size;
-    let config =
-        EngineConfig { height, width, batch: 1, backend: a.backend, precision: a.precision, adapter: a.adapter.clone(), softmax: false };
+    let config = a.device.config(a.size, 1);
     let (mut runner, device) = match &a.stage2 {
         None => {
             let e = Engine::new(&model, &config)?;

@@ -45,6 +45,35 @@ pub fn run(cli: Cli) -> Result<()> {
     }
 }
 
+/// Where a command runs its nets (shared by `infer` and `bench`).
+#[derive(clap::Args, Debug, Clone)]
+pub struct DeviceArgs {
+    /// auto (a GPU adapter if one exists, else the CPU), gpu or cpu.
+    #[arg(long, default_value = "auto")]
+    pub backend: safeuav::Backend,
+    /// Kernel precision on the GPU: f32 or f16.
+    #[arg(long, default_value = "f32")]
+    pub precision: safeuav::Precision,
+    /// GPU adapter: index, part of its name, or `cpu` for a software one (default: $SAFEUAV_ADAPTER, else the best).
+    #[arg(long)]
+    pub adapter: Option<String>,
+}
+
+impl DeviceArgs {
+    /// An engine configuration at a size and batch.
+    pub fn config(&self, (height, width): (usize, usize), batch: usize) -> safeuav::EngineConfig {
+        safeuav::EngineConfig {
+            height,
+            width,
+            batch,
+            backend: self.backend,
+            precision: self.precision,
+            adapter: self.adapter.clone(),
+            softmax: false,
+        }
+    }
+}
+
 /// `HxW` for clap.
 pub fn parse_size(s: &str) -> std::result::Result<(usize, usize), String> {
     safeuav::net::parse_size(s).map_err(|e| e.to_string())
