@@ -216,6 +216,65 @@ fn main_window(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup
     // @end
 }
 
+// Transposed conv, one output column parity per pipeline ({{PXP}} baked in): that parity meets one
+// or two kernel columns at fixed input offsets, so a window of PX (+1) input columns serves them
+// all, as in main_window. The row parity comes from workgroup_id.z (its kernel rows are chosen at
+// run time by source()); the co block from workgroup_id.z / 2.
+@compute @workgroup_size(64, 1, 1)
+fn main_phase(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) wid: vec3<u32>) {
+    let tile = tile_at(gid);
+    if (!tile.valid) {
+        return;
+    }
+    let gx0 = tile.gx0;
+    let n = tile.n;
+    let oy = 2u * tile.gy + wid.z % 2u;
+    let co4 = (wid.z / 2u) * COV;
+    // @unroll(p, PX)
+    // @unroll(j, COV)
+    var acc_{p}_{j} = bias[co4 + {j}u];
+    // @end
+    // @end
+    // @unroll(t, PXW)
+    let x_{t} = i32(gx0 + {t}u) + {{XOFF}};
+    let ok_{t} = x_{t} >= 0 && x_{t} < i32(IN_W);
+    let mask_{t} = select(0.0, 1.0, ok_{t});
+    // @end
+    let tap_step = CIN * COUT_PAD / 4u;
+    for (var ky = 0u; ky < 3u; ky++) {
+        let iy = source(oy, ky, IN_H);
+        if (iy < 0) {
+            continue;
+        }
+        let row_base = (n * IN_H + u32(iy)) * IN_W;
+        // @unroll(t, PXW)
+        let base_{t} = select(0u, (row_base + u32(x_{t})) * IN_STRIDE + IN_OFFSET, ok_{t});
+        // @end
+        var w_at = ky * 3u * tap_step + co4;
+        for (var ci = 0u; ci < CIN; ci++) {
+            // @unroll(t, PXW)
+            let a_{t} = vec4<f32>(f32(src[base_{t} + ci]) * mask_{t});
+            // @end
+            // @unroll(j, COV)
+            let wa_{j} = vec4<f32>(weights[w_at + {{KX0}}u * tap_step + {j}u]);
+            {{SECOND_W}}
+            // @end
+            // @unroll(p, PX)
+            // @unroll(j, COV)
+            acc_{p}_{j} = fma(a_{p+{{T0}}}, wa_{j}, acc_{p}_{j});
+            {{SECOND_FMA}}
+            // @end
+            // @end
+            w_at += COUT_PAD / 4u;
+        }
+    }
+    // @unroll(p, PX)
+    // @unroll(j, COV)
+    store(n, oy, 2u * (gx0 + {p}u) + {{PXP}}u, gx0 + {p}u, co4 + {j}u, acc_{p}_{j});
+    // @end
+    // @end
+}
+
 // Epilogue of one vec4 of output channels at one pixel: ReLU, valid region, skip add, running sum.
 fn store(n: u32, oy: u32, x: u32, gx: u32, co_group: u32, acc: vec4<f32>) {
     if (gx >= GRID_W || x >= OUT_W) {

@@ -7,8 +7,10 @@ use std::sync::{Arc, Mutex};
 /// Register-tile shape of the conv kernel, chosen per adapter.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Tiles {
-    /// Output pixels per invocation along a row.
+    /// Output pixels per invocation along a row (generic and transposed-conv kernels).
     pub px: u32,
+    /// Output pixels per invocation of the sliding-window kernel, whose input reuse grows with it.
+    pub window_px: u32,
     /// vec4 groups of output channels per invocation.
     pub cov: u32,
 }
@@ -86,19 +88,25 @@ fn pick(choice: Option<&str>) -> Result<wgpu::Adapter> {
     }
 }
 
-/// `SAFEUAV_TILES=PXxCO` (e.g. `8x8`: 8 pixels by 8 output channels per invocation) overrides the
-/// tile shape, for tuning on a new adapter.
+/// `SAFEUAV_TILES=PXxCO[xWPX]` (e.g. `8x8x16`: 8 pixels by 8 output channels per invocation, 16
+/// pixels in the sliding-window kernel) overrides the tile shape, for tuning on a new adapter.
 fn tiles_from_env() -> Result<Option<Tiles>> {
     let Ok(v) = std::env::var("SAFEUAV_TILES") else {
         return Ok(None);
     };
-    let bad = || Error::InvalidArgument(format!("SAFEUAV_TILES must be PXxCO with PX in 1..=16 and CO in 4, 8, 12, 16; found '{v}'"));
-    let (px, co) = v.split_once('x').ok_or_else(bad)?;
-    let (px, co): (u32, u32) = (px.parse().map_err(|_| bad())?, co.parse().map_err(|_| bad())?);
-    if !(1..=16).contains(&px) || co % 4 != 0 || !(4..=16).contains(&co) {
+    let bad = || {
+        Error::InvalidArgument(format!("SAFEUAV_TILES must be PXxCO or PXxCOxWPX, PX and WPX in 1..=16, CO in 4, 8, 12, 16; found '{v}'"))
+    };
+    let parts = v.split('x').map(|p| p.parse::<u32>().map_err(|_| bad())).collect::<Result<Vec<_>>>()?;
+    let (px, co, window) = match parts[..] {
+        [px, co] => (px, co, px),
+        [px, co, w] => (px, co, w),
+        _ => return Err(bad()),
+    };
+    if !(1..=16).contains(&px) || !(1..=16).contains(&window) || co % 4 != 0 || !(4..=16).contains(&co) {
         return Err(bad());
     }
-    Ok(Some(Tiles { px, cov: co / 4 }))
+    Ok(Some(Tiles { px, cov: co / 4, window_px: window }))
 }
 
 impl Gpu {
@@ -126,11 +134,12 @@ impl Gpu {
             let mut slot = sink.lock().unwrap_or_else(|p| p.into_inner());
             slot.get_or_insert_with(|| e.to_string());
         }));
-        // lavapipe runs a workgroup on one CPU thread: wide register tiles pay there (lavapipe.md §5).
-        // On GPUs smaller tiles keep more invocations in flight.
+        // lavapipe runs a workgroup on one CPU thread: wide register tiles pay there (lavapipe.md §5),
+        // and the sliding window gains from 16 pixels (Large: 281 -> 220 ms a 64->64 conv at 240x320)
+        // while the other kernels lose from it. On GPUs smaller tiles keep more invocations in flight.
         let tiles = tiles_from_env()?.unwrap_or(match info.device_type {
-            wgpu::DeviceType::Cpu => Tiles { px: 8, cov: 2 },
-            _ => Tiles { px: 4, cov: 2 },
+            wgpu::DeviceType::Cpu => Tiles { px: 8, cov: 2, window_px: 16 },
+            _ => Tiles { px: 4, cov: 2, window_px: 4 },
         });
         Ok(Gpu { device, queue, info, limits, features, tiles, error })
     }

@@ -18,6 +18,8 @@ pub struct Dispatch {
     pub bind_group: wgpu::BindGroup,
     /// Workgroups (x, y, z).
     pub groups: (u32, u32, u32),
+    /// A second pipeline over the same bindings (the other column parity of a transposed conv).
+    pub second: Option<(wgpu::ComputePipeline, (u32, u32, u32))>,
 }
 
 impl Dispatch {
@@ -26,6 +28,10 @@ impl Dispatch {
         pass.set_pipeline(&self.pipeline);
         pass.set_bind_group(0, &self.bind_group, &[]);
         pass.dispatch_workgroups(self.groups.0, self.groups.1, self.groups.2);
+        if let Some((pipeline, (x, y, z))) = &self.second {
+            pass.set_pipeline(pipeline);
+            pass.dispatch_workgroups(*x, *y, *z);
+        }
     }
 }
 
@@ -123,15 +129,23 @@ pub fn conv(f: &mut PipelineFactory<'_>, t: &Tensors<'_>, layer: &Layer, w: &Lay
     // Stride-1 convs with dilation up to 4 use the sliding window: its PX+2D loads beat the
     // generic kernel's 3*PX until D reaches PX.
     let window = match layer.op {
-        Op::Conv3x3 { stride: 1, dilation } if dilation <= 4 && (dilation as u32) < tiles.px => Some(dilation),
+        Op::Conv3x3 { stride: 1, dilation } if dilation <= 4 && (dilation as u32) < tiles.px.min(tiles.window_px) => Some(dilation),
         _ => None,
     };
+    // The wide window pays only with enough channels to amortise its longer prologue (lavapipe:
+    // Small's 3->16 and 16->16 convs at 240x320 got slower with it, 16->32 and up faster).
+    let wide = window.is_some() && input.channels * output.channels >= 512;
+    let px = if wide { tiles.window_px } else { tiles.px };
     let d = window.unwrap_or(1);
-    let source = kernels::instantiate(
-        kernels::CONV,
-        &[
-            ("PX", tiles.px.to_string()),
-            ("PX2", (tiles.px as usize + 2 * d).to_string()),
+    let pad_t = match layer.op {
+        Op::ConvTranspose3x3 { padding } => padding,
+        _ => 0,
+    };
+    let source = |parity: usize| {
+        let mut subs = phase_subs(parity, pad_t, px);
+        subs.extend([
+            ("PX", px.to_string()),
+            ("PX2", (px as usize + 2 * d).to_string()),
             ("WIN_D", d.to_string()),
             ("WIN_2D", (2 * d).to_string()),
             ("COV", tiles.cov.to_string()),
@@ -141,8 +155,9 @@ pub fn conv(f: &mut PipelineFactory<'_>, t: &Tensors<'_>, layer: &Layer, w: &Lay
             ("W_T", if t.ty.contains(&"f16") { "f16" } else { "f32" }.into()),
             ("SKIP_T", skip_ty.into()),
             ("SUM_T", sum_ty.into()),
-        ],
-    );
+        ]);
+        kernels::instantiate(kernels::CONV, &subs)
+    };
     let (in_h, in_w) = layer.in_size;
     let (out_h, out_w) = layer.out_size;
     let transposed = matches!(layer.op, Op::ConvTranspose3x3 { .. });
@@ -156,7 +171,7 @@ pub fn conv(f: &mut PipelineFactory<'_>, t: &Tensors<'_>, layer: &Layer, w: &Lay
     let images = t.plan.config.batch;
     let co_pad = cout_pad(layer, tiles);
     let co_blocks = (co_pad / (4 * tiles.cov as usize)) as u32;
-    let tiles_x = grid_w.div_ceil(tiles.px as usize);
+    let tiles_x = grid_w.div_ceil(px as usize);
     let (gx, gy, row_inv) = grid_1d((tiles_x * grid_h * images) as u64, max_groups);
     let (valid_h, valid_w) = layer.valid_out();
     let b = |v: bool| if v { 1.0 } else { 0.0 };
@@ -192,13 +207,22 @@ pub fn conv(f: &mut PipelineFactory<'_>, t: &Tensors<'_>, layer: &Layer, w: &Lay
         ("SUM_OFFSET", ep.sum_into.map_or(0.0, |s| s.dst.offset as f64)),
     ];
     let bindings = [!src_rw, true, true, false, true, false];
-    let pipeline = f.pipeline(&layer.name, &source, if window.is_some() { "main_window" } else { "main" }, &bindings, &constants);
+    let entry = if transposed {
+        "main_phase"
+    } else if window.is_some() {
+        "main_window"
+    } else {
+        "main"
+    };
+    let pipeline = f.pipeline(&layer.name, &source(0), entry, &bindings, &constants);
+    // A transposed conv runs one pipeline per output column parity, z = co blocks x row parity.
+    let second = transposed.then(|| (f.pipeline(&layer.name, &source(1), entry, &bindings, &constants), (gx, gy, co_blocks * 2)));
     let skip = ep.add.map_or(t.dummy_read.as_entire_binding(), |s| t.binding(s.tensor));
     let sum = ep.sum_into.map_or(t.dummy_rw.as_entire_binding(), |s| t.binding(s.dst.tensor));
     let resources =
         [t.binding(input.tensor), w.weights.as_entire_binding(), w.bias.as_entire_binding(), t.binding(output.tensor), skip, sum];
     let bind_group = bind(f, &bindings, &layer.name, resources);
-    let variant = format!("px{}co{}", tiles.px, 4 * tiles.cov);
+    let variant = format!("px{px}co{}", 4 * tiles.cov);
     Dispatch {
         label: layer.name.clone(),
         kernel: match (transposed, window) {
@@ -208,8 +232,37 @@ pub fn conv(f: &mut PipelineFactory<'_>, t: &Tensors<'_>, layer: &Layer, w: &Lay
         },
         pipeline,
         bind_group,
-        groups: (gx, gy, if transposed { co_blocks * 4 } else { co_blocks }),
+        groups: (gx, gy, if transposed { co_blocks * 2 } else { co_blocks }),
+        second,
     }
+}
+
+/// Placeholders of `main_phase` for output column parity `parity` of a stride-2 transposed conv
+/// with PyTorch padding `pad`: kernel column k meets input column q + (parity + pad - k) / 2 when
+/// (parity + pad - k) is even, so a window starting at the smallest such offset serves every tap.
+fn phase_subs(parity: usize, pad: usize, px: u32) -> Vec<(&'static str, String)> {
+    let taps: Vec<(i64, i64)> =
+        (0..3i64).filter(|k| (parity as i64 + pad as i64 - k) % 2 == 0).map(|k| (k, (parity as i64 + pad as i64 - k) / 2)).collect();
+    let min = taps.iter().map(|t| t.1).min().unwrap_or(0);
+    let span = taps.iter().map(|t| t.1).max().unwrap_or(0) - min;
+    let mut subs = vec![
+        ("PXP", parity.to_string()),
+        ("XOFF", min.to_string()),
+        ("PXW", (px as i64 + span).to_string()),
+        ("KX0", taps[0].0.to_string()),
+        ("T0", (taps[0].1 - min).to_string()),
+    ];
+    match taps.get(1) {
+        Some(&(k, o)) => {
+            subs.push(("SECOND_W", format!("let wb_{{j}} = vec4<f32>(weights[w_at + {k}u * tap_step + {{j}}u]);")));
+            subs.push(("SECOND_FMA", format!("acc_{{p}}_{{j}} = fma(a_{{p+{}}}, wb_{{j}}, acc_{{p}}_{{j}});", o - min)));
+        }
+        None => {
+            subs.push(("SECOND_W", String::new()));
+            subs.push(("SECOND_FMA", String::new()));
+        }
+    }
+    subs
 }
 
 /// The 2x2 max pool.
@@ -233,7 +286,7 @@ pub fn max_pool(f: &mut PipelineFactory<'_>, t: &Tensors<'_>, layer: &Layer, max
     let bindings = [true, false];
     let pipeline = f.pipeline(&layer.name, &source, "main", &bindings, &constants);
     let bind_group = bind(f, &bindings, &layer.name, [t.binding(input.tensor), t.binding(output.tensor)]);
-    Dispatch { label: layer.name.clone(), kernel: "maxpool2x2".into(), pipeline, bind_group, groups: (gx, gy, 1) }
+    Dispatch { label: layer.name.clone(), kernel: "maxpool2x2".into(), pipeline, bind_group, groups: (gx, gy, 1), second: None }
 }
 
 /// A bind group of storage buffers in binding order.

@@ -47,7 +47,14 @@ impl GpuTwoStage {
             wgpu::BindingResource::Buffer(wgpu::BufferBinding { buffer, offset: 0, size: wgpu::BufferSize::new(size) })
         }
         let bind_group = bind(&mut f, &bindings, "place first output", [binding(first.output_buffer()), binding(second.input_buffer())]);
-        let place = Dispatch { label: "place first output".into(), kernel: "channels".into(), pipeline, bind_group, groups: (gx, gy, 1) };
+        let place = Dispatch {
+            label: "place first output".into(),
+            kernel: "channels".into(),
+            pipeline,
+            bind_group,
+            groups: (gx, gy, 1),
+            second: None,
+        };
         gpu.check()?;
         Ok(GpuTwoStage { first, second, place })
     }
