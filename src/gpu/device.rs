@@ -11,6 +11,8 @@ pub struct Tiles {
     pub px: u32,
     /// Output pixels per invocation of the sliding-window kernel, whose input reuse grows with it.
     pub window_px: u32,
+    /// vec4 groups of output channels for layers of 9..=16 output channels (see `layer_cov`).
+    pub narrow_cov: u32,
     /// vec4 groups of output channels per invocation.
     pub cov: u32,
 }
@@ -106,7 +108,7 @@ fn tiles_from_env() -> Result<Option<Tiles>> {
     if !(1..=16).contains(&px) || !(1..=16).contains(&window) || co % 4 != 0 || !(4..=16).contains(&co) {
         return Err(bad());
     }
-    Ok(Some(Tiles { px, cov: co / 4, window_px: window }))
+    Ok(Some(Tiles { px, cov: co / 4, window_px: window, narrow_cov: co / 4 }))
 }
 
 impl Gpu {
@@ -136,10 +138,11 @@ impl Gpu {
         }));
         // lavapipe runs a workgroup on one CPU thread: wide register tiles pay there (lavapipe.md §5),
         // and the sliding window gains from 16 pixels (Large: 281 -> 220 ms a 64->64 conv at 240x320)
-        // while the other kernels lose from it. On GPUs smaller tiles keep more invocations in flight.
+        // while the other kernels lose from it; Small's 16-channel layers at full size gain from
+        // 16 channels per invocation (up1_tr 25 -> 15 ms), the rest lose. On GPUs smaller tiles keep more invocations in flight.
         let tiles = tiles_from_env()?.unwrap_or(match info.device_type {
-            wgpu::DeviceType::Cpu => Tiles { px: 8, cov: 2, window_px: 16 },
-            _ => Tiles { px: 4, cov: 2, window_px: 4 },
+            wgpu::DeviceType::Cpu => Tiles { px: 8, cov: 2, window_px: 16, narrow_cov: 4 },
+            _ => Tiles { px: 4, cov: 2, window_px: 4, narrow_cov: 2 },
         });
         Ok(Gpu { device, queue, info, limits, features, tiles, error })
     }

@@ -113,8 +113,19 @@ pub fn upload_weights(
     Ok(LayerWeights { weights: make(&format!("{} weights", layer.name), &weights), bias: make(&format!("{} bias", layer.name), &bias) })
 }
 
+/// vec4 groups of output channels per invocation for this layer: `narrow_cov` when one such block
+/// covers a 9..=16-channel output (one co block, so the per-tile prologue is paid once), else `cov`.
+fn layer_cov(layer: &Layer, tiles: Tiles) -> u32 {
+    let c = layer.output.channels as u32;
+    if c > 4 * tiles.cov && c <= 4 * tiles.narrow_cov {
+        tiles.narrow_cov
+    } else {
+        tiles.cov
+    }
+}
+
 fn cout_pad(layer: &Layer, tiles: Tiles) -> usize {
-    let block = 4 * tiles.cov as usize;
+    let block = 4 * layer_cov(layer, tiles) as usize;
     layer.output.channels.div_ceil(block) * block
 }
 
@@ -128,15 +139,19 @@ pub fn conv(f: &mut PipelineFactory<'_>, t: &Tensors<'_>, layer: &Layer, w: &Lay
     let sum_ty = ep.sum_into.map_or("f32", |s| t.ty[s.dst.tensor]);
     // Stride-1 convs with dilation up to 4 use the sliding window: its PX+2D loads beat the
     // generic kernel's 3*PX until D reaches PX.
+    // The wide window pays only with enough channels to amortise its longer prologue (lavapipe:
+    // Small's 3->16 and 16->16 convs at 240x320 got slower with it, 16->32 and up faster); with it,
+    // dilation 8 still loads fewer inputs per pixel (PX+16 for 16 pixels) than the generic kernel.
+    let rich = input.channels * output.channels >= 512;
     let window = match layer.op {
         Op::Conv3x3 { stride: 1, dilation } if dilation <= 4 && (dilation as u32) < tiles.px.min(tiles.window_px) => Some(dilation),
+        Op::Conv3x3 { stride: 1, dilation: 8 } if rich && 16 <= tiles.window_px => Some(8),
         _ => None,
     };
-    // The wide window pays only with enough channels to amortise its longer prologue (lavapipe:
-    // Small's 3->16 and 16->16 convs at 240x320 got slower with it, 16->32 and up faster).
-    let wide = window.is_some() && input.channels * output.channels >= 512;
+    let wide = window.is_some() && rich;
     let px = if wide { tiles.window_px } else { tiles.px };
     let d = window.unwrap_or(1);
+    let cov = layer_cov(layer, tiles);
     let pad_t = match layer.op {
         Op::ConvTranspose3x3 { padding } => padding,
         _ => 0,
@@ -148,7 +163,7 @@ pub fn conv(f: &mut PipelineFactory<'_>, t: &Tensors<'_>, layer: &Layer, w: &Lay
             ("PX2", (px as usize + 2 * d).to_string()),
             ("WIN_D", d.to_string()),
             ("WIN_2D", (2 * d).to_string()),
-            ("COV", tiles.cov.to_string()),
+            ("COV", cov.to_string()),
             ("SRC_T", t.ty[input.tensor].into()),
             ("SRC_ACCESS", if src_rw { "read_write" } else { "read" }.into()),
             ("DST_T", t.ty[output.tensor].into()),
@@ -170,7 +185,7 @@ pub fn conv(f: &mut PipelineFactory<'_>, t: &Tensors<'_>, layer: &Layer, w: &Lay
     let (grid_h, grid_w) = if transposed { (out_h / 2, out_w / 2) } else { (out_h, out_w) };
     let images = t.plan.config.batch;
     let co_pad = cout_pad(layer, tiles);
-    let co_blocks = (co_pad / (4 * tiles.cov as usize)) as u32;
+    let co_blocks = (co_pad / (4 * cov as usize)) as u32;
     let tiles_x = grid_w.div_ceil(px as usize);
     let (gx, gy, row_inv) = grid_1d((tiles_x * grid_h * images) as u64, max_groups);
     let (valid_h, valid_w) = layer.valid_out();
@@ -222,7 +237,7 @@ pub fn conv(f: &mut PipelineFactory<'_>, t: &Tensors<'_>, layer: &Layer, w: &Lay
     let resources =
         [t.binding(input.tensor), w.weights.as_entire_binding(), w.bias.as_entire_binding(), t.binding(output.tensor), skip, sum];
     let bind_group = bind(f, &bindings, &layer.name, resources);
-    let variant = format!("px{px}co{}", 4 * tiles.cov);
+    let variant = format!("px{px}co{}", 4 * cov);
     Dispatch {
         label: layer.name.clone(),
         kernel: match (transposed, window) {
