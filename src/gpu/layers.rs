@@ -149,7 +149,10 @@ pub fn conv(f: &mut PipelineFactory<'_>, t: &Tensors<'_>, layer: &Layer, w: &Lay
         _ => None,
     };
     let wide = window.is_some() && rich;
-    let px = if wide { tiles.window_px } else { tiles.px };
+    // The transposed convs' column windows gain from wide tiles too, except Large's 3072-channel
+    // one (lavapipe: up1/up2 192 -> 165 ms, the bottleneck's 1.10 -> 1.22 s).
+    let wide_phase = matches!(layer.op, Op::ConvTranspose3x3 { .. }) && rich && input.channels <= 256;
+    let px = if wide || wide_phase { tiles.window_px } else { tiles.px };
     let d = window.unwrap_or(1);
     let cov = layer_cov(layer, tiles);
     let pad_t = match layer.op {
