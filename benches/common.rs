@@ -23,6 +23,11 @@ pub fn engine(model: &Model, backend: Backend, batch: usize) -> Option<Engine> {
             eprintln!("skipping {backend:?}: {why}");
             None
         }
+        // e.g. Large at batch 8 needs 314 MB bindings, over lavapipe's 128 MiB.
+        Err(Error::InvalidArgument(why)) => {
+            eprintln!("skipping {backend:?} batch {batch}: {why}");
+            None
+        }
         Err(e) => panic!("{e}"),
     }
 }

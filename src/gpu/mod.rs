@@ -135,7 +135,7 @@ impl GpuEngine {
         for t in 0..plan.tensors.len() {
             if bytes(t) > max_binding {
                 return Err(Error::InvalidArgument(format!(
-                    "tensor '{}' takes {} MB at batch {}, the adapter binds at most {} MB; use a smaller batch or size",
+                    "tensor '{}' takes {} MiB at batch {}, the adapter binds at most {} MiB; use a smaller batch or size",
                     plan.tensors[t].name,
                     bytes(t) >> 20,
                     plan.config.batch,
