@@ -5,10 +5,11 @@
 // every weight load is uniform across the workgroup. Weights are packed [tap][ci][co] with co padded
 // to a multiple of 4*COV.
 //
-// Transposed conv (MODE 1): workgroup_id.z also carries the output parity (py, px). For one parity,
-// output row oy = 2*qy + py only meets kernel rows ky with (oy + PAD - ky) even, so each parity is a
-// dense sub-conv over the q grid; no zeros are inserted. Large's crop = the q grid stops at h (never
-// computes row 2h); Small's pad = rows/cols >= VALID_* store 0 before the skip add.
+// Entry points: `main` (any 3x3 conv or the 1x1 head), `main_window` (stride-1 convs, sliding
+// window), `main_phase` (transposed convs, MODE 1). A transposed conv's output row oy = 2*qy + py
+// only meets kernel rows ky with (oy + PAD - ky) even, and likewise for columns, so each output
+// parity is a dense sub-conv over the q grid; no zeros are inserted. Large's crop = the q grid stops
+// at h (never computes row 2h); Small's pad = rows/cols >= VALID_* store 0 before the skip add.
 //
 // Taps that fall wholly outside the input (padding, dilation past the map) are skipped.
 // Placeholders in double braces are filled per adapter and precision by src/gpu/kernels.rs;
@@ -18,7 +19,7 @@
 const PX: u32 = {{PX}}u;
 const COV: u32 = {{COV}}u;
 
-override MODE: u32;          // 0 = conv, 1 = transposed conv (stride 2)
+override MODE: u32;          // 0 = conv, 1 = transposed conv (stride 2, main_phase only)
 override KSIZE: u32;         // 3, or 1 for the head
 override STRIDE: u32;
 override DILATION: u32;
@@ -94,16 +95,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) wi
     }
     let gx0 = tile.gx0;
     let n = tile.n;
-    var cob = wid.z;
-    var py = 0u;
-    var px = 0u;
-    if (MODE == 1u) {
-        cob = wid.z / 4u;
-        py = (wid.z / 2u) % 2u;
-        px = wid.z % 2u;
-    }
-    let oy = select(tile.gy, 2u * tile.gy + py, MODE == 1u);
-    let co4 = cob * COV;
+    let oy = tile.gy;
+    let co4 = wid.z * COV;
 
     // Accumulators and per-pixel state are unrolled into named registers (`// @unroll(v, N)` repeats
     // its lines with {v} = 0..N-1): private arrays indexed in loops end up in memory on some drivers.
@@ -111,7 +104,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) wi
     // @unroll(j, COV)
     var acc_{p}_{j} = bias[co4 + {j}u];
     // @end
-    let ox_{p} = select(gx0 + {p}u, 2u * (gx0 + {p}u) + px, MODE == 1u);
+    let ox_{p} = gx0 + {p}u;
     // @end
 
     for (var ky = 0u; ky < KSIZE; ky++) {

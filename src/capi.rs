@@ -143,10 +143,14 @@ fn engine_config(config: *const suav_config) -> Result<EngineConfig, Error> {
     })
 }
 
-fn create(model: Model, config: *const suav_config, out: *mut *mut suav_engine) -> Result<(), Error> {
+/// The shared body of the create entry points: check `out`, load the model, build, hand it over.
+fn create(out: *mut *mut suav_engine, config: *const suav_config, load: impl FnOnce() -> Result<Model, Error>) -> Result<(), Error> {
+    if out.is_null() {
+        return Err(null("out"));
+    }
     let config = engine_config(config)?;
-    let engine = Engine::new(&model, &config)?;
-    // SAFETY: `out` was checked non-null by the callers.
+    let engine = Engine::new(&load()?, &config)?;
+    // SAFETY: `out` was checked non-null above.
     unsafe { *out = Box::into_raw(Box::new(suav_engine { engine })) };
     Ok(())
 }
@@ -162,13 +166,11 @@ pub unsafe extern "C" fn suav_engine_create(
     out: *mut *mut suav_engine,
 ) -> suav_status {
     guard(|| {
-        if out.is_null() {
-            return Err(null("out"));
-        }
-        // SAFETY: checked non-null; the caller promises NUL termination.
-        let path = unsafe { model_path.as_ref().map(|p| CStr::from_ptr(p)) }.ok_or_else(|| null("model_path"))?;
-        let path = path.to_str().map_err(|_| Error::InvalidArgument("model_path is not UTF-8".into()))?;
-        create(Model::load(path)?, config, out)
+        create(out, config, || {
+            // SAFETY: checked non-null; the caller promises NUL termination.
+            let path = unsafe { model_path.as_ref().map(|p| CStr::from_ptr(p)) }.ok_or_else(|| null("model_path"))?;
+            Model::load(path.to_str().map_err(|_| Error::InvalidArgument("model_path is not UTF-8".into()))?)
+        })
     })
 }
 
@@ -184,15 +186,13 @@ pub unsafe extern "C" fn suav_engine_create_from_memory(
     out: *mut *mut suav_engine,
 ) -> suav_status {
     guard(|| {
-        if out.is_null() {
-            return Err(null("out"));
-        }
-        if data.is_null() {
-            return Err(null("data"));
-        }
-        // SAFETY: the caller promises `len` readable bytes at `data`.
-        let bytes = unsafe { std::slice::from_raw_parts(data, len) };
-        create(Model::from_bytes(bytes, "<memory>")?, config, out)
+        create(out, config, || {
+            if data.is_null() {
+                return Err(null("data"));
+            }
+            // SAFETY: the caller promises `len` readable bytes at `data`.
+            Model::from_bytes(unsafe { std::slice::from_raw_parts(data, len) }, "<memory>")
+        })
     })
 }
 
