@@ -1,7 +1,7 @@
 //! Benchmarks as `safeuav bench` runs them: end-to-end latency measured to completion (waiting for
 //! the GPU is inside the time), then, in a separate profiled run, per-layer times.
 
-use crate::engine::{Engine, EngineConfig, Precision};
+use crate::engine::{Engine, EngineConfig};
 use crate::error::Result;
 use crate::model::Model;
 use serde::Serialize;
@@ -219,7 +219,7 @@ pub fn run(model: &Model, config: &EngineConfig, warmup: usize, iters: usize, pe
         driver: info.map(|i| format!("{} {}", i.driver, i.driver_info).trim().to_string()),
         api: info.map(|i| format!("{:?}", i.backend)),
         device_type: info.map(|i| format!("{:?}", i.device_type)),
-        precision: if config.precision == Precision::F16 { "f16" } else { "f32" }.into(),
+        precision: config.precision.name().into(),
         weights_bytes,
         activations_bytes,
         staging_bytes,

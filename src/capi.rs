@@ -32,6 +32,11 @@ pub enum suav_status {
     SUAV_ERR_DEVICE_LOST,
     /// A bug: an internal panic was caught.
     SUAV_ERR_INTERNAL,
+    /// A numerical fault: a NaN or infinity in the input, inside the net or in its output. The
+    /// output was poisoned (NaN values, class 255 = unknown): never read it as a result.
+    SUAV_ERR_NON_FINITE,
+    /// More memory (or a larger device binding) than is available or allowed.
+    SUAV_ERR_TOO_LARGE,
 }
 
 /// Backend choice (`suav_backend`).
@@ -93,6 +98,8 @@ fn status_of(e: &Error) -> suav_status {
         Error::Model { .. } => suav_status::SUAV_ERR_MODEL,
         Error::NoDevice(_) => suav_status::SUAV_ERR_NO_DEVICE,
         Error::Gpu(_) => suav_status::SUAV_ERR_DEVICE_LOST,
+        Error::NonFinite { .. } => suav_status::SUAV_ERR_NON_FINITE,
+        Error::TooLarge { .. } => suav_status::SUAV_ERR_TOO_LARGE,
     }
 }
 

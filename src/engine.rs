@@ -1,12 +1,14 @@
 //! One engine for both backends: a model file, a size, a batch, a backend and a precision in;
 //! `run` into caller-owned buffers out. Everything is allocated when the engine is built.
 
-use crate::cpu::{check_len, CpuEngine};
+use crate::cpu::CpuEngine;
 use crate::error::{Error, Result};
 use crate::frame;
 use crate::gpu::{describe, DeviceMemory, GpuEngine, GpuInput, GpuOutput};
 use crate::model::{InputMap, Model, ModelMeta};
 use crate::net::Plan;
+use crate::numeric::check_len;
+pub use crate::numeric::Precision;
 use std::str::FromStr;
 
 /// Where the net runs.
@@ -29,27 +31,6 @@ impl FromStr for Backend {
             "gpu" => Ok(Backend::Gpu),
             "cpu" => Ok(Backend::Cpu),
             _ => Err(Error::InvalidArgument(format!("backend must be auto, gpu or cpu, found '{s}'"))),
-        }
-    }
-}
-
-/// Arithmetic of the GPU kernels. The CPU reference is always f32.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
-pub enum Precision {
-    /// f32 storage and arithmetic.
-    #[default]
-    F32,
-    /// f16 storage of weights and activations, f32 accumulation (needs SHADER_F16).
-    F16,
-}
-
-impl FromStr for Precision {
-    type Err = Error;
-    fn from_str(s: &str) -> Result<Self> {
-        match s {
-            "f32" => Ok(Precision::F32),
-            "f16" => Ok(Precision::F16),
-            _ => Err(Error::InvalidArgument(format!("precision must be f32 or f16, found '{s}'"))),
         }
     }
 }
@@ -131,7 +112,7 @@ impl Engine {
         }
         let gpu = |adapter: Option<&str>| -> Result<(Runner, String)> {
             let e = GpuEngine::new(model, plan.clone(), config.precision, adapter, config.softmax)?;
-            let device = format!("gpu {} [{}]", describe(e.adapter()), if config.precision == Precision::F16 { "f16" } else { "f32" });
+            let device = format!("gpu {} [{}]", describe(e.adapter()), config.precision.name());
             Ok((Runner::Gpu(e), device))
         };
         let cpu = |why: Option<String>| -> Result<(Runner, String)> {
@@ -268,8 +249,8 @@ impl Engine {
             self.check_rgb8(data, row_stride)?;
         }
         match &output {
-            Output::F32(y) => check_len("output", y.len(), self.plan.output_len())?,
-            Output::Classes(y) => check_len("class map", y.len(), c.batch * c.height * c.width)?,
+            Output::F32(y) => check_len("output", "f32 elements", y.len(), self.plan.output_len())?,
+            Output::Classes(y) => check_len("class map", "bytes", y.len(), c.batch * c.height * c.width)?,
         }
         match &mut self.runner {
             Runner::Gpu(e) => {

@@ -39,9 +39,49 @@ pub enum Error {
     /// No GPU adapter could be found or opened.
     #[error("no GPU device: {0}")]
     NoDevice(String),
-    /// The GPU failed while running (device lost, out of memory, validation error).
+    /// The GPU failed while running (device lost, validation error).
     #[error("GPU error: {0}")]
     Gpu(String),
+    /// A NaN or infinity in a caller's input, inside the net (an activation that overflowed, e.g.
+    /// beyond f16's range) or in its output. The run's output is poisoned so that it cannot be
+    /// mistaken for a result: every f32 output value is NaN and every class is
+    /// [`crate::frame::CLASS_UNKNOWN`], never H.
+    #[error("numerical fault: {count} non-finite value(s) in {place}; the output is not usable")]
+    NonFinite {
+        /// Where: `input (...)`, `layer 'up3_tr' and later layers`, `output`.
+        place: String,
+        /// How many values (GPU: how many stores of 4 values) were not finite.
+        count: usize,
+    },
+    /// Memory (host or device) or a device limit that the engine would need beyond what is allowed
+    /// or available; checked before anything is allocated.
+    #[error("{what} needs {}, more than {limit_what} ({})", Bytes(*.needed), Bytes(*.limit))]
+    TooLarge {
+        /// What needs it, e.g. `the CPU engine for large 3->1 at 4096x4096, batch 1`.
+        what: String,
+        /// Bytes needed.
+        needed: u64,
+        /// The limit it exceeds.
+        limit: u64,
+        /// What the limit is, e.g. `the memory available (MemAvailable)`.
+        limit_what: String,
+    },
+}
+
+/// A byte count printed in the unit that reads best (`812 KiB`, `45.2 GiB`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Bytes(pub u64);
+
+impl std::fmt::Display for Bytes {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let b = self.0 as f64;
+        match self.0 {
+            n if n < 1 << 10 => write!(f, "{n} bytes"),
+            n if n < 1 << 20 => write!(f, "{:.0} KiB", b / 1024.0),
+            n if n < 1 << 30 => write!(f, "{:.1} MiB", b / (1u64 << 20) as f64),
+            _ => write!(f, "{:.1} GiB", b / (1u64 << 30) as f64),
+        }
+    }
 }
 
 /// A net configuration the plan cannot be built for.
@@ -154,6 +194,33 @@ pub enum ModelError {
         key: &'static str,
         /// What it should hold.
         expected: &'static str,
+    },
+    /// A value the file can hold but the engine cannot use at the precision asked for (e.g. a
+    /// weight beyond f16's range when converting to or running at f16).
+    #[error("tensor '{name}': value {value} at flat index {index} is beyond {dtype}'s range (largest finite magnitude {max})")]
+    OutOfRange {
+        /// state_dict name.
+        name: String,
+        /// Flat (row-major) index of the first such value.
+        index: usize,
+        /// The value.
+        value: f32,
+        /// The narrower type, `f16`.
+        dtype: &'static str,
+        /// Its largest finite magnitude.
+        max: f32,
+    },
+    /// A file or header beyond what a model file or checkpoint can sensibly be.
+    #[error("{what} is {found} bytes, more than the {max} bytes a {of} may take")]
+    TooBig {
+        /// What: `the file`, `the safetensors header`.
+        what: &'static str,
+        /// Its size.
+        found: u64,
+        /// The cap.
+        max: u64,
+        /// `model file`, `checkpoint`.
+        of: &'static str,
     },
     /// A metadata value that cannot be parsed or contradicts another.
     #[error("metadata '{key}': expected {expected}, found '{found}'")]

@@ -40,6 +40,7 @@ pub mod error;
 pub mod frame;
 pub mod model;
 pub mod net;
+pub mod numeric;
 pub mod pipeline;
 
 pub use engine::{Backend, Engine, EngineConfig, Input, Output, Precision};

@@ -51,8 +51,7 @@ impl TwoStage {
                 config.precision,
                 config.adapter.as_deref(),
             )?;
-            let precision = if config.precision == crate::engine::Precision::F16 { "f16" } else { "f32" };
-            let device = format!("gpu {} [{precision}]", describe(stages.first().adapter()));
+            let device = format!("gpu {} [{}]", describe(stages.first().adapter()), config.precision.name());
             Ok((Stages::Gpu { stages, rgb: vec![0; b * h * w * 3] }, device))
         };
         let cpu = |why: Option<String>| -> Result<(Stages, String)> {

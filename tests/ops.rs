@@ -27,15 +27,9 @@ fn every_op_on_the_cpu_matches_pytorch() {
 
 #[test]
 fn every_op_on_the_gpu_matches_pytorch_and_the_cpu() {
-    let meta = ModelMeta::new(Arch::Small, Task::Hvo, 3);
     for case in op_cases() {
-        let mut gpu = match GpuEngine::with_weights(case.plan.clone(), case.weights.clone(), &meta, Precision::F32, None, false) {
-            Ok(e) => e,
-            Err(Error::NoDevice(why)) if std::env::var("SAFEUAV_REQUIRE_GPU").as_deref() != Ok("1") => {
-                eprintln!("skipped: no GPU adapter ({why})");
-                return;
-            }
-            Err(e) => panic!("{}: {e}", case.name),
+        let Some(mut gpu) = gpu_engine(&case, Precision::F32) else {
+            return;
         };
         let mut cpu = CpuEngine::with_weights(case.plan.clone(), case.weights.clone()).unwrap();
         if let Some((t, s)) = &case.skip {
@@ -50,5 +44,36 @@ fn every_op_on_the_gpu_matches_pytorch_and_the_cpu() {
         cpu.run(&case.input, &mut reference).unwrap();
         let b = Agreement::of(&got, &reference, 1);
         assert!(b.within_f32(), "{} vs CPU: {b}", case.name);
+    }
+}
+
+fn gpu_engine(case: &common::OpCase, precision: Precision) -> Option<GpuEngine> {
+    let meta = ModelMeta::new(Arch::Small, Task::Hvo, 3);
+    match GpuEngine::with_weights(case.plan.clone(), case.weights.clone(), &meta, precision, None, false) {
+        Ok(e) => Some(e),
+        Err(Error::NoDevice(why)) if std::env::var("SAFEUAV_REQUIRE_GPU").as_deref() != Ok("1") => {
+            eprintln!("skipped: no GPU adapter ({why})");
+            None
+        }
+        Err(e) => panic!("{}: {e}", case.name),
+    }
+}
+
+/// The f16 kernels on one-op plans, whose input and output tensors stay f32: the weights must be
+/// read as the f16 they were uploaded as (a plan without any f16 activation once read them as f32).
+/// Same tolerance as the whole nets at f16 (tests/gpu_golden.rs).
+#[test]
+fn every_op_on_the_gpu_at_f16_stays_close_to_pytorch() {
+    for case in op_cases() {
+        let Some(mut gpu) = gpu_engine(&case, Precision::F16) else {
+            return;
+        };
+        if let Some((t, s)) = &case.skip {
+            gpu.write_tensor(*t, s).unwrap();
+        }
+        let mut got = vec![f32::NAN; case.output.len()];
+        gpu.run(safeuav::gpu::GpuInput::F32(&case.input), safeuav::gpu::GpuOutput::F32(&mut got)).unwrap();
+        let a = Agreement::of(&got, &case.output, 1);
+        assert!(a.nmse <= 1e-4, "{} at f16 vs PyTorch: {a}", case.name);
     }
 }

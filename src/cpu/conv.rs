@@ -6,6 +6,7 @@
 //! axpy over output channels that the compiler vectorises.
 
 use super::threads::{RowPool, RowSlice};
+use crate::model::ConvWeights;
 
 /// How an output coordinate and a kernel tap select an input coordinate along one axis.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -43,45 +44,6 @@ impl TapMap {
             }
         };
         (i >= 0 && (i as usize) < n).then_some(i as usize)
-    }
-}
-
-/// Conv weights repacked for the gather: `taps[(ky*k + kx)*cin*cout + ci*cout + co]`.
-#[derive(Clone, Debug)]
-pub struct ConvWeights {
-    /// Kernel side (1 or 3).
-    pub kernel: usize,
-    /// Input channels.
-    pub cin: usize,
-    /// Output channels.
-    pub cout: usize,
-    /// Repacked weights.
-    pub taps: Vec<f32>,
-    /// Bias, `[cout]`.
-    pub bias: Vec<f32>,
-}
-
-impl ConvWeights {
-    /// From a PyTorch Conv2d weight `[cout, cin, k, k]`.
-    pub fn from_conv(weight: &[f32], bias: &[f32], cin: usize, cout: usize, kernel: usize) -> Self {
-        Self::repack(bias, cin, cout, kernel, |co, ci, tap| weight[(co * cin + ci) * kernel * kernel + tap])
-    }
-
-    /// From a PyTorch ConvTranspose2d weight `[cin, cout, k, k]`.
-    pub fn from_transposed(weight: &[f32], bias: &[f32], cin: usize, cout: usize, kernel: usize) -> Self {
-        Self::repack(bias, cin, cout, kernel, |co, ci, tap| weight[(ci * cout + co) * kernel * kernel + tap])
-    }
-
-    fn repack(bias: &[f32], cin: usize, cout: usize, kernel: usize, at: impl Fn(usize, usize, usize) -> f32) -> Self {
-        let mut taps = vec![0.0; kernel * kernel * cin * cout];
-        for tap in 0..kernel * kernel {
-            for ci in 0..cin {
-                for co in 0..cout {
-                    taps[(tap * cin + ci) * cout + co] = at(co, ci, tap);
-                }
-            }
-        }
-        ConvWeights { kernel, cin, cout, taps, bias: bias.to_vec() }
     }
 }
 

@@ -8,10 +8,12 @@ pub mod conv;
 pub mod pool;
 pub mod threads;
 
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::model::Model;
-use crate::net::{Layer, Op, Plan, Slice};
-use conv::{ConvOut, ConvWeights, TapMap, View};
+use crate::model::{layer_weights, ConvWeights};
+use crate::net::{Op, Plan, Slice};
+use crate::numeric::check_len;
+use conv::{ConvOut, TapMap, View};
 
 /// Runs one model's plan on the CPU.
 pub struct CpuEngine {
@@ -55,8 +57,8 @@ impl CpuEngine {
 
     /// Runs the net: `input` is `[batch, H, W, Cin]`, `output` receives `[batch, H, W, Cout]`.
     pub fn run(&mut self, input: &[f32], output: &mut [f32]) -> Result<()> {
-        check_len("input", input.len(), self.plan.input_len())?;
-        check_len("output", output.len(), self.plan.output_len())?;
+        check_len("input", "f32 elements", input.len(), self.plan.input_len())?;
+        check_len("output", "f32 elements", output.len(), self.plan.output_len())?;
         self.tensors[self.plan.input].copy_from_slice(input);
         for i in 0..self.plan.layers.len() {
             self.run_layer(i);
@@ -67,7 +69,7 @@ impl CpuEngine {
 
     /// Overwrites a whole tensor (e.g. a skip input of a one-op plan) before [`CpuEngine::run`].
     pub fn write_tensor(&mut self, tensor: usize, data: &[f32]) -> Result<()> {
-        check_len("tensor", data.len(), self.tensors[tensor].len())?;
+        check_len("tensor", "f32 elements", data.len(), self.tensors[tensor].len())?;
         self.tensors[tensor].copy_from_slice(data);
         Ok(())
     }
@@ -157,25 +159,5 @@ pub fn tap_map(op: Op) -> TapMap {
         Op::ConvTranspose3x3 { padding } => TapMap::Transposed { stride: 2, pad: padding },
         Op::Conv1x1 => TapMap::Conv { stride: 1, pad: 0, dilation: 1 },
         Op::MaxPool2x2 => unreachable!("a pool has no taps"),
-    }
-}
-
-/// The layer's weights from a model, repacked for the gather (`None` for pools).
-pub fn layer_weights(model: &Model, layer: &Layer) -> Option<ConvWeights> {
-    let (w, b) = layer.params.as_ref()?;
-    let (w, b) = (&model.tensor(&w.name).values, &model.tensor(&b.name).values);
-    let (cin, cout) = (layer.input.channels, layer.output.channels);
-    Some(match layer.op {
-        Op::ConvTranspose3x3 { .. } => ConvWeights::from_transposed(w, b, cin, cout, 3),
-        Op::Conv1x1 => ConvWeights::from_conv(w, b, cin, cout, 1),
-        _ => ConvWeights::from_conv(w, b, cin, cout, 3),
-    })
-}
-
-pub(crate) fn check_len(what: &str, found: usize, expected: usize) -> Result<()> {
-    if found == expected {
-        Ok(())
-    } else {
-        Err(Error::InvalidArgument(format!("{what} buffer: expected {expected} f32 elements, found {found}")))
     }
 }

@@ -2,8 +2,9 @@
 
 use super::kernels::{self, grid_1d, PipelineFactory};
 use super::Tiles;
-use crate::cpu::conv::ConvWeights;
+use crate::model::ConvWeights;
 use crate::net::{Layer, Op, Plan, Slice};
+use crate::numeric::DType;
 use wgpu::util::DeviceExt;
 
 /// A dispatch ready to record.
@@ -41,8 +42,10 @@ pub struct Tensors<'a> {
     pub plan: &'a Plan,
     /// Device buffer holding each tensor.
     pub buffer: Vec<&'a wgpu::Buffer>,
-    /// WGSL scalar type of each tensor (`f32` or `f16`).
-    pub ty: Vec<&'static str>,
+    /// Element type of each tensor.
+    pub ty: Vec<DType>,
+    /// Element type of the conv weights (the engine's precision; biases stay f32).
+    pub weights: DType,
     /// Bound where a kernel has no skip input.
     pub dummy_read: &'a wgpu::Buffer,
     /// Bound where a kernel has no running sum.
@@ -52,8 +55,7 @@ pub struct Tensors<'a> {
 impl Tensors<'_> {
     /// Bytes of a tensor for the whole batch.
     pub fn bytes(&self, t: usize) -> u64 {
-        let elem = if self.ty[t] == "f16" { 2 } else { 4 };
-        (self.plan.tensors[t].image_len() * self.plan.config.batch * elem) as u64
+        (self.plan.tensors[t].image_len() * self.plan.config.batch * self.ty[t].size()) as u64
     }
 
     fn binding(&self, t: usize) -> wgpu::BindingResource<'_> {
@@ -66,17 +68,16 @@ impl Tensors<'_> {
 }
 
 /// Conv weights as the kernel reads them: `[tap][ci][co padded to 4*cov]` (f32 or f16), bias f32.
-fn pack_weights(w: &ConvWeights, cout_pad: usize, f16: bool) -> (Vec<u8>, Vec<u8>) {
+fn pack_weights(w: &ConvWeights, cout_pad: usize, dtype: DType) -> (Vec<u8>, Vec<u8>) {
     let mut packed = vec![0.0f32; w.kernel * w.kernel * w.cin * cout_pad];
     for (row, src) in packed.chunks_exact_mut(cout_pad).zip(w.taps.chunks_exact(w.cout)) {
         row[..w.cout].copy_from_slice(src);
     }
     let mut bias = w.bias.clone();
     bias.resize(cout_pad, 0.0);
-    let weights = if f16 {
-        packed.iter().flat_map(|v| half::f16::from_f32(*v).to_le_bytes()).collect()
-    } else {
-        bytemuck::cast_slice(&packed).to_vec()
+    let weights = match dtype {
+        DType::F16 => packed.iter().flat_map(|v| half::f16::from_f32(*v).to_le_bytes()).collect(),
+        DType::F32 => bytemuck::cast_slice(&packed).to_vec(),
     };
     (weights, bytemuck::cast_slice(&bias).to_vec())
 }
@@ -89,23 +90,32 @@ pub struct LayerWeights {
     pub bias: wgpu::Buffer,
 }
 
-/// Uploads a layer's weights; errors if they exceed the adapter's binding size.
+/// Uploads a layer's weights as `dtype`; errors if a weight does not fit the type (it would become
+/// infinite) or the weights exceed the adapter's binding size.
 pub fn upload_weights(
     device: &wgpu::Device,
     limits: &wgpu::Limits,
     layer: &Layer,
     w: &ConvWeights,
     tiles: Tiles,
-    f16: bool,
+    dtype: DType,
 ) -> crate::Result<LayerWeights> {
-    let (weights, bias) = pack_weights(w, cout_pad(layer, tiles), f16);
-    if weights.len() as u64 > limits.max_storage_buffer_binding_size as u64 {
-        return Err(crate::Error::Gpu(format!(
-            "{}: weights take {} bytes, the adapter binds at most {}",
-            layer.name,
-            weights.len(),
-            limits.max_storage_buffer_binding_size
+    if let Some((index, &value)) = w.taps.iter().enumerate().find(|(_, v)| v.abs() > dtype.max()) {
+        let name = layer.params.as_ref().map_or(layer.name.clone(), |(w, _)| w.name.clone());
+        return Err(crate::Error::InvalidArgument(format!(
+            "precision {}: {}; run at f32 (every weight must be finite in the precision the engine runs at)",
+            dtype.name(),
+            crate::ModelError::OutOfRange { name, index, value, dtype: dtype.name(), max: dtype.max() }
         )));
+    }
+    let (weights, bias) = pack_weights(w, cout_pad(layer, tiles), dtype);
+    if weights.len() as u64 > limits.max_storage_buffer_binding_size as u64 {
+        return Err(crate::Error::TooLarge {
+            what: format!("the weights of {}", layer.name),
+            needed: weights.len() as u64,
+            limit: limits.max_storage_buffer_binding_size as u64,
+            limit_what: "the largest storage binding of the adapter".into(),
+        });
     }
     let make = |label: &str, contents: &[u8]| {
         device.create_buffer_init(&wgpu::util::BufferInitDescriptor { label: Some(label), contents, usage: wgpu::BufferUsages::STORAGE })
@@ -135,8 +145,8 @@ pub fn conv(f: &mut PipelineFactory<'_>, t: &Tensors<'_>, layer: &Layer, w: &Lay
     // A slice read and written in one dispatch (Large's bottleneck) must be bound read_write twice:
     // wgpu forbids one buffer as both read-only and writable storage in a dispatch.
     let src_rw = t.buffer[input.tensor] == t.buffer[output.tensor];
-    let skip_ty = ep.add.map_or("f32", |s| t.ty[s.tensor]);
-    let sum_ty = ep.sum_into.map_or("f32", |s| t.ty[s.dst.tensor]);
+    let skip_ty = ep.add.map_or(DType::F32, |s| t.ty[s.tensor]);
+    let sum_ty = ep.sum_into.map_or(DType::F32, |s| t.ty[s.dst.tensor]);
     // Stride-1 convs with dilation up to 4 use the sliding window: its PX+2D loads beat the
     // generic kernel's 3*PX until D reaches PX.
     // The wide window pays only with enough channels to amortise its longer prologue (lavapipe:
@@ -167,12 +177,12 @@ pub fn conv(f: &mut PipelineFactory<'_>, t: &Tensors<'_>, layer: &Layer, w: &Lay
             ("WIN_D", d.to_string()),
             ("WIN_2D", (2 * d).to_string()),
             ("COV", cov.to_string()),
-            ("SRC_T", t.ty[input.tensor].into()),
+            ("SRC_T", t.ty[input.tensor].name().into()),
             ("SRC_ACCESS", if src_rw { "read_write" } else { "read" }.into()),
-            ("DST_T", t.ty[output.tensor].into()),
-            ("W_T", if t.ty.contains(&"f16") { "f16" } else { "f32" }.into()),
-            ("SKIP_T", skip_ty.into()),
-            ("SUM_T", sum_ty.into()),
+            ("DST_T", t.ty[output.tensor].name().into()),
+            ("W_T", t.weights.name().into()),
+            ("SKIP_T", skip_ty.name().into()),
+            ("SUM_T", sum_ty.name().into()),
         ]);
         kernels::instantiate(kernels::CONV, &subs)
     };
@@ -286,7 +296,10 @@ fn phase_subs(parity: usize, pad: usize, px: u32) -> Vec<(&'static str, String)>
 /// The 2x2 max pool.
 pub fn max_pool(f: &mut PipelineFactory<'_>, t: &Tensors<'_>, layer: &Layer, max_groups: u32) -> Dispatch {
     let (input, output) = (layer.input, layer.output);
-    let source = kernels::instantiate(kernels::MAXPOOL, &[("SRC_T", t.ty[input.tensor].into()), ("DST_T", t.ty[output.tensor].into())]);
+    let source = kernels::instantiate(
+        kernels::MAXPOOL,
+        &[("SRC_T", t.ty[input.tensor].name().into()), ("DST_T", t.ty[output.tensor].name().into())],
+    );
     let (in_h, in_w) = layer.in_size;
     let total = (t.plan.config.batch * layer.out_size.0 * layer.out_size.1 * output.channels) as u64;
     let (gx, gy, row_inv) = grid_1d(total, max_groups);

@@ -17,11 +17,10 @@ pub use device::{adapters, describe, Gpu, Tiles};
 pub use profile::ProfileMethod;
 pub use two_stage::GpuTwoStage;
 
-use crate::cpu::conv::ConvWeights;
-use crate::engine::Precision;
 use crate::error::{Error, Result};
-use crate::model::{Model, ModelMeta};
+use crate::model::{layer_weights, ConvWeights, Model, ModelMeta};
 use crate::net::{Op, Plan};
+use crate::numeric::{check_len, DType, Precision};
 use layers::{Dispatch, LayerWeights, Tensors};
 use std::sync::atomic::{AtomicU8, Ordering};
 use std::sync::Arc;
@@ -76,7 +75,7 @@ pub struct GpuEngine {
     memory: DeviceMemory,
     softmax: bool,
     buffer_of: Vec<usize>,
-    tensor_types: Vec<&'static str>,
+    tensor_types: Vec<DType>,
     map_state: Arc<AtomicU8>,
 }
 
@@ -86,7 +85,7 @@ const RUN_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(600);
 impl GpuEngine {
     /// Opens the adapter (`adapter` as in [`Gpu::open`]) and builds everything for `plan`.
     pub fn new(model: &Model, plan: Plan, precision: Precision, adapter: Option<&str>, softmax: bool) -> Result<Self> {
-        let weights = plan.layers.iter().map(|l| crate::cpu::layer_weights(model, l)).collect();
+        let weights = plan.layers.iter().map(|l| layer_weights(model, l)).collect();
         Self::with_weights(plan, weights, &model.meta, precision, adapter, softmax)
     }
 
@@ -104,7 +103,7 @@ impl GpuEngine {
     }
 
     /// As [`GpuEngine::with_weights`], on a device already open (several engines can share one,
-    /// as the two stages of [`crate::pipeline::TwoStage`] do).
+    /// as the two stages of the two-stage pipeline do).
     pub fn on_device(
         gpu: Arc<Gpu>,
         plan: Plan,
@@ -113,8 +112,8 @@ impl GpuEngine {
         precision: Precision,
         softmax: bool,
     ) -> Result<Self> {
-        let f16 = precision == Precision::F16;
-        if f16 && !gpu.features.contains(wgpu::Features::SHADER_F16) {
+        let weight_type = precision.storage();
+        if weight_type == DType::F16 && !gpu.features.contains(wgpu::Features::SHADER_F16) {
             return Err(Error::InvalidArgument(format!("precision f16 needs SHADER_F16, which {} lacks; use f32", describe(&gpu.info))));
         }
         let limits = gpu.limits.clone();
@@ -122,25 +121,23 @@ impl GpuEngine {
         let max_groups = limits.max_compute_workgroups_per_dimension;
 
         // f16 keeps f32 where precision or the caller needs it: input, output, Small's running sum.
-        let mut ty = vec![if f16 { "f16" } else { "f32" }; plan.tensors.len()];
-        ty[plan.input] = "f32";
-        ty[plan.output] = "f32";
+        let mut ty = vec![weight_type; plan.tensors.len()];
+        ty[plan.input] = DType::F32;
+        ty[plan.output] = DType::F32;
         for l in &plan.layers {
             if let Some(s) = l.epilogue.sum_into {
-                ty[s.dst.tensor] = "f32";
+                ty[s.dst.tensor] = DType::F32;
             }
         }
-        let elem = |t: usize| if ty[t] == "f16" { 2 } else { 4 };
-        let bytes = |t: usize| (plan.tensors[t].image_len() * plan.config.batch * elem(t)) as u64;
+        let bytes = |t: usize| (plan.tensors[t].image_len() * plan.config.batch * ty[t].size()) as u64;
         for t in 0..plan.tensors.len() {
             if bytes(t) > max_binding {
-                return Err(Error::InvalidArgument(format!(
-                    "tensor '{}' takes {} MiB at batch {}, the adapter binds at most {} MiB; use a smaller batch or size",
-                    plan.tensors[t].name,
-                    bytes(t) >> 20,
-                    plan.config.batch,
-                    max_binding >> 20
-                )));
+                return Err(Error::TooLarge {
+                    what: format!("tensor '{}' at batch {}", plan.tensors[t].name, plan.config.batch),
+                    needed: bytes(t),
+                    limit: max_binding,
+                    limit_what: "the largest storage binding of the adapter; use a smaller batch or size".into(),
+                });
             }
         }
         let mem = memory::plan_memory(&plan, bytes);
@@ -172,6 +169,7 @@ impl GpuEngine {
             plan: &plan,
             buffer: mem.buffer_of.iter().map(|&b| &buffers[b]).collect(),
             ty: ty.clone(),
+            weights: weight_type,
             dummy_read: &dummy_read,
             dummy_rw: &dummy_rw,
         };
@@ -184,7 +182,7 @@ impl GpuEngine {
                 layers::max_pool(&mut factory, &tensors, layer, max_groups)
             } else {
                 let cw = cw.as_ref().ok_or_else(|| Error::InvalidArgument(format!("layer {} has no weights", layer.name)))?;
-                let lw = layers::upload_weights(device, &limits, layer, cw, gpu.tiles, f16)?;
+                let lw = layers::upload_weights(device, &limits, layer, cw, gpu.tiles, weight_type)?;
                 let d = layers::conv(&mut factory, &tensors, layer, &lw, gpu.tiles, max_groups);
                 weights.push(lw);
                 d
@@ -291,11 +289,11 @@ impl GpuEngine {
         let c = self.plan.config;
         match input {
             GpuInput::F32(x) => {
-                crate::cpu::check_len("input", x.len(), self.plan.input_len())?;
+                check_len("input", "f32 elements", x.len(), self.plan.input_len())?;
                 self.gpu.queue.write_buffer(&self.buffers[self.input.0], 0, bytemuck::cast_slice(x));
             }
             GpuInput::Rgb8(rgb) => {
-                crate::cpu::check_len("rgb8 input (bytes)", rgb.len(), c.batch * c.height * c.width * 3)?;
+                check_len("rgb8 input", "bytes", rgb.len(), c.batch * c.height * c.width * 3)?;
                 // Frame sizes are multiples of 64 pixels, so the byte count is a multiple of 4.
                 self.gpu.queue.write_buffer(&self.frame.upload, 0, rgb);
             }
@@ -306,8 +304,8 @@ impl GpuEngine {
     pub(crate) fn check_output(&self, output: &GpuOutput<'_>) -> Result<()> {
         let c = self.plan.config;
         match output {
-            GpuOutput::F32(y) => crate::cpu::check_len("output", y.len(), self.plan.output_len()),
-            GpuOutput::Classes(y) => crate::cpu::check_len("class map", y.len(), c.batch * c.height * c.width),
+            GpuOutput::F32(y) => check_len("output", "f32 elements", y.len(), self.plan.output_len()),
+            GpuOutput::Classes(y) => check_len("class map", "bytes", y.len(), c.batch * c.height * c.width),
         }
     }
 
@@ -393,15 +391,20 @@ impl GpuEngine {
         self.gpu.check()
     }
 
-    /// Overwrites a whole f32 tensor (e.g. a skip input of a one-op plan) before [`GpuEngine::run`].
-    /// The tensor must not share its buffer with one written earlier in the run.
+    /// Overwrites a whole tensor (e.g. a skip input of a one-op plan) before [`GpuEngine::run`],
+    /// narrowed to f16 when the engine stores it so (a set-up call: it allocates). The tensor must
+    /// not share its buffer with one written earlier in the run.
     pub fn write_tensor(&mut self, tensor: usize, data: &[f32]) -> Result<()> {
         let len = self.plan.tensors[tensor].image_len() * self.plan.config.batch;
-        crate::cpu::check_len("tensor", data.len(), len)?;
-        if self.tensor_types[tensor] != "f32" {
-            return Err(Error::InvalidArgument("write_tensor takes f32 tensors; this one is stored as f16".into()));
+        check_len("tensor", "f32 elements", data.len(), len)?;
+        let buffer = &self.buffers[self.buffer_of[tensor]];
+        match self.tensor_types[tensor] {
+            DType::F32 => self.gpu.queue.write_buffer(buffer, 0, bytemuck::cast_slice(data)),
+            DType::F16 => {
+                let narrow: Vec<half::f16> = data.iter().map(|&v| half::f16::from_f32(v)).collect();
+                self.gpu.queue.write_buffer(buffer, 0, bytemuck::cast_slice(&narrow));
+            }
         }
-        self.gpu.queue.write_buffer(&self.buffers[self.buffer_of[tensor]], 0, bytemuck::cast_slice(data));
         Ok(())
     }
 

@@ -4,10 +4,10 @@
 use super::kernels::{self, grid_1d, PipelineFactory};
 use super::layers::{bind, Dispatch};
 use super::{Gpu, GpuEngine, GpuInput, GpuOutput};
-use crate::engine::Precision;
 use crate::error::Result;
-use crate::model::Model;
+use crate::model::{layer_weights, Model};
 use crate::net::Plan;
+use crate::numeric::Precision;
 use std::sync::Arc;
 
 /// Two GPU engines sharing a device, and the dispatch that joins them.
@@ -21,7 +21,7 @@ impl GpuTwoStage {
     /// Builds both engines on one device; the first's `Cout` channels land at channel 3 of the second's input.
     pub fn new(first: (&Model, Plan), second: (&Model, Plan), precision: Precision, adapter: Option<&str>) -> Result<Self> {
         let gpu = Arc::new(Gpu::open(adapter)?);
-        let weights = |m: &Model, p: &Plan| p.layers.iter().map(|l| crate::cpu::layer_weights(m, l)).collect();
+        let weights = |m: &Model, p: &Plan| p.layers.iter().map(|l| layer_weights(m, l)).collect();
         let (m1, p1) = first;
         let (m2, p2) = second;
         let w1 = weights(m1, &p1);

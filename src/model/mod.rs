@@ -8,35 +8,19 @@ mod convert;
 mod import;
 mod meta;
 pub mod seeded;
+mod weights;
 
+pub use crate::numeric::DType;
 pub use convert::{convert, ConvertOptions};
 pub use import::{find_net, read_checkpoint, Checkpoint, Found, Layout, RawTensor};
 pub use meta::{ColorOrder, InputMap, ModelMeta, Normalize, Task, FORMAT_VERSION};
+pub use weights::{layer_weights, ConvWeights};
 
 use crate::error::{Error, ModelError, Result};
 use crate::net::{NetConfig, Plan};
 use safetensors::tensor::{Dtype, TensorView};
 use std::collections::BTreeMap;
 use std::path::Path;
-
-/// Storage type of a tensor in the file.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum DType {
-    /// 32-bit float.
-    F32,
-    /// 16-bit float (IEEE half).
-    F16,
-}
-
-impl DType {
-    /// `f32` or `f16`.
-    pub fn name(self) -> &'static str {
-        match self {
-            DType::F32 => "f32",
-            DType::F16 => "f16",
-        }
-    }
-}
 
 /// One parameter tensor, values widened to f32 (exactly, for f16 files).
 #[derive(Clone, Debug, PartialEq)]

@@ -94,7 +94,7 @@ pub fn net_cases() -> Vec<NetCase> {
         .collect()
 }
 
-use safeuav::cpu::conv::ConvWeights;
+use safeuav::model::ConvWeights;
 use safeuav::net::{Epilogue, Layer, NetConfig, Op, Plan, Slice, TensorSpec};
 
 /// One op fixture as a one-layer plan, so the engines' own runners (store epilogue included) run it.
