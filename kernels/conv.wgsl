@@ -48,6 +48,7 @@ override SKIP_OFFSET: u32;
 override SUM_MODE: u32;      // 0 none, 1 sum = value, 2 sum += value
 override SUM_STRIDE: u32;
 override SUM_OFFSET: u32;
+override LAYER: u32;         // plan index, reported when this layer computes a non-finite value
 
 @group(0) @binding(0) var<storage, {{SRC_ACCESS}}> src: array<{{SRC_T}}>;
 @group(0) @binding(1) var<storage, read> weights: array<vec4<{{W_T}}>>;
@@ -55,6 +56,9 @@ override SUM_OFFSET: u32;
 @group(0) @binding(3) var<storage, read_write> dst: array<{{DST_T}}>;
 @group(0) @binding(4) var<storage, read> skip: array<{{SKIP_T}}>;
 @group(0) @binding(5) var<storage, read_write> sum: array<{{SUM_T}}>;
+// Numerical faults of the run, cleared before it and read back with the output: [0] stores that
+// met a NaN, an infinity or a value beyond DST_T's range; [1] 65535 - the first such layer.
+@group(0) @binding(6) var<storage, read_write> faults: array<atomic<u32>, 4>;
 
 // The invocation's tile: PX grid columns from gx0 on grid row gy of image n (the dispatch grid is
 // 2D past 65535 workgroups, so the linear index folds gid.y in).
@@ -268,11 +272,25 @@ fn main_phase(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_
     // @end
 }
 
+// NaN or infinity, tested on the bits: WGSL lets a compiler assume floats are finite and fold
+// `x != x` or `abs(x) > MAX` away, but not an integer test.
+fn not_finite(v: vec4<f32>) -> bool {
+    return any((bitcast<vec4<u32>>(v) & vec4<u32>(0x7f800000u)) == vec4<u32>(0x7f800000u));
+}
+
+fn fault() {
+    atomicAdd(&faults[0], 1u);
+    atomicMax(&faults[1], 65535u - LAYER);
+}
+
 // Epilogue of one vec4 of output channels at one pixel: ReLU, valid region, skip add, running sum.
+// The accumulator is checked before the ReLU (which could turn a NaN into 0), the stored value
+// against DST_T's range (beyond it an f16 store would be infinite).
 fn store(n: u32, oy: u32, x: u32, gx: u32, co_group: u32, acc: vec4<f32>) {
     if (gx >= GRID_W || x >= OUT_W) {
         return;
     }
+    var bad = not_finite(acc);
     let inside = oy < VALID_H && x < VALID_W;
     let pixel = (n * OUT_H + oy) * OUT_W + x;
     var v = acc;
@@ -289,6 +307,7 @@ fn store(n: u32, oy: u32, x: u32, gx: u32, co_group: u32, acc: vec4<f32>) {
         if (HAS_SKIP) {
             value += f32(skip[pixel * SKIP_STRIDE + SKIP_OFFSET + co]);
         }
+        bad = bad || not_finite(vec4<f32>(value)) || abs(value) > {{DST_MAX}};
         dst[pixel * OUT_STRIDE + OUT_OFFSET + co] = {{DST_T}}(value);
         if (SUM_MODE == 1u) {
             sum[pixel * SUM_STRIDE + SUM_OFFSET + co] = {{SUM_T}}(value);
@@ -296,5 +315,8 @@ fn store(n: u32, oy: u32, x: u32, gx: u32, co_group: u32, acc: vec4<f32>) {
             let at = pixel * SUM_STRIDE + SUM_OFFSET + co;
             sum[at] = sum[at] + {{SUM_T}}(value);
         }
+    }
+    if (bad) {
+        fault();
     }
 }

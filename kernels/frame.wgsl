@@ -3,10 +3,11 @@
 
 override WIDTH: u32;
 override HEIGHT: u32;
-override CHANNELS: u32;      // input channels of the net (RGB goes to 0..3)
+override CHANNELS: u32;      // input channels of the net (RGB goes to 0..3, grey to 0)
 override PIXELS: u32;        // images * height * width
 override BGR: bool;
 override MINMAX: bool;       // per-frame (x - min) / (max - min), else x / 255
+override GRAY: bool;         // one grey channel: BT.601 luma of the normalised colours
 override ROW_INVOCATIONS: u32;
 
 @group(0) @binding(0) var<storage, read> rgb: array<u32>;
@@ -50,8 +51,18 @@ fn normalize(@builtin(global_invocation_id) gid: vec3<u32>) {
         let hi = f32(atomicLoad(&ranges[2u * frame + 1u]));
         span = select(1.0, hi - lo, hi > lo);
     }
+    var v: array<f32, 3>;
     for (var c = 0u; c < 3u; c++) {
         let chan = select(c, 2u - c, BGR);
-        net_input[p * CHANNELS + c] = (f32(byte_at(p * 3u + chan)) - lo) / span;
+        v[c] = (f32(byte_at(p * 3u + chan)) - lo) / span;
+    }
+    if (GRAY) {
+        // v is in the model's colour order; the weights are for R, G, B.
+        let rgb = select(vec3<f32>(v[0], v[1], v[2]), vec3<f32>(v[2], v[1], v[0]), BGR);
+        net_input[p * CHANNELS] = dot(rgb, vec3<f32>(0.299, 0.587, 0.114));
+    } else {
+        for (var c = 0u; c < 3u; c++) {
+            net_input[p * CHANNELS + c] = v[c];
+        }
     }
 }

@@ -6,6 +6,16 @@ override ROW_INVOCATIONS: u32;
 
 @group(0) @binding(0) var<storage, read_write> logits: array<f32>;
 @group(0) @binding(1) var<storage, read_write> classes: array<u32>; // 4 class indices per u32
+// The run's numerical faults (see conv.wgsl); [2] counts pixels whose logits were not all finite.
+@group(0) @binding(2) var<storage, read_write> faults: array<atomic<u32>, 4>;
+
+// Class of a pixel whose logits are not all finite: "unknown", never H (index 0), which is what
+// an argmax over NaN would pick (every comparison with NaN is false).
+const UNKNOWN: u32 = 255u;
+
+fn not_finite(x: f32) -> bool {
+    return (bitcast<u32>(x) & 0x7f800000u) == 0x7f800000u;
+}
 
 // In place over each pixel's CLASSES channels.
 @compute @workgroup_size(64, 1, 1)
@@ -27,7 +37,8 @@ fn softmax(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
 }
 
-// One invocation per 4 pixels; first class on ties, as the CPU's argmax.
+// One invocation per 4 pixels; first class on ties, as the CPU's argmax; UNKNOWN where a logit is
+// NaN or infinite.
 @compute @workgroup_size(64, 1, 1)
 fn argmax(@builtin(global_invocation_id) gid: vec3<u32>) {
     let q = gid.y * ROW_INVOCATIONS + gid.x;
@@ -41,10 +52,16 @@ fn argmax(@builtin(global_invocation_id) gid: vec3<u32>) {
             break;
         }
         var best = 0u;
+        var bad = not_finite(logits[p * CLASSES]);
         for (var c = 1u; c < CLASSES; c++) {
+            bad = bad || not_finite(logits[p * CLASSES + c]);
             if (logits[p * CLASSES + c] > logits[p * CLASSES + best]) {
                 best = c;
             }
+        }
+        if (bad) {
+            best = UNKNOWN;
+            atomicAdd(&faults[2], 1u);
         }
         packed |= best << (8u * k);
     }

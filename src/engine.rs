@@ -1,11 +1,17 @@
 //! One engine for both backends: a model file, a size, a batch, a backend and a precision in;
-//! `run` into caller-owned buffers out. Everything is allocated when the engine is built.
+//! `run` into caller-owned buffers out. Everything is allocated when the engine is built, after
+//! the memory it needs has been computed from the plan and checked against a limit.
+//!
+//! A run that fails for any reason but an invalid argument (which touches nothing) leaves its
+//! output poisoned (every value NaN, every class [`frame::CLASS_UNKNOWN`]): a caller that drops
+//! the error still cannot read it as a result.
 
 use crate::cpu::CpuEngine;
 use crate::error::{Error, Result};
 use crate::frame;
-use crate::gpu::{describe, DeviceMemory, GpuEngine, GpuInput, GpuOutput};
-use crate::model::{InputMap, Model, ModelMeta};
+pub use crate::frame::Output;
+use crate::gpu::{describe, DeviceMemory, GpuEngine, GpuInput};
+use crate::model::{Model, ModelMeta};
 use crate::net::Plan;
 use crate::numeric::check_len;
 pub use crate::numeric::Precision;
@@ -52,11 +58,41 @@ pub struct EngineConfig {
     pub adapter: Option<String>,
     /// Return softmax probabilities instead of logits (HVO models).
     pub softmax: bool,
+    /// Host memory the engine may allocate, in bytes (on a software GPU adapter, its device memory
+    /// too). `None`: `SAFEUAV_MEMORY_LIMIT`, else the memory the system has available.
+    pub memory_limit: Option<u64>,
 }
 
 impl Default for EngineConfig {
     fn default() -> Self {
-        EngineConfig { height: 240, width: 320, batch: 1, backend: Backend::Auto, precision: Precision::F32, adapter: None, softmax: false }
+        EngineConfig {
+            height: 240,
+            width: 320,
+            batch: 1,
+            backend: Backend::Auto,
+            precision: Precision::F32,
+            adapter: None,
+            softmax: false,
+            memory_limit: None,
+        }
+    }
+}
+
+/// Builds with `gpu` or `cpu` as `config.backend` says. `Auto` falls back to the CPU (passing it
+/// why) only when no adapter exists and none was asked for: an adapter named by the config or by
+/// `SAFEUAV_ADAPTER` that cannot be had is an error, not a silent change of device.
+pub(crate) fn on_backend<T>(
+    config: &EngineConfig,
+    gpu: impl FnOnce() -> Result<T>,
+    cpu: impl FnOnce(Option<String>) -> Result<T>,
+) -> Result<T> {
+    match config.backend {
+        Backend::Cpu => cpu(None),
+        Backend::Gpu => gpu(),
+        Backend::Auto => match gpu() {
+            Err(Error::NoDevice(why)) if crate::gpu::requested_adapter(config.adapter.as_deref()).is_none() => cpu(Some(why)),
+            built => built,
+        },
     }
 }
 
@@ -74,21 +110,19 @@ pub enum Input<'a> {
     },
 }
 
-/// What one run writes.
-pub enum Output<'a> {
-    /// `[batch, H, W, Cout]` f32: logits (probabilities with softmax), or depth.
-    F32(&'a mut [f32]),
-    /// `[batch, H, W]` class indices, the argmax over the channels (first on ties).
-    Classes(&'a mut [u8]),
-}
-
 enum Runner {
     Cpu {
         engine: CpuEngine,
         /// Logits when the caller wants classes.
         logits: Vec<f32>,
+        /// Normalised RGB8 frames.
+        input: Vec<f32>,
     },
-    Gpu(GpuEngine),
+    Gpu {
+        engine: GpuEngine,
+        /// RGB8 rows compacted to the upload layout.
+        rgb: Vec<u8>,
+    },
 }
 
 /// A model ready to run at one size and batch.
@@ -96,9 +130,6 @@ pub struct Engine {
     meta: ModelMeta,
     plan: Plan,
     runner: Runner,
-    /// Reused for normalised frames (CPU) or compacted RGB8 rows (GPU).
-    input: Vec<f32>,
-    rgb: Vec<u8>,
     device: String,
     softmax: bool,
 }
@@ -110,42 +141,39 @@ impl Engine {
         if config.softmax && plan.config.out_channels < 2 {
             return Err(Error::InvalidArgument("softmax needs a model with several output channels; this one has 1".into()));
         }
-        let gpu = |adapter: Option<&str>| -> Result<(Runner, String)> {
-            let e = GpuEngine::new(model, plan.clone(), config.precision, adapter, config.softmax)?;
-            let device = format!("gpu {} [{}]", describe(e.adapter()), config.precision.name());
-            Ok((Runner::Gpu(e), device))
+        let c = plan.config;
+        let gpu = || -> Result<(Runner, String)> {
+            let engine =
+                GpuEngine::new(model, plan.clone(), config.precision, config.adapter.as_deref(), config.softmax, config.memory_limit)?;
+            let device = format!("gpu {} [{}]", describe(engine.adapter()), config.precision.name());
+            let rgb = crate::alloc::zeroed(c.batch * c.height * c.width * 3, "the RGB8 upload rows")?;
+            Ok((Runner::Gpu { engine, rgb }, device))
         };
         let cpu = |why: Option<String>| -> Result<(Runner, String)> {
             if config.precision != Precision::F32 {
                 return Err(Error::InvalidArgument("the CPU backend runs f32 only; found precision f16".into()));
             }
-            let logits = vec![0.0; if plan.config.out_channels > 1 { plan.output_len() } else { 0 }];
+            let logits_len = if c.out_channels > 1 { plan.output_len() } else { 0 };
+            let needed = CpuEngine::memory_needed(&plan, model.param_count()) + 4 * (logits_len + plan.input_len()) as u64;
+            let limit = crate::alloc::limit(config.memory_limit, true)?;
+            crate::alloc::check(|| format!("the CPU engine for {}", plan.describe()), needed, &limit)?;
             let engine = CpuEngine::new(model, plan.clone())?;
+            let logits = crate::alloc::zeroed(logits_len, "the CPU engine's logits")?;
+            let input = crate::alloc::zeroed(plan.input_len(), "the CPU engine's input")?;
             let mut device = format!("cpu reference ({} threads)", engine.threads());
             if let Some(why) = why {
                 device.push_str(&format!("; no GPU: {why}"));
             }
-            Ok((Runner::Cpu { engine, logits }, device))
+            Ok((Runner::Cpu { engine, logits, input }, device))
         };
-        let (runner, device) = match config.backend {
-            Backend::Cpu => cpu(None)?,
-            Backend::Gpu => gpu(config.adapter.as_deref())?,
-            Backend::Auto => match gpu(config.adapter.as_deref()) {
-                Ok(r) => r,
-                Err(Error::NoDevice(why)) => cpu(Some(why))?,
-                Err(e) => return Err(e),
-            },
-        };
-        let c = plan.config;
-        let input = vec![0.0; plan.input_len()];
-        let rgb = vec![0; c.batch * c.height * c.width * 3];
-        Ok(Engine { meta: model.meta.clone(), plan, runner, input, rgb, device, softmax: config.softmax })
+        let (runner, device) = on_backend(config, gpu, cpu)?;
+        Ok(Engine { meta: model.meta.clone(), plan, runner, device, softmax: config.softmax })
     }
 
     /// Device memory the GPU engine allocated (`None` on the CPU).
     pub fn device_memory(&self) -> Option<DeviceMemory> {
         match &self.runner {
-            Runner::Gpu(e) => Some(e.memory()),
+            Runner::Gpu { engine, .. } => Some(engine.memory()),
             Runner::Cpu { .. } => None,
         }
     }
@@ -153,7 +181,7 @@ impl Engine {
     /// Kernel variant of each layer (GPU), or the CPU reference's routine.
     pub fn kernels(&self) -> Vec<String> {
         match &self.runner {
-            Runner::Gpu(e) => e.kernels().map(String::from).collect(),
+            Runner::Gpu { engine, .. } => engine.kernels().map(String::from).collect(),
             Runner::Cpu { .. } => self
                 .plan
                 .layers
@@ -166,7 +194,7 @@ impl Engine {
     /// Runs one layer alone on what its inputs hold (after a full run), waiting for it to finish.
     pub fn run_layer(&mut self, index: usize) -> Result<()> {
         match &mut self.runner {
-            Runner::Gpu(e) => e.run_layer(index),
+            Runner::Gpu { engine, .. } => engine.run_layer(index),
             Runner::Cpu { engine, .. } => {
                 engine.run_layer(index);
                 Ok(())
@@ -177,7 +205,7 @@ impl Engine {
     /// Per-layer seconds over `iters` separate profiled runs, and how they were taken.
     pub fn profile_layers(&mut self, iters: usize) -> Result<(String, Vec<Vec<f64>>)> {
         match &mut self.runner {
-            Runner::Gpu(e) => e.profile_layers(iters).map(|(m, t)| (m.describe().to_string(), t)),
+            Runner::Gpu { engine, .. } => engine.profile_layers(iters).map(|(m, t)| (m.describe().to_string(), t)),
             Runner::Cpu { engine, .. } => {
                 Ok(("wall clock per layer (CPU reference)".into(), (0..iters).map(|_| engine.layer_times()).collect()))
             }
@@ -187,13 +215,13 @@ impl Engine {
     /// `(weights, activations, staging)` bytes: on the device for the GPU, in host memory for the CPU.
     pub fn memory(&self) -> (u64, u64, u64) {
         match &self.runner {
-            Runner::Gpu(e) => {
-                let m = e.memory();
+            Runner::Gpu { engine, .. } => {
+                let m = engine.memory();
                 (m.weights, m.activations, m.staging)
             }
-            Runner::Cpu { engine, logits } => {
+            Runner::Cpu { engine, logits, input } => {
                 let (w, a) = engine.memory();
-                (w, a, (logits.len() * 4 + self.input.len() * 4 + self.rgb.len()) as u64)
+                (w, a, (logits.len() * 4 + input.len() * 4) as u64)
             }
         }
     }
@@ -201,14 +229,14 @@ impl Engine {
     /// The GPU adapter's details, when on the GPU.
     pub fn adapter(&self) -> Option<&wgpu::AdapterInfo> {
         match &self.runner {
-            Runner::Gpu(e) => Some(e.adapter()),
+            Runner::Gpu { engine, .. } => Some(engine.adapter()),
             Runner::Cpu { .. } => None,
         }
     }
 
     /// True when the net runs on a GPU adapter.
     pub fn is_gpu(&self) -> bool {
-        matches!(self.runner, Runner::Gpu(_))
+        matches!(self.runner, Runner::Gpu { .. })
     }
 
     /// The plan it runs.
@@ -242,41 +270,50 @@ impl Engine {
         self.infer(Input::Rgb8 { data: rgb, row_stride }, Output::F32(output))
     }
 
-    /// One run, any input form to any output form.
-    pub fn infer(&mut self, input: Input<'_>, output: Output<'_>) -> Result<()> {
+    /// One run, any input form to any output form. A run that fails for any reason but an
+    /// invalid argument poisons the output (NaN values, [`frame::CLASS_UNKNOWN`] classes).
+    pub fn infer(&mut self, input: Input<'_>, mut output: Output<'_>) -> Result<()> {
+        let result = self.infer_unpoisoned(input, &mut output);
+        if matches!(&result, Err(e) if e.poisons()) {
+            output.poison();
+        }
+        result
+    }
+
+    fn infer_unpoisoned(&mut self, input: Input<'_>, output: &mut Output<'_>) -> Result<()> {
         let c = self.plan.config;
         if let Input::Rgb8 { data, row_stride } = input {
             self.check_rgb8(data, row_stride)?;
         }
-        match &output {
+        match output {
             Output::F32(y) => check_len("output", "f32 elements", y.len(), self.plan.output_len())?,
             Output::Classes(y) => check_len("class map", "bytes", y.len(), c.batch * c.height * c.width)?,
         }
         match &mut self.runner {
-            Runner::Gpu(e) => {
+            Runner::Gpu { engine, rgb } => {
                 let gpu_input = match input {
                     Input::F32(x) => GpuInput::F32(x),
                     Input::Rgb8 { data, row_stride } => {
-                        compact_rows(data, row_stride, c.width * 3, &mut self.rgb);
-                        GpuInput::Rgb8(&self.rgb)
+                        frame::compact_rows(data, row_stride, c.width * 3, rgb);
+                        GpuInput::Rgb8(rgb)
                     }
                 };
-                let gpu_output = match output {
-                    Output::F32(y) => GpuOutput::F32(y),
-                    Output::Classes(y) => GpuOutput::Classes(y),
+                let out = match output {
+                    Output::F32(y) => Output::F32(y),
+                    Output::Classes(y) => Output::Classes(y),
                 };
-                e.run(gpu_input, gpu_output)
+                engine.run(gpu_input, out)
             }
-            Runner::Cpu { engine, logits } => {
+            Runner::Cpu { engine, logits, input: normalised } => {
                 let x = match input {
                     Input::F32(x) => x,
                     Input::Rgb8 { data, row_stride } => {
                         let frame_len = c.height * c.width * c.in_channels;
-                        for (n, dst) in self.input.chunks_exact_mut(frame_len).enumerate() {
+                        for (n, dst) in normalised.chunks_exact_mut(frame_len).enumerate() {
                             let src = &data[n * row_stride * c.height..];
                             frame::normalize_rgb8(&self.meta, src, c.height, c.width, row_stride, c.in_channels, dst);
                         }
-                        &self.input[..]
+                        &normalised[..]
                     }
                 };
                 match output {
@@ -289,7 +326,7 @@ impl Engine {
                     }
                     Output::Classes(y) => {
                         engine.run(x, logits)?;
-                        y.iter_mut().zip(frame::classes(logits, c.out_channels)).for_each(|(d, k)| *d = k as u8);
+                        y.iter_mut().zip(frame::classes(logits, c.out_channels)).for_each(|(d, k)| *d = k);
                         Ok(())
                     }
                 }
@@ -299,27 +336,17 @@ impl Engine {
 
     fn check_rgb8(&self, rgb: &[u8], row_stride: usize) -> Result<()> {
         let c = self.plan.config;
-        if self.meta.inputs != [InputMap::Rgb] {
+        if !frame::takes_rgb8(&self.meta) {
             return Err(Error::InvalidArgument(format!(
-                "the model takes inputs '{}'; RGB frames alone can feed only an 'rgb' model",
+                "the model takes inputs '{}'; RGB frames alone can feed only an 'rgb' or 'gray' model",
                 self.meta.inputs_string()
             )));
         }
-        if row_stride < c.width * 3 {
-            return Err(Error::InvalidArgument(format!("row stride must be at least {} bytes, found {row_stride}", c.width * 3)));
-        }
-        let expected = row_stride * c.height * (c.batch - 1) + row_stride * (c.height - 1) + c.width * 3;
-        if rgb.len() < expected {
-            return Err(Error::InvalidArgument(format!("rgb buffer: expected at least {expected} bytes, found {}", rgb.len())));
+        let needed = frame::rgb8_span(c.height, c.width, c.batch, row_stride)?;
+        if rgb.len() < needed {
+            return Err(Error::InvalidArgument(format!("rgb buffer: expected at least {needed} bytes, found {}", rgb.len())));
         }
         Ok(())
-    }
-}
-
-/// Copies rows of `row_bytes` at `row_stride` into `dst` back to back.
-fn compact_rows(src: &[u8], row_stride: usize, row_bytes: usize, dst: &mut [u8]) {
-    for (i, row) in dst.chunks_exact_mut(row_bytes).enumerate() {
-        row.copy_from_slice(&src[i * row_stride..][..row_bytes]);
     }
 }
 

@@ -238,6 +238,12 @@ pub enum ModelError {
 pub type Result<T, E = Error> = std::result::Result<T, E>;
 
 impl Error {
+    /// Whether a run that fails with it poisons its output: every failure but an argument the
+    /// engine refused before touching anything.
+    pub fn poisons(&self) -> bool {
+        !matches!(self, Error::InvalidArgument(_) | Error::Config(_))
+    }
+
     pub(crate) fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
         Error::Io { path: path.into(), source }
     }

@@ -1,13 +1,77 @@
 //! Frames in and pictures out: 8-bit RGB to the net's input as the model file declares, depth maps
 //! through the "hot" colormap, HVO class maps in the paper's colours, and overlays.
 
-use crate::model::{ColorOrder, ModelMeta, Normalize};
+use crate::error::{Error, Result};
+use crate::model::{ColorOrder, InputMap, ModelMeta, Normalize};
 
 /// Paper colours: H(orizontal) red, V(ertical) yellow, O(ther) blue.
 pub const HVO_COLORS: [[u8; 3]; 3] = [[255, 0, 0], [255, 255, 0], [0, 0, 255]];
 
-/// Writes one RGB8 frame (`height` rows of `row_stride` bytes, 3 bytes a pixel) into the first three
-/// channels of an NHWC image with `channels` channels, normalised as `meta` declares.
+/// Colour of an unknown pixel (a numerical fault): black, so it never reads as any class.
+pub const UNKNOWN_COLOR: [u8; 3] = [0, 0, 0];
+
+/// The class of a pixel whose logits were not all finite: not H, not V, not O, but "the engine
+/// does not know". Class maps never say H (safe to land) where a NaN or infinity was computed.
+pub const CLASS_UNKNOWN: u8 = 255;
+
+/// What one run writes.
+pub enum Output<'a> {
+    /// `[batch, H, W, Cout]` f32: logits (probabilities with softmax), or depth.
+    F32(&'a mut [f32]),
+    /// `[batch, H, W]` class indices, the argmax over the channels (first on ties), or
+    /// [`CLASS_UNKNOWN`] where a logit was not finite.
+    Classes(&'a mut [u8]),
+}
+
+impl Output<'_> {
+    /// Makes the output unusable after a numerical fault: every value NaN, every class unknown, so
+    /// that a caller who ignores the error still cannot read it as a result.
+    pub fn poison(&mut self) {
+        match self {
+            Output::F32(y) => y.fill(f32::NAN),
+            Output::Classes(y) => y.fill(CLASS_UNKNOWN),
+        }
+    }
+
+    /// Whether it receives classes.
+    pub fn is_classes(&self) -> bool {
+        matches!(self, Output::Classes(_))
+    }
+}
+
+/// Luma weights (ITU-R BT.601) that make the grey channel of a `gray` model from RGB.
+pub const LUMA: [f32; 3] = [0.299, 0.587, 0.114];
+
+/// Whether RGB8 frames alone feed the model: its inputs are `rgb` or `gray` (grey = luma).
+pub fn takes_rgb8(meta: &ModelMeta) -> bool {
+    matches!(meta.inputs[..], [InputMap::Rgb] | [InputMap::Gray])
+}
+
+/// Bytes a buffer of `frames` RGB8 frames of `height` rows must hold at `row_stride` bytes per
+/// row: every row but the last at full stride, the last `width * 3` bytes. Overflow-checked.
+pub fn rgb8_span(height: usize, width: usize, frames: usize, row_stride: usize) -> Result<usize> {
+    let row = width * 3;
+    if row_stride < row {
+        return Err(Error::InvalidArgument(format!("row stride must be at least {row} bytes (width {width} x 3), found {row_stride}")));
+    }
+    let rows = height * frames;
+    row_stride
+        .checked_mul(rows.saturating_sub(1))
+        .and_then(|b| b.checked_add(row))
+        .filter(|&b| b <= isize::MAX as usize)
+        .ok_or_else(|| Error::InvalidArgument(format!("row stride {row_stride} x {rows} rows overflows the address space")))
+}
+
+/// Copies rows of `row_bytes` at `row_stride` into `dst` back to back.
+pub fn compact_rows(src: &[u8], row_stride: usize, row_bytes: usize, dst: &mut [u8]) {
+    for (i, row) in dst.chunks_exact_mut(row_bytes).enumerate() {
+        row.copy_from_slice(&src[i * row_stride..][..row_bytes]);
+    }
+}
+
+/// Writes one RGB8 frame (`height` rows of `row_stride` bytes, 3 bytes a pixel) into the first
+/// channels of an NHWC image with `channels` channels, normalised as `meta` declares: three for
+/// an `rgb` model, one (the luma of the normalised colours) for a `gray` one.
 pub fn normalize_rgb8(meta: &ModelMeta, rgb: &[u8], height: usize, width: usize, row_stride: usize, channels: usize, dst: &mut [f32]) {
     let (lo, hi) = match meta.normalize {
         Normalize::Div255 => (0.0, 255.0),
@@ -24,12 +88,21 @@ pub fn normalize_rgb8(meta: &ModelMeta, rgb: &[u8], height: usize, width: usize,
         ColorOrder::Rgb => [0, 1, 2],
         ColorOrder::Bgr => [2, 1, 0],
     };
+    let gray = meta.inputs.first() == Some(&InputMap::Gray);
     for y in 0..height {
         let row = &rgb[y * row_stride..][..width * 3];
         for (x, px) in row.chunks_exact(3).enumerate() {
-            let d = &mut dst[(y * width + x) * channels..][..3];
-            for c in 0..3 {
-                d[c] = (px[order[c]] as f32 - lo) / range;
+            let v = order.map(|c| (px[c] as f32 - lo) / range);
+            let at = (y * width + x) * channels;
+            if gray {
+                // The normalised colours in RGB order, weighted as the GPU kernel does.
+                let (r, g, b) = match meta.color_order {
+                    ColorOrder::Rgb => (v[0], v[1], v[2]),
+                    ColorOrder::Bgr => (v[2], v[1], v[0]),
+                };
+                dst[at] = LUMA[0] * r + LUMA[1] * g + LUMA[2] * b;
+            } else {
+                dst[at..at + 3].copy_from_slice(&v);
             }
         }
     }
@@ -49,14 +122,15 @@ pub fn depth_picture(depth: &[f32]) -> Vec<u8> {
     depth.iter().flat_map(|&v| hot((v - lo) / range)).collect()
 }
 
-/// Class of each pixel of `[H*W, channels]` logits (first on ties).
-pub fn classes(logits: &[f32], channels: usize) -> impl Iterator<Item = usize> + '_ {
-    logits.chunks_exact(channels).map(crate::compare::argmax)
+/// Class of each pixel of `[H*W, channels]` logits (first on ties), [`CLASS_UNKNOWN`] where a
+/// logit is NaN or infinite (an argmax over NaN would say class 0, H).
+pub fn classes(logits: &[f32], channels: usize) -> impl Iterator<Item = u8> + '_ {
+    logits.chunks_exact(channels).map(|px| if px.iter().all(|v| v.is_finite()) { crate::compare::argmax(px) as u8 } else { CLASS_UNKNOWN })
 }
 
-/// HVO logits `[H*W, 3]` as RGB8 in the paper's colours.
+/// HVO logits `[H*W, 3]` as RGB8 in the paper's colours (unknown pixels black).
 pub fn hvo_picture(logits: &[f32]) -> Vec<u8> {
-    classes(logits, 3).flat_map(|c| HVO_COLORS[c]).collect()
+    classes(logits, 3).flat_map(|c| HVO_COLORS.get(c as usize).copied().unwrap_or(UNKNOWN_COLOR)).collect()
 }
 
 /// `over` blended onto `frame` (both RGB8), `alpha` of `over`.
@@ -89,6 +163,21 @@ mod tests {
         normalize_rgb8(&meta, &padded, 2, 1, 4, 4, &mut four);
         assert_eq!(four[3], 7.0);
         assert_eq!(four[4], 4.0 / 255.0);
+        // A grey model takes the luma of the frame's colours.
+        let gray = ModelMeta::new(Arch::Small, Task::Hvo, 1);
+        assert!(takes_rgb8(&gray) && !takes_rgb8(&ModelMeta::new(Arch::Small, Task::Hvo, 4)));
+        let mut g = [0.0; 2];
+        normalize_rgb8(&gray, &rgb, 1, 2, 6, 1, &mut g);
+        assert!((g[0] - (0.587 * 0.2 + 0.114)).abs() < 1e-6 && (g[1] - (0.299 * 10.0 + 0.587 * 20.0 + 0.114 * 30.0) / 255.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn rgb8_spans_are_checked_for_overflow() {
+        assert_eq!(rgb8_span(2, 4, 1, 12).unwrap(), 24);
+        assert_eq!(rgb8_span(2, 4, 2, 20).unwrap(), 20 * 3 + 12);
+        assert!(rgb8_span(2, 4, 1, 11).unwrap_err().to_string().contains("at least 12"));
+        assert!(rgb8_span(240, 320, 1, usize::MAX / 100).unwrap_err().to_string().contains("overflows"));
+        assert!(rgb8_span(240, 320, 1, 1 << 58).is_err());
     }
 
     #[test]
@@ -97,6 +186,9 @@ mod tests {
         assert_eq!(hot(1.0), [255, 255, 255]);
         assert_eq!(depth_picture(&[0.0, 1.0])[..3], [0, 0, 0]);
         assert_eq!(hvo_picture(&[0.0, 1.0, 0.5, 9.0, 0.0, 0.0]), vec![255, 255, 0, 255, 0, 0]);
+        // NaN or infinite logits are unknown (black), never H (red): an argmax would pick index 0.
+        assert_eq!(hvo_picture(&[f32::NAN, 1.0, 0.5, f32::INFINITY, 0.0, 0.0]), vec![0, 0, 0, 0, 0, 0]);
+        assert_eq!(classes(&[f32::NAN, 0.0, 0.0, 1.0, 0.0, 0.0], 3).collect::<Vec<_>>(), [CLASS_UNKNOWN, 0]);
         assert_eq!(blend(&[0, 100], &[200, 100], 0.5), vec![100, 100]);
     }
 }

@@ -31,6 +31,7 @@
 //! in one run), [`bench`](mod@bench), [`capi`] (the C ABI of `include/safeuav.h`), [`frame`] (pre- and
 //! post-processing), [`compare`] (agreement measures).
 #![warn(missing_docs)]
+pub mod alloc;
 pub mod bench;
 pub mod capi;
 pub mod compare;

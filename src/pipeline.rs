@@ -2,10 +2,10 @@
 //! feeds a second model (e.g. HVO from RGB + depth). On the GPU both run in one submit and the
 //! intermediate never leaves the device; on the CPU the same computation runs step by step.
 
-use crate::engine::{Backend, Engine, EngineConfig, Output};
+use crate::engine::{on_backend, Backend, Engine, EngineConfig, Output};
 use crate::error::{Error, Result};
 use crate::frame;
-use crate::gpu::{describe, GpuOutput, GpuTwoStage};
+use crate::gpu::{describe, GpuTwoStage};
 use crate::model::{InputMap, Model, ModelMeta};
 
 enum Stages {
@@ -50,6 +50,7 @@ impl TwoStage {
                 (second, second.plan(h, w, b)?),
                 config.precision,
                 config.adapter.as_deref(),
+                config.memory_limit,
             )?;
             let device = format!("gpu {} [{}]", describe(stages.first().adapter()), config.precision.name());
             Ok((Stages::Gpu { stages, rgb: vec![0; b * h * w * 3] }, device))
@@ -64,15 +65,7 @@ impl TwoStage {
             let input = vec![0.0; second.plan().input_len()];
             Ok((Stages::Cpu { first, second, input }, device))
         };
-        let (stages, device) = match config.backend {
-            Backend::Cpu => cpu(None)?,
-            Backend::Gpu => gpu()?,
-            Backend::Auto => match gpu() {
-                Ok(s) => s,
-                Err(Error::NoDevice(why)) => cpu(Some(why))?,
-                Err(e) => return Err(e),
-            },
-        };
+        let (stages, device) = on_backend(config, gpu, cpu)?;
         Ok(TwoStage {
             second_meta: second.meta.clone(),
             config: config.clone(),
@@ -94,27 +87,36 @@ impl TwoStage {
 
     /// Runs both stages on `batch` RGB8 frames (rows of `row_stride` bytes). `first_out` receives the
     /// first model's output `[batch, H, W, C1]`; `second_out` the second's, as values or classes.
-    pub fn run_rgb8(&mut self, rgb: &[u8], row_stride: usize, first_out: &mut [f32], second_out: Output<'_>) -> Result<()> {
+    /// A run that fails for any reason but an invalid argument poisons both outputs (NaN values,
+    /// unknown classes).
+    pub fn run_rgb8(&mut self, rgb: &[u8], row_stride: usize, first_out: &mut [f32], mut second_out: Output<'_>) -> Result<()> {
+        let result = self.run_unpoisoned(rgb, row_stride, first_out, &mut second_out);
+        if matches!(&result, Err(e) if e.poisons()) {
+            first_out.fill(f32::NAN);
+            second_out.poison();
+        }
+        result
+    }
+
+    fn run_unpoisoned(&mut self, rgb: &[u8], row_stride: usize, first_out: &mut [f32], second_out: &mut Output<'_>) -> Result<()> {
         let c = &self.config;
         let row = c.width * 3;
-        let needed = row_stride * c.height * c.batch;
-        if row_stride < row || rgb.len() < needed - (row_stride - row) {
+        let needed = frame::rgb8_span(c.height, c.width, c.batch, row_stride)?;
+        if rgb.len() < needed {
             return Err(Error::InvalidArgument(format!(
-                "rgb frames: expected {} rows of at least {row} bytes (row stride {row_stride}), found {} bytes",
+                "rgb frames: expected {} rows of at least {row} bytes (row stride {row_stride}): {needed} bytes, found {}",
                 c.height * c.batch,
                 rgb.len()
             )));
         }
+        let second_out = match second_out {
+            Output::F32(y) => Output::F32(y),
+            Output::Classes(y) => Output::Classes(y),
+        };
         match &mut self.stages {
             Stages::Gpu { stages, rgb: packed } => {
-                for (i, dst) in packed.chunks_exact_mut(row).enumerate() {
-                    dst.copy_from_slice(&rgb[i * row_stride..][..row]);
-                }
-                let out = match second_out {
-                    Output::F32(y) => GpuOutput::F32(y),
-                    Output::Classes(y) => GpuOutput::Classes(y),
-                };
-                stages.run(packed, first_out, out)
+                frame::compact_rows(rgb, row_stride, row, packed);
+                stages.run(packed, first_out, second_out)
             }
             Stages::Cpu { first, second, input } => {
                 first.run_rgb8(rgb, row_stride, first_out)?;

@@ -175,7 +175,7 @@ fn the_c_example_prints_what_the_rust_api_computes() {
         assert!(c_format_matches(&text, ch, lo, hi, mean), "C printed:\n{text}\nRust: {line}");
     }
     let mut count = [0usize; 3];
-    safeuav::frame::classes(&logits, 3).for_each(|k| count[k] += 1);
+    safeuav::frame::classes(&logits, 3).for_each(|k| count[k as usize] += 1);
     assert!(text.contains(&format!("classes: H {} V {} O {}", count[0], count[1], count[2])), "{text}");
     assert!(text.contains("wrong length -> status 1: invalid argument"), "{text}");
     std::fs::remove_file(path).unwrap();

@@ -122,9 +122,13 @@ fn bad_buffers_options_and_adapters_are_errors() {
         Err(e) => panic!("{e}"),
         Ok(_) => panic!("a missing adapter was found"),
     }
-    // auto falls back to the CPU, and says why, when the chosen adapter does not exist.
+    // auto does not fall back to the CPU when the adapter asked for by name does not exist: the
+    // caller asked for a device, and silently running elsewhere would hide the mistake (issue 9).
     let config =
         EngineConfig { adapter: Some("no-such-adapter-xyz".into()), backend: Backend::Auto, height: 16, width: 24, ..Default::default() };
-    let auto = Engine::new(&model, &config).unwrap();
-    assert!(!auto.is_gpu() && auto.device().contains("no GPU"), "{}", auto.device());
+    match Engine::new(&model, &config) {
+        Err(Error::NoDevice(msg)) => assert!(msg.contains("no-such-adapter-xyz"), "{msg}"),
+        Err(e) => panic!("{e}"),
+        Ok(e) => panic!("auto with a missing adapter ran on {}", e.device()),
+    }
 }

@@ -37,7 +37,7 @@ fn every_op_on_the_gpu_matches_pytorch_and_the_cpu() {
             cpu.write_tensor(*t, s).unwrap();
         }
         let mut got = vec![f32::NAN; case.output.len()];
-        gpu.run(safeuav::gpu::GpuInput::F32(&case.input), safeuav::gpu::GpuOutput::F32(&mut got)).unwrap();
+        gpu.run(safeuav::gpu::GpuInput::F32(&case.input), safeuav::Output::F32(&mut got)).unwrap();
         let a = Agreement::of(&got, &case.output, 1);
         assert!(a.within_f32(), "{} vs PyTorch: {a}", case.name);
         let mut reference = vec![0.0; got.len()];
@@ -72,7 +72,7 @@ fn every_op_on_the_gpu_at_f16_stays_close_to_pytorch() {
             gpu.write_tensor(*t, s).unwrap();
         }
         let mut got = vec![f32::NAN; case.output.len()];
-        gpu.run(safeuav::gpu::GpuInput::F32(&case.input), safeuav::gpu::GpuOutput::F32(&mut got)).unwrap();
+        gpu.run(safeuav::gpu::GpuInput::F32(&case.input), safeuav::Output::F32(&mut got)).unwrap();
         let a = Agreement::of(&got, &case.output, 1);
         assert!(a.nmse <= 1e-4, "{} at f16 vs PyTorch: {a}", case.name);
     }

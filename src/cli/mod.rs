@@ -69,7 +69,7 @@ impl DeviceArgs {
             backend: self.backend,
             precision: self.precision,
             adapter: self.adapter.clone(),
-            softmax: false,
+            ..Default::default()
         }
     }
 }

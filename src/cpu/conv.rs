@@ -7,6 +7,7 @@
 
 use super::threads::{RowPool, RowSlice};
 use crate::model::ConvWeights;
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// How an output coordinate and a kernel tap select an input coordinate along one axis.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -87,8 +88,9 @@ pub struct ConvOut {
 const PIXEL_BLOCK: usize = 8;
 
 /// Runs a conv over a batch into a dense `[batch, height, width, cout]` buffer, rows spread over
-/// the pool's threads.
-pub fn conv(pool: &RowPool, w: &ConvWeights, map: TapMap, input: View<'_>, out: ConvOut, dst: &mut [f32]) {
+/// the pool's threads. Values that are not finite before the ReLU are counted into `faults`: the
+/// ReLU would turn a NaN into 0 and hide it.
+pub fn conv(pool: &RowPool, w: &ConvWeights, map: TapMap, input: View<'_>, out: ConvOut, dst: &mut [f32], faults: &AtomicUsize) {
     let row_len = out.width * w.cout;
     assert_eq!(dst.len() % row_len, 0, "output buffer is not whole rows");
     let rows = dst.len() / row_len;
@@ -96,12 +98,17 @@ pub fn conv(pool: &RowPool, w: &ConvWeights, map: TapMap, input: View<'_>, out: 
     pool.for_each_row(rows, &|row| {
         // SAFETY: the pool hands out each row index once, so the ranges never overlap.
         let dst_row = unsafe { dst.range(row * row_len, row_len) };
-        conv_row(w, map, &input, &out, row / out.height, row % out.height, dst_row);
+        let bad = conv_row(w, map, &input, &out, row / out.height, row % out.height, dst_row);
+        if bad > 0 {
+            faults.fetch_add(bad, Ordering::Relaxed);
+        }
     });
 }
 
-fn conv_row(w: &ConvWeights, map: TapMap, input: &View<'_>, out: &ConvOut, n: usize, oy: usize, dst_row: &mut [f32]) {
+/// One output row; returns how many values were not finite before the ReLU.
+fn conv_row(w: &ConvWeights, map: TapMap, input: &View<'_>, out: &ConvOut, n: usize, oy: usize, dst_row: &mut [f32]) -> usize {
     let (k, cin, cout) = (w.kernel, w.cin, w.cout);
+    let mut bad = 0;
     let image_base = n * input.height * input.width;
     for ox0 in (0..out.width).step_by(PIXEL_BLOCK) {
         let block = PIXEL_BLOCK.min(out.width - ox0);
@@ -137,9 +144,13 @@ fn conv_row(w: &ConvWeights, map: TapMap, input: &View<'_>, out: &ConvOut, n: us
         for (p, px) in acc.chunks_exact_mut(cout).enumerate() {
             if oy >= out.valid.0 || ox0 + p >= out.valid.1 {
                 px.fill(0.0);
-            } else if out.relu {
+                continue;
+            }
+            bad += px.iter().filter(|v| !v.is_finite()).count();
+            if out.relu {
                 px.iter_mut().for_each(|v| *v = v.max(0.0));
             }
         }
     }
+    bad
 }

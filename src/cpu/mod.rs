@@ -8,12 +8,13 @@ pub mod conv;
 pub mod pool;
 pub mod threads;
 
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::model::Model;
 use crate::model::{layer_weights, ConvWeights};
 use crate::net::{Op, Plan, Slice};
-use crate::numeric::check_len;
+use crate::numeric::{check_finite_input, check_len, non_finite};
 use conv::{ConvOut, TapMap, View};
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// Runs one model's plan on the CPU.
 pub struct CpuEngine {
@@ -26,6 +27,8 @@ pub struct CpuEngine {
     scratch: Vec<f32>,
     /// Worker threads for the row loops.
     pool: threads::RowPool,
+    /// Values that were not finite before a ReLU, since the start of the run.
+    faults: AtomicUsize,
 }
 
 impl CpuEngine {
@@ -36,13 +39,26 @@ impl CpuEngine {
     }
 
     /// An engine for any plan (e.g. one op alone, for tests) with repacked weights per layer.
+    /// Every buffer is reserved fallibly: one the allocator refuses is [`Error::TooLarge`].
     pub fn with_weights(plan: Plan, weights: Vec<Option<ConvWeights>>) -> Result<Self> {
         let batch = plan.config.batch;
-        let tensors = plan.tensors.iter().map(|t| vec![0.0; t.image_len() * batch]).collect();
-        let scratch_len = plan.layers.iter().map(|l| l.out_size.0 * l.out_size.1 * l.output.channels * batch).max().unwrap_or(0);
+        let tensors = plan
+            .tensors
+            .iter()
+            .map(|t| crate::alloc::zeroed(t.image_len() * batch, &format!("CPU tensor '{}'", t.name)))
+            .collect::<Result<_>>()?;
+        let scratch = crate::alloc::zeroed(scratch_len(&plan), "the CPU engine's scratch")?;
         let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
         let pool = threads::RowPool::new(threads);
-        Ok(CpuEngine { plan, weights, tensors, scratch: vec![0.0; scratch_len], pool })
+        Ok(CpuEngine { plan, weights, tensors, scratch, pool, faults: AtomicUsize::new(0) })
+    }
+
+    /// Host bytes an engine for `plan` allocates: every activation tensor, the scratch, and the
+    /// repacked weights of `params` parameters. Known before anything is allocated.
+    pub fn memory_needed(plan: &Plan, params: usize) -> u64 {
+        let batch = plan.config.batch as u64;
+        let activations: u64 = plan.tensors.iter().map(|t| t.image_len() as u64 * batch).sum();
+        4 * (activations + scratch_len(plan) as u64 + params as u64)
     }
 
     /// Threads its row loops use.
@@ -56,15 +72,38 @@ impl CpuEngine {
     }
 
     /// Runs the net: `input` is `[batch, H, W, Cin]`, `output` receives `[batch, H, W, Cout]`.
+    ///
+    /// A NaN or infinity in the input is refused; one computed inside the net (before a ReLU could
+    /// hide it) or in the output makes the run an [`Error::NonFinite`] with the output all NaN.
     pub fn run(&mut self, input: &[f32], output: &mut [f32]) -> Result<()> {
         check_len("input", "f32 elements", input.len(), self.plan.input_len())?;
         check_len("output", "f32 elements", output.len(), self.plan.output_len())?;
+        check_finite_input("input", input)?;
         self.tensors[self.plan.input].copy_from_slice(input);
+        self.faults.store(0, Ordering::Relaxed);
+        let mut first_fault = None;
         for i in 0..self.plan.layers.len() {
             self.run_layer(i);
+            if first_fault.is_none() && self.faults.load(Ordering::Relaxed) > 0 {
+                first_fault = Some(i);
+            }
         }
         output.copy_from_slice(&self.tensors[self.plan.output]);
-        Ok(())
+        let fault = match (first_fault, non_finite(output)) {
+            (Some(i), _) => Some((
+                format!("layer '{}' (the first of the layers that computed one)", self.plan.layers[i].name),
+                self.faults.load(Ordering::Relaxed),
+            )),
+            (None, Some((count, index, value))) => Some((format!("output (first: {value} at element {index})"), count)),
+            (None, None) => None,
+        };
+        match fault {
+            None => Ok(()),
+            Some((place, count)) => {
+                output.fill(f32::NAN);
+                Err(Error::NonFinite { place, count })
+            }
+        }
     }
 
     /// Overwrites a whole tensor (e.g. a skip input of a one-op plan) before [`CpuEngine::run`].
@@ -111,7 +150,7 @@ impl CpuEngine {
             (Op::MaxPool2x2, _) => pool::max_pool_2x2(input, cout, dst),
             (op, Some(w)) => {
                 let out = ConvOut { height: oh, width: ow, valid: layer.valid_out(), relu: layer.epilogue.relu };
-                conv::conv(&self.pool, w, tap_map(op), input, out, dst);
+                conv::conv(&self.pool, w, tap_map(op), input, out, dst, &self.faults);
             }
             (_, None) => unreachable!("conv layer without weights"),
         }
@@ -150,6 +189,11 @@ impl CpuEngine {
             self.tensors[s.dst.tensor] = buf;
         }
     }
+}
+
+/// Elements of the dense scratch: the largest layer output of the batch.
+fn scratch_len(plan: &Plan) -> usize {
+    plan.layers.iter().map(|l| l.out_size.0 * l.out_size.1 * l.output.channels * plan.config.batch).max().unwrap_or(0)
 }
 
 /// The gather rule of a conv-like op.

@@ -4,7 +4,12 @@
 //! injector, which allocates a block every 63 pushes, and the frame loop must allocate nothing.
 //! Here a call publishes a borrowed closure under a mutex, workers claim rows from an atomic
 //! counter, and the call returns when every worker is done with it: no allocation per call.
+//!
+//! Panic safety: a panic in a row (on any thread) is caught where it happens; the call still waits
+//! until no worker touches the closure (it borrows the caller's stack), then re-raises the panic on
+//! the calling thread. Workers survive it, so neither a dangling closure nor a hang can follow.
 
+use std::panic::{catch_unwind, resume_unwind, AssertUnwindSafe};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
 use std::thread::JoinHandle;
@@ -24,6 +29,8 @@ struct State {
     generation: u64,
     busy: usize,
     shutdown: bool,
+    /// A worker's row panicked during the current call.
+    worker_panicked: bool,
 }
 
 struct Shared {
@@ -40,18 +47,19 @@ pub struct RowPool {
 }
 
 impl RowPool {
-    /// `threads` threads in all (the caller counts as one).
+    /// `threads` threads in all (the caller counts as one). A worker the system refuses to start
+    /// is left out: the pool runs on the threads it got ([`RowPool::threads`] says how many).
     pub fn new(threads: usize) -> RowPool {
         let shared = Arc::new(Shared {
-            state: Mutex::new(State { job: None, generation: 0, busy: 0, shutdown: false }),
+            state: Mutex::new(State { job: None, generation: 0, busy: 0, shutdown: false, worker_panicked: false }),
             start: Condvar::new(),
             done: Condvar::new(),
             next_row: AtomicUsize::new(0),
         });
         let workers = (1..threads.max(1))
-            .map(|i| {
+            .map_while(|i| {
                 let shared = shared.clone();
-                std::thread::Builder::new().name(format!("safeuav-cpu-{i}")).spawn(move || worker(&shared)).expect("spawn CPU worker")
+                std::thread::Builder::new().name(format!("safeuav-cpu-{i}")).spawn(move || worker(&shared)).ok()
             })
             .collect();
         RowPool { shared, workers }
@@ -62,7 +70,8 @@ impl RowPool {
         self.workers.len() + 1
     }
 
-    /// Runs `f(row)` once for each row in `0..rows`, spread over the threads; returns when all are done.
+    /// Runs `f(row)` once for each row in `0..rows`, spread over the threads; returns when all are
+    /// done. A panic in `f` is raised again here, after every worker has let go of `f`.
     pub fn for_each_row(&self, rows: usize, f: &(dyn Fn(usize) + Sync)) {
         if self.workers.is_empty() || rows < 2 {
             (0..rows).for_each(f);
@@ -78,14 +87,29 @@ impl RowPool {
             s.job = Some(job);
             s.generation += 1;
             s.busy = self.workers.len();
+            s.worker_panicked = false;
         }
         self.shared.start.notify_all();
-        run_rows(&self.shared, job);
-        let mut s = lock(&self.shared.state);
-        while s.busy > 0 {
-            s = self.shared.done.wait(s).unwrap_or_else(|p| p.into_inner());
+        let mine = catch_unwind(AssertUnwindSafe(|| run_rows(&self.shared, job)));
+        if mine.is_err() {
+            // Stop handing out rows; the workers finish the rows they hold.
+            self.shared.next_row.store(usize::MAX / 2, Ordering::Relaxed);
         }
-        s.job = None;
+        let worker_panicked = {
+            let mut s = lock(&self.shared.state);
+            while s.busy > 0 {
+                s = self.shared.done.wait(s).unwrap_or_else(|p| p.into_inner());
+            }
+            s.job = None;
+            s.worker_panicked
+        };
+        // Only now, with no worker touching `f`, may the caller's stack unwind.
+        if let Err(payload) = mine {
+            resume_unwind(payload);
+        }
+        if worker_panicked {
+            panic!("a CPU worker thread panicked in a row loop");
+        }
     }
 }
 
@@ -119,10 +143,12 @@ fn worker(shared: &Shared) {
             seen = s.generation;
             s.job
         };
-        if let Some(job) = job {
-            run_rows(shared, job);
+        let panicked = job.is_some_and(|job| catch_unwind(AssertUnwindSafe(|| run_rows(shared, job))).is_err());
+        if panicked {
+            shared.next_row.store(usize::MAX / 2, Ordering::Relaxed);
         }
         let mut s = lock(&shared.state);
+        s.worker_panicked |= panicked;
         s.busy -= 1;
         if s.busy == 0 {
             shared.done.notify_all();
@@ -186,6 +212,31 @@ mod tests {
                 });
                 assert!(data.chunks(3).enumerate().all(|(r, c)| c.iter().all(|&v| v == r as f32 + 1.0)));
             }
+        }
+    }
+
+    /// A panicking row, on the calling thread or on a worker, comes back as a panic of the call
+    /// (not a hang, not a worker left on a dead closure) and the pool keeps working.
+    #[test]
+    fn a_panicking_row_is_raised_in_the_caller_and_the_pool_survives() {
+        let pool = RowPool::new(3);
+        let caller = std::thread::current().id();
+        for on_caller in [true, false] {
+            let result = catch_unwind(AssertUnwindSafe(|| {
+                pool.for_each_row(64, &|r| {
+                    let here = std::thread::current().id() == caller;
+                    if r >= 8 && here == on_caller {
+                        panic!("row {r}");
+                    }
+                    std::thread::sleep(std::time::Duration::from_micros(200));
+                })
+            }));
+            assert!(result.is_err(), "the panic on the {} was lost", if on_caller { "caller" } else { "worker" });
+            let count = AtomicUsize::new(0);
+            pool.for_each_row(100, &|_| {
+                count.fetch_add(1, Ordering::Relaxed);
+            });
+            assert_eq!(count.load(Ordering::Relaxed), 100);
         }
     }
 }

@@ -60,6 +60,11 @@ pub fn adapters() -> Vec<wgpu::Adapter> {
     list
 }
 
+/// The adapter asked for: `choice`, else `SAFEUAV_ADAPTER`; empty counts as not set.
+pub fn requested_adapter(choice: Option<&str>) -> Option<String> {
+    choice.map(str::to_string).or_else(|| std::env::var("SAFEUAV_ADAPTER").ok()).filter(|c| !c.trim().is_empty())
+}
+
 /// Picks an adapter: `choice` (or `SAFEUAV_ADAPTER`) is an index into [`adapters`], `cpu` for a
 /// software adapter, or part of an adapter's name; without one, the best-ranked adapter.
 fn pick(choice: Option<&str>) -> Result<wgpu::Adapter> {
@@ -72,8 +77,7 @@ fn pick(choice: Option<&str>) -> Result<wgpu::Adapter> {
             "wgpu found no adapter (install a Vulkan driver; on Debian `apt-get install mesa-vulkan-drivers libvulkan1` gives the software one)".into(),
         ));
     }
-    let env = std::env::var("SAFEUAV_ADAPTER").ok();
-    let Some(choice) = choice.map(str::to_string).or(env).filter(|c| !c.is_empty()) else {
+    let Some(choice) = requested_adapter(choice) else {
         return Ok(list.remove(0));
     };
     let found = if let Ok(i) = choice.parse::<usize>() {
@@ -93,7 +97,8 @@ fn pick(choice: Option<&str>) -> Result<wgpu::Adapter> {
 /// `SAFEUAV_TILES=PXxCO[xWPX]` (e.g. `8x8x16`: 8 pixels by 8 output channels per invocation, 16
 /// pixels in the sliding-window kernel) overrides the tile shape, for tuning on a new adapter.
 fn tiles_from_env() -> Result<Option<Tiles>> {
-    let Ok(v) = std::env::var("SAFEUAV_TILES") else {
+    // Empty counts as not set, as for SAFEUAV_ADAPTER.
+    let Some(v) = std::env::var("SAFEUAV_TILES").ok().filter(|v| !v.trim().is_empty()) else {
         return Ok(None);
     };
     let bad = || {

@@ -52,6 +52,7 @@ impl FrameInput {
             ("PIXELS", pixels as f64),
             ("BGR", b(meta.color_order == ColorOrder::Bgr)),
             ("MINMAX", b(minmax)),
+            ("GRAY", b(meta.inputs.first() == Some(&crate::model::InputMap::Gray))),
             ("ROW_INVOCATIONS", row_inv as f64),
         ];
         let source = kernels::instantiate(kernels::FRAME, &[]);
@@ -80,8 +81,16 @@ pub struct HeadPost {
 }
 
 impl HeadPost {
-    /// Builds the post-processing of `output` (the plan's f32 output tensor).
-    pub fn new(f: &mut PipelineFactory<'_>, plan: &Plan, output: &wgpu::Buffer, output_bytes: u64, softmax: bool, max_groups: u32) -> Self {
+    /// Builds the post-processing of `output` (the plan's f32 output tensor); argmax counts pixels
+    /// with non-finite logits into `faults`.
+    pub fn new(
+        f: &mut PipelineFactory<'_>,
+        plan: &Plan,
+        (output, output_bytes): (&wgpu::Buffer, u64),
+        faults: &wgpu::Buffer,
+        softmax: bool,
+        max_groups: u32,
+    ) -> Self {
         let c = plan.config;
         let pixels = (c.batch * c.height * c.width) as u64;
         let classes = f.device().create_buffer(&wgpu::BufferDescriptor {
@@ -91,14 +100,14 @@ impl HeadPost {
             mapped_at_creation: false,
         });
         let source = kernels::instantiate(kernels::HEAD, &[]);
-        let bindings = [false, false];
+        let bindings = [false, false, false];
         let out_binding =
             || wgpu::BindingResource::Buffer(wgpu::BufferBinding { buffer: output, offset: 0, size: wgpu::BufferSize::new(output_bytes) });
         let mut make = |entry: &str, items: u64| {
             let (gx, gy, row_inv) = grid_1d(items, max_groups);
             let constants = [("PIXELS", pixels as f64), ("CLASSES", c.out_channels as f64), ("ROW_INVOCATIONS", row_inv as f64)];
             let pipeline = f.pipeline(entry, &source, entry, &bindings, &constants);
-            let bind_group = bind(f, &bindings, entry, [out_binding(), classes.as_entire_binding()]);
+            let bind_group = bind(f, &bindings, entry, [out_binding(), classes.as_entire_binding(), faults.as_entire_binding()]);
             Dispatch { label: entry.into(), kernel: entry.into(), pipeline, bind_group, groups: (gx, gy, 1), second: None }
         };
         let softmax = softmax.then(|| make("softmax", pixels));

@@ -50,6 +50,8 @@ pub struct Tensors<'a> {
     pub dummy_read: &'a wgpu::Buffer,
     /// Bound where a kernel has no running sum.
     pub dummy_rw: &'a wgpu::Buffer,
+    /// The run's numerical-fault counters (see `kernels/conv.wgsl`).
+    pub faults: &'a wgpu::Buffer,
 }
 
 impl Tensors<'_> {
@@ -134,13 +136,30 @@ fn layer_cov(layer: &Layer, tiles: Tiles) -> u32 {
     }
 }
 
+/// Device bytes of a layer's packed weights and bias (0 for a pool).
+pub fn weight_bytes(layer: &Layer, tiles: Tiles, dtype: DType) -> u64 {
+    let Some((w, _)) = &layer.params else {
+        return 0;
+    };
+    let taps = w.len() / (layer.input.channels * layer.output.channels);
+    let pad = cout_pad(layer, tiles);
+    (taps * layer.input.channels * pad * dtype.size() + pad * 4) as u64
+}
+
 fn cout_pad(layer: &Layer, tiles: Tiles) -> usize {
     let block = 4 * layer_cov(layer, tiles) as usize;
     layer.output.channels.div_ceil(block) * block
 }
 
-/// The conv kernel for a conv, transposed-conv or head layer.
-pub fn conv(f: &mut PipelineFactory<'_>, t: &Tensors<'_>, layer: &Layer, w: &LayerWeights, tiles: Tiles, max_groups: u32) -> Dispatch {
+/// The conv kernel for a conv, transposed-conv or head layer (plan index `index`).
+pub fn conv(
+    f: &mut PipelineFactory<'_>,
+    t: &Tensors<'_>,
+    (index, layer): (usize, &Layer),
+    w: &LayerWeights,
+    tiles: Tiles,
+    max_groups: u32,
+) -> Dispatch {
     let (input, output, ep) = (layer.input, layer.output, layer.epilogue);
     // A slice read and written in one dispatch (Large's bottleneck) must be bound read_write twice:
     // wgpu forbids one buffer as both read-only and writable storage in a dispatch.
@@ -183,6 +202,7 @@ pub fn conv(f: &mut PipelineFactory<'_>, t: &Tensors<'_>, layer: &Layer, w: &Lay
             ("W_T", t.weights.name().into()),
             ("SKIP_T", skip_ty.name().into()),
             ("SUM_T", sum_ty.name().into()),
+            ("DST_MAX", format!("{:e}", t.ty[output.tensor].max())),
         ]);
         kernels::instantiate(kernels::CONV, &subs)
     };
@@ -233,8 +253,9 @@ pub fn conv(f: &mut PipelineFactory<'_>, t: &Tensors<'_>, layer: &Layer, w: &Lay
         ("SUM_MODE", ep.sum_into.map_or(0.0, |s| if s.first { 1.0 } else { 2.0 })),
         ("SUM_STRIDE", ep.sum_into.map_or(0.0, |s| t.stride(s.dst))),
         ("SUM_OFFSET", ep.sum_into.map_or(0.0, |s| s.dst.offset as f64)),
+        ("LAYER", index as f64),
     ];
-    let bindings = [!src_rw, true, true, false, true, false];
+    let bindings = [!src_rw, true, true, false, true, false, false];
     let entry = if transposed {
         "main_phase"
     } else if window.is_some() {
@@ -247,8 +268,15 @@ pub fn conv(f: &mut PipelineFactory<'_>, t: &Tensors<'_>, layer: &Layer, w: &Lay
     let second = transposed.then(|| (f.pipeline(&layer.name, &source(1), entry, &bindings, &constants), (gx, gy, co_blocks * 2)));
     let skip = ep.add.map_or(t.dummy_read.as_entire_binding(), |s| t.binding(s.tensor));
     let sum = ep.sum_into.map_or(t.dummy_rw.as_entire_binding(), |s| t.binding(s.dst.tensor));
-    let resources =
-        [t.binding(input.tensor), w.weights.as_entire_binding(), w.bias.as_entire_binding(), t.binding(output.tensor), skip, sum];
+    let resources = [
+        t.binding(input.tensor),
+        w.weights.as_entire_binding(),
+        w.bias.as_entire_binding(),
+        t.binding(output.tensor),
+        skip,
+        sum,
+        t.faults.as_entire_binding(),
+    ];
     let bind_group = bind(f, &bindings, &layer.name, resources);
     let variant = format!("px{px}co{}", 4 * cov);
     Dispatch {

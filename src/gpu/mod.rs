@@ -13,11 +13,12 @@ pub mod memory;
 mod profile;
 mod two_stage;
 
-pub use device::{adapters, describe, Gpu, Tiles};
+pub use device::{adapters, describe, requested_adapter, Gpu, Tiles};
 pub use profile::ProfileMethod;
 pub use two_stage::GpuTwoStage;
 
 use crate::error::{Error, Result};
+use crate::frame::Output;
 use crate::model::{layer_weights, ConvWeights, Model, ModelMeta};
 use crate::net::{Op, Plan};
 use crate::numeric::{check_len, DType, Precision};
@@ -31,14 +32,6 @@ pub enum GpuInput<'a> {
     F32(&'a [f32]),
     /// `batch` packed RGB8 frames (`H*W*3` bytes each), normalised on the GPU.
     Rgb8(&'a [u8]),
-}
-
-/// Output of one GPU run.
-pub enum GpuOutput<'a> {
-    /// `[batch, H, W, Cout]` f32 (logits, or probabilities with softmax on).
-    F32(&'a mut [f32]),
-    /// `[batch, H, W]` class indices (argmax on the GPU).
-    Classes(&'a mut [u8]),
 }
 
 /// Device memory the engine allocated, in bytes.
@@ -72,6 +65,9 @@ pub struct GpuEngine {
     output: (usize, u64),
     staging: wgpu::Buffer,
     class_staging: wgpu::Buffer,
+    /// Numerical-fault counters of the run (`kernels/conv.wgsl`), copied behind the output into
+    /// the staging buffer so that they come back in the same map.
+    faults: wgpu::Buffer,
     memory: DeviceMemory,
     softmax: bool,
     buffer_of: Vec<usize>,
@@ -79,14 +75,26 @@ pub struct GpuEngine {
     map_state: Arc<AtomicU8>,
 }
 
+/// Bytes of the fault counters: `[stores with a fault, 65535 - first layer, pixels with a
+/// non-finite logit, unused]`.
+const FAULT_BYTES: u64 = 16;
+
 /// Longest a run may take before it is reported as hung.
 const RUN_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(600);
 
 impl GpuEngine {
-    /// Opens the adapter (`adapter` as in [`Gpu::open`]) and builds everything for `plan`.
-    pub fn new(model: &Model, plan: Plan, precision: Precision, adapter: Option<&str>, softmax: bool) -> Result<Self> {
+    /// Opens the adapter (`adapter` as in [`Gpu::open`]) and builds everything for `plan`;
+    /// `memory_limit` as in [`crate::EngineConfig::memory_limit`].
+    pub fn new(
+        model: &Model,
+        plan: Plan,
+        precision: Precision,
+        adapter: Option<&str>,
+        softmax: bool,
+        memory_limit: Option<u64>,
+    ) -> Result<Self> {
         let weights = plan.layers.iter().map(|l| layer_weights(model, l)).collect();
-        Self::with_weights(plan, weights, &model.meta, precision, adapter, softmax)
+        Self::on_device(Arc::new(Gpu::open(adapter)?), plan, weights, &model.meta, (precision, softmax), memory_limit)
     }
 
     /// An engine for any plan (e.g. one op alone, for tests) with repacked weights per layer;
@@ -99,18 +107,21 @@ impl GpuEngine {
         adapter: Option<&str>,
         softmax: bool,
     ) -> Result<Self> {
-        Self::on_device(Arc::new(Gpu::open(adapter)?), plan, conv_weights, meta, precision, softmax)
+        Self::on_device(Arc::new(Gpu::open(adapter)?), plan, conv_weights, meta, (precision, softmax), None)
     }
 
     /// As [`GpuEngine::with_weights`], on a device already open (several engines can share one,
-    /// as the two stages of the two-stage pipeline do).
+    /// as the two stages of the two-stage pipeline do). The device memory it needs is computed
+    /// first and checked against `memory_limit` (on a software adapter, whose device memory is
+    /// host memory, also against the memory available); an allocation the device refuses is
+    /// [`Error::TooLarge`] with that figure.
     pub fn on_device(
         gpu: Arc<Gpu>,
         plan: Plan,
         conv_weights: Vec<Option<ConvWeights>>,
         meta: &ModelMeta,
-        precision: Precision,
-        softmax: bool,
+        (precision, softmax): (Precision, bool),
+        memory_limit: Option<u64>,
     ) -> Result<Self> {
         let weight_type = precision.storage();
         if weight_type == DType::F16 && !gpu.features.contains(wgpu::Features::SHADER_F16) {
@@ -141,7 +152,17 @@ impl GpuEngine {
             }
         }
         let mem = memory::plan_memory(&plan, bytes);
+        let c = plan.config;
+        let pixels = (c.batch * c.height * c.width) as u64;
+        let weight_bytes: u64 = plan.layers.iter().map(|l| layers::weight_bytes(l, gpu.tiles, weight_type)).sum();
+        // Readbacks of the output and class map, the class map itself, the RGB8 upload.
+        let staging_bytes = 2 * (bytes(plan.output) + pixels.div_ceil(4) * 4) + (pixels * 3).div_ceil(4) * 4;
+        let needed = mem.total() + weight_bytes + staging_bytes;
+        let software = gpu.info.device_type == wgpu::DeviceType::Cpu;
+        let limit = crate::alloc::limit(memory_limit, software)?;
+        crate::alloc::check(|| format!("the GPU engine for {} on {}", plan.describe(), gpu.info.name), needed, &limit)?;
         let device = &gpu.device;
+        let out_of_memory = device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
         let storage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::COPY_SRC;
         let buffers: Vec<wgpu::Buffer> = mem
             .buffers
@@ -165,6 +186,12 @@ impl GpuEngine {
             })
         };
         let (dummy_read, dummy_rw) = (dummy("unused read"), dummy("unused read_write"));
+        let faults = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("numerical faults"),
+            size: FAULT_BYTES,
+            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
         let tensors = Tensors {
             plan: &plan,
             buffer: mem.buffer_of.iter().map(|&b| &buffers[b]).collect(),
@@ -172,18 +199,19 @@ impl GpuEngine {
             weights: weight_type,
             dummy_read: &dummy_read,
             dummy_rw: &dummy_rw,
+            faults: &faults,
         };
 
         let mut factory = kernels::PipelineFactory::new(device);
         let mut weights = Vec::new();
         let mut layers = Vec::new();
-        for (layer, cw) in plan.layers.iter().zip(&conv_weights) {
+        for (index, (layer, cw)) in plan.layers.iter().zip(&conv_weights).enumerate() {
             let dispatch = if layer.op == Op::MaxPool2x2 {
                 layers::max_pool(&mut factory, &tensors, layer, max_groups)
             } else {
                 let cw = cw.as_ref().ok_or_else(|| Error::InvalidArgument(format!("layer {} has no weights", layer.name)))?;
                 let lw = layers::upload_weights(device, &limits, layer, cw, gpu.tiles, weight_type)?;
-                let d = layers::conv(&mut factory, &tensors, layer, &lw, gpu.tiles, max_groups);
+                let d = layers::conv(&mut factory, &tensors, (index, layer), &lw, gpu.tiles, max_groups);
                 weights.push(lw);
                 d
             };
@@ -192,7 +220,7 @@ impl GpuEngine {
         let input = (mem.buffer_of[plan.input], bytes(plan.input));
         let output = (mem.buffer_of[plan.output], bytes(plan.output));
         let frame = frame::FrameInput::new(&mut factory, &plan, meta, &buffers[input.0], input.1, max_groups);
-        let head = frame::HeadPost::new(&mut factory, &plan, &buffers[output.0], output.1, softmax, max_groups);
+        let head = frame::HeadPost::new(&mut factory, &plan, (&buffers[output.0], output.1), &faults, softmax, max_groups);
         let readback = |label, size| {
             device.create_buffer(&wgpu::BufferDescriptor {
                 label: Some(label),
@@ -201,14 +229,22 @@ impl GpuEngine {
                 mapped_at_creation: false,
             })
         };
-        let staging = readback("output readback", output.1);
-        let class_staging = readback("class readback", head.classes.size());
+        let staging = readback("output readback", output.1 + FAULT_BYTES);
+        let class_staging = readback("class readback", head.classes.size() + FAULT_BYTES);
         let memory = DeviceMemory {
             weights: weights.iter().map(|w| w.weights.size() + w.bias.size()).sum(),
             activations: mem.total(),
             staging: staging.size() + class_staging.size() + frame.upload.size() + frame.ranges.size() + head.classes.size(),
         };
         drop(tensors);
+        if let Some(e) = pollster::block_on(out_of_memory.pop()) {
+            return Err(Error::TooLarge {
+                what: format!("the GPU engine for {} on {}", plan.describe(), gpu.info.name),
+                needed,
+                limit: 0,
+                limit_what: format!("what the device could allocate ({e})"),
+            });
+        }
         let mut engine = GpuEngine {
             gpu,
             plan,
@@ -221,6 +257,7 @@ impl GpuEngine {
             output,
             staging,
             class_staging,
+            faults,
             memory,
             softmax,
             buffer_of: mem.buffer_of.clone(),
@@ -271,10 +308,12 @@ impl GpuEngine {
         self.layers.iter().map(|d| d.kernel.as_str())
     }
 
-    /// One run: upload, every dispatch in one pass, readback, one submit.
-    pub fn run(&mut self, input: GpuInput<'_>, output: GpuOutput<'_>) -> Result<()> {
+    /// One run: upload, every dispatch in one pass, readback, one submit. A NaN or infinity in an
+    /// f32 input is refused; one computed by any layer (or an f16 store out of range) makes the
+    /// run an [`Error::NonFinite`] with the output poisoned (see [`Output::poison`]).
+    pub fn run(&mut self, input: GpuInput<'_>, output: Output<'_>) -> Result<()> {
         let rgb = matches!(input, GpuInput::Rgb8(_));
-        let classes = matches!(output, GpuOutput::Classes(_));
+        let classes = output.is_classes();
         self.upload(input)?;
         self.check_output(&output)?;
         let mut encoder = self.gpu.device.create_command_encoder(&Default::default());
@@ -290,6 +329,7 @@ impl GpuEngine {
         match input {
             GpuInput::F32(x) => {
                 check_len("input", "f32 elements", x.len(), self.plan.input_len())?;
+                crate::numeric::check_finite_input("input", x)?;
                 self.gpu.queue.write_buffer(&self.buffers[self.input.0], 0, bytemuck::cast_slice(x));
             }
             GpuInput::Rgb8(rgb) => {
@@ -301,16 +341,17 @@ impl GpuEngine {
         Ok(())
     }
 
-    pub(crate) fn check_output(&self, output: &GpuOutput<'_>) -> Result<()> {
+    pub(crate) fn check_output(&self, output: &Output<'_>) -> Result<()> {
         let c = self.plan.config;
         match output {
-            GpuOutput::F32(y) => check_len("output", "f32 elements", y.len(), self.plan.output_len()),
-            GpuOutput::Classes(y) => check_len("class map", "bytes", y.len(), c.batch * c.height * c.width),
+            Output::F32(y) => check_len("output", "f32 elements", y.len(), self.plan.output_len()),
+            Output::Classes(y) => check_len("class map", "bytes", y.len(), c.batch * c.height * c.width),
         }
     }
 
     /// Records the run into `encoder`: the input stage (for RGB8 input), every layer, softmax, argmax.
     pub(crate) fn record(&self, encoder: &mut wgpu::CommandEncoder, rgb: bool, classes: bool) {
+        encoder.clear_buffer(&self.faults, 0, None);
         if rgb && self.frame.range_pass.is_some() {
             encoder.clear_buffer(&self.frame.ranges, 0, None);
         }
@@ -327,7 +368,8 @@ impl GpuEngine {
         }
     }
 
-    /// Copies the output (or the class map) to its readback buffer; returns `(buffer, bytes)`.
+    /// Copies the output (or the class map), then the fault counters, to its readback buffer;
+    /// returns `(buffer, bytes of the output)`.
     pub(crate) fn copy_out(&self, encoder: &mut wgpu::CommandEncoder, classes: bool) -> (wgpu::Buffer, u64) {
         let (src, staging, bytes) = if classes {
             (&self.head.classes, &self.class_staging, self.head.classes.size())
@@ -335,36 +377,60 @@ impl GpuEngine {
             (&self.buffers[self.output.0], &self.staging, self.output.1)
         };
         encoder.copy_buffer_to_buffer(src, 0, staging, 0, bytes);
+        encoder.copy_buffer_to_buffer(&self.faults, 0, staging, bytes, FAULT_BYTES);
         // A wgpu::Buffer is a reference-counted handle: the clone does not allocate.
         (staging.clone(), bytes)
     }
 
-    /// Waits for `index`, maps the readback buffer and copies it into `output`.
+    /// Waits for `index`, maps the readback buffer and copies it into `output`; a numerical fault
+    /// the kernels counted poisons it and is the error.
     pub(crate) fn read_back(
         &self,
         index: wgpu::SubmissionIndex,
         (staging, bytes): (wgpu::Buffer, u64),
-        output: GpuOutput<'_>,
+        mut output: Output<'_>,
     ) -> Result<()> {
         // The map status flag is made once and reused (an Arc clone does not allocate).
         self.map_state.store(0, Ordering::Relaxed);
         let done = self.map_state.clone();
-        staging.slice(..bytes).map_async(wgpu::MapMode::Read, move |r| done.store(if r.is_ok() { 1 } else { 2 }, Ordering::Release));
+        staging
+            .slice(..bytes + FAULT_BYTES)
+            .map_async(wgpu::MapMode::Read, move |r| done.store(if r.is_ok() { 1 } else { 2 }, Ordering::Release));
         self.wait(index)?;
         if self.map_state.load(Ordering::Acquire) != 1 {
             return Err(Error::Gpu("reading the output back failed (device lost?)".into()));
         }
-        {
-            let view = staging.slice(..bytes).get_mapped_range().map_err(|e| Error::Gpu(format!("cannot map the output: {e}")))?;
-            match output {
-                GpuOutput::F32(y) => y.copy_from_slice(bytemuck::cast_slice(&view[..])),
-                GpuOutput::Classes(y) => {
+        let faults = {
+            let view =
+                staging.slice(..bytes + FAULT_BYTES).get_mapped_range().map_err(|e| Error::Gpu(format!("cannot map the output: {e}")))?;
+            let (data, counters) = view.split_at(bytes as usize);
+            match &mut output {
+                Output::F32(y) => y.copy_from_slice(bytemuck::cast_slice(data)),
+                Output::Classes(y) => {
                     let n = y.len();
-                    y.copy_from_slice(&view[..n]);
+                    y.copy_from_slice(&data[..n]);
                 }
             }
-        }
+            let c: [u32; 4] = bytemuck::pod_read_unaligned(counters);
+            c
+        };
         staging.unmap();
+        self.fault_error(faults).map_err(|e| {
+            output.poison();
+            e
+        })
+    }
+
+    /// The error the fault counters read back describe, if any.
+    fn fault_error(&self, [stores, first, pixels, _]: [u32; 4]) -> Result<()> {
+        if stores > 0 {
+            let layer = self.plan.layers.get(65535usize.saturating_sub(first as usize)).map_or("?", |l| l.name.as_str());
+            let place = format!("layer '{layer}' (the first of the layers that computed one, or stored one beyond its f16 range)");
+            return Err(Error::NonFinite { place, count: stores as usize });
+        }
+        if pixels > 0 {
+            return Err(Error::NonFinite { place: "the logits behind the class map".into(), count: pixels as usize });
+        }
         Ok(())
     }
 

@@ -3,8 +3,9 @@
 
 use super::kernels::{self, grid_1d, PipelineFactory};
 use super::layers::{bind, Dispatch};
-use super::{Gpu, GpuEngine, GpuInput, GpuOutput};
+use super::{Gpu, GpuEngine, GpuInput};
 use crate::error::Result;
+use crate::frame::Output;
 use crate::model::{layer_weights, Model};
 use crate::net::Plan;
 use crate::numeric::Precision;
@@ -19,15 +20,21 @@ pub struct GpuTwoStage {
 
 impl GpuTwoStage {
     /// Builds both engines on one device; the first's `Cout` channels land at channel 3 of the second's input.
-    pub fn new(first: (&Model, Plan), second: (&Model, Plan), precision: Precision, adapter: Option<&str>) -> Result<Self> {
+    pub fn new(
+        first: (&Model, Plan),
+        second: (&Model, Plan),
+        precision: Precision,
+        adapter: Option<&str>,
+        memory_limit: Option<u64>,
+    ) -> Result<Self> {
         let gpu = Arc::new(Gpu::open(adapter)?);
         let weights = |m: &Model, p: &Plan| p.layers.iter().map(|l| layer_weights(m, l)).collect();
         let (m1, p1) = first;
         let (m2, p2) = second;
         let w1 = weights(m1, &p1);
         let w2 = weights(m2, &p2);
-        let first = GpuEngine::on_device(gpu.clone(), p1, w1, &m1.meta, precision, false)?;
-        let second = GpuEngine::on_device(gpu.clone(), p2, w2, &m2.meta, precision, false)?;
+        let first = GpuEngine::on_device(gpu.clone(), p1, w1, &m1.meta, (precision, false), memory_limit)?;
+        let second = GpuEngine::on_device(gpu.clone(), p2, w2, &m2.meta, (precision, false), memory_limit)?;
         let c1 = first.plan().config;
         let c2 = second.plan().config;
         let items = (c1.batch * c1.height * c1.width * c1.out_channels) as u64;
@@ -64,12 +71,13 @@ impl GpuTwoStage {
         &self.first
     }
 
-    /// Runs both nets on packed RGB8 frames; `first_out` receives the first net's output too.
-    pub fn run(&mut self, rgb: &[u8], first_out: &mut [f32], second_out: GpuOutput<'_>) -> Result<()> {
-        let classes = matches!(second_out, GpuOutput::Classes(_));
+    /// Runs both nets on packed RGB8 frames; `first_out` receives the first net's output too. A
+    /// numerical fault in either poisons both outputs.
+    pub fn run(&mut self, rgb: &[u8], first_out: &mut [f32], mut second_out: Output<'_>) -> Result<()> {
+        let classes = second_out.is_classes();
         self.first.upload(GpuInput::Rgb8(rgb))?;
         self.second.upload(GpuInput::Rgb8(rgb))?;
-        self.first.check_output(&GpuOutput::F32(first_out))?;
+        self.first.check_output(&Output::F32(first_out))?;
         self.second.check_output(&second_out)?;
         let gpu = self.first.gpu().clone();
         let mut encoder = gpu.device.create_command_encoder(&Default::default());
@@ -79,7 +87,12 @@ impl GpuTwoStage {
         let read1 = self.first.copy_out(&mut encoder, false);
         let read2 = self.second.copy_out(&mut encoder, classes);
         let index = gpu.queue.submit([encoder.finish()]);
-        self.first.read_back(index.clone(), read1, GpuOutput::F32(first_out))?;
+        // A fault in the first stage makes the second's input meaningless: its output is poisoned
+        // too (its staging buffer was never mapped, so nothing is left to unmap).
+        if let Err(e) = self.first.read_back(index.clone(), read1, Output::F32(first_out)) {
+            second_out.poison();
+            return Err(e);
+        }
         self.second.read_back(index, read2, second_out)
     }
 }

@@ -345,6 +345,12 @@ impl Plan {
         self.tensors[self.output].image_len() * self.config.batch
     }
 
+    /// `large 3->1 at 240x320, batch 1`, for messages.
+    pub fn describe(&self) -> String {
+        let c = self.config;
+        format!("{} {}->{} at {}x{}, batch {}", c.arch, c.in_channels, c.out_channels, c.height, c.width, c.batch)
+    }
+
     /// Shape string `[c, h, w]` of a slice, for tables.
     pub fn slice_shape(&self, s: &Slice) -> [usize; 3] {
         let t = &self.tensors[s.tensor];
