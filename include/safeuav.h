@@ -4,7 +4,18 @@
  * one (libsafeuav.so / .dylib / .dll), both built by `cargo build --release`.
  *
  * Every call returns a status; on failure suav_last_error() says what was expected and what was
- * found. No call panics or aborts: an internal failure is SUAV_ERR_INTERNAL.
+ * found. No call panics or aborts: an internal failure is SUAV_ERR_INTERNAL; memory the engine
+ * would need beyond what is available (or SAFEUAV_MEMORY_LIMIT, in bytes or with a K/M/G suffix)
+ * is SUAV_ERR_TOO_LARGE, refused before anything is allocated.
+ *
+ * Numerical faults: a NaN or infinity in the input, computed inside the net (e.g. beyond f16's
+ * range) or in its output is SUAV_ERR_NON_FINITE. A run that fails for any reason but an invalid
+ * argument leaves its output poisoned: every float NaN, every class 255 (unknown). A class map
+ * never says H (0, safe to land) where the engine does not know.
+ *
+ * Handles: a pointer that is not a live engine (never created, or destroyed) is
+ * SUAV_ERR_INVALID_ARGUMENT; suav_engine_destroy on it is a no-op, so destroying twice is
+ * harmless. Using an engine after destroying it is still a bug: its address may be reused.
  *
  * Threading: an engine must not be used from two threads at once (calls on one engine are not
  * synchronised); different engines may be used from different threads. suav_last_error() is per
@@ -31,8 +42,10 @@ typedef enum suav_status {
     SUAV_ERR_IO = 2,               /* a file could not be read */
     SUAV_ERR_MODEL = 3,            /* the model file is not valid */
     SUAV_ERR_NO_DEVICE = 4,        /* no GPU adapter (SUAV_BACKEND_GPU) */
-    SUAV_ERR_DEVICE_LOST = 5,      /* the GPU failed while running */
-    SUAV_ERR_INTERNAL = 6          /* a bug in the engine */
+    SUAV_ERR_DEVICE_LOST = 5,      /* the GPU failed while running (lost device: create a new engine) */
+    SUAV_ERR_INTERNAL = 6,         /* a bug in the engine */
+    SUAV_ERR_NON_FINITE = 7,       /* numerical fault: NaN/inf in input, net or output; output poisoned */
+    SUAV_ERR_TOO_LARGE = 8         /* more memory (or a larger device binding) than available or allowed */
 } suav_status;
 
 typedef enum suav_backend {
@@ -65,17 +78,18 @@ suav_status suav_engine_output_shape(const suav_engine *e, uint32_t *height, uin
  * normalised as the model file declares. out: [batch, H, W, Cout] float32, out_len elements. */
 suav_status suav_engine_run_rgb8(suav_engine *e, const uint8_t *rgb, size_t row_stride_bytes, float *out, size_t out_len);
 
-/* As suav_engine_run_rgb8, writing each pixel's class (argmax; 0 = H, 1 = V, 2 = O for HVO models):
- * classes: [batch, H, W] bytes, classes_len elements. */
+/* As suav_engine_run_rgb8, writing each pixel's class (argmax; 0 = H, 1 = V, 2 = O for HVO models,
+ * 255 = unknown where a logit was not finite): classes: [batch, H, W] bytes, classes_len elements. */
+#define SUAV_CLASS_UNKNOWN 255
 suav_status suav_engine_run_rgb8_classes(suav_engine *e, const uint8_t *rgb, size_t row_stride_bytes, uint8_t *classes, size_t classes_len);
 
-/* Normalised input [batch, H, W, Cin] float32 (in_len elements) to [batch, H, W, Cout] (out_len). */
+/* Normalised input [batch, H, W, Cin] float32 (in_len elements, all finite) to [batch, H, W, Cout] (out_len). */
 suav_status suav_engine_run_f32(suav_engine *e, const float *nhwc, size_t in_len, float *out, size_t out_len);
 
 /* The message of the last failed call on this thread ("" after a success). */
 const char *suav_last_error(void);
 
-/* Frees an engine; NULL is ignored. */
+/* Frees an engine; NULL, and a pointer that is not a live engine (e.g. destroyed already), are ignored. */
 void suav_engine_destroy(suav_engine *e);
 
 #ifdef __cplusplus

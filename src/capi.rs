@@ -4,6 +4,11 @@
 //!
 //! Threading: one engine must not be used from two threads at once; different engines may run on
 //! different threads. `suav_last_error` is per thread.
+//!
+//! Handles are checked: every engine `create` returns is recorded, so a pointer that is not a live
+//! engine (never created, or already destroyed) is `SUAV_ERR_INVALID_ARGUMENT`, and destroying one
+//! twice is a no-op, not a double free. Lengths and strides are checked, with overflow-checked
+//! arithmetic, before any caller buffer is looked at.
 
 #![allow(non_camel_case_types)]
 
@@ -11,8 +16,17 @@ use crate::engine::{Backend, Engine, EngineConfig, Input, Output, Precision};
 use crate::error::Error;
 use crate::model::Model;
 use std::cell::RefCell;
+use std::collections::BTreeSet;
 use std::ffi::{c_char, CStr, CString};
 use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::sync::Mutex;
+
+/// Addresses of the engines `create` returned and `destroy` has not freed.
+static LIVE: Mutex<BTreeSet<usize>> = Mutex::new(BTreeSet::new());
+
+fn live() -> std::sync::MutexGuard<'static, BTreeSet<usize>> {
+    LIVE.lock().unwrap_or_else(|p| p.into_inner())
+}
 
 /// Status of every call (`suav_status` in C).
 #[repr(C)]
@@ -157,8 +171,10 @@ fn create(out: *mut *mut suav_engine, config: *const suav_config, load: impl FnO
     }
     let config = engine_config(config)?;
     let engine = Engine::new(&load()?, &config)?;
+    let handle = Box::into_raw(Box::new(suav_engine { engine }));
+    live().insert(handle as usize);
     // SAFETY: `out` was checked non-null above.
-    unsafe { *out = Box::into_raw(Box::new(suav_engine { engine })) };
+    unsafe { *out = handle };
     Ok(())
 }
 
@@ -215,12 +231,11 @@ pub unsafe extern "C" fn suav_engine_output_shape(
     channels: *mut u32,
 ) -> suav_status {
     guard(|| {
-        // SAFETY: the caller passes an engine from create, or null (checked).
-        let e = unsafe { e.as_ref() }.ok_or_else(|| null("engine"))?;
+        let e = &*engine_mut(e.cast_mut())?;
         if height.is_null() || width.is_null() || channels.is_null() {
             return Err(null("an output pointer"));
         }
-        let (h, w, c) = e.engine.output_shape();
+        let (h, w, c) = e.output_shape();
         // SAFETY: checked non-null.
         unsafe {
             *height = h as u32;
@@ -232,20 +247,43 @@ pub unsafe extern "C" fn suav_engine_output_shape(
 }
 
 fn engine_mut<'a>(e: *mut suav_engine) -> Result<&'a mut Engine, Error> {
-    // SAFETY: the caller passes an engine from create (not in use on another thread), or null.
-    unsafe { e.as_mut() }.map(|e| &mut e.engine).ok_or_else(|| null("engine"))
+    if e.is_null() {
+        return Err(null("engine"));
+    }
+    if !live().contains(&(e as usize)) {
+        return Err(Error::InvalidArgument("engine is not a live engine (never created, or already destroyed)".into()));
+    }
+    // SAFETY: `e` came from `create` and was not destroyed (checked above); the caller does not use
+    // it on another thread at the same time (the header's contract).
+    Ok(unsafe { &mut (*e).engine })
 }
 
+/// The caller's RGB8 frames: exactly the bytes the engine reads (every row but the last at full
+/// stride), computed with overflow checks before a slice is made.
 fn rgb_frames<'a>(e: &Engine, rgb: *const u8, row_stride: usize) -> Result<&'a [u8], Error> {
     if rgb.is_null() {
         return Err(null("rgb"));
     }
     let c = e.plan().config;
-    if row_stride < c.width * 3 {
-        return Err(Error::InvalidArgument(format!("row_stride_bytes must be at least {}, found {row_stride}", c.width * 3)));
+    let span = crate::frame::rgb8_span(c.height, c.width, c.batch, row_stride)?;
+    // SAFETY: the header documents that `rgb` holds batch * height rows of `row_stride` bytes;
+    // `span` is no more than that and fits the address space (checked).
+    Ok(unsafe { std::slice::from_raw_parts(rgb, span) })
+}
+
+/// `len` elements at `ptr` as a slice, once `len` is the `expected` count (checked first, so that
+/// no slice longer than the engine's buffers is ever made from a caller's length).
+///
+/// # Safety
+/// `ptr` holds `len` writable elements (the caller's contract).
+unsafe fn caller_slice<'a, T>(ptr: *mut T, len: usize, expected: usize, what: &str, unit: &str) -> Result<&'a mut [T], Error> {
+    if ptr.is_null() {
+        return Err(null(what));
     }
-    // SAFETY: the header documents that `rgb` holds batch * height rows of `row_stride` bytes.
-    Ok(unsafe { std::slice::from_raw_parts(rgb, row_stride * c.height * c.batch) })
+    crate::numeric::check_len(what, unit, len, expected)?;
+    // SAFETY: non-null, `len` elements by the caller's contract, and `len` is the engine's own
+    // buffer length, which fits the address space.
+    Ok(unsafe { std::slice::from_raw_parts_mut(ptr, len) })
 }
 
 /// Runs on `batch` RGB8 frames (rows of `row_stride_bytes`, frames back to back), normalised as the
@@ -262,7 +300,7 @@ pub unsafe extern "C" fn suav_engine_run_rgb8(
     out_len: usize,
 ) -> suav_status {
     // SAFETY: forwarded from this function's contract.
-    unsafe { run_rgb8_into(e, rgb, row_stride_bytes, out, out_len, "out", |o| Output::F32(o)) }
+    unsafe { run_rgb8_into(e, rgb, row_stride_bytes, (out, out_len), ("out", "f32 elements"), |o| Output::F32(o)) }
 }
 
 /// The shared body of the RGB8 entry points: check, wrap the caller's output, run.
@@ -273,19 +311,17 @@ unsafe fn run_rgb8_into<T>(
     e: *mut suav_engine,
     rgb: *const u8,
     row_stride: usize,
-    out: *mut T,
-    len: usize,
-    what: &str,
+    (out, len): (*mut T, usize),
+    (what, unit): (&str, &str),
     wrap: fn(&mut [T]) -> Output<'_>,
 ) -> suav_status {
     guard(|| {
         let e = engine_mut(e)?;
         let frames = rgb_frames(e, rgb, row_stride)?;
-        if out.is_null() {
-            return Err(null(what));
-        }
+        let c = e.plan().config;
+        let expected = if unit == "bytes" { c.batch * c.height * c.width } else { e.plan().output_len() };
         // SAFETY: the caller promises `len` writable elements at `out`.
-        let out = unsafe { std::slice::from_raw_parts_mut(out, len) };
+        let out = unsafe { caller_slice(out, len, expected, what, unit)? };
         e.infer(Input::Rgb8 { data: frames, row_stride }, wrap(out))
     })
 }
@@ -303,7 +339,7 @@ pub unsafe extern "C" fn suav_engine_run_rgb8_classes(
     classes_len: usize,
 ) -> suav_status {
     // SAFETY: forwarded from this function's contract.
-    unsafe { run_rgb8_into(e, rgb, row_stride_bytes, classes, classes_len, "classes", |o| Output::Classes(o)) }
+    unsafe { run_rgb8_into(e, rgb, row_stride_bytes, (classes, classes_len), ("classes", "bytes"), |o| Output::Classes(o)) }
 }
 
 /// Runs on `in_len` floats `[batch, H, W, Cin]`, writing `out_len` floats `[batch, H, W, Cout]`.
@@ -320,11 +356,11 @@ pub unsafe extern "C" fn suav_engine_run_f32(
 ) -> suav_status {
     guard(|| {
         let e = engine_mut(e)?;
-        if nhwc.is_null() || out.is_null() {
-            return Err(null(if nhwc.is_null() { "nhwc" } else { "out" }));
-        }
-        // SAFETY: the caller promises the lengths.
-        let (input, out) = unsafe { (std::slice::from_raw_parts(nhwc, in_len), std::slice::from_raw_parts_mut(out, out_len)) };
+        let (input_len, output_len) = (e.plan().input_len(), e.plan().output_len());
+        // SAFETY: the caller promises the lengths; the input is only read.
+        let input = unsafe { caller_slice(nhwc.cast_mut(), in_len, input_len, "nhwc", "f32 elements")? };
+        // SAFETY: likewise.
+        let out = unsafe { caller_slice(out, out_len, output_len, "out", "f32 elements")? };
         e.run(input, out)
     })
 }
@@ -336,14 +372,17 @@ pub extern "C" fn suav_last_error() -> *const c_char {
     LAST_ERROR.with(|e| e.borrow().as_ptr())
 }
 
-/// Frees an engine (null is ignored).
+/// Frees an engine. Null, and a pointer that is not a live engine (destroyed already, or never
+/// created), are ignored: destroying twice is harmless.
 ///
 /// # Safety
-/// `e` comes from `suav_engine_create*` and is not used afterwards.
+/// `e` is null or came from `suav_engine_create*`; it is not used afterwards.
 #[no_mangle]
 pub unsafe extern "C" fn suav_engine_destroy(e: *mut suav_engine) {
-    if !e.is_null() {
-        // SAFETY: created by Box::into_raw in `create`.
-        let _ = catch_unwind(AssertUnwindSafe(|| drop(unsafe { Box::from_raw(e) })));
+    if e.is_null() || !live().remove(&(e as usize)) {
+        return;
     }
+    // SAFETY: created by Box::into_raw in `create` and still live (just removed from the set, so
+    // no second destroy can reach here).
+    let _ = catch_unwind(AssertUnwindSafe(|| drop(unsafe { Box::from_raw(e) })));
 }

@@ -47,19 +47,24 @@ pub fn takes_rgb8(meta: &ModelMeta) -> bool {
     matches!(meta.inputs[..], [InputMap::Rgb] | [InputMap::Gray])
 }
 
+/// Largest span of RGB8 frames accepted (1 TiB): a larger one cannot be a real buffer (it
+/// exceeds the user address space of current 64-bit systems), so its stride is a mistake.
+pub const MAX_RGB8_SPAN: usize = 1 << 40;
+
 /// Bytes a buffer of `frames` RGB8 frames of `height` rows must hold at `row_stride` bytes per
-/// row: every row but the last at full stride, the last `width * 3` bytes. Overflow-checked.
+/// row: every row but the last at full stride, the last `width * 3` bytes. Overflow-checked, and
+/// at most [`MAX_RGB8_SPAN`].
 pub fn rgb8_span(height: usize, width: usize, frames: usize, row_stride: usize) -> Result<usize> {
     let row = width * 3;
     if row_stride < row {
         return Err(Error::InvalidArgument(format!("row stride must be at least {row} bytes (width {width} x 3), found {row_stride}")));
     }
     let rows = height * frames;
-    row_stride
-        .checked_mul(rows.saturating_sub(1))
-        .and_then(|b| b.checked_add(row))
-        .filter(|&b| b <= isize::MAX as usize)
-        .ok_or_else(|| Error::InvalidArgument(format!("row stride {row_stride} x {rows} rows overflows the address space")))
+    row_stride.checked_mul(rows.saturating_sub(1)).and_then(|b| b.checked_add(row)).filter(|&b| b <= MAX_RGB8_SPAN).ok_or_else(|| {
+        Error::InvalidArgument(format!(
+            "row stride {row_stride} x {rows} rows overflows the address space (a frame buffer spans at most {MAX_RGB8_SPAN} bytes)"
+        ))
+    })
 }
 
 /// Copies rows of `row_bytes` at `row_stride` into `dst` back to back.

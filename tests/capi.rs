@@ -44,6 +44,8 @@ fn header_declares_exactly_the_exported_functions_and_values() {
         ("SUAV_ERR_NO_DEVICE", suav_status::SUAV_ERR_NO_DEVICE as i32),
         ("SUAV_ERR_DEVICE_LOST", suav_status::SUAV_ERR_DEVICE_LOST as i32),
         ("SUAV_ERR_INTERNAL", suav_status::SUAV_ERR_INTERNAL as i32),
+        ("SUAV_ERR_NON_FINITE", suav_status::SUAV_ERR_NON_FINITE as i32),
+        ("SUAV_ERR_TOO_LARGE", suav_status::SUAV_ERR_TOO_LARGE as i32),
         ("SUAV_BACKEND_AUTO", suav_backend::SUAV_BACKEND_AUTO as i32),
         ("SUAV_BACKEND_GPU", suav_backend::SUAV_BACKEND_GPU as i32),
         ("SUAV_BACKEND_CPU", suav_backend::SUAV_BACKEND_CPU as i32),
@@ -116,6 +118,50 @@ fn bad_arguments_are_statuses_with_messages() {
         assert_eq!(suav_engine_output_shape(e, std::ptr::null_mut(), &mut w, &mut c), suav_status::SUAV_ERR_INVALID_ARGUMENT);
         suav_engine_destroy(e);
         suav_engine_destroy(std::ptr::null_mut());
+    }
+    std::fs::remove_file(path).unwrap();
+}
+
+/// Misuse that used to crash: an overflowing row stride (segfault), NaN input (plausible output),
+/// destroying twice (glibc abort), a destroyed handle, lengths beyond the address space.
+#[test]
+fn misuse_is_a_status_never_a_crash() {
+    let (path, _) = seeded_file("misuse", Task::Hvo);
+    let cpath = CString::new(path.to_str().unwrap()).unwrap();
+    let config = suav_config { height: 16, width: 24, batch: 1, backend: 2, precision: 0 };
+    let mut e: *mut suav_engine = std::ptr::null_mut();
+    unsafe {
+        assert_eq!(suav_engine_create(cpath.as_ptr(), &config, &mut e), suav_status::SUAV_OK);
+        let rgb = vec![100u8; 16 * 24 * 3];
+        let mut out = vec![0.0f32; 16 * 24 * 3];
+        for stride in [1usize << 58, usize::MAX / 4, usize::MAX] {
+            assert_eq!(suav_engine_run_rgb8(e, rgb.as_ptr(), stride, out.as_mut_ptr(), out.len()), suav_status::SUAV_ERR_INVALID_ARGUMENT);
+            assert!(last_error().contains("overflows"), "{}", last_error());
+        }
+        let mut classes = vec![0u8; 16 * 24];
+        assert_eq!(
+            suav_engine_run_rgb8_classes(e, rgb.as_ptr(), 72, classes.as_mut_ptr(), usize::MAX),
+            suav_status::SUAV_ERR_INVALID_ARGUMENT
+        );
+        assert!(last_error().contains("class map") || last_error().contains("classes"), "{}", last_error());
+        assert_eq!(
+            suav_engine_run_f32(e, rgb.as_ptr().cast(), usize::MAX / 2, out.as_mut_ptr(), out.len()),
+            suav_status::SUAV_ERR_INVALID_ARGUMENT
+        );
+        let mut input = vec![0.5f32; 16 * 24 * 3];
+        input[7] = f32::NAN;
+        assert_eq!(suav_engine_run_f32(e, input.as_ptr(), input.len(), out.as_mut_ptr(), out.len()), suav_status::SUAV_ERR_NON_FINITE);
+        assert!(last_error().contains("non-finite") && last_error().contains("element 7"), "{}", last_error());
+        assert!(out.iter().all(|v| v.is_nan()), "a faulty run left numbers in the output");
+        suav_engine_destroy(e);
+        // The handle is gone: using or destroying it again is a status or a no-op, not UB.
+        assert_eq!(suav_engine_run_rgb8(e, rgb.as_ptr(), 72, out.as_mut_ptr(), out.len()), suav_status::SUAV_ERR_INVALID_ARGUMENT);
+        assert!(last_error().contains("not a live engine"), "{}", last_error());
+        suav_engine_destroy(e);
+        let bogus = 0x1000 as *mut suav_engine;
+        suav_engine_destroy(bogus);
+        let (mut h, mut w, mut c) = (0, 0, 0);
+        assert_eq!(suav_engine_output_shape(bogus, &mut h, &mut w, &mut c), suav_status::SUAV_ERR_INVALID_ARGUMENT);
     }
     std::fs::remove_file(path).unwrap();
 }

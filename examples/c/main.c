@@ -68,9 +68,15 @@ int main(int argc, char **argv) {
         uint8_t *classes = malloc(pixels);
         s = suav_engine_run_rgb8_classes(engine, rgb, stride, classes, pixels);
         if (s != SUAV_OK) return fail("suav_engine_run_rgb8_classes", s);
-        size_t count[3] = {0, 0, 0};
-        for (size_t p = 0; p < pixels; p++) count[classes[p]]++;
-        printf("classes: H %zu V %zu O %zu\n", count[0], count[1], count[2]);
+        /* 255 (SUAV_CLASS_UNKNOWN) marks a pixel the engine could not classify: never count it as H. */
+        size_t count[3] = {0, 0, 0}, unknown = 0;
+        for (size_t p = 0; p < pixels; p++) {
+            if (classes[p] < 3)
+                count[classes[p]]++;
+            else
+                unknown++;
+        }
+        printf("classes: H %zu V %zu O %zu unknown %zu\n", count[0], count[1], count[2], unknown);
         free(classes);
     }
     free(rgb);

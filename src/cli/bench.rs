@@ -1,5 +1,6 @@
 //! `safeuav bench`: end-to-end latency, throughput and (with --per-layer) a per-layer profile.
 
+use super::{note, out};
 use safeuav::bench::BenchReport;
 use safeuav::model::{DType, ModelMeta, Task};
 use safeuav::{Arch, Error, Model, Result};
@@ -37,7 +38,17 @@ pub struct Args {
 
 pub fn run(a: Args) -> Result<()> {
     let model = match (&a.model, a.arch) {
-        (Some(path), _) => Model::load(path)?,
+        (Some(path), arch) => {
+            let m = Model::load(path)?;
+            if let Some(arch) = arch.filter(|&arch| arch != m.meta.arch) {
+                return Err(Error::InvalidArgument(format!(
+                    "--arch {arch} contradicts the model file {}, which holds a {} net; give one or the other",
+                    path.display(),
+                    m.meta.arch
+                )));
+            }
+            m
+        }
         (None, Some(arch)) => Model::seeded(ModelMeta::new(arch, Task::Depth, 3), 1, DType::F32)?,
         (None, None) => return Err(Error::InvalidArgument("give --arch large|small (seeded weights) or --model FILE".into())),
     };
@@ -48,21 +59,21 @@ pub fn run(a: Args) -> Result<()> {
     for &batch in &a.batch {
         let config = a.device.config(a.size, batch);
         let r = safeuav::bench::run(&model, &config, a.warmup, a.iters, a.per_layer)?;
-        print_report(&r);
+        print_report(&r)?;
         reports.push(r);
     }
     if let Some(path) = &a.json {
         let value = if reports.len() == 1 { serde_json::to_value(&reports[0]) } else { serde_json::to_value(&reports) };
-        let text = serde_json::to_string_pretty(&value.expect("report serialises")).expect("report serialises");
-        safeuav::model::write_atomic(path, text.as_bytes())?;
-        eprintln!("wrote {}", path.display());
+        let value = value.map_err(|e| Error::InvalidArgument(format!("the report does not serialise: {e}")))?;
+        safeuav::files::write_atomic(path, format!("{value:#}").as_bytes())?;
+        note!("wrote {}", path.display());
     }
     Ok(())
 }
 
-fn print_report(r: &BenchReport) {
+fn print_report(r: &BenchReport) -> Result<()> {
     let (n, d, e) = (&r.net, &r.device, &r.end_to_end);
-    println!(
+    out!(
         "=== SafeUAV-Net-{} {}->{} {}x{} batch {} ({:.2} GMAC) on {} ===",
         n.arch,
         n.in_channels,
@@ -72,36 +83,52 @@ fn print_report(r: &BenchReport) {
         n.batch,
         n.macs as f64 / 1e9,
         d.description
-    );
-    println!(
+    )?;
+    out!(
         "latency ms: min {:.2}  median {:.2}  p95 {:.2}  max {:.2}  mean {:.2}  ({} runs after {} warm-up)",
-        e.min_ms, e.median_ms, e.p95_ms, e.max_ms, e.mean_ms, e.iterations, e.warmup
-    );
-    println!(
+        e.min_ms,
+        e.median_ms,
+        e.p95_ms,
+        e.max_ms,
+        e.mean_ms,
+        e.iterations,
+        e.warmup
+    )?;
+    out!(
         "throughput {:.2} images/s, {:.1} GFLOP/s; build {:.0} ms, first frame {:.1} ms",
         e.images_per_s,
         2.0 * n.macs as f64 / (e.median_ms * 1e-3) / 1e9,
         e.build_ms,
         e.first_frame_ms
-    );
+    )?;
     let mb = |b: u64| b as f64 / (1 << 20) as f64;
-    println!(
+    out!(
         "memory: weights {:.1} MiB, activations {:.1} MiB, staging {:.1} MiB, total {:.1} MiB",
         mb(d.weights_bytes),
         mb(d.activations_bytes),
         mb(d.staging_bytes),
         mb(d.weights_bytes + d.activations_bytes + d.staging_bytes)
-    );
+    )?;
     if r.layers.is_empty() {
-        return;
+        return Ok(());
     }
-    println!("per layer ({}):", r.profile_method.as_deref().unwrap_or(""));
-    println!(
+    out!("per layer ({}):", r.profile_method.as_deref().unwrap_or(""))?;
+    out!(
         "{:>3}  {:<52} {:<14} {:<22} {:>20} -> {:<18} {:>9} {:>11} {:>11} {:>6} {:>8}",
-        "#", "name", "op", "kernel", "in", "out", "MMAC", "min us", "median us", "%", "GFLOP/s"
-    );
+        "#",
+        "name",
+        "op",
+        "kernel",
+        "in",
+        "out",
+        "MMAC",
+        "min us",
+        "median us",
+        "%",
+        "GFLOP/s"
+    )?;
     for l in &r.layers {
-        println!(
+        out!(
             "{:>3}  {:<52} {:<14} {:<22} {:>20} -> {:<18} {:>9.1} {:>11.1} {:>11.1} {:>6.2} {:>8.2}",
             l.index,
             l.name,
@@ -114,8 +141,8 @@ fn print_report(r: &BenchReport) {
             l.median_ms * 1e3,
             l.percentage,
             l.gflops
-        );
+        )?;
     }
     let sum: f64 = r.layers.iter().map(|l| l.median_ms).sum();
-    println!("     sum of layer medians {:.2} ms; unaccounted (end-to-end median - sum) {:.2} ms", sum, r.unaccounted_ms.unwrap_or(0.0));
+    out!("     sum of layer medians {:.2} ms; unaccounted (end-to-end median - sum) {:.2} ms", sum, r.unaccounted_ms.unwrap_or(0.0))
 }

@@ -1,6 +1,7 @@
 //! `safeuav convert`: a trained checkpoint (PyTorch zip/legacy, the reference framework's .pkl,
 //! safetensors) into a validated model file, written atomically.
 
+use super::out;
 use safeuav::model::{convert, read_checkpoint, ColorOrder, ConvertOptions, DType, Normalize, Task};
 use safeuav::{Arch, Error, Result};
 use std::path::PathBuf;
@@ -16,47 +17,52 @@ pub struct Args {
     #[arg(long)]
     arch: Option<Arch>,
     /// depth or hvo (default: from the output channels).
-    #[arg(long, value_parser = ["depth", "hvo"])]
-    task: Option<String>,
+    #[arg(long)]
+    task: Option<Task>,
     /// Input channels (default: from the first conv).
     #[arg(long)]
     in_channels: Option<usize>,
-    /// Storage type of the model file: f32 or f16.
-    #[arg(long, default_value = "f32", value_parser = ["f32", "f16"])]
-    dtype: String,
+    /// Storage type of the model file: f32 or f16 (every value must fit: a weight beyond f16's
+    /// range is an error, not an infinity).
+    #[arg(long, default_value = "f32")]
+    dtype: DType,
     /// Input maps, e.g. rgb or rgb,depth (default: rgb plus one depth map per extra channel).
     #[arg(long)]
     inputs: Option<String>,
-    /// Colour order of the frames the model was trained on.
-    #[arg(long, value_parser = ["rgb", "bgr"])]
-    color_order: Option<String>,
-    /// Normalisation of 8-bit frames.
-    #[arg(long, value_parser = ["div255", "minmax-frame"])]
-    normalize: Option<String>,
-    /// Metres per output unit (required for depth models; e.g. 323.485 for the full dataset).
+    /// Colour order of the frames the model was trained on: rgb or bgr.
     #[arg(long)]
+    color_order: Option<ColorOrder>,
+    /// Normalisation of 8-bit frames: div255 or minmax-frame.
+    #[arg(long)]
+    normalize: Option<Normalize>,
+    /// Metres per output unit (required for depth models, refused for hvo ones; e.g. 323.485 for
+    /// the full dataset).
+    #[arg(long, allow_negative_numbers = true)]
     depth_scale: Option<f32>,
 }
 
 pub fn run(a: Args) -> Result<()> {
-    if a.out.exists() && a.out.is_dir() {
+    if a.out.is_dir() {
         return Err(Error::InvalidArgument(format!("{} is a folder; give the model file's path", a.out.display())));
+    }
+    if safeuav::files::file_id(&a.out).is_some() && safeuav::files::file_id(&a.out) == safeuav::files::file_id(&a.input) {
+        return Err(Error::InvalidArgument(format!("{} is the input itself; write the model file elsewhere", a.out.display())));
     }
     let ck = read_checkpoint(&a.input)?;
     let opts = ConvertOptions {
         arch: a.arch,
-        task: a.task.as_deref().map(|t| if t == "depth" { Task::Depth } else { Task::Hvo }),
+        task: a.task,
         in_channels: a.in_channels,
         inputs: a.inputs.clone(),
-        color_order: a.color_order.as_deref().map(|c| if c == "bgr" { ColorOrder::Bgr } else { ColorOrder::Rgb }),
-        normalize: a.normalize.as_deref().map(|n| if n == "minmax-frame" { Normalize::MinMaxFrame } else { Normalize::Div255 }),
+        color_order: a.color_order,
+        normalize: a.normalize,
         depth_scale: a.depth_scale,
     };
     let model = convert(&ck, &a.input.display().to_string(), &opts)?;
-    let dtype = if a.dtype == "f16" { DType::F16 } else { DType::F32 };
+    let dtype = a.dtype;
     model.save(&a.out, dtype)?;
     let m = &model.meta;
-    println!(
+    out!(
         "wrote {}: {} {} {}->{} ({}), {} parameters, {} ({})",
         a.out.display(),
         m.arch,
@@ -67,6 +73,5 @@ pub fn run(a: Args) -> Result<()> {
         model.param_count(),
         dtype.name(),
         m.extra.get("safeuav.source_format").map_or("", String::as_str)
-    );
-    Ok(())
+    )
 }

@@ -1,9 +1,17 @@
 //! `safeuav infer`: frames in, depth or HVO pictures (and optionally raw outputs) out.
+//!
+//! Nothing is written until everything that can be checked has been: the model(s) load and build,
+//! every frame decodes whole, and every output path is known, distinct from every other output and
+//! from every input (by path and by file identity). Only then is the output folder made.
 
+use super::note;
 use image::ImageEncoder;
 use npyz::WriterBuilder;
-use safeuav::model::{write_atomic, Task};
+use safeuav::files::{file_id, normalize, write_atomic};
+use safeuav::images::{self, Frame};
+use safeuav::model::Task;
 use safeuav::{frame, Engine, Error, Model, Output, Result, TwoStage};
+use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -39,33 +47,47 @@ enum Runner {
     Two { stages: TwoStage, second: Model, first_out: Vec<f32> },
 }
 
+/// Decoded frames kept for the run after the check, up to this many bytes; beyond, they are
+/// decoded again when their turn comes (memory stays bounded for any number of frames).
+const KEEP_DECODED: usize = 256 << 20;
+
 pub fn run(a: Args) -> Result<()> {
     let model = Model::load(&a.model)?;
     let (height, width) = a.size;
     let config = a.device.config(a.size, 1);
-    let (mut runner, device) = match &a.stage2 {
+    let second = a.stage2.as_ref().map(Model::load).transpose()?;
+    let (mut runner, device) = match second {
         None => {
+            if !frame::takes_rgb8(&model.meta) {
+                return Err(Error::InvalidArgument(format!(
+                    "{} takes inputs '{}': infer feeds RGB frames alone, so it runs 'rgb' and 'gray' models (use --stage2 for a model that also takes depth)",
+                    a.model.display(),
+                    model.meta.inputs_string()
+                )));
+            }
             let e = Engine::new(&model, &config)?;
             let d = e.device().to_string();
             (Runner::One(e), d)
         }
-        Some(path) => {
-            let second = Model::load(path)?;
+        Some(second) => {
             let stages = TwoStage::new(&model, &second, &config)?;
             let d = stages.device().to_string();
             let first_out = vec![0.0; height * width * model.meta.out_channels];
             (Runner::Two { stages, second, first_out }, d)
         }
     };
-    let stems = check_inputs(&a.images)?;
-    std::fs::create_dir_all(&a.out).map_err(|e| Error::Io { path: a.out.clone(), source: e })?;
+    let stems = stems(&a.images)?;
+    let plans = plan_outputs(&a, &model, &runner, &stems)?;
+    let frames = decode_all(&a.images, (height, width))?;
+
+    std::fs::create_dir_all(&a.out).map_err(|e| Error::io(&a.out, e))?;
     let second_desc = match &runner {
         Runner::Two { second, .. } => {
-            format!(" -> {} ({} {})", a.stage2.as_ref().unwrap().display(), second.meta.arch, second.meta.task.name())
+            format!(" -> {} ({} {})", a.stage2.as_deref().unwrap_or(Path::new("")).display(), second.meta.arch, second.meta.task.name())
         }
         Runner::One(_) => String::new(),
     };
-    eprintln!("{} ({} {}){second_desc} at {height}x{width} on {device}", a.model.display(), model.meta.arch, model.meta.task.name());
+    note!("{} ({} {}){second_desc} at {height}x{width} on {device}", a.model.display(), model.meta.arch, model.meta.task.name());
 
     let bar = indicatif::ProgressBar::new(a.images.len() as u64);
     if a.images.len() < 2 {
@@ -77,19 +99,23 @@ pub fn run(a: Args) -> Result<()> {
     };
     let mut output = vec![0.0f32; height * width * final_channels];
     let mut times = Vec::new();
-    for (path, stem) in a.images.iter().zip(&stems) {
-        let rgb = load_frame(path, height, width, &bar)?;
+    for ((path, outputs), kept) in a.images.iter().zip(&plans).zip(frames) {
+        let frame = match kept {
+            Some(f) => f,
+            None => images::load(path, height, width)?,
+        };
+        let rgb = &frame.rgb;
         let start = Instant::now();
         match &mut runner {
-            Runner::One(e) => e.run_rgb8(&rgb, width * 3, &mut output)?,
-            Runner::Two { stages, first_out, .. } => stages.run_rgb8(&rgb, width * 3, first_out, Output::F32(&mut output))?,
+            Runner::One(e) => e.run_rgb8(rgb, width * 3, &mut output)?,
+            Runner::Two { stages, first_out, .. } => stages.run_rgb8(rgb, width * 3, first_out, Output::F32(&mut output))?,
         }
         times.push(start.elapsed().as_secs_f64());
         match &runner {
-            Runner::One(_) => write_outputs(&a.out, stem, &model, &rgb, &output, (height, width), a.raw)?,
+            Runner::One(_) => write_outputs(&outputs[0], &model, rgb, &output, (height, width))?,
             Runner::Two { second, first_out, .. } => {
-                write_outputs(&a.out, &format!("{stem}.stage1"), &model, &rgb, first_out, (height, width), a.raw)?;
-                write_outputs(&a.out, stem, second, &rgb, &output, (height, width), a.raw)?;
+                write_outputs(&outputs[0], &model, rgb, first_out, (height, width))?;
+                write_outputs(&outputs[1], second, rgb, &output, (height, width))?;
             }
         }
         bar.inc(1);
@@ -97,64 +123,119 @@ pub fn run(a: Args) -> Result<()> {
     bar.finish_and_clear();
     let mean = times.iter().sum::<f64>() / times.len() as f64;
     let min = times.iter().cloned().fold(f64::INFINITY, f64::min);
-    eprintln!("{} frame(s), {:.1} ms/frame (min {:.1} ms) on {device}; outputs in {}", times.len(), mean * 1e3, min * 1e3, a.out.display());
+    note!("{} frame(s), {:.1} ms/frame (min {:.1} ms) on {device}; outputs in {}", times.len(), mean * 1e3, min * 1e3, a.out.display());
     Ok(())
 }
 
-/// Every input is a readable image with a distinct stem, before anything is written.
-fn check_inputs(images: &[PathBuf]) -> Result<Vec<String>> {
-    let mut stems = Vec::new();
-    for p in images {
-        let bad = |m: String| Error::Image { path: p.clone(), message: m };
-        let reader = image::ImageReader::open(p).map_err(|e| Error::Io { path: p.clone(), source: e })?;
-        let reader = reader.with_guessed_format().map_err(|e| Error::Io { path: p.clone(), source: e })?;
-        if reader.format().is_none() {
-            return Err(bad("not a PNG or JPEG file".into()));
-        }
-        reader.into_dimensions().map_err(|e| bad(e.to_string()))?;
-        let stem = p.file_stem().map(|s| s.to_string_lossy().into_owned()).ok_or_else(|| bad("no file name".into()))?;
-        if stems.contains(&stem) {
-            return Err(bad(format!("another input has the same stem '{stem}': their outputs would collide")));
-        }
-        stems.push(stem);
-    }
-    Ok(stems)
+/// The stem of each input's outputs.
+fn stems(images: &[PathBuf]) -> Result<Vec<String>> {
+    images
+        .iter()
+        .map(|p| {
+            p.file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .ok_or_else(|| Error::Image { path: p.clone(), message: "no file name".into() })
+        })
+        .collect()
 }
 
-/// Decodes a frame to RGB8 at the net's size, resizing (and saying so) when it differs.
-fn load_frame(path: &Path, height: usize, width: usize, bar: &indicatif::ProgressBar) -> Result<Vec<u8>> {
-    let img = image::ImageReader::open(path)
-        .and_then(|r| r.with_guessed_format())
-        .map_err(|e| Error::Io { path: path.into(), source: e })?
-        .decode()
-        .map_err(|e| Error::Image { path: path.into(), message: e.to_string() })?
-        .to_rgb8();
-    if (img.height() as usize, img.width() as usize) == (height, width) {
-        return Ok(img.into_raw());
-    }
-    bar.suspend(|| {
-        eprintln!("{}: {}x{} resized to {height}x{width} (bilinear)", path.display(), img.height(), img.width());
-    });
-    let resized = image::imageops::resize(&img, width as u32, height as u32, image::imageops::FilterType::Triangle);
-    Ok(resized.into_raw())
+/// The files one model's output for one frame becomes.
+struct Outputs {
+    /// `<stem>.depth.png`, or `<stem>.hvo.png` and `<stem>.overlay.png`.
+    pictures: Vec<PathBuf>,
+    /// `<stem>.npy` with `--raw`.
+    raw: Option<PathBuf>,
 }
 
-fn write_outputs(dir: &Path, stem: &str, model: &Model, rgb: &[u8], output: &[f32], (h, w): (usize, usize), raw: bool) -> Result<()> {
+impl Outputs {
+    fn new(dir: &Path, stem: &str, task: Task, raw: bool) -> Self {
+        let pictures = match task {
+            Task::Depth => vec![dir.join(format!("{stem}.depth.png"))],
+            Task::Hvo => vec![dir.join(format!("{stem}.hvo.png")), dir.join(format!("{stem}.overlay.png"))],
+        };
+        Outputs { pictures, raw: raw.then(|| dir.join(format!("{stem}.npy"))) }
+    }
+
+    fn paths(&self) -> impl Iterator<Item = &PathBuf> {
+        self.pictures.iter().chain(&self.raw)
+    }
+}
+
+/// Every output path of every frame, checked before anything is written: no two outputs are one
+/// file, and no output is an input (a frame or a model), however either is spelled.
+fn plan_outputs(a: &Args, model: &Model, runner: &Runner, stems: &[String]) -> Result<Vec<Vec<Outputs>>> {
+    let plans: Vec<Vec<Outputs>> = stems
+        .iter()
+        .map(|stem| match runner {
+            Runner::One(_) => vec![Outputs::new(&a.out, stem, model.meta.task, a.raw)],
+            Runner::Two { second, .. } => vec![
+                Outputs::new(&a.out, &format!("{stem}.stage1"), model.meta.task, a.raw),
+                Outputs::new(&a.out, stem, second.meta.task, a.raw),
+            ],
+        })
+        .collect();
+    let inputs: Vec<&PathBuf> = a.images.iter().chain([&a.model]).chain(&a.stage2).collect();
+    let input_ids: HashMap<(u64, u64), &PathBuf> = inputs.iter().filter_map(|p| Some((file_id(p)?, *p))).collect();
+    let input_paths: HashMap<PathBuf, &PathBuf> = inputs.iter().map(|p| (normalize(p), *p)).collect();
+    let mut seen: HashMap<PathBuf, usize> = HashMap::new();
+    for (i, outputs) in plans.iter().enumerate() {
+        for path in outputs.iter().flat_map(Outputs::paths) {
+            let norm = normalize(path);
+            let clash = input_paths.get(&norm).copied().or_else(|| file_id(path).and_then(|id| input_ids.get(&id).copied()));
+            if let Some(input) = clash {
+                return Err(Error::InvalidArgument(format!(
+                    "output {} would overwrite the input {}; choose another --out folder or rename the input",
+                    path.display(),
+                    input.display()
+                )));
+            }
+            if let Some(&j) = seen.get(&norm) {
+                return Err(Error::InvalidArgument(format!(
+                    "inputs {} and {} would both write {}: their outputs would collide",
+                    a.images[j].display(),
+                    a.images[i].display(),
+                    path.display()
+                )));
+            }
+            seen.insert(norm, i);
+        }
+    }
+    Ok(plans)
+}
+
+/// Decodes every frame whole before anything is written (a truncated file is an error here, not
+/// after earlier frames' outputs exist), keeping them while they fit [`KEEP_DECODED`].
+fn decode_all(images: &[PathBuf], (height, width): (usize, usize)) -> Result<Vec<Option<Frame>>> {
+    let mut kept = 0;
+    images
+        .iter()
+        .map(|path| {
+            let frame = images::load(path, height, width)?;
+            if let Some((h, w)) = frame.resized_from {
+                note!("{}: {h}x{w} resized to {height}x{width} (bilinear)", path.display());
+            }
+            kept += frame.rgb.len();
+            Ok((kept <= KEEP_DECODED).then_some(frame))
+        })
+        .collect()
+}
+
+fn write_outputs(outputs: &Outputs, model: &Model, rgb: &[u8], output: &[f32], (h, w): (usize, usize)) -> Result<()> {
     match model.meta.task {
-        Task::Depth => write_png(&dir.join(format!("{stem}.depth.png")), &frame::depth_picture(output), h, w)?,
+        Task::Depth => write_png(&outputs.pictures[0], &frame::depth_picture(output), h, w)?,
         Task::Hvo => {
             let classes = frame::hvo_picture(output);
-            write_png(&dir.join(format!("{stem}.hvo.png")), &classes, h, w)?;
-            write_png(&dir.join(format!("{stem}.overlay.png")), &frame::blend(rgb, &classes, 0.45), h, w)?;
+            write_png(&outputs.pictures[0], &classes, h, w)?;
+            write_png(&outputs.pictures[1], &frame::blend(rgb, &classes, 0.45), h, w)?;
         }
     }
-    if raw {
+    if let Some(path) = &outputs.raw {
         let mut bytes = Vec::new();
         let shape = [h as u64, w as u64, model.meta.out_channels as u64];
         let mut writer = npyz::WriteOptions::<f32>::new().default_dtype().shape(&shape).writer(&mut bytes).begin_nd().map_err(npy_err)?;
         writer.extend(output.iter().copied()).map_err(npy_err)?;
         writer.finish().map_err(npy_err)?;
-        write_atomic(&dir.join(format!("{stem}.npy")), &bytes)?;
+        write_atomic(path, &bytes)?;
     }
     Ok(())
 }

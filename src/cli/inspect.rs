@@ -1,5 +1,6 @@
 //! `safeuav inspect`: what a model file or checkpoint holds, and whether it is ready to run.
 
+use super::out;
 use safeuav::model::{find_net, read_checkpoint, Layout, Model};
 use safeuav::Result;
 use std::path::PathBuf;
@@ -25,7 +26,7 @@ pub fn run(a: Args) -> Result<()> {
         }
         (_, Err(e)) => format!("not ready: {e}"),
     };
-    let params: usize = ck.tensors.values().map(|t| t.shape.iter().product::<usize>()).sum();
+    let params: usize = ck.tensors.values().fold(0usize, |n, t| n.saturating_add(t.elements()));
     let net = found.as_ref().ok().map(|f| {
         let layout = match &f.layout {
             Layout::Named(p) if p.is_empty() => "state_dict names".to_string(),
@@ -51,24 +52,22 @@ pub fn run(a: Args) -> Result<()> {
             "status": readiness,
             "tensors": tensors,
         });
-        println!("{}", serde_json::to_string_pretty(&v).expect("serialises"));
-        return Ok(());
+        return out!("{v:#}");
     }
-    println!("{}: {} ({} tensors, {} elements), sha256 {}", a.file.display(), ck.format, ck.tensors.len(), params, ck.sha256);
+    out!("{}: {} ({} tensors, {} elements), sha256 {}", a.file.display(), ck.format, ck.tensors.len(), params, ck.sha256)?;
     match &net {
-        Some((arch, cin, cout, layout, p)) => println!("net: SafeUAV-Net-{arch} {cin}->{cout}, {p} parameters, found by {layout}"),
-        None => println!("net: none found ({})", found.as_ref().err().map(|e| e.to_string()).unwrap_or_default()),
+        Some((arch, cin, cout, layout, p)) => out!("net: SafeUAV-Net-{arch} {cin}->{cout}, {p} parameters, found by {layout}")?,
+        None => out!("net: none found ({})", found.as_ref().err().map(|e| e.to_string()).unwrap_or_default())?,
     }
     if !ck.metadata.is_empty() {
-        println!("metadata:");
+        out!("metadata:")?;
         for (k, v) in &ck.metadata {
-            println!("  {k} = {v}");
+            out!("  {k} = {v}")?;
         }
     }
-    println!("{:<64} {:<6} shape", "tensor", "dtype");
+    out!("{:<64} {:<6} shape", "tensor", "dtype")?;
     for (n, t) in &ck.tensors {
-        println!("{n:<64} {:<6} {:?}", t.dtype, t.shape);
+        out!("{n:<64} {:<6} {:?}", t.dtype, t.shape)?;
     }
-    println!("{readiness}");
-    Ok(())
+    out!("{readiness}")
 }

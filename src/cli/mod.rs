@@ -8,7 +8,32 @@ mod plan;
 mod seeded;
 
 use clap::{Parser, Subcommand};
-use safeuav::Result;
+use safeuav::{Error, Result};
+use std::io::Write;
+
+/// Prints a line to stdout, as `println!` does, but a failed write (a full disk: ENOSPC) is an
+/// error value instead of a panic. A closed pipe ends the process quietly by SIGPIPE (main.rs).
+macro_rules! out {
+    ($($t:tt)*) => { $crate::cli::write_stdout(format_args!($($t)*)) };
+}
+
+/// Prints a line to stderr; a failure to write a diagnostic is ignored (there is nowhere left to
+/// report it, and the command's own result does not depend on it).
+macro_rules! note {
+    ($($t:tt)*) => { $crate::cli::write_stderr(format_args!($($t)*)) };
+}
+
+pub(crate) use {note, out};
+
+pub fn write_stdout(args: std::fmt::Arguments<'_>) -> Result<()> {
+    let mut o = std::io::stdout().lock();
+    o.write_fmt(args).and_then(|()| o.write_all(b"\n")).and_then(|()| o.flush()).map_err(|e| Error::io("<stdout>", e))
+}
+
+pub fn write_stderr(args: std::fmt::Arguments<'_>) {
+    let mut e = std::io::stderr().lock();
+    let _ = e.write_fmt(args).and_then(|()| e.write_all(b"\n"));
+}
 
 /// SafeUAV inference engine: depth and Horizontal/Vertical/Other maps from aerial RGB frames.
 #[derive(Parser, Debug)]

@@ -1,5 +1,6 @@
 //! `safeuav plan`: the per-layer table of a net.
 
+use super::out;
 use safeuav::{Arch, NetConfig, Plan, Result};
 
 #[derive(clap::Args, Debug)]
@@ -28,23 +29,22 @@ pub fn run(a: Args) -> Result<()> {
     let config = NetConfig::new(a.arch, a.in_channels, a.out_channels).with_size(a.size.0, a.size.1, a.batch);
     let plan = Plan::new(config)?;
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&to_json(&plan)).expect("plan serialises"));
+        out!("{:#}", to_json(&plan))
     } else {
-        print_table(&plan);
+        print_table(&plan)
     }
-    Ok(())
 }
 
 fn shape(s: [usize; 3], batch: usize) -> String {
     format!("{batch}x{}x{}x{}", s[1], s[2], s[0])
 }
 
-fn print_table(plan: &Plan) {
+fn print_table(plan: &Plan) -> Result<()> {
     let c = plan.config;
-    println!("SafeUAV-Net-{} {}->{} at {}x{}, batch {} (shapes NHWC)", c.arch, c.in_channels, c.out_channels, c.height, c.width, c.batch);
-    println!("{:>3}  {:<54} {:<14} {:>24}    {:<16} {:>10} {:>10}", "#", "name", "op", "in", "out", "params", "MMAC");
+    out!("SafeUAV-Net-{} {}->{} at {}x{}, batch {} (shapes NHWC)", c.arch, c.in_channels, c.out_channels, c.height, c.width, c.batch)?;
+    out!("{:>3}  {:<54} {:<14} {:>24}    {:<16} {:>10} {:>10}", "#", "name", "op", "in", "out", "params", "MMAC")?;
     for (i, l) in plan.layers.iter().enumerate() {
-        println!(
+        out!(
             "{:>3}  {:<54} {:<14} {:>24} -> {:<16} {:>10} {:>10.2}",
             i,
             l.name,
@@ -53,15 +53,15 @@ fn print_table(plan: &Plan) {
             shape(plan.slice_shape(&l.output), c.batch),
             l.param_count(),
             (l.macs() * c.batch as u64) as f64 / 1e6
-        );
+        )?;
     }
-    println!(
+    out!(
         "total: {} layers, {} parameters, {:.2} GMAC ({:.2} GFLOP); transposed convs count every input pixel x 9 taps",
         plan.layers.len(),
         plan.param_count(),
         plan.macs() as f64 / 1e9,
         2.0 * plan.macs() as f64 / 1e9
-    );
+    )
 }
 
 fn to_json(plan: &Plan) -> serde_json::Value {

@@ -1,5 +1,6 @@
 //! `safeuav seeded-model`: a model file with seeded weights (same stream as the golden tests).
 
+use super::out;
 use safeuav::model::{DType, ModelMeta, Task};
 use safeuav::{Arch, Error, Model, Result};
 
@@ -9,8 +10,8 @@ pub struct Args {
     #[arg(long)]
     arch: Arch,
     /// depth or hvo.
-    #[arg(long, value_parser = ["depth", "hvo"])]
-    task: String,
+    #[arg(long)]
+    task: Task,
     /// Input channels (3 = RGB; 4 = RGB + depth).
     #[arg(long, default_value_t = 3)]
     in_channels: usize,
@@ -18,22 +19,21 @@ pub struct Args {
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// Storage type: f32 or f16.
-    #[arg(long, default_value = "f32", value_parser = ["f32", "f16"])]
-    dtype: String,
+    #[arg(long, default_value = "f32")]
+    dtype: DType,
     /// Where to write the model file.
     #[arg(short, long)]
     out: std::path::PathBuf,
 }
 
 pub fn run(a: Args) -> Result<()> {
-    let task = if a.task == "depth" { Task::Depth } else { Task::Hvo };
-    let dtype = if a.dtype == "f16" { DType::F16 } else { DType::F32 };
+    let (task, dtype) = (a.task, a.dtype);
     if !safeuav::net::IN_CHANNELS.contains(&a.in_channels) {
         return Err(Error::InvalidArgument(format!("--in-channels must be in 1..=8, found {}", a.in_channels)));
     }
     let model = Model::seeded(ModelMeta::new(a.arch, task, a.in_channels), a.seed, dtype)?;
     model.save(&a.out, dtype)?;
-    println!(
+    out!(
         "wrote {} ({} {} {}->{}, {} parameters, {}, seed {}): seeded weights, its output is meaningless",
         a.out.display(),
         a.arch,
@@ -43,6 +43,5 @@ pub fn run(a: Args) -> Result<()> {
         model.param_count(),
         dtype.name(),
         a.seed
-    );
-    Ok(())
+    )
 }

@@ -234,7 +234,7 @@ impl GpuEngine {
         let memory = DeviceMemory {
             weights: weights.iter().map(|w| w.weights.size() + w.bias.size()).sum(),
             activations: mem.total(),
-            staging: staging.size() + class_staging.size() + frame.upload.size() + frame.ranges.size() + head.classes.size(),
+            staging: staging.size() + class_staging.size() + frame.upload.size() + frame.ranges.size() + head.classes.size() + FAULT_BYTES,
         };
         drop(tensors);
         if let Some(e) = pollster::block_on(out_of_memory.pop()) {

@@ -16,7 +16,7 @@ pub struct ConvertOptions {
     pub task: Option<Task>,
     /// Input channels (must match the file).
     pub in_channels: Option<usize>,
-    /// Input maps, e.g. `rgb,depth`.
+    /// Input maps, e.g. `rgb,depth` (see [`InputMap::parse_list`]).
     pub inputs: Option<String>,
     /// Colour order.
     pub color_order: Option<ColorOrder>,
@@ -44,11 +44,15 @@ pub fn convert(ck: &Checkpoint, source: &str, opts: &ConvertOptions) -> Result<M
             }));
         }
     }
-    // A safetensors input may already carry our metadata: it is the default for every option.
-    let prior = ModelMeta::from_map(&ck.metadata).ok();
-    let task = match (opts.task, &prior) {
+    // A safetensors input may already carry our metadata: each of its keys is the default for its
+    // option. A malformed key that no option replaces is an error naming it, never dropped.
+    let prior = &ck.metadata;
+    fn parsed<T: std::str::FromStr>(key: &str, value: &str, expected: &str) -> Result<T, ModelError> {
+        value.parse().map_err(|_| bad(key, expected.into(), value.into()))
+    }
+    let task = match (opts.task, prior.get("safeuav.task")) {
         (Some(t), _) => t,
-        (None, Some(p)) => p.task,
+        (None, Some(v)) => parsed("safeuav.task", v, "depth or hvo (or give --task)").map_err(e)?,
         (None, None) => match found.out_channels {
             1 => Task::Depth,
             3 => Task::Hvo,
@@ -62,36 +66,45 @@ pub fn convert(ck: &Checkpoint, source: &str, opts: &ConvertOptions) -> Result<M
             found: found.tensors["finalConv.weight"].shape.clone(),
         }));
     }
-    let mut meta = prior
-        .clone()
-        .filter(|p| p.arch == found.arch && p.in_channels == found.in_channels)
-        .unwrap_or_else(|| ModelMeta::new(found.arch, task, found.in_channels));
-    meta.task = task;
-    meta.out_channels = task.out_channels();
-    if let Some(inputs) = &opts.inputs {
-        meta.inputs = inputs
-            .split(',')
-            .map(|s| match s.trim() {
-                "rgb" => Ok(InputMap::Rgb),
-                "gray" => Ok(InputMap::Gray),
-                "depth" => Ok(InputMap::Depth),
-                "hvo" => Ok(InputMap::Hvo),
-                other => Err(e(bad("safeuav.inputs", "maps from rgb, gray, depth, hvo".into(), other.into()))),
-            })
-            .collect::<Result<_>>()?;
-    }
-    if let Some(c) = opts.color_order {
-        meta.color_order = c;
-    }
-    if let Some(n) = opts.normalize {
-        meta.normalize = n;
-    }
+    let mut meta = ModelMeta::new(found.arch, task, found.in_channels);
+    meta.inputs = match (&opts.inputs, prior.get("safeuav.inputs")) {
+        (Some(v), _) | (None, Some(v)) => InputMap::parse_list(v).map_err(e)?,
+        (None, None) => meta.inputs,
+    };
+    meta.color_order = match (opts.color_order, prior.get("safeuav.color_order")) {
+        (Some(c), _) => c,
+        (None, Some(v)) => parsed("safeuav.color_order", v, "rgb or bgr (or give --color-order)").map_err(e)?,
+        (None, None) => meta.color_order,
+    };
+    meta.normalize = match (opts.normalize, prior.get("safeuav.normalize")) {
+        (Some(n), _) => n,
+        (None, Some(v)) => parsed("safeuav.normalize", v, "div255 or minmax-frame (or give --normalize)").map_err(e)?,
+        (None, None) => meta.normalize,
+    };
+    let positive = |s: f32| {
+        if s.is_finite() && s > 0.0 {
+            Ok(s)
+        } else {
+            Err(e(bad("safeuav.depth_scale", "a positive number of metres per output unit".into(), s.to_string())))
+        }
+    };
     meta.depth_scale = match task {
-        Task::Hvo => None,
-        Task::Depth => match opts.depth_scale.or(prior.as_ref().and_then(|p| p.depth_scale)) {
-            Some(s) if s.is_finite() && s > 0.0 => Some(s),
-            Some(s) => return Err(e(bad("safeuav.depth_scale", "a positive number of metres per output unit".into(), s.to_string()))),
-            None => return Err(e(ModelError::MissingMetadata {
+        Task::Hvo => {
+            if let Some(s) = opts.depth_scale {
+                return Err(e(bad(
+                    "--depth-scale",
+                    "no depth scale: it applies to depth models, and this is an hvo model".into(),
+                    s.to_string(),
+                )));
+            }
+            None
+        }
+        Task::Depth => match (opts.depth_scale, prior.get("safeuav.depth_scale")) {
+            (Some(s), _) => Some(positive(s)?),
+            (None, Some(v)) => Some(positive(
+                parsed("safeuav.depth_scale", v, "a positive number of metres per output unit (or give --depth-scale)").map_err(e)?,
+            )?),
+            (None, None) => return Err(e(ModelError::MissingMetadata {
                 key: "safeuav.depth_scale",
                 expected:
                     "--depth-scale X: metres per output unit, which checkpoints do not store (e.g. 323.485 for the full SafeUAV dataset)",
@@ -103,7 +116,7 @@ pub fn convert(ck: &Checkpoint, source: &str, opts: &ConvertOptions) -> Result<M
         Layout::Named(p) => format!("state_dict names under '{p}'"),
         Layout::Positional => "reference `weights` list, by registration order".to_string(),
     };
-    let mut extra: BTreeMap<String, String> = meta.extra.clone();
+    let mut extra: BTreeMap<String, String> = super::meta::extra_keys(prior);
     extra.insert("safeuav.source".into(), std::path::Path::new(source).file_name().map_or(source.into(), |f| f.to_string_lossy().into()));
     extra.insert("safeuav.source_sha256".into(), ck.sha256.clone());
     extra.insert("safeuav.source_format".into(), format!("{}, {layout}", ck.format));

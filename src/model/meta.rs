@@ -1,9 +1,30 @@
 //! The `__metadata__` of a model file: what the weights alone cannot say (DESIGN.md §4).
 
-use crate::error::ModelError;
+use crate::error::{ConfigError, ModelError};
 use crate::net::Arch;
 use std::collections::BTreeMap;
 use std::fmt;
+use std::str::FromStr;
+
+/// `FromStr` from the names each value's `name()` gives, as model files and the CLI spell them.
+macro_rules! names {
+    ($ty:ident, $what:literal, $($name:literal => $v:expr),+) => {
+        impl FromStr for $ty {
+            type Err = ConfigError;
+            fn from_str(s: &str) -> Result<Self, ConfigError> {
+                match s {
+                    $($name => Ok($v),)+
+                    _ => Err(ConfigError::UnknownName { what: $what, expected: concat!($($name, " "),+), found: s.into() }),
+                }
+            }
+        }
+    };
+}
+
+names!(Task, "task", "depth" => Task::Depth, "hvo" => Task::Hvo);
+names!(ColorOrder, "color order", "rgb" => ColorOrder::Rgb, "bgr" => ColorOrder::Bgr);
+names!(Normalize, "normalization", "div255" => Normalize::Div255, "minmax-frame" => Normalize::MinMaxFrame);
+names!(InputMap, "input map", "rgb" => InputMap::Rgb, "gray" => InputMap::Gray, "depth" => InputMap::Depth, "hvo" => InputMap::Hvo);
 
 /// Format version this engine writes and reads.
 pub const FORMAT_VERSION: u32 = 1;
@@ -66,15 +87,11 @@ pub enum InputMap {
 }
 
 impl InputMap {
-    fn parse(s: &str) -> Option<Self> {
-        Some(match s {
-            "rgb" => InputMap::Rgb,
-            "gray" => InputMap::Gray,
-            "depth" => InputMap::Depth,
-            "hvo" => InputMap::Hvo,
-            _ => return None,
-        })
+    /// Parses `safeuav.inputs` (e.g. `rgb,depth`).
+    pub fn parse_list(s: &str) -> Result<Vec<InputMap>, ModelError> {
+        s.split(',').map(|m| m.trim().parse().map_err(|_| bad("safeuav.inputs", "maps from rgb, gray, depth, hvo", s))).collect()
     }
+
     /// Its name in `safeuav.inputs`.
     pub fn name(self) -> &'static str {
         match self {
@@ -128,6 +145,11 @@ const KEYS: [&str; 9] = [
     "safeuav.depth_scale",
 ];
 
+/// The keys of a metadata map that are not the engine's own (provenance and the like).
+pub(crate) fn extra_keys(map: &BTreeMap<String, String>) -> BTreeMap<String, String> {
+    map.iter().filter(|(k, _)| !KEYS.contains(&k.as_str())).map(|(k, v)| (k.clone(), v.clone())).collect()
+}
+
 fn bad(key: &str, expected: impl Into<String>, found: impl Into<String>) -> ModelError {
     ModelError::BadMetadata { key: key.into(), expected: expected.into(), found: found.into() }
 }
@@ -170,26 +192,14 @@ impl ModelMeta {
         let arch = arch.parse::<Arch>().map_err(|_| bad("safeuav.arch", "large or small", arch))?;
         let in_channels = int("safeuav.in_channels")?;
         let out_channels = int("safeuav.out_channels")?;
-        let task = match get("safeuav.task", "depth or hvo")? {
-            "depth" => Task::Depth,
-            "hvo" => Task::Hvo,
-            other => return Err(bad("safeuav.task", "depth or hvo", other)),
-        };
-        let inputs_s = get("safeuav.inputs", "comma-separated maps, e.g. rgb or rgb,depth")?;
-        let inputs = inputs_s
-            .split(',')
-            .map(|s| InputMap::parse(s.trim()).ok_or_else(|| bad("safeuav.inputs", "maps from rgb, gray, depth, hvo", inputs_s)))
-            .collect::<Result<Vec<_>, _>>()?;
-        let color_order = match get("safeuav.color_order", "rgb or bgr")? {
-            "rgb" => ColorOrder::Rgb,
-            "bgr" => ColorOrder::Bgr,
-            other => return Err(bad("safeuav.color_order", "rgb or bgr", other)),
-        };
-        let normalize = match get("safeuav.normalize", "div255 or minmax-frame")? {
-            "div255" => Normalize::Div255,
-            "minmax-frame" => Normalize::MinMaxFrame,
-            other => return Err(bad("safeuav.normalize", "div255 or minmax-frame", other)),
-        };
+        fn parsed<T: FromStr>(v: &str, key: &'static str, expected: &'static str) -> Result<T, ModelError> {
+            v.parse().map_err(|_| bad(key, expected, v))
+        }
+        let task: Task = parsed(get("safeuav.task", "depth or hvo")?, "safeuav.task", "depth or hvo")?;
+        let inputs = InputMap::parse_list(get("safeuav.inputs", "comma-separated maps, e.g. rgb or rgb,depth")?)?;
+        let color_order: ColorOrder = parsed(get("safeuav.color_order", "rgb or bgr")?, "safeuav.color_order", "rgb or bgr")?;
+        let normalize: Normalize =
+            parsed(get("safeuav.normalize", "div255 or minmax-frame")?, "safeuav.normalize", "div255 or minmax-frame")?;
         let depth_scale = match map.get("safeuav.depth_scale") {
             None => None,
             Some(v) => match v.parse::<f32>() {
@@ -197,7 +207,7 @@ impl ModelMeta {
                 _ => return Err(bad("safeuav.depth_scale", "a positive number of metres per output unit", v)),
             },
         };
-        let extra = map.iter().filter(|(k, _)| !KEYS.contains(&k.as_str())).map(|(k, v)| (k.clone(), v.clone())).collect();
+        let extra = extra_keys(map);
         let meta = ModelMeta { arch, in_channels, out_channels, task, inputs, color_order, normalize, depth_scale, extra };
         meta.check()?;
         Ok(meta)

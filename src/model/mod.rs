@@ -1,10 +1,12 @@
 //! Model files: safetensors with PyTorch state_dict names and the metadata of DESIGN.md §4.
 //!
-//! [`Model::from_bytes`] validates everything before anything runs: every tensor the plan names is
-//! present with its shape, none is extra, all are f32 or f16 and finite, and the metadata is complete
-//! and consistent.
+//! [`Model::load`] validates everything before anything runs: the metadata is complete and
+//! consistent, every tensor the plan names is present with its shape and dtype (f32 or f16), none
+//! is extra, and only then are the tensors' values read (only those the net has) and checked finite.
+//! Memory is bounded by the net, whatever the file holds; only regular files are read.
 
 mod convert;
+mod header;
 mod import;
 mod meta;
 pub mod seeded;
@@ -12,7 +14,7 @@ mod weights;
 
 pub use crate::numeric::DType;
 pub use convert::{convert, ConvertOptions};
-pub use import::{find_net, read_checkpoint, Checkpoint, Found, Layout, RawTensor};
+pub use import::{find_net, read_checkpoint, read_checkpoint_bytes, Checkpoint, Found, Layout, RawTensor, MAX_CHECKPOINT_FILE};
 pub use meta::{ColorOrder, InputMap, ModelMeta, Normalize, Task, FORMAT_VERSION};
 pub use weights::{layer_weights, ConvWeights};
 
@@ -20,7 +22,11 @@ use crate::error::{Error, ModelError, Result};
 use crate::net::{NetConfig, Plan};
 use safetensors::tensor::{Dtype, TensorView};
 use std::collections::BTreeMap;
+use std::io::{Read, Seek};
 use std::path::Path;
+
+/// Largest model file accepted: Large in f32 with the most channels is under 100 MiB.
+pub const MAX_MODEL_FILE: u64 = 1 << 30;
 
 /// One parameter tensor, values widened to f32 (exactly, for f16 files).
 #[derive(Clone, Debug, PartialEq)]
@@ -47,27 +53,59 @@ fn model_err(path: &str, error: ModelError) -> Error {
 }
 
 impl Model {
-    /// Reads and validates a model file.
+    /// Reads and validates a model file (a regular file of at most [`MAX_MODEL_FILE`] bytes).
     pub fn load(path: impl AsRef<Path>) -> Result<Model> {
         let path = path.as_ref();
-        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-        Model::from_bytes(&bytes, &path.display().to_string())
+        let label = path.display().to_string();
+        let (mut file, len) = crate::files::open_regular(path)?;
+        Model::read_from(&mut std::io::BufReader::new(&mut file), len, &label)
     }
 
     /// Parses and validates a model file held in memory; `label` names it in errors.
     pub fn from_bytes(bytes: &[u8], label: &str) -> Result<Model> {
-        let st = safetensors::SafeTensors::deserialize(bytes).map_err(|e| model_err(label, ModelError::Format(e.to_string())))?;
-        let (_, header) =
-            safetensors::SafeTensors::read_metadata(bytes).map_err(|e| model_err(label, ModelError::Format(e.to_string())))?;
-        let map: BTreeMap<String, String> = header.metadata().clone().unwrap_or_default().into_iter().collect();
-        let meta = ModelMeta::from_map(&map).map_err(|e| model_err(label, e))?;
+        Model::read_from(&mut std::io::Cursor::new(bytes), bytes.len() as u64, label)
+    }
+
+    /// Header, metadata and the net's tensor names, shapes and dtypes first; then the values of the
+    /// net's tensors alone.
+    fn read_from(r: &mut (impl Read + Seek), len: u64, label: &str) -> Result<Model> {
+        let err = |e| model_err(label, e);
+        let header = header::read_header(r, len).map_err(err)?;
+        let meta = ModelMeta::from_map(&header.metadata).map_err(err)?;
+        let plan = meta_plan(&meta).map_err(err)?;
+        for spec in plan.params() {
+            let info = header
+                .tensors
+                .get(&spec.name)
+                .ok_or_else(|| err(ModelError::MissingTensor { name: spec.name.clone(), expected: spec.shape.clone() }))?;
+            if info.shape != spec.shape {
+                return Err(err(ModelError::ShapeMismatch {
+                    name: spec.name.clone(),
+                    expected: spec.shape.clone(),
+                    found: info.shape.clone(),
+                }));
+            }
+            if !matches!(info.dtype, Dtype::F32 | Dtype::F16) {
+                return Err(err(ModelError::UnsupportedDtype { name: spec.name.clone(), found: format!("{:?}", info.dtype) }));
+            }
+        }
+        if let Some((name, info)) = header.tensors.iter().find(|(n, _)| !plan.params().any(|s| &s.name == *n)) {
+            return Err(err(ModelError::UnexpectedTensor { name: name.clone(), found: info.shape.clone(), arch: meta.arch.to_string() }));
+        }
+        // Only the net's tensors are read, so this is a sanity cap, after the specific checks.
+        if len > MAX_MODEL_FILE {
+            return Err(err(ModelError::TooBig { what: "the file", found: len, max: MAX_MODEL_FILE, of: "model file" }));
+        }
         let mut tensors = BTreeMap::new();
-        for (name, view) in st.tensors() {
-            let t = read_tensor(&name, &view).map_err(|e| model_err(label, e))?;
-            tensors.insert(name, t);
+        for spec in plan.params() {
+            let info = &header.tensors[&spec.name];
+            let data = header.read(r, info).map_err(err)?;
+            let dtype = if info.dtype == Dtype::F16 { DType::F16 } else { DType::F32 };
+            let values = header::widen(info.dtype, &data).unwrap_or_default();
+            tensors.insert(spec.name.clone(), Tensor { shape: info.shape.clone(), dtype, values });
         }
         let model = Model { meta, tensors };
-        model.validate().map_err(|e| model_err(label, e))?;
+        model.validate().map_err(err)?;
         Ok(model)
     }
 
@@ -105,12 +143,7 @@ impl Model {
     pub fn validate(&self) -> Result<(), ModelError> {
         self.meta.check()?;
         let m = &self.meta;
-        let config = NetConfig::new(m.arch, m.in_channels, m.out_channels).with_size(8, 8, 1);
-        let plan = Plan::new(config).map_err(|e| ModelError::BadMetadata {
-            key: "safeuav.in_channels / safeuav.out_channels".into(),
-            expected: "channels the nets support".into(),
-            found: e.to_string(),
-        })?;
+        let plan = meta_plan(m)?;
         for spec in plan.params() {
             let t = self
                 .tensors
@@ -139,8 +172,16 @@ impl Model {
         self.tensors.values().map(|t| t.values.len()).sum()
     }
 
-    /// The safetensors bytes of this model, tensors stored as `dtype`.
+    /// The safetensors bytes of this model, tensors stored as `dtype`. A value that `dtype` cannot
+    /// hold (beyond f16's range, where it would become infinite) is an error naming it: the file is
+    /// validated after narrowing, not before.
     pub fn to_bytes(&self, dtype: DType) -> Result<Vec<u8>> {
+        for (name, t) in &self.tensors {
+            if let Some((index, &value)) = t.values.iter().enumerate().find(|(_, v)| v.abs() > dtype.max()) {
+                let error = ModelError::OutOfRange { name: name.clone(), index, value, dtype: dtype.name(), max: dtype.max() };
+                return Err(model_err("<model>", error));
+            }
+        }
         let data: Vec<(String, Vec<usize>, Vec<u8>)> = self
             .tensors
             .iter()
@@ -165,34 +206,25 @@ impl Model {
         safetensors::serialize(views, Some(meta)).map_err(|e| Error::InvalidArgument(format!("cannot serialise model: {e}")))
     }
 
-    /// Writes the model atomically: a temporary file beside `path`, renamed over it when complete.
+    /// Writes the model atomically: a temporary file beside `path`, renamed over it when complete
+    /// (see [`crate::files::write_atomic`]: never over anything but a regular file).
     pub fn save(&self, path: impl AsRef<Path>, dtype: DType) -> Result<()> {
-        write_atomic(path.as_ref(), &self.to_bytes(dtype)?)
+        let path = path.as_ref();
+        let bytes = self.to_bytes(dtype).map_err(|e| match e {
+            Error::Model { error, .. } => model_err(&path.display().to_string(), error),
+            e => e,
+        })?;
+        crate::files::write_atomic(path, &bytes)
     }
 }
 
-fn read_tensor(name: &str, view: &TensorView<'_>) -> Result<Tensor, ModelError> {
-    let data = view.data();
-    let (dtype, values) = match view.dtype() {
-        Dtype::F32 => (DType::F32, data.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect()),
-        Dtype::F16 => (DType::F16, data.chunks_exact(2).map(|c| half::f16::from_le_bytes([c[0], c[1]]).to_f32()).collect()),
-        other => return Err(ModelError::UnsupportedDtype { name: name.into(), found: format!("{other:?}") }),
-    };
-    Ok(Tensor { shape: view.shape().to_vec(), dtype, values })
-}
-
-/// Writes `bytes` to `path` through a temporary file in the same folder, so a reader (or a failed
-/// write) never sees a half-written file.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    let name = path.file_name().ok_or_else(|| Error::InvalidArgument(format!("{} is not a file path", path.display())))?;
-    let tmp = dir.join(format!(".{}.tmp{}", name.to_string_lossy(), std::process::id()));
-    let result = std::fs::write(&tmp, bytes).and_then(|_| std::fs::rename(&tmp, path));
-    if let Err(e) = result {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(Error::io(path, e));
-    }
-    Ok(())
+/// The plan of the net the metadata names (at a token size: only its parameters are used).
+fn meta_plan(m: &ModelMeta) -> Result<Plan, ModelError> {
+    Plan::new(NetConfig::new(m.arch, m.in_channels, m.out_channels).with_size(8, 8, 1)).map_err(|e| ModelError::BadMetadata {
+        key: "safeuav.in_channels / safeuav.out_channels".into(),
+        expected: "channels the nets support".into(),
+        found: e.to_string(),
+    })
 }
 
 #[cfg(test)]
