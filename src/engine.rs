@@ -234,6 +234,14 @@ impl Engine {
         }
     }
 
+    /// The GPU device it runs on, when on the GPU (e.g. to share it, or to test device loss).
+    pub fn gpu(&self) -> Option<&std::sync::Arc<crate::gpu::Gpu>> {
+        match &self.runner {
+            Runner::Gpu { engine, .. } => Some(engine.gpu()),
+            Runner::Cpu { .. } => None,
+        }
+    }
+
     /// True when the net runs on a GPU adapter.
     pub fn is_gpu(&self) -> bool {
         matches!(self.runner, Runner::Gpu { .. })

@@ -33,6 +33,9 @@ pub struct Gpu {
     pub tiles: Tiles,
     /// The first uncaptured device error, if any (validation, out of memory, device lost).
     pub error: Arc<Mutex<Option<String>>>,
+    /// Why the device was lost, once it is (driver reset, removal, `Device::destroy`): every later
+    /// run is refused with it; the remedy is a new engine.
+    pub lost: Arc<Mutex<Option<String>>>,
 }
 
 /// Rank of an adapter kind: real GPUs before virtual ones before software rasterisers.
@@ -145,15 +148,29 @@ impl Gpu {
         // and the sliding window gains from 16 pixels (Large: 281 -> 220 ms a 64->64 conv at 240x320)
         // while the other kernels lose from it; Small's 16-channel layers at full size gain from
         // 16 channels per invocation (up1_tr 25 -> 15 ms), the rest lose. On GPUs smaller tiles keep more invocations in flight.
+        let lost = Arc::new(Mutex::new(None));
+        let lost_sink = lost.clone();
+        device.set_device_lost_callback(move |reason, message| {
+            *lost_sink.lock().unwrap_or_else(|p| p.into_inner()) = Some(format!("{reason:?}: {message}"));
+        });
         let tiles = tiles_from_env()?.unwrap_or(match info.device_type {
             wgpu::DeviceType::Cpu => Tiles { px: 8, cov: 2, window_px: 16, narrow_cov: 4 },
             _ => Tiles { px: 4, cov: 2, window_px: 4, narrow_cov: 2 },
         });
-        Ok(Gpu { device, queue, info, limits, features, tiles, error })
+        Ok(Gpu { device, queue, info, limits, features, tiles, error, lost })
     }
 
-    /// The first device error since it was opened, as an [`Error::Gpu`].
+    /// [`Error::Gpu`] once the device is lost.
+    pub fn alive(&self) -> Result<()> {
+        match &*self.lost.lock().unwrap_or_else(|p| p.into_inner()) {
+            Some(why) => Err(Error::Gpu(format!("the device {} was lost ({why}); build a new engine", self.info.name))),
+            None => Ok(()),
+        }
+    }
+
+    /// The first device error since it was opened (or its loss), as an [`Error::Gpu`].
     pub fn check(&self) -> Result<()> {
+        self.alive()?;
         match self.error.lock().unwrap_or_else(|p| p.into_inner()).take() {
             Some(e) => Err(Error::Gpu(e)),
             None => Ok(()),

@@ -314,6 +314,7 @@ impl GpuEngine {
     pub fn run(&mut self, input: GpuInput<'_>, output: Output<'_>) -> Result<()> {
         let rgb = matches!(input, GpuInput::Rgb8(_));
         let classes = output.is_classes();
+        self.gpu.alive()?;
         self.upload(input)?;
         self.check_output(&output)?;
         let mut encoder = self.gpu.device.create_command_encoder(&Default::default());
@@ -450,10 +451,12 @@ impl GpuEngine {
     }
 
     pub(crate) fn wait(&self, index: wgpu::SubmissionIndex) -> Result<()> {
-        self.gpu
-            .device
-            .poll(wgpu::PollType::Wait { submission_index: Some(index), timeout: Some(RUN_TIMEOUT) })
-            .map_err(|e| Error::Gpu(format!("waiting for the GPU: {e}")))?;
+        self.gpu.device.poll(wgpu::PollType::Wait { submission_index: Some(index), timeout: Some(RUN_TIMEOUT) }).map_err(|e| {
+            // A lost device is reported by its callback, which runs on a poll: poll once more so
+            // that the error says the device is gone rather than that a wait failed.
+            let _ = self.gpu.device.poll(wgpu::PollType::Poll);
+            self.gpu.alive().err().unwrap_or_else(|| Error::Gpu(format!("waiting for the GPU: {e}")))
+        })?;
         self.gpu.check()
     }
 

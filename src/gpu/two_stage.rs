@@ -75,6 +75,7 @@ impl GpuTwoStage {
     /// numerical fault in either poisons both outputs.
     pub fn run(&mut self, rgb: &[u8], first_out: &mut [f32], mut second_out: Output<'_>) -> Result<()> {
         let classes = second_out.is_classes();
+        self.first.gpu().alive()?;
         self.first.upload(GpuInput::Rgb8(rgb))?;
         self.second.upload(GpuInput::Rgb8(rgb))?;
         self.first.check_output(&Output::F32(first_out))?;
