@@ -154,14 +154,11 @@ fn engine_config(config: *const suav_config) -> Result<EngineConfig, Error> {
         1 => Precision::F16,
         other => return Err(Error::InvalidArgument(format!("precision must be 0 (f32) or 1 (f16), found {other}"))),
     };
-    Ok(EngineConfig {
-        height: c.height as usize,
-        width: c.width as usize,
-        batch: c.batch as usize,
-        backend,
-        precision,
-        ..Default::default()
-    })
+    let (height, width, batch) = (c.height as usize, c.width as usize, c.batch as usize);
+    // Sizes are checked before any model is read (a bad config fails fast); the channels are the
+    // model's and are checked with it.
+    crate::net::NetConfig::new(crate::net::Arch::Small, 3, 1).with_size(height, width, batch).validate()?;
+    Ok(EngineConfig { height, width, batch, backend, precision, ..Default::default() })
 }
 
 /// The shared body of the create entry points: check `out`, load the model, build, hand it over.

@@ -30,7 +30,14 @@ pub fn jpeg_complete(bytes: &[u8]) -> bool {
 
 /// Decodes a PNG or JPEG held in memory to RGB8; `(rgb, height, width)`.
 pub fn decode(bytes: &[u8]) -> std::result::Result<(Vec<u8>, usize, usize), String> {
-    let reader = image::ImageReader::new(std::io::Cursor::new(bytes)).with_guessed_format().map_err(|e| e.to_string())?;
+    let mut reader = image::ImageReader::new(std::io::Cursor::new(bytes)).with_guessed_format().map_err(|e| e.to_string())?;
+    // Bounded whatever the header claims: no side beyond the nets' own limit (4096) twice over,
+    // no decoder allocation beyond 256 MiB (decompression bombs are errors).
+    let mut limits = image::Limits::default();
+    limits.max_image_width = Some(2 * crate::net::MAX_SIDE as u32);
+    limits.max_image_height = Some(2 * crate::net::MAX_SIDE as u32);
+    limits.max_alloc = Some(256 << 20);
+    reader.limits(limits);
     match reader.format() {
         Some(image::ImageFormat::Png) => {}
         Some(image::ImageFormat::Jpeg) => {
@@ -40,7 +47,6 @@ pub fn decode(bytes: &[u8]) -> std::result::Result<(Vec<u8>, usize, usize), Stri
         }
         _ => return Err("not a PNG or JPEG file".into()),
     }
-    // The decoder's default limits (512 MiB per allocation) refuse decompression bombs.
     let img = reader.decode().map_err(|e| e.to_string())?.to_rgb8();
     let (w, h) = (img.width() as usize, img.height() as usize);
     Ok((img.into_raw(), h, w))
