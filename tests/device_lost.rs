@@ -1,6 +1,8 @@
 //! A lost GPU device (here: destroyed under the engine) is an error value on every later run, never
 //! a panic or a hang; the output is poisoned, and a new engine can be built afterwards.
 
+mod common;
+
 use safeuav::frame::CLASS_UNKNOWN;
 use safeuav::model::{DType, ModelMeta, Task};
 use safeuav::{Arch, Backend, Engine, EngineConfig, Error, Input, Model, Output};
@@ -9,14 +11,7 @@ use safeuav::{Arch, Backend, Engine, EngineConfig, Error, Input, Model, Output};
 fn a_lost_device_is_an_error_and_the_engine_can_be_rebuilt() {
     let model = Model::seeded(ModelMeta::new(Arch::Small, Task::Hvo, 3), 1, DType::F32).unwrap();
     let config = EngineConfig { height: 16, width: 24, backend: Backend::Gpu, ..Default::default() };
-    let mut engine = match Engine::new(&model, &config) {
-        Ok(e) => e,
-        Err(Error::NoDevice(why)) if std::env::var("SAFEUAV_REQUIRE_GPU").as_deref() != Ok("1") => {
-            eprintln!("skipped: no GPU adapter ({why})");
-            return;
-        }
-        Err(e) => panic!("{e}"),
-    };
+    let Some(mut engine) = common::engine_or_skip(&model, &config) else { return };
     let rgb = vec![90u8; 16 * 24 * 3];
     let mut logits = vec![0.0f32; 16 * 24 * 3];
     engine.run_rgb8(&rgb, 72, &mut logits).unwrap();

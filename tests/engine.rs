@@ -1,6 +1,8 @@
 //! The Engine API on both backends: RGB8 frames normalised on the GPU as on the CPU, class maps and
 //! softmax, adapter choice, and errors for buffers that do not fit.
 
+mod common;
+
 use safeuav::compare::Agreement;
 use safeuav::model::{ColorOrder, DType, ModelMeta, Normalize, Task};
 use safeuav::{Arch, Backend, Engine, EngineConfig, Error, Model, Output, Precision};
@@ -10,15 +12,7 @@ fn require_gpu() -> bool {
 }
 
 fn engine(model: &Model, backend: Backend, batch: usize, softmax: bool) -> Option<Engine> {
-    let config = EngineConfig { height: 16, width: 24, batch, backend, softmax, ..Default::default() };
-    match Engine::new(model, &config) {
-        Ok(e) => Some(e),
-        Err(Error::NoDevice(why)) if !require_gpu() => {
-            eprintln!("skipped: no GPU adapter ({why})");
-            None
-        }
-        Err(e) => panic!("{e}"),
-    }
+    common::engine_or_skip(model, &EngineConfig { height: 16, width: 24, batch, backend, softmax, ..Default::default() })
 }
 
 /// A frame with a row stride wider than the row, and values that do not span 0..255.

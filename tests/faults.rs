@@ -2,6 +2,8 @@
 //! precision, a NaN or infinity in the input, inside the net or in its output is an error, and the
 //! output is poisoned (NaN values, unknown classes), never a class map of H.
 
+mod common;
+
 use safeuav::frame::CLASS_UNKNOWN;
 use safeuav::model::{DType, ModelMeta, Task};
 use safeuav::{Arch, Backend, Engine, EngineConfig, Error, Input, Model, Output, Precision, TwoStage};
@@ -13,17 +15,8 @@ fn require_gpu() -> bool {
     std::env::var("SAFEUAV_REQUIRE_GPU").as_deref() == Ok("1")
 }
 
-/// The engine, or `None` (skipped, said why) when no GPU exists and none is required.
 fn engine(model: &Model, backend: Backend, precision: Precision) -> Option<Engine> {
-    let config = EngineConfig { height: H, width: W, backend, precision, ..Default::default() };
-    match Engine::new(model, &config) {
-        Ok(e) => Some(e),
-        Err(Error::NoDevice(why)) if !require_gpu() => {
-            eprintln!("skipped: no GPU adapter ({why})");
-            None
-        }
-        Err(e) => panic!("{e}"),
-    }
+    common::engine_or_skip(model, &EngineConfig { height: H, width: W, backend, precision, ..Default::default() })
 }
 
 fn scaled(task: Task, scale: impl Fn(&str) -> f32) -> Model {

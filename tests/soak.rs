@@ -3,8 +3,10 @@
 //! and at the end. CI runs 1,000 frames per backend; `SAFEUAV_SOAK_FRAMES=10000 cargo test --release
 //! --test soak -- --nocapture` is the long run whose figures the README quotes.
 
+mod common;
+
 use safeuav::model::{DType, ModelMeta, Task};
-use safeuav::{Arch, Backend, Engine, EngineConfig, Error, Input, Model, Output};
+use safeuav::{Arch, Backend, Engine, EngineConfig, Input, Model, Output};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicIsize, Ordering};
 
@@ -44,14 +46,7 @@ fn soak(backend: Backend) {
     let frames: usize = std::env::var("SAFEUAV_SOAK_FRAMES").ok().and_then(|v| v.parse().ok()).unwrap_or(1000);
     let model = Model::seeded(ModelMeta::new(Arch::Small, Task::Hvo, 3), 1, DType::F32).unwrap();
     let config = EngineConfig { height: 16, width: 24, backend, ..Default::default() };
-    let mut engine = match Engine::new(&model, &config) {
-        Ok(e) => e,
-        Err(Error::NoDevice(why)) if std::env::var("SAFEUAV_REQUIRE_GPU").as_deref() != Ok("1") => {
-            eprintln!("skipped: no GPU adapter ({why})");
-            return;
-        }
-        Err(e) => panic!("{e}"),
-    };
+    let Some(mut engine) = common::engine_or_skip(&model, &config) else { return };
     let mut rgb = vec![0u8; 16 * 24 * 3];
     let mut logits = vec![0.0f32; 16 * 24 * 3];
     let mut classes = vec![0u8; 16 * 24];

@@ -2,8 +2,21 @@
 #![allow(dead_code)]
 
 use safeuav::model::{DType, ModelMeta, Task};
-use safeuav::{Arch, Model};
+use safeuav::{Arch, Engine, EngineConfig, Error, Model};
 use std::collections::BTreeMap;
+
+/// The engine, or `None` (the test is skipped, saying why) when no GPU adapter exists and
+/// `SAFEUAV_REQUIRE_GPU` is not `1`; any other error fails the test.
+pub fn engine_or_skip(model: &Model, config: &EngineConfig) -> Option<Engine> {
+    match Engine::new(model, config) {
+        Ok(e) => Some(e),
+        Err(Error::NoDevice(why)) if std::env::var("SAFEUAV_REQUIRE_GPU").as_deref() != Ok("1") => {
+            eprintln!("skipped: no GPU adapter ({why})");
+            None
+        }
+        Err(e) => panic!("{e}"),
+    }
+}
 
 /// One safetensors fixture file: tensors by name, plus its metadata.
 pub struct Fixtures {
