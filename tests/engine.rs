@@ -104,6 +104,16 @@ fn bad_buffers_options_and_adapters_are_errors() {
     assert!(short.contains("expected 1152") && short.contains("found 10"), "{short}");
     assert!(cpu.run_rgb8(&[0; 100], 72, &mut out).unwrap_err().to_string().contains("expected at least 1152 bytes"));
     assert!(cpu.run_rgb8(&[0; 2000], 10, &mut out).unwrap_err().to_string().contains("row stride"));
+    // Strides whose span overflows (before: `row_stride * (h - 1)` wrapped and the slice index
+    // panicked) are errors on both entry points.
+    for stride in [1usize << 58, usize::MAX / 3, usize::MAX] {
+        let e = cpu.run_rgb8(&[0; 2000], stride, &mut out).unwrap_err().to_string();
+        assert!(e.contains("overflows"), "{e}");
+    }
+    // A class map is counted in bytes (before: "f32 elements").
+    let mut classes = vec![0u8; 7];
+    let e = cpu.infer(safeuav::Input::Rgb8 { data: &[0; 1152], row_stride: 72 }, Output::Classes(&mut classes)).unwrap_err().to_string();
+    assert!(e.contains("class map buffer: expected 384 bytes, found 7"), "{e}");
     let config = EngineConfig { height: 16, width: 24, backend: Backend::Cpu, softmax: true, ..Default::default() };
     assert!(matches!(Engine::new(&model, &config), Err(Error::InvalidArgument(_))));
     let config = EngineConfig { height: 12, width: 24, backend: Backend::Cpu, ..Default::default() };

@@ -41,6 +41,22 @@ impl CpuEngine {
     /// An engine for any plan (e.g. one op alone, for tests) with repacked weights per layer.
     /// Every buffer is reserved fallibly: one the allocator refuses is [`Error::TooLarge`].
     pub fn with_weights(plan: Plan, weights: Vec<Option<ConvWeights>>) -> Result<Self> {
+        if weights.len() != plan.layers.len() {
+            return Err(Error::InvalidArgument(format!("{} layers, weights for {}", plan.layers.len(), weights.len())));
+        }
+        for (layer, w) in plan.layers.iter().zip(&weights) {
+            let kernel = if layer.op == Op::Conv1x1 { 1 } else { 3 };
+            match w {
+                None if layer.op != Op::MaxPool2x2 => return Err(Error::InvalidArgument(format!("layer {} has no weights", layer.name))),
+                Some(w) if (w.cin, w.cout, w.kernel) != (layer.input.channels, layer.output.channels, kernel) => {
+                    return Err(Error::InvalidArgument(format!(
+                        "layer {}: weights for {}->{} channels, kernel {}; the layer has {}->{}, kernel {kernel}",
+                        layer.name, w.cin, w.cout, w.kernel, layer.input.channels, layer.output.channels
+                    )))
+                }
+                _ => {}
+            }
+        }
         let batch = plan.config.batch;
         let tensors = plan
             .tensors
@@ -152,7 +168,7 @@ impl CpuEngine {
                 let out = ConvOut { height: oh, width: ow, valid: layer.valid_out(), relu: layer.epilogue.relu };
                 conv::conv(&self.pool, w, tap_map(op), input, out, dst, &self.faults);
             }
-            (_, None) => unreachable!("conv layer without weights"),
+            (_, None) => unreachable!("with_weights checked that every conv layer has weights"),
         }
         self.store(index, &scratch[..len]);
         self.scratch = scratch;
