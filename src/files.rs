@@ -147,6 +147,16 @@ pub fn sweep_stale_temps(dir: &Path) {
     }
 }
 
+/// [`sweep_stale_temps`] the first time this process writes into `dir`: a folder of many outputs
+/// is listed once, not once per file.
+fn sweep_once(dir: &Path) {
+    static SWEPT: std::sync::Mutex<std::collections::BTreeSet<PathBuf>> = std::sync::Mutex::new(std::collections::BTreeSet::new());
+    let key = normalize(dir);
+    if SWEPT.lock().unwrap_or_else(|p| p.into_inner()).insert(key) {
+        sweep_stale_temps(dir);
+    }
+}
+
 /// The pid in a temporary name of ours.
 fn temp_owner(name: &str) -> Option<u32> {
     let body = name.strip_prefix(TEMP_PREFIX)?.strip_suffix(TEMP_SUFFIX)?;
@@ -189,7 +199,7 @@ impl Drop for TempGuard<'_> {
 ///
 /// `path` must be absent or a regular file (a symbolic link is followed to its target, which must
 /// be one): a device node, FIFO, socket or folder is refused, never replaced. Stale temporary
-/// files of dead processes in the folder are swept first.
+/// files of dead processes in the folder are swept the first time the process writes there.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     let target = match std::fs::symlink_metadata(path) {
         Ok(m) if m.file_type().is_symlink() => {
@@ -207,7 +217,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
         return Err(Error::InvalidArgument(format!("{} is not a file path", path.display())));
     }
     let dir = target.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    sweep_stale_temps(dir);
+    sweep_once(dir);
     let tmp = temp_path(dir);
     let mut guard = TempGuard { path: &tmp, done: false };
     let written = std::fs::OpenOptions::new().write(true).create_new(true).open(&tmp).and_then(|mut f| {

@@ -249,7 +249,8 @@ def probes(d, village):
     stale_dir = os.path.join(d, "stale")
     os.makedirs(stale_dir)
     dead = spawn_dead_pid()
-    stale = [os.path.join(stale_dir, f".m.safetensors.tmp{dead}"), os.path.join(stale_dir, f".suav{dead:x}-0.tmp")]
+    # The temporary names of the old engine and of the new one, as a killed run of each leaves them.
+    stale = [os.path.join(stale_dir, f".m.safetensors.tmp{dead}"), os.path.join(stale_dir, f".suav-{dead}-0.tmp")]
     for s in stale:
         open(s, "w").write("left by a killed run")
     rc, _, err = run(["seeded-model", "--arch", "small", "--task", "hvo", "-o", os.path.join(stale_dir, "m.safetensors")])
@@ -285,7 +286,7 @@ def peak(err):
     """The last message line and the peak RSS that /usr/bin/time reported."""
     lines = [l for l in err.strip().splitlines() if l.strip()]
     rss = next((l for l in reversed(lines) if l.startswith("maxrss")), "")
-    msg = next((l for l in reversed(lines) if not l.startswith("maxrss")), "")
+    msg = next((l for l in reversed(lines) if not l.startswith(("maxrss", "Command exited"))), "")
     kb = int(rss.split()[1]) if rss else 0
     return f"peak RSS {kb / 1024:.0f} MiB; {msg.replace('|', '/')[:110]}"
 
