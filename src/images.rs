@@ -47,7 +47,12 @@ pub fn decode(bytes: &[u8]) -> std::result::Result<(Vec<u8>, usize, usize), Stri
         }
         _ => return Err("not a PNG or JPEG file".into()),
     }
-    let img = reader.decode().map_err(|e| e.to_string())?.to_rgb8();
+    // The decoders are the image crate's dependencies: one has panicked on a crafted JPEG (found by
+    // fuzz/fuzz_targets/image.rs, zune-jpeg 0.5.15, idct/scalar.rs:37), so their panics are contained.
+    let img = crate::contain::contained(|| reader.decode())
+        .map_err(|p| format!("the decoder failed on this file (corrupted?): {p}"))?
+        .map_err(|e| e.to_string())?
+        .to_rgb8();
     let (w, h) = (img.width() as usize, img.height() as usize);
     Ok((img.into_raw(), h, w))
 }
@@ -104,6 +109,10 @@ mod tests {
             assert!(decode(&png[..cut]).is_err(), "PNG cut at {cut} decoded");
         }
         assert_eq!(decode(b"GIF89a\x01\x00").unwrap_err(), "not a PNG or JPEG file");
+        // A JPEG the fuzzer found that makes the decoder panic (zune-jpeg 0.5.15): an error here.
+        let crash = std::fs::read(format!("{}/fuzz/regressions/image/zune-jpeg-idct-panic", env!("CARGO_MANIFEST_DIR"))).unwrap();
+        let e = decode(&crash[1..]).unwrap_err();
+        assert!(e.contains("decoder failed"), "{e}");
         assert!(decode(b"").is_err());
     }
 

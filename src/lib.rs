@@ -35,6 +35,7 @@ pub mod alloc;
 pub mod bench;
 pub mod capi;
 pub mod compare;
+mod contain;
 pub mod cpu;
 pub mod engine;
 pub mod error;

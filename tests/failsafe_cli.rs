@@ -234,7 +234,11 @@ fn truncated_images_fail_before_anything_is_written() {
     let png = std::fs::read(frame("village.png")).unwrap();
     let tp = d.join("cut.png");
     std::fs::write(&tp, &png[..png.len() / 2]).unwrap();
-    for bad in [&tj, &tp] {
+    // A JPEG the image fuzzer found that makes the decoder (zune-jpeg 0.5.15) panic: before, rc 101.
+    let crash = std::fs::read(format!("{}/fuzz/regressions/image/zune-jpeg-idct-panic", env!("CARGO_MANIFEST_DIR"))).unwrap();
+    let tc = d.join("crash.jpg");
+    std::fs::write(&tc, &crash[1..]).unwrap();
+    for bad in [&tj, &tp, &tc] {
         let out = d.join("out");
         let o = run(&["infer", "--model", s(&model), "--backend", "cpu", "--out", s(&out), s(&frame("village.png")), s(bad)]);
         no_panic(&o);

@@ -129,13 +129,13 @@ fn safetensors_checkpoint(mut reader: Box<dyn ReadSeek>, len: u64, sha256: Strin
 }
 
 fn torch_checkpoint(
-    open: impl FnOnce() -> std::result::Result<pytorch_reader::PytorchReader, pytorch_reader::PytorchError> + std::panic::UnwindSafe,
+    open: impl FnOnce() -> std::result::Result<pytorch_reader::PytorchReader, pytorch_reader::PytorchError>,
     sha256: String,
     label: &str,
 ) -> Result<Checkpoint> {
     // A reader bug on a hostile file must not take the process down: contain any panic.
-    let reader = std::panic::catch_unwind(open)
-        .map_err(|_| err(label, ModelError::Checkpoint("the PyTorch reader failed on this file (corrupted?)".into())))?
+    let reader = crate::contain::contained(open)
+        .map_err(|p| err(label, ModelError::Checkpoint(format!("the PyTorch reader failed on this file (corrupted?): {p}"))))?
         .map_err(|e| err(label, ModelError::Checkpoint(format!("neither safetensors nor a readable PyTorch checkpoint: {e}"))))?;
     let format = if reader.metadata().is_legacy_format() { "pytorch legacy" } else { "pytorch zip" }.to_string();
     let tensors = reader
@@ -160,8 +160,8 @@ impl Checkpoint {
             Source::Torch(reader) => {
                 let Some(dtype) = torch_float(&raw.dtype) else { return Ok(None) };
                 let t = reader.get(name).ok_or_else(|| ModelError::Checkpoint(format!("no tensor '{name}'")))?;
-                let data = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| t.read()))
-                    .map_err(|_| ModelError::Checkpoint(format!("tensor '{name}': the PyTorch reader failed (corrupted?)")))?
+                let data = crate::contain::contained(|| t.read())
+                    .map_err(|p| ModelError::Checkpoint(format!("tensor '{name}': the PyTorch reader failed (corrupted?): {p}")))?
                     .map_err(|e| ModelError::Checkpoint(format!("tensor '{name}': {e}")))?;
                 Ok(widen(dtype, &data))
             }
