@@ -76,13 +76,26 @@ fn cpu_frame_loop_allocates_nothing() {
 fn gpu_frame_loop_allocations_are_bounded_and_freed() {
     let _serial = SERIAL.lock().unwrap_or_else(|p| p.into_inner());
     let Some((mut e, rgb, mut out, mut classes)) = setup(Backend::Gpu) else { return };
-    // wgpu's internal vectors reach their steady size within the first few hundred frames.
+    // wgpu's internal vectors reach their steady size within the first few hundred frames, but a
+    // capacity can still double once later (a high-water mark that depends on timing: seen once in
+    // CI as +10 KiB after 1,000 frames). A leak grows in every window; a high-water mark does not:
+    // the heap must come to rest (two windows in a row without growth) and stay within 64 KiB.
     allocations_in(1000, &mut e, &rgb, &mut out, &mut classes);
-    let live = LIVE_BYTES.load(Ordering::Relaxed);
+    let start = LIVE_BYTES.load(Ordering::Relaxed) as i64;
     let first = allocations_in(200, &mut e, &rgb, &mut out, &mut classes);
     let second = allocations_in(200, &mut e, &rgb, &mut out, &mut classes);
-    let grown = LIVE_BYTES.load(Ordering::Relaxed) as i64 - live as i64;
-    eprintln!("wgpu allocations: {first} then {second} in 200 runs; live bytes grew by {grown}");
     assert!(first <= 200 * 250 && second <= first + 200, "allocations per run grow: {first} then {second}");
-    assert!(grown <= 0, "live heap grew by {grown} bytes over 400 runs");
+    let (mut quiet, mut windows, mut last) = (0, 2, LIVE_BYTES.load(Ordering::Relaxed) as i64);
+    let mut grew = vec![last - start];
+    while quiet < 2 && windows < 12 {
+        allocations_in(200, &mut e, &rgb, &mut out, &mut classes);
+        let now = LIVE_BYTES.load(Ordering::Relaxed) as i64;
+        quiet = if now > last { 0 } else { quiet + 1 };
+        grew.push(now - last);
+        last = now;
+        windows += 1;
+    }
+    eprintln!("wgpu allocations: {first} then {second} in 200 runs; live-byte growth per 200-run window: {grew:?}");
+    assert!(quiet >= 2, "the heap kept growing over {windows} windows of 200 runs: {grew:?}");
+    assert!(last - start <= 64 << 10, "live heap grew by {} bytes", last - start);
 }
