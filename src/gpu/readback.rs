@@ -44,9 +44,7 @@ impl GpuEngine {
         if self.map_state.load(Ordering::Acquire) != 1 {
             return Err(Error::Gpu("reading the output back failed (device lost?)".into()));
         }
-        let faults = {
-            let view =
-                staging.slice(..bytes + FAULT_BYTES).get_mapped_range().map_err(|e| Error::Gpu(format!("cannot map the output: {e}")))?;
+        let faults = staging.slice(..bytes + FAULT_BYTES).get_mapped_range().map(|view| {
             let (data, counters) = view.split_at(bytes as usize);
             match &mut output {
                 Output::F32(y) => y.copy_from_slice(bytemuck::cast_slice(data)),
@@ -55,10 +53,11 @@ impl GpuEngine {
                     y.copy_from_slice(&data[..n]);
                 }
             }
-            let c: [u32; 4] = bytemuck::pod_read_unaligned(counters);
-            c
-        };
+            bytemuck::pod_read_unaligned::<[u32; 4]>(counters)
+        });
+        // Unmapped whatever happened, so that the next run can map it again.
         staging.unmap();
+        let faults = faults.map_err(|e| Error::Gpu(format!("cannot map the output: {e}")))?;
         self.fault_error(faults).map_err(|e| {
             output.poison();
             e
