@@ -51,18 +51,18 @@ fn normalize(@builtin(global_invocation_id) gid: vec3<u32>) {
         let hi = f32(atomicLoad(&ranges[2u * frame + 1u]));
         span = select(1.0, hi - lo, hi > lo);
     }
-    var v: array<f32, 3>;
-    for (var c = 0u; c < 3u; c++) {
-        let chan = select(c, 2u - c, BGR);
-        v[c] = (f32(byte_at(p * 3u + chan)) - lo) / span;
-    }
     if (GRAY) {
-        // v is in the model's colour order; the weights are for R, G, B.
-        let rgb = select(vec3<f32>(v[0], v[1], v[2]), vec3<f32>(v[2], v[1], v[0]), BGR);
-        net_input[p * CHANNELS] = dot(rgb, vec3<f32>(0.299, 0.587, 0.114));
+        // Luma of the frame's own R, G, B (the colour order does not matter).
+        var luma = 0.0;
+        let weights = vec3<f32>(0.299, 0.587, 0.114);
+        for (var c = 0u; c < 3u; c++) {
+            luma += weights[c] * ((f32(byte_at(p * 3u + c)) - lo) / span);
+        }
+        net_input[p * CHANNELS] = luma;
     } else {
         for (var c = 0u; c < 3u; c++) {
-            net_input[p * CHANNELS + c] = v[c];
+            let chan = select(c, 2u - c, BGR);
+            net_input[p * CHANNELS + c] = (f32(byte_at(p * 3u + chan)) - lo) / span;
         }
     }
 }

@@ -297,29 +297,57 @@ pub unsafe extern "C" fn suav_engine_run_rgb8(
     out_len: usize,
 ) -> suav_status {
     // SAFETY: forwarded from this function's contract.
-    unsafe { run_rgb8_into(e, rgb, row_stride_bytes, (out, out_len), ("out", "f32 elements"), |o| Output::F32(o)) }
+    unsafe { run_rgb8_into(e, rgb, row_stride_bytes, (out, out_len), "out") }
+}
+
+/// What a caller's output buffer holds: f32 values, or u8 classes.
+trait CallerOutput: Sized {
+    /// Its unit, in messages.
+    const UNIT: &'static str;
+    /// Elements the engine writes.
+    fn expected(e: &Engine) -> usize;
+    /// As the engine's output.
+    fn wrap(out: &mut [Self]) -> Output<'_>;
+}
+
+impl CallerOutput for f32 {
+    const UNIT: &'static str = "f32 elements";
+    fn expected(e: &Engine) -> usize {
+        e.plan().output_len()
+    }
+    fn wrap(out: &mut [f32]) -> Output<'_> {
+        Output::F32(out)
+    }
+}
+
+impl CallerOutput for u8 {
+    const UNIT: &'static str = "bytes";
+    fn expected(e: &Engine) -> usize {
+        let c = e.plan().config;
+        c.batch * c.height * c.width
+    }
+    fn wrap(out: &mut [u8]) -> Output<'_> {
+        Output::Classes(out)
+    }
 }
 
 /// The shared body of the RGB8 entry points: check, wrap the caller's output, run.
 ///
 /// # Safety
 /// As `suav_engine_run_rgb8`, with `out` holding `len` elements of `T`.
-unsafe fn run_rgb8_into<T>(
+unsafe fn run_rgb8_into<T: CallerOutput>(
     e: *mut suav_engine,
     rgb: *const u8,
     row_stride: usize,
     (out, len): (*mut T, usize),
-    (what, unit): (&str, &str),
-    wrap: fn(&mut [T]) -> Output<'_>,
+    what: &str,
 ) -> suav_status {
     guard(|| {
         let e = engine_mut(e)?;
         let frames = rgb_frames(e, rgb, row_stride)?;
-        let c = e.plan().config;
-        let expected = if unit == "bytes" { c.batch * c.height * c.width } else { e.plan().output_len() };
         // SAFETY: the caller promises `len` writable elements at `out`.
-        let out = unsafe { caller_slice(out, len, expected, what, unit)? };
-        e.infer(Input::Rgb8 { data: frames, row_stride }, wrap(out))
+        let out = unsafe { caller_slice(out, len, T::expected(e), what, T::UNIT)? };
+        e.infer(Input::Rgb8 { data: frames, row_stride }, T::wrap(out))
     })
 }
 
@@ -336,7 +364,7 @@ pub unsafe extern "C" fn suav_engine_run_rgb8_classes(
     classes_len: usize,
 ) -> suav_status {
     // SAFETY: forwarded from this function's contract.
-    unsafe { run_rgb8_into(e, rgb, row_stride_bytes, (classes, classes_len), ("classes", "bytes"), |o| Output::Classes(o)) }
+    unsafe { run_rgb8_into(e, rgb, row_stride_bytes, (classes, classes_len), "classes") }
 }
 
 /// Runs on `in_len` floats `[batch, H, W, Cin]`, writing `out_len` floats `[batch, H, W, Cout]`.

@@ -306,11 +306,7 @@ impl Engine {
                         GpuInput::Rgb8(rgb)
                     }
                 };
-                let out = match output {
-                    Output::F32(y) => Output::F32(y),
-                    Output::Classes(y) => Output::Classes(y),
-                };
-                engine.run(gpu_input, out)
+                engine.run(gpu_input, output.reborrow())
             }
             Runner::Cpu { engine, logits, input: normalised } => {
                 let x = match input {
@@ -350,11 +346,7 @@ impl Engine {
                 self.meta.inputs_string()
             )));
         }
-        let needed = frame::rgb8_span(c.height, c.width, c.batch, row_stride)?;
-        if rgb.len() < needed {
-            return Err(Error::InvalidArgument(format!("rgb buffer: expected at least {needed} bytes, found {}", rgb.len())));
-        }
-        Ok(())
+        frame::check_rgb8(rgb.len(), c.height, c.width, c.batch, row_stride).map(|_| ())
     }
 }
 

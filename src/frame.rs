@@ -33,6 +33,14 @@ impl Output<'_> {
         }
     }
 
+    /// The same buffer, borrowed again for a shorter time (to hand on without giving it up).
+    pub fn reborrow(&mut self) -> Output<'_> {
+        match self {
+            Output::F32(y) => Output::F32(y),
+            Output::Classes(y) => Output::Classes(y),
+        }
+    }
+
     /// Whether it receives classes.
     pub fn is_classes(&self) -> bool {
         matches!(self, Output::Classes(_))
@@ -67,6 +75,18 @@ pub fn rgb8_span(height: usize, width: usize, frames: usize, row_stride: usize) 
     })
 }
 
+/// [`rgb8_span`], and an error unless a caller's buffer of `len` bytes holds it.
+pub fn check_rgb8(len: usize, height: usize, width: usize, frames: usize, row_stride: usize) -> Result<usize> {
+    let needed = rgb8_span(height, width, frames, row_stride)?;
+    if len < needed {
+        return Err(Error::InvalidArgument(format!(
+            "rgb buffer: expected at least {needed} bytes ({} rows at a stride of {row_stride}), found {len}",
+            height * frames
+        )));
+    }
+    Ok(needed)
+}
+
 /// Copies rows of `row_bytes` at `row_stride` into `dst` back to back.
 pub fn compact_rows(src: &[u8], row_stride: usize, row_bytes: usize, dst: &mut [u8]) {
     for (i, row) in dst.chunks_exact_mut(row_bytes).enumerate() {
@@ -97,16 +117,13 @@ pub fn normalize_rgb8(meta: &ModelMeta, rgb: &[u8], height: usize, width: usize,
     for y in 0..height {
         let row = &rgb[y * row_stride..][..width * 3];
         for (x, px) in row.chunks_exact(3).enumerate() {
-            let v = order.map(|c| (px[c] as f32 - lo) / range);
             let at = (y * width + x) * channels;
             if gray {
-                // The normalised colours in RGB order, weighted as the GPU kernel does.
-                let (r, g, b) = match meta.color_order {
-                    ColorOrder::Rgb => (v[0], v[1], v[2]),
-                    ColorOrder::Bgr => (v[2], v[1], v[0]),
-                };
-                dst[at] = LUMA[0] * r + LUMA[1] * g + LUMA[2] * b;
+                // Luma of the frame's own R, G, B (the colour order does not matter), as the GPU kernel.
+                let v = [0, 1, 2].map(|c| (px[c] as f32 - lo) / range);
+                dst[at] = LUMA[0] * v[0] + LUMA[1] * v[1] + LUMA[2] * v[2];
             } else {
+                let v = order.map(|c| (px[c] as f32 - lo) / range);
                 dst[at..at + 3].copy_from_slice(&v);
             }
         }

@@ -101,18 +101,8 @@ impl TwoStage {
     fn run_unpoisoned(&mut self, rgb: &[u8], row_stride: usize, first_out: &mut [f32], second_out: &mut Output<'_>) -> Result<()> {
         let c = &self.config;
         let row = c.width * 3;
-        let needed = frame::rgb8_span(c.height, c.width, c.batch, row_stride)?;
-        if rgb.len() < needed {
-            return Err(Error::InvalidArgument(format!(
-                "rgb frames: expected {} rows of at least {row} bytes (row stride {row_stride}): {needed} bytes, found {}",
-                c.height * c.batch,
-                rgb.len()
-            )));
-        }
-        let second_out = match second_out {
-            Output::F32(y) => Output::F32(y),
-            Output::Classes(y) => Output::Classes(y),
-        };
+        frame::check_rgb8(rgb.len(), c.height, c.width, c.batch, row_stride)?;
+        let second_out = second_out.reborrow();
         match &mut self.stages {
             Stages::Gpu { stages, rgb: packed } => {
                 frame::compact_rows(rgb, row_stride, row, packed);

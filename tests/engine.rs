@@ -136,3 +136,23 @@ fn bad_buffers_options_and_adapters_are_errors() {
         Ok(e) => panic!("auto with a missing adapter ran on {}", e.device()),
     }
 }
+
+/// A gray (Cin 1) model takes the luma of RGB8 frames alike on both backends.
+#[test]
+fn gray_models_take_rgb8_frames_alike_on_both_backends() {
+    for norm in [Normalize::Div255, Normalize::MinMaxFrame] {
+        let mut meta = ModelMeta::new(Arch::Small, Task::Hvo, 1);
+        meta.normalize = norm;
+        meta.color_order = ColorOrder::Bgr; // must not change the luma
+        let model = Model::seeded(meta, 6, DType::F32).unwrap();
+        let stride = 24 * 3 + 5;
+        let rgb = frames(1, stride);
+        let mut cpu = engine(&model, Backend::Cpu, 1, false).unwrap();
+        let Some(mut gpu) = engine(&model, Backend::Gpu, 1, false) else { return };
+        let (mut a, mut b) = (vec![0.0; 16 * 24 * 3], vec![0.0; 16 * 24 * 3]);
+        cpu.run_rgb8(&rgb, stride, &mut a).unwrap();
+        gpu.run_rgb8(&rgb, stride, &mut b).unwrap();
+        let agree = Agreement::of(&b, &a, 3);
+        assert!(agree.within_f32() && agree.argmax >= 0.999, "{norm:?}: {agree}");
+    }
+}
