@@ -49,9 +49,10 @@ typedef enum suav_status {
 } suav_status;
 
 typedef enum suav_backend {
-    SUAV_BACKEND_AUTO = 0, /* a GPU adapter if one exists, else the CPU */
-    SUAV_BACKEND_GPU = 1,
-    SUAV_BACKEND_CPU = 2
+    SUAV_BACKEND_AUTO = 0,     /* a hardware GPU if one exists, else the fast CPU engine (suav_engine_device says which, and why) */
+    SUAV_BACKEND_GPU = 1,      /* a GPU adapter, a software one (lavapipe) too */
+    SUAV_BACKEND_CPU = 2,      /* the fast CPU engine */
+    SUAV_BACKEND_REFERENCE = 3 /* the plain CPU reference engine */
 } suav_backend;
 
 typedef enum suav_precision {
@@ -73,6 +74,11 @@ suav_status suav_engine_create_from_memory(const uint8_t *data, size_t len, cons
 
 /* One output frame: height, width and channels (1 = depth, 3 = HVO logits). */
 suav_status suav_engine_output_shape(const suav_engine *e, uint32_t *height, uint32_t *width, uint32_t *channels);
+
+/* What the engine runs on and, for SUAV_BACKEND_AUTO, why (e.g. "cpu fast (avx512 kernels, 2 threads);
+ * not a GPU: the best GPU adapter, llvmpipe ..., is a software rasteriser ..."). Owned by the engine,
+ * valid until suav_engine_destroy; NULL for a pointer that is not a live engine. */
+const char *suav_engine_device(const suav_engine *e);
 
 /* batch RGB8 frames, each `height` rows of row_stride_bytes (>= width * 3), frames back to back;
  * normalised as the model file declares. out: [batch, H, W, Cout] float32, out_len elements. */

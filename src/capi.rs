@@ -57,12 +57,14 @@ pub enum suav_status {
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum suav_backend {
-    /// GPU if found, else CPU.
+    /// A hardware GPU if found, else the fast CPU engine (never a software Vulkan adapter).
     SUAV_BACKEND_AUTO = 0,
-    /// GPU only.
+    /// GPU only (a software adapter too).
     SUAV_BACKEND_GPU,
-    /// CPU reference.
+    /// The fast CPU engine.
     SUAV_BACKEND_CPU,
+    /// The plain CPU reference engine.
+    SUAV_BACKEND_REFERENCE,
 }
 
 /// Precision (`suav_precision`).
@@ -94,6 +96,8 @@ pub struct suav_config {
 /// An engine behind an opaque pointer.
 pub struct suav_engine {
     engine: Engine,
+    /// [`Engine::device`] for `suav_engine_device`, made once.
+    device: CString,
 }
 
 thread_local! {
@@ -147,7 +151,10 @@ fn engine_config(config: *const suav_config) -> Result<EngineConfig, Error> {
         0 => Backend::Auto,
         1 => Backend::Gpu,
         2 => Backend::Cpu,
-        other => return Err(Error::InvalidArgument(format!("backend must be 0 (auto), 1 (gpu) or 2 (cpu), found {other}"))),
+        3 => Backend::Reference,
+        other => {
+            return Err(Error::InvalidArgument(format!("backend must be 0 (auto), 1 (gpu), 2 (cpu) or 3 (reference), found {other}")))
+        }
     };
     let precision = match c.precision {
         0 => Precision::F32,
@@ -168,7 +175,8 @@ fn create(out: *mut *mut suav_engine, config: *const suav_config, load: impl FnO
     }
     let config = engine_config(config)?;
     let engine = Engine::new(&load()?, &config)?;
-    let handle = Box::into_raw(Box::new(suav_engine { engine }));
+    let device = CString::new(engine.device().replace('\0', " ")).unwrap_or_default();
+    let handle = Box::into_raw(Box::new(suav_engine { engine, device }));
     live().insert(handle as usize);
     // SAFETY: `out` was checked non-null above.
     unsafe { *out = handle };
@@ -241,6 +249,25 @@ pub unsafe extern "C" fn suav_engine_output_shape(
         }
         Ok(())
     })
+}
+
+/// What the engine runs on, and why `auto` chose it (e.g. `cpu fast (avx512 kernels, 2 threads); not
+/// a GPU: the best GPU adapter, llvmpipe ..., is a software rasteriser ...`): a NUL-terminated string
+/// owned by the engine, valid until it is destroyed. Null (with the reason in `suav_last_error`)
+/// for a pointer that is not a live engine.
+///
+/// # Safety
+/// `e` is null or a pointer from `suav_engine_create*`.
+#[no_mangle]
+pub unsafe extern "C" fn suav_engine_device(e: *const suav_engine) -> *const c_char {
+    let mut out = std::ptr::null();
+    guard(|| {
+        engine_mut(e.cast_mut())?;
+        // SAFETY: checked live just above.
+        out = unsafe { (*e).device.as_ptr() };
+        Ok(())
+    });
+    out
 }
 
 fn engine_mut<'a>(e: *mut suav_engine) -> Result<&'a mut Engine, Error> {

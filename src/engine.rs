@@ -8,6 +8,7 @@
 
 use crate::cpu::CpuEngine;
 use crate::error::{Error, Result};
+use crate::fast::{FastEngine, Isa};
 use crate::frame;
 pub use crate::frame::Output;
 use crate::gpu::{describe, DeviceMemory, GpuEngine, GpuInput};
@@ -20,13 +21,16 @@ use std::str::FromStr;
 /// Where the net runs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum Backend {
-    /// A GPU when one is found, else the CPU.
+    /// The fastest device found: a hardware GPU adapter, else the fast CPU engine (a software
+    /// Vulkan adapter such as lavapipe is never picked over it). [`Engine::device`] says why.
     #[default]
     Auto,
     /// wgpu (Vulkan, Metal, DX12), real GPU first, else a software adapter.
     Gpu,
-    /// The CPU reference.
+    /// The fast CPU engine ([`crate::fast`]).
     Cpu,
+    /// The plain CPU reference that the tests hold every backend to ([`crate::cpu`]).
+    Reference,
 }
 
 impl FromStr for Backend {
@@ -36,7 +40,8 @@ impl FromStr for Backend {
             "auto" => Ok(Backend::Auto),
             "gpu" => Ok(Backend::Gpu),
             "cpu" => Ok(Backend::Cpu),
-            _ => Err(Error::InvalidArgument(format!("backend must be auto, gpu or cpu, found '{s}'"))),
+            "reference" => Ok(Backend::Reference),
+            _ => Err(Error::InvalidArgument(format!("backend must be auto, gpu, cpu or reference, found '{s}'"))),
         }
     }
 }
@@ -78,21 +83,115 @@ impl Default for EngineConfig {
     }
 }
 
-/// Builds with `gpu` or `cpu` as `config.backend` says. `Auto` falls back to the CPU (passing it
-/// why) only when no adapter exists and none was asked for: an adapter named by the config or by
-/// `SAFEUAV_ADAPTER` that cannot be had is an error, not a silent change of device.
+/// Which CPU engine, and why it was chosen when `auto` chose it.
+pub(crate) struct CpuChoice {
+    /// The plain reference instead of the fast engine.
+    pub reference: bool,
+    /// Why `auto` runs on the CPU.
+    pub why: Option<String>,
+}
+
+/// Builds with `gpu` or `cpu` as `config.backend` says. `Auto` takes a hardware GPU adapter; it
+/// takes the fast CPU engine (passing it why) when there is none, or when the best adapter is a
+/// software rasteriser (lavapipe, llvmpipe, SwiftShader: the same CPU cores through a Vulkan
+/// driver, slower than native code on them). An adapter named by the config or by
+/// `SAFEUAV_ADAPTER` is always used, and one that cannot be had is an error, not a silent change
+/// of device.
 pub(crate) fn on_backend<T>(
     config: &EngineConfig,
     gpu: impl FnOnce() -> Result<T>,
-    cpu: impl FnOnce(Option<String>) -> Result<T>,
+    cpu: impl FnOnce(CpuChoice) -> Result<T>,
 ) -> Result<T> {
+    let on_cpu = |why: String| CpuChoice { reference: false, why: Some(why) };
     match config.backend {
-        Backend::Cpu => cpu(None),
+        Backend::Cpu => cpu(CpuChoice { reference: false, why: None }),
+        Backend::Reference => cpu(CpuChoice { reference: true, why: None }),
         Backend::Gpu => gpu(),
-        Backend::Auto => match gpu() {
-            Err(Error::NoDevice(why)) if crate::gpu::requested_adapter(config.adapter.as_deref()).is_none() => cpu(Some(why)),
-            built => built,
+        Backend::Auto if crate::gpu::requested_adapter(config.adapter.as_deref()).is_some() => gpu(),
+        Backend::Auto => match crate::gpu::best_adapter() {
+            None => cpu(on_cpu("wgpu found no GPU adapter".into())),
+            Some(info) if info.device_type == wgpu::DeviceType::Cpu => cpu(on_cpu(format!(
+                "the best GPU adapter, {}, is a software rasteriser on these same CPU cores; the native CPU engine is faster",
+                describe(&info)
+            ))),
+            Some(_) => match gpu() {
+                Err(Error::NoDevice(why)) => cpu(on_cpu(why)),
+                built => built,
+            },
         },
+    }
+}
+
+/// One of the two CPU engines.
+pub(crate) enum HostNet {
+    Fast(FastEngine),
+    Reference(CpuEngine),
+}
+
+impl HostNet {
+    /// Checks the memory it needs against the limit, then builds it.
+    pub(crate) fn build(model: &Model, plan: &Plan, reference: bool, extra: u64, memory_limit: Option<u64>) -> Result<HostNet> {
+        let isa = Isa::detect();
+        let needed = extra
+            + if reference { CpuEngine::memory_needed(plan, model.param_count()) } else { FastEngine::memory_needed(plan, isa) };
+        let limit = crate::alloc::limit(memory_limit, true)?;
+        let what = if reference { "the CPU reference engine" } else { "the CPU engine" };
+        crate::alloc::check(|| format!("{what} for {}", plan.describe()), needed, &limit)?;
+        Ok(if reference {
+            HostNet::Reference(CpuEngine::new(model, plan.clone())?)
+        } else {
+            let weights = plan.layers.iter().map(|l| crate::model::layer_weights(model, l)).collect();
+            HostNet::Fast(FastEngine::with_isa(plan.clone(), weights, isa)?)
+        })
+    }
+
+    pub(crate) fn run(&mut self, input: &[f32], output: &mut [f32]) -> Result<()> {
+        match self {
+            HostNet::Fast(e) => e.run(input, output),
+            HostNet::Reference(e) => e.run(input, output),
+        }
+    }
+
+    pub(crate) fn run_layer(&mut self, index: usize) {
+        match self {
+            HostNet::Fast(e) => {
+                e.run_layer(index);
+            }
+            HostNet::Reference(e) => e.run_layer(index),
+        }
+    }
+
+    fn layer_times(&mut self) -> Vec<f64> {
+        match self {
+            HostNet::Fast(e) => e.layer_times(),
+            HostNet::Reference(e) => e.layer_times(),
+        }
+    }
+
+    fn memory(&self) -> (u64, u64) {
+        match self {
+            HostNet::Fast(e) => e.memory(),
+            HostNet::Reference(e) => e.memory(),
+        }
+    }
+
+    /// `cpu fast (avx512 kernels, 2 threads)` or `cpu reference (2 threads)`.
+    pub(crate) fn describe(&self) -> String {
+        match self {
+            HostNet::Fast(e) => format!("cpu fast ({} kernels, {} threads)", e.isa().name(), e.threads()),
+            HostNet::Reference(e) => format!("cpu reference ({} threads)", e.threads()),
+        }
+    }
+
+    fn kernels(&self, plan: &Plan) -> Vec<String> {
+        match self {
+            HostNet::Fast(e) => e.kernels(),
+            HostNet::Reference(_) => plan
+                .layers
+                .iter()
+                .map(|l| if l.op == crate::net::Op::MaxPool2x2 { "cpu-maxpool" } else { "cpu-gather" }.to_string())
+                .collect(),
+        }
     }
 }
 
@@ -112,7 +211,7 @@ pub enum Input<'a> {
 
 enum Runner {
     Cpu {
-        engine: CpuEngine,
+        engine: HostNet,
         /// Logits when the caller wants classes.
         logits: Vec<f32>,
         /// Normalised RGB8 frames.
@@ -149,20 +248,18 @@ impl Engine {
             let rgb = crate::alloc::zeroed(c.batch * c.height * c.width * 3, "the RGB8 upload rows")?;
             Ok((Runner::Gpu { engine, rgb }, device))
         };
-        let cpu = |why: Option<String>| -> Result<(Runner, String)> {
+        let cpu = |choice: CpuChoice| -> Result<(Runner, String)> {
             if config.precision != Precision::F32 {
-                return Err(Error::InvalidArgument("the CPU backend runs f32 only; found precision f16".into()));
+                return Err(Error::InvalidArgument("the CPU backends run f32 only; found precision f16".into()));
             }
             let logits_len = if c.out_channels > 1 { plan.output_len() } else { 0 };
-            let needed = CpuEngine::memory_needed(&plan, model.param_count()) + 4 * (logits_len + plan.input_len()) as u64;
-            let limit = crate::alloc::limit(config.memory_limit, true)?;
-            crate::alloc::check(|| format!("the CPU engine for {}", plan.describe()), needed, &limit)?;
-            let engine = CpuEngine::new(model, plan.clone())?;
+            let extra = 4 * (logits_len + plan.input_len()) as u64;
+            let engine = HostNet::build(model, &plan, choice.reference, extra, config.memory_limit)?;
             let logits = crate::alloc::zeroed(logits_len, "the CPU engine's logits")?;
             let input = crate::alloc::zeroed(plan.input_len(), "the CPU engine's input")?;
-            let mut device = format!("cpu reference ({} threads)", engine.threads());
-            if let Some(why) = why {
-                device.push_str(&format!("; no GPU: {why}"));
+            let mut device = engine.describe();
+            if let Some(why) = choice.why {
+                device.push_str(&format!("; not a GPU: {why}"));
             }
             Ok((Runner::Cpu { engine, logits, input }, device))
         };
@@ -182,12 +279,7 @@ impl Engine {
     pub fn kernels(&self) -> Vec<String> {
         match &self.runner {
             Runner::Gpu { engine, .. } => engine.kernels().map(String::from).collect(),
-            Runner::Cpu { .. } => self
-                .plan
-                .layers
-                .iter()
-                .map(|l| if l.op == crate::net::Op::MaxPool2x2 { "cpu-maxpool" } else { "cpu-gather" }.to_string())
-                .collect(),
+            Runner::Cpu { engine, .. } => engine.kernels(&self.plan),
         }
     }
 
@@ -207,7 +299,8 @@ impl Engine {
         match &mut self.runner {
             Runner::Gpu { engine, .. } => engine.profile_layers(iters).map(|(m, t)| (m.describe().to_string(), t)),
             Runner::Cpu { engine, .. } => {
-                Ok(("wall clock per layer (CPU reference)".into(), (0..iters).map(|_| engine.layer_times()).collect()))
+                let how = format!("wall clock per layer ({})", engine.describe());
+                Ok((how, (0..iters).map(|_| engine.layer_times()).collect()))
             }
         }
     }

@@ -39,6 +39,7 @@ mod contain;
 pub mod cpu;
 pub mod engine;
 pub mod error;
+pub mod fast;
 pub mod files;
 pub mod frame;
 pub mod images;

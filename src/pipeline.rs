@@ -2,7 +2,7 @@
 //! feeds a second model (e.g. HVO from RGB + depth). On the GPU both run in one submit and the
 //! intermediate never leaves the device; on the CPU the same computation runs step by step.
 
-use crate::engine::{on_backend, Backend, Engine, EngineConfig, Output};
+use crate::engine::{on_backend, Backend, CpuChoice, Engine, EngineConfig, Output};
 use crate::error::{Error, Result};
 use crate::frame;
 use crate::gpu::{describe, GpuTwoStage};
@@ -55,12 +55,13 @@ impl TwoStage {
             let device = format!("gpu {} [{}]", describe(stages.first().adapter()), config.precision.name());
             Ok((Stages::Gpu { stages, rgb: vec![0; b * h * w * 3] }, device))
         };
-        let cpu = |why: Option<String>| -> Result<(Stages, String)> {
-            let cfg = EngineConfig { backend: Backend::Cpu, softmax: false, ..config.clone() };
+        let cpu = |choice: CpuChoice| -> Result<(Stages, String)> {
+            let backend = if choice.reference { Backend::Reference } else { Backend::Cpu };
+            let cfg = EngineConfig { backend, softmax: false, ..config.clone() };
             let (first, second) = (Engine::new(first, &cfg)?, Engine::new(second, &cfg)?);
             let mut device = first.device().to_string();
-            if let Some(why) = why {
-                device.push_str(&format!("; no GPU: {why}"));
+            if let Some(why) = choice.why {
+                device.push_str(&format!("; not a GPU: {why}"));
             }
             let input = vec![0.0; second.plan().input_len()];
             Ok((Stages::Cpu { first, second, input }, device))

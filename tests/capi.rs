@@ -49,6 +49,7 @@ fn header_declares_exactly_the_exported_functions_and_values() {
         ("SUAV_BACKEND_AUTO", suav_backend::SUAV_BACKEND_AUTO as i32),
         ("SUAV_BACKEND_GPU", suav_backend::SUAV_BACKEND_GPU as i32),
         ("SUAV_BACKEND_CPU", suav_backend::SUAV_BACKEND_CPU as i32),
+        ("SUAV_BACKEND_REFERENCE", suav_backend::SUAV_BACKEND_REFERENCE as i32),
         ("SUAV_PRECISION_F32", suav_precision::SUAV_PRECISION_F32 as i32),
         ("SUAV_PRECISION_F16", suav_precision::SUAV_PRECISION_F16 as i32),
     ];
@@ -79,7 +80,7 @@ fn bad_arguments_are_statuses_with_messages() {
         assert_eq!(suav_engine_create(cpath.as_ptr(), std::ptr::null(), &mut e), suav_status::SUAV_ERR_INVALID_ARGUMENT);
         let bad = suav_config { backend: 7, ..config };
         assert_eq!(suav_engine_create(cpath.as_ptr(), &bad, &mut e), suav_status::SUAV_ERR_INVALID_ARGUMENT);
-        assert!(last_error().contains("backend must be 0 (auto), 1 (gpu) or 2 (cpu), found 7"), "{}", last_error());
+        assert!(last_error().contains("backend must be 0 (auto), 1 (gpu), 2 (cpu) or 3 (reference), found 7"), "{}", last_error());
         let bad = suav_config { height: 17, ..config };
         assert_eq!(suav_engine_create(cpath.as_ptr(), &bad, &mut e), suav_status::SUAV_ERR_INVALID_ARGUMENT);
         assert!(last_error().contains("height must be a positive multiple of 8, found 17"));
@@ -224,6 +225,7 @@ fn the_c_example_prints_what_the_rust_api_computes() {
     safeuav::frame::classes(&logits, 3).for_each(|k| count[k as usize] += 1);
     assert!(text.contains(&format!("classes: H {} V {} O {}", count[0], count[1], count[2])), "{text}");
     assert!(text.contains("wrong length -> status 1: invalid argument"), "{text}");
+    assert!(text.contains("device: cpu fast ("), "{text}");
     std::fs::remove_file(path).unwrap();
 }
 

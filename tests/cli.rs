@@ -127,7 +127,7 @@ fn infer_fails_cleanly_on_bad_models_and_images() {
         (vec!["--model", &model, &village, "/no/such.png"], "/no/such.png"),
         (vec!["--model", &model, "--size", "250x320", &village], "height must be a positive multiple of 8, found 250"),
         (vec!["--model", &model, "--backend", "cpu", "--precision", "f16", &village], "f32 only"),
-        (vec!["--model", &model, "--backend", "tpu", &village], "backend must be auto, gpu or cpu"),
+        (vec!["--model", &model, "--backend", "tpu", &village], "backend must be auto, gpu, cpu or reference"),
     ];
     for (args, msg) in cases {
         let mut all = vec!["infer", "--out", out_s];

@@ -5,6 +5,7 @@ mod common;
 use common::op_cases;
 use safeuav::compare::Agreement;
 use safeuav::cpu::CpuEngine;
+use safeuav::fast::{FastEngine, Isa};
 use safeuav::gpu::GpuEngine;
 use safeuav::model::{ModelMeta, Task};
 use safeuav::{Arch, Error, Precision};
@@ -22,6 +23,33 @@ fn every_op_on_the_cpu_matches_pytorch() {
         e.run(&case.input, &mut got).unwrap();
         let a = Agreement::of(&got, &case.output, 1);
         assert!(a.within_f32(), "{}: {a}", case.name);
+    }
+}
+
+/// The fast CPU engine on every instruction set this CPU runs, against PyTorch and the reference.
+#[test]
+fn every_op_on_the_fast_cpu_engine_matches_pytorch_and_the_reference() {
+    let isas = Isa::all_supported();
+    assert!(isas.contains(&Isa::Portable));
+    for case in op_cases() {
+        let mut reference = CpuEngine::with_weights(case.plan.clone(), case.weights.clone()).unwrap();
+        if let Some((t, s)) = &case.skip {
+            reference.write_tensor(*t, s).unwrap();
+        }
+        let mut want = vec![0.0; case.output.len()];
+        reference.run(&case.input, &mut want).unwrap();
+        for &isa in &isas {
+            let mut e = FastEngine::with_isa(case.plan.clone(), case.weights.clone(), isa).unwrap();
+            if let Some((t, s)) = &case.skip {
+                e.write_tensor(*t, s).unwrap();
+            }
+            let mut got = vec![f32::NAN; case.output.len()];
+            e.run(&case.input, &mut got).unwrap();
+            let a = Agreement::of(&got, &case.output, 1);
+            assert!(a.within_f32(), "{} on {} vs PyTorch: {a}", case.name, isa.name());
+            let b = Agreement::of(&got, &want, 1);
+            assert!(b.within_f32(), "{} on {} vs the reference: {b}", case.name, isa.name());
+        }
     }
 }
 

@@ -17,12 +17,13 @@ static int fail(const char *what, suav_status s) {
 
 int main(int argc, char **argv) {
     if (argc < 2) {
-        fprintf(stderr, "usage: %s MODEL.safetensors [cpu|gpu|auto] [HEIGHT WIDTH]\n", argv[0]);
+        fprintf(stderr, "usage: %s MODEL.safetensors [auto|gpu|cpu|reference] [HEIGHT WIDTH]\n", argv[0]);
         return 2;
     }
     suav_config config = {240, 320, 1, SUAV_BACKEND_AUTO, SUAV_PRECISION_F32};
     if (argc > 2 && strcmp(argv[2], "cpu") == 0) config.backend = SUAV_BACKEND_CPU;
     if (argc > 2 && strcmp(argv[2], "gpu") == 0) config.backend = SUAV_BACKEND_GPU;
+    if (argc > 2 && strcmp(argv[2], "reference") == 0) config.backend = SUAV_BACKEND_REFERENCE;
     if (argc > 4) {
         config.height = (uint32_t)atoi(argv[3]);
         config.width = (uint32_t)atoi(argv[4]);
@@ -31,6 +32,8 @@ int main(int argc, char **argv) {
     suav_engine *engine = NULL;
     suav_status s = suav_engine_create(argv[1], &config, &engine);
     if (s != SUAV_OK) return fail("suav_engine_create", s);
+
+    printf("device: %s\n", suav_engine_device(engine));
 
     uint32_t h, w, c;
     suav_engine_output_shape(engine, &h, &w, &c);

@@ -73,7 +73,9 @@ pub fn run(cli: Cli) -> Result<()> {
 /// Where a command runs its nets (shared by `infer` and `bench`).
 #[derive(clap::Args, Debug, Clone)]
 pub struct DeviceArgs {
-    /// auto (a GPU adapter if one exists, else the CPU), gpu or cpu.
+    /// auto (a hardware GPU if one exists, else the fast CPU engine; never a software Vulkan
+    /// adapter such as lavapipe), gpu (any adapter, software too), cpu (the fast CPU engine) or
+    /// reference (the plain CPU reference).
     #[arg(long, default_value = "auto")]
     pub backend: safeuav::Backend,
     /// Kernel precision on the GPU: f32 or f16.

@@ -41,22 +41,7 @@ impl CpuEngine {
     /// An engine for any plan (e.g. one op alone, for tests) with repacked weights per layer.
     /// Every buffer is reserved fallibly: one the allocator refuses is [`Error::TooLarge`].
     pub fn with_weights(plan: Plan, weights: Vec<Option<ConvWeights>>) -> Result<Self> {
-        if weights.len() != plan.layers.len() {
-            return Err(Error::InvalidArgument(format!("{} layers, weights for {}", plan.layers.len(), weights.len())));
-        }
-        for (layer, w) in plan.layers.iter().zip(&weights) {
-            let kernel = if layer.op == Op::Conv1x1 { 1 } else { 3 };
-            match w {
-                None if layer.op != Op::MaxPool2x2 => return Err(Error::InvalidArgument(format!("layer {} has no weights", layer.name))),
-                Some(w) if (w.cin, w.cout, w.kernel) != (layer.input.channels, layer.output.channels, kernel) => {
-                    return Err(Error::InvalidArgument(format!(
-                        "layer {}: weights for {}->{} channels, kernel {}; the layer has {}->{}, kernel {kernel}",
-                        layer.name, w.cin, w.cout, w.kernel, layer.input.channels, layer.output.channels
-                    )))
-                }
-                _ => {}
-            }
-        }
+        check_weights(&plan, &weights)?;
         let batch = plan.config.batch;
         let tensors = plan
             .tensors
@@ -205,6 +190,27 @@ impl CpuEngine {
             self.tensors[s.dst.tensor] = buf;
         }
     }
+}
+
+/// Checks that every conv layer of `plan` has weights of its shape (and pools none needed).
+pub(crate) fn check_weights(plan: &Plan, weights: &[Option<ConvWeights>]) -> Result<()> {
+    if weights.len() != plan.layers.len() {
+        return Err(Error::InvalidArgument(format!("{} layers, weights for {}", plan.layers.len(), weights.len())));
+    }
+    for (layer, w) in plan.layers.iter().zip(weights) {
+        let kernel = if layer.op == Op::Conv1x1 { 1 } else { 3 };
+        match w {
+            None if layer.op != Op::MaxPool2x2 => return Err(Error::InvalidArgument(format!("layer {} has no weights", layer.name))),
+            Some(w) if (w.cin, w.cout, w.kernel) != (layer.input.channels, layer.output.channels, kernel) => {
+                return Err(Error::InvalidArgument(format!(
+                    "layer {}: weights for {}->{} channels, kernel {}; the layer has {}->{}, kernel {kernel}",
+                    layer.name, w.cin, w.cout, w.kernel, layer.input.channels, layer.output.channels
+                )))
+            }
+            _ => {}
+        }
+    }
+    Ok(())
 }
 
 /// Elements of the dense scratch: the largest layer output of the batch.

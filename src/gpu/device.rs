@@ -63,6 +63,11 @@ pub fn adapters() -> Vec<wgpu::Adapter> {
     list
 }
 
+/// What the best-ranked adapter is, without opening it (`None`: wgpu finds none).
+pub fn best_adapter() -> Option<wgpu::AdapterInfo> {
+    adapters().first().map(|a| a.get_info())
+}
+
 /// The adapter asked for: `choice`, else `SAFEUAV_ADAPTER`; empty counts as not set.
 pub fn requested_adapter(choice: Option<&str>) -> Option<String> {
     choice.map(str::to_string).or_else(|| std::env::var("SAFEUAV_ADAPTER").ok()).filter(|c| !c.trim().is_empty())

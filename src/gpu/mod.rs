@@ -14,7 +14,7 @@ mod profile;
 mod readback;
 mod two_stage;
 
-pub use device::{adapters, describe, requested_adapter, Gpu, Tiles};
+pub use device::{adapters, best_adapter, describe, requested_adapter, Gpu, Tiles};
 pub use profile::ProfileMethod;
 pub use two_stage::GpuTwoStage;
 

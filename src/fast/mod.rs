@@ -1,0 +1,215 @@
+//! The fast CPU engine: the same plan as every backend, run as direct NHWC convolutions on
+//! register-blocked micro-kernels (AVX-512, AVX2+FMA, NEON, or portable Rust, picked at run time),
+//! with the store of each layer fused into its kernel's epilogue and no scratch pass.
+//!
+//! The CPU reference ([`crate::cpu::CpuEngine`]) stays the oracle: the tests hold this engine to
+//! it and to PyTorch. Like it, everything is allocated at build (packed weights, every tensor,
+//! the worker threads); [`FastEngine::run`] allocates nothing.
+
+pub mod conv;
+pub mod kernels;
+pub mod pack;
+pub mod pool;
+
+use crate::cpu::threads::RowPool;
+use crate::error::{Error, Result};
+use crate::model::{layer_weights, ConvWeights, Model};
+use crate::net::{Op, Plan, Slice};
+use crate::numeric::{check_finite_input, check_len, non_finite};
+use conv::{Io, Strided};
+pub use kernels::Isa;
+use pack::Packed;
+
+/// Runs one model's plan on the CPU, fast.
+pub struct FastEngine {
+    plan: Plan,
+    isa: Isa,
+    /// Packed weights per layer (`None` for pools).
+    weights: Vec<Option<Packed>>,
+    /// One buffer per plan tensor, `[batch, H, W, C]`.
+    tensors: Vec<Vec<f32>>,
+    /// The source of padding taps: as long as the widest input.
+    zeros: Vec<f32>,
+    pool: RowPool,
+}
+
+impl FastEngine {
+    /// Packs the model's weights for `plan` and allocates every buffer.
+    pub fn new(model: &Model, plan: Plan) -> Result<Self> {
+        let weights = plan.layers.iter().map(|l| layer_weights(model, l)).collect();
+        Self::with_weights(plan, weights)
+    }
+
+    /// An engine for any plan (e.g. one op alone, for tests), with weights per layer as the
+    /// reference takes them, on the best instruction set this CPU has.
+    pub fn with_weights(plan: Plan, weights: Vec<Option<ConvWeights>>) -> Result<Self> {
+        Self::with_isa(plan, weights, Isa::detect())
+    }
+
+    /// As [`FastEngine::with_weights`] on a given instruction set (tests run every one the CPU has).
+    pub fn with_isa(plan: Plan, weights: Vec<Option<ConvWeights>>, isa: Isa) -> Result<Self> {
+        if !isa.supported() {
+            return Err(Error::InvalidArgument(format!("this CPU cannot run the {} kernels", isa.name())));
+        }
+        crate::cpu::check_weights(&plan, &weights)?;
+        let weights = weights.iter().map(|w| w.as_ref().map(|w| Packed::new(w, isa)).transpose()).collect::<Result<Vec<_>>>()?;
+        let batch = plan.config.batch;
+        let tensors = plan
+            .tensors
+            .iter()
+            .map(|t| crate::alloc::zeroed(t.image_len() * batch, &format!("CPU tensor '{}'", t.name)))
+            .collect::<Result<_>>()?;
+        let zeros = crate::alloc::zeroed(zeros_len(&plan), "the fast CPU engine's zero row")?;
+        let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+        Ok(FastEngine { plan, isa, weights, tensors, zeros, pool: RowPool::new(threads) })
+    }
+
+    /// Host bytes an engine for `plan` allocates on `isa`: every tensor and the packed weights
+    /// (output channels padded to whole blocks). Known before anything is allocated.
+    pub fn memory_needed(plan: &Plan, isa: Isa) -> u64 {
+        let batch = plan.config.batch as u64;
+        let activations: u64 = plan.tensors.iter().map(|t| t.image_len() as u64 * batch).sum();
+        let lanes = isa.lanes();
+        let weights: u64 = plan
+            .layers
+            .iter()
+            .filter(|l| l.op != Op::MaxPool2x2)
+            .map(|l| {
+                let (cin, cout) = (l.input.channels, l.output.channels);
+                let nb = if cout <= lanes { lanes } else { 2 * lanes };
+                let padded = cout.div_ceil(nb) * nb;
+                let taps = if l.op == Op::Conv1x1 { 1 } else { 9 };
+                (padded * (taps * cin + 1)) as u64
+            })
+            .sum();
+        4 * (activations + weights + zeros_len(plan) as u64)
+    }
+
+    /// The instruction set its kernels use.
+    pub fn isa(&self) -> Isa {
+        self.isa
+    }
+
+    /// Threads its loops use.
+    pub fn threads(&self) -> usize {
+        self.pool.threads()
+    }
+
+    /// The plan it runs.
+    pub fn plan(&self) -> &Plan {
+        &self.plan
+    }
+
+    /// Runs the net: `input` is `[batch, H, W, Cin]`, `output` receives `[batch, H, W, Cout]`.
+    ///
+    /// A NaN or infinity in the input is refused; one computed inside the net (before a ReLU could
+    /// hide it) or in the output makes the run an [`Error::NonFinite`] with the output all NaN.
+    pub fn run(&mut self, input: &[f32], output: &mut [f32]) -> Result<()> {
+        check_len("input", "f32 elements", input.len(), self.plan.input_len())?;
+        check_len("output", "f32 elements", output.len(), self.plan.output_len())?;
+        check_finite_input("input", input)?;
+        self.tensors[self.plan.input].copy_from_slice(input);
+        let (mut first_fault, mut faults) = (None, 0);
+        for i in 0..self.plan.layers.len() {
+            let bad = self.run_layer(i);
+            if bad > 0 {
+                first_fault.get_or_insert(i);
+                faults += bad;
+            }
+        }
+        output.copy_from_slice(&self.tensors[self.plan.output]);
+        let fault = match (first_fault, non_finite(output)) {
+            (Some(i), _) => {
+                Some((format!("layer '{}' (the first of the layers that computed one)", self.plan.layers[i].name), faults))
+            }
+            (None, Some((count, index, value))) => Some((format!("output (first: {value} at element {index})"), count)),
+            (None, None) => None,
+        };
+        match fault {
+            None => Ok(()),
+            Some((place, count)) => {
+                output.fill(f32::NAN);
+                Err(Error::NonFinite { place, count })
+            }
+        }
+    }
+
+    /// Overwrites a whole tensor (e.g. a skip input of a one-op plan) before [`FastEngine::run`].
+    pub fn write_tensor(&mut self, tensor: usize, data: &[f32]) -> Result<()> {
+        check_len("tensor", "f32 elements", data.len(), self.tensors[tensor].len())?;
+        self.tensors[tensor].copy_from_slice(data);
+        Ok(())
+    }
+
+    /// Bytes held: `(packed weights, activations)`.
+    pub fn memory(&self) -> (u64, u64) {
+        let weights = self.weights.iter().flatten().map(Packed::bytes).sum::<usize>();
+        let activations = self.tensors.iter().map(Vec::len).sum::<usize>() + self.zeros.len();
+        (weights as u64, activations as u64 * 4)
+    }
+
+    /// Seconds each layer takes, run alone on what the last [`FastEngine::run`] left in its inputs.
+    pub fn layer_times(&mut self) -> Vec<f64> {
+        (0..self.plan.layers.len())
+            .map(|i| {
+                let start = std::time::Instant::now();
+                self.run_layer(i);
+                start.elapsed().as_secs_f64()
+            })
+            .collect()
+    }
+
+    /// Runs one layer alone on what its inputs hold; returns how many values it computed that
+    /// were not finite before its ReLU.
+    pub fn run_layer(&mut self, index: usize) -> usize {
+        let layer = &self.plan.layers[index];
+        let ep = layer.epilogue;
+        // Raw pointers from `as_mut_ptr`, which does not assert uniqueness: a layer may read one
+        // slice of a tensor and write another slice of the same one.
+        let ptr = |tensors: &mut Vec<Vec<f32>>, s: Slice| Strided {
+            base: tensors[s.tensor].as_mut_ptr(),
+            stride: self.plan.tensors[s.tensor].channels,
+            offset: s.offset,
+        };
+        let src = ptr(&mut self.tensors, layer.input);
+        let io = Io {
+            src: Strided { base: src.base as *const f32, stride: src.stride, offset: src.offset },
+            in_size: layer.in_size,
+            dst: ptr(&mut self.tensors, layer.output),
+            out_size: layer.out_size,
+            valid: layer.valid_out(),
+            relu: ep.relu,
+            add: ep.add.map(|a| {
+                let s = ptr(&mut self.tensors, a);
+                Strided { base: s.base as *const f32, stride: s.stride, offset: s.offset }
+            }),
+            sum: ep.sum_into.map(|s| (ptr(&mut self.tensors, s.dst), s.first)),
+            batch: self.plan.config.batch,
+            zeros: self.zeros.as_ptr(),
+        };
+        match (layer.op, &self.weights[index]) {
+            (Op::MaxPool2x2, _) => {
+                pool::max_pool_2x2(&self.pool, &io, layer.output.channels);
+                0
+            }
+            (op, Some(w)) => conv::run(&self.pool, op, w, &io),
+            (_, None) => unreachable!("check_weights made sure every conv layer has weights"),
+        }
+    }
+
+    /// The routine each layer runs, e.g. `fast-avx512 conv 12x32`.
+    pub fn kernels(&self) -> Vec<String> {
+        self.weights
+            .iter()
+            .map(|w| match w {
+                None => "fast maxpool".to_string(),
+                Some(p) => format!("fast-{} {}x{}", self.isa.name(), p.kernels.mr[0], p.nb),
+            })
+            .collect()
+    }
+}
+
+/// The zero row's length: the most channels any layer reads.
+fn zeros_len(plan: &Plan) -> usize {
+    plan.layers.iter().map(|l| l.input.channels).max().unwrap_or(0)
+}

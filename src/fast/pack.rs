@@ -1,0 +1,64 @@
+//! Weights packed once at engine build for the micro-kernels: output channels in blocks of `nb`
+//! (one tile's width), `[block][tap][ci][nb]`, the last block padded with zero weights so every
+//! tile loads whole vectors. The bias is padded alike.
+
+use super::kernels::{Isa, Kernels};
+use crate::error::Result;
+use crate::model::ConvWeights;
+
+/// One conv layer's weights in the kernels' layout.
+pub struct Packed {
+    /// Kernel side (1 or 3).
+    pub kernel: usize,
+    /// Input channels.
+    pub cin: usize,
+    /// Output channels.
+    pub cout: usize,
+    /// Output channels per block (a whole number of vectors).
+    pub nb: usize,
+    /// Number of output-channel blocks.
+    pub blocks: usize,
+    /// `[block][tap][ci][nb]`.
+    pub w: Vec<f32>,
+    /// `[blocks * nb]`, zero past `cout`.
+    pub bias: Vec<f32>,
+    /// The kernels for blocks of `nb` channels.
+    pub kernels: Kernels,
+}
+
+impl Packed {
+    /// Packs `w` for `isa`: blocks of two vectors, or one where the layer has at most one
+    /// vector's worth of output channels (Small's 16-channel layers on AVX-512 would otherwise
+    /// spend half of every multiply on padding).
+    pub fn new(w: &ConvWeights, isa: Isa) -> Result<Packed> {
+        let lanes = isa.lanes();
+        let nv = if w.cout <= lanes { 1 } else { 2 };
+        let nb = nv * lanes;
+        let blocks = w.cout.div_ceil(nb);
+        let taps = w.kernel * w.kernel;
+        let mut packed = crate::alloc::zeroed(blocks * taps * w.cin * nb, "the fast CPU engine's packed weights")?;
+        for tap in 0..taps {
+            for ci in 0..w.cin {
+                let row = &w.taps[(tap * w.cin + ci) * w.cout..][..w.cout];
+                for (co, &v) in row.iter().enumerate() {
+                    let (b, j) = (co / nb, co % nb);
+                    packed[((b * taps + tap) * w.cin + ci) * nb + j] = v;
+                }
+            }
+        }
+        let mut bias = crate::alloc::zeroed(blocks * nb, "the fast CPU engine's bias")?;
+        bias[..w.cout].copy_from_slice(&w.bias);
+        Ok(Packed { kernel: w.kernel, cin: w.cin, cout: w.cout, nb, blocks, w: packed, bias, kernels: isa.kernels(nv) })
+    }
+
+    /// The `[cin][nb]` panel of `tap` in `block`.
+    pub fn panel(&self, block: usize, tap: usize) -> *const f32 {
+        let taps = self.kernel * self.kernel;
+        self.w[((block * taps + tap) * self.cin) * self.nb..].as_ptr()
+    }
+
+    /// Bytes held.
+    pub fn bytes(&self) -> usize {
+        (self.w.len() + self.bias.len()) * 4
+    }
+}
