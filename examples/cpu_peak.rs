@@ -38,8 +38,8 @@ fn peak(isa: Isa) -> f64 {
     for _ in 0..5 {
         let start = Instant::now();
         for _ in 0..calls {
-            // SAFETY: every pointer reads cin values (weights: cin * nb), acc holds mr * nb.
-            unsafe { kernel(std::hint::black_box(&taps), cin, acc.as_mut_ptr()) };
+            // SAFETY: every pointer reads cin values (weights: cin * nb), acc holds mr * nb values.
+            unsafe { kernel(std::hint::black_box(&taps), 0, cin, acc.as_mut_ptr()) };
         }
         best = best.min(start.elapsed().as_secs_f64());
     }

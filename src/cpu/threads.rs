@@ -17,7 +17,7 @@ use std::thread::JoinHandle;
 /// The job of the current call: a row closure with its lifetime erased (see `for_each_row`).
 #[derive(Clone, Copy)]
 struct Job {
-    f: *const (dyn Fn(usize) + Sync),
+    f: *const (dyn Fn(usize, usize) + Sync),
     rows: usize,
 }
 
@@ -59,7 +59,7 @@ impl RowPool {
         let workers = (1..threads.max(1))
             .map_while(|i| {
                 let shared = shared.clone();
-                std::thread::Builder::new().name(format!("safeuav-cpu-{i}")).spawn(move || worker(&shared)).ok()
+                std::thread::Builder::new().name(format!("safeuav-cpu-{i}")).spawn(move || worker(&shared, i)).ok()
             })
             .collect();
         RowPool { shared, workers }
@@ -73,13 +73,19 @@ impl RowPool {
     /// Runs `f(row)` once for each row in `0..rows`, spread over the threads; returns when all are
     /// done. A panic in `f` is raised again here, after every worker has let go of `f`.
     pub fn for_each_row(&self, rows: usize, f: &(dyn Fn(usize) + Sync)) {
+        self.for_each_row_on(rows, &|_, row| f(row));
+    }
+
+    /// As [`RowPool::for_each_row`], calling `f(thread, row)`: `thread` in `0..threads()` names the
+    /// thread running the row (0 is the caller), so `f` may use scratch of that thread's own.
+    pub fn for_each_row_on(&self, rows: usize, f: &(dyn Fn(usize, usize) + Sync)) {
         if self.workers.is_empty() || rows < 2 {
-            (0..rows).for_each(f);
+            (0..rows).for_each(|row| f(0, row));
             return;
         }
         // SAFETY: erases the borrow's lifetime; this call does not return before `busy` is back to 0,
         // i.e. before every worker has stopped touching `f`.
-        let f: *const (dyn Fn(usize) + Sync) = unsafe { std::mem::transmute(f) };
+        let f: *const (dyn Fn(usize, usize) + Sync) = unsafe { std::mem::transmute(f) };
         let job = Job { f, rows };
         self.shared.next_row.store(0, Ordering::Relaxed);
         {
@@ -90,7 +96,7 @@ impl RowPool {
             s.worker_panicked = false;
         }
         self.shared.start.notify_all();
-        let mine = catch_unwind(AssertUnwindSafe(|| run_rows(&self.shared, job)));
+        let mine = catch_unwind(AssertUnwindSafe(|| run_rows(&self.shared, job, 0)));
         if mine.is_err() {
             // Stop handing out rows; the workers finish the rows they hold.
             self.shared.next_row.store(usize::MAX / 2, Ordering::Relaxed);
@@ -117,7 +123,7 @@ fn lock(m: &Mutex<State>) -> std::sync::MutexGuard<'_, State> {
     m.lock().unwrap_or_else(|p| p.into_inner())
 }
 
-fn run_rows(shared: &Shared, job: Job) {
+fn run_rows(shared: &Shared, job: Job, thread: usize) {
     // SAFETY: see `for_each_row`: the closure is alive until `busy` returns to 0.
     let f = unsafe { &*job.f };
     loop {
@@ -125,11 +131,11 @@ fn run_rows(shared: &Shared, job: Job) {
         if row >= job.rows {
             break;
         }
-        f(row);
+        f(thread, row);
     }
 }
 
-fn worker(shared: &Shared) {
+fn worker(shared: &Shared, thread: usize) {
     let mut seen = 0;
     loop {
         let job = {
@@ -143,7 +149,7 @@ fn worker(shared: &Shared) {
             seen = s.generation;
             s.job
         };
-        let panicked = job.is_some_and(|job| catch_unwind(AssertUnwindSafe(|| run_rows(shared, job))).is_err());
+        let panicked = job.is_some_and(|job| catch_unwind(AssertUnwindSafe(|| run_rows(shared, job, thread))).is_err());
         if panicked {
             shared.next_row.store(usize::MAX / 2, Ordering::Relaxed);
         }

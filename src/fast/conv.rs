@@ -64,17 +64,60 @@ pub struct Io {
 unsafe impl Send for Io {}
 unsafe impl Sync for Io {}
 
+/// One thread's working memory for [`tiles`], made at engine build (the frame loop allocates
+/// nothing, and zeroing it on the stack per row cost more than some layers' arithmetic).
+pub struct Scratch {
+    acc: Vec<f32>,
+    taps: Vec<[Tap; 9]>,
+}
+
+// SAFETY: the tap pointers in it are written and read within one `tiles` call, never kept across.
+unsafe impl Send for Scratch {}
+
+/// Per-thread [`Scratch`], each touched only by the thread of its index.
+pub struct Scratches(Vec<std::cell::UnsafeCell<Scratch>>);
+
+// SAFETY: `run` gives thread t only `Scratches.0[t]`, and the pool runs one row per thread at a time.
+unsafe impl Sync for Scratches {}
+
+impl Scratches {
+    /// Scratch for `threads` threads.
+    pub fn new(threads: usize) -> crate::error::Result<Scratches> {
+        let one = || -> crate::error::Result<Scratch> {
+            let taps = Tap { w: std::ptr::null(), src: [std::ptr::null(); MAX_MR] };
+            Ok(Scratch {
+                acc: crate::alloc::zeroed(SEGMENT * MAX_MR * 32, "the fast CPU engine's accumulators")?,
+                taps: vec![[taps; 9]; SEGMENT],
+            })
+        };
+        Ok(Scratches((0..threads).map(|_| one().map(std::cell::UnsafeCell::new)).collect::<crate::error::Result<_>>()?))
+    }
+
+    /// Bytes held.
+    pub fn bytes(&self) -> usize {
+        self.0.len() * Self::bytes_per_thread()
+    }
+
+    /// Bytes of one thread's scratch.
+    pub fn bytes_per_thread() -> usize {
+        SEGMENT * MAX_MR * 32 * 4 + SEGMENT * std::mem::size_of::<[Tap; 9]>()
+    }
+}
+
 /// Runs a conv-like layer over the whole batch; returns how many values were not finite before the ReLU.
-pub fn run(pool: &RowPool, op: Op, w: &Packed, io: &Io) -> usize {
+pub fn run(pool: &RowPool, scratch: &Scratches, op: Op, w: &Packed, io: &Io) -> usize {
+    assert!(scratch.0.len() >= pool.threads(), "scratch for {} threads, the pool has {}", scratch.0.len(), pool.threads());
     let rows = io.batch * io.out_size.0;
     let faults = AtomicUsize::new(0);
-    pool.for_each_row(w.blocks * rows, &|item| {
+    pool.for_each_row_on(w.blocks * rows, &|thread, item| {
+        // SAFETY: thread `thread` runs one row at a time, and no other thread uses this scratch.
+        let sc = unsafe { &mut *scratch.0[thread].get() };
         let (block, row) = (item / rows, item % rows);
         let (n, oy) = (row / io.out_size.0, row % io.out_size.0);
         let bad = match op {
-            Op::Conv3x3 { stride, dilation } => conv_row(w, io, n, oy, block, stride, dilation, dilation),
-            Op::Conv1x1 => conv_row(w, io, n, oy, block, 1, 1, 0),
-            Op::ConvTranspose3x3 { padding } => transposed_row(w, io, n, oy, block, padding),
+            Op::Conv3x3 { stride, dilation } => conv_row(sc, w, io, n, oy, block, stride, dilation, dilation),
+            Op::Conv1x1 => conv_row(sc, w, io, n, oy, block, 1, 1, 0),
+            Op::ConvTranspose3x3 { padding } => transposed_row(sc, w, io, n, oy, block, padding),
             Op::MaxPool2x2 => unreachable!("a pool is not a conv"),
         };
         if bad > 0 {
@@ -89,7 +132,7 @@ type RowTaps = ([(usize, usize); 3], usize);
 
 /// One output row of a conv: taps in rows that fall in the padding are left out.
 #[allow(clippy::too_many_arguments)]
-fn conv_row(w: &Packed, io: &Io, n: usize, oy: usize, block: usize, stride: usize, dilation: usize, pad: usize) -> usize {
+fn conv_row(sc: &mut Scratch, w: &Packed, io: &Io, n: usize, oy: usize, block: usize, stride: usize, dilation: usize, pad: usize) -> usize {
     let mut rows: RowTaps = ([(0, 0); 3], 0);
     for ky in 0..w.kernel {
         let iy = (oy * stride + ky * dilation) as isize - pad as isize;
@@ -103,11 +146,11 @@ fn conv_row(w: &Packed, io: &Io, n: usize, oy: usize, block: usize, stride: usiz
         *c = (kx, (kx * dilation) as isize - pad as isize);
     }
     let line = Line { n, oy, first: 0, step: 1, count: io.out_size.1, in_step: stride };
-    tiles(w, io, block, &rows.0[..rows.1], &cols[..w.kernel], line)
+    tiles(sc, w, io, block, &rows.0[..rows.1], &cols[..w.kernel], line)
 }
 
 /// One output row of a stride-2 transposed conv, as its two column parity classes.
-fn transposed_row(w: &Packed, io: &Io, n: usize, oy: usize, block: usize, pad: usize) -> usize {
+fn transposed_row(sc: &mut Scratch, w: &Packed, io: &Io, n: usize, oy: usize, block: usize, pad: usize) -> usize {
     let mut bad = 0;
     let (valid_h, valid_w) = io.valid;
     if oy < valid_h {
@@ -132,15 +175,11 @@ fn transposed_row(w: &Packed, io: &Io, n: usize, oy: usize, block: usize, pad: u
                 }
             }
             let line = Line { n, oy, first: px, step: 2, count, in_step: 1 };
-            bad += tiles(w, io, block, &rows.0[..rows.1], &cols[..c], line);
+            bad += tiles(sc, w, io, block, &rows.0[..rows.1], &cols[..c], line);
         }
-        for ox in valid_w..io.out_size.1 {
-            store(w, io, block, n, oy, ox, None);
-        }
+        store(w, io, block, n, oy, (valid_w, 1, io.out_size.1 - valid_w), None);
     } else {
-        for ox in 0..io.out_size.1 {
-            store(w, io, block, n, oy, ox, None);
-        }
+        store(w, io, block, n, oy, (0, 1, io.out_size.1), None);
     }
     bad
 }
@@ -157,83 +196,114 @@ struct Line {
     in_step: usize,
 }
 
-/// Cuts a line into tiles, gathers each tile's taps, runs the kernel and stores the results.
-fn tiles(w: &Packed, io: &Io, block: usize, rows: &[(usize, usize)], cols: &[(usize, isize)], line: Line) -> usize {
+/// Tiles of a line handled together: their accumulators and tap lists live on the stack.
+const SEGMENT: usize = 16;
+
+/// Cuts a line into tiles, gathers each tile's taps, runs the kernels and stores the results.
+///
+/// The input channels are taken in chunks of `w.kc` for all tiles of a segment before the next
+/// chunk, so the chunk's weights (every tap) stay in L1 while the segment's pixels stream past
+/// them: each weight is fetched from L2 once per segment instead of once per tile.
+fn tiles(sc: &mut Scratch, w: &Packed, io: &Io, block: usize, rows: &[(usize, usize)], cols: &[(usize, isize)], line: Line) -> usize {
     let (in_h, in_w) = io.in_size;
-    let mut acc = [0.0f32; MAX_MR * 32];
-    let mut taps = [Tap { w: std::ptr::null(), src: [io.zeros; MAX_MR] }; 9];
+    let Scratch { acc, taps } = sc;
+    let mut plan = [(0usize, 0usize, 0usize, w.kernels.f[0]); SEGMENT];
     let mut bad = 0;
     let mut j0 = 0;
     while j0 < line.count {
-        let (mr, kernel) = w.kernels.for_run(line.count - j0);
-        let m = mr.min(line.count - j0);
-        let mut t = 0;
-        for &(ky, iy) in rows {
-            let row_base = (line.n * in_h + iy) * in_w;
-            for &(kx, off) in cols {
-                let tap = &mut taps[t];
-                let mut any = false;
-                for p in 0..mr {
-                    let ix = ((j0 + p) * line.in_step) as isize + off;
-                    tap.src[p] = if p < m && ix >= 0 && (ix as usize) < in_w {
-                        any = true;
-                        // SAFETY: pixel (n, iy, ix) lies inside the input tensor.
-                        unsafe { io.src.base.add((row_base + ix as usize) * io.src.stride + io.src.offset) }
-                    } else {
-                        io.zeros
-                    };
-                }
-                if any {
+        // The segment's tiles: (first j, pixels, taps that reach the input, kernel).
+        let mut tiles = 0;
+        let mut j = j0;
+        while tiles < SEGMENT && j < line.count {
+            let (mr, kernel) = w.kernels.for_run(line.count - j);
+            let m = mr.min(line.count - j);
+            let mut t = 0;
+            for &(ky, iy) in rows {
+                let row_base = (line.n * in_h + iy) * in_w;
+                for &(kx, off) in cols {
+                    // Tile pixels p in lo..hi read input columns (j + p) * in_step + off inside the row.
+                    let first = (j * line.in_step) as isize + off;
+                    let step = line.in_step as isize;
+                    let lo = if first >= 0 { 0 } else { ((-first + step - 1) / step) as usize };
+                    let hi = if first >= in_w as isize { 0 } else { (((in_w as isize - first + step - 1) / step) as usize).min(m) };
+                    if lo >= hi {
+                        continue;
+                    }
+                    let tap = &mut taps[tiles][t];
                     tap.w = w.panel(block, ky * w.kernel + kx);
+                    let pixel = (io.src.stride * line.in_step) as isize;
+                    // Column `first` may lie left of the row (padding): wrapping arithmetic, and only
+                    // the pixels lo..hi, which lie inside the row, are ever read.
+                    let start = io.src.base.wrapping_offset((row_base as isize + first) * io.src.stride as isize + io.src.offset as isize);
+                    for (p, src) in tap.src[..mr].iter_mut().enumerate() {
+                        *src = if p >= lo && p < hi { start.wrapping_offset(p as isize * pixel) } else { io.zeros };
+                    }
                     t += 1;
                 }
             }
+            plan[tiles] = (j, m, t, kernel);
+            tiles += 1;
+            j += m;
         }
-        // SAFETY: every tap pointer is readable for cin values (input pixels or the zero row, which
-        // is as long as the widest input), each panel for cin * nb, and acc holds mr * nb.
-        unsafe { kernel(&taps[..t], w.cin, acc.as_mut_ptr()) };
-        for p in 0..m {
-            let ox = line.first + (j0 + p) * line.step;
-            bad += store(w, io, block, line.n, line.oy, ox, Some(&acc[p * w.nb..][..w.nb]));
+        let acc = &mut acc[..tiles * MAX_MR * w.nb];
+        acc.fill(0.0);
+        let mut ci0 = 0;
+        while ci0 < w.cin {
+            let kc = w.kc.min(w.cin - ci0);
+            for (i, &(_, _, t, kernel)) in plan[..tiles].iter().enumerate() {
+                // SAFETY: every tap pointer is readable for cin values (input pixels or the zero row,
+                // which is as long as the widest input), each panel for cin * nb, and each tile's
+                // accumulators hold MAX_MR * nb values.
+                unsafe { kernel(&taps[i][..t], ci0, kc, acc[i * MAX_MR * w.nb..].as_mut_ptr()) };
+            }
+            ci0 += kc;
         }
-        j0 += m;
+        for (i, &(j, m, _, _)) in plan[..tiles].iter().enumerate() {
+            let run = (line.first + j * line.step, line.step, m);
+            bad += store(w, io, block, line.n, line.oy, run, Some(&acc[i * MAX_MR * w.nb..]));
+        }
+        j0 = j;
     }
     bad
 }
 
-/// Stores one pixel's channels of `block`: `acc` + bias, checked, ReLU'd (or 0 outside the computed
-/// region: `acc` is `None`), plus the skip, into the output slice and the running sum.
-fn store(w: &Packed, io: &Io, block: usize, n: usize, oy: usize, ox: usize, acc: Option<&[f32]>) -> usize {
+/// Stores `count` pixels `first, first + step, ...` of row `oy`, channels of `block`: `acc`
+/// (`[pixel][nb]`) + bias, checked, ReLU'd (or 0 outside the computed region: `acc` is `None`),
+/// plus the skip, into the output slice and the running sum. Returns the non-finite count.
+fn store(w: &Packed, io: &Io, block: usize, n: usize, oy: usize, (first, step, count): (usize, usize, usize), acc: Option<&[f32]>) -> usize {
     let c0 = block * w.nb;
     let c = w.nb.min(w.cout - c0);
-    let px = (n * io.out_size.0 + oy) * io.out_size.1 + ox;
+    let bias = &w.bias[c0..c0 + c];
+    let row = (n * io.out_size.0 + oy) * io.out_size.1;
     let mut bad = 0;
-    let mut vals = [0.0f32; 32];
-    let vals = &mut vals[..c];
-    if let Some(acc) = acc {
-        for ((v, a), b) in vals.iter_mut().zip(acc).zip(&w.bias[c0..]) {
-            *v = a + b;
+    for p in 0..count {
+        let px = row + first + p * step;
+        // SAFETY: pixel px of each slice lies inside its tensor, channels c0..c0+c inside the slice;
+        // the item that owns (block, row) is the only writer of these elements.
+        let d = unsafe { std::slice::from_raw_parts_mut(io.dst.base.add(px * io.dst.stride + io.dst.offset + c0), c) };
+        match acc {
+            Some(acc) => {
+                let a = &acc[p * w.nb..][..c];
+                for ((d, &a), &b) in d.iter_mut().zip(a).zip(bias) {
+                    let v = a + b;
+                    bad += usize::from(!v.is_finite());
+                    *d = if io.relu { v.max(0.0) } else { v };
+                }
+            }
+            None => d.fill(0.0),
         }
-        bad = vals.iter().filter(|v| !v.is_finite()).count();
-        if io.relu {
-            vals.iter_mut().for_each(|v| *v = v.max(0.0));
-        }
-    }
-    // SAFETY: pixel px of each slice lies inside its tensor, channels c0..c0+c inside the slice; the
-    // item that owns (block, row) is the only writer of these elements.
-    unsafe {
         if let Some(add) = io.add {
-            let a = add.base.add(px * add.stride + add.offset + c0);
-            vals.iter_mut().enumerate().for_each(|(i, v)| *v += *a.add(i));
+            // SAFETY: as for `d`; the skip is another tensor, read only.
+            let a = unsafe { std::slice::from_raw_parts(add.base.add(px * add.stride + add.offset + c0), c) };
+            d.iter_mut().zip(a).for_each(|(d, a)| *d += a);
         }
-        let d = io.dst.base.add(px * io.dst.stride + io.dst.offset + c0);
-        std::ptr::copy_nonoverlapping(vals.as_ptr(), d, c);
         if let Some((sum, first)) = io.sum {
-            let s = sum.base.add(px * sum.stride + sum.offset + c0);
+            // SAFETY: as for `d`; the sum is another tensor, and this item its only writer here.
+            let s = unsafe { std::slice::from_raw_parts_mut(sum.base.add(px * sum.stride + sum.offset + c0), c) };
             if first {
-                std::ptr::copy_nonoverlapping(vals.as_ptr(), s, c);
+                s.copy_from_slice(d);
             } else {
-                vals.iter().enumerate().for_each(|(i, v)| *s.add(i) += v);
+                s.iter_mut().zip(d.iter()).for_each(|(s, d)| *s += d);
             }
         }
     }

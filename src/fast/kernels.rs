@@ -6,7 +6,8 @@
 //! per input channel, `nv` weight vectors are loaded once and every pixel's input value is broadcast
 //! against them, so `mr * nv` accumulators stay in registers for the whole reduction. Each pixel of
 //! each tap has its own source pointer: padding and the off-grid taps of a transposed conv point at
-//! a zero row, so edges need no branch in the inner loop.
+//! a zero row, so edges need no branch in the inner loop. The accumulators start from what `acc`
+//! holds, so a caller can split the input channels into cache-sized chunks (see `conv.rs`).
 //!
 //! The bodies are written once as a macro and expanded per instruction set with that set's vector
 //! type and intrinsics inside a `#[target_feature]` function, so every accumulator is a named
@@ -24,12 +25,12 @@ pub struct Tap {
     pub src: [*const f32; MAX_MR],
 }
 
-/// A kernel: accumulates `taps` over `cin` input channels into `acc`, `[mr][nb]` row-major.
+/// A kernel: adds `taps` over input channels `ci0..ci0 + kc` to `acc`, `[mr][nb]` row-major.
 ///
 /// # Safety
-/// Every pointer of `taps` must be readable for `cin` values (`w`: `cin * nb`), and `acc` for
-/// `mr * nb`.
-pub type KernelFn = unsafe fn(taps: &[Tap], cin: usize, acc: *mut f32);
+/// Every source pointer of `taps` must be readable for `ci0 + kc` values (`w`: `(ci0 + kc) * nb`),
+/// and `acc` readable and writable for `mr * nb`.
+pub type KernelFn = unsafe fn(taps: &[Tap], ci0: usize, kc: usize, acc: *mut f32);
 
 /// The kernels of one instruction set.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -164,13 +165,18 @@ macro_rules! kernels {
         /// # Safety
         /// As [`super::KernelFn`]; the CPU must have the instruction set.
         #[target_feature(enable = $feature)]
-        pub unsafe fn $name(taps: &[super::Tap], cin: usize, acc: *mut f32) {
+        pub unsafe fn $name(taps: &[super::Tap], ci0: usize, kc: usize, acc: *mut f32) {
             const NB: usize = $nv * $lanes;
             let mut a: [[$v; $nv]; $mr] = [[$zero; $nv]; $mr];
+            for p in 0..$mr {
+                for v in 0..$nv {
+                    a[p][v] = $load(acc.add(p * NB + v * $lanes));
+                }
+            }
             for tap in taps {
-                let mut w = tap.w;
+                let mut w = tap.w.add(ci0 * NB);
                 let src = tap.src;
-                for ci in 0..cin {
+                for ci in ci0..ci0 + kc {
                     let mut wv: [$v; $nv] = [$zero; $nv];
                     for v in 0..$nv {
                         wv[v] = $load(w.add(v * $lanes));
@@ -257,12 +263,17 @@ mod portable {
         ($($name:ident: $nv:literal x $mr:literal),*) => {$(
             /// # Safety
             /// As [`super::KernelFn`].
-            pub unsafe fn $name(taps: &[super::Tap], cin: usize, acc: *mut f32) {
+            pub unsafe fn $name(taps: &[super::Tap], ci0: usize, kc: usize, acc: *mut f32) {
                 const NB: usize = $nv * 8;
                 let mut a: [[V; $nv]; $mr] = [[ZERO; $nv]; $mr];
+                for p in 0..$mr {
+                    for v in 0..$nv {
+                        a[p][v] = load(acc.add(p * NB + v * 8));
+                    }
+                }
                 for tap in taps {
-                    let mut w = tap.w;
-                    for ci in 0..cin {
+                    let mut w = tap.w.add(ci0 * NB);
+                    for ci in ci0..ci0 + kc {
                         let mut wv = [ZERO; $nv];
                         for v in 0..$nv {
                             wv[v] = load(w.add(v * 8));

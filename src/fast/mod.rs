@@ -31,6 +31,8 @@ pub struct FastEngine {
     /// The source of padding taps: as long as the widest input.
     zeros: Vec<f32>,
     pool: RowPool,
+    /// Per-thread working memory of the convs.
+    scratch: conv::Scratches,
 }
 
 impl FastEngine {
@@ -61,7 +63,9 @@ impl FastEngine {
             .collect::<Result<_>>()?;
         let zeros = crate::alloc::zeroed(zeros_len(&plan), "the fast CPU engine's zero row")?;
         let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
-        Ok(FastEngine { plan, isa, weights, tensors, zeros, pool: RowPool::new(threads) })
+        let pool = RowPool::new(threads);
+        let scratch = conv::Scratches::new(pool.threads())?;
+        Ok(FastEngine { plan, isa, weights, tensors, zeros, pool, scratch })
     }
 
     /// Host bytes an engine for `plan` allocates on `isa`: every tensor and the packed weights
@@ -82,7 +86,8 @@ impl FastEngine {
                 (padded * (taps * cin + 1)) as u64
             })
             .sum();
-        4 * (activations + weights + zeros_len(plan) as u64)
+        let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+        4 * (activations + weights + zeros_len(plan) as u64) + (threads * conv::Scratches::bytes_per_thread()) as u64
     }
 
     /// The instruction set its kernels use.
@@ -145,7 +150,7 @@ impl FastEngine {
     pub fn memory(&self) -> (u64, u64) {
         let weights = self.weights.iter().flatten().map(Packed::bytes).sum::<usize>();
         let activations = self.tensors.iter().map(Vec::len).sum::<usize>() + self.zeros.len();
-        (weights as u64, activations as u64 * 4)
+        (weights as u64, activations as u64 * 4 + self.scratch.bytes() as u64)
     }
 
     /// Seconds each layer takes, run alone on what the last [`FastEngine::run`] left in its inputs.
@@ -192,7 +197,7 @@ impl FastEngine {
                 pool::max_pool_2x2(&self.pool, &io, layer.output.channels);
                 0
             }
-            (op, Some(w)) => conv::run(&self.pool, op, w, &io),
+            (op, Some(w)) => conv::run(&self.pool, &self.scratch, op, w, &io),
             (_, None) => unreachable!("check_weights made sure every conv layer has weights"),
         }
     }

@@ -22,6 +22,9 @@ pub struct Packed {
     pub w: Vec<f32>,
     /// `[blocks * nb]`, zero past `cout`.
     pub bias: Vec<f32>,
+    /// Input channels per chunk: the chunk's weights for every tap of a block fill about 32 KiB,
+    /// most of an L1 data cache.
+    pub kc: usize,
     /// The kernels for blocks of `nb` channels.
     pub kernels: Kernels,
 }
@@ -48,7 +51,8 @@ impl Packed {
         }
         let mut bias = crate::alloc::zeroed(blocks * nb, "the fast CPU engine's bias")?;
         bias[..w.cout].copy_from_slice(&w.bias);
-        Ok(Packed { kernel: w.kernel, cin: w.cin, cout: w.cout, nb, blocks, w: packed, bias, kernels: isa.kernels(nv) })
+        let kc = (8192 / (taps * nb)).clamp(8, w.cin.max(8));
+        Ok(Packed { kernel: w.kernel, cin: w.cin, cout: w.cout, nb, blocks, w: packed, bias, kc, kernels: isa.kernels(nv) })
     }
 
     /// The `[cin][nb]` panel of `tap` in `block`.
