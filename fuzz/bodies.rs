@@ -105,7 +105,8 @@ pub fn capi(data: &[u8]) {
     // A config: sizes from the fuzzer (the engine refuses what it cannot plan), backends limited to
     // the CPU or an invalid value (a GPU per execution would be too slow to fuzz).
     let backend = match b.u8() % 4 {
-        3 => b.u32() | 3,
+        // Bit 2 set: 4 or more, never a backend (0..=3).
+        3 => b.u32() | 4,
         _ => 2,
     };
     let config = suav_config {

@@ -49,7 +49,7 @@ typedef enum suav_status {
 } suav_status;
 
 typedef enum suav_backend {
-    SUAV_BACKEND_AUTO = 0,     /* a hardware GPU if one exists, else the fast CPU engine (suav_engine_device says which, and why) */
+    SUAV_BACKEND_AUTO = 0,     /* a hardware GPU if one exists, else the fast CPU engine; suav_engine_device says which, and why */
     SUAV_BACKEND_GPU = 1,      /* a GPU adapter, a software one (lavapipe) too */
     SUAV_BACKEND_CPU = 2,      /* the fast CPU engine */
     SUAV_BACKEND_REFERENCE = 3 /* the plain CPU reference engine */

@@ -152,9 +152,7 @@ fn engine_config(config: *const suav_config) -> Result<EngineConfig, Error> {
         1 => Backend::Gpu,
         2 => Backend::Cpu,
         3 => Backend::Reference,
-        other => {
-            return Err(Error::InvalidArgument(format!("backend must be 0 (auto), 1 (gpu), 2 (cpu) or 3 (reference), found {other}")))
-        }
+        other => return Err(Error::InvalidArgument(format!("backend must be 0 (auto), 1 (gpu), 2 (cpu) or 3 (reference), found {other}"))),
     };
     let precision = match c.precision {
         0 => Precision::F32,

@@ -97,11 +97,7 @@ pub(crate) struct CpuChoice {
 /// driver, slower than native code on them). An adapter named by the config or by
 /// `SAFEUAV_ADAPTER` is always used, and one that cannot be had is an error, not a silent change
 /// of device.
-pub(crate) fn on_backend<T>(
-    config: &EngineConfig,
-    gpu: impl FnOnce() -> Result<T>,
-    cpu: impl FnOnce(CpuChoice) -> Result<T>,
-) -> Result<T> {
+pub(crate) fn on_backend<T>(config: &EngineConfig, gpu: impl FnOnce() -> Result<T>, cpu: impl FnOnce(CpuChoice) -> Result<T>) -> Result<T> {
     let on_cpu = |why: String| CpuChoice { reference: false, why: Some(why) };
     match config.backend {
         Backend::Cpu => cpu(CpuChoice { reference: false, why: None }),
@@ -132,8 +128,8 @@ impl HostNet {
     /// Checks the memory it needs against the limit, then builds it.
     pub(crate) fn build(model: &Model, plan: &Plan, reference: bool, extra: u64, memory_limit: Option<u64>) -> Result<HostNet> {
         let isa = Isa::detect();
-        let needed = extra
-            + if reference { CpuEngine::memory_needed(plan, model.param_count()) } else { FastEngine::memory_needed(plan, isa) };
+        let needed =
+            extra + if reference { CpuEngine::memory_needed(plan, model.param_count()) } else { FastEngine::memory_needed(plan, isa) };
         let limit = crate::alloc::limit(memory_limit, true)?;
         let what = if reference { "the CPU reference engine" } else { "the CPU engine" };
         crate::alloc::check(|| format!("{what} for {}", plan.describe()), needed, &limit)?;

@@ -24,7 +24,8 @@ fn header_declares_exactly_the_exported_functions_and_values() {
         source.lines().filter_map(|l| l.split("extern \"C\" fn ").nth(1)).map(|rest| rest.split('(').next().unwrap().trim()).collect();
     assert!(exported.len() >= 8, "{exported:?}");
     for f in &exported {
-        assert!(header.contains(&format!(" {f}(")), "include/safeuav.h does not declare {f}");
+        // ` name(`, or `*name(` for a function returning a pointer.
+        assert!(header.contains(&format!(" {f}(")) || header.contains(&format!("*{f}(")), "include/safeuav.h does not declare {f}");
     }
     let declared: Vec<&str> = header
         .lines()

@@ -149,12 +149,12 @@ fn infer_fails_cleanly_on_bad_models_and_images() {
 }
 
 #[test]
-fn infer_on_the_gpu_draws_the_cpu_pictures() {
+fn infer_on_the_gpu_and_the_fast_cpu_draws_the_reference_pictures() {
     let dir = scratch("gpu");
     for (task, picture) in [("hvo", "hvo"), ("depth", "depth")] {
         let model = seeded(&dir, "small", task);
         let mut pictures = Vec::new();
-        for backend in ["cpu", "gpu"] {
+        for backend in ["reference", "cpu", "gpu"] {
             let out = dir.join(backend);
             let o = safeuav(&["infer", "--model", &model, "--backend", backend, "--out", out.to_str().unwrap(), &frame("village.png")]);
             if backend == "gpu"
@@ -166,15 +166,23 @@ fn infer_on_the_gpu_draws_the_cpu_pictures() {
                 return;
             }
             assert!(o.status.success(), "{backend}: {}", stderr(&o));
-            assert!(stderr(&o).contains(if backend == "gpu" { "on gpu " } else { "on cpu reference" }), "{}", stderr(&o));
+            let on = match backend {
+                "reference" => "on cpu reference",
+                "cpu" => "on cpu fast",
+                _ => "on gpu ",
+            };
+            assert!(stderr(&o).contains(on), "{}", stderr(&o));
             pictures.push(image::open(out.join(format!("village.{picture}.png"))).unwrap().to_rgb8().into_raw());
         }
-        let close = pictures[0]
-            .chunks(3)
-            .zip(pictures[1].chunks(3))
-            .filter(|(a, b)| a.iter().zip(b.iter()).all(|(x, y)| x.abs_diff(*y) <= 1))
-            .count();
-        assert!(close as f64 >= 0.999 * (pictures[0].len() / 3) as f64, "{task}: {close} of {} pixels agree", pictures[0].len() / 3);
+        for (other, backend) in pictures[1..].iter().zip(["cpu", "gpu"]) {
+            let close = pictures[0]
+                .chunks(3)
+                .zip(other.chunks(3))
+                .filter(|(a, b)| a.iter().zip(b.iter()).all(|(x, y)| x.abs_diff(*y) <= 1))
+                .count();
+            let all = pictures[0].len() / 3;
+            assert!(close as f64 >= 0.999 * all as f64, "{task} on {backend}: {close} of {all} pixels agree with the reference");
+        }
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }

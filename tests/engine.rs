@@ -156,3 +156,31 @@ fn gray_models_take_rgb8_frames_alike_on_both_backends() {
         assert!(agree.within_f32() && agree.argmax >= 0.999, "{norm:?}: {agree}");
     }
 }
+
+/// `auto` takes a hardware GPU, and never a software rasteriser (lavapipe here) over the fast CPU
+/// engine, which runs the same cores natively; it says why it chose the CPU. An adapter asked for
+/// by name is still used, software or not.
+#[test]
+fn auto_never_prefers_a_software_adapter_to_the_cpu_engine() {
+    let model = Model::seeded(ModelMeta::new(Arch::Small, Task::Hvo, 3), 2, DType::F32).unwrap();
+    let auto = EngineConfig { height: 16, width: 24, backend: Backend::Auto, ..Default::default() };
+    if std::env::var("SAFEUAV_ADAPTER").is_ok_and(|a| !a.trim().is_empty()) {
+        eprintln!("skipped: SAFEUAV_ADAPTER names an adapter, which auto then uses");
+        return;
+    }
+    let e = Engine::new(&model, &auto).unwrap();
+    match safeuav::gpu::best_adapter() {
+        Some(info) if info.device_type != wgpu::DeviceType::Cpu => assert!(e.is_gpu(), "auto left {} for the CPU", info.name),
+        Some(info) => {
+            assert!(!e.is_gpu() && e.device().starts_with("cpu fast"), "{}", e.device());
+            assert!(e.device().contains("software rasteriser") && e.device().contains(&info.name), "{}", e.device());
+            // Named, the software adapter is used.
+            let named = EngineConfig { adapter: Some("cpu".into()), ..auto.clone() };
+            assert!(Engine::new(&model, &named).unwrap().is_gpu());
+        }
+        None => {
+            assert!(!require_gpu(), "SAFEUAV_REQUIRE_GPU=1 but wgpu finds no adapter");
+            assert!(e.device().starts_with("cpu fast") && e.device().contains("no GPU adapter"), "{}", e.device());
+        }
+    }
+}

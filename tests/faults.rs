@@ -46,7 +46,12 @@ fn assert_fault(r: safeuav::Result<()>, what: &str) -> String {
 fn huge_weights_are_a_fault_and_never_h() {
     // Seeded weights are below 1 in magnitude: scaled, they reach ~1e38, as large as f32 holds.
     let model = scaled(Task::Hvo, |_| 2e38);
-    let backends = [(Backend::Cpu, Precision::F32), (Backend::Gpu, Precision::F32), (Backend::Gpu, Precision::F16)];
+    let backends = [
+        (Backend::Cpu, Precision::F32),
+        (Backend::Reference, Precision::F32),
+        (Backend::Gpu, Precision::F32),
+        (Backend::Gpu, Precision::F16),
+    ];
     for (backend, precision) in backends {
         if precision == Precision::F16 {
             // Beyond f16's range: refused when the engine is built, naming the tensor.
@@ -100,9 +105,9 @@ fn a_weight_beyond_f16_is_refused_at_f16_only() {
 /// NaN or infinite inputs to the f32 entry point are refused: the nets would have turned them
 /// into plausible logits (ReLU maps NaN to 0).
 #[test]
-fn non_finite_inputs_are_refused_on_both_backends() {
+fn non_finite_inputs_are_refused_on_every_backend() {
     let model = Model::seeded(ModelMeta::new(Arch::Small, Task::Hvo, 3), 2, DType::F32).unwrap();
-    for backend in [Backend::Cpu, Backend::Gpu] {
+    for backend in [Backend::Cpu, Backend::Reference, Backend::Gpu] {
         let Some(mut e) = engine(&model, backend, Precision::F32) else { continue };
         for bad in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
             let mut input = vec![0.5f32; H * W * 3];
@@ -129,7 +134,7 @@ fn a_first_stage_fault_poisons_both_stages() {
     let mut meta = ModelMeta::new(Arch::Small, Task::Hvo, 4);
     meta.inputs = vec![safeuav::model::InputMap::Rgb, safeuav::model::InputMap::Depth];
     let hvo = Model::seeded(meta, 3, DType::F32).unwrap();
-    for backend in [Backend::Cpu, Backend::Gpu] {
+    for backend in [Backend::Cpu, Backend::Reference, Backend::Gpu] {
         let config = EngineConfig { height: H, width: W, backend, ..Default::default() };
         let mut stages = match TwoStage::new(&depth, &hvo, &config) {
             Ok(s) => s,

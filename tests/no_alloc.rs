@@ -64,12 +64,14 @@ fn setup(backend: Backend) -> Option<(Engine, Vec<u8>, Vec<f32>, Vec<u8>)> {
 }
 
 #[test]
-fn cpu_frame_loop_allocates_nothing() {
+fn cpu_frame_loops_allocate_nothing() {
     let _serial = SERIAL.lock().unwrap_or_else(|p| p.into_inner());
-    let (mut e, rgb, mut out, mut classes) = setup(Backend::Cpu).unwrap();
-    allocations_in(2, &mut e, &rgb, &mut out, &mut classes);
-    let n = allocations_in(200, &mut e, &rgb, &mut out, &mut classes);
-    assert_eq!(n, 0, "{n} allocations in 200 CPU runs");
+    for backend in [Backend::Cpu, Backend::Reference] {
+        let (mut e, rgb, mut out, mut classes) = setup(backend).unwrap();
+        allocations_in(2, &mut e, &rgb, &mut out, &mut classes);
+        let n = allocations_in(200, &mut e, &rgb, &mut out, &mut classes);
+        assert_eq!(n, 0, "{n} allocations in 200 runs on {}", e.device());
+    }
 }
 
 #[test]

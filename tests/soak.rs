@@ -95,6 +95,11 @@ fn cpu_memory_stays_flat_over_many_frames() {
 }
 
 #[test]
+fn reference_memory_stays_flat_over_many_frames() {
+    soak(Backend::Reference);
+}
+
+#[test]
 fn gpu_memory_stays_flat_over_many_frames() {
     soak(Backend::Gpu);
 }

@@ -270,7 +270,15 @@ fn tiles(sc: &mut Scratch, w: &Packed, io: &Io, block: usize, rows: &[(usize, us
 /// Stores `count` pixels `first, first + step, ...` of row `oy`, channels of `block`: `acc`
 /// (`[pixel][nb]`) + bias, checked, ReLU'd (or 0 outside the computed region: `acc` is `None`),
 /// plus the skip, into the output slice and the running sum. Returns the non-finite count.
-fn store(w: &Packed, io: &Io, block: usize, n: usize, oy: usize, (first, step, count): (usize, usize, usize), acc: Option<&[f32]>) -> usize {
+fn store(
+    w: &Packed,
+    io: &Io,
+    block: usize,
+    n: usize,
+    oy: usize,
+    (first, step, count): (usize, usize, usize),
+    acc: Option<&[f32]>,
+) -> usize {
     let c0 = block * w.nb;
     let c = w.nb.min(w.cout - c0);
     let bias = &w.bias[c0..c0 + c];

@@ -124,9 +124,7 @@ impl FastEngine {
         }
         output.copy_from_slice(&self.tensors[self.plan.output]);
         let fault = match (first_fault, non_finite(output)) {
-            (Some(i), _) => {
-                Some((format!("layer '{}' (the first of the layers that computed one)", self.plan.layers[i].name), faults))
-            }
+            (Some(i), _) => Some((format!("layer '{}' (the first of the layers that computed one)", self.plan.layers[i].name), faults)),
             (None, Some((count, index, value))) => Some((format!("output (first: {value} at element {index})"), count)),
             (None, None) => None,
         };
