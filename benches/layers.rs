@@ -1,5 +1,5 @@
-//! Every distinct layer of both nets (by op and shapes) on the GPU and the CPU reference; criterion's
-//! throughput is FLOP (2 x MACs), so it prints GFLOP/s as "Gelem/s".
+//! Every distinct layer of both nets (by op and shapes) on the GPU, the fast CPU engine and the CPU
+//! reference; criterion's throughput is FLOP (2 x MACs), so it prints GFLOP/s as "Gelem/s".
 //! `cargo bench --bench layers` (SAFEUAV_BENCH_SIZE=HxW for a smaller size).
 
 mod common;
@@ -10,7 +10,7 @@ use safeuav::{Arch, Backend};
 fn layers(c: &mut Criterion) {
     for arch in [Arch::Small, Arch::Large] {
         let model = common::model(arch);
-        for backend in [Backend::Gpu, Backend::Cpu] {
+        for (backend, name) in [(Backend::Gpu, "gpu"), (Backend::Cpu, "cpu"), (Backend::Reference, "reference")] {
             let Some(mut engine) = common::engine(&model, backend, 1) else {
                 continue;
             };
@@ -18,7 +18,7 @@ fn layers(c: &mut Criterion) {
             let input = vec![0.5; plan.input_len()];
             let mut output = vec![0.0; plan.output_len()];
             engine.run(&input, &mut output).unwrap();
-            let mut group = c.benchmark_group(format!("{arch}/{}", if backend == Backend::Gpu { "gpu" } else { "cpu" }));
+            let mut group = c.benchmark_group(format!("{arch}/{name}"));
             group.sample_size(10);
             let mut seen = Vec::new();
             for (i, l) in plan.layers.iter().enumerate() {

@@ -1,5 +1,5 @@
-//! Both whole nets at batch 1 and 8 on the GPU and the CPU reference, end to end (upload, every
-//! layer, readback); throughput in images/s ("elem/s"). `cargo bench --bench nets`.
+//! Both whole nets at batch 1 and 8 on the GPU, the fast CPU engine and the CPU reference, end to
+//! end (upload, every layer, readback); throughput in images/s ("elem/s"). `cargo bench --bench nets`.
 
 mod common;
 
@@ -9,8 +9,8 @@ use safeuav::{Arch, Backend};
 fn nets(c: &mut Criterion) {
     for arch in [Arch::Small, Arch::Large] {
         let model = common::model(arch);
-        for backend in [Backend::Gpu, Backend::Cpu] {
-            let mut group = c.benchmark_group(format!("{arch}/{}", if backend == Backend::Gpu { "gpu" } else { "cpu" }));
+        for (backend, name) in [(Backend::Gpu, "gpu"), (Backend::Cpu, "cpu"), (Backend::Reference, "reference")] {
+            let mut group = c.benchmark_group(format!("{arch}/{name}"));
             group.sample_size(10);
             for batch in [1, 8] {
                 let Some(mut engine) = common::engine(&model, backend, batch) else {

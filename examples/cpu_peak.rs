@@ -1,4 +1,4 @@
-//! This CPU's f32 FMA peak as the fast engine's widest micro-kernel reaches it: the kernel run on
+//! This CPU's f32 FMA peak as the fast engine's widest micro-kernels reach it: each kernel run on
 //! inputs and weights that sit in L1, so nothing but the multiply-adds limits it. The per-layer
 //! GFLOP/s of `safeuav bench --backend cpu --per-layer` are read against this figure.
 //!
@@ -10,20 +10,23 @@ use std::time::Instant;
 fn main() {
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
     for isa in Isa::all_supported() {
-        let one = peak(isa);
-        let all: f64 = std::thread::scope(|s| {
-            let running: Vec<_> = (0..threads).map(|_| s.spawn(move || peak(isa))).collect();
-            running.into_iter().map(|h| h.join().unwrap()).sum()
-        });
-        println!("{:>8}: {one:6.1} GFLOP/s on one thread, {all:6.1} GFLOP/s on {threads} threads", isa.name());
+        for nv in [2, 1] {
+            let one = peak(isa, nv);
+            let all: f64 = std::thread::scope(|s| {
+                let running: Vec<_> = (0..threads).map(|_| s.spawn(move || peak(isa, nv))).collect();
+                running.into_iter().map(|h| h.join().unwrap()).sum()
+            });
+            let (mr, nb) = (isa.kernels(nv).mr[0], nv * isa.lanes());
+            println!("{:>8} {mr:2}x{nb:<2}: {one:6.1} GFLOP/s on one thread, {all:6.1} GFLOP/s on {threads} threads", isa.name());
+        }
     }
 }
 
-/// GFLOP/s of the widest kernel with two-vector channel blocks, best of five timed batches.
-fn peak(isa: Isa) -> f64 {
-    let kernels = isa.kernels(2);
+/// GFLOP/s of the widest kernel with channel blocks of `nv` vectors, best of five timed batches.
+fn peak(isa: Isa, nv: usize) -> f64 {
+    let kernels = isa.kernels(nv);
     let (mr, kernel) = (kernels.mr[0], kernels.f[0]);
-    let nb = 2 * isa.lanes();
+    let nb = nv * isa.lanes();
     let cin = 64;
     let input = vec![0.5f32; cin * MAX_MR];
     let weights = vec![0.25f32; cin * nb];

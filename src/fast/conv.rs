@@ -16,7 +16,7 @@
 //! NaN into 0 and hide it), ReLU, zero outside the computed region, the skip add, the write into
 //! the channel slice the plan names, and the running sum.
 
-use super::kernels::{Tap, MAX_MR};
+use super::kernels::{Isa, Tap, MAX_MR};
 use super::pack::Packed;
 use crate::cpu::threads::RowPool;
 use crate::net::Op;
@@ -205,6 +205,49 @@ const SEGMENT: usize = 16;
 /// chunk, so the chunk's weights (every tap) stay in L1 while the segment's pixels stream past
 /// them: each weight is fetched from L2 once per segment instead of once per tile.
 fn tiles(sc: &mut Scratch, w: &Packed, io: &Io, block: usize, rows: &[(usize, usize)], cols: &[(usize, isize)], line: Line) -> usize {
+    // The kernels carry their own instruction set; the tap setup and the store around them are
+    // compiled once per set too, so the store's loops run on the same vector width.
+    match w.isa {
+        // SAFETY: the engine packs for an instruction set only when the CPU has it.
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx512 => unsafe { tiles_avx512(sc, w, io, block, rows, cols, line) },
+        // SAFETY: as above.
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 => unsafe { tiles_avx2(sc, w, io, block, rows, cols, line) },
+        _ => tiles_any(sc, w, io, block, rows, cols, line),
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn tiles_avx512(
+    sc: &mut Scratch,
+    w: &Packed,
+    io: &Io,
+    block: usize,
+    rows: &[(usize, usize)],
+    cols: &[(usize, isize)],
+    line: Line,
+) -> usize {
+    tiles_any(sc, w, io, block, rows, cols, line)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn tiles_avx2(
+    sc: &mut Scratch,
+    w: &Packed,
+    io: &Io,
+    block: usize,
+    rows: &[(usize, usize)],
+    cols: &[(usize, isize)],
+    line: Line,
+) -> usize {
+    tiles_any(sc, w, io, block, rows, cols, line)
+}
+
+#[inline(always)]
+fn tiles_any(sc: &mut Scratch, w: &Packed, io: &Io, block: usize, rows: &[(usize, usize)], cols: &[(usize, isize)], line: Line) -> usize {
     let (in_h, in_w) = io.in_size;
     let Scratch { acc, taps } = sc;
     let mut plan = [(0usize, 0usize, 0usize, w.kernels.f[0]); SEGMENT];
@@ -270,6 +313,7 @@ fn tiles(sc: &mut Scratch, w: &Packed, io: &Io, block: usize, rows: &[(usize, us
 /// Stores `count` pixels `first, first + step, ...` of row `oy`, channels of `block`: `acc`
 /// (`[pixel][nb]`) + bias, checked, ReLU'd (or 0 outside the computed region: `acc` is `None`),
 /// plus the skip, into the output slice and the running sum. Returns the non-finite count.
+#[inline(always)]
 fn store(
     w: &Packed,
     io: &Io,
@@ -292,10 +336,24 @@ fn store(
         match acc {
             Some(acc) => {
                 let a = &acc[p * w.nb..][..c];
-                for ((d, &a), &b) in d.iter_mut().zip(a).zip(bias) {
-                    let v = a + b;
-                    bad += usize::from(!v.is_finite());
-                    *d = if io.relu { v.max(0.0) } else { v };
+                // `v * 0 != 0` only for NaN and infinities; an OR over the pixel keeps the loop a
+                // plain vector loop, and the exact count is taken only when something is wrong.
+                let mut poisoned = false;
+                if io.relu {
+                    for ((d, &a), &b) in d.iter_mut().zip(a).zip(bias) {
+                        let v = a + b;
+                        poisoned |= v * 0.0 != 0.0;
+                        *d = v.max(0.0);
+                    }
+                } else {
+                    for ((d, &a), &b) in d.iter_mut().zip(a).zip(bias) {
+                        let v = a + b;
+                        poisoned |= v * 0.0 != 0.0;
+                        *d = v;
+                    }
+                }
+                if poisoned {
+                    bad += a.iter().zip(bias).filter(|&(&a, &b)| !(a + b).is_finite()).count();
                 }
             }
             None => d.fill(0.0),

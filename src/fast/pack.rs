@@ -22,11 +22,13 @@ pub struct Packed {
     pub w: Vec<f32>,
     /// `[blocks * nb]`, zero past `cout`.
     pub bias: Vec<f32>,
-    /// Input channels per chunk: the chunk's weights for every tap of a block fill about 32 KiB,
-    /// most of an L1 data cache.
+    /// Input channels per chunk: the chunk's weights for every tap of a block fill at most about
+    /// 32 KiB, most of an L1 data cache.
     pub kc: usize,
     /// The kernels for blocks of `nb` channels.
     pub kernels: Kernels,
+    /// Their instruction set.
+    pub isa: Isa,
 }
 
 impl Packed {
@@ -51,8 +53,12 @@ impl Packed {
         }
         let mut bias = crate::alloc::zeroed(blocks * nb, "the fast CPU engine's bias")?;
         bias[..w.cout].copy_from_slice(&w.bias);
-        let kc = (8192 / (taps * nb)).clamp(8, w.cin.max(8));
-        Ok(Packed { kernel: w.kernel, cin: w.cin, cout: w.cout, nb, blocks, w: packed, bias, kc, kernels: isa.kernels(nv) })
+        // Chunks of even size (64 channels as 22+21+21, not 28+28+8): a short last chunk would
+        // pay a whole pass of accumulator loads and stores for little arithmetic. Budgets of 4 and
+        // 8 K floats measured alike on Large; 16 K and 32 K were slower.
+        let kc_max = (8192 / (taps * nb)).clamp(8, w.cin.max(8));
+        let kc = w.cin.div_ceil(w.cin.div_ceil(kc_max));
+        Ok(Packed { kernel: w.kernel, cin: w.cin, cout: w.cout, nb, blocks, w: packed, bias, kc, kernels: isa.kernels(nv), isa })
     }
 
     /// The `[cin][nb]` panel of `tap` in `block`.
