@@ -213,7 +213,7 @@ pub fn run(model: &Model, config: &EngineConfig, warmup: usize, iters: usize, pe
     let (weights_bytes, activations_bytes, staging_bytes) = engine.memory();
     let info = engine.adapter();
     let device = DeviceReport {
-        backend: if engine.is_gpu() { "gpu" } else { "cpu" }.into(),
+        backend: engine.backend().name().into(),
         description: engine.device().to_string(),
         adapter: info.map(|i| i.name.clone()),
         driver: info.map(|i| format!("{} {}", i.driver, i.driver_info).trim().to_string()),

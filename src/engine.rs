@@ -33,6 +33,18 @@ pub enum Backend {
     Reference,
 }
 
+impl Backend {
+    /// `auto`, `gpu`, `cpu` or `reference`, as on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Backend::Auto => "auto",
+            Backend::Gpu => "gpu",
+            Backend::Cpu => "cpu",
+            Backend::Reference => "reference",
+        }
+    }
+}
+
 impl FromStr for Backend {
     type Err = Error;
     fn from_str(s: &str) -> Result<Self> {
@@ -106,7 +118,8 @@ pub(crate) fn on_backend<T>(config: &EngineConfig, gpu: impl FnOnce() -> Result<
         Backend::Auto if crate::gpu::requested_adapter(config.adapter.as_deref()).is_some() => gpu(),
         Backend::Auto => match crate::gpu::best_adapter() {
             None => cpu(on_cpu("wgpu found no GPU adapter".into())),
-            Some(info) if info.device_type == wgpu::DeviceType::Cpu => cpu(on_cpu(format!(
+            // The CPU engines run f32 only: f16 asked for stays on the software adapter.
+            Some(info) if info.device_type == wgpu::DeviceType::Cpu && config.precision == Precision::F32 => cpu(on_cpu(format!(
                 "the best GPU adapter, {}, is a software rasteriser on these same CPU cores; the native CPU engine is faster",
                 describe(&info)
             ))),
@@ -136,8 +149,7 @@ impl HostNet {
         Ok(if reference {
             HostNet::Reference(CpuEngine::new(model, plan.clone())?)
         } else {
-            let weights = plan.layers.iter().map(|l| crate::model::layer_weights(model, l)).collect();
-            HostNet::Fast(FastEngine::with_isa(plan.clone(), weights, isa)?)
+            HostNet::Fast(FastEngine::from_model(model, plan.clone(), isa)?)
         })
     }
 
@@ -328,6 +340,15 @@ impl Engine {
         match &self.runner {
             Runner::Gpu { engine, .. } => Some(engine.gpu()),
             Runner::Cpu { .. } => None,
+        }
+    }
+
+    /// The backend it runs on (never `Auto`: what `Auto` chose).
+    pub fn backend(&self) -> Backend {
+        match &self.runner {
+            Runner::Gpu { .. } => Backend::Gpu,
+            Runner::Cpu { engine: HostNet::Fast(_), .. } => Backend::Cpu,
+            Runner::Cpu { engine: HostNet::Reference(_), .. } => Backend::Reference,
         }
     }
 

@@ -174,9 +174,13 @@ fn auto_never_prefers_a_software_adapter_to_the_cpu_engine() {
         Some(info) => {
             assert!(!e.is_gpu() && e.device().starts_with("cpu fast"), "{}", e.device());
             assert!(e.device().contains("software rasteriser") && e.device().contains(&info.name), "{}", e.device());
-            // Named, the software adapter is used.
+            // Named, the software adapter is used; so it is for f16, which the CPU engines lack.
             let named = EngineConfig { adapter: Some("cpu".into()), ..auto.clone() };
             assert!(Engine::new(&model, &named).unwrap().is_gpu());
+            match Engine::new(&model, &EngineConfig { precision: Precision::F16, ..auto.clone() }) {
+                Ok(e) => assert!(e.is_gpu(), "{}", e.device()),
+                Err(e) => assert!(!e.to_string().contains("f32 only"), "auto f16 went to the CPU: {e}"),
+            }
         }
         None => {
             assert!(!require_gpu(), "SAFEUAV_REQUIRE_GPU=1 but wgpu finds no adapter");

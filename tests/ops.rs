@@ -105,3 +105,32 @@ fn every_op_on_the_gpu_at_f16_stays_close_to_pytorch() {
         assert!(a.nmse <= 1e-4, "{} at f16 vs PyTorch: {a}", case.name);
     }
 }
+
+/// A hand-made plan the kernels cannot run safely is an error, not a write past a buffer: a slice
+/// beyond its tensor, a pool larger than its input, a layer writing what it reads.
+#[test]
+fn the_fast_cpu_engine_refuses_plans_it_cannot_run() {
+    let cases = op_cases();
+    let conv = cases.iter().find(|c| c.name == "conv_odd_5x7").unwrap();
+    let refused = |plan: safeuav::Plan, weights| match FastEngine::with_weights(plan, weights) {
+        Err(Error::InvalidArgument(m)) => m,
+        Err(e) => panic!("{e}"),
+        Ok(_) => panic!("accepted"),
+    };
+    let mut plan = conv.plan.clone();
+    plan.layers[0].output.offset = 2;
+    assert!(refused(plan, conv.weights.clone()).contains("outside its tensor"));
+    let mut plan = conv.plan.clone();
+    plan.layers[0].out_size.1 += 1;
+    assert!(refused(plan, conv.weights.clone()).contains("not its tensors'"));
+    let mut plan = conv.plan.clone();
+    plan.layers[0].output = plan.layers[0].input;
+    plan.layers[0].out_size = plan.layers[0].in_size;
+    let m = refused(plan, vec![Some(safeuav::model::ConvWeights::from_conv(&[0.0; 81], &[0.0; 3], 3, 3, 3))]);
+    assert!(m.contains("writes a slice that it reads"), "{m}");
+    let pool = cases.iter().find(|c| c.name == "maxpool_4x6").unwrap();
+    let mut plan = pool.plan.clone();
+    plan.tensors[1].height *= 2;
+    plan.layers[0].out_size.0 *= 2;
+    assert!(refused(plan, pool.weights.clone()).contains("the op gives"));
+}

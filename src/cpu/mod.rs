@@ -197,20 +197,25 @@ pub(crate) fn check_weights(plan: &Plan, weights: &[Option<ConvWeights>]) -> Res
     if weights.len() != plan.layers.len() {
         return Err(Error::InvalidArgument(format!("{} layers, weights for {}", plan.layers.len(), weights.len())));
     }
-    for (layer, w) in plan.layers.iter().zip(weights) {
-        let kernel = if layer.op == Op::Conv1x1 { 1 } else { 3 };
-        match w {
-            None if layer.op != Op::MaxPool2x2 => return Err(Error::InvalidArgument(format!("layer {} has no weights", layer.name))),
-            Some(w) if (w.cin, w.cout, w.kernel) != (layer.input.channels, layer.output.channels, kernel) => {
-                return Err(Error::InvalidArgument(format!(
-                    "layer {}: weights for {}->{} channels, kernel {}; the layer has {}->{}, kernel {kernel}",
-                    layer.name, w.cin, w.cout, w.kernel, layer.input.channels, layer.output.channels
-                )))
-            }
-            _ => {}
+    plan.layers.iter().zip(weights).try_for_each(|(layer, w)| check_weights_of(layer, w.as_ref()))
+}
+
+/// Checks one layer's weights against its shape.
+pub(crate) fn check_weights_of(layer: &crate::net::Layer, w: Option<&ConvWeights>) -> Result<()> {
+    let kernel = if layer.op == Op::Conv1x1 { 1 } else { 3 };
+    match w {
+        None if layer.op != Op::MaxPool2x2 => Err(Error::InvalidArgument(format!("layer {} has no weights", layer.name))),
+        Some(w) if (w.cin, w.cout, w.kernel) != (layer.input.channels, layer.output.channels, kernel) => {
+            Err(Error::InvalidArgument(format!(
+                "layer {}: weights for {}->{} channels, kernel {}; the layer has {}->{}, kernel {kernel}",
+                layer.name, w.cin, w.cout, w.kernel, layer.input.channels, layer.output.channels
+            )))
         }
+        Some(w) if w.taps.len() != kernel * kernel * w.cin * w.cout || w.bias.len() != w.cout => {
+            Err(Error::InvalidArgument(format!("layer {}: {} weights and {} biases for its shape", layer.name, w.taps.len(), w.bias.len())))
+        }
+        _ => Ok(()),
     }
-    Ok(())
 }
 
 /// Elements of the dense scratch: the largest layer output of the batch.

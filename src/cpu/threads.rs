@@ -44,6 +44,10 @@ struct Shared {
 pub struct RowPool {
     shared: Arc<Shared>,
     workers: Vec<JoinHandle<()>>,
+    /// Held for the whole of a call: calls from two threads at once take turns instead of
+    /// overwriting each other's job (the pool is `Sync`). A row that calls the pool again would
+    /// wait for itself: rows must not.
+    calls: Mutex<()>,
 }
 
 impl RowPool {
@@ -62,7 +66,7 @@ impl RowPool {
                 std::thread::Builder::new().name(format!("safeuav-cpu-{i}")).spawn(move || worker(&shared, i)).ok()
             })
             .collect();
-        RowPool { shared, workers }
+        RowPool { shared, workers, calls: Mutex::new(()) }
     }
 
     /// Threads in all, the caller included.
@@ -79,6 +83,8 @@ impl RowPool {
     /// As [`RowPool::for_each_row`], calling `f(thread, row)`: `thread` in `0..threads()` names the
     /// thread running the row (0 is the caller), so `f` may use scratch of that thread's own.
     pub fn for_each_row_on(&self, rows: usize, f: &(dyn Fn(usize, usize) + Sync)) {
+        // Also on the caller-only path: thread index 0 is one thread at a time.
+        let _turn = self.calls.lock().unwrap_or_else(|p| p.into_inner());
         if self.workers.is_empty() || rows < 2 {
             (0..rows).for_each(|row| f(0, row));
             return;
@@ -223,6 +229,29 @@ mod tests {
 
     /// A panicking row, on the calling thread or on a worker, comes back as a panic of the call
     /// (not a hang, not a worker left on a dead closure) and the pool keeps working.
+    /// Calls from two threads at once take turns: every row of each runs once, and a thread index
+    /// is never in use by two threads at the same time.
+    #[test]
+    fn concurrent_calls_take_turns() {
+        let pool = RowPool::new(3);
+        let in_use: Vec<AtomicUsize> = (0..pool.threads()).map(|_| AtomicUsize::new(0)).collect();
+        std::thread::scope(|s| {
+            for _ in 0..2 {
+                s.spawn(|| {
+                    for _ in 0..50 {
+                        let done: Vec<AtomicUsize> = (0..64).map(|_| AtomicUsize::new(0)).collect();
+                        pool.for_each_row_on(64, &|thread, row| {
+                            assert_eq!(in_use[thread].fetch_add(1, Ordering::SeqCst), 0, "thread index {thread} used twice at once");
+                            done[row].fetch_add(1, Ordering::Relaxed);
+                            in_use[thread].fetch_sub(1, Ordering::SeqCst);
+                        });
+                        assert!(done.iter().all(|d| d.load(Ordering::Relaxed) == 1));
+                    }
+                });
+            }
+        });
+    }
+
     #[test]
     fn a_panicking_row_is_raised_in_the_caller_and_the_pool_survives() {
         let pool = RowPool::new(3);

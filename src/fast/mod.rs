@@ -6,10 +6,10 @@
 //! it and to PyTorch. Like it, everything is allocated at build (packed weights, every tensor,
 //! the worker threads); [`FastEngine::run`] allocates nothing.
 
-pub mod conv;
+pub(crate) mod conv;
 pub mod kernels;
-pub mod pack;
-pub mod pool;
+pub(crate) mod pack;
+pub(crate) mod pool;
 
 use crate::cpu::threads::RowPool;
 use crate::error::{Error, Result};
@@ -36,10 +36,26 @@ pub struct FastEngine {
 }
 
 impl FastEngine {
-    /// Packs the model's weights for `plan` and allocates every buffer.
+    /// Packs the model's weights for `plan` and allocates every buffer, on the best instruction
+    /// set this CPU has.
     pub fn new(model: &Model, plan: Plan) -> Result<Self> {
-        let weights = plan.layers.iter().map(|l| layer_weights(model, l)).collect();
-        Self::with_weights(plan, weights)
+        Self::from_model(model, plan, Isa::detect())
+    }
+
+    /// As [`FastEngine::new`] on a given instruction set. Layers are repacked one at a time, so
+    /// the peak is the packed weights plus one layer's unpacked copy ([`FastEngine::memory_needed`]).
+    pub fn from_model(model: &Model, plan: Plan, isa: Isa) -> Result<Self> {
+        check_plan(&plan, isa)?;
+        let weights = plan
+            .layers
+            .iter()
+            .map(|l| {
+                let w = layer_weights(model, l);
+                crate::cpu::check_weights_of(l, w.as_ref())?;
+                w.as_ref().map(|w| Packed::new(w, isa)).transpose()
+            })
+            .collect::<Result<Vec<_>>>()?;
+        Self::build(plan, weights, isa)
     }
 
     /// An engine for any plan (e.g. one op alone, for tests), with weights per layer as the
@@ -50,11 +66,13 @@ impl FastEngine {
 
     /// As [`FastEngine::with_weights`] on a given instruction set (tests run every one the CPU has).
     pub fn with_isa(plan: Plan, weights: Vec<Option<ConvWeights>>, isa: Isa) -> Result<Self> {
-        if !isa.supported() {
-            return Err(Error::InvalidArgument(format!("this CPU cannot run the {} kernels", isa.name())));
-        }
+        check_plan(&plan, isa)?;
         crate::cpu::check_weights(&plan, &weights)?;
         let weights = weights.iter().map(|w| w.as_ref().map(|w| Packed::new(w, isa)).transpose()).collect::<Result<Vec<_>>>()?;
+        Self::build(plan, weights, isa)
+    }
+
+    fn build(plan: Plan, weights: Vec<Option<Packed>>, isa: Isa) -> Result<Self> {
         let batch = plan.config.batch;
         let tensors = plan
             .tensors
@@ -68,8 +86,9 @@ impl FastEngine {
         Ok(FastEngine { plan, isa, weights, tensors, zeros, pool, scratch })
     }
 
-    /// Host bytes an engine for `plan` allocates on `isa`: every tensor and the packed weights
-    /// (output channels padded to whole blocks). Known before anything is allocated.
+    /// Host bytes an engine for `plan` allocates on `isa` at its peak: every tensor, the packed
+    /// weights (output channels padded to whole blocks), and the largest layer's unpacked weights
+    /// while it is being packed. Known before anything is allocated.
     pub fn memory_needed(plan: &Plan, isa: Isa) -> u64 {
         let batch = plan.config.batch as u64;
         let activations: u64 = plan.tensors.iter().map(|t| t.image_len() as u64 * batch).sum();
@@ -86,8 +105,9 @@ impl FastEngine {
                 (padded * (taps * cin + 1)) as u64
             })
             .sum();
+        let unpacked = plan.layers.iter().map(|l| l.param_count() as u64).max().unwrap_or(0);
         let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
-        4 * (activations + weights + zeros_len(plan) as u64) + (threads * conv::Scratches::bytes_per_thread()) as u64
+        4 * (activations + weights + unpacked + zeros_len(plan) as u64) + (threads * conv::Scratches::bytes_per_thread()) as u64
     }
 
     /// The instruction set its kernels use.
@@ -210,6 +230,64 @@ impl FastEngine {
             })
             .collect()
     }
+}
+
+/// Checks what the kernels rely on, for any plan (hand-made ones too): the instruction set runs
+/// here; every slice lies inside its tensor; each layer's sizes are its tensors' and follow from
+/// its op; and no layer writes a slice that it, or another thread of it, reads (its input, skip or
+/// running sum). [`Plan::new`]'s plans pass; a plan that does not is an error, not a wild write.
+fn check_plan(plan: &Plan, isa: Isa) -> Result<()> {
+    if !isa.supported() {
+        return Err(Error::InvalidArgument(format!("this CPU cannot run the {} kernels", isa.name())));
+    }
+    let bad = |layer: &str, what: String| Err(Error::InvalidArgument(format!("plan layer '{layer}': {what}")));
+    let tensor = |s: Slice| plan.tensors.get(s.tensor).filter(|t| s.channels > 0 && s.offset + s.channels <= t.channels);
+    let overlap = |a: Slice, b: Slice| a.tensor == b.tensor && a.offset < b.offset + b.channels && b.offset < a.offset + a.channels;
+    if plan.config.batch == 0 || plan.tensors.get(plan.input).is_none() || plan.tensors.get(plan.output).is_none() {
+        return Err(Error::InvalidArgument("plan: batch 0, or no input or output tensor".into()));
+    }
+    for l in &plan.layers {
+        let (Some(input), Some(output)) = (tensor(l.input), tensor(l.output)) else {
+            return bad(&l.name, "a slice lies outside its tensor".into());
+        };
+        if (input.height, input.width) != l.in_size || (output.height, output.width) != l.out_size {
+            return bad(&l.name, format!("sizes {:?} -> {:?} are not its tensors'", l.in_size, l.out_size));
+        }
+        let (h, w) = l.in_size;
+        let expected = match l.op {
+            Op::Conv3x3 { stride, dilation } if (1..=2).contains(&stride) && (1..=64).contains(&dilation) => {
+                ((h - 1) / stride + 1, (w - 1) / stride + 1)
+            }
+            Op::Conv3x3 { .. } => return bad(&l.name, "stride must be 1 or 2 and dilation 1..=64".into()),
+            Op::ConvTranspose3x3 { padding: 0 | 1 } => (2 * h, 2 * w),
+            Op::ConvTranspose3x3 { .. } => return bad(&l.name, "transposed-conv padding must be 0 or 1".into()),
+            Op::MaxPool2x2 if l.input.channels == l.output.channels => (h / 2, w / 2),
+            Op::MaxPool2x2 => return bad(&l.name, "a pool keeps its channels".into()),
+            Op::Conv1x1 => (h, w),
+        };
+        if l.out_size != expected || h == 0 || w == 0 {
+            return bad(&l.name, format!("output {:?} for input {:?}; the op gives {expected:?}", l.out_size, l.in_size));
+        }
+        let extra = l.epilogue.add.into_iter().chain(l.epilogue.sum_into.map(|s| s.dst));
+        for s in extra {
+            let fits = tensor(s).is_some_and(|t| (t.height, t.width) == l.out_size) && s.channels == l.output.channels;
+            if !fits {
+                return bad(&l.name, "a skip or sum slice does not match its output".into());
+            }
+        }
+        let mut read = vec![l.input];
+        read.extend(l.epilogue.add);
+        let written = [Some(l.output), l.epilogue.sum_into.map(|s| s.dst)];
+        for wr in written.into_iter().flatten() {
+            if read.iter().any(|&r| overlap(r, wr)) {
+                return bad(&l.name, "it writes a slice that it reads".into());
+            }
+        }
+        if matches!(l.epilogue.sum_into, Some(s) if overlap(s.dst, l.output)) {
+            return bad(&l.name, "its running sum overlaps its output".into());
+        }
+    }
+    Ok(())
 }
 
 /// The zero row's length: the most channels any layer reads.

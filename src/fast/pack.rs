@@ -36,6 +36,9 @@ impl Packed {
     /// vector's worth of output channels (Small's 16-channel layers on AVX-512 would otherwise
     /// spend half of every multiply on padding).
     pub fn new(w: &ConvWeights, isa: Isa) -> Result<Packed> {
+        if !isa.supported() {
+            return Err(crate::error::Error::InvalidArgument(format!("this CPU cannot run the {} kernels", isa.name())));
+        }
         let lanes = isa.lanes();
         let nv = if w.cout <= lanes { 1 } else { 2 };
         let nb = nv * lanes;
