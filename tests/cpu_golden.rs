@@ -5,7 +5,7 @@ mod common;
 use common::{net_cases, Fixtures};
 use safeuav::compare::Agreement;
 use safeuav::cpu::CpuEngine;
-use safeuav::fast::{FastEngine, Isa};
+use safeuav::fast::{FastEngine, Isa, Winograd};
 
 fn check(name: &str, got: &[f32], want: &[f32], channels: usize) {
     let a = Agreement::of(got, want, channels);
@@ -48,12 +48,14 @@ fn both_whole_nets_on_the_fast_cpu_engine_match_pytorch() {
     for case in net_cases() {
         let model = case.model();
         for isa in Isa::all_supported() {
-            let plan = model.plan(case.height, case.width, case.batch).unwrap();
-            let weights = plan.layers.iter().map(|l| safeuav::model::layer_weights(&model, l)).collect();
-            let mut engine = FastEngine::with_isa(plan, weights, isa).unwrap();
-            let mut got = vec![f32::NAN; case.output.len()];
-            engine.run(&case.input, &mut got).unwrap();
-            check(&format!("{} on {}", case.name, isa.name()), &got, &case.output, case.cout);
+            for winograd in [Winograd::Auto, Winograd::All, Winograd::Off] {
+                let plan = model.plan(case.height, case.width, case.batch).unwrap();
+                let weights = plan.layers.iter().map(|l| safeuav::model::layer_weights(&model, l)).collect();
+                let mut engine = FastEngine::with_options(plan, weights, isa, winograd).unwrap();
+                let mut got = vec![f32::NAN; case.output.len()];
+                engine.run(&case.input, &mut got).unwrap();
+                check(&format!("{} on {} (winograd {winograd:?})", case.name, isa.name()), &got, &case.output, case.cout);
+            }
         }
     }
 }

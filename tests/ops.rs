@@ -5,7 +5,7 @@ mod common;
 use common::op_cases;
 use safeuav::compare::Agreement;
 use safeuav::cpu::CpuEngine;
-use safeuav::fast::{FastEngine, Isa};
+use safeuav::fast::{FastEngine, Isa, Winograd};
 use safeuav::gpu::GpuEngine;
 use safeuav::model::{ModelMeta, Task};
 use safeuav::{Arch, Error, Precision};
@@ -39,16 +39,20 @@ fn every_op_on_the_fast_cpu_engine_matches_pytorch_and_the_reference() {
         let mut want = vec![0.0; case.output.len()];
         reference.run(&case.input, &mut want).unwrap();
         for &isa in &isas {
-            let mut e = FastEngine::with_isa(case.plan.clone(), case.weights.clone(), isa).unwrap();
-            if let Some((t, s)) = &case.skip {
-                e.write_tensor(*t, s).unwrap();
+            // Winograd on every stride-1 undilated conv, then on none: both paths on every shape.
+            for winograd in [Winograd::All, Winograd::Off] {
+                let mut e = FastEngine::with_options(case.plan.clone(), case.weights.clone(), isa, winograd).unwrap();
+                if let Some((t, s)) = &case.skip {
+                    e.write_tensor(*t, s).unwrap();
+                }
+                let mut got = vec![f32::NAN; case.output.len()];
+                e.run(&case.input, &mut got).unwrap();
+                let what = format!("{} on {} (winograd {winograd:?})", case.name, isa.name());
+                let a = Agreement::of(&got, &case.output, 1);
+                assert!(a.within_f32(), "{what} vs PyTorch: {a}");
+                let b = Agreement::of(&got, &want, 1);
+                assert!(b.within_f32(), "{what} vs the reference: {b}");
             }
-            let mut got = vec![f32::NAN; case.output.len()];
-            e.run(&case.input, &mut got).unwrap();
-            let a = Agreement::of(&got, &case.output, 1);
-            assert!(a.within_f32(), "{} on {} vs PyTorch: {a}", case.name, isa.name());
-            let b = Agreement::of(&got, &want, 1);
-            assert!(b.within_f32(), "{} on {} vs the reference: {b}", case.name, isa.name());
         }
     }
 }

@@ -69,6 +69,16 @@ unsafe impl Sync for Io {}
 pub struct Scratch {
     acc: Vec<f32>,
     taps: Vec<[Tap; 9]>,
+    /// Winograd layers' transformed inputs, products and output rows (empty without such layers).
+    winograd: [Vec<f32>; 3],
+}
+
+impl Scratch {
+    /// The Winograd buffers: `(inputs, products, rows)`.
+    pub fn winograd(&mut self) -> (&mut [f32], &mut [f32], &mut [f32]) {
+        let [v, m, y] = &mut self.winograd;
+        (v, m, y)
+    }
 }
 
 // SAFETY: the tap pointers in it are written and read within one `tiles` call, never kept across.
@@ -81,32 +91,58 @@ pub struct Scratches(Vec<std::cell::UnsafeCell<Scratch>>);
 unsafe impl Sync for Scratches {}
 
 impl Scratches {
-    /// Scratch for `threads` threads.
-    pub fn new(threads: usize) -> crate::error::Result<Scratches> {
+    /// Scratch for `threads` threads; `winograd` floats per thread for Winograd layers
+    /// ([`super::winograd::scratch_len`] of the widest one, or zeros).
+    pub fn new(threads: usize, winograd: (usize, usize, usize)) -> crate::error::Result<Scratches> {
         let one = || -> crate::error::Result<Scratch> {
             let taps = Tap { w: std::ptr::null(), src: [std::ptr::null(); MAX_MR] };
+            let what = "the fast CPU engine's Winograd scratch";
             Ok(Scratch {
                 acc: crate::alloc::zeroed(SEGMENT * MAX_MR * 32, "the fast CPU engine's accumulators")?,
                 taps: vec![[taps; 9]; SEGMENT],
+                winograd: [
+                    crate::alloc::zeroed(winograd.0, what)?,
+                    crate::alloc::zeroed(winograd.1, what)?,
+                    crate::alloc::zeroed(winograd.2, what)?,
+                ],
             })
         };
         Ok(Scratches((0..threads).map(|_| one().map(std::cell::UnsafeCell::new)).collect::<crate::error::Result<_>>()?))
     }
 
-    /// Bytes held.
-    pub fn bytes(&self) -> usize {
-        self.0.len() * Self::bytes_per_thread()
+    /// Thread `thread`'s scratch.
+    ///
+    /// # Safety
+    /// Only thread `thread` of the pool may use it, one row at a time.
+    #[allow(clippy::mut_from_ref)]
+    pub unsafe fn get(&self, thread: usize) -> &mut Scratch {
+        // SAFETY: the caller's promise: nobody else holds this slot.
+        unsafe { &mut *self.0[thread].get() }
     }
 
-    /// Bytes of one thread's scratch.
-    pub fn bytes_per_thread() -> usize {
-        SEGMENT * MAX_MR * 32 * 4 + SEGMENT * std::mem::size_of::<[Tap; 9]>()
+    /// Bytes held.
+    pub fn bytes(&self) -> usize {
+        self.0.len() * (Self::bytes_per_thread((0, 0, 0)))
+            + self.0.first().map_or(0, |s| {
+                // SAFETY: reads lengths only; no run is in progress while `&self` is borrowed here
+                // (the engine measures itself between runs).
+                let s = unsafe { &*s.get() };
+                self.0.len() * 4 * s.winograd.iter().map(Vec::len).sum::<usize>()
+            })
+    }
+
+    /// Bytes of one thread's scratch with `winograd` floats of Winograd buffers.
+    pub fn bytes_per_thread(winograd: (usize, usize, usize)) -> usize {
+        SEGMENT * MAX_MR * 32 * 4 + SEGMENT * std::mem::size_of::<[Tap; 9]>() + 4 * (winograd.0 + winograd.1 + winograd.2)
     }
 }
 
 /// Runs a conv-like layer over the whole batch; returns how many values were not finite before the ReLU.
 pub fn run(pool: &RowPool, scratch: &Scratches, op: Op, w: &Packed, io: &Io) -> usize {
     assert!(scratch.0.len() >= pool.threads(), "scratch for {} threads, the pool has {}", scratch.0.len(), pool.threads());
+    if w.winograd {
+        return super::winograd::run(pool, scratch, w, io);
+    }
     let rows = io.batch * io.out_size.0;
     let faults = AtomicUsize::new(0);
     pool.for_each_row_on(w.blocks * rows, &|thread, item| {
@@ -249,7 +285,7 @@ unsafe fn tiles_avx2(
 #[inline(always)]
 fn tiles_any(sc: &mut Scratch, w: &Packed, io: &Io, block: usize, rows: &[(usize, usize)], cols: &[(usize, isize)], line: Line) -> usize {
     let (in_h, in_w) = io.in_size;
-    let Scratch { acc, taps } = sc;
+    let Scratch { acc, taps, .. } = sc;
     let mut plan = [(0usize, 0usize, 0usize, w.kernels.f[0]); SEGMENT];
     let mut bad = 0;
     let mut j0 = 0;
@@ -289,7 +325,6 @@ fn tiles_any(sc: &mut Scratch, w: &Packed, io: &Io, block: usize, rows: &[(usize
             j += m;
         }
         let acc = &mut acc[..tiles * MAX_MR * w.nb];
-        acc.fill(0.0);
         let mut ci0 = 0;
         while ci0 < w.cin {
             let kc = w.kc.min(w.cin - ci0);
@@ -314,7 +349,7 @@ fn tiles_any(sc: &mut Scratch, w: &Packed, io: &Io, block: usize, rows: &[(usize
 /// (`[pixel][nb]`) + bias, checked, ReLU'd (or 0 outside the computed region: `acc` is `None`),
 /// plus the skip, into the output slice and the running sum. Returns the non-finite count.
 #[inline(always)]
-fn store(
+pub(super) fn store(
     w: &Packed,
     io: &Io,
     block: usize,

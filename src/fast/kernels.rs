@@ -6,8 +6,9 @@
 //! per input channel, `nv` weight vectors are loaded once and every pixel's input value is broadcast
 //! against them, so `mr * nv` accumulators stay in registers for the whole reduction. Each pixel of
 //! each tap has its own source pointer: padding and the off-grid taps of a transposed conv point at
-//! a zero row, so edges need no branch in the inner loop. The accumulators start from what `acc`
-//! holds, so a caller can split the input channels into cache-sized chunks (see `conv.rs`).
+//! a zero row, so edges need no branch in the inner loop. After the first chunk of input channels
+//! the accumulators start from what `acc` holds, so a caller can split the reduction into
+//! cache-sized chunks (see `conv.rs`).
 //!
 //! The bodies are written once as a macro and expanded per instruction set with that set's vector
 //! type and intrinsics inside a `#[target_feature]` function, so every accumulator is a named
@@ -25,7 +26,9 @@ pub struct Tap {
     pub src: [*const f32; MAX_MR],
 }
 
-/// A kernel: adds `taps` over input channels `ci0..ci0 + kc` to `acc`, `[mr][nb]` row-major.
+/// A kernel: sums `taps` over input channels `ci0..ci0 + kc` into `acc`, `[mr][nb]` row-major,
+/// adding to what `acc` holds, or (`ci0 == 0`) overwriting it: the first chunk of a reduction
+/// needs no zeroed buffer.
 ///
 /// # Safety
 /// Every source pointer of `taps` must be readable for `ci0 + kc` values (`w`: `(ci0 + kc) * nb`),
@@ -168,9 +171,11 @@ macro_rules! kernels {
         pub unsafe fn $name(taps: &[super::Tap], ci0: usize, kc: usize, acc: *mut f32) {
             const NB: usize = $nv * $lanes;
             let mut a: [[$v; $nv]; $mr] = [[$zero; $nv]; $mr];
-            for p in 0..$mr {
-                for v in 0..$nv {
-                    a[p][v] = $load(acc.add(p * NB + v * $lanes));
+            if ci0 > 0 {
+                for p in 0..$mr {
+                    for v in 0..$nv {
+                        a[p][v] = $load(acc.add(p * NB + v * $lanes));
+                    }
                 }
             }
             for tap in taps {
@@ -249,8 +254,8 @@ mod portable {
     #[inline(always)]
     fn fma(a: V, b: V, c: V) -> V {
         let mut r = c.0;
-        for l in 0..8 {
-            r[l] += a.0[l] * b.0[l];
+        for ((r, a), b) in r.iter_mut().zip(a.0).zip(b.0) {
+            *r += a * b;
         }
         V(r)
     }
@@ -266,9 +271,11 @@ mod portable {
             pub unsafe fn $name(taps: &[super::Tap], ci0: usize, kc: usize, acc: *mut f32) {
                 const NB: usize = $nv * 8;
                 let mut a: [[V; $nv]; $mr] = [[ZERO; $nv]; $mr];
-                for p in 0..$mr {
-                    for v in 0..$nv {
-                        a[p][v] = load(acc.add(p * NB + v * 8));
+                if ci0 > 0 {
+                    for p in 0..$mr {
+                        for v in 0..$nv {
+                            a[p][v] = load(acc.add(p * NB + v * 8));
+                        }
                     }
                 }
                 for tap in taps {

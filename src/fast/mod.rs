@@ -10,6 +10,7 @@ pub(crate) mod conv;
 pub mod kernels;
 pub(crate) mod pack;
 pub(crate) mod pool;
+pub(crate) mod winograd;
 
 use crate::cpu::threads::RowPool;
 use crate::error::{Error, Result};
@@ -19,6 +20,45 @@ use crate::numeric::{check_finite_input, check_len, non_finite};
 use conv::{Io, Strided};
 pub use kernels::Isa;
 use pack::Packed;
+
+/// Which stride-1, undilated 3x3 convs run as Winograd F(2x2, 3x3) (2.25 x fewer multiplies).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Winograd {
+    /// Every one (the tests, to cover the Winograd path on every shape).
+    All,
+    /// Those with enough channels for the transforms to pay (the default).
+    #[default]
+    Auto,
+    /// None: every conv direct.
+    Off,
+}
+
+impl Winograd {
+    /// `SAFEUAV_CPU_WINOGRAD=all|auto|off`, else `Auto`: for comparing the two paths.
+    pub fn from_env() -> Winograd {
+        match std::env::var("SAFEUAV_CPU_WINOGRAD").ok().as_deref() {
+            Some("all") => Winograd::All,
+            Some("off") => Winograd::Off,
+            _ => Winograd::Auto,
+        }
+    }
+
+    /// Whether `layer` runs as Winograd under this policy.
+    pub fn applies(self, layer: &crate::net::Layer) -> bool {
+        let eligible = layer.op == (Op::Conv3x3 { stride: 1, dilation: 1 });
+        let (cin, cout) = (layer.input.channels, layer.output.channels);
+        match self {
+            Winograd::All => eligible,
+            Winograd::Auto => eligible && cin >= WINOGRAD_MIN_CIN && cout >= WINOGRAD_MIN_COUT,
+            Winograd::Off => false,
+        }
+    }
+}
+
+/// Smallest input channels for Winograd under [`Winograd::Auto`].
+pub const WINOGRAD_MIN_CIN: usize = 64;
+/// Smallest output channels for Winograd under [`Winograd::Auto`].
+pub const WINOGRAD_MIN_COUT: usize = 64;
 
 /// Runs one model's plan on the CPU, fast.
 pub struct FastEngine {
@@ -52,7 +92,7 @@ impl FastEngine {
             .map(|l| {
                 let w = layer_weights(model, l);
                 crate::cpu::check_weights_of(l, w.as_ref())?;
-                w.as_ref().map(|w| Packed::new(w, isa)).transpose()
+                w.as_ref().map(|w| pack_layer(l, w, isa, Winograd::from_env())).transpose()
             })
             .collect::<Result<Vec<_>>>()?;
         Self::build(plan, weights, isa)
@@ -66,9 +106,19 @@ impl FastEngine {
 
     /// As [`FastEngine::with_weights`] on a given instruction set (tests run every one the CPU has).
     pub fn with_isa(plan: Plan, weights: Vec<Option<ConvWeights>>, isa: Isa) -> Result<Self> {
+        Self::with_options(plan, weights, isa, Winograd::Auto)
+    }
+
+    /// As [`FastEngine::with_isa`] with a Winograd policy (tests run `All` and `Off`).
+    pub fn with_options(plan: Plan, weights: Vec<Option<ConvWeights>>, isa: Isa, winograd: Winograd) -> Result<Self> {
         check_plan(&plan, isa)?;
         crate::cpu::check_weights(&plan, &weights)?;
-        let weights = weights.iter().map(|w| w.as_ref().map(|w| Packed::new(w, isa)).transpose()).collect::<Result<Vec<_>>>()?;
+        let weights = plan
+            .layers
+            .iter()
+            .zip(&weights)
+            .map(|(l, w)| w.as_ref().map(|w| pack_layer(l, w, isa, winograd)).transpose())
+            .collect::<Result<Vec<_>>>()?;
         Self::build(plan, weights, isa)
     }
 
@@ -82,7 +132,9 @@ impl FastEngine {
         let zeros = crate::alloc::zeroed(zeros_len(&plan), "the fast CPU engine's zero row")?;
         let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
         let pool = RowPool::new(threads);
-        let scratch = conv::Scratches::new(pool.threads())?;
+        let wino_cin =
+            plan.layers.iter().zip(&weights).filter(|(_, w)| w.as_ref().is_some_and(|w| w.winograd)).map(|(l, _)| l.input.channels);
+        let scratch = conv::Scratches::new(pool.threads(), winograd_scratch(wino_cin))?;
         Ok(FastEngine { plan, isa, weights, tensors, zeros, pool, scratch })
     }
 
@@ -101,13 +153,20 @@ impl FastEngine {
                 let (cin, cout) = (l.input.channels, l.output.channels);
                 let nb = if cout <= lanes { lanes } else { 2 * lanes };
                 let padded = cout.div_ceil(nb) * nb;
-                let taps = if l.op == Op::Conv1x1 { 1 } else { 9 };
+                let taps = match l.op {
+                    Op::Conv1x1 => 1,
+                    _ if Winograd::Auto.applies(l) => 16,
+                    _ => 9,
+                };
                 (padded * (taps * cin + 1)) as u64
             })
             .sum();
+        let wino = winograd_scratch(plan.layers.iter().filter(|l| Winograd::Auto.applies(l)).map(|l| l.input.channels));
         let unpacked = plan.layers.iter().map(|l| l.param_count() as u64).max().unwrap_or(0);
         let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
-        4 * (activations + weights + unpacked + zeros_len(plan) as u64) + (threads * conv::Scratches::bytes_per_thread()) as u64
+        // A Winograd layer's transform holds a 16-position copy of its weights while packing.
+        let unpacked = unpacked * 16 / 9 + unpacked;
+        4 * (activations + weights + unpacked + zeros_len(plan) as u64) + (threads * conv::Scratches::bytes_per_thread(wino)) as u64
     }
 
     /// The instruction set its kernels use.
@@ -226,6 +285,7 @@ impl FastEngine {
             .iter()
             .map(|w| match w {
                 None => "fast maxpool".to_string(),
+                Some(p) if p.winograd => format!("fast-{} winograd {}x{}", self.isa.name(), p.kernels.mr[0], p.nb),
                 Some(p) => format!("fast-{} {}x{}", self.isa.name(), p.kernels.mr[0], p.nb),
             })
             .collect()
@@ -288,6 +348,20 @@ fn check_plan(plan: &Plan, isa: Isa) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// Packs one layer's weights: direct, or Winograd where the policy says so.
+fn pack_layer(layer: &crate::net::Layer, w: &ConvWeights, isa: Isa, policy: Winograd) -> Result<Packed> {
+    if policy.applies(layer) {
+        winograd::pack(w, isa)
+    } else {
+        Packed::new(w, isa)
+    }
+}
+
+/// Per-thread Winograd scratch for layers of these input channels: the largest of each buffer.
+fn winograd_scratch(cins: impl Iterator<Item = usize>) -> (usize, usize, usize) {
+    cins.map(winograd::scratch_len).fold((0, 0, 0), |a, b| (a.0.max(b.0), a.1.max(b.1), a.2.max(b.2)))
 }
 
 /// The zero row's length: the most channels any layer reads.

@@ -29,6 +29,8 @@ pub struct Packed {
     pub kernels: Kernels,
     /// Their instruction set.
     pub isa: Isa,
+    /// Winograd F(2x2, 3x3) weights (`kernel` 4: 16 positions), run by `winograd.rs`.
+    pub winograd: bool,
 }
 
 impl Packed {
@@ -61,7 +63,19 @@ impl Packed {
         // 8 K floats measured alike on Large; 16 K and 32 K were slower.
         let kc_max = (8192 / (taps * nb)).clamp(8, w.cin.max(8));
         let kc = w.cin.div_ceil(w.cin.div_ceil(kc_max));
-        Ok(Packed { kernel: w.kernel, cin: w.cin, cout: w.cout, nb, blocks, w: packed, bias, kc, kernels: isa.kernels(nv), isa })
+        Ok(Packed {
+            kernel: w.kernel,
+            cin: w.cin,
+            cout: w.cout,
+            nb,
+            blocks,
+            w: packed,
+            bias,
+            kc,
+            kernels: isa.kernels(nv),
+            isa,
+            winograd: false,
+        })
     }
 
     /// The `[cin][nb]` panel of `tap` in `block`.
