@@ -16,7 +16,7 @@
 //! NaN into 0 and hide it), ReLU, zero outside the computed region, the skip add, the write into
 //! the channel slice the plan names, and the running sum.
 
-use super::kernels::{Isa, Tap, MAX_MR};
+use super::kernels::{Tap, MAX_MR};
 use super::pack::Packed;
 use crate::cpu::threads::RowPool;
 use crate::net::Op;
@@ -246,10 +246,10 @@ fn tiles(sc: &mut Scratch, w: &Packed, io: &Io, block: usize, rows: &[(usize, us
     match w.isa {
         // SAFETY: the engine packs for an instruction set only when the CPU has it.
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx512 => unsafe { tiles_avx512(sc, w, io, block, rows, cols, line) },
+        super::kernels::Isa::Avx512 => unsafe { tiles_avx512(sc, w, io, block, rows, cols, line) },
         // SAFETY: as above.
         #[cfg(target_arch = "x86_64")]
-        Isa::Avx2 => unsafe { tiles_avx2(sc, w, io, block, rows, cols, line) },
+        super::kernels::Isa::Avx2 => unsafe { tiles_avx2(sc, w, io, block, rows, cols, line) },
         _ => tiles_any(sc, w, io, block, rows, cols, line),
     }
 }
