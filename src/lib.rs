@@ -1,6 +1,7 @@
 //! safeuav runs the SafeUAV networks: from an RGB aerial frame, a depth map or a per-pixel
 //! Horizontal / Vertical / Other class map, with hand-written WGSL kernels on any GPU wgpu reaches,
-//! or with the plain-Rust CPU reference that the tests hold the kernels (and PyTorch) to.
+//! with a fast CPU engine (SIMD micro-kernels picked at run time) where there is no GPU, or with the
+//! plain-Rust CPU reference that the tests hold both (and PyTorch) to.
 //!
 //! Load a [`Model`] once, build an [`Engine`] once (buffers, pipelines, warm-up), then run it every
 //! frame into caller-owned buffers:
@@ -27,7 +28,8 @@
 //! ```
 //!
 //! Modules: [`net`] (the two nets as a plan of layers), [`model`] (model files), [`cpu`] (the
-//! reference), [`gpu`] (the wgpu engine), [`engine`] (one API over both), [`pipeline`] (two models
+//! reference), [`fast`] (the fast CPU engine), [`gpu`] (the wgpu engine), [`engine`] (one API over
+//! all three), [`pipeline`] (two models
 //! in one run), [`bench`](mod@bench), [`capi`] (the C ABI of `include/safeuav.h`), [`frame`] (pre- and
 //! post-processing), [`compare`] (agreement measures).
 #![warn(missing_docs)]
