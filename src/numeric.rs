@@ -115,6 +115,23 @@ pub fn non_finite(values: &[f32]) -> Option<(usize, usize, f32)> {
     first.map(|(i, v)| (count, i, v))
 }
 
+/// Ends a CPU run: a fault some layer counted (`(its name, the count)`), else any non-finite value in
+/// `output`, makes the run an [`Error::NonFinite`] naming where, with `output` all NaN.
+pub(crate) fn settle_output(output: &mut [f32], layer_fault: Option<(&str, usize)>) -> Result<()> {
+    let fault = match (layer_fault, non_finite(output)) {
+        (Some((layer, count)), _) => Some((format!("layer '{layer}' (the first of the layers that computed one)"), count)),
+        (None, Some((count, index, value))) => Some((format!("output (first: {value} at element {index})"), count)),
+        (None, None) => None,
+    };
+    match fault {
+        None => Ok(()),
+        Some((place, count)) => {
+            output.fill(f32::NAN);
+            Err(Error::NonFinite { place, count })
+        }
+    }
+}
+
 /// An error when `values` (a caller's input) hold a NaN or an infinity: the nets would turn them
 /// into plausible-looking numbers (ReLU maps NaN to 0), so they are refused before a run.
 pub fn check_finite_input(what: &str, values: &[f32]) -> Result<()> {

@@ -12,7 +12,7 @@ use crate::error::{Error, Result};
 use crate::model::Model;
 use crate::model::{layer_weights, ConvWeights};
 use crate::net::{Op, Plan, Slice};
-use crate::numeric::{check_finite_input, check_len, non_finite};
+use crate::numeric::{check_finite_input, check_len, settle_output};
 use conv::{ConvOut, TapMap, View};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
@@ -90,21 +90,8 @@ impl CpuEngine {
             }
         }
         output.copy_from_slice(&self.tensors[self.plan.output]);
-        let fault = match (first_fault, non_finite(output)) {
-            (Some(i), _) => Some((
-                format!("layer '{}' (the first of the layers that computed one)", self.plan.layers[i].name),
-                self.faults.load(Ordering::Relaxed),
-            )),
-            (None, Some((count, index, value))) => Some((format!("output (first: {value} at element {index})"), count)),
-            (None, None) => None,
-        };
-        match fault {
-            None => Ok(()),
-            Some((place, count)) => {
-                output.fill(f32::NAN);
-                Err(Error::NonFinite { place, count })
-            }
-        }
+        let faults = self.faults.load(Ordering::Relaxed);
+        settle_output(output, first_fault.map(|i| (self.plan.layers[i].name.as_str(), faults)))
     }
 
     /// Overwrites a whole tensor (e.g. a skip input of a one-op plan) before [`CpuEngine::run`].

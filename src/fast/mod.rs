@@ -16,7 +16,7 @@ use crate::cpu::threads::RowPool;
 use crate::error::{Error, Result};
 use crate::model::{layer_weights, ConvWeights, Model};
 use crate::net::{Op, Plan, Slice};
-use crate::numeric::{check_finite_input, check_len, non_finite};
+use crate::numeric::{check_finite_input, check_len, settle_output};
 use conv::{Io, Strided};
 pub use kernels::Isa;
 use pack::Packed;
@@ -202,18 +202,7 @@ impl FastEngine {
             }
         }
         output.copy_from_slice(&self.tensors[self.plan.output]);
-        let fault = match (first_fault, non_finite(output)) {
-            (Some(i), _) => Some((format!("layer '{}' (the first of the layers that computed one)", self.plan.layers[i].name), faults)),
-            (None, Some((count, index, value))) => Some((format!("output (first: {value} at element {index})"), count)),
-            (None, None) => None,
-        };
-        match fault {
-            None => Ok(()),
-            Some((place, count)) => {
-                output.fill(f32::NAN);
-                Err(Error::NonFinite { place, count })
-            }
-        }
+        settle_output(output, first_fault.map(|i| (self.plan.layers[i].name.as_str(), faults)))
     }
 
     /// Overwrites a whole tensor (e.g. a skip input of a one-op plan) before [`FastEngine::run`].
