@@ -41,6 +41,7 @@ mod contain;
 pub mod cpu;
 pub mod engine;
 pub mod error;
+pub mod eval;
 pub mod fast;
 pub mod files;
 pub mod frame;
@@ -49,6 +50,7 @@ pub mod model;
 pub mod net;
 pub mod numeric;
 pub mod pipeline;
+pub mod synth;
 
 pub use engine::{Backend, Engine, EngineConfig, Input, Output, Precision};
 pub use error::{ConfigError, Error, ModelError, Result};

@@ -2,10 +2,12 @@
 
 mod bench;
 mod convert;
+mod eval;
 mod infer;
 mod inspect;
 mod plan;
 mod seeded;
+mod synth;
 
 use clap::{Parser, Subcommand};
 use safeuav::{Error, Result};
@@ -57,6 +59,10 @@ enum Command {
     Bench(bench::Args),
     /// Write a model file with seeded (meaningless) weights, for trying the engine without trained ones.
     SeededModel(seeded::Args),
+    /// Render a dataset of synthetic aerial frames with exact depth and HVO labels.
+    Synth(synth::Args),
+    /// The paper's metrics (HVO accuracy, mIoU, ...; depth RMSE, meters, ...) of a model on a dataset.
+    Eval(eval::Args),
 }
 
 pub fn run(cli: Cli) -> Result<()> {
@@ -67,6 +73,8 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Inspect(a) => inspect::run(a),
         Command::Infer(a) => infer::run(a),
         Command::SeededModel(a) => seeded::run(a),
+        Command::Synth(a) => synth::run(a),
+        Command::Eval(a) => eval::run(a),
     }
 }
 

@@ -1,0 +1,74 @@
+//! `safeuav eval`: the paper's metrics of a model on a dataset in the `synth` layout.
+
+use super::{note, out};
+use safeuav::eval::{evaluate, Report};
+use safeuav::{Error, Model, Result};
+use std::path::PathBuf;
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// The model file (depth or HVO).
+    #[arg(long)]
+    model: PathBuf,
+    /// The dataset folder: dataset.json, rgb/, and hvo/ or depth/ for the ground truth.
+    #[arg(long)]
+    data: PathBuf,
+    /// A second model fed with the frame and the first model's output (two-stage), evaluated on HVO.
+    #[arg(long)]
+    stage2: Option<PathBuf>,
+    #[command(flatten)]
+    device: super::DeviceArgs,
+    /// Also write the metrics as JSON.
+    #[arg(long)]
+    json: Option<PathBuf>,
+}
+
+pub fn run(a: Args) -> Result<()> {
+    let model = Model::load(&a.model)?;
+    let second = a.stage2.as_deref().map(Model::load).transpose()?;
+    let (frames, size) = safeuav::eval::dataset(&a.data)?;
+    let bar = indicatif::ProgressBar::new(frames.len() as u64);
+    if frames.len() < 2 {
+        bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
+    let report = evaluate(&model, second.as_ref(), &a.data, &a.device.config(size, 1), &|| bar.inc(1))?;
+    bar.finish_and_clear();
+    print(&report)?;
+    if let Some(path) = &a.json {
+        let value = serde_json::to_value(&report).map_err(|e| Error::InvalidArgument(format!("the report does not serialise: {e}")))?;
+        safeuav::files::write_atomic(path, format!("{value:#}").as_bytes())?;
+        note!("wrote {}", path.display());
+    }
+    Ok(())
+}
+
+fn print(r: &Report) -> Result<()> {
+    out!("{} frames of {}x{} on {} in {:.1} s", r.frames, r.size.0, r.size.1, r.device, r.seconds)?;
+    if let Some(m) = &r.hvo {
+        out!(
+            "HVO   accuracy {:.4}  precision {:.4}  recall {:.4}  mIoU {:.4}  (means over H, V, O, as the paper)",
+            m.accuracy,
+            m.precision,
+            m.recall,
+            m.miou
+        )?;
+        out!("      pixel accuracy {:.4}  IoU H {:.4}  V {:.4}  O {:.4}", m.pixel_accuracy, m.iou[0], m.iou[1], m.iou[2])?;
+        out!("      confusion (rows true H/V/O; columns predicted H, V, O, unknown):")?;
+        for (name, row) in ["H", "V", "O"].iter().zip(&m.confusion) {
+            out!("        {name} {:>12} {:>12} {:>12} {:>8}", row[0], row[1], row[2], row[3])?;
+        }
+    }
+    if let Some(d) = &r.depth {
+        out!(
+            "depth RMSE (normalised by F = {}) {:.5}  meters {:.3} m ({:.2} % of the mean depth {:.1} m)  AbsRel {:.4}  delta<1.25 {:.4}",
+            d.factor,
+            d.rmse_normalised,
+            d.meters,
+            100.0 * d.meters / d.mean_truth_m.max(1e-9),
+            d.mean_truth_m,
+            d.abs_rel,
+            d.delta_1_25
+        )?;
+    }
+    Ok(())
+}

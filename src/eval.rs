@@ -1,0 +1,325 @@
+//! The SafeUAV paper's metrics on a dataset in the `safeuav synth` layout (README: "Datasets").
+//!
+//! HVO, as the reference code computes them: per class, one-vs-rest TP / FP / FN / TN over all
+//! pixels; Accuracy = (TP + TN) / all, Precision = TP / (TP + FP), Recall = TP / (TP + FN),
+//! IoU = TP / (TP + FP + FN), each averaged over the three classes (the paper's "Accuracy" and
+//! "mIoU"); plus plain pixel accuracy, per-class IoU and the confusion matrix. A pixel the engine
+//! could not classify (a non-finite logit) is a miss for its true class and a hit for none.
+//!
+//! Depth: RMSE of depth divided by the model's declared factor F (the paper's "RMSE" on
+//! normalised depth), mean absolute error in metres (the paper's "Meters"), AbsRel and the share
+//! of pixels with max(y/t, t/y) < 1.25.
+
+use crate::engine::{Engine, EngineConfig, Output};
+use crate::error::{Error, Result};
+use crate::model::{Model, Task};
+use crate::pipeline::TwoStage;
+use serde::Serialize;
+use std::path::Path;
+
+/// A confusion matrix over H, V, O: `counts[true][predicted]`, the last column the pixels
+/// predicted as unknown.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct Confusion {
+    /// `[true class][predicted class, or 3 = unknown]`.
+    pub counts: [[u64; 4]; 3],
+}
+
+impl Confusion {
+    /// Adds one frame: `truth` classes 0..=2 (other values are skipped: unlabelled), `predicted`
+    /// 0..=2 or [`crate::frame::CLASS_UNKNOWN`].
+    pub fn add(&mut self, truth: &[u8], predicted: &[u8]) -> Result<()> {
+        if truth.len() != predicted.len() {
+            return Err(Error::InvalidArgument(format!("{} labels for {} predictions", truth.len(), predicted.len())));
+        }
+        for (&t, &p) in truth.iter().zip(predicted) {
+            if t <= 2 {
+                // CLASS_UNKNOWN (or anything not a class) is the unknown column.
+                let p = if p <= 2 { p as usize } else { 3 };
+                self.counts[t as usize][p] += 1;
+            }
+        }
+        Ok(())
+    }
+
+    /// Labelled pixels.
+    pub fn total(&self) -> u64 {
+        self.counts.iter().flatten().sum()
+    }
+
+    /// One-vs-rest `(TP, FP, FN, TN)` of class `c`.
+    pub fn one_vs_rest(&self, c: usize) -> (u64, u64, u64, u64) {
+        let tp = self.counts[c][c];
+        let fn_ = self.counts[c].iter().sum::<u64>() - tp;
+        let fp = (0..3).filter(|&t| t != c).map(|t| self.counts[t][c]).sum::<u64>();
+        (tp, fp, fn_, self.total() - tp - fp - fn_)
+    }
+
+    /// The metrics.
+    pub fn metrics(&self) -> HvoMetrics {
+        let ratio = |a: u64, b: u64| if b == 0 { 0.0 } else { a as f64 / b as f64 };
+        let per: Vec<(f64, f64, f64, f64)> = (0..3)
+            .map(|c| {
+                let (tp, fp, fn_, tn) = self.one_vs_rest(c);
+                (ratio(tp + tn, self.total()), ratio(tp, tp + fp), ratio(tp, tp + fn_), ratio(tp, tp + fp + fn_))
+            })
+            .collect();
+        let mean = |f: fn(&(f64, f64, f64, f64)) -> f64| per.iter().map(f).sum::<f64>() / 3.0;
+        HvoMetrics {
+            accuracy: mean(|p| p.0),
+            precision: mean(|p| p.1),
+            recall: mean(|p| p.2),
+            miou: mean(|p| p.3),
+            pixel_accuracy: ratio((0..3).map(|c| self.counts[c][c]).sum(), self.total()),
+            iou: [per[0].3, per[1].3, per[2].3],
+            confusion: self.counts,
+        }
+    }
+}
+
+/// HVO metrics (see the module docs).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct HvoMetrics {
+    /// Mean over classes of (TP + TN) / all: the paper's "Accuracy".
+    pub accuracy: f64,
+    /// Mean precision.
+    pub precision: f64,
+    /// Mean recall.
+    pub recall: f64,
+    /// Mean IoU: the paper's "mIoU".
+    pub miou: f64,
+    /// Share of pixels whose class is right.
+    pub pixel_accuracy: f64,
+    /// IoU of H, V, O.
+    pub iou: [f64; 3],
+    /// `[true][predicted, 3 = unknown]`.
+    pub confusion: [[u64; 4]; 3],
+}
+
+/// Running sums for the depth metrics.
+#[derive(Clone, Debug, Default)]
+pub struct DepthSums {
+    sq_norm: f64,
+    abs: f64,
+    rel: f64,
+    within: u64,
+    count: u64,
+}
+
+impl DepthSums {
+    /// Adds one frame: predictions and ground truth in metres; pixels whose truth is not positive
+    /// and finite are skipped. `factor` is F, the normalisation of the paper's RMSE.
+    pub fn add(&mut self, predicted: &[f32], truth: &[f32], factor: f64) -> Result<()> {
+        if truth.len() != predicted.len() {
+            return Err(Error::InvalidArgument(format!("{} depths for {} predictions", truth.len(), predicted.len())));
+        }
+        for (&y, &t) in predicted.iter().zip(truth) {
+            let (y, t) = (y as f64, t as f64);
+            if !(t.is_finite() && t > 0.0) {
+                continue;
+            }
+            let e = y - t;
+            self.sq_norm += (e / factor) * (e / factor);
+            self.abs += e.abs();
+            self.rel += e.abs() / t;
+            self.within += u64::from(y > 0.0 && (y / t).max(t / y) < 1.25);
+            self.count += 1;
+        }
+        Ok(())
+    }
+
+    /// The metrics, with `factor` F and the mean ground-truth depth for scale.
+    pub fn metrics(&self, factor: f64, mean_truth: f64) -> DepthMetrics {
+        let n = self.count.max(1) as f64;
+        DepthMetrics {
+            rmse_normalised: (self.sq_norm / n).sqrt(),
+            meters: self.abs / n,
+            abs_rel: self.rel / n,
+            delta_1_25: self.within as f64 / n,
+            factor,
+            mean_truth_m: mean_truth,
+            pixels: self.count,
+        }
+    }
+}
+
+/// Depth metrics (see the module docs).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct DepthMetrics {
+    /// RMSE of depth / F: the paper's "RMSE".
+    pub rmse_normalised: f64,
+    /// Mean absolute error in metres: the paper's "Meters".
+    pub meters: f64,
+    /// Mean |y - t| / t.
+    pub abs_rel: f64,
+    /// Share of pixels with max(y/t, t/y) < 1.25.
+    pub delta_1_25: f64,
+    /// F.
+    pub factor: f64,
+    /// Mean ground-truth depth, metres.
+    pub mean_truth_m: f64,
+    /// Pixels counted.
+    pub pixels: u64,
+}
+
+/// What `safeuav eval` reports.
+#[derive(Clone, Debug, Serialize)]
+pub struct Report {
+    /// Frames evaluated.
+    pub frames: usize,
+    /// Frame size.
+    pub size: (usize, usize),
+    /// What it ran on.
+    pub device: String,
+    /// HVO metrics of the (last) HVO model, if any.
+    pub hvo: Option<HvoMetrics>,
+    /// Depth metrics of the depth model (the first stage of a two-stage run), if any.
+    pub depth: Option<DepthMetrics>,
+    /// Seconds for the whole evaluation (reading included).
+    pub seconds: f64,
+}
+
+/// The frames of a dataset folder (its `dataset.json`) and their size.
+pub fn dataset(dir: &Path) -> Result<(Vec<String>, (usize, usize))> {
+    let path = dir.join("dataset.json");
+    let bytes = read_limited(&path)?;
+    let v: serde_json::Value = serde_json::from_slice(&bytes)
+        .map_err(|e| Error::InvalidArgument(format!("{}: not a dataset description ({e})", path.display())))?;
+    let bad = |what: &str| Error::InvalidArgument(format!("{}: expected {what}", path.display()));
+    let dim = |k: &str| v[k].as_u64().map(|d| d as usize).ok_or_else(|| bad(&format!("a number '{k}'")));
+    let size = (dim("height")?, dim("width")?);
+    let frames = v["frames"]
+        .as_array()
+        .ok_or_else(|| bad("a list 'frames'"))?
+        .iter()
+        .map(|f| f.as_str().map(str::to_string).filter(|s| !s.is_empty() && !s.contains(['/', '\\'])).ok_or_else(|| bad("frame names")))
+        .collect::<Result<Vec<_>>>()?;
+    if frames.is_empty() {
+        return Err(bad("at least one frame"));
+    }
+    Ok((frames, size))
+}
+
+fn read_limited(path: &Path) -> Result<Vec<u8>> {
+    let (mut file, len) = crate::files::open_regular(path)?;
+    if len > 1 << 30 {
+        return Err(Error::InvalidArgument(format!("{}: {len} bytes, more than a frame's file may hold", path.display())));
+    }
+    let mut bytes = Vec::with_capacity(len as usize);
+    std::io::Read::read_to_end(&mut file, &mut bytes).map_err(|e| Error::io(path, e))?;
+    Ok(bytes)
+}
+
+/// Ground-truth classes of a frame (`hvo/NAME.png`, 8-bit gray), checked against the size.
+pub fn read_labels(path: &Path, (h, w): (usize, usize)) -> Result<Vec<u8>> {
+    let img = image::load_from_memory(&read_limited(path)?).map_err(|e| Error::Image { path: path.into(), message: e.to_string() })?;
+    if (img.height() as usize, img.width() as usize) != (h, w) {
+        return Err(Error::InvalidArgument(format!("{}: {}x{} labels, the dataset is {h}x{w}", path.display(), img.height(), img.width())));
+    }
+    Ok(img.into_luma8().into_raw())
+}
+
+/// Ground-truth depth of a frame (`depth/NAME.npy`, float32 `[H, W]` metres).
+pub fn read_depth(path: &Path, (h, w): (usize, usize)) -> Result<Vec<f32>> {
+    let bytes = read_limited(path)?;
+    let bad = |m: String| Error::InvalidArgument(format!("{}: {m}", path.display()));
+    let npy = npyz::NpyFile::new(&bytes[..]).map_err(|e| bad(format!("not a .npy file ({e})")))?;
+    if npy.shape() != [h as u64, w as u64] {
+        return Err(bad(format!("shape {:?}, expected [{h}, {w}]", npy.shape())));
+    }
+    npy.into_vec::<f32>().map_err(|e| bad(format!("not float32 ({e})")))
+}
+
+/// Evaluates `model` (and `second`, fed with its output) on the dataset in `dir`; `progress` is
+/// called after each frame.
+pub fn evaluate(model: &Model, second: Option<&Model>, dir: &Path, config: &EngineConfig, progress: &dyn Fn()) -> Result<Report> {
+    let start = std::time::Instant::now();
+    let (frames, (h, w)) = dataset(dir)?;
+    let config = EngineConfig { height: h, width: w, batch: 1, softmax: false, ..config.clone() };
+    let depth_factor = |m: &Model| m.meta.depth_scale.map(f64::from).unwrap_or(1.0);
+    let (mut confusion, mut depth, mut truth_sum, mut truth_n) = (Confusion::default(), DepthSums::default(), 0.0, 0u64);
+    let mut classes = vec![0u8; h * w];
+    enum Runner {
+        One(Engine),
+        Two(TwoStage),
+    }
+    let mut runner = match second {
+        None => Runner::One(Engine::new(model, &config)?),
+        Some(s) => Runner::Two(TwoStage::new(model, s, &config)?),
+    };
+    let device = match &runner {
+        Runner::One(e) => e.device().to_string(),
+        Runner::Two(t) => t.device().to_string(),
+    };
+    let (first_task, last_task) = (model.meta.task, second.map_or(model.meta.task, |s| s.meta.task));
+    let mut first_out = vec![0.0f32; h * w * model.meta.out_channels];
+    for name in &frames {
+        let frame = crate::images::load(&dir.join("rgb").join(format!("{name}.png")), h, w)?;
+        match &mut runner {
+            Runner::One(e) if first_task == Task::Hvo => {
+                e.infer(crate::Input::Rgb8 { data: &frame.rgb, row_stride: w * 3 }, Output::Classes(&mut classes))?
+            }
+            Runner::One(e) => e.run_rgb8(&frame.rgb, w * 3, &mut first_out)?,
+            Runner::Two(t) if last_task == Task::Hvo => t.run_rgb8(&frame.rgb, w * 3, &mut first_out, Output::Classes(&mut classes))?,
+            Runner::Two(_) => {
+                return Err(Error::InvalidArgument("--stage2 evaluates an HVO second model; this one is a depth model".into()))
+            }
+        }
+        if last_task == Task::Hvo {
+            confusion.add(&read_labels(&dir.join("hvo").join(format!("{name}.png")), (h, w))?, &classes)?;
+        }
+        if first_task == Task::Depth {
+            let truth = read_depth(&dir.join("depth").join(format!("{name}.npy")), (h, w))?;
+            let f = depth_factor(model);
+            let metres: Vec<f32> = first_out.iter().map(|&v| (v as f64 * f) as f32).collect();
+            depth.add(&metres, &truth, f)?;
+            for &t in truth.iter().filter(|t| t.is_finite() && **t > 0.0) {
+                truth_sum += t as f64;
+                truth_n += 1;
+            }
+        }
+        progress();
+    }
+    Ok(Report {
+        frames: frames.len(),
+        size: (h, w),
+        device,
+        hvo: (last_task == Task::Hvo).then(|| confusion.metrics()),
+        depth: (first_task == Task::Depth).then(|| depth.metrics(depth_factor(model), truth_sum / truth_n.max(1) as f64)),
+        seconds: start.elapsed().as_secs_f64(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::frame::CLASS_UNKNOWN;
+
+    /// A case small enough to work out by hand: 10 pixels.
+    #[test]
+    fn metrics_of_a_hand_computed_case() {
+        // truth:     H H H H V V V O O O
+        // predicted: H H H V V V O O O unknown
+        let truth = [0, 0, 0, 0, 1, 1, 1, 2, 2, 2];
+        let pred = [0, 0, 0, 1, 1, 1, 2, 2, 2, CLASS_UNKNOWN];
+        let mut c = Confusion::default();
+        c.add(&truth, &pred).unwrap();
+        // H: TP 3, FP 0, FN 1, TN 6. V: TP 2, FP 1, FN 1, TN 6. O: TP 2, FP 1, FN 1, TN 6.
+        assert_eq!(c.one_vs_rest(0), (3, 0, 1, 6));
+        assert_eq!(c.one_vs_rest(1), (2, 1, 1, 6));
+        assert_eq!(c.one_vs_rest(2), (2, 1, 1, 6));
+        let m = c.metrics();
+        let close = |a: f64, b: f64| (a - b).abs() < 1e-12;
+        assert!(close(m.accuracy, (0.9 + 0.8 + 0.8) / 3.0), "{m:?}");
+        assert!(close(m.precision, (1.0 + 2.0 / 3.0 + 2.0 / 3.0) / 3.0));
+        assert!(close(m.recall, (0.75 + 2.0 / 3.0 + 2.0 / 3.0) / 3.0));
+        assert!(close(m.miou, (0.75 + 0.5 + 0.5) / 3.0));
+        assert!(close(m.pixel_accuracy, 0.7));
+        let mut d = DepthSums::default();
+        d.add(&[10.0, 12.0, 30.0, 5.0], &[10.0, 10.0, 20.0, f32::NAN], 100.0).unwrap();
+        let dm = d.metrics(100.0, 13.3);
+        assert!(close(dm.meters, 4.0) && close(dm.abs_rel, (0.0 + 0.2 + 0.5) / 3.0) && close(dm.delta_1_25, 2.0 / 3.0));
+        assert!(close(dm.rmse_normalised, ((0.0 + 0.02f64 * 0.02 + 0.1 * 0.1) / 3.0).sqrt()));
+        assert_eq!(dm.pixels, 3);
+    }
+}
