@@ -1,0 +1,124 @@
+#!/usr/bin/env python3
+"""Trains a SafeUAV net on a `safeuav synth` dataset and exports a PyTorch state_dict that
+`safeuav convert` turns into a model file (the same path a user's own checkpoint takes).
+
+The nets are the reference definitions the golden fixtures use (tests/fixtures/make_golden.py), not a
+copy. Losses are the paper's: L2 on depth divided by a stated factor F (so targets are in [0, ~1]),
+cross-entropy on HVO. The two-stage second net (RGB + depth -> HVO) is trained on the ground-truth depth
+divided by F as its fourth channel: what a first-stage depth model outputs in its own units.
+
+    V/bin/python tools/train/train.py --data TRAIN_DIR --val VAL_DIR --arch small --task hvo \\
+        --epochs 10 --out target/small-hvo.pth --log target/small-hvo.log.json
+    cargo run --release -- convert target/small-hvo.pth -o weights/small-hvo.safetensors --arch small --task hvo --dtype f16
+
+Tasks: depth (RGB -> depth), hvo (RGB -> HVO), rgbd-hvo (RGB + depth/F -> HVO). Prints one line per
+epoch (train loss, validation loss and metric) and writes them to --log as JSON.
+"""
+import argparse
+import json
+import os
+import sys
+import time
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from PIL import Image
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "tests", "fixtures"))
+from make_golden import Large, Small  # noqa: E402  (one definition of the nets)
+
+
+def load(folder, task, factor):
+    """(inputs [N, H, W, Cin] float32, targets) of a dataset folder in the synth layout."""
+    with open(os.path.join(folder, "dataset.json")) as f:
+        info = json.load(f)
+    xs, ys = [], []
+    for name in info["frames"]:
+        rgb = np.asarray(Image.open(os.path.join(folder, "rgb", name + ".png")).convert("RGB"), dtype=np.float32) / 255.0
+        depth = np.load(os.path.join(folder, "depth", name + ".npy")).astype(np.float32)
+        if task == "depth":
+            xs.append(rgb)
+            ys.append(depth[..., None] / factor)
+        else:
+            hvo = np.asarray(Image.open(os.path.join(folder, "hvo", name + ".png")), dtype=np.int64)
+            xs.append(rgb if task == "hvo" else np.concatenate([rgb, depth[..., None] / factor], -1))
+            ys.append(hvo)
+    return torch.from_numpy(np.stack(xs)), torch.from_numpy(np.stack(ys))
+
+
+def loss_of(task, out, y):
+    if task == "depth":
+        return F.mse_loss(out, y)
+    return F.cross_entropy(out.permute(0, 3, 1, 2), y, ignore_index=255)
+
+
+def evaluate(model, task, x, y, factor, batch):
+    """(loss, metric): depth mean absolute error in metres, or HVO pixel accuracy."""
+    model.eval()
+    total, metric, n = 0.0, 0.0, 0
+    with torch.no_grad():
+        for i in range(0, len(x), batch):
+            out = model(x[i:i + batch])
+            yb = y[i:i + batch]
+            total += loss_of(task, out, yb).item() * len(yb)
+            if task == "depth":
+                metric += (out - yb).abs().mean().item() * factor * len(yb)
+            else:
+                metric += (out.argmax(-1) == yb).float().mean().item() * len(yb)
+            n += len(yb)
+    model.train()
+    return total / n, metric / n
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--data", required=True)
+    ap.add_argument("--val", required=True)
+    ap.add_argument("--arch", choices=["small", "large"], default="small")
+    ap.add_argument("--task", choices=["depth", "hvo", "rgbd-hvo"], required=True)
+    ap.add_argument("--epochs", type=int, default=10)
+    ap.add_argument("--batch", type=int, default=8)
+    ap.add_argument("--lr", type=float, default=1e-3)
+    ap.add_argument("--depth-factor", type=float, default=500.0, help="F: depth targets (and inputs) in metres / F")
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", required=True, help="the .pth state_dict to write (best validation loss)")
+    ap.add_argument("--log", help="per-epoch losses and metrics as JSON")
+    a = ap.parse_args()
+    torch.set_num_threads(a.threads)
+    torch.manual_seed(a.seed)
+    x, y = load(a.data, a.task, a.depth_factor)
+    vx, vy = load(a.val, a.task, a.depth_factor)
+    cin, cout = x.shape[-1], (1 if a.task == "depth" else 3)
+    model = (Large if a.arch == "large" else Small)(cin, cout)
+    opt = torch.optim.Adam(model.parameters(), lr=a.lr)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(1, a.epochs))
+    log, best = [], float("inf")
+    print(f"{a.arch} {a.task}: {len(x)} training / {len(vx)} validation frames of {tuple(x.shape[1:3])}, Cin {cin}, F {a.depth_factor}")
+    for epoch in range(a.epochs):
+        start, total = time.time(), 0.0
+        order = torch.randperm(len(x))
+        for i in range(0, len(x), a.batch):
+            idx = order[i:i + a.batch]
+            loss = loss_of(a.task, model(x[idx]), y[idx])
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            total += loss.item() * len(idx)
+        sched.step()
+        val_loss, metric = evaluate(model, a.task, vx, vy, a.depth_factor, a.batch)
+        entry = {"epoch": epoch + 1, "train_loss": total / len(x), "val_loss": val_loss,
+                 ("val_meters" if a.task == "depth" else "val_pixel_accuracy"): metric, "seconds": time.time() - start}
+        log.append(entry)
+        print(json.dumps(entry))
+        if val_loss < best:
+            best = val_loss
+            torch.save(model.state_dict(), a.out)
+    if a.log:
+        with open(a.log, "w") as f:
+            json.dump({"args": vars(a), "epochs": log}, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()
