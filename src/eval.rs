@@ -182,7 +182,7 @@ pub struct Report {
 /// The frames of a dataset folder (its `dataset.json`) and their size.
 pub fn dataset(dir: &Path) -> Result<(Vec<String>, (usize, usize))> {
     let path = dir.join("dataset.json");
-    let bytes = read_limited(&path)?;
+    let bytes = read_limited(&path, 64 << 20)?;
     let v: serde_json::Value = serde_json::from_slice(&bytes)
         .map_err(|e| Error::InvalidArgument(format!("{}: not a dataset description ({e})", path.display())))?;
     let bad = |what: &str| Error::InvalidArgument(format!("{}: expected {what}", path.display()));
@@ -194,16 +194,17 @@ pub fn dataset(dir: &Path) -> Result<(Vec<String>, (usize, usize))> {
         .iter()
         .map(|f| f.as_str().map(str::to_string).filter(|s| !s.is_empty() && !s.contains(['/', '\\'])).ok_or_else(|| bad("frame names")))
         .collect::<Result<Vec<_>>>()?;
-    if frames.is_empty() {
-        return Err(bad("at least one frame"));
+    if frames.is_empty() || frames.len() > crate::synth::MAX_FRAMES {
+        return Err(bad(&format!("1..={} frames", crate::synth::MAX_FRAMES)));
     }
     Ok((frames, size))
 }
 
-fn read_limited(path: &Path) -> Result<Vec<u8>> {
+/// A regular file of at most `limit` bytes, whole.
+fn read_limited(path: &Path, limit: u64) -> Result<Vec<u8>> {
     let (mut file, len) = crate::files::open_regular(path)?;
-    if len > 1 << 30 {
-        return Err(Error::InvalidArgument(format!("{}: {len} bytes, more than a frame's file may hold", path.display())));
+    if len > limit {
+        return Err(Error::InvalidArgument(format!("{}: {len} bytes, more than such a file may hold ({limit})", path.display())));
     }
     let mut bytes = Vec::with_capacity(len as usize);
     std::io::Read::read_to_end(&mut file, &mut bytes).map_err(|e| Error::io(path, e))?;
@@ -212,7 +213,8 @@ fn read_limited(path: &Path) -> Result<Vec<u8>> {
 
 /// Ground-truth classes of a frame (`hvo/NAME.png`, 8-bit gray), checked against the size.
 pub fn read_labels(path: &Path, (h, w): (usize, usize)) -> Result<Vec<u8>> {
-    let img = image::load_from_memory(&read_limited(path)?).map_err(|e| Error::Image { path: path.into(), message: e.to_string() })?;
+    let img =
+        image::load_from_memory(&read_limited(path, 256 << 20)?).map_err(|e| Error::Image { path: path.into(), message: e.to_string() })?;
     if (img.height() as usize, img.width() as usize) != (h, w) {
         return Err(Error::InvalidArgument(format!("{}: {}x{} labels, the dataset is {h}x{w}", path.display(), img.height(), img.width())));
     }
@@ -221,7 +223,8 @@ pub fn read_labels(path: &Path, (h, w): (usize, usize)) -> Result<Vec<u8>> {
 
 /// Ground-truth depth of a frame (`depth/NAME.npy`, float32 `[H, W]` metres).
 pub fn read_depth(path: &Path, (h, w): (usize, usize)) -> Result<Vec<f32>> {
-    let bytes = read_limited(path)?;
+    // A float32 map of the largest frame (4096 x 4096) and a header.
+    let bytes = read_limited(path, (4096 * 4096 * 4 + 4096) as u64)?;
     let bad = |m: String| Error::InvalidArgument(format!("{}: {m}", path.display()));
     let npy = npyz::NpyFile::new(&bytes[..]).map_err(|e| bad(format!("not a .npy file ({e})")))?;
     if npy.shape() != [h as u64, w as u64] {

@@ -95,7 +95,8 @@ fn the_cli_writes_the_dataset_layout_and_refuses_bad_arguments() {
     assert_eq!(read(&dir), read(&again));
 
     for (args, message) in [
-        (vec!["--count", "0"], "count must be at least 1"),
+        (vec!["--count", "0"], "count must be in 1..=1000000, found 0"),
+        (vec!["--count", "1000000000000"], "count must be in 1..=1000000"),
         (vec!["--count", "1", "--size", "50x64"], "height must be a multiple of 8"),
         (vec!["--count", "1", "--split", "holdout"], "split must be train, val or test"),
     ] {

@@ -124,6 +124,9 @@ pub fn render_with(world: &World, camera: &Camera, height: usize, width: usize, 
     SynthFrame { height, width, rgb, depth, hvo, camera: *camera }
 }
 
+/// The most frames one dataset may hold (its `dataset.json` lists them all).
+pub const MAX_FRAMES: usize = 1_000_000;
+
 /// What `dataset.json` says of a folder.
 #[derive(Serialize)]
 pub struct DatasetInfo<'a> {
@@ -158,8 +161,8 @@ pub fn write_dataset(
     (height, width): (usize, usize),
     progress: &(dyn Fn() + Sync),
 ) -> Result<()> {
-    if count == 0 {
-        return Err(Error::InvalidArgument("count must be at least 1".into()));
+    if !(1..=MAX_FRAMES).contains(&count) {
+        return Err(Error::InvalidArgument(format!("count must be in 1..={MAX_FRAMES}, found {count}")));
     }
     for (dim, v) in [("height", height), ("width", width)] {
         if !(16..=4096).contains(&v) || v % 8 != 0 {
