@@ -85,9 +85,13 @@ impl Scratch {
 unsafe impl Send for Scratch {}
 
 /// Per-thread [`Scratch`], each touched only by the thread of its index.
-pub struct Scratches(Vec<std::cell::UnsafeCell<Scratch>>);
+pub struct Scratches {
+    slots: Vec<std::cell::UnsafeCell<Scratch>>,
+    /// Bytes held, known when made.
+    bytes: usize,
+}
 
-// SAFETY: `run` gives thread t only `Scratches.0[t]`, and the pool runs one row per thread at a time.
+// SAFETY: `run` gives thread t only `slots[t]`, and the pool runs one row per thread at a time.
 unsafe impl Sync for Scratches {}
 
 impl Scratches {
@@ -107,7 +111,8 @@ impl Scratches {
                 ],
             })
         };
-        Ok(Scratches((0..threads).map(|_| one().map(std::cell::UnsafeCell::new)).collect::<crate::error::Result<_>>()?))
+        let slots = (0..threads).map(|_| one().map(std::cell::UnsafeCell::new)).collect::<crate::error::Result<_>>()?;
+        Ok(Scratches { slots, bytes: threads * Self::bytes_per_thread(winograd) })
     }
 
     /// Thread `thread`'s scratch.
@@ -117,18 +122,12 @@ impl Scratches {
     #[allow(clippy::mut_from_ref)]
     pub unsafe fn get(&self, thread: usize) -> &mut Scratch {
         // SAFETY: the caller's promise: nobody else holds this slot.
-        unsafe { &mut *self.0[thread].get() }
+        unsafe { &mut *self.slots[thread].get() }
     }
 
     /// Bytes held.
     pub fn bytes(&self) -> usize {
-        self.0.len() * (Self::bytes_per_thread((0, 0, 0)))
-            + self.0.first().map_or(0, |s| {
-                // SAFETY: reads lengths only; no run is in progress while `&self` is borrowed here
-                // (the engine measures itself between runs).
-                let s = unsafe { &*s.get() };
-                self.0.len() * 4 * s.winograd.iter().map(Vec::len).sum::<usize>()
-            })
+        self.bytes
     }
 
     /// Bytes of one thread's scratch with `winograd` floats of Winograd buffers.
@@ -139,7 +138,7 @@ impl Scratches {
 
 /// Runs a conv-like layer over the whole batch; returns how many values were not finite before the ReLU.
 pub fn run(pool: &RowPool, scratch: &Scratches, op: Op, w: &Packed, io: &Io) -> usize {
-    assert!(scratch.0.len() >= pool.threads(), "scratch for {} threads, the pool has {}", scratch.0.len(), pool.threads());
+    assert!(scratch.slots.len() >= pool.threads(), "scratch for {} threads, the pool has {}", scratch.slots.len(), pool.threads());
     if w.winograd {
         return super::winograd::run(pool, scratch, w, io);
     }
@@ -147,7 +146,7 @@ pub fn run(pool: &RowPool, scratch: &Scratches, op: Op, w: &Packed, io: &Io) -> 
     let faults = AtomicUsize::new(0);
     pool.for_each_row_on(w.blocks * rows, &|thread, item| {
         // SAFETY: thread `thread` runs one row at a time, and no other thread uses this scratch.
-        let sc = unsafe { &mut *scratch.0[thread].get() };
+        let sc = unsafe { scratch.get(thread) };
         let (block, row) = (item / rows, item % rows);
         let (n, oy) = (row / io.out_size.0, row % io.out_size.0);
         let bad = match op {

@@ -142,6 +142,8 @@ impl FastEngine {
     /// weights (output channels padded to whole blocks), and the largest layer's unpacked weights
     /// while it is being packed. Known before anything is allocated.
     pub fn memory_needed(plan: &Plan, isa: Isa) -> u64 {
+        // The policy `from_model` packs with.
+        let policy = Winograd::from_env();
         let batch = plan.config.batch as u64;
         let activations: u64 = plan.tensors.iter().map(|t| t.image_len() as u64 * batch).sum();
         let lanes = isa.lanes();
@@ -155,13 +157,13 @@ impl FastEngine {
                 let padded = cout.div_ceil(nb) * nb;
                 let taps = match l.op {
                     Op::Conv1x1 => 1,
-                    _ if Winograd::Auto.applies(l) => 16,
+                    _ if policy.applies(l) => 16,
                     _ => 9,
                 };
                 (padded * (taps * cin + 1)) as u64
             })
             .sum();
-        let wino = winograd_scratch(plan.layers.iter().filter(|l| Winograd::Auto.applies(l)).map(|l| l.input.channels));
+        let wino = winograd_scratch(plan.layers.iter().filter(|l| policy.applies(l)).map(|l| l.input.channels));
         let unpacked = plan.layers.iter().map(|l| l.param_count() as u64).max().unwrap_or(0);
         let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
         // A Winograd layer's transform holds a 16-position copy of its weights while packing.
