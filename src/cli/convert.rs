@@ -4,6 +4,8 @@
 use super::out;
 use safeuav::model::{convert, read_checkpoint, ColorOrder, ConvertOptions, DType, Normalize, Task};
 use safeuav::{Arch, Error, Result};
+use std::collections::BTreeMap;
+use std::io::Read;
 use std::path::PathBuf;
 
 #[derive(clap::Args, Debug)]
@@ -39,6 +41,46 @@ pub struct Args {
     /// the full dataset).
     #[arg(long, allow_negative_numbers = true)]
     depth_scale: Option<f32>,
+    /// Provenance to record, KEY=VALUE (repeatable), e.g. train.command="...".
+    #[arg(long = "meta", value_name = "KEY=VALUE")]
+    meta: Vec<String>,
+    /// Provenance from a JSON object of keys to strings or numbers (what tools/train/train.py --meta writes).
+    #[arg(long, value_name = "FILE")]
+    meta_json: Option<PathBuf>,
+}
+
+/// At most this much provenance JSON (a safetensors header is at most 16 MiB, tensors included).
+const META_JSON_LIMIT: u64 = 1 << 20;
+
+fn metadata(a: &Args) -> Result<BTreeMap<String, String>> {
+    let mut map = BTreeMap::new();
+    if let Some(path) = &a.meta_json {
+        let bad = |found: String| Error::InvalidArgument(format!("--meta-json {}: expected a JSON object of keys to strings or numbers, found {found}", path.display()));
+        let file = std::fs::File::open(path).map_err(|err| Error::io(path, err))?;
+        let mut text = String::new();
+        file.take(META_JSON_LIMIT + 1).read_to_string(&mut text).map_err(|err| Error::io(path, err))?;
+        if text.len() as u64 > META_JSON_LIMIT {
+            return Err(bad(format!("more than {META_JSON_LIMIT} bytes")));
+        }
+        let value: serde_json::Value = serde_json::from_str(&text).map_err(|err| bad(format!("invalid JSON ({err})")))?;
+        let serde_json::Value::Object(object) = value else { return Err(bad("another JSON value".into())) };
+        for (k, v) in object {
+            let v = match v {
+                serde_json::Value::String(s) => s,
+                serde_json::Value::Number(n) => n.to_string(),
+                serde_json::Value::Bool(b) => b.to_string(),
+                other => return Err(bad(format!("key '{k}' holding {other}"))),
+            };
+            map.insert(k, v);
+        }
+    }
+    for kv in &a.meta {
+        let Some((k, v)) = kv.split_once('=') else {
+            return Err(Error::InvalidArgument(format!("--meta: expected KEY=VALUE, found '{kv}'")));
+        };
+        map.insert(k.to_string(), v.to_string());
+    }
+    Ok(map)
 }
 
 pub fn run(a: Args) -> Result<()> {
@@ -57,6 +99,7 @@ pub fn run(a: Args) -> Result<()> {
         color_order: a.color_order,
         normalize: a.normalize,
         depth_scale: a.depth_scale,
+        metadata: metadata(&a)?,
     };
     let model = convert(&ck, &a.input.display().to_string(), &opts)?;
     let dtype = a.dtype;

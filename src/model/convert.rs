@@ -24,7 +24,13 @@ pub struct ConvertOptions {
     pub normalize: Option<Normalize>,
     /// Metres per output unit (depth models).
     pub depth_scale: Option<f32>,
+    /// Provenance to record (training command, datasets, validation metrics, ...): any key but the
+    /// engine's own (`safeuav.arch`, ...) and the converter's (`safeuav.source`, ...).
+    pub metadata: BTreeMap<String, String>,
 }
+
+/// The provenance keys `convert` writes itself.
+const CONVERTER_KEYS: [&str; 4] = ["safeuav.source", "safeuav.source_sha256", "safeuav.source_format", "safeuav.converter"];
 
 fn bad(key: &str, expected: String, found: String) -> ModelError {
     ModelError::BadMetadata { key: key.into(), expected, found }
@@ -121,6 +127,16 @@ pub fn convert(ck: &Checkpoint, source: &str, opts: &ConvertOptions) -> Result<M
     extra.insert("safeuav.source_sha256".into(), ck.sha256.clone());
     extra.insert("safeuav.source_format".into(), format!("{}, {layout}", ck.format));
     extra.insert("safeuav.converter".into(), format!("safeuav convert {}", env!("CARGO_PKG_VERSION")));
+    for (k, v) in &opts.metadata {
+        if super::meta::KEYS.contains(&k.as_str()) || CONVERTER_KEYS.contains(&k.as_str()) || k.is_empty() {
+            return Err(e(bad(
+                k,
+                "a provenance key other than the engine's own (safeuav.arch, ...) and the converter's (safeuav.source, ...), which convert sets".into(),
+                format!("--meta {k}"),
+            )));
+        }
+        extra.insert(k.clone(), v.clone());
+    }
     meta.extra = extra;
     Model::new(meta, found.tensors).map_err(e)
 }

@@ -133,7 +133,7 @@ pub struct ModelMeta {
     pub extra: BTreeMap<String, String>,
 }
 
-const KEYS: [&str; 9] = [
+pub(crate) const KEYS: [&str; 9] = [
     "safeuav.format_version",
     "safeuav.arch",
     "safeuav.in_channels",

@@ -54,21 +54,34 @@ def loss_of(task, out, y):
 
 
 def evaluate(model, task, x, y, factor, batch):
-    """(loss, metric): depth mean absolute error in metres, or HVO pixel accuracy."""
+    """Validation loss and metrics, in f32 (no autocast): depth mean absolute error in metres, or
+    HVO pixel accuracy and the paper's mIoU (one-vs-rest IoU averaged over H, V, O)."""
     model.eval()
-    total, metric, n = 0.0, 0.0, 0
+    total, meters, n = 0.0, 0.0, 0
+    confusion = torch.zeros(3, 3, dtype=torch.int64)
     with torch.no_grad():
         for i in range(0, len(x), batch):
             out = model(x[i:i + batch])
             yb = y[i:i + batch]
             total += loss_of(task, out, yb).item() * len(yb)
             if task == "depth":
-                metric += (out - yb).abs().mean().item() * factor * len(yb)
+                meters += (out - yb).abs().mean().item() * factor * len(yb)
             else:
-                metric += (out.argmax(-1) == yb).float().mean().item() * len(yb)
+                confusion += torch.bincount(yb.flatten() * 3 + out.argmax(-1).flatten(), minlength=9).reshape(3, 3)
             n += len(yb)
     model.train()
-    return total / n, metric / n
+    if task == "depth":
+        return {"val_loss": total / n, "val_meters": meters / n}
+    tp = confusion.diag().double()
+    iou = tp / (confusion.sum(0) + confusion.sum(1) - tp.long()).double()
+    return {"val_loss": total / n, "val_pixel_accuracy": (tp.sum() / confusion.sum()).item(),
+            "val_miou": iou.mean().item(), "val_iou": [round(v, 4) for v in iou.tolist()]}
+
+
+def dataset_info(folder):
+    with open(os.path.join(folder, "dataset.json")) as f:
+        info = json.load(f)
+    return {k: info[k] for k in ("generator", "seed", "split", "count", "height", "width") if k in info}
 
 
 def main():
@@ -85,39 +98,65 @@ def main():
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", required=True, help="the .pth state_dict to write (best validation loss)")
     ap.add_argument("--log", help="per-epoch losses and metrics as JSON")
+    ap.add_argument("--meta", help="provenance for `safeuav convert --meta-json`: datasets, command, best validation metrics")
+    ap.add_argument("--amp", choices=["bf16", "off"], default="bf16",
+                    help="bf16 autocast for the training steps (about 2x faster on CPUs with AVX512-BF16/AMX; "
+                         "weights, optimizer and validation stay f32)")
+    ap.add_argument("--flip", choices=["on", "off"], default="on",
+                    help="random horizontal flips (the synth camera's heading is uniform, so a flipped frame is as likely)")
+    ap.add_argument("--device", default="cpu", help="torch device, e.g. cuda for a GPU")
     a = ap.parse_args()
+    command = "python3 tools/train/train.py " + " ".join(sys.argv[1:])
     torch.set_num_threads(a.threads)
     torch.manual_seed(a.seed)
     x, y = load(a.data, a.task, a.depth_factor)
     vx, vy = load(a.val, a.task, a.depth_factor)
     cin, cout = x.shape[-1], (1 if a.task == "depth" else 3)
-    model = (Large if a.arch == "large" else Small)(cin, cout)
+    model = (Large if a.arch == "large" else Small)(cin, cout).to(a.device)
+    x, y, vx, vy = x.to(a.device), y.to(a.device), vx.to(a.device), vy.to(a.device)
+    amp_device = "cuda" if a.device.startswith("cuda") else "cpu"
     opt = torch.optim.Adam(model.parameters(), lr=a.lr)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(1, a.epochs))
-    log, best = [], float("inf")
+    # Depth keeps the epoch of least validation loss; HVO the epoch of highest validation mIoU (the
+    # metric the targets are in: with H at ~80 % of pixels the loss is dominated by H).
+    key, sign = ("val_loss", 1.0) if a.task == "depth" else ("val_miou", -1.0)
+    log, best, best_entry, began = [], float("inf"), None, time.time()
     print(f"{a.arch} {a.task}: {len(x)} training / {len(vx)} validation frames of {tuple(x.shape[1:3])}, Cin {cin}, F {a.depth_factor}")
     for epoch in range(a.epochs):
         start, total = time.time(), 0.0
         order = torch.randperm(len(x))
         for i in range(0, len(x), a.batch):
-            idx = order[i:i + a.batch]
-            loss = loss_of(a.task, model(x[idx]), y[idx])
+            idx = order[i:i + a.batch].to(a.device)
+            xb, yb = x[idx], y[idx]
+            if a.flip == "on" and torch.rand(()) < 0.5:
+                xb, yb = xb.flip(2), yb.flip(2)
+            with torch.autocast(amp_device, dtype=torch.bfloat16, enabled=a.amp == "bf16"):
+                out = model(xb)
+            loss = loss_of(a.task, out.float(), yb)
             opt.zero_grad()
             loss.backward()
             opt.step()
             total += loss.item() * len(idx)
         sched.step()
-        val_loss, metric = evaluate(model, a.task, vx, vy, a.depth_factor, a.batch)
-        entry = {"epoch": epoch + 1, "train_loss": total / len(x), "val_loss": val_loss,
-                 ("val_meters" if a.task == "depth" else "val_pixel_accuracy"): metric, "seconds": time.time() - start}
+        entry = {"epoch": epoch + 1, "train_loss": total / len(x), **evaluate(model, a.task, vx, vy, a.depth_factor, a.batch),
+                 "seconds": round(time.time() - start, 1)}
         log.append(entry)
-        print(json.dumps(entry))
-        if val_loss < best:
-            best = val_loss
-            torch.save(model.state_dict(), a.out)
+        print(json.dumps(entry), flush=True)
+        if sign * entry[key] < best:
+            best, best_entry = sign * entry[key], entry
+            torch.save({k: v.cpu() for k, v in model.state_dict().items()}, a.out)
     if a.log:
         with open(a.log, "w") as f:
-            json.dump({"args": vars(a), "epochs": log}, f, indent=1)
+            json.dump({"args": vars(a), "command": command, "epochs": log}, f, indent=1)
+    if a.meta:
+        meta = {"train.command": command, "train.dataset": json.dumps(dataset_info(a.data)),
+                "train.validation_dataset": json.dumps(dataset_info(a.val)), "train.task": a.task,
+                "train.depth_factor": str(a.depth_factor), "train.epochs": str(a.epochs),
+                "train.best_epoch": str(best_entry["epoch"]), "train.seconds": str(round(time.time() - began)),
+                "train.torch": torch.__version__,
+                "train.validation": json.dumps({k: v for k, v in best_entry.items() if k.startswith("val_")})}
+        with open(a.meta, "w") as f:
+            json.dump(meta, f, indent=1)
 
 
 if __name__ == "__main__":
