@@ -46,6 +46,7 @@ pub mod fast;
 pub mod files;
 pub mod frame;
 pub mod images;
+pub mod landing;
 pub mod model;
 pub mod net;
 pub mod numeric;

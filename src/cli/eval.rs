@@ -21,6 +21,13 @@ pub struct Args {
     /// Also write the metrics as JSON.
     #[arg(long)]
     json: Option<PathBuf>,
+    /// Evaluate landing sites instead (HVO model; needs camera/ and depth/): is the first site
+    /// truly safe, and is there none where no area is.
+    #[arg(long)]
+    landing: bool,
+    /// Clearance radius for --landing, metres.
+    #[arg(long, default_value_t = 1.5)]
+    radius_m: f32,
 }
 
 pub fn run(a: Args) -> Result<()> {
@@ -31,11 +38,25 @@ pub fn run(a: Args) -> Result<()> {
     if frames.len() < 2 {
         bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
     }
-    let report = evaluate(&model, second.as_ref(), &a.data, &a.device.config(size, 1), &|| bar.inc(1))?;
-    bar.finish_and_clear();
-    print(&report)?;
+    let value = if a.landing {
+        let params = safeuav::landing::LandingParams { radius_m: a.radius_m, ..Default::default() };
+        let r = safeuav::landing::eval::evaluate(&model, &a.data, &a.device.config(size, 1), params, &|| bar.inc(1))?;
+        bar.finish_and_clear();
+        let pct = |a: usize, b: usize| if b == 0 { "n/a".to_string() } else { format!("{:.1} %", 100.0 * a as f64 / b as f64) };
+        out!("{} frames, clearance radius {} m", r.frames, r.radius_m)?;
+        out!("  frames with a truly safe area: {}; first site truly safe in {} ({}), no site in {}", r.with_area, r.top_safe, pct(r.top_safe, r.with_area), r.missed)?;
+        out!("  frames without one: {}; no site in {} ({})", r.without_area, r.none_when_none, pct(r.none_when_none, r.without_area))?;
+        out!("  all sites truly safe: {} of {} ({})", r.all_sites_safe, r.all_sites, pct(r.all_sites_safe, r.all_sites))?;
+        out!("  extraction {:.2} ms/frame median, {:.2} ms max", r.extract_ms_median, r.extract_ms_max)?;
+        serde_json::to_value(&r)
+    } else {
+        let report = evaluate(&model, second.as_ref(), &a.data, &a.device.config(size, 1), &|| bar.inc(1))?;
+        bar.finish_and_clear();
+        print(&report)?;
+        serde_json::to_value(&report)
+    };
     if let Some(path) = &a.json {
-        let value = serde_json::to_value(&report).map_err(|e| Error::InvalidArgument(format!("the report does not serialise: {e}")))?;
+        let value = value.map_err(|e| Error::InvalidArgument(format!("the report does not serialise: {e}")))?;
         safeuav::files::write_atomic(path, format!("{value:#}").as_bytes())?;
         note!("wrote {}", path.display());
     }

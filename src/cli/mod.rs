@@ -5,6 +5,7 @@ mod convert;
 mod eval;
 mod infer;
 mod inspect;
+mod land;
 mod plan;
 mod seeded;
 mod synth;
@@ -63,6 +64,8 @@ enum Command {
     Synth(synth::Args),
     /// The paper's metrics (HVO accuracy, mIoU, ...; depth RMSE, meters, ...) of a model on a dataset.
     Eval(eval::Args),
+    /// Landing sites from an HVO model (and optionally a depth model) over a sequence of frames.
+    Land(land::Args),
 }
 
 pub fn run(cli: Cli) -> Result<()> {
@@ -75,6 +78,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::SeededModel(a) => seeded::run(a),
         Command::Synth(a) => synth::run(a),
         Command::Eval(a) => eval::run(a),
+        Command::Land(a) => land::run(a),
     }
 }
 

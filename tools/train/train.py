@@ -39,17 +39,21 @@ def load(folder, task, factor):
         depth = np.load(os.path.join(folder, "depth", name + ".npy")).astype(np.float32)
         if task == "depth":
             xs.append(rgb)
+            # Rays that meet nothing (NaN) stay NaN: the loss and metrics leave them out.
             ys.append(depth[..., None] / factor)
         else:
             hvo = np.asarray(Image.open(os.path.join(folder, "hvo", name + ".png")), dtype=np.int64)
-            xs.append(rgb if task == "hvo" else np.concatenate([rgb, depth[..., None] / factor], -1))
+            # As a second-stage input, no depth reads as far: F metres (1.0).
+            d = np.nan_to_num(depth / factor, nan=1.0, posinf=1.0, neginf=1.0)[..., None]
+            xs.append(rgb if task == "hvo" else np.concatenate([rgb, d], -1))
             ys.append(hvo)
     return torch.from_numpy(np.stack(xs)), torch.from_numpy(np.stack(ys))
 
 
 def loss_of(task, out, y):
     if task == "depth":
-        return F.mse_loss(out, y)
+        known = torch.isfinite(y)
+        return F.mse_loss(out[known], y[known])
     return F.cross_entropy(out.permute(0, 3, 1, 2), y, ignore_index=255)
 
 
@@ -65,7 +69,8 @@ def evaluate(model, task, x, y, factor, batch):
             yb = y[i:i + batch]
             total += loss_of(task, out, yb).item() * len(yb)
             if task == "depth":
-                meters += (out - yb).abs().mean().item() * factor * len(yb)
+                known = torch.isfinite(yb)
+                meters += (out[known] - yb[known]).abs().mean().item() * factor * len(yb)
             else:
                 confusion += torch.bincount(yb.flatten() * 3 + out.argmax(-1).flatten(), minlength=9).reshape(3, 3)
             n += len(yb)
@@ -105,6 +110,7 @@ def main():
     ap.add_argument("--flip", choices=["on", "off"], default="on",
                     help="random horizontal flips (the synth camera's heading is uniform, so a flipped frame is as likely)")
     ap.add_argument("--device", default="cpu", help="torch device, e.g. cuda for a GPU")
+    ap.add_argument("--init", help="start from this state_dict (.pth) instead of random weights (to train on)")
     a = ap.parse_args()
     command = "python3 tools/train/train.py " + " ".join(sys.argv[1:])
     torch.set_num_threads(a.threads)
@@ -113,6 +119,8 @@ def main():
     vx, vy = load(a.val, a.task, a.depth_factor)
     cin, cout = x.shape[-1], (1 if a.task == "depth" else 3)
     model = (Large if a.arch == "large" else Small)(cin, cout).to(a.device)
+    if a.init:
+        model.load_state_dict(torch.load(a.init, map_location=a.device))
     x, y, vx, vy = x.to(a.device), y.to(a.device), vx.to(a.device), vy.to(a.device)
     amp_device = "cuda" if a.device.startswith("cuda") else "cpu"
     opt = torch.optim.Adam(model.parameters(), lr=a.lr)

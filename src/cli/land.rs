@@ -1,0 +1,214 @@
+//! `safeuav land`: frames as a sequence in, landing sites per frame out (printed, JSON lines,
+//! overlay pictures and a summary picture).
+//!
+//! Every output path is checked against every input before anything runs, as `infer` does; the
+//! JSON file is written atomically when the sequence ends.
+
+use super::{note, out};
+use image::ImageEncoder;
+use safeuav::files::{file_id, normalize, write_atomic};
+use safeuav::landing::{self, Camera, FrameStatus, LandingParams, LandingTracker, Motion, TrackerParams};
+use safeuav::model::Task;
+use safeuav::{images, Engine, EngineConfig, Error, Model, Output, Result};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// The HVO model file.
+    #[arg(long)]
+    model: PathBuf,
+    /// A depth model run on each frame too: sites get slope, roughness and metres from its depth.
+    #[arg(long)]
+    depth_model: Option<PathBuf>,
+    #[command(flatten)]
+    device: super::DeviceArgs,
+    /// Size HxW the nets run at; frames of another size are resized (and the intrinsics with them).
+    #[arg(long, default_value = "240x320", value_parser = super::parse_size)]
+    size: (usize, usize),
+    /// Camera JSON (fx, fy, cx, cy in the frame's pixels; altitude, tilt_deg, heading_deg,
+    /// position optional), or a folder holding <frame stem>.json per frame (synth's camera/).
+    #[arg(long)]
+    camera: Option<PathBuf>,
+    /// Clearance radius the vehicle needs, metres.
+    #[arg(long, default_value_t = 1.5)]
+    radius_m: f32,
+    /// Clearance radius in pixels when nothing metric is known (no camera pose and no depth).
+    #[arg(long, default_value_t = 8.0)]
+    radius_px: f32,
+    /// Most sites per frame.
+    #[arg(long, default_value_t = 5)]
+    top: usize,
+    /// Least P(H) of a safe pixel.
+    #[arg(long, default_value_t = 0.5)]
+    min_p_h: f32,
+    /// Frames a site must be seen in, consecutively, to be confirmed.
+    #[arg(long, default_value_t = 3)]
+    confirm: u32,
+    /// Ego-motion between frames: none (hover / slow descent; a changed view resets), or poses
+    /// (from each frame's camera position, altitude, tilt and heading).
+    #[arg(long, default_value = "none", value_parser = ["none", "poses"])]
+    motion: String,
+    /// JSON lines, one object per frame: frame, status, sites, extraction milliseconds.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// Folder for <stem>.land.png (sites drawn on the frame) and summary.png.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// PNG or JPEG frames, run in the order of their file names.
+    #[arg(required = true)]
+    images: Vec<PathBuf>,
+}
+
+pub fn run(mut a: Args) -> Result<()> {
+    a.images.sort_by(|x, y| x.file_name().cmp(&y.file_name()).then(x.cmp(y)));
+    let (h, w) = a.size;
+    let model = Model::load(&a.model)?;
+    if model.meta.task != Task::Hvo || !safeuav::frame::takes_rgb8(&model.meta) {
+        return Err(Error::InvalidArgument(format!(
+            "--model {}: expected an HVO model on RGB frames, found a {} model on '{}'",
+            a.model.display(),
+            model.meta.task.name(),
+            model.meta.inputs_string()
+        )));
+    }
+    let depth_model = a.depth_model.as_ref().map(Model::load).transpose()?;
+    if let Some(d) = &depth_model {
+        if d.meta.task != Task::Depth || !safeuav::frame::takes_rgb8(&d.meta) {
+            return Err(Error::InvalidArgument(format!("--depth-model: expected a depth model on RGB frames, found a {} model", d.meta.task.name())));
+        }
+    }
+    let params = LandingParams { radius_m: a.radius_m, radius_px: a.radius_px, top: a.top, min_p_h: a.min_p_h, ..Default::default() };
+    let tparams = TrackerParams { confirm_frames: a.confirm, ..Default::default() };
+    let mut tracker = LandingTracker::new(h, w, params, tparams)?;
+    let stems = check_outputs(&a)?;
+    let config = EngineConfig { softmax: true, ..a.device.config(a.size, 1) };
+    let mut engine = Engine::new(&model, &config)?;
+    let mut depth_engine = depth_model.as_ref().map(|m| Engine::new(m, &a.device.config(a.size, 1))).transpose()?;
+    let depth_scale = depth_model.as_ref().and_then(|m| m.meta.depth_scale).unwrap_or(1.0);
+    note!("landing on {} frame(s) at {h}x{w} on {}", a.images.len(), engine.device());
+    let motion = if a.motion == "poses" { Motion::Poses } else { Motion::Unknown };
+    let mut probs = vec![0.0f32; h * w * 3];
+    let mut depth = vec![0.0f32; h * w];
+    let mut lines = String::new();
+    let mut times = Vec::with_capacity(a.images.len());
+    let mut path = Vec::with_capacity(a.images.len());
+    let mut last: Option<(Vec<u8>, landing::Sites)> = None;
+    if let Some(dir) = &a.out {
+        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    }
+    for (image, stem) in a.images.iter().zip(&stems) {
+        let frame = images::load(image, h, w)?;
+        let (fh, fw) = frame.resized_from.unwrap_or((h, w));
+        let camera = camera_for(&a.camera, stem, (fh, fw), (h, w))?;
+        engine.infer(safeuav::Input::Rgb8 { data: &frame.rgb, row_stride: w * 3 }, Output::F32(&mut probs))?;
+        if let Some(e) = &mut depth_engine {
+            e.infer(safeuav::Input::Rgb8 { data: &frame.rgb, row_stride: w * 3 }, Output::F32(&mut depth))?;
+            depth.iter_mut().for_each(|d| *d *= depth_scale);
+        }
+        let start = Instant::now();
+        let sites = tracker.update(&probs, depth_engine.as_ref().map(|_| &depth[..]), &camera, motion, Some(&frame.rgb))?;
+        let ms = start.elapsed().as_secs_f64() * 1e3;
+        times.push(ms);
+        let mut line = sites.to_json();
+        line["frame"] = serde_json::json!(image.display().to_string());
+        line["extract_ms"] = serde_json::json!((ms * 1000.0).round() / 1000.0);
+        lines.push_str(&line.to_string());
+        lines.push('\n');
+        out!("{stem}: {}", describe(sites))?;
+        if let Some(s) = sites.sites.first() {
+            path.push((s.x, s.y, sites.status));
+        }
+        if let Some(dir) = &a.out {
+            write_png(&dir.join(format!("{stem}.land.png")), &landing::overlay(&frame.rgb, h, w, sites), h, w)?;
+        }
+        last = Some((frame.rgb, sites.clone()));
+    }
+    if let (Some(dir), Some((rgb, sites))) = (&a.out, &last) {
+        write_png(&dir.join("summary.png"), &landing::summary(rgb, h, w, &path, sites), h, w)?;
+    }
+    if let Some(json) = &a.json {
+        write_atomic(json, lines.as_bytes())?;
+    }
+    times.sort_by(f64::total_cmp);
+    let (frames, resets) = tracker.counts();
+    note!(
+        "{frames} frame(s), {resets} view reset(s); site extraction and tracking {:.2} ms/frame median (max {:.2} ms)",
+        times[times.len() / 2],
+        times[times.len() - 1]
+    );
+    Ok(())
+}
+
+fn describe(s: &landing::Sites) -> String {
+    if s.status == FrameStatus::NoSite {
+        return "no site".into();
+    }
+    let first = s.sites[0];
+    let radius = first.radius_m.map_or(format!("{:.0} px", first.radius_px), |m| format!("{m:.1} m"));
+    let bearing = match (first.angle_x, first.angle_y) {
+        (Some(ax), Some(ay)) => format!(", bearing ({:.1}, {:.1}) deg", ax.to_degrees(), ay.to_degrees()),
+        _ => String::new(),
+    };
+    let dist = first.distance_m.map_or(String::new(), |d| format!(", {d:.1} m away"));
+    format!(
+        "{} ({} site(s)): best at ({:.0}, {:.0}), clearance {radius}, confidence {:.2}{bearing}{dist}",
+        s.status.name(),
+        s.sites.len(),
+        first.x,
+        first.y,
+        first.confidence
+    )
+}
+
+/// The camera of a frame, its intrinsics scaled to the net's size.
+fn camera_for(arg: &Option<PathBuf>, stem: &str, (fh, fw): (usize, usize), (h, w): (usize, usize)) -> Result<Camera> {
+    let Some(p) = arg else { return Ok(Camera::default()) };
+    let file = if p.is_dir() { p.join(format!("{stem}.json")) } else { p.clone() };
+    let (f, len) = safeuav::files::open_regular(&file)?;
+    if len > 1 << 20 {
+        return Err(Error::InvalidArgument(format!("camera {}: expected a small JSON file, found {len} bytes", file.display())));
+    }
+    let mut text = String::new();
+    std::io::Read::read_to_string(&mut std::io::Read::take(f, 1 << 20), &mut text).map_err(|e| Error::io(&file, e))?;
+    let mut cam = Camera::from_json(&text).map_err(|e| Error::InvalidArgument(format!("camera {}: {e}", file.display())))?;
+    if let Some(k) = &mut cam.intrinsics {
+        let (sx, sy) = (w as f32 / fw as f32, h as f32 / fh as f32);
+        (k.fx, k.cx, k.fy, k.cy) = (k.fx * sx, k.cx * sx, k.fy * sy, k.cy * sy);
+    }
+    Ok(cam)
+}
+
+/// Stems of the frames; refuses outputs that would overwrite an input or each other.
+fn check_outputs(a: &Args) -> Result<Vec<String>> {
+    let stems: Vec<String> = a
+        .images
+        .iter()
+        .map(|p| p.file_stem().map(|s| s.to_string_lossy().into_owned()).ok_or_else(|| Error::Image { path: p.clone(), message: "no file name".into() }))
+        .collect::<Result<_>>()?;
+    let mut outputs: Vec<PathBuf> = a.json.iter().cloned().collect();
+    if let Some(dir) = &a.out {
+        outputs.extend(stems.iter().map(|s| dir.join(format!("{s}.land.png"))));
+        outputs.push(dir.join("summary.png"));
+    }
+    let inputs: Vec<&PathBuf> = a.images.iter().chain([&a.model]).chain(&a.depth_model).chain(&a.camera).collect();
+    let mut seen = std::collections::HashSet::new();
+    for o in &outputs {
+        let norm = normalize(o);
+        if let Some(input) = inputs.iter().find(|i| normalize(i) == norm || (file_id(o).is_some() && file_id(o) == file_id(i))) {
+            return Err(Error::InvalidArgument(format!("output {} would overwrite the input {}", o.display(), input.display())));
+        }
+        if !seen.insert(norm) {
+            return Err(Error::InvalidArgument(format!("two inputs would both write {}: their stems collide", o.display())));
+        }
+    }
+    Ok(stems)
+}
+
+fn write_png(path: &Path, rgb: &[u8], h: usize, w: usize) -> Result<()> {
+    let mut bytes = Vec::new();
+    image::codecs::png::PngEncoder::new(&mut bytes)
+        .write_image(rgb, w as u32, h as u32, image::ExtendedColorType::Rgb8)
+        .map_err(|e| Error::Image { path: path.into(), message: e.to_string() })?;
+    write_atomic(path, &bytes)
+}

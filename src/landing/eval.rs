@@ -1,0 +1,153 @@
+//! Landing sites against a dataset's ground truth (`safeuav eval --landing`): per frame, the HVO
+//! model's sites (camera pose from `camera/NAME.json`, no depth model), checked with the true
+//! classes and depth.
+//!
+//! Truly safe: the site's pixel is truly H, and every pixel whose true 3-D point lies within the
+//! radius of the site's true 3-D point is truly H (brute force over the frame). A frame has a safe
+//! area when some truly-H pixel's clearance in the true-H distance transform, at that pixel's
+//! metres per pixel across the image (a lower bound of its metric clearance), covers the radius;
+//! failing that, when the lander run on the true classes and true depth finds a site that passes
+//! the brute-force check.
+
+use super::{Camera, Lander, LandingParams, Site};
+use crate::eval::{dataset, read_depth, read_labels};
+use crate::{Engine, EngineConfig, Error, Model, Output, Result};
+use serde::Serialize;
+use std::path::Path;
+
+/// What `eval --landing` reports.
+#[derive(Clone, Debug, Serialize)]
+pub struct LandingReport {
+    /// Required clearance radius, metres.
+    pub radius_m: f32,
+    /// Frames evaluated.
+    pub frames: usize,
+    /// Frames with a truly safe area of that radius.
+    pub with_area: usize,
+    /// Of those, frames whose first site is truly safe.
+    pub top_safe: usize,
+    /// Of those, frames with no site at all.
+    pub missed: usize,
+    /// Frames without such an area.
+    pub without_area: usize,
+    /// Of those, frames with no site (the right answer).
+    pub none_when_none: usize,
+    /// Every site of every frame that is truly safe, and all sites.
+    pub all_sites_safe: usize,
+    /// All sites.
+    pub all_sites: usize,
+    /// Extraction milliseconds per frame: median and largest.
+    pub extract_ms_median: f64,
+    /// Largest.
+    pub extract_ms_max: f64,
+}
+
+/// Points of a frame from its true depth (None where the depth is not finite).
+fn point(depth: &[f32], k: &super::Intrinsics, w: usize, x: usize, y: usize) -> Option<[f64; 3]> {
+    let z = depth[y * w + x];
+    (z.is_finite() && z > 0.0).then(|| {
+        let r = k.ray(x as f64, y as f64);
+        [r[0] * z as f64, r[1] * z as f64, z as f64]
+    })
+}
+
+/// Whether a site is truly safe (see the module's doc).
+fn truly_safe(s: &Site, hvo: &[u8], depth: &[f32], k: &super::Intrinsics, (h, w): (usize, usize), radius: f32) -> bool {
+    let (x, y) = ((s.x as usize).min(w - 1), (s.y as usize).min(h - 1));
+    if hvo[y * w + x] != 0 {
+        return false;
+    }
+    let Some(c) = point(depth, k, w, x, y) else { return false };
+    let r2 = (radius as f64).powi(2);
+    for yy in 0..h {
+        for xx in 0..w {
+            if hvo[yy * w + xx] == 0 {
+                continue;
+            }
+            if let Some(q) = point(depth, k, w, xx, yy) {
+                let d = [q[0] - c[0], q[1] - c[1], q[2] - c[2]];
+                if d[0] * d[0] + d[1] * d[1] + d[2] * d[2] < r2 {
+                    return false;
+                }
+            }
+        }
+    }
+    true
+}
+
+/// Evaluates the sites of HVO `model` on the dataset in `dir`; `progress` after each frame.
+pub fn evaluate(model: &Model, dir: &Path, config: &EngineConfig, params: LandingParams, progress: &dyn Fn()) -> Result<LandingReport> {
+    let (frames, (h, w)) = dataset(dir)?;
+    let config = EngineConfig { height: h, width: w, batch: 1, softmax: true, ..config.clone() };
+    let mut engine = Engine::new(model, &config)?;
+    let mut lander = Lander::new(h, w, params)?;
+    let mut truth_lander = Lander::new(h, w, params)?;
+    let mut edt = super::edt::Edt::new(h, w);
+    let mut clear = vec![0.0f32; h * w];
+    let mut probs = vec![0.0f32; h * w * 3];
+    let mut truth_probs = vec![0.0f32; h * w * 3];
+    let mut times = Vec::with_capacity(frames.len());
+    let mut r = LandingReport {
+        radius_m: params.radius_m,
+        frames: frames.len(),
+        with_area: 0,
+        top_safe: 0,
+        missed: 0,
+        without_area: 0,
+        none_when_none: 0,
+        all_sites_safe: 0,
+        all_sites: 0,
+        extract_ms_median: 0.0,
+        extract_ms_max: 0.0,
+    };
+    for name in &frames {
+        let frame = crate::images::load(&dir.join("rgb").join(format!("{name}.png")), h, w)?;
+        let hvo = read_labels(&dir.join("hvo").join(format!("{name}.png")), (h, w))?;
+        let depth = read_depth(&dir.join("depth").join(format!("{name}.npy")), (h, w))?;
+        let cam_path = dir.join("camera").join(format!("{name}.json"));
+        let text = std::fs::read_to_string(&cam_path).map_err(|e| Error::io(&cam_path, e))?;
+        let camera = Camera::from_json(&text).map_err(|e| Error::InvalidArgument(format!("{}: {e}", cam_path.display())))?;
+        let Some(k) = camera.intrinsics else {
+            return Err(Error::InvalidArgument(format!("{}: expected intrinsics fx, fy, cx, cy", cam_path.display())));
+        };
+        engine.infer(crate::Input::Rgb8 { data: &frame.rgb, row_stride: w * 3 }, Output::F32(&mut probs))?;
+        let start = std::time::Instant::now();
+        let sites = lander.extract(&probs, None, &camera)?;
+        times.push(start.elapsed().as_secs_f64() * 1e3);
+        let safe: Vec<bool> = sites.sites.iter().map(|s| truly_safe(s, &hvo, &depth, &k, (h, w), params.radius_m)).collect();
+        let top = sites.sites.first().map(|_| safe[0]);
+        r.all_sites += safe.len();
+        r.all_sites_safe += safe.iter().filter(|&&s| s).count();
+        // Does the frame truly hold such an area?
+        edt.run(|i| hvo[i] != 0, &mut clear);
+        let mut has = (0..h * w).any(|i| {
+            let z = depth[i];
+            hvo[i] == 0 && z.is_finite() && (clear[i] - 0.5) * z / k.fx >= params.radius_m
+        });
+        if !has {
+            for (i, &c) in hvo.iter().enumerate() {
+                truth_probs[i * 3..i * 3 + 3].copy_from_slice(&[0, 1, 2].map(|j| if j == c { 1.0 } else { 0.0 }));
+            }
+            let truth = truth_lander.extract(&truth_probs, Some(&depth), &Camera { pose: None, ..camera })?;
+            has = truth.sites.first().is_some_and(|s| truly_safe(s, &hvo, &depth, &k, (h, w), params.radius_m));
+        }
+        if has {
+            r.with_area += 1;
+            match top {
+                Some(true) => r.top_safe += 1,
+                Some(false) => {}
+                None => r.missed += 1,
+            }
+        } else {
+            r.without_area += 1;
+            if top.is_none() {
+                r.none_when_none += 1;
+            }
+        }
+        progress();
+    }
+    times.sort_by(f64::total_cmp);
+    r.extract_ms_median = times.get(times.len() / 2).copied().unwrap_or(0.0);
+    r.extract_ms_max = times.last().copied().unwrap_or(0.0);
+    Ok(r)
+}

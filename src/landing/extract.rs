@@ -1,0 +1,584 @@
+//! Per-frame extraction: safe mask, distance transforms, candidate scores, greedy non-maximum
+//! suppression with an exact metric check of each pick. Every buffer is made by [`Lander::new`];
+//! a frame allocates nothing, and its time is bounded by O(pixels x tries) whatever the map.
+
+use super::edt::Edt;
+use super::geometry::{cross, dot, inverse, norm, plane_depth, sub, V3};
+use super::{Camera, FrameStatus, LandingParams, Site, Sites};
+use crate::{Error, Result};
+
+/// Side of the blocks whose best candidate is kept (so each pick scans blocks, not pixels).
+const BLOCK: usize = 16;
+/// Largest window (pixels from the centre) scanned for a site's metric clearance.
+const WINDOW: usize = 96;
+/// Largest map side.
+pub const MAX_SIDE: usize = 4096;
+/// Most pixels sampled over a site's disc for its statistics and plane.
+const DISC_SAMPLES: usize = 1024;
+/// Pixels either side used for a depth normal.
+const NORMAL_STEP: usize = 2;
+
+/// Finds landing sites on maps of one size; made once, run every frame.
+pub struct Lander {
+    height: usize,
+    width: usize,
+    params: LandingParams,
+    p_h: Vec<f32>,
+    is_v: Vec<bool>,
+    safe: Vec<bool>,
+    /// Depth along the optical axis per pixel (NaN: unknown).
+    z: Vec<f32>,
+    /// Metres per pixel across the image, and the largest stretch along it, per pixel (NaN: not metric).
+    mpp: Vec<f32>,
+    stretch: Vec<f32>,
+    clear: Vec<f32>,
+    /// Distance to V on the half-resolution grid (a cell is V when any of its 2x2 pixels is), in cells.
+    dist_v_half: Vec<f32>,
+    /// Prefix sums of P(H), `(height + 1) x (width + 1)`.
+    integral: Vec<f64>,
+    score: Vec<f32>,
+    block_best: Vec<(f32, u32)>,
+    edt: Edt,
+    edt_half: Edt,
+    out: Sites,
+}
+
+/// Per-frame geometry.
+#[derive(Clone, Copy)]
+struct Frame {
+    metric: bool,
+    depth: bool,
+    up: Option<V3>,
+    k: Option<super::Intrinsics>,
+}
+
+impl Lander {
+    /// A lander for `height x width` maps.
+    pub fn new(height: usize, width: usize, params: LandingParams) -> Result<Lander> {
+        params.check()?;
+        if height == 0 || width == 0 || height > MAX_SIDE || width > MAX_SIDE {
+            return Err(Error::InvalidArgument(format!("landing map: expected 1..={MAX_SIDE} rows and columns, found {height}x{width}")));
+        }
+        let n = height * width;
+        let blocks = height.div_ceil(BLOCK) * width.div_ceil(BLOCK);
+        Ok(Lander {
+            height,
+            width,
+            params,
+            p_h: vec![0.0; n],
+            is_v: vec![false; n],
+            safe: vec![false; n],
+            z: vec![f32::NAN; n],
+            mpp: vec![f32::NAN; n],
+            stretch: vec![f32::NAN; n],
+            clear: vec![0.0; n],
+            dist_v_half: vec![0.0; height.div_ceil(2) * width.div_ceil(2)],
+            integral: vec![0.0; (height + 1) * (width + 1)],
+            score: vec![f32::NEG_INFINITY; n],
+            block_best: vec![(f32::NEG_INFINITY, 0); blocks],
+            edt: Edt::new(height, width),
+            edt_half: Edt::new(height.div_ceil(2), width.div_ceil(2)),
+            out: Sites::with_capacity(params.top),
+        })
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &LandingParams {
+        &self.params
+    }
+
+    /// `(height, width)`.
+    pub fn size(&self) -> (usize, usize) {
+        (self.height, self.width)
+    }
+
+    /// Sites from softmax probabilities `[H, W, 3]` (H, V, O), an optional depth map `[H, W]` in
+    /// metres along the optical axis, and the camera. A pixel whose probabilities are not finite
+    /// is unsafe (so a poisoned engine output gives no site).
+    pub fn extract(&mut self, probs: &[f32], depth: Option<&[f32]>, camera: &Camera) -> Result<&Sites> {
+        let n = self.height * self.width;
+        if probs.len() != n * 3 {
+            return Err(Error::InvalidArgument(format!(
+                "landing: expected {} probabilities ({}x{}x3), found {}",
+                n * 3,
+                self.height,
+                self.width,
+                probs.len()
+            )));
+        }
+        for (i, p) in probs.chunks_exact(3).enumerate() {
+            let finite = p.iter().all(|v| v.is_finite());
+            self.p_h[i] = if finite { p[0].clamp(0.0, 1.0) } else { 0.0 };
+            self.is_v[i] = finite && p[1] > p[0] && p[1] > p[2];
+        }
+        self.run(depth, camera)
+    }
+
+    /// Sites from a P(H) map and a V mask already in the lander (what the tracker fuses).
+    pub(crate) fn maps_mut(&mut self) -> (&mut [f32], &mut [bool]) {
+        (&mut self.p_h, &mut self.is_v)
+    }
+
+    pub(crate) fn run(&mut self, depth: Option<&[f32]>, camera: &Camera) -> Result<&Sites> {
+        camera.check()?;
+        let (h, w) = (self.height, self.width);
+        if let Some(d) = depth {
+            if d.len() != h * w {
+                return Err(Error::InvalidArgument(format!("landing: expected a {h}x{w} depth map ({} values), found {}", h * w, d.len())));
+            }
+            if camera.intrinsics.is_none() {
+                return Err(Error::InvalidArgument("landing: a depth map needs the camera intrinsics (fx, fy, cx, cy)".into()));
+            }
+        }
+        let frame = self.geometry(depth, camera);
+        self.scales(&frame);
+        self.mask(&frame);
+        let safe = &self.safe;
+        self.edt.run(|i| !safe[i], &mut self.clear);
+        // Distance to V only ranks candidates (a site's own is measured exactly): half resolution.
+        let (is_v, hw) = (&self.is_v, w.div_ceil(2));
+        let v_cell = |c: usize| {
+            let (y, x) = (c / hw * 2, c % hw * 2);
+            is_v[y * w + x] || (x + 1 < w && is_v[y * w + x + 1]) || (y + 1 < h && (is_v[(y + 1) * w + x] || (x + 1 < w && is_v[(y + 1) * w + x + 1])))
+        };
+        self.edt_half.run(v_cell, &mut self.dist_v_half);
+        for v in self.clear.iter_mut() {
+            *v = (*v - 0.5).max(0.0);
+        }
+        self.integrate();
+        self.scores(&frame);
+        self.pick(&frame);
+        Ok(&self.out)
+    }
+
+    /// Depth per pixel and the up direction.
+    fn geometry(&mut self, depth: Option<&[f32]>, camera: &Camera) -> Frame {
+        let (h, w) = (self.height, self.width);
+        let k = camera.intrinsics;
+        let pose_up = camera.pose.map(|p| p.up());
+        match (depth, k, camera.pose) {
+            (Some(d), _, _) => {
+                for (z, &v) in self.z.iter_mut().zip(d) {
+                    *z = if v.is_finite() && v > 0.0 { v } else { f32::NAN };
+                }
+            }
+            (None, Some(k), Some(p)) => {
+                let up = p.up();
+                for y in 0..h {
+                    for x in 0..w {
+                        self.z[y * w + x] = plane_depth(&k, up, p.altitude_m as f64, x as f64, y as f64).map_or(f32::NAN, |z| z as f32);
+                    }
+                }
+            }
+            _ => self.z.fill(f32::NAN),
+        }
+        let metric = k.is_some() && (depth.is_some() || camera.pose.is_some());
+        let mut frame = Frame { metric, depth: depth.is_some(), up: pose_up, k };
+        if frame.depth && frame.up.is_none() {
+            frame.up = self.estimate_up(&frame);
+        }
+        frame
+    }
+
+    fn point(&self, frame: &Frame, x: usize, y: usize) -> Option<V3> {
+        let z = self.z[y * self.width + x];
+        let k = frame.k?;
+        (z.is_finite()).then(|| {
+            let r = k.ray(x as f64, y as f64);
+            [r[0] * z as f64, r[1] * z as f64, z as f64]
+        })
+    }
+
+    /// The depth surface's normal at a pixel, facing the camera.
+    fn normal(&self, frame: &Frame, x: usize, y: usize) -> Option<V3> {
+        let s = NORMAL_STEP;
+        if x < s || y < s || x + s >= self.width || y + s >= self.height {
+            return None;
+        }
+        let dx = sub(self.point(frame, x + s, y)?, self.point(frame, x - s, y)?);
+        let dy = sub(self.point(frame, x, y + s)?, self.point(frame, x, y - s)?);
+        let n = cross(dx, dy);
+        let l = norm(n);
+        (l > 0.0).then(|| {
+            let n = [n[0] / l, n[1] / l, n[2] / l];
+            // A surface seen from the camera faces it: against the ray, which has z > 0.
+            if n[2] > 0.0 {
+                [-n[0], -n[1], -n[2]]
+            } else {
+                n
+            }
+        })
+    }
+
+    /// Without a pose, up is the mean depth normal of the likely-horizontal pixels (H is horizontal
+    /// by definition), sampled on a grid.
+    fn estimate_up(&self, frame: &Frame) -> Option<V3> {
+        let mut sum = [0.0; 3];
+        let step = ((self.height * self.width) as f64 / 4096.0).sqrt().max(1.0) as usize;
+        for y in (0..self.height).step_by(step) {
+            for x in (0..self.width).step_by(step) {
+                if self.p_h[y * self.width + x] >= self.params.min_p_h {
+                    if let Some(n) = self.normal(frame, x, y) {
+                        sum = [sum[0] + n[0], sum[1] + n[1], sum[2] + n[2]];
+                    }
+                }
+            }
+        }
+        let l = norm(sum);
+        (l > 0.0).then(|| [sum[0] / l, sum[1] / l, sum[2] / l])
+    }
+
+    fn mask(&mut self, frame: &Frame) {
+        let (h, w) = (self.height, self.width);
+        let cos_max = (self.params.max_slope_deg as f64).to_radians().cos();
+        for y in 0..h {
+            for x in 0..w {
+                let i = y * w + x;
+                let mut ok = self.p_h[i] >= self.params.min_p_h;
+                if ok && frame.depth {
+                    ok = match (frame.up, self.normal(frame, x, y)) {
+                        (Some(up), Some(n)) => dot(up, n) >= cos_max,
+                        _ => false,
+                    };
+                }
+                self.safe[i] = ok;
+            }
+        }
+    }
+
+    fn integrate(&mut self) {
+        let (h, w) = (self.height, self.width);
+        let iw = w + 1;
+        for y in 0..h {
+            let mut row = 0.0f64;
+            for x in 0..w {
+                row += self.p_h[y * w + x] as f64;
+                self.integral[(y + 1) * iw + x + 1] = self.integral[y * iw + x + 1] + row;
+            }
+        }
+    }
+
+    /// Mean P(H) over the square of half-side `r` around (x, y), clipped to the frame.
+    fn box_mean(&self, x: usize, y: usize, r: usize) -> f32 {
+        let iw = self.width + 1;
+        let (x0, y0) = (x.saturating_sub(r), y.saturating_sub(r));
+        let (x1, y1) = ((x + r + 1).min(self.width), (y + r + 1).min(self.height));
+        let s = self.integral[y1 * iw + x1] - self.integral[y0 * iw + x1] - self.integral[y1 * iw + x0] + self.integral[y0 * iw + x0];
+        (s / ((x1 - x0) * (y1 - y0)) as f64) as f32
+    }
+
+    /// Metres per pixel across the image at a pixel, and the largest stretch along it.
+    fn scale(&self, _frame: &Frame, x: usize, y: usize) -> Option<(f32, f32)> {
+        let i = y * self.width + x;
+        let m = self.mpp[i];
+        m.is_finite().then(|| (m, self.stretch[i]))
+    }
+
+    /// Fills `mpp` and `stretch`: z / fx, and 1 / cos of the ray's incidence on the ground (at most 5).
+    fn scales(&mut self, frame: &Frame) {
+        let (h, w) = (self.height, self.width);
+        match frame.k.filter(|_| frame.metric) {
+            None => {
+                self.mpp.fill(f32::NAN);
+                self.stretch.fill(f32::NAN);
+            }
+            Some(k) => {
+                for y in 0..h {
+                    for x in 0..w {
+                        let i = y * w + x;
+                        let z = self.z[i];
+                        self.mpp[i] = z / k.fx;
+                        self.stretch[i] = match frame.up {
+                            Some(up) => {
+                                let r = k.ray(x as f64, y as f64);
+                                (norm(r) / dot(up, r).abs().max(1e-9)).min(5.0) as f32
+                            }
+                            None => 5.0,
+                        };
+                    }
+                }
+            }
+        }
+    }
+
+    fn scores(&mut self, frame: &Frame) {
+        let (h, w) = (self.height, self.width);
+        let p = self.params;
+        let half_diag = ((h * h + w * w) as f32).sqrt() / 2.0;
+        // Candidates on every other row and column: a quarter of the work, centres within a pixel
+        // of the best; each pick is then measured exactly at full resolution.
+        self.score.fill(f32::NEG_INFINITY);
+        for y in (0..h).step_by(2) {
+            for x in (0..w).step_by(2) {
+                let i = y * w + x;
+                let c = self.clear[i];
+                if !self.safe[i] {
+                    continue;
+                }
+                // (clearance, distance to V, required) in one unit; candidates by the optimistic bound.
+                let (clear, dv, need) = if frame.metric {
+                    let Some((m, stretch)) = self.scale(frame, x, y) else { continue };
+                    if c * m * stretch * 1.25 < p.radius_m {
+                        continue;
+                    }
+                    (c * m, self.dist_v_est(x, y) * m, p.radius_m)
+                } else {
+                    if c < p.radius_px {
+                        continue;
+                    }
+                    (c, self.dist_v_est(x, y), p.radius_px)
+                };
+                let conf = self.box_mean(x, y, (c / std::f32::consts::SQRT_2).clamp(1.0, 32.0) as usize);
+                let (dx, dy) = (x as f32 + 0.5 - w as f32 / 2.0, y as f32 + 0.5 - h as f32 / 2.0);
+                let centre = (dx * dx + dy * dy).sqrt() / half_diag;
+                self.score[i] = score(&p, clear / need, conf, dv / need, centre);
+            }
+        }
+        let bw = w.div_ceil(BLOCK);
+        for b in 0..self.block_best.len() {
+            self.block_best[b] = self.block_max(b % bw, b / bw);
+        }
+    }
+
+    /// A lower bound on the distance in pixels from (x, y) to V, from the half-resolution map.
+    fn dist_v_est(&self, x: usize, y: usize) -> f32 {
+        (2.0 * self.dist_v_half[(y / 2) * self.width.div_ceil(2) + x / 2] - 1.5).max(0.0)
+    }
+
+    fn block_max(&self, bx: usize, by: usize) -> (f32, u32) {
+        let mut best = (f32::NEG_INFINITY, 0u32);
+        for y in by * BLOCK..((by + 1) * BLOCK).min(self.height) {
+            for x in bx * BLOCK..((bx + 1) * BLOCK).min(self.width) {
+                let s = self.score[y * self.width + x];
+                if s > best.0 {
+                    best = (s, (y * self.width + x) as u32);
+                }
+            }
+        }
+        best
+    }
+
+    /// Removes candidates within `r` pixels of (x, y).
+    fn suppress(&mut self, x: usize, y: usize, r: f32) {
+        let (h, w) = (self.height, self.width);
+        let ri = r.ceil().min(MAX_SIDE as f32) as usize;
+        let (x0, x1, y0, y1) = (x.saturating_sub(ri), (x + ri + 1).min(w), y.saturating_sub(ri), (y + ri + 1).min(h));
+        let r2 = r * r;
+        for yy in y0..y1 {
+            for xx in x0..x1 {
+                let (dx, dy) = (xx as f32 - x as f32, yy as f32 - y as f32);
+                if dx * dx + dy * dy <= r2 {
+                    self.score[yy * w + xx] = f32::NEG_INFINITY;
+                }
+            }
+        }
+        self.score[y * w + x] = f32::NEG_INFINITY;
+        let bw = w.div_ceil(BLOCK);
+        for by in y0 / BLOCK..=(y1 - 1) / BLOCK {
+            for bx in x0 / BLOCK..=(x1 - 1) / BLOCK {
+                self.block_best[by * bw + bx] = self.block_max(bx, by);
+            }
+        }
+    }
+
+    fn pick(&mut self, frame: &Frame) {
+        self.out.sites.clear();
+        let tries = 4 * self.params.top + 16;
+        for _ in 0..tries {
+            if self.out.sites.len() == self.params.top {
+                break;
+            }
+            let (s, i) = self.block_best.iter().copied().fold((f32::NEG_INFINITY, 0), |a, b| if b.0 > a.0 { b } else { a });
+            if s == f32::NEG_INFINITY {
+                break;
+            }
+            let (mut x, mut y) = (i as usize % self.width, i as usize / self.width);
+            // Candidates lie on the even grid: take the clearest pixel of the 3x3 around the pick.
+            let (x0, y0) = (x, y);
+            for yy in y0.saturating_sub(1)..(y0 + 2).min(self.height) {
+                for xx in x0.saturating_sub(1)..(x0 + 2).min(self.width) {
+                    if self.safe[yy * self.width + xx] && self.clear[yy * self.width + xx] > self.clear[y * self.width + x] {
+                        (x, y) = (xx, yy);
+                    }
+                }
+            }
+            let i = (y * self.width + x) as u32;
+            match self.measure(frame, x, y) {
+                Some((site, disc_px)) => {
+                    self.out.sites.push(site);
+                    self.suppress(x, y, self.clear[i as usize].max(disc_px));
+                }
+                None => self.suppress(x, y, (self.clear[i as usize] * 0.5).max(2.0)),
+            }
+        }
+        self.out.sites.sort_unstable_by(|a, b| b.score.total_cmp(&a.score));
+        for (r, s) in self.out.sites.iter_mut().enumerate() {
+            s.rank = r as u32;
+            s.frames = 1;
+        }
+        self.out.status = if self.out.sites.is_empty() { FrameStatus::NoSite } else { FrameStatus::Candidate };
+    }
+
+    /// The exact site at (x, y), or None when it fails the metric check; with its disc's radius in pixels.
+    fn measure(&self, frame: &Frame, x: usize, y: usize) -> Option<(Site, f32)> {
+        let (h, w) = (self.height, self.width);
+        let p = self.params;
+        let i = y * w + x;
+        let clear_px = self.clear[i];
+        let mut site = Site { x: x as f32 + 0.5, y: y as f32 + 0.5, radius_px: clear_px, dist_v_px: self.dist_v_est(x, y), ..Default::default() };
+        if let Some(k) = frame.k {
+            site.angle_x = Some(((site.x - k.cx) / k.fx).atan());
+            site.angle_y = Some(((site.y - k.cy) / k.fy).atan());
+        }
+        let metric = if frame.metric { Some((self.scale(frame, x, y)?, self.point(frame, x, y)?)) } else { None };
+        let stretch = metric.map_or(1.0, |((_, s), _)| s);
+        // Scan a window for the nearest V pixel (pixels) and, when metric, the nearest unsafe and V
+        // pixels' 3-D points.
+        let reach = |px: f32| ((px * stretch * 1.25).ceil() as usize + 2).min(WINDOW);
+        let (wr, wv) = (if metric.is_some() { reach(clear_px) } else { 0 }, reach(site.dist_v_px + 2.0));
+        let wmax = wr.max(wv);
+        let (mut r2, mut v2, mut v_px2) = (f64::INFINITY, f64::INFINITY, usize::MAX);
+        for yy in y.saturating_sub(wmax)..(y + wmax + 1).min(h) {
+            for xx in x.saturating_sub(wmax)..(x + wmax + 1).min(w) {
+                let j = yy * w + xx;
+                let edge = xx == 0 || yy == 0 || xx + 1 == w || yy + 1 == h;
+                let unsafe_ = !self.safe[j] || edge;
+                if !unsafe_ && !self.is_v[j] {
+                    continue;
+                }
+                if self.is_v[j] {
+                    v_px2 = v_px2.min(xx.abs_diff(x).pow(2) + yy.abs_diff(y).pow(2));
+                }
+                let Some(((m, _), c)) = metric else { continue };
+                // An unsafe pixel without a 3-D point (sky, no depth) is as near as its image distance.
+                let d2 = match self.point(frame, xx, yy) {
+                    Some(q) => {
+                        let d = sub(q, c);
+                        dot(d, d)
+                    }
+                    None => {
+                        let (dx, dy) = ((xx as f64 - x as f64) * m as f64, (yy as f64 - y as f64) * m as f64);
+                        dx * dx + dy * dy
+                    }
+                };
+                if unsafe_ {
+                    r2 = r2.min(d2);
+                }
+                if self.is_v[j] {
+                    v2 = v2.min(d2);
+                }
+            }
+        }
+        if v_px2 != usize::MAX {
+            // Exact when within the window's half-side; beyond it, V outside could be nearer.
+            site.dist_v_px = (v_px2 as f32).sqrt().min(wv as f32).max(site.dist_v_px);
+        }
+        let (need, disc_px) = if let Some(((m, _), c)) = metric {
+            site.distance_m = Some(norm(c) as f32);
+            site.position_m = Some([c[0] as f32, c[1] as f32, c[2] as f32]);
+            // Beyond the window an unsafe pixel is at least `win` pixels away, each at least the
+            // smallest metres per pixel in the window (that of its nearest depth, sampled on its rim).
+            let m_min = |win: usize| {
+                let (x0, x1, y0, y1) = (x.saturating_sub(win), (x + win).min(w - 1), y.saturating_sub(win), (y + win).min(h - 1));
+                [(x0, y0), (x, y0), (x1, y0), (x0, y), (x1, y), (x0, y1), (x, y1), (x1, y1)]
+                    .iter()
+                    .filter_map(|&(a, b)| self.scale(frame, a, b).map(|s| s.0))
+                    .fold(m, f32::min)
+            };
+            let bound = |win: usize| (win as f64 * m_min(win) as f64).powi(2);
+            let radius_m = r2.min(bound(wr)).sqrt() as f32;
+            site.radius_m = Some(radius_m);
+            site.dist_v_m = Some(v2.min(bound(wv)).sqrt().max(0.0) as f32);
+            if radius_m < p.radius_m {
+                return None;
+            }
+            (radius_m / p.radius_m, (p.radius_m / m).min(clear_px).max(1.0))
+        } else {
+            if clear_px < p.radius_px {
+                return None;
+            }
+            (clear_px / p.radius_px, p.radius_px)
+        };
+        self.disc(frame, x, y, disc_px, &mut site)?;
+        let margin = (need - 1.0).clamp(0.0, 1.0);
+        site.confidence = site.mean_p_h * (0.5 + 0.5 * margin);
+        let dv = match (site.dist_v_m, frame.metric) {
+            (Some(v), true) => v / p.radius_m,
+            _ => site.dist_v_px / p.radius_px,
+        };
+        let half_diag = ((h * h + w * w) as f32).sqrt() / 2.0;
+        let centre = (site.x - w as f32 / 2.0).hypot(site.y - h as f32 / 2.0) / half_diag;
+        site.score = score(&p, need, site.confidence, dv, centre);
+        Some((site, disc_px))
+    }
+
+    /// Mean and least P(H) over the disc, and with depth its fitted plane's slope and roughness;
+    /// None when the plane is too steep or rough.
+    fn disc(&self, frame: &Frame, x: usize, y: usize, r: f32, site: &mut Site) -> Option<()> {
+        let (h, w) = (self.height, self.width);
+        let ri = r.ceil() as usize;
+        let area = std::f32::consts::PI * r * r;
+        let step = ((area / DISC_SAMPLES as f32).sqrt().ceil() as usize).max(1);
+        let (mut sum, mut least, mut count) = (0.0f64, 1.0f32, 0usize);
+        // Plane fit in a frame with `up` as height: normal equations of height = a e1 + b e2 + c.
+        let axes = frame.up.filter(|_| frame.depth).map(|up| {
+            let e1 = cross(up, [0.0, 1.0, 0.0]);
+            let e1 = if norm(e1) > 1e-6 { e1 } else { cross(up, [1.0, 0.0, 0.0]) };
+            let l = norm(e1);
+            let e1 = [e1[0] / l, e1[1] / l, e1[2] / l];
+            (up, e1, cross(up, e1))
+        });
+        let mut ata = [[0.0f64; 3]; 3];
+        let mut atb = [0.0f64; 3];
+        let mut pts = 0usize;
+        let mut bb = 0.0f64;
+        let origin = self.point(frame, x, y);
+        for yy in (y.saturating_sub(ri)..(y + ri + 1).min(h)).step_by(step) {
+            for xx in (x.saturating_sub(ri)..(x + ri + 1).min(w)).step_by(step) {
+                let (dx, dy) = (xx as f32 - x as f32, yy as f32 - y as f32);
+                if dx * dx + dy * dy > r * r {
+                    continue;
+                }
+                let ph = self.p_h[yy * w + xx];
+                sum += ph as f64;
+                least = least.min(ph);
+                count += 1;
+                if let (Some((up, e1, e2)), Some(o), Some(q)) = (axes, origin, self.point(frame, xx, yy)) {
+                    let d = sub(q, o);
+                    let row = [dot(d, e1), dot(d, e2), 1.0];
+                    let hgt = dot(d, up);
+                    for a in 0..3 {
+                        for b in 0..3 {
+                            ata[a][b] += row[a] * row[b];
+                        }
+                        atb[a] += row[a] * hgt;
+                    }
+                    bb += hgt * hgt;
+                    pts += 1;
+                }
+            }
+        }
+        site.mean_p_h = if count > 0 { (sum / count as f64) as f32 } else { self.p_h[y * w + x] };
+        site.min_p_h = if count > 0 { least } else { self.p_h[y * w + x] };
+        if axes.is_some() {
+            let sol = (pts >= 6).then(|| inverse(&ata)).flatten().map(|inv| [dot(inv[0], atb), dot(inv[1], atb), dot(inv[2], atb)]);
+            let Some([a, b, c]) = sol else { return None };
+            // Residual sum of squares = b'b - x'A'b for the least-squares solution.
+            let rss = (bb - (a * atb[0] + b * atb[1] + c * atb[2])).max(0.0);
+            let slope = a.hypot(b).atan().to_degrees() as f32;
+            let rough = (rss / pts as f64).sqrt() as f32;
+            site.slope_deg = Some(slope);
+            site.roughness_m = Some(rough);
+            if slope > self.params.max_slope_deg || rough > self.params.max_roughness_m {
+                return None;
+            }
+        }
+        Some(())
+    }
+}
+
+/// The documented score: each term in [0, 1], weighted.
+fn score(p: &LandingParams, clear_ratio: f32, confidence: f32, dist_v_ratio: f32, centre: f32) -> f32 {
+    let [wc, wp, wv, wm] = p.weights;
+    wc * clear_ratio.clamp(0.0, 3.0) / 3.0 + wp * confidence + wv * (dist_v_ratio / 3.0).clamp(0.0, 1.0) + wm * (1.0 - centre).clamp(0.0, 1.0)
+}

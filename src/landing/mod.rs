@@ -1,0 +1,306 @@
+//! Landing sites: from an HVO probability map (and optionally a depth map) to a ranked, bounded list
+//! of sites a flight stack can act on, and their fusion over a sequence of frames.
+//!
+//! Per frame ([`Lander`]):
+//! 1. Safe mask: P(H) at least [`LandingParams::min_p_h`] (a pixel whose probabilities are not
+//!    finite is unsafe), and, when depth is given, a finite positive depth and a local slope (the
+//!    depth surface's normal against up) of at most [`LandingParams::max_slope_deg`].
+//! 2. Exact Euclidean distance transforms (linear time) of the unsafe pixels, the frame's edge
+//!    counted as unsafe, and of the V pixels (argmax V).
+//! 3. Candidates: pixels whose clearance could cover the required radius, scored by the documented
+//!    [`LandingParams`] weights; greedy non-maximum suppression picks the best, measures it exactly
+//!    (step 4), keeps it if it passes and suppresses its disc, up to `top` sites and a bounded
+//!    number of tries.
+//! 4. A site's clearance in metres is the distance from its ground point to the nearest unsafe
+//!    pixel's 3-D point (from depth, else from flat ground at the pose's altitude and tilt), found
+//!    by scanning a bounded window; its confidence, mean and minimum P(H), slope and roughness (RMS
+//!    distance from the plane fitted to its disc, depth only) come from its disc of the required
+//!    radius.
+//!
+//! Over frames ([`LandingTracker`]): per-pixel log-odds of P(H) with decay and clamping, warped by a
+//! caller-given homography or poses, reset when the view changes; sites associated across frames,
+//! confirmed after [`TrackerParams::confirm_frames`] consistent frames, dropped when their area turns
+//! unsafe, with hysteresis on the first choice.
+//!
+//! Units: pixels are columns/rows of the map (`x` right, `y` down, centre of pixel `(i, j)` at
+//! `(i + 0.5, j + 0.5)`), metres, radians for bearings, degrees for slope and pose.
+
+mod draw;
+mod edt;
+pub mod eval;
+mod extract;
+pub mod geometry;
+mod track;
+
+pub use draw::{overlay, summary};
+pub use extract::Lander;
+pub use track::{LandingTracker, Motion, TrackerParams};
+
+use crate::{Error, Result};
+
+/// Camera intrinsics in pixels of the map the sites are found on.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Intrinsics {
+    /// Focal length, x (pixels).
+    pub fx: f32,
+    /// Focal length, y (pixels).
+    pub fy: f32,
+    /// Principal point, x (pixels from the left edge).
+    pub cx: f32,
+    /// Principal point, y (pixels from the top edge).
+    pub cy: f32,
+}
+
+/// Where the camera is: enough for metres without a depth map (flat ground assumed).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Pose {
+    /// Metres above the ground below the camera.
+    pub altitude_m: f32,
+    /// Degrees between the optical axis and straight down.
+    pub tilt_deg: f32,
+    /// Degrees of the optical axis's ground direction, anticlockwise from the world's x axis.
+    pub heading_deg: f32,
+    /// The camera's position in a world frame (metres, z up), for warping between frames.
+    pub position_m: Option<[f32; 3]>,
+}
+
+/// What is known of the camera for one frame.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Camera {
+    /// Intrinsics: needed for bearings and for any metric output.
+    pub intrinsics: Option<Intrinsics>,
+    /// Pose: gives metres without depth, and the up direction for slopes.
+    pub pose: Option<Pose>,
+}
+
+impl Camera {
+    /// A camera from JSON: `fx`, `fy`, `cx`, `cy` (all or none), optionally `altitude` (m),
+    /// `tilt_deg`, `heading_deg` (default 0) and `position` ([x, y, z] m) — the layout of
+    /// `safeuav synth`'s `camera/NAME.json`.
+    pub fn from_json(text: &str) -> Result<Camera> {
+        let v: serde_json::Value =
+            serde_json::from_str(text).map_err(|e| Error::InvalidArgument(format!("camera JSON: expected an object, found invalid JSON ({e})")))?;
+        let num = |k: &str| -> Result<Option<f32>> {
+            match v.get(k) {
+                None | Some(serde_json::Value::Null) => Ok(None),
+                Some(x) => match x.as_f64() {
+                    Some(f) if f.is_finite() => Ok(Some(f as f32)),
+                    _ => Err(Error::InvalidArgument(format!("camera JSON: '{k}': expected a finite number, found {x}"))),
+                },
+            }
+        };
+        let intr = [num("fx")?, num("fy")?, num("cx")?, num("cy")?];
+        let intrinsics = match intr {
+            [Some(fx), Some(fy), Some(cx), Some(cy)] => Some(Intrinsics { fx, fy, cx, cy }),
+            [None, None, None, None] => None,
+            _ => return Err(Error::InvalidArgument("camera JSON: expected all of fx, fy, cx, cy or none, found some".into())),
+        };
+        let position_m = match v.get("position") {
+            None | Some(serde_json::Value::Null) => None,
+            Some(p) => {
+                let a = p.as_array().filter(|a| a.len() == 3).and_then(|a| a.iter().map(|x| x.as_f64()).collect::<Option<Vec<_>>>());
+                match a {
+                    Some(a) if a.iter().all(|x| x.is_finite()) => Some([a[0] as f32, a[1] as f32, a[2] as f32]),
+                    _ => return Err(Error::InvalidArgument(format!("camera JSON: 'position': expected [x, y, z] in metres, found {p}"))),
+                }
+            }
+        };
+        let pose = match (num("altitude")?, num("tilt_deg")?) {
+            (Some(altitude_m), Some(tilt_deg)) => Some(Pose { altitude_m, tilt_deg, heading_deg: num("heading_deg")?.unwrap_or(0.0), position_m }),
+            (None, None) => None,
+            _ => return Err(Error::InvalidArgument("camera JSON: expected both altitude and tilt_deg or neither, found one".into())),
+        };
+        let camera = Camera { intrinsics, pose };
+        camera.check()?;
+        Ok(camera)
+    }
+
+    /// Refuses values no camera has.
+    pub fn check(&self) -> Result<()> {
+        if let Some(k) = self.intrinsics {
+            if !(k.fx.is_finite() && k.fx > 0.0 && k.fy.is_finite() && k.fy > 0.0 && k.cx.is_finite() && k.cy.is_finite()) {
+                return Err(Error::InvalidArgument(format!("camera: expected positive finite fx, fy and finite cx, cy, found {k:?}")));
+            }
+        }
+        if let Some(p) = self.pose {
+            let ok = p.altitude_m.is_finite()
+                && p.altitude_m > 0.0
+                && (0.0..90.0).contains(&p.tilt_deg)
+                && p.heading_deg.is_finite()
+                && p.position_m.is_none_or(|q| q.iter().all(|x| x.is_finite()));
+            if !ok {
+                return Err(Error::InvalidArgument(format!(
+                    "camera pose: expected altitude > 0 m, tilt in [0, 90) degrees and finite heading and position, found {p:?}"
+                )));
+            }
+            if self.intrinsics.is_none() {
+                return Err(Error::InvalidArgument("camera: a pose needs intrinsics (fx, fy, cx, cy)".into()));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// How sites are found and ranked. Defaults in brackets.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LandingParams {
+    /// Clearance radius the vehicle needs, metres [1.5].
+    pub radius_m: f32,
+    /// Clearance radius in pixels when nothing metric is known (no depth and no pose) [8].
+    pub radius_px: f32,
+    /// Most sites per frame [5].
+    pub top: usize,
+    /// Least P(H) of a safe pixel [0.5].
+    pub min_p_h: f32,
+    /// Steepest local slope of a safe pixel and of a site's fitted plane, degrees (depth only) [10].
+    pub max_slope_deg: f32,
+    /// Largest RMS distance of a site's disc from its fitted plane, metres (depth only) [0.25].
+    pub max_roughness_m: f32,
+    /// Score weights (the score is their weighted sum, each term in [0, 1]): clearance
+    /// (min(clearance / radius, 3) / 3) [0.4], confidence [0.3], distance to V
+    /// (min(dist / (3 radius), 1)) [0.2], nearness to the image centre (1 - dist / half diagonal) [0.1].
+    pub weights: [f32; 4],
+}
+
+impl Default for LandingParams {
+    fn default() -> Self {
+        LandingParams {
+            radius_m: 1.5,
+            radius_px: 8.0,
+            top: 5,
+            min_p_h: 0.5,
+            max_slope_deg: 10.0,
+            max_roughness_m: 0.25,
+            weights: [0.4, 0.3, 0.2, 0.1],
+        }
+    }
+}
+
+impl LandingParams {
+    /// Refuses parameters that cannot mean anything.
+    pub fn check(&self) -> Result<()> {
+        let pos = |v: f32| v.is_finite() && v > 0.0;
+        let ok = pos(self.radius_m)
+            && pos(self.radius_px)
+            && (1..=MAX_TOP).contains(&self.top)
+            && (0.0..=1.0).contains(&self.min_p_h)
+            && self.max_slope_deg.is_finite()
+            && (0.0..=90.0).contains(&self.max_slope_deg)
+            && self.max_roughness_m.is_finite()
+            && self.max_roughness_m >= 0.0
+            && self.weights.iter().all(|w| w.is_finite() && *w >= 0.0)
+            && self.weights.iter().sum::<f32>() > 0.0;
+        if ok {
+            Ok(())
+        } else {
+            Err(Error::InvalidArgument(format!(
+                "landing parameters: expected radius_m, radius_px > 0, top in 1..={MAX_TOP}, min_p_h in [0, 1], max_slope_deg in [0, 90], \
+                 max_roughness_m >= 0 and non-negative weights not all zero, found {self:?}"
+            )))
+        }
+    }
+}
+
+/// The most sites one frame may report.
+pub const MAX_TOP: usize = 64;
+
+/// One landing site.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Site {
+    /// Rank in this frame, from 0 (best).
+    pub rank: u32,
+    /// Centre, pixels (continuous coordinates: the centre of pixel (i, j) is (i + 0.5, j + 0.5)).
+    pub x: f32,
+    /// Centre, pixels.
+    pub y: f32,
+    /// Clearance radius in pixels: distance to the nearest unsafe pixel centre, minus half a pixel.
+    pub radius_px: f32,
+    /// Clearance radius in metres, when depth or a pose is known.
+    pub radius_m: Option<f32>,
+    /// In [0, 1]: mean P(H) over the disc, scaled by the clearance margin (0.5 when the clearance
+    /// just covers the radius, 1 from twice the radius).
+    pub confidence: f32,
+    /// Mean P(H) over the disc of the required radius.
+    pub mean_p_h: f32,
+    /// Least P(H) over that disc.
+    pub min_p_h: f32,
+    /// Distance to the nearest V pixel, pixels (to the frame's edge if none is nearer).
+    pub dist_v_px: f32,
+    /// The same in metres.
+    pub dist_v_m: Option<f32>,
+    /// Slope of the plane fitted to the disc, degrees (depth only).
+    pub slope_deg: Option<f32>,
+    /// RMS distance of the disc from that plane, metres (depth only).
+    pub roughness_m: Option<f32>,
+    /// Bearing from the optical axis, x (radians, positive right): MAVLink LANDING_TARGET angle_x.
+    pub angle_x: Option<f32>,
+    /// Bearing from the optical axis, y (radians, positive down): MAVLink LANDING_TARGET angle_y.
+    pub angle_y: Option<f32>,
+    /// Distance from the camera, metres: LANDING_TARGET distance.
+    pub distance_m: Option<f32>,
+    /// Position in the camera frame (x right, y down, z forward), metres: LANDING_TARGET x, y, z.
+    pub position_m: Option<[f32; 3]>,
+    /// The ranking score.
+    pub score: f32,
+    /// Track id ([`LandingTracker`] only).
+    pub track: Option<u32>,
+    /// Consecutive frames this site's track has been seen ([`LandingTracker`] only; 1 per frame otherwise).
+    pub frames: u32,
+}
+
+/// What a frame's output says.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FrameStatus {
+    /// No site: nowhere in view is known to be safe.
+    NoSite,
+    /// Sites, none yet confirmed over frames (a single-frame extraction never confirms).
+    Candidate,
+    /// The first site has been confirmed over consecutive frames.
+    Confirmed,
+}
+
+impl FrameStatus {
+    /// `no-site`, `candidate`, `confirmed`.
+    pub fn name(self) -> &'static str {
+        match self {
+            FrameStatus::NoSite => "no-site",
+            FrameStatus::Candidate => "candidate",
+            FrameStatus::Confirmed => "confirmed",
+        }
+    }
+}
+
+/// The sites of one frame, best first.
+#[derive(Clone, Debug)]
+pub struct Sites {
+    /// At most `top` sites.
+    pub sites: Vec<Site>,
+    /// The frame's status.
+    pub status: FrameStatus,
+}
+
+impl Sites {
+    pub(crate) fn with_capacity(n: usize) -> Sites {
+        Sites { sites: Vec::with_capacity(n), status: FrameStatus::NoSite }
+    }
+
+    /// One JSON object: status and sites (unknown values as null).
+    pub fn to_json(&self) -> serde_json::Value {
+        let opt = |v: Option<f32>| v.map_or(serde_json::Value::Null, |x| serde_json::json!(x));
+        let sites: Vec<serde_json::Value> = self
+            .sites
+            .iter()
+            .map(|s| {
+                serde_json::json!({
+                    "rank": s.rank, "x": s.x, "y": s.y, "radius_px": s.radius_px, "radius_m": opt(s.radius_m),
+                    "confidence": s.confidence, "mean_p_h": s.mean_p_h, "min_p_h": s.min_p_h,
+                    "dist_v_px": s.dist_v_px, "dist_v_m": opt(s.dist_v_m), "slope_deg": opt(s.slope_deg),
+                    "roughness_m": opt(s.roughness_m), "angle_x": opt(s.angle_x), "angle_y": opt(s.angle_y),
+                    "distance_m": opt(s.distance_m), "position_m": s.position_m.map_or(serde_json::Value::Null, |p| serde_json::json!(p)),
+                    "score": s.score, "track": s.track, "frames": s.frames,
+                })
+            })
+            .collect();
+        serde_json::json!({ "status": self.status.name(), "sites": sites })
+    }
+}
