@@ -17,7 +17,9 @@ fn landing(c: &mut Criterion) {
     group.bench_function("extract-pose", |b| b.iter(|| lander.extract(&probs, None, &camera).unwrap().sites.len()));
     group.bench_function("extract-depth", |b| b.iter(|| lander.extract(&probs, Some(&f.depth), &camera).unwrap().sites.len()));
     let mut tracker = LandingTracker::new(h, w, LandingParams::default(), TrackerParams::default()).unwrap();
-    group.bench_function("track-pose", |b| b.iter(|| tracker.update(&probs, None, &camera, Motion::Unknown, Some(&f.rgb)).unwrap().sites.len()));
+    group.bench_function("track-pose", |b| {
+        b.iter(|| tracker.update(&probs, None, &camera, Motion::Unknown, Some(&f.rgb)).unwrap().sites.len())
+    });
     group.finish();
 }
 

@@ -148,7 +148,12 @@ fn synth_frames_top_site_is_in_true_h_with_true_clearance() {
         let k = Intrinsics { fx: f.camera.fx as f32, fy: f.camera.fy as f32, cx: f.camera.cx as f32, cy: f.camera.cy as f32 };
         let camera = Camera {
             intrinsics: Some(k),
-            pose: Some(Pose { altitude_m: f.camera.altitude as f32, tilt_deg: f.camera.tilt_deg as f32, heading_deg: 0.0, position_m: None }),
+            pose: Some(Pose {
+                altitude_m: f.camera.altitude as f32,
+                tilt_deg: f.camera.tilt_deg as f32,
+                heading_deg: 0.0,
+                position_m: None,
+            }),
         };
         let probs: Vec<f32> = f.hvo.iter().flat_map(|&c| [0, 1, 2].map(|k| if k == c { 0.9 } else { 0.05 })).collect();
         let mut lander = Lander::new(96, 128, LandingParams::default()).unwrap();
@@ -250,7 +255,12 @@ fn random_maps_never_panic_and_stay_bounded() {
     };
     for case in 0..40 {
         let (h, w) = (1 + (rnd() * 70.0) as usize, 1 + (rnd() * 90.0) as usize);
-        let params = LandingParams { top: 1 + (rnd() * 8.0) as usize, radius_m: 0.2 + rnd() * 3.0, radius_px: 1.0 + rnd() * 10.0, ..Default::default() };
+        let params = LandingParams {
+            top: 1 + (rnd() * 8.0) as usize,
+            radius_m: 0.2 + rnd() * 3.0,
+            radius_px: 1.0 + rnd() * 10.0,
+            ..Default::default()
+        };
         let mut lander = Lander::new(h, w, params).unwrap();
         let mut tracker = LandingTracker::new(h, w, params, TrackerParams::default()).unwrap();
         for _ in 0..3 {
@@ -272,7 +282,10 @@ fn random_maps_never_panic_and_stay_bounded() {
                 },
             };
             let depth = (case % 3 != 0 && case % 2 == 0).then_some(&depth[..]);
-            for sites in [lander.extract(&probs, depth, &camera).unwrap().clone(), tracker.update(&probs, depth, &camera, Motion::Unknown, None).unwrap().clone()] {
+            for sites in [
+                lander.extract(&probs, depth, &camera).unwrap().clone(),
+                tracker.update(&probs, depth, &camera, Motion::Unknown, None).unwrap().clone(),
+            ] {
                 assert!(sites.sites.len() <= params.top);
                 for s in &sites.sites {
                     assert!(s.x >= 0.0 && s.y >= 0.0 && s.x <= w as f32 && s.y <= h as f32, "{s:?}");
@@ -298,7 +311,9 @@ fn bad_inputs_are_errors() {
     assert!(Lander::new(4, 5, LandingParams { radius_m: f32::NAN, ..Default::default() }).is_err());
     assert!(Camera::from_json("{\"fx\": 1}").is_err());
     assert!(Camera::from_json("{\"fx\": 300, \"fy\": 300, \"cx\": 1, \"cy\": 2, \"altitude\": -3, \"tilt_deg\": 10}").is_err());
-    let c = Camera::from_json("{\"fx\": 300, \"fy\": 301, \"cx\": 1, \"cy\": 2, \"altitude\": 30, \"tilt_deg\": 10, \"position\": [1, 2, 3]}").unwrap();
+    let c =
+        Camera::from_json("{\"fx\": 300, \"fy\": 301, \"cx\": 1, \"cy\": 2, \"altitude\": 30, \"tilt_deg\": 10, \"position\": [1, 2, 3]}")
+            .unwrap();
     assert_eq!(c.pose.unwrap().position_m, Some([1.0, 2.0, 3.0]));
     let _ = dot([0.0; 3], [0.0; 3]);
 }

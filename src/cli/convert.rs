@@ -55,7 +55,12 @@ const META_JSON_LIMIT: u64 = 1 << 20;
 fn metadata(a: &Args) -> Result<BTreeMap<String, String>> {
     let mut map = BTreeMap::new();
     if let Some(path) = &a.meta_json {
-        let bad = |found: String| Error::InvalidArgument(format!("--meta-json {}: expected a JSON object of keys to strings or numbers, found {found}", path.display()));
+        let bad = |found: String| {
+            Error::InvalidArgument(format!(
+                "--meta-json {}: expected a JSON object of keys to strings or numbers, found {found}",
+                path.display()
+            ))
+        };
         let file = std::fs::File::open(path).map_err(|err| Error::io(path, err))?;
         let mut text = String::new();
         file.take(META_JSON_LIMIT + 1).read_to_string(&mut text).map_err(|err| Error::io(path, err))?;

@@ -44,7 +44,13 @@ pub fn run(a: Args) -> Result<()> {
         bar.finish_and_clear();
         let pct = |a: usize, b: usize| if b == 0 { "n/a".to_string() } else { format!("{:.1} %", 100.0 * a as f64 / b as f64) };
         out!("{} frames, clearance radius {} m", r.frames, r.radius_m)?;
-        out!("  frames with a truly safe area: {}; first site truly safe in {} ({}), no site in {}", r.with_area, r.top_safe, pct(r.top_safe, r.with_area), r.missed)?;
+        out!(
+            "  frames with a truly safe area: {}; first site truly safe in {} ({}), no site in {}",
+            r.with_area,
+            r.top_safe,
+            pct(r.top_safe, r.with_area),
+            r.missed
+        )?;
         out!("  frames without one: {}; no site in {} ({})", r.without_area, r.none_when_none, pct(r.none_when_none, r.without_area))?;
         out!("  all sites truly safe: {} of {} ({})", r.all_sites_safe, r.all_sites, pct(r.all_sites_safe, r.all_sites))?;
         out!("  extraction {:.2} ms/frame median, {:.2} ms max", r.extract_ms_median, r.extract_ms_max)?;

@@ -75,7 +75,10 @@ pub fn run(mut a: Args) -> Result<()> {
     let depth_model = a.depth_model.as_ref().map(Model::load).transpose()?;
     if let Some(d) = &depth_model {
         if d.meta.task != Task::Depth || !safeuav::frame::takes_rgb8(&d.meta) {
-            return Err(Error::InvalidArgument(format!("--depth-model: expected a depth model on RGB frames, found a {} model", d.meta.task.name())));
+            return Err(Error::InvalidArgument(format!(
+                "--depth-model: expected a depth model on RGB frames, found a {} model",
+                d.meta.task.name()
+            )));
         }
     }
     let params = LandingParams { radius_m: a.radius_m, radius_px: a.radius_px, top: a.top, min_p_h: a.min_p_h, ..Default::default() };
@@ -184,7 +187,11 @@ fn check_outputs(a: &Args) -> Result<Vec<String>> {
     let stems: Vec<String> = a
         .images
         .iter()
-        .map(|p| p.file_stem().map(|s| s.to_string_lossy().into_owned()).ok_or_else(|| Error::Image { path: p.clone(), message: "no file name".into() }))
+        .map(|p| {
+            p.file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .ok_or_else(|| Error::Image { path: p.clone(), message: "no file name".into() })
+        })
         .collect::<Result<_>>()?;
     let mut outputs: Vec<PathBuf> = a.json.iter().cloned().collect();
     if let Some(dir) = &a.out {

@@ -139,7 +139,9 @@ impl Lander {
         let (is_v, hw) = (&self.is_v, w.div_ceil(2));
         let v_cell = |c: usize| {
             let (y, x) = (c / hw * 2, c % hw * 2);
-            is_v[y * w + x] || (x + 1 < w && is_v[y * w + x + 1]) || (y + 1 < h && (is_v[(y + 1) * w + x] || (x + 1 < w && is_v[(y + 1) * w + x + 1])))
+            is_v[y * w + x]
+                || (x + 1 < w && is_v[y * w + x + 1])
+                || (y + 1 < h && (is_v[(y + 1) * w + x] || (x + 1 < w && is_v[(y + 1) * w + x + 1])))
         };
         self.edt_half.run(v_cell, &mut self.dist_v_half);
         for v in self.clear.iter_mut() {
@@ -425,7 +427,8 @@ impl Lander {
         let p = self.params;
         let i = y * w + x;
         let clear_px = self.clear[i];
-        let mut site = Site { x: x as f32 + 0.5, y: y as f32 + 0.5, radius_px: clear_px, dist_v_px: self.dist_v_est(x, y), ..Default::default() };
+        let mut site =
+            Site { x: x as f32 + 0.5, y: y as f32 + 0.5, radius_px: clear_px, dist_v_px: self.dist_v_est(x, y), ..Default::default() };
         if let Some(k) = frame.k {
             site.angle_x = Some(((site.x - k.cx) / k.fx).atan());
             site.angle_y = Some(((site.y - k.cy) / k.fy).atan());
@@ -580,5 +583,8 @@ impl Lander {
 /// The documented score: each term in [0, 1], weighted.
 fn score(p: &LandingParams, clear_ratio: f32, confidence: f32, dist_v_ratio: f32, centre: f32) -> f32 {
     let [wc, wp, wv, wm] = p.weights;
-    wc * clear_ratio.clamp(0.0, 3.0) / 3.0 + wp * confidence + wv * (dist_v_ratio / 3.0).clamp(0.0, 1.0) + wm * (1.0 - centre).clamp(0.0, 1.0)
+    wc * clear_ratio.clamp(0.0, 3.0) / 3.0
+        + wp * confidence
+        + wv * (dist_v_ratio / 3.0).clamp(0.0, 1.0)
+        + wm * (1.0 - centre).clamp(0.0, 1.0)
 }

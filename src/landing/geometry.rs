@@ -56,11 +56,11 @@ pub fn inverse(m: &M3) -> Option<M3> {
     if !det.is_finite() || det.abs() < 1e-12 * (norm(m[0]) * norm(m[1]) * norm(m[2])).max(1e-300) {
         return None;
     }
-    Some([[c[0][0] / det, c[1][0] / det, c[2][0] / det], [c[0][1] / det, c[1][1] / det, c[2][1] / det], [
-        c[0][2] / det,
-        c[1][2] / det,
-        c[2][2] / det,
-    ]])
+    Some([
+        [c[0][0] / det, c[1][0] / det, c[2][0] / det],
+        [c[0][1] / det, c[1][1] / det, c[2][1] / det],
+        [c[0][2] / det, c[1][2] / det, c[2][2] / det],
+    ])
 }
 
 impl Intrinsics {

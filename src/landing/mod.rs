@@ -78,8 +78,8 @@ impl Camera {
     /// `tilt_deg`, `heading_deg` (default 0) and `position` ([x, y, z] m) — the layout of
     /// `safeuav synth`'s `camera/NAME.json`.
     pub fn from_json(text: &str) -> Result<Camera> {
-        let v: serde_json::Value =
-            serde_json::from_str(text).map_err(|e| Error::InvalidArgument(format!("camera JSON: expected an object, found invalid JSON ({e})")))?;
+        let v: serde_json::Value = serde_json::from_str(text)
+            .map_err(|e| Error::InvalidArgument(format!("camera JSON: expected an object, found invalid JSON ({e})")))?;
         let num = |k: &str| -> Result<Option<f32>> {
             match v.get(k) {
                 None | Some(serde_json::Value::Null) => Ok(None),
@@ -106,7 +106,9 @@ impl Camera {
             }
         };
         let pose = match (num("altitude")?, num("tilt_deg")?) {
-            (Some(altitude_m), Some(tilt_deg)) => Some(Pose { altitude_m, tilt_deg, heading_deg: num("heading_deg")?.unwrap_or(0.0), position_m }),
+            (Some(altitude_m), Some(tilt_deg)) => {
+                Some(Pose { altitude_m, tilt_deg, heading_deg: num("heading_deg")?.unwrap_or(0.0), position_m })
+            }
             (None, None) => None,
             _ => return Err(Error::InvalidArgument("camera JSON: expected both altitude and tilt_deg or neither, found one".into())),
         };

@@ -40,7 +40,15 @@ pub struct TrackerParams {
 
 impl Default for TrackerParams {
     fn default() -> Self {
-        TrackerParams { decay: 0.7, max_log_odds: 4.0, reset_change: 0.06, confirm_frames: 3, drop_misses: 1, gate_px: 12.0, switch_margin: 0.15 }
+        TrackerParams {
+            decay: 0.7,
+            max_log_odds: 4.0,
+            reset_change: 0.06,
+            confirm_frames: 3,
+            drop_misses: 1,
+            gate_px: 12.0,
+            switch_margin: 0.15,
+        }
     }
 }
 
@@ -159,7 +167,11 @@ impl LandingTracker {
         }
         if let Some(rgb) = rgb {
             if rgb.len() != n * 3 {
-                return Err(Error::InvalidArgument(format!("landing: expected a {h}x{w} RGB8 frame ({} bytes), found {}", n * 3, rgb.len())));
+                return Err(Error::InvalidArgument(format!(
+                    "landing: expected a {h}x{w} RGB8 frame ({} bytes), found {}",
+                    n * 3,
+                    rgb.len()
+                )));
             }
         }
         camera.check()?;
@@ -328,7 +340,8 @@ impl LandingTracker {
             t.misses <= p.drop_misses && safe_here
         });
         // Order: score, except that the confirmed first choice keeps its place unless beaten by margin.
-        let confirmed = |id: Option<u32>, tracks: &[Track]| id.and_then(|id| tracks.iter().find(|t| t.id == id)).is_some_and(|t| t.confirmed);
+        let confirmed =
+            |id: Option<u32>, tracks: &[Track]| id.and_then(|id| tracks.iter().find(|t| t.id == id)).is_some_and(|t| t.confirmed);
         let sites = &mut self.out.sites;
         sites.sort_unstable_by(|a, b| {
             let (ca, cb) = (confirmed(a.track, &self.tracks), confirmed(b.track, &self.tracks));
