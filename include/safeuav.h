@@ -98,6 +98,78 @@ const char *suav_last_error(void);
 /* Frees an engine; NULL, and a pointer that is not a live engine (e.g. destroyed already), are ignored. */
 void suav_engine_destroy(suav_engine *e);
 
+/* ---- Landing sites: from HVO probabilities (and optionally depth) to ranked sites ----------------
+ * A lander finds sites on maps of one size, allocating nothing per frame. Units: pixels of the map
+ * (centre of pixel (i, j) at (i + 0.5, j + 0.5)), metres, radians for bearings, degrees for slope and
+ * pose. Unknown values are NaN. A failed call writes n_sites = 0 and SUAV_NO_SITE: never a site. */
+typedef struct suav_lander suav_lander;
+
+typedef struct suav_landing_params {
+    float radius_m;        /* clearance the vehicle needs, metres [1.5] */
+    float radius_px;       /* clearance in pixels when nothing metric is known [8] */
+    uint32_t top;          /* most sites per frame, 1..64 [5] */
+    float min_p_h;         /* least P(H) of a safe pixel [0.5] */
+    float max_slope_deg;   /* steepest slope, depth only [10] */
+    float max_roughness_m; /* largest RMS distance from the site's plane, depth only [0.25] */
+    uint32_t confirm_frames; /* consecutive frames to confirm a site (suav_lander_update) [3] */
+    float decay;           /* log-odds decay per frame, [0, 1) [0.7] */
+} suav_landing_params;
+
+/* fx <= 0 or NaN: no intrinsics (no bearings, no metres). altitude NaN: no pose (metres then need
+ * depth). position NaN: no position (SUAV_MOTION_POSES needs it). Tilt from straight down, heading
+ * anticlockwise from the world's x axis, world z up; no roll. */
+typedef struct suav_camera {
+    float fx, fy, cx, cy;
+    float altitude_m, tilt_deg, heading_deg;
+    float position_m[3];
+} suav_camera;
+
+typedef struct suav_site {
+    uint32_t rank;          /* 0 = best */
+    uint32_t track;         /* track id (suav_lander_update), UINT32_MAX without */
+    uint32_t frames;        /* consecutive frames its track was seen */
+    float x, y;             /* centre, pixels */
+    float radius_px, radius_m; /* clearance to the nearest unsafe pixel (and the frame's edge) */
+    float confidence;       /* [0, 1]: mean P(H) over the disc, scaled by the clearance margin */
+    float mean_p_h, min_p_h;
+    float dist_v_px, dist_v_m; /* to the nearest V pixel */
+    float slope_deg, roughness_m; /* of the plane fitted to the disc (depth only) */
+    float angle_x, angle_y; /* MAVLink LANDING_TARGET angle_x / angle_y, radians */
+    float distance_m;       /* LANDING_TARGET distance */
+    float position_m[3];    /* LANDING_TARGET x, y, z in the camera frame (x right, y down, z forward) */
+    float score;
+} suav_site;
+
+typedef enum suav_motion {
+    SUAV_MOTION_UNKNOWN = 0,    /* hover / slow descent: a changed view resets the fusion */
+    SUAV_MOTION_HOMOGRAPHY = 1, /* 9 doubles, row-major: previous frame's pixels to this frame's */
+    SUAV_MOTION_POSES = 2       /* from both frames' suav_camera poses with positions */
+} suav_motion;
+
+typedef enum suav_frame_status {
+    SUAV_NO_SITE = 0,  /* nowhere in view is known to be safe */
+    SUAV_CANDIDATE = 1,
+    SUAV_CONFIRMED = 2 /* the first site was found in confirm_frames consecutive frames */
+} suav_frame_status;
+
+void suav_landing_params_default(suav_landing_params *p);
+/* params NULL: defaults. */
+suav_status suav_lander_create(uint32_t height, uint32_t width, const suav_landing_params *params, suav_lander **out);
+/* One frame alone. probs: softmax [H, W, 3] (H, V, O), probs_len floats; a pixel whose
+ * probabilities are not finite is unsafe. depth: NULL or [H, W] metres along the optical axis
+ * (needs intrinsics). camera: NULL or the frame's. Up to sites_cap sites, best first. */
+suav_status suav_lander_extract(suav_lander *l, const float *probs, size_t probs_len, const float *depth, size_t depth_len,
+                                const suav_camera *camera, suav_site *sites, size_t sites_cap, size_t *n_sites,
+                                suav_frame_status *status);
+/* One frame of a sequence, fused with the previous ones (per-pixel log-odds, site tracks). */
+suav_status suav_lander_update(suav_lander *l, const float *probs, size_t probs_len, const float *depth, size_t depth_len,
+                               const suav_camera *camera, suav_motion motion, const double *homography, suav_site *sites,
+                               size_t sites_cap, size_t *n_sites, suav_frame_status *status);
+/* Softmax in place over each pixel's `channels` values: engine HVO logits to probabilities. */
+suav_status suav_softmax(float *values, size_t len, size_t channels);
+/* NULL and pointers that are not live landers are ignored. */
+void suav_lander_destroy(suav_lander *l);
+
 #ifdef __cplusplus
 }
 #endif

@@ -237,3 +237,59 @@ fn c_format_matches(text: &str, ch: usize, lo: f64, hi: f64, mean: f64) -> bool 
     let close = |a: f64, b: f64| (a - b).abs() <= 1e-6 * b.abs().max(1e-30);
     nums.len() == 3 && close(nums[0], lo) && close(nums[1], hi) && close(nums[2], mean)
 }
+
+#[test]
+fn the_c_landing_example_prints_what_the_rust_api_computes() {
+    use safeuav::landing::{Camera, Intrinsics, Lander, LandingParams, LandingTracker, Motion, TrackerParams};
+    let profile_dir = std::env::current_exe().unwrap().parent().unwrap().parent().unwrap().to_path_buf();
+    let lib = [profile_dir.join("libsafeuav.a"), root().join("target/release/libsafeuav.a")]
+        .into_iter()
+        .find(|p| p.exists())
+        .unwrap_or_else(|| profile_dir.join("libsafeuav.a"));
+    if !lib.exists() || std::process::Command::new("cc").arg("--version").output().is_err() {
+        assert!(std::env::var("CI").is_err(), "CI must build the C example: no {} or no cc", lib.display());
+        eprintln!("skipped: no static library at {} or no cc", lib.display());
+        return;
+    }
+    let exe = profile_dir.join("suav_land_test");
+    let status = std::process::Command::new("cc")
+        .args(["-O2", "-Wall", "-Werror", "-I"])
+        .arg(root().join("include"))
+        .arg(root().join("examples/c/land.c"))
+        .arg(&lib)
+        .args(["-lm", "-ldl", "-lpthread", "-o"])
+        .arg(&exe)
+        .status()
+        .unwrap();
+    assert!(status.success(), "cc failed");
+    let out = std::process::Command::new(&exe).output().unwrap();
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(out.status.success(), "{text}{}", String::from_utf8_lossy(&out.stderr));
+    // The same map through the Rust API.
+    let (h, w) = (64, 96);
+    let mut probs = vec![0.0f32; h * w * 3];
+    for y in 0..h {
+        for x in 0..w {
+            let inside = (30..61).contains(&x) && (10..41).contains(&y);
+            probs[(y * w + x) * 3..(y * w + x) * 3 + 3].copy_from_slice(if inside { &[0.9, 0.05, 0.05] } else { &[0.05, 0.9, 0.05] });
+        }
+    }
+    let cam = Camera { intrinsics: Some(Intrinsics { fx: 200.0, fy: 200.0, cx: 48.0, cy: 32.0 }), pose: None };
+    let mut lander = Lander::new(h, w, LandingParams::default()).unwrap();
+    let s = lander.extract(&probs, None, &cam).unwrap().sites[0];
+    let line = format!(
+        "painted: status 1, 1 site(s); first at ({:.1}, {:.1}) radius {:.2} px, dist_v {:.2} px, angle_x {:.6}",
+        s.x,
+        s.y,
+        s.radius_px,
+        s.dist_v_px,
+        s.angle_x.unwrap()
+    );
+    assert!(text.contains(&line), "C printed:\n{text}\nRust: {line}");
+    let mut t = LandingTracker::new(h, w, LandingParams::default(), TrackerParams::default()).unwrap();
+    for _ in 0..3 {
+        t.update(&probs, None, &cam, Motion::Unknown, None).unwrap();
+    }
+    assert!(text.contains("after 3 frames: status 2, 1 site(s)"), "{text}");
+    assert!(text.contains("wrong length -> status 1, 0 site(s), status 0"), "{text}");
+}

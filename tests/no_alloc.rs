@@ -101,3 +101,42 @@ fn gpu_frame_loop_allocations_are_bounded_and_freed() {
     assert!(quiet >= 2, "the heap kept growing over {windows} windows of 200 runs: {grew:?}");
     assert!(last - start <= 64 << 10, "live heap grew by {} bytes", last - start);
 }
+
+/// Landing sites on a synth frame (true classes as soft probabilities): single frames with a pose,
+/// with depth, and the tracker with and without a homography allocate nothing once built.
+#[test]
+fn landing_allocates_nothing_per_frame() {
+    use safeuav::landing::{Camera, Intrinsics, Lander, LandingParams, LandingTracker, Motion, Pose, TrackerParams};
+    let _serial = SERIAL.lock().unwrap_or_else(|p| p.into_inner());
+    let (h, w) = (96, 128);
+    let f = safeuav::synth::render(77, h, w);
+    let probs: Vec<f32> = f.hvo.iter().flat_map(|&k| [0, 1, 2].map(|j| if j == k { 0.8 } else { 0.1 })).collect();
+    let camera = Camera {
+        intrinsics: Some(Intrinsics { fx: f.camera.fx as f32, fy: f.camera.fy as f32, cx: f.camera.cx as f32, cy: f.camera.cy as f32 }),
+        pose: Some(Pose {
+            altitude_m: f.camera.altitude as f32,
+            tilt_deg: f.camera.tilt_deg as f32,
+            heading_deg: 0.0,
+            position_m: Some([0.0, 0.0, 50.0]),
+        }),
+    };
+    let mut lander = Lander::new(h, w, LandingParams::default()).unwrap();
+    let mut tracker = LandingTracker::new(h, w, LandingParams::default(), TrackerParams::default()).unwrap();
+    let shift = [[1.0, 0.0, 1.0], [0.0, 1.0, 0.5], [0.0, 0.0, 1.0]];
+    let mut sites = 0;
+    let mut run = |sites: &mut usize| {
+        *sites += lander.extract(&probs, None, &camera).unwrap().sites.len();
+        *sites += lander.extract(&probs, Some(&f.depth), &camera).unwrap().sites.len();
+        *sites += tracker.update(&probs, None, &camera, Motion::Unknown, Some(&f.rgb)).unwrap().sites.len();
+        *sites += tracker.update(&probs, Some(&f.depth), &camera, Motion::Homography(shift), None).unwrap().sites.len();
+        *sites += tracker.update(&probs, None, &camera, Motion::Poses, None).unwrap().sites.len();
+    };
+    run(&mut sites);
+    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    for _ in 0..20 {
+        run(&mut sites);
+    }
+    let allocations = ALLOCATIONS.load(Ordering::Relaxed) - before;
+    assert!(sites > 0, "no site found: the test would prove nothing");
+    assert_eq!(allocations, 0, "{allocations} allocations in 100 landing calls");
+}

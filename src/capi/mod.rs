@@ -12,6 +12,8 @@
 
 #![allow(non_camel_case_types)]
 
+pub mod landing;
+
 use crate::engine::{Backend, Engine, EngineConfig, Input, Output, Precision};
 use crate::error::Error;
 use crate::model::Model;
@@ -122,7 +124,7 @@ fn status_of(e: &Error) -> suav_status {
 }
 
 /// Runs `f`, turning errors and panics into a status and the thread's last error.
-fn guard(f: impl FnOnce() -> Result<(), Error>) -> suav_status {
+pub(crate) fn guard(f: impl FnOnce() -> Result<(), Error>) -> suav_status {
     match catch_unwind(AssertUnwindSafe(f)) {
         Ok(Ok(())) => {
             set_error("");
@@ -140,7 +142,7 @@ fn guard(f: impl FnOnce() -> Result<(), Error>) -> suav_status {
     }
 }
 
-fn null(what: &str) -> Error {
+pub(crate) fn null(what: &str) -> Error {
     Error::InvalidArgument(format!("{what} is null"))
 }
 
@@ -298,7 +300,7 @@ fn rgb_frames<'a>(e: &Engine, rgb: *const u8, row_stride: usize) -> Result<&'a [
 ///
 /// # Safety
 /// `ptr` holds `len` writable elements (the caller's contract).
-unsafe fn caller_slice<'a, T>(ptr: *mut T, len: usize, expected: usize, what: &str, unit: &str) -> Result<&'a mut [T], Error> {
+pub(crate) unsafe fn caller_slice<'a, T>(ptr: *mut T, len: usize, expected: usize, what: &str, unit: &str) -> Result<&'a mut [T], Error> {
     if ptr.is_null() {
         return Err(null(what));
     }

@@ -1,0 +1,411 @@
+//! The C ABI of landing sites (`suav_lander_*` in `include/safeuav.h`): a handle holding a
+//! [`Lander`] (single frames) and a [`LandingTracker`] (sequences), checked like engine handles.
+//! Unknown values cross as NaN, so a caller cannot mistake "not known" for a number.
+
+use super::{caller_slice, guard, null, suav_status};
+use crate::error::Error;
+use crate::landing::{Camera, FrameStatus, Intrinsics, Lander, LandingParams, LandingTracker, Motion, Pose, Site, Sites, TrackerParams};
+use std::collections::BTreeSet;
+use std::sync::Mutex;
+
+/// Addresses of the landers `create` returned and `destroy` has not freed.
+static LIVE: Mutex<BTreeSet<usize>> = Mutex::new(BTreeSet::new());
+
+fn live() -> std::sync::MutexGuard<'static, BTreeSet<usize>> {
+    LIVE.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// A lander handle.
+pub struct suav_lander {
+    lander: Lander,
+    tracker: LandingTracker,
+    height: usize,
+    width: usize,
+}
+
+/// Parameters (`suav_landing_params`); `suav_landing_params_default` fills the defaults.
+#[repr(C)]
+#[derive(Clone, Copy, Debug)]
+pub struct suav_landing_params {
+    /// Clearance radius the vehicle needs, metres.
+    pub radius_m: f32,
+    /// Clearance radius in pixels when nothing metric is known.
+    pub radius_px: f32,
+    /// Most sites per frame (1..=64).
+    pub top: u32,
+    /// Least P(H) of a safe pixel.
+    pub min_p_h: f32,
+    /// Steepest slope, degrees (depth only).
+    pub max_slope_deg: f32,
+    /// Largest roughness, metres (depth only).
+    pub max_roughness_m: f32,
+    /// Consecutive frames to confirm a site (tracker).
+    pub confirm_frames: u32,
+    /// Log-odds decay per frame in [0, 1) (tracker).
+    pub decay: f32,
+}
+
+/// The camera of a frame (`suav_camera`): NaN (or fx <= 0) intrinsics = unknown; NaN altitude = no
+/// pose; NaN position = no position.
+#[repr(C)]
+#[derive(Clone, Copy, Debug)]
+pub struct suav_camera {
+    /// Focal lengths and principal point, pixels of the map.
+    pub fx: f32,
+    /// See fx.
+    pub fy: f32,
+    /// See fx.
+    pub cx: f32,
+    /// See fx.
+    pub cy: f32,
+    /// Metres above the ground.
+    pub altitude_m: f32,
+    /// Degrees from straight down.
+    pub tilt_deg: f32,
+    /// Degrees, anticlockwise from the world's x axis.
+    pub heading_deg: f32,
+    /// World position (z up), metres.
+    pub position_m: [f32; 3],
+}
+
+/// One site (`suav_site`); NaN where unknown, `track` = `UINT32_MAX` without a track.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default)]
+pub struct suav_site {
+    /// Rank, 0 best.
+    pub rank: u32,
+    /// Track id, or u32::MAX.
+    pub track: u32,
+    /// Consecutive frames seen.
+    pub frames: u32,
+    /// Centre, pixels.
+    pub x: f32,
+    /// Centre, pixels.
+    pub y: f32,
+    /// Clearance, pixels.
+    pub radius_px: f32,
+    /// Clearance, metres.
+    pub radius_m: f32,
+    /// Confidence in [0, 1].
+    pub confidence: f32,
+    /// Mean P(H) over the disc.
+    pub mean_p_h: f32,
+    /// Least P(H) over the disc.
+    pub min_p_h: f32,
+    /// Distance to V, pixels.
+    pub dist_v_px: f32,
+    /// Distance to V, metres.
+    pub dist_v_m: f32,
+    /// Slope, degrees.
+    pub slope_deg: f32,
+    /// Roughness, metres.
+    pub roughness_m: f32,
+    /// MAVLink LANDING_TARGET angle_x, radians.
+    pub angle_x: f32,
+    /// MAVLink LANDING_TARGET angle_y, radians.
+    pub angle_y: f32,
+    /// Distance from the camera, metres.
+    pub distance_m: f32,
+    /// Camera-frame position (x right, y down, z forward), metres.
+    pub position_m: [f32; 3],
+    /// Ranking score.
+    pub score: f32,
+}
+
+/// Ego-motion since the previous frame (`suav_motion`).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum suav_motion {
+    /// Unknown (hover, slow descent).
+    SUAV_MOTION_UNKNOWN = 0,
+    /// The 3x3 homography passed (previous pixels to this frame's, row-major).
+    SUAV_MOTION_HOMOGRAPHY = 1,
+    /// From both frames' camera poses with positions.
+    SUAV_MOTION_POSES = 2,
+}
+
+/// A frame's status (`suav_frame_status`).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum suav_frame_status {
+    /// No site.
+    SUAV_NO_SITE = 0,
+    /// Sites, the first not confirmed.
+    SUAV_CANDIDATE = 1,
+    /// The first site confirmed over frames.
+    SUAV_CONFIRMED = 2,
+}
+
+fn defaults() -> suav_landing_params {
+    let (l, t) = (LandingParams::default(), TrackerParams::default());
+    suav_landing_params {
+        radius_m: l.radius_m,
+        radius_px: l.radius_px,
+        top: l.top as u32,
+        min_p_h: l.min_p_h,
+        max_slope_deg: l.max_slope_deg,
+        max_roughness_m: l.max_roughness_m,
+        confirm_frames: t.confirm_frames,
+        decay: t.decay,
+    }
+}
+
+/// Fills `*p` with the defaults.
+///
+/// # Safety
+/// `p` is null (ignored) or valid for writing.
+#[no_mangle]
+pub unsafe extern "C" fn suav_landing_params_default(p: *mut suav_landing_params) {
+    if !p.is_null() {
+        // SAFETY: non-null, valid by the caller's contract.
+        unsafe { *p = defaults() };
+    }
+}
+
+/// Builds a lander for `height x width` maps into `*out`; `params` null = defaults.
+///
+/// # Safety
+/// `params` is null or valid; `out` is valid for writing.
+#[no_mangle]
+pub unsafe extern "C" fn suav_lander_create(
+    height: u32,
+    width: u32,
+    params: *const suav_landing_params,
+    out: *mut *mut suav_lander,
+) -> suav_status {
+    guard(|| {
+        if out.is_null() {
+            return Err(null("out"));
+        }
+        // SAFETY: null or valid by the caller's contract.
+        let p = unsafe { params.as_ref() }.copied().unwrap_or_else(defaults);
+        let landing = LandingParams {
+            radius_m: p.radius_m,
+            radius_px: p.radius_px,
+            top: p.top as usize,
+            min_p_h: p.min_p_h,
+            max_slope_deg: p.max_slope_deg,
+            max_roughness_m: p.max_roughness_m,
+            ..Default::default()
+        };
+        let tracking = TrackerParams { confirm_frames: p.confirm_frames, decay: p.decay, ..Default::default() };
+        let (h, w) = (height as usize, width as usize);
+        let handle = Box::into_raw(Box::new(suav_lander {
+            lander: Lander::new(h, w, landing)?,
+            tracker: LandingTracker::new(h, w, landing, tracking)?,
+            height: h,
+            width: w,
+        }));
+        live().insert(handle as usize);
+        // SAFETY: checked non-null.
+        unsafe { *out = handle };
+        Ok(())
+    })
+}
+
+fn lander_mut<'a>(l: *mut suav_lander) -> Result<&'a mut suav_lander, Error> {
+    if l.is_null() {
+        return Err(null("lander"));
+    }
+    if !live().contains(&(l as usize)) {
+        return Err(Error::InvalidArgument("lander is not a live lander (never created, or already destroyed)".into()));
+    }
+    // SAFETY: from `create`, not destroyed (checked); one thread at a time (the header's contract).
+    Ok(unsafe { &mut *l })
+}
+
+fn camera_of(c: Option<&suav_camera>) -> Camera {
+    let Some(c) = c else { return Camera::default() };
+    let intrinsics =
+        (c.fx > 0.0 && c.fy > 0.0 && c.cx.is_finite() && c.cy.is_finite()).then_some(Intrinsics { fx: c.fx, fy: c.fy, cx: c.cx, cy: c.cy });
+    let position_m = c.position_m.iter().all(|v| v.is_finite()).then_some(c.position_m);
+    let pose =
+        (!c.altitude_m.is_nan()).then_some(Pose { altitude_m: c.altitude_m, tilt_deg: c.tilt_deg, heading_deg: c.heading_deg, position_m });
+    Camera { intrinsics, pose }
+}
+
+fn site_of(s: &Site) -> suav_site {
+    let o = |v: Option<f32>| v.unwrap_or(f32::NAN);
+    suav_site {
+        rank: s.rank,
+        track: s.track.unwrap_or(u32::MAX),
+        frames: s.frames,
+        x: s.x,
+        y: s.y,
+        radius_px: s.radius_px,
+        radius_m: o(s.radius_m),
+        confidence: s.confidence,
+        mean_p_h: s.mean_p_h,
+        min_p_h: s.min_p_h,
+        dist_v_px: s.dist_v_px,
+        dist_v_m: o(s.dist_v_m),
+        slope_deg: o(s.slope_deg),
+        roughness_m: o(s.roughness_m),
+        angle_x: o(s.angle_x),
+        angle_y: o(s.angle_y),
+        distance_m: o(s.distance_m),
+        position_m: s.position_m.unwrap_or([f32::NAN; 3]),
+        score: s.score,
+    }
+}
+
+/// The caller's output: `cap` sites at `sites`, the count and the status.
+struct Outputs {
+    sites: *mut suav_site,
+    cap: usize,
+    count: *mut usize,
+    status: *mut suav_frame_status,
+}
+
+fn write(out: &Outputs, result: &Sites) {
+    let n = result.sites.len().min(out.cap);
+    for (i, s) in result.sites.iter().take(n).enumerate() {
+        // SAFETY: `sites` holds `cap` elements (checked non-null when cap > 0) and i < cap.
+        unsafe { *out.sites.add(i) = site_of(s) };
+    }
+    let status = match result.status {
+        FrameStatus::NoSite => suav_frame_status::SUAV_NO_SITE,
+        FrameStatus::Candidate => suav_frame_status::SUAV_CANDIDATE,
+        FrameStatus::Confirmed => suav_frame_status::SUAV_CONFIRMED,
+    };
+    // SAFETY: checked non-null by `run`.
+    unsafe {
+        *out.count = n;
+        *out.status = status;
+    }
+}
+
+/// Shared by extract and update; `tracked` picks the tracker.
+///
+/// # Safety
+/// As the two entry points.
+#[allow(clippy::too_many_arguments)]
+unsafe fn run(
+    l: *mut suav_lander,
+    probs: (*const f32, usize),
+    depth: (*const f32, usize),
+    camera: *const suav_camera,
+    motion: Option<(suav_motion, *const f64)>,
+    out: Outputs,
+) -> Result<(), Error> {
+    let l = lander_mut(l)?;
+    if out.count.is_null() || out.status.is_null() || (out.cap > 0 && out.sites.is_null()) {
+        return Err(null("sites, n_sites or status"));
+    }
+    // Nothing is known until the run says so: a failed call reports no site.
+    // SAFETY: checked non-null.
+    unsafe {
+        *out.count = 0;
+        *out.status = suav_frame_status::SUAV_NO_SITE;
+    }
+    let n = l.height * l.width;
+    // SAFETY: the caller's lengths, checked against the map's before the slices are made.
+    let probs = unsafe { caller_slice(probs.0.cast_mut(), probs.1, n * 3, "probs", "f32 elements")? };
+    let depth =
+        if depth.0.is_null() { None } else { Some(&*unsafe { caller_slice(depth.0.cast_mut(), depth.1, n, "depth", "f32 elements")? }) };
+    // SAFETY: null or valid by the caller's contract.
+    let camera = camera_of(unsafe { camera.as_ref() });
+    let result = match motion {
+        None => l.lander.extract(probs, depth, &camera)?,
+        Some((kind, h)) => {
+            let motion = match kind {
+                suav_motion::SUAV_MOTION_UNKNOWN => Motion::Unknown,
+                suav_motion::SUAV_MOTION_POSES => Motion::Poses,
+                suav_motion::SUAV_MOTION_HOMOGRAPHY => {
+                    if h.is_null() {
+                        return Err(null("homography"));
+                    }
+                    // SAFETY: 9 doubles by the caller's contract.
+                    let v = unsafe { std::slice::from_raw_parts(h, 9) };
+                    Motion::Homography([[v[0], v[1], v[2]], [v[3], v[4], v[5]], [v[6], v[7], v[8]]])
+                }
+            };
+            l.tracker.update(probs, depth, &camera, motion, None)?
+        }
+    };
+    write(&out, result);
+    Ok(())
+}
+
+/// Sites of one frame alone (no fusion). `probs`: softmax `[H, W, 3]` (`probs_len` floats);
+/// `depth`: null or `[H, W]` metres (`depth_len`); `camera`: null or the frame's camera. Writes up to
+/// `sites_cap` sites, their count and the frame's status.
+///
+/// # Safety
+/// Pointers are null (where allowed) or hold the lengths given.
+#[no_mangle]
+#[allow(clippy::too_many_arguments)]
+pub unsafe extern "C" fn suav_lander_extract(
+    l: *mut suav_lander,
+    probs: *const f32,
+    probs_len: usize,
+    depth: *const f32,
+    depth_len: usize,
+    camera: *const suav_camera,
+    sites: *mut suav_site,
+    sites_cap: usize,
+    n_sites: *mut usize,
+    status: *mut suav_frame_status,
+) -> suav_status {
+    let out = Outputs { sites, cap: sites_cap, count: n_sites, status };
+    // SAFETY: forwarded from this function's contract.
+    guard(|| unsafe { run(l, (probs, probs_len), (depth, depth_len), camera, None, out) })
+}
+
+/// One frame of a sequence: as `suav_lander_extract`, fused with the previous frames; `motion`
+/// says how the camera moved (`homography`: 9 doubles, row-major, previous pixels to this frame's,
+/// with SUAV_MOTION_HOMOGRAPHY; else ignored).
+///
+/// # Safety
+/// Pointers are null (where allowed) or hold the lengths given.
+#[no_mangle]
+#[allow(clippy::too_many_arguments)]
+pub unsafe extern "C" fn suav_lander_update(
+    l: *mut suav_lander,
+    probs: *const f32,
+    probs_len: usize,
+    depth: *const f32,
+    depth_len: usize,
+    camera: *const suav_camera,
+    motion: suav_motion,
+    homography: *const f64,
+    sites: *mut suav_site,
+    sites_cap: usize,
+    n_sites: *mut usize,
+    status: *mut suav_frame_status,
+) -> suav_status {
+    let out = Outputs { sites, cap: sites_cap, count: n_sites, status };
+    // SAFETY: forwarded from this function's contract.
+    guard(|| unsafe { run(l, (probs, probs_len), (depth, depth_len), camera, Some((motion, homography)), out) })
+}
+
+/// Softmax in place over each pixel's `channels` values (`len` floats): engine logits to the
+/// probabilities the lander takes.
+///
+/// # Safety
+/// `values` holds `len` floats.
+#[no_mangle]
+pub unsafe extern "C" fn suav_softmax(values: *mut f32, len: usize, channels: usize) -> suav_status {
+    guard(|| {
+        if channels == 0 || len % channels != 0 {
+            return Err(Error::InvalidArgument(format!("softmax: expected a multiple of {channels} channels, found {len} values")));
+        }
+        // SAFETY: the caller's length.
+        let v = unsafe { caller_slice(values, len, len, "values", "f32 elements")? };
+        v.chunks_exact_mut(channels).for_each(crate::engine::softmax);
+        Ok(())
+    })
+}
+
+/// Frees a lander; null and pointers that are not live landers are ignored.
+///
+/// # Safety
+/// `l` is null or from `suav_lander_create`; not used afterwards.
+#[no_mangle]
+pub unsafe extern "C" fn suav_lander_destroy(l: *mut suav_lander) {
+    if l.is_null() || !live().remove(&(l as usize)) {
+        return;
+    }
+    // SAFETY: from Box::into_raw in create, still live (just removed).
+    let _ = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| drop(unsafe { Box::from_raw(l) })));
+}
