@@ -39,6 +39,12 @@ impl Edt {
     /// pixel centre where `feature` is true, the ring just outside the frame included (so an edge
     /// pixel is at most 1 from a feature).
     pub fn run(&mut self, feature: impl Fn(usize) -> bool, dist: &mut [f32]) {
+        self.run_rows(feature, dist, 1);
+    }
+
+    /// As [`Edt::run`], but the last pass only for every `step`-th row (from row 0); the others
+    /// are left as they were and can be filled later, one at a time, by [`Edt::row`].
+    pub fn run_rows(&mut self, feature: impl Fn(usize) -> bool, dist: &mut [f32], step: usize) {
         let (h, w) = (self.height, self.width);
         let pw = w + 2;
         debug_assert_eq!(dist.len(), h * w);
@@ -69,12 +75,18 @@ impl Edt {
                 *g = g.min(d * d);
             }
         }
-        for y in 1..=h {
-            self.line[..pw].copy_from_slice(&self.grid[y * pw..(y + 1) * pw]);
-            lower_envelope(&self.line[..pw], &mut self.out[..pw], &mut self.v, &mut self.z);
-            for x in 1..=w {
-                dist[(y - 1) * w + (x - 1)] = self.out[x].sqrt();
-            }
+        for r in (0..h).step_by(step.max(1)) {
+            self.row(r, dist);
+        }
+    }
+
+    /// Fills row `r` of `dist` from the column distances of the last run.
+    pub fn row(&mut self, r: usize, dist: &mut [f32]) {
+        let (w, pw, y) = (self.width, self.width + 2, r + 1);
+        self.line[..pw].copy_from_slice(&self.grid[y * pw..(y + 1) * pw]);
+        lower_envelope(&self.line[..pw], &mut self.out[..pw], &mut self.v, &mut self.z);
+        for x in 1..=w {
+            dist[r * w + (x - 1)] = self.out[x].sqrt();
         }
     }
 }

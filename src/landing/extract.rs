@@ -3,7 +3,7 @@
 //! a frame allocates nothing, and its time is bounded by O(pixels x tries) whatever the map.
 
 use super::edt::Edt;
-use super::geometry::{cross, dot, inverse, norm, plane_depth, sub, V3};
+use super::geometry::{cross, dot, inverse, norm, sub, V3};
 use super::{Camera, FrameStatus, LandingParams, Site, Sites};
 use crate::{Error, Result};
 
@@ -28,10 +28,12 @@ pub struct Lander {
     safe: Vec<bool>,
     /// Depth along the optical axis per pixel (NaN: unknown).
     z: Vec<f32>,
-    /// Metres per pixel across the image, and the largest stretch along it, per pixel (NaN: not metric).
-    mpp: Vec<f32>,
-    stretch: Vec<f32>,
+    /// The ray through each column's and each row's pixel centres: x / z and y / z.
+    ray_u: Vec<f32>,
+    ray_v: Vec<f32>,
     clear: Vec<f32>,
+    /// Rows of `clear` computed this frame (candidates use even rows; others on demand).
+    clear_row: Vec<bool>,
     /// Distance to V on the half-resolution grid (a cell is V when any of its 2x2 pixels is), in cells.
     dist_v_half: Vec<f32>,
     /// Prefix sums of P(H), `(height + 1) x (width + 1)`.
@@ -69,9 +71,10 @@ impl Lander {
             is_v: vec![false; n],
             safe: vec![false; n],
             z: vec![f32::NAN; n],
-            mpp: vec![f32::NAN; n],
-            stretch: vec![f32::NAN; n],
+            ray_u: vec![0.0; width],
+            ray_v: vec![0.0; height],
             clear: vec![0.0; n],
+            clear_row: vec![false; height],
             dist_v_half: vec![0.0; height.div_ceil(2) * width.div_ceil(2)],
             integral: vec![0.0; (height + 1) * (width + 1)],
             score: vec![f32::NEG_INFINITY; n],
@@ -131,10 +134,10 @@ impl Lander {
             }
         }
         let frame = self.geometry(depth, camera);
-        self.scales(&frame);
         self.mask(&frame);
         let safe = &self.safe;
-        self.edt.run(|i| !safe[i], &mut self.clear);
+        self.edt.run_rows(|i| !safe[i], &mut self.clear, 2);
+        self.clear_row.iter_mut().enumerate().for_each(|(r, done)| *done = r % 2 == 0);
         // Distance to V only ranks candidates (a site's own is measured exactly): half resolution.
         let (is_v, hw) = (&self.is_v, w.div_ceil(2));
         let v_cell = |c: usize| {
@@ -144,8 +147,8 @@ impl Lander {
                 || (y + 1 < h && (is_v[(y + 1) * w + x] || (x + 1 < w && is_v[(y + 1) * w + x + 1])))
         };
         self.edt_half.run(v_cell, &mut self.dist_v_half);
-        for v in self.clear.iter_mut() {
-            *v = (*v - 0.5).max(0.0);
+        for r in (0..h).step_by(2) {
+            self.clear[r * w..(r + 1) * w].iter_mut().for_each(|v| *v = (*v - 0.5).max(0.0));
         }
         self.integrate();
         self.scores(&frame);
@@ -157,6 +160,14 @@ impl Lander {
     fn geometry(&mut self, depth: Option<&[f32]>, camera: &Camera) -> Frame {
         let (h, w) = (self.height, self.width);
         let k = camera.intrinsics;
+        if let Some(k) = k {
+            for (x, u) in self.ray_u.iter_mut().enumerate() {
+                *u = ((x as f64 + 0.5 - k.cx as f64) / k.fx as f64) as f32;
+            }
+            for (y, v) in self.ray_v.iter_mut().enumerate() {
+                *v = ((y as f64 + 0.5 - k.cy as f64) / k.fy as f64) as f32;
+            }
+        }
         let pose_up = camera.pose.map(|p| p.up());
         match (depth, k, camera.pose) {
             (Some(d), _, _) => {
@@ -164,11 +175,14 @@ impl Lander {
                     *z = if v.is_finite() && v > 0.0 { v } else { f32::NAN };
                 }
             }
-            (None, Some(k), Some(p)) => {
-                let up = p.up();
+            (None, Some(_), Some(p)) => {
+                // Flat ground `altitude` below: z = altitude / (-up . ray), linear in the ray.
+                let up = p.up().map(|c| c as f32);
                 for y in 0..h {
+                    let base = up[1] * self.ray_v[y] + up[2];
                     for x in 0..w {
-                        self.z[y * w + x] = plane_depth(&k, up, p.altitude_m as f64, x as f64, y as f64).map_or(f32::NAN, |z| z as f32);
+                        let down = -(up[0] * self.ray_u[x] + base);
+                        self.z[y * w + x] = if down > 1e-6 { p.altitude_m / down } else { f32::NAN };
                     }
                 }
             }
@@ -184,11 +198,14 @@ impl Lander {
 
     fn point(&self, frame: &Frame, x: usize, y: usize) -> Option<V3> {
         let z = self.z[y * self.width + x];
-        let k = frame.k?;
-        (z.is_finite()).then(|| {
-            let r = k.ray(x as f64, y as f64);
-            [r[0] * z as f64, r[1] * z as f64, z as f64]
-        })
+        frame.k?;
+        (z.is_finite()).then(|| [(self.ray_u[x] * z) as f64, (self.ray_v[y] * z) as f64, z as f64])
+    }
+
+    /// A pixel's point in f32 (for the per-pixel slope test).
+    fn point32(&self, x: usize, y: usize) -> [f32; 3] {
+        let z = self.z[y * self.width + x];
+        [self.ray_u[x] * z, self.ray_v[y] * z, z]
     }
 
     /// The depth surface's normal at a pixel, facing the camera.
@@ -232,18 +249,43 @@ impl Lander {
 
     fn mask(&mut self, frame: &Frame) {
         let (h, w) = (self.height, self.width);
-        let cos_max = (self.params.max_slope_deg as f64).to_radians().cos();
+        let min_p = self.params.min_p_h;
+        for (safe, &p) in self.safe.iter_mut().zip(&self.p_h) {
+            *safe = p >= min_p;
+        }
+        if !frame.depth {
+            return;
+        }
+        // With depth: the surface normal (cross product of central differences, NORMAL_STEP
+        // pixels either side) within max_slope of up; unknown depth or no up is unsafe. Compared
+        // squared, unnormalised: (up . n)^2 >= cos^2 |n|^2 with up . n > 0 (n facing the camera).
+        let Some(up) = frame.up.map(|u| u.map(|c| c as f32)) else {
+            self.safe.fill(false);
+            return;
+        };
+        let cos2 = ((self.params.max_slope_deg as f64).to_radians().cos().powi(2)) as f32;
+        let s = NORMAL_STEP;
         for y in 0..h {
             for x in 0..w {
                 let i = y * w + x;
-                let mut ok = self.p_h[i] >= self.params.min_p_h;
-                if ok && frame.depth {
-                    ok = match (frame.up, self.normal(frame, x, y)) {
-                        (Some(up), Some(n)) => dot(up, n) >= cos_max,
-                        _ => false,
-                    };
+                if !self.safe[i] {
+                    continue;
                 }
-                self.safe[i] = ok;
+                if x < s || y < s || x + s >= w || y + s >= h {
+                    self.safe[i] = false;
+                    continue;
+                }
+                let (a, b, c, d) = (self.point32(x + s, y), self.point32(x - s, y), self.point32(x, y + s), self.point32(x, y - s));
+                let dx = [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
+                let dy = [c[0] - d[0], c[1] - d[1], c[2] - d[2]];
+                let mut n = [dx[1] * dy[2] - dx[2] * dy[1], dx[2] * dy[0] - dx[0] * dy[2], dx[0] * dy[1] - dx[1] * dy[0]];
+                if n[2] > 0.0 {
+                    n = [-n[0], -n[1], -n[2]];
+                }
+                let along = up[0] * n[0] + up[1] * n[1] + up[2] * n[2];
+                let n2 = n[0] * n[0] + n[1] * n[1] + n[2] * n[2];
+                // NaN (unknown depth) fails the comparison: unsafe.
+                self.safe[i] = along > 0.0 && along * along >= cos2 * n2;
             }
         }
     }
@@ -269,38 +311,22 @@ impl Lander {
         (s / ((x1 - x0) * (y1 - y0)) as f64) as f32
     }
 
-    /// Metres per pixel across the image at a pixel, and the largest stretch along it.
-    fn scale(&self, _frame: &Frame, x: usize, y: usize) -> Option<(f32, f32)> {
-        let i = y * self.width + x;
-        let m = self.mpp[i];
-        m.is_finite().then(|| (m, self.stretch[i]))
-    }
-
-    /// Fills `mpp` and `stretch`: z / fx, and 1 / cos of the ray's incidence on the ground (at most 5).
-    fn scales(&mut self, frame: &Frame) {
-        let (h, w) = (self.height, self.width);
-        match frame.k.filter(|_| frame.metric) {
-            None => {
-                self.mpp.fill(f32::NAN);
-                self.stretch.fill(f32::NAN);
-            }
-            Some(k) => {
-                for y in 0..h {
-                    for x in 0..w {
-                        let i = y * w + x;
-                        let z = self.z[i];
-                        self.mpp[i] = z / k.fx;
-                        self.stretch[i] = match frame.up {
-                            Some(up) => {
-                                let r = k.ray(x as f64, y as f64);
-                                (norm(r) / dot(up, r).abs().max(1e-9)).min(5.0) as f32
-                            }
-                            None => 5.0,
-                        };
-                    }
-                }
-            }
+    /// Metres per pixel across the image at a pixel (z / fx), and the largest stretch along it
+    /// (1 / cos of the ray's incidence on the ground, at most 5; 5 without an up direction).
+    fn scale(&self, frame: &Frame, x: usize, y: usize) -> Option<(f32, f32)> {
+        let k = frame.k.filter(|_| frame.metric)?;
+        let z = self.z[y * self.width + x];
+        if !z.is_finite() {
+            return None;
         }
+        let stretch = match frame.up {
+            Some(up) => {
+                let r = [self.ray_u[x] as f64, self.ray_v[y] as f64, 1.0];
+                (norm(r) / dot(up, r).abs().max(1e-9)).min(5.0) as f32
+            }
+            None => 5.0,
+        };
+        Some((z / k.fx, stretch))
     }
 
     fn scores(&mut self, frame: &Frame) {
@@ -349,8 +375,9 @@ impl Lander {
 
     fn block_max(&self, bx: usize, by: usize) -> (f32, u32) {
         let mut best = (f32::NEG_INFINITY, 0u32);
-        for y in by * BLOCK..((by + 1) * BLOCK).min(self.height) {
-            for x in bx * BLOCK..((bx + 1) * BLOCK).min(self.width) {
+        // Candidates are on even rows and columns only (BLOCK is even).
+        for y in (by * BLOCK..((by + 1) * BLOCK).min(self.height)).step_by(2) {
+            for x in (bx * BLOCK..((bx + 1) * BLOCK).min(self.width)).step_by(2) {
                 let s = self.score[y * self.width + x];
                 if s > best.0 {
                     best = (s, (y * self.width + x) as u32);
@@ -383,6 +410,16 @@ impl Lander {
         }
     }
 
+    /// Computes row `r` of the clearance if this frame has not yet.
+    fn clear_row_needed(&mut self, r: usize) {
+        if !self.clear_row[r] {
+            self.edt.row(r, &mut self.clear);
+            let w = self.width;
+            self.clear[r * w..(r + 1) * w].iter_mut().for_each(|v| *v = (*v - 0.5).max(0.0));
+            self.clear_row[r] = true;
+        }
+    }
+
     fn pick(&mut self, frame: &Frame) {
         self.out.sites.clear();
         let tries = 4 * self.params.top + 16;
@@ -397,6 +434,9 @@ impl Lander {
             let (mut x, mut y) = (i as usize % self.width, i as usize / self.width);
             // Candidates lie on the even grid: take the clearest pixel of the 3x3 around the pick.
             let (x0, y0) = (x, y);
+            for yy in y0.saturating_sub(1)..(y0 + 2).min(self.height) {
+                self.clear_row_needed(yy);
+            }
             for yy in y0.saturating_sub(1)..(y0 + 2).min(self.height) {
                 for xx in x0.saturating_sub(1)..(x0 + 2).min(self.width) {
                     if self.safe[yy * self.width + xx] && self.clear[yy * self.width + xx] > self.clear[y * self.width + x] {
