@@ -11,7 +11,9 @@ fn weights(name: &str) -> Model {
 
 fn held_out() -> safeuav::synth::SynthFrame {
     let f = render(frame_seed(3, Split::Test, 0), 240, 320);
-    let png = safeuav::images::load(std::path::Path::new(&format!("{}/examples/frames/aerial_0.png", env!("CARGO_MANIFEST_DIR"))), 240, 320).unwrap();
+    let png =
+        safeuav::images::load(std::path::Path::new(&format!("{}/examples/frames/aerial_0.png", env!("CARGO_MANIFEST_DIR"))), 240, 320)
+            .unwrap();
     assert_eq!(png.rgb, f.rgb, "examples/frames/aerial_0.png is synth seed 3, test split, frame 0");
     f
 }
