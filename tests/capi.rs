@@ -2,6 +2,7 @@
 //! message, and the C example (built here with `cc` against the static library) prints what the
 //! Rust API computes.
 
+use safeuav::capi::landing::{suav_frame_status, suav_motion};
 use safeuav::capi::*;
 use safeuav::model::{DType, ModelMeta, Task};
 use safeuav::{Arch, Backend, Engine, EngineConfig, Model};
@@ -19,22 +20,24 @@ fn last_error() -> String {
 #[test]
 fn header_declares_exactly_the_exported_functions_and_values() {
     let header = std::fs::read_to_string(root().join("include/safeuav.h")).unwrap();
-    let source = std::fs::read_to_string(root().join("src/capi.rs")).unwrap();
+    let source = ["src/capi/mod.rs", "src/capi/landing.rs"].map(|f| std::fs::read_to_string(root().join(f)).unwrap()).join("\n");
     let exported: Vec<&str> =
         source.lines().filter_map(|l| l.split("extern \"C\" fn ").nth(1)).map(|rest| rest.split('(').next().unwrap().trim()).collect();
-    assert!(exported.len() >= 8, "{exported:?}");
+    assert!(exported.len() >= 15, "{exported:?}");
     for f in &exported {
         // ` name(`, or `*name(` for a function returning a pointer.
         assert!(header.contains(&format!(" {f}(")) || header.contains(&format!("*{f}(")), "include/safeuav.h does not declare {f}");
     }
     let declared: Vec<&str> = header
         .lines()
-        .filter(|l| !l.trim_start().starts_with("/*") && !l.trim_start().starts_with('*') && l.contains("suav_") && l.contains('('))
+        // Code only: what precedes a comment on its line.
+        .map(|l| l.split("/*").next().unwrap())
+        .filter(|l| !l.trim_start().starts_with('*') && l.contains("suav_") && l.contains('('))
         .filter_map(|l| l.split('(').next()?.split_whitespace().last())
         .map(|n| n.trim_start_matches('*'))
         .collect();
     for f in &declared {
-        assert!(exported.contains(f), "the header declares {f}, which src/capi.rs does not export");
+        assert!(exported.contains(f), "the header declares {f}, which src/capi/ does not export");
     }
     // Enum values as the header spells them.
     let values = [
@@ -53,6 +56,12 @@ fn header_declares_exactly_the_exported_functions_and_values() {
         ("SUAV_BACKEND_REFERENCE", suav_backend::SUAV_BACKEND_REFERENCE as i32),
         ("SUAV_PRECISION_F32", suav_precision::SUAV_PRECISION_F32 as i32),
         ("SUAV_PRECISION_F16", suav_precision::SUAV_PRECISION_F16 as i32),
+        ("SUAV_MOTION_UNKNOWN", suav_motion::SUAV_MOTION_UNKNOWN as i32),
+        ("SUAV_MOTION_HOMOGRAPHY", suav_motion::SUAV_MOTION_HOMOGRAPHY as i32),
+        ("SUAV_MOTION_POSES", suav_motion::SUAV_MOTION_POSES as i32),
+        ("SUAV_NO_SITE", suav_frame_status::SUAV_NO_SITE as i32),
+        ("SUAV_CANDIDATE", suav_frame_status::SUAV_CANDIDATE as i32),
+        ("SUAV_CONFIRMED", suav_frame_status::SUAV_CONFIRMED as i32),
     ];
     for (name, v) in values {
         assert!(header.contains(&format!("{name} = {v}")), "header: {name} should be {v}");
