@@ -143,24 +143,24 @@ impl Camera {
     }
 }
 
-/// How sites are found and ranked. Defaults in brackets.
+/// How sites are found and ranked.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LandingParams {
-    /// Clearance radius the vehicle needs, metres [1.5].
+    /// Clearance radius the vehicle needs, metres (default 1.5).
     pub radius_m: f32,
-    /// Clearance radius in pixels when nothing metric is known (no depth and no pose) [8].
+    /// Clearance radius in pixels when nothing metric is known (no depth and no pose) (default 8).
     pub radius_px: f32,
-    /// Most sites per frame [5].
+    /// Most sites per frame (default 5).
     pub top: usize,
-    /// Least P(H) of a safe pixel [0.5].
+    /// Least P(H) of a safe pixel (default 0.5).
     pub min_p_h: f32,
-    /// Steepest local slope of a safe pixel and of a site's fitted plane, degrees (depth only) [10].
+    /// Steepest local slope of a safe pixel and of a site's fitted plane, degrees (depth only) (default 10).
     pub max_slope_deg: f32,
-    /// Largest RMS distance of a site's disc from its fitted plane, metres (depth only) [0.25].
+    /// Largest RMS distance of a site's disc from its fitted plane, metres (depth only) (default 0.25).
     pub max_roughness_m: f32,
-    /// Score weights (the score is their weighted sum, each term in [0, 1]): clearance
-    /// (min(clearance / radius, 3) / 3) [0.4], confidence [0.3], distance to V
-    /// (min(dist / (3 radius), 1)) [0.2], nearness to the image centre (1 - dist / half diagonal) [0.1].
+    /// Score weights (the score is their weighted sum, each term in \[0, 1\]): clearance
+    /// (min(clearance / radius, 3) / 3) (default 0.4), confidence (default 0.3), distance to V
+    /// (min(dist / (3 radius), 1)) (default 0.2), nearness to the image centre (1 - dist / half diagonal) (default 0.1).
     pub weights: [f32; 4],
 }
 
@@ -219,7 +219,7 @@ pub struct Site {
     pub radius_px: f32,
     /// Clearance radius in metres, when depth or a pose is known.
     pub radius_m: Option<f32>,
-    /// In [0, 1]: mean P(H) over the disc, scaled by the clearance margin (0.5 when the clearance
+    /// In \[0, 1\]: mean P(H) over the disc, scaled by the clearance margin (0.5 when the clearance
     /// just covers the radius, 1 from twice the radius).
     pub confidence: f32,
     /// Mean P(H) over the disc of the required radius.

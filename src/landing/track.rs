@@ -13,28 +13,28 @@ const SIG_W: usize = 32;
 /// Most tracks kept.
 const MAX_TRACKS: usize = 64;
 
-/// How the fusion behaves. Defaults in brackets.
+/// How the fusion behaves.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TrackerParams {
-    /// Factor on the accumulated log-odds per frame, in [0, 1) [0.7]: evidence older than a few
+    /// Factor on the accumulated log-odds per frame, in \[0, 1) (default 0.7): evidence older than a few
     /// frames fades (at 0.7 a steady P(H) of p fuses to logit(p) / 0.3).
     pub decay: f32,
-    /// Clamp of the accumulated log-odds [4, i.e. P in 0.018..0.982], so a change shows within frames.
+    /// Clamp of the accumulated log-odds (default 4, i.e. P in 0.018..0.982), so a change shows within frames.
     pub max_log_odds: f32,
     /// Mean absolute change of the frame's 24x32 signature (luminance / 255 with RGB, else P(H))
-    /// above which, without ego-motion, the view is taken as new: fusion and tracks reset [0.06;
-    /// measured on synth frames: another scene 0.08-0.12, the same scene shifted 3 px 0.016, 10 px 0.045].
+    /// above which, without ego-motion, the view is taken as new: fusion and tracks reset (default 0.06;
+    /// measured on synth frames: another scene 0.08-0.12, the same scene shifted 3 px 0.016, 10 px 0.045).
     pub reset_change: f32,
-    /// Consecutive frames a site must be found in before it is confirmed [3].
+    /// Consecutive frames a site must be found in before it is confirmed (default 3).
     pub confirm_frames: u32,
-    /// Frames a track may go unseen before it is dropped [1]; it is dropped at once when the fused
+    /// Frames a track may go unseen before it is dropped (default 1); it is dropped at once when the fused
     /// P(H) at its centre falls below the safe threshold.
     pub drop_misses: u32,
     /// Association gate: a site continues a track whose centre is within max(gate, track radius)
-    /// pixels and whose radius is within a factor 2 [12].
+    /// pixels and whose radius is within a factor 2 (default 12).
     pub gate_px: f32,
     /// Hysteresis: the confirmed first choice stays first unless another confirmed site scores
-    /// this fraction higher [0.15].
+    /// this fraction higher (default 0.15).
     pub switch_margin: f32,
 }
 
