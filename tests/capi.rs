@@ -190,10 +190,10 @@ fn example_frame(h: usize, w: usize) -> Vec<u8> {
     rgb
 }
 
-#[test]
-fn the_c_example_prints_what_the_rust_api_computes() {
-    // The static library: this profile's if `cargo build` made one, else the release one (.ci/run
-    // builds it before the tests).
+/// Builds `examples/c/{source}` against the static library (this profile's if `cargo build` made
+/// one, else the release one, which .ci/run builds before the tests); None (skipped, outside CI)
+/// without the library or `cc`.
+fn build_c_example(source: &str, exe_name: &str) -> Option<PathBuf> {
     let profile_dir = std::env::current_exe().unwrap().parent().unwrap().parent().unwrap().to_path_buf();
     let lib = [profile_dir.join("libsafeuav.a"), root().join("target/release/libsafeuav.a")]
         .into_iter()
@@ -202,19 +202,25 @@ fn the_c_example_prints_what_the_rust_api_computes() {
     if !lib.exists() || std::process::Command::new("cc").arg("--version").output().is_err() {
         assert!(std::env::var("CI").is_err(), "CI must build the C example: no {} or no cc", lib.display());
         eprintln!("skipped: no static library at {} or no cc", lib.display());
-        return;
+        return None;
     }
-    let exe = profile_dir.join("suav_example_test");
+    let exe = profile_dir.join(exe_name);
     let status = std::process::Command::new("cc")
         .args(["-O2", "-Wall", "-Werror", "-I"])
         .arg(root().join("include"))
-        .arg(root().join("examples/c/main.c"))
+        .arg(root().join("examples/c").join(source))
         .arg(&lib)
         .args(["-lm", "-ldl", "-lpthread", "-o"])
         .arg(&exe)
         .status()
         .unwrap();
     assert!(status.success(), "cc failed");
+    Some(exe)
+}
+
+#[test]
+fn the_c_example_prints_what_the_rust_api_computes() {
+    let Some(exe) = build_c_example("main.c", "suav_example_test") else { return };
     let (path, model) = seeded_file("example", Task::Hvo);
     let out = std::process::Command::new(&exe).arg(&path).args(["cpu", "32", "48"]).output().unwrap();
     let text = String::from_utf8_lossy(&out.stdout).into_owned();
@@ -250,27 +256,7 @@ fn c_format_matches(text: &str, ch: usize, lo: f64, hi: f64, mean: f64) -> bool 
 #[test]
 fn the_c_landing_example_prints_what_the_rust_api_computes() {
     use safeuav::landing::{Camera, Intrinsics, Lander, LandingParams, LandingTracker, Motion, TrackerParams};
-    let profile_dir = std::env::current_exe().unwrap().parent().unwrap().parent().unwrap().to_path_buf();
-    let lib = [profile_dir.join("libsafeuav.a"), root().join("target/release/libsafeuav.a")]
-        .into_iter()
-        .find(|p| p.exists())
-        .unwrap_or_else(|| profile_dir.join("libsafeuav.a"));
-    if !lib.exists() || std::process::Command::new("cc").arg("--version").output().is_err() {
-        assert!(std::env::var("CI").is_err(), "CI must build the C example: no {} or no cc", lib.display());
-        eprintln!("skipped: no static library at {} or no cc", lib.display());
-        return;
-    }
-    let exe = profile_dir.join("suav_land_test");
-    let status = std::process::Command::new("cc")
-        .args(["-O2", "-Wall", "-Werror", "-I"])
-        .arg(root().join("include"))
-        .arg(root().join("examples/c/land.c"))
-        .arg(&lib)
-        .args(["-lm", "-ldl", "-lpthread", "-o"])
-        .arg(&exe)
-        .status()
-        .unwrap();
-    assert!(status.success(), "cc failed");
+    let Some(exe) = build_c_example("land.c", "suav_land_test") else { return };
     let out = std::process::Command::new(&exe).output().unwrap();
     let text = String::from_utf8_lossy(&out.stdout).into_owned();
     assert!(out.status.success(), "{text}{}", String::from_utf8_lossy(&out.stderr));

@@ -244,7 +244,8 @@ fn npy_err(e: std::io::Error) -> Error {
     Error::InvalidArgument(format!("cannot encode .npy: {e}"))
 }
 
-fn write_png(path: &Path, rgb: &[u8], h: usize, w: usize) -> Result<()> {
+/// An RGB8 picture as a PNG, written atomically (also `land`'s overlays).
+pub(super) fn write_png(path: &Path, rgb: &[u8], h: usize, w: usize) -> Result<()> {
     let mut bytes = Vec::new();
     image::codecs::png::PngEncoder::new(&mut bytes)
         .write_image(rgb, w as u32, h as u32, image::ExtendedColorType::Rgb8)

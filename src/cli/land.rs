@@ -4,13 +4,13 @@
 //! Every output path is checked against every input before anything runs, as `infer` does; the
 //! JSON file is written atomically when the sequence ends.
 
+use super::infer::write_png;
 use super::{note, out};
-use image::ImageEncoder;
 use safeuav::files::{file_id, normalize, write_atomic};
 use safeuav::landing::{self, Camera, FrameStatus, LandingParams, LandingTracker, Motion, TrackerParams};
 use safeuav::model::Task;
 use safeuav::{images, Engine, EngineConfig, Error, Model, Output, Result};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::Instant;
 
 #[derive(clap::Args, Debug)]
@@ -210,12 +210,4 @@ fn check_outputs(a: &Args) -> Result<Vec<String>> {
         }
     }
     Ok(stems)
-}
-
-fn write_png(path: &Path, rgb: &[u8], h: usize, w: usize) -> Result<()> {
-    let mut bytes = Vec::new();
-    image::codecs::png::PngEncoder::new(&mut bytes)
-        .write_image(rgb, w as u32, h as u32, image::ExtendedColorType::Rgb8)
-        .map_err(|e| Error::Image { path: path.into(), message: e.to_string() })?;
-    write_atomic(path, &bytes)
 }
