@@ -1,5 +1,6 @@
 //! Landing-site extraction and tracking on a 240x320 synth frame (its true classes as soft
-//! probabilities), with a pose, with depth, and through the tracker. `cargo bench --bench landing`.
+//! probabilities), with a pose, with depth, and through the tracker; on the default threads (as
+//! many as the machine has, at most 4) and on one. `cargo bench --bench landing`.
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use safeuav::landing::{Camera, Intrinsics, Lander, LandingParams, LandingTracker, Motion, Pose, TrackerParams};
@@ -13,9 +14,14 @@ fn landing(c: &mut Criterion) {
         pose: Some(Pose { altitude_m: f.camera.altitude as f32, tilt_deg: f.camera.tilt_deg as f32, heading_deg: 0.0, position_m: None }),
     };
     let mut group = c.benchmark_group("landing/240x320");
-    let mut lander = Lander::new(h, w, LandingParams::default()).unwrap();
-    group.bench_function("extract-pose", |b| b.iter(|| lander.extract(&probs, None, &camera).unwrap().sites.len()));
-    group.bench_function("extract-depth", |b| b.iter(|| lander.extract(&probs, Some(&f.depth), &camera).unwrap().sites.len()));
+    for threads in [Lander::new(h, w, LandingParams::default()).unwrap().threads(), 1] {
+        let t = format!("{threads}t");
+        let mut lander = Lander::with_threads(h, w, LandingParams::default(), threads).unwrap();
+        group.bench_function(format!("extract-pose/{t}"), |b| b.iter(|| lander.extract(&probs, None, &camera).unwrap().sites.len()));
+        group.bench_function(format!("extract-depth/{t}"), |b| {
+            b.iter(|| lander.extract(&probs, Some(&f.depth), &camera).unwrap().sites.len())
+        });
+    }
     let mut tracker = LandingTracker::new(h, w, LandingParams::default(), TrackerParams::default()).unwrap();
     group.bench_function("track-pose", |b| {
         b.iter(|| tracker.update(&probs, None, &camera, Motion::Unknown, Some(&f.rgb)).unwrap().sites.len())

@@ -66,6 +66,12 @@ pub fn check(what: impl FnOnce() -> String, needed: u64, limit: &Option<Limit>) 
 
 /// A vector of `len` default values, or [`Error::TooLarge`] when the allocator refuses it.
 pub fn zeroed<T: Clone + Default>(len: usize, what: &str) -> Result<Vec<T>> {
+    filled(len, T::default(), what)
+}
+
+/// A vector of `len` copies of `value`, or [`Error::TooLarge`] when the allocator refuses it
+/// (`vec!` would abort the process instead).
+pub fn filled<T: Clone>(len: usize, value: T, what: &str) -> Result<Vec<T>> {
     let mut v = Vec::new();
     let needed = (len as u64).saturating_mul(std::mem::size_of::<T>() as u64);
     v.try_reserve_exact(len).map_err(|_| Error::TooLarge {
@@ -74,7 +80,7 @@ pub fn zeroed<T: Clone + Default>(len: usize, what: &str) -> Result<Vec<T>> {
         limit: 0,
         limit_what: "what the allocator could give".into(),
     })?;
-    v.resize(len, T::default());
+    v.resize(len, value);
     Ok(v)
 }
 

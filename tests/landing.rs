@@ -317,3 +317,45 @@ fn bad_inputs_are_errors() {
     assert_eq!(c.pose.unwrap().position_m, Some([1.0, 2.0, 3.0]));
     let _ = dot([0.0; 3], [0.0; 3]);
 }
+
+#[test]
+fn the_sites_do_not_depend_on_the_thread_count() {
+    // Rows are shared out dynamically, so a race or a row computed twice would show as a
+    // difference between runs on 1, 2 and 3 threads (with and without depth, odd sizes too).
+    for (seed, (h, w)) in [(5u64, (240, 320)), (6, (121, 157)), (7, (96, 128))] {
+        let f = safeuav::synth::render(seed, h, w);
+        let probs: Vec<f32> = f
+            .hvo
+            .iter()
+            .enumerate()
+            .flat_map(|(i, &k)| {
+                let soft = 0.6 + 0.3 * ((i * 7919 % 101) as f32 / 100.0);
+                [0, 1, 2].map(|j| if j == k { soft } else { (1.0 - soft) / 2.0 })
+            })
+            .collect();
+        let k = Intrinsics { fx: f.camera.fx as f32, fy: f.camera.fy as f32, cx: f.camera.cx as f32, cy: f.camera.cy as f32 };
+        let pose = Pose { altitude_m: f.camera.altitude as f32, tilt_deg: f.camera.tilt_deg as f32, heading_deg: 0.0, position_m: None };
+        for (camera, depth) in [
+            (Camera { intrinsics: Some(k), pose: Some(pose) }, None),
+            (Camera { intrinsics: Some(k), pose: None }, Some(&f.depth[..])),
+            (Camera::default(), None),
+        ] {
+            let runs: Vec<_> = [1, 2, 3]
+                .map(|t| {
+                    let mut lander = Lander::with_threads(h, w, LandingParams::default(), t).unwrap();
+                    assert_eq!(lander.threads(), t);
+                    let first = lander.extract(&probs, depth, &camera).unwrap().clone();
+                    let again = lander.extract(&probs, depth, &camera).unwrap().clone();
+                    assert_eq!(first.sites, again.sites, "seed {seed}, {t} threads: a second run differs");
+                    first
+                })
+                .into();
+            assert!(!runs[0].sites.is_empty() || camera.intrinsics.is_none(), "seed {seed}: expected sites");
+            for r in &runs[1..] {
+                assert_eq!(r.status, runs[0].status);
+                assert_eq!(r.sites, runs[0].sites, "seed {seed} {h}x{w}: sites differ between thread counts");
+            }
+        }
+    }
+    assert!(Lander::with_threads(10, 10, LandingParams::default(), 0).is_err());
+}

@@ -120,7 +120,8 @@ fn landing_allocates_nothing_per_frame() {
             position_m: Some([0.0, 0.0, 50.0]),
         }),
     };
-    let mut lander = Lander::new(h, w, LandingParams::default()).unwrap();
+    // Three threads whatever the machine: the pool's hand-off is part of what must not allocate.
+    let mut lander = Lander::with_threads(h, w, LandingParams::default(), 3).unwrap();
     let mut tracker = LandingTracker::new(h, w, LandingParams::default(), TrackerParams::default()).unwrap();
     let shift = [[1.0, 0.0, 1.0], [0.0, 1.0, 0.5], [0.0, 0.0, 1.0]];
     let mut sites = 0;

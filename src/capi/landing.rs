@@ -387,7 +387,7 @@ pub unsafe extern "C" fn suav_lander_update(
 #[no_mangle]
 pub unsafe extern "C" fn suav_softmax(values: *mut f32, len: usize, channels: usize) -> suav_status {
     guard(|| {
-        if channels == 0 || len % channels != 0 {
+        if channels == 0 || !len.is_multiple_of(channels) {
             return Err(Error::InvalidArgument(format!("softmax: expected a multiple of {channels} channels, found {len} values")));
         }
         // SAFETY: the caller's length.

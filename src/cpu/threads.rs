@@ -179,18 +179,19 @@ impl Drop for RowPool {
 }
 
 /// A mutable slice handed out by disjoint row ranges to several threads.
-pub struct RowSlice<'a> {
-    ptr: *mut f32,
+pub struct RowSlice<'a, T = f32> {
+    ptr: *mut T,
     len: usize,
-    _borrow: std::marker::PhantomData<&'a mut [f32]>,
+    _borrow: std::marker::PhantomData<&'a mut [T]>,
 }
 
-// SAFETY: callers of `row` guarantee that no two threads take overlapping ranges.
-unsafe impl Sync for RowSlice<'_> {}
+// SAFETY: callers of `range` guarantee that no two threads take overlapping ranges; the elements
+// are moved between threads only as `&mut T`, which needs `T: Send`.
+unsafe impl<T: Send> Sync for RowSlice<'_, T> {}
 
-impl<'a> RowSlice<'a> {
+impl<'a, T> RowSlice<'a, T> {
     /// Wraps a slice for the duration of one parallel loop.
-    pub fn new(data: &'a mut [f32]) -> Self {
+    pub fn new(data: &'a mut [T]) -> Self {
         RowSlice { ptr: data.as_mut_ptr(), len: data.len(), _borrow: std::marker::PhantomData }
     }
 
@@ -199,7 +200,7 @@ impl<'a> RowSlice<'a> {
     /// # Safety
     /// No other live reference may overlap this range (each row is claimed once per loop).
     #[allow(clippy::mut_from_ref)]
-    pub unsafe fn range(&self, start: usize, len: usize) -> &mut [f32] {
+    pub unsafe fn range(&self, start: usize, len: usize) -> &mut [T] {
         assert!(start + len <= self.len, "row range out of bounds");
         // SAFETY: in bounds (checked); exclusivity is the caller's promise.
         unsafe { std::slice::from_raw_parts_mut(self.ptr.add(start), len) }

@@ -6,33 +6,53 @@
 //! nothing is known, and a site's clearance must not run off the picture.
 
 /// Buffers for maps of one size, made once.
+#[derive(Default)]
 pub struct Edt {
     height: usize,
     width: usize,
-    /// Padded `(height + 2) x (width + 2)` squared distances.
-    grid: Vec<f32>,
+    /// Padded `(height + 2) x (width + 2)` squared distances down the columns (integers: exact).
+    grid: Vec<i32>,
     /// Per padded column, the row of the nearest feature seen so far in a sweep.
     last: Vec<i32>,
-    line: Vec<f32>,
-    out: Vec<f32>,
+    /// Scratch of the row pass when run on this thread.
+    env: Envelope,
+}
+
+/// Scratch of one row's lower envelope; one per thread running rows.
+#[derive(Default)]
+pub struct Envelope {
+    out: Vec<i64>,
     v: Vec<usize>,
-    z: Vec<f32>,
+    /// The envelope's breakpoints as fractions `num / den` (den > 0), exact.
+    num: Vec<i64>,
+    den: Vec<i64>,
+}
+
+impl Envelope {
+    /// Scratch for rows of up to `width` pixels (the padding is added here).
+    pub fn new(width: usize) -> crate::Result<Envelope> {
+        let n = width + 2;
+        let what = "distance transform rows";
+        Ok(Envelope {
+            out: crate::alloc::filled(n, 0, what)?,
+            v: crate::alloc::filled(n, 0, what)?,
+            num: crate::alloc::filled(n + 1, 0, what)?,
+            den: crate::alloc::filled(n + 1, 1, what)?,
+        })
+    }
 }
 
 impl Edt {
-    /// Buffers for `height x width` maps.
-    pub fn new(height: usize, width: usize) -> Edt {
-        let n = (height + 2).max(width + 2);
-        Edt {
+    /// Buffers for `height x width` maps; an error when the allocator refuses them.
+    pub fn new(height: usize, width: usize) -> crate::Result<Edt> {
+        let what = "distance transform";
+        Ok(Edt {
             height,
             width,
-            grid: vec![0.0; (height + 2) * (width + 2)],
-            last: vec![0; width + 2],
-            line: vec![0.0; n],
-            out: vec![0.0; n],
-            v: vec![0; n],
-            z: vec![0.0; n + 1],
-        }
+            grid: crate::alloc::filled((height + 2) * (width + 2), 0, what)?,
+            last: crate::alloc::filled(width + 2, 0, what)?,
+            env: Envelope::new(width)?,
+        })
     }
 
     /// Writes into `dist` (`height x width`) the distance from every pixel centre to the nearest
@@ -45,86 +65,111 @@ impl Edt {
     /// As [`Edt::run`], but the last pass only for every `step`-th row (from row 0); the others
     /// are left as they were and can be filled later, one at a time, by [`Edt::row`].
     pub fn run_rows(&mut self, feature: impl Fn(usize) -> bool, dist: &mut [f32], step: usize) {
-        let (h, w) = (self.height, self.width);
-        let pw = w + 2;
-        debug_assert_eq!(dist.len(), h * w);
-        // Columns: the 1-D transform of a 0 / infinity column is the squared distance to the
-        // nearest feature in it, found by one sweep down and one up (all columns at once, row by
-        // row, for the cache). The ring puts a feature at both ends of every column.
-        self.last.fill(0);
-        for y in 1..h + 2 {
-            let row = &mut self.grid[y * pw..(y + 1) * pw];
-            for (x, (g, last)) in row.iter_mut().zip(self.last.iter_mut()).enumerate() {
-                let is_feature = y == h + 1 || x == 0 || x == w + 1 || feature((y - 1) * w + (x - 1));
-                if is_feature {
-                    *last = y as i32;
-                }
-                let d = (y as i32 - *last) as f32;
-                *g = d * d;
-            }
-        }
-        self.grid[..pw].fill(0.0);
-        self.last.fill((h + 1) as i32);
-        for y in (1..h + 1).rev() {
-            let row = &mut self.grid[y * pw..(y + 1) * pw];
-            for (g, last) in row.iter_mut().zip(self.last.iter_mut()) {
-                if *g == 0.0 {
-                    *last = y as i32;
-                }
-                let d = (*last - y as i32) as f32;
-                *g = g.min(d * d);
-            }
-        }
-        for r in (0..h).step_by(step.max(1)) {
+        debug_assert_eq!(dist.len(), self.height * self.width);
+        self.columns(feature);
+        for r in (0..self.height).step_by(step.max(1)) {
             self.row(r, dist);
         }
     }
 
-    /// Fills row `r` of `dist` from the column distances of the last run.
+    /// The first pass: squared distances down the columns, for [`Edt::row`] / [`Edt::row_with`].
+    pub fn columns(&mut self, feature: impl Fn(usize) -> bool) {
+        let (h, w) = (self.height, self.width);
+        let pw = w + 2;
+        // The 1-D transform of a 0 / infinity column is the squared distance to the nearest
+        // feature in it, found by one sweep down and one up (all columns at once, row by row,
+        // for the cache). The ring puts a feature at both ends of every column and row, so the
+        // padding rows and columns are 0.
+        let (grid, last) = (&mut self.grid, &mut self.last);
+        grid[..pw].fill(0);
+        grid[(h + 1) * pw..].fill(0);
+        last.fill(0);
+        for y in 1..=h {
+            let row = &mut grid[y * pw..(y + 1) * pw];
+            let base = (y - 1) * w;
+            let yi = y as i32;
+            for (x, (g, l)) in row[1..=w].iter_mut().zip(&mut last[1..=w]).enumerate() {
+                if feature(base + x) {
+                    *l = yi;
+                }
+                let d = yi - *l;
+                *g = d * d;
+            }
+            row[0] = 0;
+            row[pw - 1] = 0;
+        }
+        last.fill((h + 1) as i32);
+        for y in (1..=h).rev() {
+            let row = &mut grid[y * pw..(y + 1) * pw];
+            let yi = y as i32;
+            for (g, l) in row[1..=w].iter_mut().zip(&mut last[1..=w]) {
+                if *g == 0 {
+                    *l = yi;
+                }
+                let d = *l - yi;
+                *g = (*g).min(d * d);
+            }
+        }
+    }
+
+    /// Fills row `r` of `dist` (`height x width`) from the column distances of the last run.
     pub fn row(&mut self, r: usize, dist: &mut [f32]) {
+        let w = self.width;
+        let mut env = std::mem::take(&mut self.env);
+        self.row_with(r, &mut env, &mut dist[r * w..(r + 1) * w]);
+        self.env = env;
+    }
+
+    /// Row `r`'s distances into `out` (`width` values) with the scratch `env` (rows may run on
+    /// several threads at once, each with its own scratch).
+    pub fn row_with(&self, r: usize, env: &mut Envelope, out: &mut [f32]) {
         let (w, pw, y) = (self.width, self.width + 2, r + 1);
-        self.line[..pw].copy_from_slice(&self.grid[y * pw..(y + 1) * pw]);
-        lower_envelope(&self.line[..pw], &mut self.out[..pw], &mut self.v, &mut self.z);
-        for x in 1..=w {
-            dist[r * w + (x - 1)] = self.out[x].sqrt();
+        let f = &self.grid[y * pw..(y + 1) * pw];
+        lower_envelope(f, &mut env.out[..pw], &mut env.v, &mut env.num, &mut env.den);
+        for (d, &o) in out[..w].iter_mut().zip(&env.out[1..=w]) {
+            *d = (o as f32).sqrt();
         }
     }
 }
 
-/// `d[q] = min_p (q - p)^2 + f[p]`, exactly, in O(n). The `f` are squared distances, integers
-/// below 2^24 for map sides up to 4096, so the f32 arithmetic is exact but for the breakpoints'
-/// last bit.
-fn lower_envelope(f: &[f32], d: &mut [f32], v: &mut [usize], z: &mut [f32]) {
+/// `d[q] = min_p (q - p)^2 + f[p]`, exactly, in O(n) (Felzenszwalb & Huttenlocher's lower
+/// envelope of parabolas). The breakpoints are kept as fractions and compared by cross-multiplying
+/// in i64, so there is no division and no rounding: `f` (squared distances below 2^25) and the
+/// products (below 2^40 for sides up to 4096) are exact.
+fn lower_envelope(f: &[i32], d: &mut [i64], v: &mut [usize], num: &mut [i64], den: &mut [i64]) {
     let n = f.len();
+    // Parabola p: (x - p)^2 + f[p] = x^2 - 2 p x + hgt(p). Those of q and p (q > p) cross at
+    // x = (hgt(q) - hgt(p)) / (2 (q - p)).
+    let hgt = |p: usize| f[p] as i64 + (p * p) as i64;
     let mut k = 0usize;
     v[0] = 0;
-    z[0] = f32::NEG_INFINITY;
-    z[1] = f32::INFINITY;
-    // Where the parabolas rooted at q and p (q > p) cross.
-    let cross = |q: usize, p: usize| -> f32 {
-        let (qf, pf) = (q as f32, p as f32);
-        ((f[q] + qf * qf) - (f[p] + pf * pf)) / (2.0 * (qf - pf))
-    };
     for q in 1..n {
-        let mut s = cross(q, v[k]);
-        while s <= z[k] {
-            // k > 0 here: z[0] is -inf, and s is finite.
-            k -= 1;
-            s = cross(q, v[k]);
+        let hq = hgt(q);
+        loop {
+            let p = v[k];
+            let (sn, sd) = (hq - hgt(p), 2 * (q - p) as i64);
+            // Parabola v[k] is hidden when the new crossing is at or before its own breakpoint
+            // (v[0]'s is minus infinity).
+            if k > 0 && sn * den[k] <= num[k] * sd {
+                k -= 1;
+                continue;
+            }
+            k += 1;
+            v[k] = q;
+            (num[k], den[k]) = (sn, sd);
+            break;
         }
-        k += 1;
-        v[k] = q;
-        z[k] = s;
-        z[k + 1] = f32::INFINITY;
     }
+    let top = k;
     k = 0;
     for (q, dq) in d.iter_mut().enumerate().take(n) {
-        while z[k + 1] < q as f32 {
+        // Next breakpoint before q (the last parabola's is plus infinity).
+        while k < top && num[k + 1] < q as i64 * den[k + 1] {
             k += 1;
         }
         let p = v[k];
-        let dx = q as f32 - p as f32;
-        *dq = dx * dx + f[p];
+        let dx = q as i64 - p as i64;
+        *dq = dx * dx + f[p] as i64;
     }
 }
 
@@ -154,14 +199,25 @@ mod tests {
     #[test]
     fn equals_brute_force_on_random_maps() {
         let mut state = 12345u64;
-        for (h, w, density) in [(1, 1, 0), (1, 9, 10), (7, 1, 10), (13, 17, 3), (20, 31, 50), (16, 16, 100), (9, 40, 1)] {
+        for (h, w, density) in [
+            (1, 1, 0),
+            (1, 9, 10),
+            (7, 1, 10),
+            (13, 17, 3),
+            (20, 31, 50),
+            (16, 16, 100),
+            (9, 40, 1),
+            (61, 97, 5),
+            (50, 50, 0),
+            (33, 70, 40),
+        ] {
             let mask: Vec<bool> = (0..h * w)
                 .map(|_| {
                     state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
                     ((state >> 33) % 100) < density
                 })
                 .collect();
-            let mut edt = Edt::new(h, w);
+            let mut edt = Edt::new(h, w).unwrap();
             let mut dist = vec![0.0; h * w];
             edt.run(|i| mask[i], &mut dist);
             let want = brute(&mask, h, w);

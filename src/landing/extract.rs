@@ -2,10 +2,12 @@
 //! suppression with an exact metric check of each pick. Every buffer is made by [`Lander::new`];
 //! a frame allocates nothing, and its time is bounded by O(pixels x tries) whatever the map.
 
-use super::edt::Edt;
+use super::edt::{Edt, Envelope};
 use super::geometry::{cross, dot, inverse, norm, sub, V3};
 use super::{Camera, FrameStatus, LandingParams, Site, Sites};
+use crate::cpu::threads::{RowPool, RowSlice};
 use crate::{Error, Result};
+use std::sync::{Mutex, MutexGuard};
 
 /// Side of the blocks whose best candidate is kept (so each pick scans blocks, not pixels).
 const BLOCK: usize = 16;
@@ -17,6 +19,8 @@ pub const MAX_SIDE: usize = 4096;
 const DISC_SAMPLES: usize = 1024;
 /// Pixels either side used for a depth normal.
 const NORMAL_STEP: usize = 2;
+/// Most threads [`Lander::new`] takes: a 240x320 frame's rows are too little work for more.
+pub const DEFAULT_MAX_THREADS: usize = 4;
 
 /// Finds landing sites on maps of one size; made once, run every frame.
 pub struct Lander {
@@ -42,7 +46,20 @@ pub struct Lander {
     block_best: Vec<(f32, u32)>,
     edt: Edt,
     edt_half: Edt,
+    /// Threads for the transforms and the scores (made once; a frame only hands them rows).
+    pool: RowPool,
+    /// Row-pass scratch, one per pool thread (each locked by its own thread only: never waits).
+    envelopes: Vec<Mutex<Envelope>>,
     out: Sites,
+}
+
+/// What [`Lander::fill_maps`] runs for each row: `(y, P(H) row, V-mask row)`.
+pub(crate) type RowFill<'a> = dyn Fn(usize, &mut [f32], &mut [bool]) + Sync + 'a;
+
+/// Locks a mutex that is never contended (one per thread or per job); a poisoned one (a panic
+/// elsewhere) is still usable, its data being rewritten every frame.
+fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|p| p.into_inner())
 }
 
 /// Per-frame geometry.
@@ -55,34 +72,55 @@ struct Frame {
 }
 
 impl Lander {
-    /// A lander for `height x width` maps.
+    /// A lander for `height x width` maps, on up to [`DEFAULT_MAX_THREADS`] threads (as many as
+    /// the machine has).
     pub fn new(height: usize, width: usize, params: LandingParams) -> Result<Lander> {
+        let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).min(DEFAULT_MAX_THREADS);
+        Lander::with_threads(height, width, params, threads)
+    }
+
+    /// A lander on `threads` threads in all, the caller's included (1: all on the caller's). The
+    /// sites do not depend on the thread count.
+    pub fn with_threads(height: usize, width: usize, params: LandingParams, threads: usize) -> Result<Lander> {
         params.check()?;
+        if threads == 0 || threads > 64 {
+            return Err(Error::InvalidArgument(format!("landing: expected 1..=64 threads, found {threads}")));
+        }
         if height == 0 || width == 0 || height > MAX_SIDE || width > MAX_SIDE {
             return Err(Error::InvalidArgument(format!("landing map: expected 1..={MAX_SIDE} rows and columns, found {height}x{width}")));
         }
         let n = height * width;
         let blocks = height.div_ceil(BLOCK) * width.div_ceil(BLOCK);
+        // Fallible allocation: a size the allocator refuses is an error, not an abort.
+        let buf = |len: usize, what: &str| crate::alloc::filled(len, 0.0f32, &format!("landing map {height}x{width}: {what}"));
+        let flags = |len: usize, what: &str| crate::alloc::filled(len, false, &format!("landing map {height}x{width}: {what}"));
         Ok(Lander {
             height,
             width,
             params,
-            p_h: vec![0.0; n],
-            is_v: vec![false; n],
-            safe: vec![false; n],
-            z: vec![f32::NAN; n],
-            ray_u: vec![0.0; width],
-            ray_v: vec![0.0; height],
-            clear: vec![0.0; n],
-            clear_row: vec![false; height],
-            dist_v_half: vec![0.0; height.div_ceil(2) * width.div_ceil(2)],
-            integral: vec![0.0; (height + 1) * (width + 1)],
-            score: vec![f32::NEG_INFINITY; n],
-            block_best: vec![(f32::NEG_INFINITY, 0); blocks],
-            edt: Edt::new(height, width),
-            edt_half: Edt::new(height.div_ceil(2), width.div_ceil(2)),
+            p_h: buf(n, "P(H)")?,
+            is_v: flags(n, "V mask")?,
+            safe: flags(n, "safe mask")?,
+            z: crate::alloc::filled(n, f32::NAN, "landing depth")?,
+            ray_u: buf(width, "rays")?,
+            ray_v: buf(height, "rays")?,
+            clear: buf(n, "clearance")?,
+            clear_row: flags(height, "clearance rows")?,
+            dist_v_half: buf(height.div_ceil(2) * width.div_ceil(2), "distance to V")?,
+            integral: crate::alloc::filled((height + 1) * (width + 1), 0.0f64, "P(H) prefix sums")?,
+            score: crate::alloc::filled(n, f32::NEG_INFINITY, "candidate scores")?,
+            block_best: crate::alloc::filled(blocks, (f32::NEG_INFINITY, 0), "block maxima")?,
+            edt: Edt::new(height, width)?,
+            edt_half: Edt::new(height.div_ceil(2), width.div_ceil(2))?,
+            pool: RowPool::new(threads),
+            envelopes: (0..threads).map(|_| Envelope::new(width).map(Mutex::new)).collect::<Result<_>>()?,
             out: Sites::with_capacity(params.top),
         })
+    }
+
+    /// Threads in all, the caller's included.
+    pub fn threads(&self) -> usize {
+        self.pool.threads()
     }
 
     /// The parameters.
@@ -109,17 +147,32 @@ impl Lander {
                 probs.len()
             )));
         }
-        for (i, p) in probs.chunks_exact(3).enumerate() {
-            let finite = p.iter().all(|v| v.is_finite());
-            self.p_h[i] = if finite { p[0].clamp(0.0, 1.0) } else { 0.0 };
-            self.is_v[i] = finite && p[1] > p[0] && p[1] > p[2];
+        // Non-short-circuit `&`: no branch per pixel.
+        for ((ph, v), p) in self.p_h.iter_mut().zip(self.is_v.iter_mut()).zip(probs.chunks_exact(3)) {
+            let (h, vv, o) = (p[0], p[1], p[2]);
+            let finite = h.is_finite() & vv.is_finite() & o.is_finite();
+            *ph = if finite { h.clamp(0.0, 1.0) } else { 0.0 };
+            *v = finite & (vv > h) & (vv > o);
         }
         self.run(depth, camera)
     }
 
-    /// Sites from a P(H) map and a V mask already in the lander (what the tracker fuses).
-    pub(crate) fn maps_mut(&mut self) -> (&mut [f32], &mut [bool]) {
-        (&mut self.p_h, &mut self.is_v)
+    /// The P(H) map the last sites were found on.
+    pub(crate) fn p_h(&self) -> &[f32] {
+        &self.p_h
+    }
+
+    /// Fills the P(H) map and the V mask row by row over the lander's threads: `fill(y, p_h, is_v)`
+    /// for each row `y` (what the tracker fuses; then [`Lander::run`]).
+    pub(crate) fn fill_maps(&mut self, fill: &RowFill<'_>) {
+        let w = self.width;
+        let (mut p_h, mut is_v) = (std::mem::take(&mut self.p_h), std::mem::take(&mut self.is_v));
+        {
+            let (p_rows, v_rows) = (RowSlice::new(&mut p_h), RowSlice::new(&mut is_v));
+            // SAFETY: row y's job alone touches row y.
+            self.pool.for_each_row(self.height, &|y| fill(y, unsafe { p_rows.range(y * w, w) }, unsafe { v_rows.range(y * w, w) }));
+        }
+        (self.p_h, self.is_v) = (p_h, is_v);
     }
 
     pub(crate) fn run(&mut self, depth: Option<&[f32]>, camera: &Camera) -> Result<&Sites> {
@@ -135,25 +188,46 @@ impl Lander {
         }
         let frame = self.geometry(depth, camera);
         self.mask(&frame);
-        let safe = &self.safe;
-        self.edt.run_rows(|i| !safe[i], &mut self.clear, 2);
-        self.clear_row.iter_mut().enumerate().for_each(|(r, done)| *done = r % 2 == 0);
-        // Distance to V only ranks candidates (a site's own is measured exactly): half resolution.
-        let (is_v, hw) = (&self.is_v, w.div_ceil(2));
-        let v_cell = |c: usize| {
-            let (y, x) = (c / hw * 2, c % hw * 2);
-            is_v[y * w + x]
-                || (x + 1 < w && is_v[y * w + x + 1])
-                || (y + 1 < h && (is_v[(y + 1) * w + x] || (x + 1 < w && is_v[(y + 1) * w + x + 1])))
-        };
-        self.edt_half.run(v_cell, &mut self.dist_v_half);
-        for r in (0..h).step_by(2) {
-            self.clear[r * w..(r + 1) * w].iter_mut().for_each(|v| *v = (*v - 0.5).max(0.0));
-        }
-        self.integrate();
+        self.transforms();
         self.scores(&frame);
         self.pick(&frame);
         Ok(&self.out)
+    }
+
+    /// The column passes of the clearance transform (distance to unsafe) and of the half-resolution
+    /// distance to V, the latter's rows, and the P(H) prefix sums: two jobs, one per thread when
+    /// there are two. The clearance's rows run with the scores ([`Lander::scores`]).
+    fn transforms(&mut self) {
+        // The outputs are moved out for the jobs (an empty Vec allocates nothing) so that the
+        // inputs can be shared; each job locks its own mutex, so none ever waits.
+        let mut edt = std::mem::take(&mut self.edt);
+        let mut half = (std::mem::take(&mut self.edt_half), std::mem::take(&mut self.dist_v_half), std::mem::take(&mut self.integral));
+        {
+            let me = &*self;
+            let (h, w, hw) = (me.height, me.width, me.width.div_ceil(2));
+            // Distance to V only ranks candidates (a site's own is measured exactly): half
+            // resolution, a cell being V when any of its 2x2 pixels is.
+            let v_cell = |c: usize| {
+                let (y, x) = (c / hw * 2, c % hw * 2);
+                let is_v = &me.is_v;
+                is_v[y * w + x]
+                    || (x + 1 < w && is_v[y * w + x + 1])
+                    || (y + 1 < h && (is_v[(y + 1) * w + x] || (x + 1 < w && is_v[(y + 1) * w + x + 1])))
+            };
+            let (first, second) = (Mutex::new(&mut edt), Mutex::new(&mut half));
+            me.pool.for_each_row(2, &|job| {
+                if job == 0 {
+                    lock(&first).columns(|i| !me.safe[i]);
+                } else {
+                    let (e, dist_v, integral) = &mut **lock(&second);
+                    e.run(v_cell, dist_v);
+                    me.integrate(integral);
+                }
+            });
+        }
+        self.edt = edt;
+        (self.edt_half, self.dist_v_half, self.integral) = half;
+        self.clear_row.iter_mut().enumerate().for_each(|(r, done)| *done = r % 2 == 0);
     }
 
     /// Depth per pixel and the up direction.
@@ -248,7 +322,6 @@ impl Lander {
     }
 
     fn mask(&mut self, frame: &Frame) {
-        let (h, w) = (self.height, self.width);
         let min_p = self.params.min_p_h;
         for (safe, &p) in self.safe.iter_mut().zip(&self.p_h) {
             *safe = p >= min_p;
@@ -256,48 +329,59 @@ impl Lander {
         if !frame.depth {
             return;
         }
-        // With depth: the surface normal (cross product of central differences, NORMAL_STEP
-        // pixels either side) within max_slope of up; unknown depth or no up is unsafe. Compared
-        // squared, unnormalised: (up . n)^2 >= cos^2 |n|^2 with up . n > 0 (n facing the camera).
+        // With depth: the surface normal within max_slope of up; unknown depth or no up is unsafe.
         let Some(up) = frame.up.map(|u| u.map(|c| c as f32)) else {
             self.safe.fill(false);
             return;
         };
+        let w = self.width;
+        let mut safe = std::mem::take(&mut self.safe);
+        {
+            let (me, rows) = (&*self, RowSlice::new(&mut safe));
+            // SAFETY: row y's job alone touches row y.
+            me.pool.for_each_row(me.height, &|y| me.slope_row(up, y, unsafe { rows.range(y * w, w) }));
+        }
+        self.safe = safe;
+    }
+
+    /// Marks unsafe the pixels of row `y` whose depth normal (the cross product of central
+    /// differences, NORMAL_STEP pixels either side) is steeper than max_slope from `up`, or unknown.
+    /// Compared squared, unnormalised: (up . n)^2 >= cos^2 |n|^2 with up . n > 0 (n facing the camera).
+    fn slope_row(&self, up: [f32; 3], y: usize, safe: &mut [bool]) {
+        let (h, w) = (self.height, self.width);
         let cos2 = ((self.params.max_slope_deg as f64).to_radians().cos().powi(2)) as f32;
         let s = NORMAL_STEP;
-        for y in 0..h {
-            for x in 0..w {
-                let i = y * w + x;
-                if !self.safe[i] {
-                    continue;
-                }
-                if x < s || y < s || x + s >= w || y + s >= h {
-                    self.safe[i] = false;
-                    continue;
-                }
-                let (a, b, c, d) = (self.point32(x + s, y), self.point32(x - s, y), self.point32(x, y + s), self.point32(x, y - s));
-                let dx = [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
-                let dy = [c[0] - d[0], c[1] - d[1], c[2] - d[2]];
-                let mut n = [dx[1] * dy[2] - dx[2] * dy[1], dx[2] * dy[0] - dx[0] * dy[2], dx[0] * dy[1] - dx[1] * dy[0]];
-                if n[2] > 0.0 {
-                    n = [-n[0], -n[1], -n[2]];
-                }
-                let along = up[0] * n[0] + up[1] * n[1] + up[2] * n[2];
-                let n2 = n[0] * n[0] + n[1] * n[1] + n[2] * n[2];
-                // NaN (unknown depth) fails the comparison: unsafe.
-                self.safe[i] = along > 0.0 && along * along >= cos2 * n2;
+        for (x, safe) in safe.iter_mut().enumerate() {
+            if !*safe {
+                continue;
             }
+            if x < s || y < s || x + s >= w || y + s >= h {
+                *safe = false;
+                continue;
+            }
+            let (a, b, c, d) = (self.point32(x + s, y), self.point32(x - s, y), self.point32(x, y + s), self.point32(x, y - s));
+            let dx = [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
+            let dy = [c[0] - d[0], c[1] - d[1], c[2] - d[2]];
+            let mut n = [dx[1] * dy[2] - dx[2] * dy[1], dx[2] * dy[0] - dx[0] * dy[2], dx[0] * dy[1] - dx[1] * dy[0]];
+            if n[2] > 0.0 {
+                n = [-n[0], -n[1], -n[2]];
+            }
+            let along = up[0] * n[0] + up[1] * n[1] + up[2] * n[2];
+            let n2 = n[0] * n[0] + n[1] * n[1] + n[2] * n[2];
+            // NaN (unknown depth) fails the comparison: unsafe.
+            *safe = along > 0.0 && along * along >= cos2 * n2;
         }
     }
 
-    fn integrate(&mut self) {
+    /// Prefix sums of P(H) into `integral`, `(height + 1) x (width + 1)`.
+    fn integrate(&self, integral: &mut [f64]) {
         let (h, w) = (self.height, self.width);
         let iw = w + 1;
         for y in 0..h {
             let mut row = 0.0f64;
             for x in 0..w {
                 row += self.p_h[y * w + x] as f64;
-                self.integral[(y + 1) * iw + x + 1] = self.integral[y * iw + x + 1] + row;
+                integral[(y + 1) * iw + x + 1] = integral[y * iw + x + 1] + row;
             }
         }
     }
@@ -329,42 +413,63 @@ impl Lander {
         Some((z / k.fx, stretch))
     }
 
+    /// The clearance's even rows (the transform's second pass) and the candidates' scores on
+    /// them, row by row over the pool; then each block's best candidate.
     fn scores(&mut self, frame: &Frame) {
         let (h, w) = (self.height, self.width);
-        let p = self.params;
-        let half_diag = ((h * h + w * w) as f32).sqrt() / 2.0;
-        // Candidates on every other row and column: a quarter of the work, centres within a pixel
-        // of the best; each pick is then measured exactly at full resolution.
-        self.score.fill(f32::NEG_INFINITY);
-        for y in (0..h).step_by(2) {
-            for x in (0..w).step_by(2) {
-                let i = y * w + x;
-                let c = self.clear[i];
-                if !self.safe[i] {
-                    continue;
-                }
-                // (clearance, distance to V, required) in one unit; candidates by the optimistic bound.
-                let (clear, dv, need) = if frame.metric {
-                    let Some((m, stretch)) = self.scale(frame, x, y) else { continue };
-                    if c * m * stretch * 1.25 < p.radius_m {
-                        continue;
-                    }
-                    (c * m, self.dist_v_est(x, y) * m, p.radius_m)
-                } else {
-                    if c < p.radius_px {
-                        continue;
-                    }
-                    (c, self.dist_v_est(x, y), p.radius_px)
-                };
-                let conf = self.box_mean(x, y, (c / std::f32::consts::SQRT_2).clamp(1.0, 32.0) as usize);
-                let (dx, dy) = (x as f32 + 0.5 - w as f32 / 2.0, y as f32 + 0.5 - h as f32 / 2.0);
-                let centre = (dx * dx + dy * dy).sqrt() / half_diag;
-                self.score[i] = score(&p, clear / need, conf, dv / need, centre);
-            }
+        let (mut clear, mut score) = (std::mem::take(&mut self.clear), std::mem::take(&mut self.score));
+        {
+            let me = &*self;
+            let (clear_rows, score_rows) = (RowSlice::new(&mut clear), RowSlice::new(&mut score));
+            me.pool.for_each_row_on(h.div_ceil(2), &|thread, j| {
+                let y = 2 * j;
+                // SAFETY: job j alone touches rows 2j and 2j + 1 of `clear` and `score`.
+                let (c, s) = unsafe { (clear_rows.range(y * w, w), score_rows.range(y * w, ((h - y).min(2)) * w)) };
+                me.edt.row_with(y, &mut lock(&me.envelopes[thread]), c);
+                c.iter_mut().for_each(|v| *v = (*v - 0.5).max(0.0));
+                // Odd rows hold no candidates.
+                s[w..].fill(f32::NEG_INFINITY);
+                me.score_row(frame, y, c, &mut s[..w]);
+            });
         }
+        (self.clear, self.score) = (clear, score);
         let bw = w.div_ceil(BLOCK);
         for b in 0..self.block_best.len() {
             self.block_best[b] = self.block_max(b % bw, b / bw);
+        }
+    }
+
+    /// Scores of row `y`'s candidates into `score` from its clearance `clear`.
+    fn score_row(&self, frame: &Frame, y: usize, clear: &[f32], score: &mut [f32]) {
+        let (h, w) = (self.height, self.width);
+        let p = self.params;
+        let half_diag = ((h * h + w * w) as f32).sqrt() / 2.0;
+        let dy = y as f32 + 0.5 - h as f32 / 2.0;
+        score.fill(f32::NEG_INFINITY);
+        // Candidates on every other row and column: a quarter of the work, centres within a pixel
+        // of the best; each pick is then measured exactly at full resolution.
+        for x in (0..w).step_by(2) {
+            let c = clear[x];
+            if !self.safe[y * w + x] {
+                continue;
+            }
+            // (clearance, distance to V, required) in one unit; candidates by the optimistic bound.
+            let (clear, dv, need) = if frame.metric {
+                let Some((m, stretch)) = self.scale(frame, x, y) else { continue };
+                if c * m * stretch * 1.25 < p.radius_m {
+                    continue;
+                }
+                (c * m, self.dist_v_est(x, y) * m, p.radius_m)
+            } else {
+                if c < p.radius_px {
+                    continue;
+                }
+                (c, self.dist_v_est(x, y), p.radius_px)
+            };
+            let conf = self.box_mean(x, y, (c / std::f32::consts::SQRT_2).clamp(1.0, 32.0) as usize);
+            let dx = x as f32 + 0.5 - w as f32 / 2.0;
+            let centre = (dx * dx + dy * dy).sqrt() / half_diag;
+            score[x] = score_of(&p, clear / need, conf, dv / need, centre);
         }
     }
 
@@ -551,7 +656,7 @@ impl Lander {
         };
         let half_diag = ((h * h + w * w) as f32).sqrt() / 2.0;
         let centre = (site.x - w as f32 / 2.0).hypot(site.y - h as f32 / 2.0) / half_diag;
-        site.score = score(&p, need, site.confidence, dv, centre);
+        site.score = score_of(&p, need, site.confidence, dv, centre);
         Some((site, disc_px))
     }
 
@@ -621,7 +726,7 @@ impl Lander {
 }
 
 /// The documented score: each term in [0, 1], weighted.
-fn score(p: &LandingParams, clear_ratio: f32, confidence: f32, dist_v_ratio: f32, centre: f32) -> f32 {
+fn score_of(p: &LandingParams, clear_ratio: f32, confidence: f32, dist_v_ratio: f32, centre: f32) -> f32 {
     let [wc, wp, wv, wm] = p.weights;
     wc * clear_ratio.clamp(0.0, 3.0) / 3.0
         + wp * confidence

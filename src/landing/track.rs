@@ -5,6 +5,7 @@
 use super::extract::Lander;
 use super::geometry::{apply, ground_homography, inverse, M3};
 use super::{Camera, FrameStatus, LandingParams, Sites};
+use crate::cpu::threads::RowSlice;
 use crate::{Error, Result};
 
 /// Signature grid for detecting a change of view.
@@ -125,8 +126,8 @@ impl LandingTracker {
         Ok(LandingTracker {
             lander,
             params,
-            log_odds: vec![0.0; n],
-            warped: vec![0.0; n],
+            log_odds: crate::alloc::filled(n, 0.0, "landing tracker log-odds")?,
+            warped: crate::alloc::filled(n, 0.0, "landing tracker warped map")?,
             sig: vec![0.0; SIG_H * SIG_W],
             prev_sig: vec![0.0; SIG_H * SIG_W],
             tracks: Vec::with_capacity(MAX_TRACKS),
@@ -145,8 +146,8 @@ impl LandingTracker {
     }
 
     /// The fused P(H) map, `[H, W]`.
-    pub fn fused(&mut self) -> &[f32] {
-        self.lander.maps_mut().0
+    pub fn fused(&self) -> &[f32] {
+        self.lander.p_h()
     }
 
     /// Forgets everything (a new sequence).
@@ -202,16 +203,23 @@ impl LandingTracker {
         self.frames += 1;
         // Fuse, and hand the fused P(H) with this frame's V mask to the lander.
         let (decay, max) = (self.params.decay, self.params.max_log_odds);
-        let (p_h, is_v) = self.lander.maps_mut();
-        for (i, p) in probs.chunks_exact(3).enumerate() {
-            let finite = p.iter().all(|v| v.is_finite());
-            // A non-finite frame pixel is evidence of nothing safe: it pulls towards unsafe.
-            let q = if finite { p[0].clamp(0.02, 0.98) } else { 0.02 };
-            let l = (decay * self.log_odds[i] + (q / (1.0 - q)).ln()).clamp(-max, max);
-            self.log_odds[i] = l;
-            p_h[i] = 1.0 / (1.0 + (-l).exp());
-            is_v[i] = finite && p[1] > p[0] && p[1] > p[2];
+        let mut log_odds = std::mem::take(&mut self.log_odds);
+        {
+            let rows = RowSlice::new(&mut log_odds);
+            self.lander.fill_maps(&|y, p_h, is_v| {
+                // SAFETY: row y's job alone touches row y.
+                let l_row = unsafe { rows.range(y * w, w) };
+                for (((p, l), ph), v) in probs[y * w * 3..(y + 1) * w * 3].chunks_exact(3).zip(l_row).zip(p_h).zip(is_v) {
+                    let finite = p[0].is_finite() & p[1].is_finite() & p[2].is_finite();
+                    // A non-finite frame pixel is evidence of nothing safe: it pulls towards unsafe.
+                    let q = if finite { p[0].clamp(0.02, 0.98) } else { 0.02 };
+                    *l = (decay * *l + (q / (1.0 - q)).ln()).clamp(-max, max);
+                    *ph = 1.0 / (1.0 + (-*l).exp());
+                    *v = finite & (p[1] > p[0]) & (p[1] > p[2]);
+                }
+            });
         }
+        self.log_odds = log_odds;
         let sites = self.lander.run(depth, camera)?;
         self.out.sites.clear();
         self.out.sites.extend_from_slice(&sites.sites);
@@ -223,14 +231,21 @@ impl LandingTracker {
         self.sig.fill(0.0);
         let (gh, gw) = (SIG_H.min(h), SIG_W.min(w));
         for y in 0..h {
+            let row = &mut self.sig[(y * gh / h) * SIG_W..][..gw];
+            // Cell cx = floor(x gw / w), stepped instead of divided per pixel: it moves on when
+            // x reaches ceil((cx + 1) w / gw).
+            let (mut cx, mut next) = (0, w.div_ceil(gw));
             for x in 0..w {
+                while x >= next {
+                    cx += 1;
+                    next = ((cx + 1) * w).div_ceil(gw);
+                }
                 let i = y * w + x;
-                let v = match rgb {
+                row[cx] += match rgb {
                     Some(rgb) => (0.299 * rgb[3 * i] as f32 + 0.587 * rgb[3 * i + 1] as f32 + 0.114 * rgb[3 * i + 2] as f32) / 255.0,
                     None if probs[3 * i].is_finite() => probs[3 * i],
                     None => 0.0,
                 };
-                self.sig[(y * gh / h) * SIG_W + x * gw / w] += v;
             }
         }
         for cy in 0..gh {
@@ -325,8 +340,7 @@ impl LandingTracker {
             s.frames = t.hits;
         }
         let min_p = self.lander.params().min_p_h;
-        let (fused, _) = self.lander.maps_mut();
-        let fused: &[f32] = fused;
+        let fused = self.lander.p_h();
         self.tracks.retain_mut(|t| {
             if t.seen {
                 return true;
