@@ -200,14 +200,19 @@ pub fn dataset(dir: &Path) -> Result<(Vec<String>, (usize, usize))> {
     Ok((frames, size))
 }
 
-/// A regular file of at most `limit` bytes, whole.
-fn read_limited(path: &Path, limit: u64) -> Result<Vec<u8>> {
-    let (mut file, len) = crate::files::open_regular(path)?;
+/// A regular file of at most `limit` bytes, whole (a file that grows past the limit while being
+/// read is refused too: the read stops one byte past it).
+pub(crate) fn read_limited(path: &Path, limit: u64) -> Result<Vec<u8>> {
+    let (file, len) = crate::files::open_regular(path)?;
+    let too_big = |n: u64| Error::InvalidArgument(format!("{}: {n} bytes, more than such a file may hold ({limit})", path.display()));
     if len > limit {
-        return Err(Error::InvalidArgument(format!("{}: {len} bytes, more than such a file may hold ({limit})", path.display())));
+        return Err(too_big(len));
     }
     let mut bytes = Vec::with_capacity(len as usize);
-    std::io::Read::read_to_end(&mut file, &mut bytes).map_err(|e| Error::io(path, e))?;
+    std::io::Read::read_to_end(&mut std::io::Read::take(file, limit + 1), &mut bytes).map_err(|e| Error::io(path, e))?;
+    if bytes.len() as u64 > limit {
+        return Err(too_big(bytes.len() as u64));
+    }
     Ok(bytes)
 }
 

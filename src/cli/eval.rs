@@ -28,11 +28,21 @@ pub struct Args {
     /// Clearance radius for --landing, metres.
     #[arg(long, default_value_t = 1.5)]
     radius_m: f32,
+    /// For --landing: a depth model whose depth the sites are measured on (slope, roughness and
+    /// metres from it) instead of the flat ground below the camera's pose.
+    #[arg(long)]
+    depth_model: Option<PathBuf>,
 }
 
 pub fn run(a: Args) -> Result<()> {
     let model = Model::load(&a.model)?;
     let second = a.stage2.as_deref().map(Model::load).transpose()?;
+    if a.landing && a.stage2.is_some() {
+        return Err(Error::InvalidArgument("--stage2 evaluates HVO maps; with --landing give the depth model as --depth-model".into()));
+    }
+    if !a.landing && a.depth_model.is_some() {
+        return Err(Error::InvalidArgument("--depth-model is for --landing; a two-stage HVO evaluation takes --stage2".into()));
+    }
     let (frames, size) = safeuav::eval::dataset(&a.data)?;
     let bar = indicatif::ProgressBar::new(frames.len() as u64);
     if frames.len() < 2 {
@@ -40,7 +50,8 @@ pub fn run(a: Args) -> Result<()> {
     }
     let value = if a.landing {
         let params = safeuav::landing::LandingParams { radius_m: a.radius_m, ..Default::default() };
-        let r = safeuav::landing::eval::evaluate(&model, &a.data, &a.device.config(size, 1), params, &|| bar.inc(1))?;
+        let depth_model = a.depth_model.as_deref().map(Model::load).transpose()?;
+        let r = safeuav::landing::eval::evaluate(&model, depth_model.as_ref(), &a.data, &a.device.config(size, 1), params, &|| bar.inc(1))?;
         bar.finish_and_clear();
         let pct = |a: usize, b: usize| if b == 0 { "n/a".to_string() } else { format!("{:.1} %", 100.0 * a as f64 / b as f64) };
         out!("{} frames, clearance radius {} m", r.frames, r.radius_m)?;

@@ -85,6 +85,7 @@ pub fn run(mut a: Args) -> Result<()> {
     let tparams = TrackerParams { confirm_frames: a.confirm, ..Default::default() };
     let mut tracker = LandingTracker::new(h, w, params, tparams)?;
     let stems = check_outputs(&a)?;
+    let cameras = Cameras::new(&a.camera)?;
     let config = EngineConfig { softmax: true, ..a.device.config(a.size, 1) };
     let mut engine = Engine::new(&model, &config)?;
     let mut depth_engine = depth_model.as_ref().map(|m| Engine::new(m, &a.device.config(a.size, 1))).transpose()?;
@@ -103,7 +104,7 @@ pub fn run(mut a: Args) -> Result<()> {
     for (image, stem) in a.images.iter().zip(&stems) {
         let frame = images::load(image, h, w)?;
         let (fh, fw) = frame.resized_from.unwrap_or((h, w));
-        let camera = camera_for(&a.camera, stem, (fh, fw), (h, w))?;
+        let camera = cameras.get(stem, (fh, fw), (h, w))?;
         engine.infer(safeuav::Input::Rgb8 { data: &frame.rgb, row_stride: w * 3 }, Output::F32(&mut probs))?;
         if let Some(e) = &mut depth_engine {
             e.infer(safeuav::Input::Rgb8 { data: &frame.rgb, row_stride: w * 3 }, Output::F32(&mut depth))?;
@@ -165,21 +166,45 @@ fn describe(s: &landing::Sites) -> String {
 }
 
 /// The camera of a frame, its intrinsics scaled to the net's size.
-fn camera_for(arg: &Option<PathBuf>, stem: &str, (fh, fw): (usize, usize), (h, w): (usize, usize)) -> Result<Camera> {
-    let Some(p) = arg else { return Ok(Camera::default()) };
-    let file = if p.is_dir() { p.join(format!("{stem}.json")) } else { p.clone() };
-    let (f, len) = safeuav::files::open_regular(&file)?;
+/// Where each frame's camera comes from: nowhere, one file read once, or a folder of per-frame files.
+enum Cameras {
+    None,
+    One(Camera),
+    PerFrame(PathBuf),
+}
+
+impl Cameras {
+    fn new(arg: &Option<PathBuf>) -> Result<Cameras> {
+        Ok(match arg {
+            None => Cameras::None,
+            Some(p) if p.is_dir() => Cameras::PerFrame(p.clone()),
+            Some(p) => Cameras::One(read_camera(p)?),
+        })
+    }
+
+    /// The camera of frame `stem`, its intrinsics scaled from the frame's `(fh, fw)` to the nets' `(h, w)`.
+    fn get(&self, stem: &str, (fh, fw): (usize, usize), (h, w): (usize, usize)) -> Result<Camera> {
+        let mut cam = match self {
+            Cameras::None => return Ok(Camera::default()),
+            Cameras::One(c) => *c,
+            Cameras::PerFrame(dir) => read_camera(&dir.join(format!("{stem}.json")))?,
+        };
+        if let Some(k) = &mut cam.intrinsics {
+            let (sx, sy) = (w as f32 / fw as f32, h as f32 / fh as f32);
+            (k.fx, k.cx, k.fy, k.cy) = (k.fx * sx, k.cx * sx, k.fy * sy, k.cy * sy);
+        }
+        Ok(cam)
+    }
+}
+
+fn read_camera(file: &std::path::Path) -> Result<Camera> {
+    let (f, len) = safeuav::files::open_regular(file)?;
     if len > 1 << 20 {
         return Err(Error::InvalidArgument(format!("camera {}: expected a small JSON file, found {len} bytes", file.display())));
     }
     let mut text = String::new();
-    std::io::Read::read_to_string(&mut std::io::Read::take(f, 1 << 20), &mut text).map_err(|e| Error::io(&file, e))?;
-    let mut cam = Camera::from_json(&text).map_err(|e| Error::InvalidArgument(format!("camera {}: {e}", file.display())))?;
-    if let Some(k) = &mut cam.intrinsics {
-        let (sx, sy) = (w as f32 / fw as f32, h as f32 / fh as f32);
-        (k.fx, k.cx, k.fy, k.cy) = (k.fx * sx, k.cx * sx, k.fy * sy, k.cy * sy);
-    }
-    Ok(cam)
+    std::io::Read::read_to_string(&mut std::io::Read::take(f, 1 << 20), &mut text).map_err(|e| Error::io(file, e))?;
+    Camera::from_json(&text).map_err(|e| Error::InvalidArgument(format!("camera {}: {e}", file.display())))
 }
 
 /// Stems of the frames; refuses outputs that would overwrite an input or each other.

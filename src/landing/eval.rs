@@ -1,13 +1,13 @@
 //! Landing sites against a dataset's ground truth (`safeuav eval --landing`): per frame, the HVO
-//! model's sites (camera pose from `camera/NAME.json`, no depth model), checked with the true
-//! classes and depth.
+//! model's sites (camera pose from `camera/NAME.json`; depth from a depth model when one is given,
+//! else the flat-ground depth of the pose), checked with the true classes and depth.
 //!
 //! Truly safe: the site's pixel is truly H, and every pixel whose true 3-D point lies within the
 //! radius of the site's true 3-D point is truly H (brute force over the frame). A frame has a safe
 //! area when some truly-H pixel's clearance in the true-H distance transform, at that pixel's
 //! metres per pixel across the image (a lower bound of its metric clearance), covers the radius;
 //! failing that, when the lander run on the true classes and true depth finds a site that passes
-//! the brute-force check.
+//! the brute-force check, or when the model's own first site passes it (a witness).
 
 use super::{Camera, Lander, LandingParams, Site};
 use crate::eval::{dataset, read_depth, read_labels};
@@ -75,14 +75,41 @@ fn truly_safe(s: &Site, hvo: &[u8], depth: &[f32], k: &super::Intrinsics, (h, w)
     true
 }
 
-/// Evaluates the sites of HVO `model` on the dataset in `dir`; `progress` after each frame.
-pub fn evaluate(model: &Model, dir: &Path, config: &EngineConfig, params: LandingParams, progress: &dyn Fn()) -> Result<LandingReport> {
+/// Evaluates the sites of HVO `model` on the dataset in `dir`, with the depth of `depth_model`
+/// when given; `progress` after each frame.
+pub fn evaluate(
+    model: &Model,
+    depth_model: Option<&Model>,
+    dir: &Path,
+    config: &EngineConfig,
+    params: LandingParams,
+    progress: &dyn Fn(),
+) -> Result<LandingReport> {
     let (frames, (h, w)) = dataset(dir)?;
-    let config = EngineConfig { height: h, width: w, batch: 1, softmax: true, ..config.clone() };
-    let mut engine = Engine::new(model, &config)?;
+    let config = EngineConfig { height: h, width: w, batch: 1, ..config.clone() };
+    if model.meta.task != crate::model::Task::Hvo || !crate::frame::takes_rgb8(&model.meta) {
+        return Err(Error::InvalidArgument(format!(
+            "landing eval: expected an HVO model on RGB frames, found a {} model on '{}'",
+            model.meta.task.name(),
+            model.meta.inputs_string()
+        )));
+    }
+    if let Some(d) = depth_model {
+        if d.meta.task != crate::model::Task::Depth || !crate::frame::takes_rgb8(&d.meta) {
+            return Err(Error::InvalidArgument(format!(
+                "landing eval: expected a depth model on RGB frames, found a {} model on '{}'",
+                d.meta.task.name(),
+                d.meta.inputs_string()
+            )));
+        }
+    }
+    let mut engine = Engine::new(model, &EngineConfig { softmax: true, ..config.clone() })?;
+    let mut depth_engine = depth_model.map(|m| Engine::new(m, &config)).transpose()?;
+    let depth_scale = depth_model.and_then(|m| m.meta.depth_scale).unwrap_or(1.0);
+    let mut predicted = vec![0.0f32; h * w];
     let mut lander = Lander::new(h, w, params)?;
     let mut truth_lander = Lander::new(h, w, params)?;
-    let mut edt = super::edt::Edt::new(h, w);
+    let mut edt = super::edt::Edt::new(h, w)?;
     let mut clear = vec![0.0f32; h * w];
     let mut probs = vec![0.0f32; h * w * 3];
     let mut truth_probs = vec![0.0f32; h * w * 3];
@@ -105,14 +132,20 @@ pub fn evaluate(model: &Model, dir: &Path, config: &EngineConfig, params: Landin
         let hvo = read_labels(&dir.join("hvo").join(format!("{name}.png")), (h, w))?;
         let depth = read_depth(&dir.join("depth").join(format!("{name}.npy")), (h, w))?;
         let cam_path = dir.join("camera").join(format!("{name}.json"));
-        let text = std::fs::read_to_string(&cam_path).map_err(|e| Error::io(&cam_path, e))?;
+        let text = String::from_utf8(crate::eval::read_limited(&cam_path, 1 << 20)?)
+            .map_err(|_| Error::InvalidArgument(format!("{}: expected UTF-8 JSON", cam_path.display())))?;
         let camera = Camera::from_json(&text).map_err(|e| Error::InvalidArgument(format!("{}: {e}", cam_path.display())))?;
         let Some(k) = camera.intrinsics else {
             return Err(Error::InvalidArgument(format!("{}: expected intrinsics fx, fy, cx, cy", cam_path.display())));
         };
-        engine.infer(crate::Input::Rgb8 { data: &frame.rgb, row_stride: w * 3 }, Output::F32(&mut probs))?;
+        let input = || crate::Input::Rgb8 { data: &frame.rgb, row_stride: w * 3 };
+        engine.infer(input(), Output::F32(&mut probs))?;
+        if let Some(e) = &mut depth_engine {
+            e.infer(input(), Output::F32(&mut predicted))?;
+            predicted.iter_mut().for_each(|d| *d *= depth_scale);
+        }
         let start = std::time::Instant::now();
-        let sites = lander.extract(&probs, None, &camera)?;
+        let sites = lander.extract(&probs, depth_engine.as_ref().map(|_| &predicted[..]), &camera)?;
         times.push(start.elapsed().as_secs_f64() * 1e3);
         let safe: Vec<bool> = sites.sites.iter().map(|s| truly_safe(s, &hvo, &depth, &k, (h, w), params.radius_m)).collect();
         let top = sites.sites.first().map(|_| safe[0]);
@@ -120,10 +153,13 @@ pub fn evaluate(model: &Model, dir: &Path, config: &EngineConfig, params: Landin
         r.all_sites_safe += safe.iter().filter(|&&s| s).count();
         // Does the frame truly hold such an area?
         edt.run(|i| hvo[i] != 0, &mut clear);
-        let mut has = (0..h * w).any(|i| {
-            let z = depth[i];
-            hvo[i] == 0 && z.is_finite() && (clear[i] - 0.5) * z / k.fx >= params.radius_m
-        });
+        // A first site that passes the brute-force check is itself a witness of an area.
+        let mut has = top == Some(true);
+        has = has
+            || (0..h * w).any(|i| {
+                let z = depth[i];
+                hvo[i] == 0 && z.is_finite() && (clear[i] - 0.5) * z / k.fx >= params.radius_m
+            });
         if !has {
             for (i, &c) in hvo.iter().enumerate() {
                 truth_probs[i * 3..i * 3 + 3].copy_from_slice(&[0, 1, 2].map(|j| if j == c { 1.0 } else { 0.0 }));
