@@ -152,19 +152,27 @@ def main():
         print(json.dumps(entry), flush=True)
         if sign * entry[key] < best:
             best, best_entry = sign * entry[key], entry
-            torch.save({k: v.cpu() for k, v in model.state_dict().items()}, a.out)
+            torch.save({k: v.cpu() for k, v in model.state_dict().items()}, a.out + ".tmp")
+            os.replace(a.out + ".tmp", a.out)
+        # Log and provenance after every epoch, so a run stopped early still says what it made.
+        write_records(a, command, log, best_entry, began)
+
+
+def write_records(a, command, log, best_entry, began):
     if a.log:
-        with open(a.log, "w") as f:
+        with open(a.log + ".tmp", "w") as f:
             json.dump({"args": vars(a), "command": command, "epochs": log}, f, indent=1)
+        os.replace(a.log + ".tmp", a.log)
     if a.meta:
         meta = {"train.command": command, "train.dataset": json.dumps(dataset_info(a.data)),
                 "train.validation_dataset": json.dumps(dataset_info(a.val)), "train.task": a.task,
-                "train.depth_factor": str(a.depth_factor), "train.epochs": str(a.epochs),
+                "train.depth_factor": str(a.depth_factor), "train.epochs": str(len(log)),
                 "train.best_epoch": str(best_entry["epoch"]), "train.seconds": str(round(time.time() - began)),
                 "train.torch": torch.__version__,
                 "train.validation": json.dumps({k: v for k, v in best_entry.items() if k.startswith("val_")})}
-        with open(a.meta, "w") as f:
+        with open(a.meta + ".tmp", "w") as f:
             json.dump(meta, f, indent=1)
+        os.replace(a.meta + ".tmp", a.meta)
 
 
 if __name__ == "__main__":
