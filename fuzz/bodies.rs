@@ -3,6 +3,7 @@
 //! regression through them. Each body panics (which libFuzzer reports) only on a bug of the engine.
 #![allow(dead_code)]
 
+use safeuav::capi::landing::*;
 use safeuav::capi::*;
 use safeuav::model::{convert, find_net, read_checkpoint_bytes, ColorOrder, ConvertOptions, DType, ModelMeta, Normalize, Task};
 use safeuav::{Arch, Model};
@@ -187,4 +188,116 @@ pub fn capi(data: &[u8]) {
             }
         }
     }
+}
+
+/// A float from the fuzzer: mostly probabilities, sometimes a value a broken caller would pass.
+fn float(b: &mut Bytes) -> f32 {
+    match b.u8() {
+        0..=199 => b.u8() as f32 / 255.0,
+        200..=239 => {
+            [f32::NAN, f32::INFINITY, f32::NEG_INFINITY, -1.0, 0.0, 1.0, 1e30, -1e30, f32::MIN_POSITIVE, 2.0][b.u8() as usize % 10]
+        }
+        _ => f32::from_bits(b.u32()),
+    }
+}
+
+/// The landing C ABI (`suav_lander_*`, `suav_softmax`) on fuzzed maps, depths, cameras, motions,
+/// parameters and lengths: every call returns a status; a successful one reports at most `top`
+/// (and at most `cap`) sites whose values are in range, and a failed one reports no site.
+pub fn landing(data: &[u8]) {
+    let mut b = Bytes(data);
+    let (h, w) = match b.u8() % 8 {
+        0 => (b.u32() % 5000, b.u32() % 5000), // mostly refused (or large: skipped below)
+        _ => (1 + b.u8() as u32 % 40, 1 + b.u8() as u32 % 40),
+    };
+    if h as u64 * w as u64 > 64 * 64 && h <= 4096 && w <= 4096 {
+        return; // accepted and too slow to fuzz; tests/landing.rs runs full frames
+    }
+    let mut params = std::mem::MaybeUninit::uninit();
+    unsafe { suav_landing_params_default(params.as_mut_ptr()) };
+    let mut params = unsafe { params.assume_init() };
+    if b.u8() & 1 == 1 {
+        params.radius_m = float(&mut b) * 5.0;
+        params.radius_px = float(&mut b) * 10.0;
+        params.top = b.u8() as u32 % 70;
+        params.min_p_h = float(&mut b);
+        params.max_slope_deg = float(&mut b) * 90.0;
+        params.max_roughness_m = float(&mut b);
+        params.confirm_frames = b.u8() as u32 % 6;
+        params.decay = float(&mut b);
+    }
+    let mut l = std::ptr::null_mut();
+    let with_params = b.u8() & 1 == 1;
+    let s = unsafe { suav_lander_create(h, w, if with_params { &params } else { std::ptr::null() }, &mut l) };
+    if s != suav_status::SUAV_OK {
+        assert!(l.is_null(), "a refused create returned a handle");
+        return;
+    }
+    let top = if with_params { params.top as usize } else { 5 };
+    let n = (h * w) as usize;
+    for _ in 0..4 {
+        let probs_len = if b.u8() % 8 == 0 { b.usize() % (4 * n * 3 + 1) } else { n * 3 };
+        let mut probs: Vec<f32> = (0..probs_len).map(|_| float(&mut b)).collect();
+        if b.u8() & 1 == 0 && probs_len % 3 == 0 {
+            let _ = unsafe { suav_softmax(probs.as_mut_ptr(), probs.len(), 3) };
+        }
+        let depth: Option<Vec<f32>> = match b.u8() % 4 {
+            0 => Some((0..n).map(|_| 1.0 + float(&mut b) * 100.0).collect()),
+            1 => Some((0..b.usize() % (2 * n + 1)).map(|_| float(&mut b) * 50.0).collect()),
+            _ => None,
+        };
+        let camera = (b.u8() & 1 == 1).then(|| suav_camera {
+            fx: float(&mut b) * 100.0,
+            fy: float(&mut b) * 100.0,
+            cx: float(&mut b) * w as f32,
+            cy: float(&mut b) * h as f32,
+            altitude_m: float(&mut b) * 100.0,
+            tilt_deg: float(&mut b) * 100.0,
+            heading_deg: float(&mut b) * 360.0,
+            position_m: [float(&mut b), float(&mut b), float(&mut b) * 100.0],
+        });
+        let homography: Vec<f64> = (0..9).map(|_| float(&mut b) as f64).collect();
+        let cap = b.u8() as usize % 10;
+        let mut sites = vec![suav_site::default(); cap];
+        let (mut count, mut status) = (usize::MAX, suav_frame_status::SUAV_CONFIRMED);
+        let (dp, dl) = depth.as_ref().map_or((std::ptr::null(), 0), |d| (d.as_ptr(), d.len()));
+        let cam = camera.as_ref().map_or(std::ptr::null(), |c| c as *const suav_camera);
+        let sp = if cap == 0 { std::ptr::null_mut() } else { sites.as_mut_ptr() };
+        let s = match b.u8() % 4 {
+            0 => unsafe { suav_lander_extract(l, probs.as_ptr(), probs.len(), dp, dl, cam, sp, cap, &mut count, &mut status) },
+            k => {
+                let motion =
+                    [suav_motion::SUAV_MOTION_UNKNOWN, suav_motion::SUAV_MOTION_HOMOGRAPHY, suav_motion::SUAV_MOTION_POSES][k as usize - 1];
+                unsafe {
+                    suav_lander_update(
+                        l,
+                        probs.as_ptr(),
+                        probs.len(),
+                        dp,
+                        dl,
+                        cam,
+                        motion,
+                        homography.as_ptr(),
+                        sp,
+                        cap,
+                        &mut count,
+                        &mut status,
+                    )
+                }
+            }
+        };
+        if s != suav_status::SUAV_OK {
+            assert_eq!((count, status), (0, suav_frame_status::SUAV_NO_SITE), "a failed call ({s:?}) must report no site");
+            continue;
+        }
+        assert!(count <= cap && count <= top, "{count} sites, cap {cap}, top {top}");
+        assert!(count == 0 || status != suav_frame_status::SUAV_NO_SITE, "{count} sites with status 'no site'");
+        for s in &sites[..count] {
+            assert!(s.x >= 0.0 && s.y >= 0.0 && s.x <= w as f32 && s.y <= h as f32, "{s:?}");
+            assert!((0.0..=1.0).contains(&s.confidence) && s.score.is_finite() && s.radius_px.is_finite(), "{s:?}");
+            assert!(!s.radius_m.is_infinite() && !s.distance_m.is_infinite(), "{s:?}");
+        }
+    }
+    unsafe { suav_lander_destroy(l) };
+    unsafe { suav_lander_destroy(l) }; // a second destroy is a no-op
 }

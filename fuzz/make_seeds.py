@@ -44,6 +44,20 @@ put("model_loader", "large", safetensors({"downBlock1.conv1.weight": ("BF16", [1
 put("model_loader", "no_meta", safetensors({"x": ("I32", [2], b"\0" * 8)}, None))
 
 # checkpoint: tiny PyTorch files in every layout the importer knows, and safetensors.
+
+def landing_seeds():
+    """Random bytes (fixed seed): the landing body reads every field from a byte stream, so any
+    bytes are a valid input; a small first byte picks a small map (see bodies::landing)."""
+    import random
+    r = random.Random(11)
+    for i in range(12):
+        n = r.choice([64, 300, 1200, 4000, 9000])
+        data = bytearray(r.getrandbits(8) for _ in range(n))
+        if i % 4 != 3:
+            data[0] = 1 + i % 7
+        put("landing", "seed%02d" % i, bytes(data))
+
+
 def save(obj, legacy=False):
     b = io.BytesIO()
     torch.save(obj, b, _use_new_zipfile_serialization=not legacy)
@@ -78,4 +92,7 @@ for i, (name, data) in enumerate([
 # capi: a few call sequences (the bytes pick config, calls and their arguments).
 for i, seq in enumerate([b"\0" * 40, bytes(range(64)), b"\x02\x01\x10\x00\x00\x00" + b"\x00" * 30 + b"\x05", b"\x03" * 48, b"\xff" * 64]):
     put("capi", f"seq{i}", seq)
+
+# landing: random byte streams (see landing_seeds).
+landing_seeds()
 print("seeds in", ROOT)

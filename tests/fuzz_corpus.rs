@@ -32,6 +32,7 @@ fn every_committed_fuzz_input_passes_its_target() {
         ("checkpoint", bodies::checkpoint),
         ("image", bodies::image),
         ("capi", bodies::capi),
+        ("landing", bodies::landing),
     ] {
         let n = replay(target, body);
         eprintln!("{target}: {n} inputs");
