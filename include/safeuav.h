@@ -117,7 +117,9 @@ typedef struct suav_landing_params {
 
 /* fx <= 0 or NaN: no intrinsics (no bearings, no metres). altitude NaN: no pose (metres then need
  * depth). position NaN: no position (SUAV_MOTION_POSES needs it). Tilt from straight down, heading
- * anticlockwise from the world's x axis, world z up; no roll. */
+ * anticlockwise from the world's x axis, world z up; no roll. Refused (SUAV_ERR_INVALID_ARGUMENT):
+ * fx or fy outside [0.01, 1e7] pixels, |cx| or |cy| above 1e7, altitude above 1e5 m, tilt outside
+ * [0, 90) degrees. */
 typedef struct suav_camera {
     float fx, fy, cx, cy;
     float altitude_m, tilt_deg, heading_deg;

@@ -306,6 +306,19 @@ fn bad_inputs_are_errors() {
     assert!(lander.extract(&probs, Some(&[1.0; 19]), &Camera { intrinsics: Some(K), pose: None }).is_err());
     let bad = Camera { intrinsics: Some(Intrinsics { fx: -1.0, ..K }), pose: None };
     assert!(lander.extract(&probs, None, &bad).is_err());
+    // Positive and finite but absurd: rays and metres would overflow into an 'infinitely large'
+    // site (what the landing fuzz target found).
+    for k in [Intrinsics { fx: 1e-30, ..K }, Intrinsics { fy: 1e30, ..K }, Intrinsics { cx: 1e20, ..K }] {
+        let e = lander.extract(&probs, None, &Camera { intrinsics: Some(k), pose: None }).unwrap_err().to_string();
+        assert!(e.contains("expected fx, fy in"), "{e}");
+    }
+    let high = Camera { intrinsics: Some(K), pose: Some(Pose { altitude_m: 1e30, tilt_deg: 10.0, heading_deg: 0.0, position_m: None }) };
+    assert!(lander.extract(&probs, None, &high).unwrap_err().to_string().contains("altitude in"));
+    // Depths near f32::MAX: whatever is found, no metre is infinite.
+    let huge = vec![3e38f32; 20];
+    let safe_probs: Vec<f32> = (0..20).flat_map(|_| [0.98, 0.01, 0.01]).collect();
+    let sites = lander.extract(&safe_probs, Some(&huge), &Camera { intrinsics: Some(K), pose: None }).unwrap();
+    assert!(sites.sites.iter().all(|s| s.radius_m.is_none_or(f32::is_finite) && s.distance_m.is_none_or(f32::is_finite)), "{sites:?}");
     assert!(Lander::new(0, 5, LandingParams::default()).is_err());
     assert!(Lander::new(4, 5, LandingParams { top: 0, ..Default::default() }).is_err());
     assert!(Lander::new(4, 5, LandingParams { radius_m: f32::NAN, ..Default::default() }).is_err());

@@ -637,7 +637,10 @@ impl Lander {
             let radius_m = r2.min(bound(wr)).sqrt() as f32;
             site.radius_m = Some(radius_m);
             site.dist_v_m = Some(v2.min(bound(wv)).sqrt().max(0.0) as f32);
-            if radius_m < p.radius_m {
+            // Metres that overflowed (absurd depths or intrinsics) say nothing: not a site.
+            let finite = [radius_m, site.dist_v_m.unwrap_or(0.0), site.distance_m.unwrap_or(0.0)].iter().all(|v| v.is_finite())
+                && site.position_m.is_some_and(|q| q.iter().all(|v| v.is_finite()));
+            if !finite || radius_m < p.radius_m {
                 return None;
             }
             (radius_m / p.radius_m, (p.radius_m / m).min(clear_px).max(1.0))

@@ -64,6 +64,13 @@ pub struct Pose {
     pub position_m: Option<[f32; 3]>,
 }
 
+/// Smallest and largest focal length a camera may declare, pixels.
+pub const MIN_FOCAL_PX: f32 = 0.01;
+/// See [`MIN_FOCAL_PX`]; also the bound on |cx| and |cy|.
+pub const MAX_FOCAL_PX: f32 = 1e7;
+/// Highest altitude a pose may declare, metres.
+pub const MAX_ALTITUDE_M: f32 = 1e5;
+
 /// What is known of the camera for one frame.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Camera {
@@ -120,19 +127,25 @@ impl Camera {
     /// Refuses values no camera has.
     pub fn check(&self) -> Result<()> {
         if let Some(k) = self.intrinsics {
-            if !(k.fx.is_finite() && k.fx > 0.0 && k.fy.is_finite() && k.fy > 0.0 && k.cx.is_finite() && k.cy.is_finite()) {
-                return Err(Error::InvalidArgument(format!("camera: expected positive finite fx, fy and finite cx, cy, found {k:?}")));
+            // Bounds a real camera is far inside; beyond them rays and metres overflow f32.
+            let focal = |f: f32| (MIN_FOCAL_PX..=MAX_FOCAL_PX).contains(&f);
+            let centre = |c: f32| c.is_finite() && c.abs() <= MAX_FOCAL_PX;
+            if !(focal(k.fx) && focal(k.fy) && centre(k.cx) && centre(k.cy)) {
+                return Err(Error::InvalidArgument(format!(
+                    "camera: expected fx, fy in [{MIN_FOCAL_PX}, {MAX_FOCAL_PX:e}] pixels and |cx|, |cy| <= {MAX_FOCAL_PX:e}, found {k:?}"
+                )));
             }
         }
         if let Some(p) = self.pose {
             let ok = p.altitude_m.is_finite()
                 && p.altitude_m > 0.0
+                && p.altitude_m <= MAX_ALTITUDE_M
                 && (0.0..90.0).contains(&p.tilt_deg)
                 && p.heading_deg.is_finite()
                 && p.position_m.is_none_or(|q| q.iter().all(|x| x.is_finite()));
             if !ok {
                 return Err(Error::InvalidArgument(format!(
-                    "camera pose: expected altitude > 0 m, tilt in [0, 90) degrees and finite heading and position, found {p:?}"
+                    "camera pose: expected altitude in (0, {MAX_ALTITUDE_M}] m, tilt in [0, 90) degrees and finite heading and position, found {p:?}"
                 )));
             }
             if self.intrinsics.is_none() {
