@@ -113,6 +113,7 @@ typedef struct suav_landing_params {
     float max_roughness_m; /* largest RMS distance from the site's plane, depth only [0.25] */
     uint32_t confirm_frames; /* consecutive frames to confirm a site (suav_lander_update) [3] */
     float decay;           /* log-odds decay per frame, [0, 1) [0.7] */
+    float flat_ground_margin; /* without depth, sites must clear radius_m x (1 + margin), [0, 1] [0.1] */
 } suav_landing_params;
 
 /* fx <= 0 or NaN: no intrinsics (no bearings, no metres). altitude NaN: no pose (metres then need

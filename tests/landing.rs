@@ -372,3 +372,22 @@ fn the_sites_do_not_depend_on_the_thread_count() {
     }
     assert!(Lander::with_threads(10, 10, LandingParams::default(), 0).is_err());
 }
+
+#[test]
+fn the_flat_ground_margin_applies_without_depth_only() {
+    // A 4 m disc: enough for 3.5 m over trusted flat ground or with depth, not for 3.5 m x 1.5.
+    let p = pose(0.0, 40.0);
+    let centre = ground(&p, 160, 130).unwrap();
+    let (probs, depth) = painted(&p, &[([centre[0], centre[1]], 4.0)]);
+    let with_pose = Camera { intrinsics: Some(K), pose: Some(p) };
+    let with_depth = Camera { intrinsics: Some(K), pose: None };
+    let count = |margin: f32, d: Option<&[f32]>, camera: &Camera| {
+        let params = LandingParams { radius_m: 3.5, flat_ground_margin: margin, ..Default::default() };
+        Lander::new(H, W, params).unwrap().extract(&probs, d, camera).unwrap().sites.len()
+    };
+    assert!(count(0.0, None, &with_pose) > 0, "trusted flat ground: the disc is a site");
+    assert_eq!(count(0.5, None, &with_pose), 0, "a 4 m disc cannot clear 3.5 m x 1.5");
+    assert!(count(0.5, Some(&depth), &with_depth) > 0, "with depth the margin does not apply");
+    assert!(Lander::new(H, W, LandingParams { flat_ground_margin: -0.1, ..Default::default() }).is_err());
+    assert!(Lander::new(H, W, LandingParams { flat_ground_margin: f32::NAN, ..Default::default() }).is_err());
+}

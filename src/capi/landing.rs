@@ -43,6 +43,8 @@ pub struct suav_landing_params {
     pub confirm_frames: u32,
     /// Log-odds decay per frame in [0, 1) (tracker).
     pub decay: f32,
+    /// Without depth, a site must clear radius_m x (1 + margin) over flat ground (0..=1).
+    pub flat_ground_margin: f32,
 }
 
 /// The camera of a frame (`suav_camera`): NaN (or fx <= 0) intrinsics = unknown; NaN altitude = no
@@ -147,6 +149,7 @@ fn defaults() -> suav_landing_params {
         max_roughness_m: l.max_roughness_m,
         confirm_frames: t.confirm_frames,
         decay: t.decay,
+        flat_ground_margin: l.flat_ground_margin,
     }
 }
 
@@ -186,6 +189,7 @@ pub unsafe extern "C" fn suav_lander_create(
             min_p_h: p.min_p_h,
             max_slope_deg: p.max_slope_deg,
             max_roughness_m: p.max_roughness_m,
+            flat_ground_margin: p.flat_ground_margin,
             ..Default::default()
         };
         let tracking = TrackerParams { confirm_frames: p.confirm_frames, decay: p.decay, ..Default::default() };

@@ -28,6 +28,10 @@ pub struct Args {
     /// Clearance radius for --landing, metres.
     #[arg(long, default_value_t = 1.5)]
     radius_m: f32,
+    /// For --landing without --depth-model: the clearance margin over flat ground below the pose
+    /// (a site must clear radius x (1 + margin)).
+    #[arg(long, default_value_t = 0.1)]
+    flat_ground_margin: f32,
     /// For --landing: a depth model whose depth the sites are measured on (slope, roughness and
     /// metres from it) instead of the flat ground below the camera's pose.
     #[arg(long)]
@@ -49,7 +53,8 @@ pub fn run(a: Args) -> Result<()> {
         bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
     }
     let value = if a.landing {
-        let params = safeuav::landing::LandingParams { radius_m: a.radius_m, ..Default::default() };
+        let params =
+            safeuav::landing::LandingParams { radius_m: a.radius_m, flat_ground_margin: a.flat_ground_margin, ..Default::default() };
         let depth_model = a.depth_model.as_deref().map(Model::load).transpose()?;
         let r = safeuav::landing::eval::evaluate(&model, depth_model.as_ref(), &a.data, &a.device.config(size, 1), params, &|| bar.inc(1))?;
         bar.finish_and_clear();

@@ -39,6 +39,10 @@ pub struct Args {
     /// Most sites per frame.
     #[arg(long, default_value_t = 5)]
     top: usize,
+    /// Without --depth-model, the clearance margin over flat ground below the pose: a site must
+    /// clear radius x (1 + margin) (hills and roofs nearer than flat ground shrink real metres).
+    #[arg(long, default_value_t = 0.1)]
+    flat_ground_margin: f32,
     /// Least P(H) of a safe pixel.
     #[arg(long, default_value_t = 0.5)]
     min_p_h: f32,
@@ -81,7 +85,14 @@ pub fn run(mut a: Args) -> Result<()> {
             )));
         }
     }
-    let params = LandingParams { radius_m: a.radius_m, radius_px: a.radius_px, top: a.top, min_p_h: a.min_p_h, ..Default::default() };
+    let params = LandingParams {
+        radius_m: a.radius_m,
+        radius_px: a.radius_px,
+        top: a.top,
+        min_p_h: a.min_p_h,
+        flat_ground_margin: a.flat_ground_margin,
+        ..Default::default()
+    };
     let tparams = TrackerParams { confirm_frames: a.confirm, ..Default::default() };
     let mut tracker = LandingTracker::new(h, w, params, tparams)?;
     let stems = check_outputs(&a)?;

@@ -40,6 +40,32 @@ pub struct LandingReport {
     pub extract_ms_median: f64,
     /// Largest.
     pub extract_ms_max: f64,
+    /// Per frame: what was found and what was true.
+    pub per_frame: Vec<FrameResult>,
+}
+
+/// One frame of [`LandingReport`].
+#[derive(Clone, Debug, Serialize)]
+pub struct FrameResult {
+    /// The frame's name in the dataset.
+    pub frame: String,
+    /// Whether it truly holds a safe area of the radius.
+    pub has_area: bool,
+    /// The first site: centre (pixels), radius (metres when known), and whether it is truly safe.
+    pub top: Option<TopSite>,
+}
+
+/// The first site of a frame in [`FrameResult`].
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct TopSite {
+    /// Centre, pixels.
+    pub x: f32,
+    /// Centre, pixels.
+    pub y: f32,
+    /// Clearance the lander measured, metres.
+    pub radius_m: Option<f32>,
+    /// Truly safe (see the module's doc).
+    pub truly_safe: bool,
 }
 
 /// Points of a frame from its true depth (None where the depth is not finite).
@@ -126,6 +152,7 @@ pub fn evaluate(
         all_sites: 0,
         extract_ms_median: 0.0,
         extract_ms_max: 0.0,
+        per_frame: Vec::with_capacity(frames.len()),
     };
     for name in &frames {
         let frame = crate::images::load(&dir.join("rgb").join(format!("{name}.png")), h, w)?;
@@ -149,6 +176,7 @@ pub fn evaluate(
         times.push(start.elapsed().as_secs_f64() * 1e3);
         let safe: Vec<bool> = sites.sites.iter().map(|s| truly_safe(s, &hvo, &depth, &k, (h, w), params.radius_m)).collect();
         let top = sites.sites.first().map(|_| safe[0]);
+        let top_site = sites.sites.first().map(|s| TopSite { x: s.x, y: s.y, radius_m: s.radius_m, truly_safe: safe[0] });
         r.all_sites += safe.len();
         r.all_sites_safe += safe.iter().filter(|&&s| s).count();
         // Does the frame truly hold such an area?
@@ -167,6 +195,7 @@ pub fn evaluate(
             let truth = truth_lander.extract(&truth_probs, Some(&depth), &Camera { pose: None, ..camera })?;
             has = truth.sites.first().is_some_and(|s| truly_safe(s, &hvo, &depth, &k, (h, w), params.radius_m));
         }
+        r.per_frame.push(FrameResult { frame: name.clone(), has_area: has, top: top_site });
         if has {
             r.with_area += 1;
             match top {

@@ -66,6 +66,8 @@ fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
 #[derive(Clone, Copy)]
 struct Frame {
     metric: bool,
+    /// The clearance a site needs, metres: the radius, plus the flat-ground margin without depth.
+    required_m: f32,
     depth: bool,
     up: Option<V3>,
     k: Option<super::Intrinsics>,
@@ -263,7 +265,10 @@ impl Lander {
             _ => self.z.fill(f32::NAN),
         }
         let metric = k.is_some() && (depth.is_some() || camera.pose.is_some());
-        let mut frame = Frame { metric, depth: depth.is_some(), up: pose_up, k };
+        // Without depth the metres come from flat ground below the pose, which overstates them
+        // wherever the ground rises towards the camera: a site must clear the margin too.
+        let required_m = self.params.radius_m * if depth.is_some() { 1.0 } else { 1.0 + self.params.flat_ground_margin };
+        let mut frame = Frame { metric, required_m, depth: depth.is_some(), up: pose_up, k };
         if frame.depth && frame.up.is_none() {
             frame.up = self.estimate_up(&frame);
         }
@@ -456,10 +461,10 @@ impl Lander {
             // (clearance, distance to V, required) in one unit; candidates by the optimistic bound.
             let (clear, dv, need) = if frame.metric {
                 let Some((m, stretch)) = self.scale(frame, x, y) else { continue };
-                if c * m * stretch * 1.25 < p.radius_m {
+                if c * m * stretch * 1.25 < frame.required_m {
                     continue;
                 }
-                (c * m, self.dist_v_est(x, y) * m, p.radius_m)
+                (c * m, self.dist_v_est(x, y) * m, frame.required_m)
             } else {
                 if c < p.radius_px {
                     continue;
@@ -640,10 +645,10 @@ impl Lander {
             // Metres that overflowed (absurd depths or intrinsics) say nothing: not a site.
             let finite = [radius_m, site.dist_v_m.unwrap_or(0.0), site.distance_m.unwrap_or(0.0)].iter().all(|v| v.is_finite())
                 && site.position_m.is_some_and(|q| q.iter().all(|v| v.is_finite()));
-            if !finite || radius_m < p.radius_m {
+            if !finite || radius_m < frame.required_m {
                 return None;
             }
-            (radius_m / p.radius_m, (p.radius_m / m).min(clear_px).max(1.0))
+            (radius_m / frame.required_m, (frame.required_m / m).min(clear_px).max(1.0))
         } else {
             if clear_px < p.radius_px {
                 return None;
@@ -654,7 +659,7 @@ impl Lander {
         let margin = (need - 1.0).clamp(0.0, 1.0);
         site.confidence = site.mean_p_h * (0.5 + 0.5 * margin);
         let dv = match (site.dist_v_m, frame.metric) {
-            (Some(v), true) => v / p.radius_m,
+            (Some(v), true) => v / frame.required_m,
             _ => site.dist_v_px / p.radius_px,
         };
         let half_diag = ((h * h + w * w) as f32).sqrt() / 2.0;

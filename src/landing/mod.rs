@@ -175,6 +175,10 @@ pub struct LandingParams {
     /// (min(clearance / radius, 3) / 3) (default 0.4), confidence (default 0.3), distance to V
     /// (min(dist / (3 radius), 1)) (default 0.2), nearness to the image centre (1 - dist / half diagonal) (default 0.1).
     pub weights: [f32; 4],
+    /// Without depth, metres come from flat ground below the camera's pose, which overstates them
+    /// where the ground rises (hills, roofs): a site must then clear `radius_m x (1 + margin)`
+    /// (default 0.1; 0 trusts flat ground; at most 1).
+    pub flat_ground_margin: f32,
 }
 
 impl Default for LandingParams {
@@ -187,6 +191,7 @@ impl Default for LandingParams {
             max_slope_deg: 10.0,
             max_roughness_m: 0.25,
             weights: [0.4, 0.3, 0.2, 0.1],
+            flat_ground_margin: 0.1,
         }
     }
 }
@@ -204,13 +209,14 @@ impl LandingParams {
             && self.max_roughness_m.is_finite()
             && self.max_roughness_m >= 0.0
             && self.weights.iter().all(|w| w.is_finite() && *w >= 0.0)
-            && self.weights.iter().sum::<f32>() > 0.0;
+            && self.weights.iter().sum::<f32>() > 0.0
+            && (0.0..=1.0).contains(&self.flat_ground_margin);
         if ok {
             Ok(())
         } else {
             Err(Error::InvalidArgument(format!(
                 "landing parameters: expected radius_m, radius_px > 0, top in 1..={MAX_TOP}, min_p_h in [0, 1], max_slope_deg in [0, 90], \
-                 max_roughness_m >= 0 and non-negative weights not all zero, found {self:?}"
+                 max_roughness_m >= 0, non-negative weights not all zero and flat_ground_margin in [0, 1], found {self:?}"
             )))
         }
     }
