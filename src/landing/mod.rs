@@ -33,7 +33,7 @@ pub mod geometry;
 mod track;
 
 pub use draw::{overlay, summary};
-pub use extract::Lander;
+pub use extract::{Lander, DEFAULT_MAX_THREADS};
 pub use track::{LandingTracker, Motion, TrackerParams};
 
 use crate::{Error, Result};
