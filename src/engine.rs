@@ -78,6 +78,9 @@ pub struct EngineConfig {
     /// Host memory the engine may allocate, in bytes (on a software GPU adapter, its device memory
     /// too). `None`: `SAFEUAV_MEMORY_LIMIT`, else the memory the system has available.
     pub memory_limit: Option<u64>,
+    /// GPU conv tile shape (default: `SAFEUAV_TILES`, else [`crate::gpu::Tiles::SOFTWARE`] on a
+    /// software adapter and [`crate::gpu::Tiles::HARDWARE`] on any other).
+    pub tiles: Option<crate::gpu::Tiles>,
 }
 
 impl Default for EngineConfig {
@@ -91,6 +94,7 @@ impl Default for EngineConfig {
             adapter: None,
             softmax: false,
             memory_limit: None,
+            tiles: None,
         }
     }
 }
@@ -250,8 +254,14 @@ impl Engine {
         }
         let c = plan.config;
         let gpu = || -> Result<(Runner, String)> {
-            let engine =
-                GpuEngine::new(model, plan.clone(), config.precision, config.adapter.as_deref(), config.softmax, config.memory_limit)?;
+            let engine = GpuEngine::new(
+                model,
+                plan.clone(),
+                config.precision,
+                (config.adapter.as_deref(), config.tiles),
+                config.softmax,
+                config.memory_limit,
+            )?;
             let device = format!("gpu {} [{}]", describe(engine.adapter()), config.precision.name());
             let rgb = crate::alloc::zeroed(c.batch * c.height * c.width * 3, "the RGB8 upload rows")?;
             Ok((Runner::Gpu { engine, rgb }, device))

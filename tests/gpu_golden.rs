@@ -66,3 +66,58 @@ fn whole_nets_f16_stay_close() {
         }
     }
 }
+
+/// Every tile shape the engine can be given runs the nets as the CPU reference does, the real-GPU
+/// default (`Tiles::HARDWARE`, which lavapipe would not pick) included, in f32 and f16.
+#[test]
+fn every_tile_shape_matches_the_cpu_reference() {
+    use safeuav::gpu::Tiles;
+    let shapes = [
+        Tiles::HARDWARE,
+        Tiles::SOFTWARE,
+        Tiles { px: 1, cov: 1, window_px: 1, narrow_cov: 1 },
+        Tiles { px: 16, cov: 4, window_px: 16, narrow_cov: 4 },
+        Tiles { px: 3, cov: 3, window_px: 5, narrow_cov: 1 },
+    ];
+    // The batch-2 cases of both nets (every kernel, both input widths, both heads, batch offsets),
+    // one Large per head: a Large engine per shape costs seconds on lavapipe.
+    let cases = net_cases().into_iter().filter(|c| {
+        c.batch == 2 && (c.name.starts_with("small") || c.name == "large_cin3_cout3_24x32_b2" || c.name == "large_cin4_cout1_24x32_b2")
+    });
+    for case in cases {
+        let model = case.model();
+        let config =
+            EngineConfig { height: case.height, width: case.width, batch: case.batch, backend: Backend::Cpu, ..Default::default() };
+        let mut reference = vec![0.0; case.output.len()];
+        Engine::new(&model, &config).unwrap().run(&case.input, &mut reference).unwrap();
+        for (i, tiles) in shapes.iter().enumerate() {
+            let precisions: &[Precision] = if i == 0 { &[Precision::F32, Precision::F16] } else { &[Precision::F32] };
+            for &precision in precisions {
+                let config = EngineConfig { backend: Backend::Gpu, precision, tiles: Some(*tiles), ..config.clone() };
+                let mut gpu = match Engine::new(&model, &config) {
+                    Ok(e) => e,
+                    Err(Error::NoDevice(why)) if std::env::var("SAFEUAV_REQUIRE_GPU").as_deref() != Ok("1") => {
+                        eprintln!("skipped: no GPU adapter ({why})");
+                        return;
+                    }
+                    Err(e) => panic!("{}: GPU engine with {tiles:?}: {e}", case.name),
+                };
+                let mut got = vec![0.0; case.output.len()];
+                gpu.run(&case.input, &mut got).unwrap();
+                let a = Agreement::of(&got, &reference, case.cout);
+                eprintln!("{} {tiles:?} {}: vs CPU {a}", case.name, precision.name());
+                match precision {
+                    Precision::F32 => assert!(a.within_f32(), "{} {tiles:?}: vs CPU {a}", case.name),
+                    _ => assert!(a.nmse <= 1e-4, "{} {tiles:?} f16: vs CPU {a}", case.name),
+                }
+            }
+        }
+    }
+    let bad = EngineConfig { backend: Backend::Gpu, tiles: Some(Tiles { px: 0, ..Tiles::HARDWARE }), ..Default::default() };
+    let model = net_cases()[0].model();
+    match Engine::new(&model, &bad) {
+        Err(Error::NoDevice(_)) => {}
+        Err(e) => assert!(e.to_string().contains("conv tiles: expected"), "{e}"),
+        Ok(_) => panic!("a zero-pixel tile was accepted"),
+    }
+}

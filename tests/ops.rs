@@ -81,7 +81,7 @@ fn every_op_on_the_gpu_matches_pytorch_and_the_cpu() {
 
 fn gpu_engine(case: &common::OpCase, precision: Precision) -> Option<GpuEngine> {
     let meta = ModelMeta::new(Arch::Small, Task::Hvo, 3);
-    match GpuEngine::with_weights(case.plan.clone(), case.weights.clone(), &meta, precision, None, false) {
+    match GpuEngine::with_weights(case.plan.clone(), case.weights.clone(), &meta, precision, (None, None), false) {
         Ok(e) => Some(e),
         Err(Error::NoDevice(why)) if std::env::var("SAFEUAV_REQUIRE_GPU").as_deref() != Ok("1") => {
             eprintln!("skipped: no GPU adapter ({why})");

@@ -17,6 +17,28 @@ pub struct Tiles {
     pub cov: u32,
 }
 
+impl Tiles {
+    /// The default on software adapters (lavapipe runs a workgroup on one CPU thread: wide register
+    /// tiles pay there, lavapipe.md §5).
+    pub const SOFTWARE: Tiles = Tiles { px: 8, cov: 2, window_px: 16, narrow_cov: 4 };
+    /// The default on every other adapter: smaller tiles keep more invocations in flight. No real
+    /// GPU has tuned it yet; the tests run it on lavapipe against the CPU reference.
+    pub const HARDWARE: Tiles = Tiles { px: 4, cov: 2, window_px: 4, narrow_cov: 2 };
+
+    /// Refuses shapes the kernels are not generated for: pixels in 1..=16, channel groups in 1..=4.
+    pub fn check(&self) -> Result<()> {
+        let ok = [self.px, self.window_px].iter().all(|p| (1..=16).contains(p))
+            && [self.cov, self.narrow_cov].iter().all(|c| (1..=4).contains(c));
+        if ok {
+            Ok(())
+        } else {
+            Err(Error::InvalidArgument(format!(
+                "conv tiles: expected px and window_px in 1..=16, cov and narrow_cov in 1..=4 (vec4 groups), found {self:?}"
+            )))
+        }
+    }
+}
+
 /// An opened device and what it offers.
 pub struct Gpu {
     /// The device.
@@ -118,15 +140,21 @@ fn tiles_from_env() -> Result<Option<Tiles>> {
         [px, co, w] => (px, co, w),
         _ => return Err(bad()),
     };
-    if !(1..=16).contains(&px) || !(1..=16).contains(&window) || co % 4 != 0 || !(4..=16).contains(&co) {
+    if co % 4 != 0 {
         return Err(bad());
     }
-    Ok(Some(Tiles { px, cov: co / 4, window_px: window, narrow_cov: co / 4 }))
+    let t = Tiles { px, cov: co / 4, window_px: window, narrow_cov: co / 4 };
+    t.check().map_err(|_| bad())?;
+    Ok(Some(t))
 }
 
 impl Gpu {
-    /// Opens the chosen adapter with every feature the engine can use that it has, and its own limits.
-    pub fn open(choice: Option<&str>) -> Result<Gpu> {
+    /// Opens the chosen adapter with every feature the engine can use that it has, and its own
+    /// limits; `tiles` (else `SAFEUAV_TILES`, else the adapter kind's default) shapes the convs.
+    pub fn open(choice: Option<&str>, tiles: Option<Tiles>) -> Result<Gpu> {
+        if let Some(t) = tiles {
+            t.check()?;
+        }
         let adapter = pick(choice)?;
         let info = adapter.get_info();
         let wanted = wgpu::Features::SHADER_F16
@@ -158,9 +186,10 @@ impl Gpu {
         device.set_device_lost_callback(move |reason, message| {
             *lost_sink.lock().unwrap_or_else(|p| p.into_inner()) = Some(format!("{reason:?}: {message}"));
         });
-        let tiles = tiles_from_env()?.unwrap_or(match info.device_type {
-            wgpu::DeviceType::Cpu => Tiles { px: 8, cov: 2, window_px: 16, narrow_cov: 4 },
-            _ => Tiles { px: 4, cov: 2, window_px: 4, narrow_cov: 2 },
+        let env = tiles_from_env()?;
+        let tiles = tiles.or(env).unwrap_or(match info.device_type {
+            wgpu::DeviceType::Cpu => Tiles::SOFTWARE,
+            _ => Tiles::HARDWARE,
         });
         Ok(Gpu { device, queue, info, limits, features, tiles, error, lost })
     }

@@ -87,12 +87,12 @@ impl GpuEngine {
         model: &Model,
         plan: Plan,
         precision: Precision,
-        adapter: Option<&str>,
+        (adapter, tiles): (Option<&str>, Option<Tiles>),
         softmax: bool,
         memory_limit: Option<u64>,
     ) -> Result<Self> {
         let weights = plan.layers.iter().map(|l| layer_weights(model, l)).collect();
-        Self::on_device(Arc::new(Gpu::open(adapter)?), plan, weights, &model.meta, (precision, softmax), memory_limit)
+        Self::on_device(Arc::new(Gpu::open(adapter, tiles)?), plan, weights, &model.meta, (precision, softmax), memory_limit)
     }
 
     /// An engine for any plan (e.g. one op alone, for tests) with repacked weights per layer;
@@ -102,10 +102,10 @@ impl GpuEngine {
         conv_weights: Vec<Option<ConvWeights>>,
         meta: &ModelMeta,
         precision: Precision,
-        adapter: Option<&str>,
+        (adapter, tiles): (Option<&str>, Option<Tiles>),
         softmax: bool,
     ) -> Result<Self> {
-        Self::on_device(Arc::new(Gpu::open(adapter)?), plan, conv_weights, meta, (precision, softmax), None)
+        Self::on_device(Arc::new(Gpu::open(adapter, tiles)?), plan, conv_weights, meta, (precision, softmax), None)
     }
 
     /// As [`GpuEngine::with_weights`], on a device already open (several engines can share one,

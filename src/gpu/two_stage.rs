@@ -24,10 +24,10 @@ impl GpuTwoStage {
         first: (&Model, Plan),
         second: (&Model, Plan),
         precision: Precision,
-        adapter: Option<&str>,
+        (adapter, tiles): (Option<&str>, Option<super::Tiles>),
         memory_limit: Option<u64>,
     ) -> Result<Self> {
-        let gpu = Arc::new(Gpu::open(adapter)?);
+        let gpu = Arc::new(Gpu::open(adapter, tiles)?);
         let weights = |m: &Model, p: &Plan| p.layers.iter().map(|l| layer_weights(m, l)).collect();
         let (m1, p1) = first;
         let (m2, p2) = second;
