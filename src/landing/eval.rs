@@ -20,6 +20,10 @@ use std::path::Path;
 pub struct LandingReport {
     /// Required clearance radius, metres.
     pub radius_m: f32,
+    /// The flat-ground margin of the sites measured without depth.
+    pub flat_ground_margin: f32,
+    /// Whether the sites were measured on a depth model's depth.
+    pub depth_model: bool,
     /// Frames evaluated.
     pub frames: usize,
     /// Frames with a truly safe area of that radius.
@@ -142,6 +146,8 @@ pub fn evaluate(
     let mut times = Vec::with_capacity(frames.len());
     let mut r = LandingReport {
         radius_m: params.radius_m,
+        flat_ground_margin: params.flat_ground_margin,
+        depth_model: depth_model.is_some(),
         frames: frames.len(),
         with_area: 0,
         top_safe: 0,
