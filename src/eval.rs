@@ -182,7 +182,7 @@ pub struct Report {
 /// The frames of a dataset folder (its `dataset.json`) and their size.
 pub fn dataset(dir: &Path) -> Result<(Vec<String>, (usize, usize))> {
     let path = dir.join("dataset.json");
-    let bytes = read_limited(&path, 64 << 20)?;
+    let bytes = crate::files::read_limited(&path, 64 << 20)?;
     let v: serde_json::Value = serde_json::from_slice(&bytes)
         .map_err(|e| Error::InvalidArgument(format!("{}: not a dataset description ({e})", path.display())))?;
     let bad = |what: &str| Error::InvalidArgument(format!("{}: expected {what}", path.display()));
@@ -200,26 +200,10 @@ pub fn dataset(dir: &Path) -> Result<(Vec<String>, (usize, usize))> {
     Ok((frames, size))
 }
 
-/// A regular file of at most `limit` bytes, whole (a file that grows past the limit while being
-/// read is refused too: the read stops one byte past it).
-pub(crate) fn read_limited(path: &Path, limit: u64) -> Result<Vec<u8>> {
-    let (file, len) = crate::files::open_regular(path)?;
-    let too_big = |n: u64| Error::InvalidArgument(format!("{}: {n} bytes, more than such a file may hold ({limit})", path.display()));
-    if len > limit {
-        return Err(too_big(len));
-    }
-    let mut bytes = Vec::with_capacity(len as usize);
-    std::io::Read::read_to_end(&mut std::io::Read::take(file, limit + 1), &mut bytes).map_err(|e| Error::io(path, e))?;
-    if bytes.len() as u64 > limit {
-        return Err(too_big(bytes.len() as u64));
-    }
-    Ok(bytes)
-}
-
 /// Ground-truth classes of a frame (`hvo/NAME.png`, 8-bit gray), checked against the size.
 pub fn read_labels(path: &Path, (h, w): (usize, usize)) -> Result<Vec<u8>> {
-    let img =
-        image::load_from_memory(&read_limited(path, 256 << 20)?).map_err(|e| Error::Image { path: path.into(), message: e.to_string() })?;
+    let img = image::load_from_memory(&crate::files::read_limited(path, 256 << 20)?)
+        .map_err(|e| Error::Image { path: path.into(), message: e.to_string() })?;
     if (img.height() as usize, img.width() as usize) != (h, w) {
         return Err(Error::InvalidArgument(format!("{}: {}x{} labels, the dataset is {h}x{w}", path.display(), img.height(), img.width())));
     }
@@ -229,7 +213,7 @@ pub fn read_labels(path: &Path, (h, w): (usize, usize)) -> Result<Vec<u8>> {
 /// Ground-truth depth of a frame (`depth/NAME.npy`, float32 `[H, W]` metres).
 pub fn read_depth(path: &Path, (h, w): (usize, usize)) -> Result<Vec<f32>> {
     // A float32 map of the largest frame (4096 x 4096) and a header.
-    let bytes = read_limited(path, (4096 * 4096 * 4 + 4096) as u64)?;
+    let bytes = crate::files::read_limited(path, (4096 * 4096 * 4 + 4096) as u64)?;
     let bad = |m: String| Error::InvalidArgument(format!("{}: {m}", path.display()));
     let npy = npyz::NpyFile::new(&bytes[..]).map_err(|e| bad(format!("not a .npy file ({e})")))?;
     if npy.shape() != [h as u64, w as u64] {

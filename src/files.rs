@@ -69,6 +69,22 @@ pub fn open_regular(path: &Path) -> Result<(File, u64)> {
     Ok((file, meta.len()))
 }
 
+/// A regular file of at most `limit` bytes, whole (a file that grows past the limit while being
+/// read is refused too: the read stops one byte past it).
+pub fn read_limited(path: &Path, limit: u64) -> Result<Vec<u8>> {
+    let (file, len) = open_regular(path)?;
+    let too_big = |n: u64| Error::InvalidArgument(format!("{}: {n} bytes, more than such a file may hold ({limit})", path.display()));
+    if len > limit {
+        return Err(too_big(len));
+    }
+    let mut bytes = Vec::with_capacity(len as usize);
+    std::io::Read::read_to_end(&mut std::io::Read::take(file, limit + 1), &mut bytes).map_err(|e| Error::io(path, e))?;
+    if bytes.len() as u64 > limit {
+        return Err(too_big(bytes.len() as u64));
+    }
+    Ok(bytes)
+}
+
 /// A path naming the same file as an open handle, so a library that opens by path reads the file
 /// that was checked (`/proc/self/fd/N` on Linux; the path itself elsewhere).
 pub fn reopenable_path(file: &File, path: &Path) -> PathBuf {

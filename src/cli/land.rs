@@ -189,7 +189,7 @@ impl Cameras {
         Ok(match arg {
             None => Cameras::None,
             Some(p) if p.is_dir() => Cameras::PerFrame(p.clone()),
-            Some(p) => Cameras::One(read_camera(p)?),
+            Some(p) => Cameras::One(Camera::read(p)?),
         })
     }
 
@@ -198,7 +198,7 @@ impl Cameras {
         let mut cam = match self {
             Cameras::None => return Ok(Camera::default()),
             Cameras::One(c) => *c,
-            Cameras::PerFrame(dir) => read_camera(&dir.join(format!("{stem}.json")))?,
+            Cameras::PerFrame(dir) => Camera::read(&dir.join(format!("{stem}.json")))?,
         };
         if let Some(k) = &mut cam.intrinsics {
             let (sx, sy) = (w as f32 / fw as f32, h as f32 / fh as f32);
@@ -206,16 +206,6 @@ impl Cameras {
         }
         Ok(cam)
     }
-}
-
-fn read_camera(file: &std::path::Path) -> Result<Camera> {
-    let (f, len) = safeuav::files::open_regular(file)?;
-    if len > 1 << 20 {
-        return Err(Error::InvalidArgument(format!("camera {}: expected a small JSON file, found {len} bytes", file.display())));
-    }
-    let mut text = String::new();
-    std::io::Read::read_to_string(&mut std::io::Read::take(f, 1 << 20), &mut text).map_err(|e| Error::io(file, e))?;
-    Camera::from_json(&text).map_err(|e| Error::InvalidArgument(format!("camera {}: {e}", file.display())))
 }
 
 /// Stems of the frames; refuses outputs that would overwrite an input or each other.

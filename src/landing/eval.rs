@@ -165,9 +165,7 @@ pub fn evaluate(
         let hvo = read_labels(&dir.join("hvo").join(format!("{name}.png")), (h, w))?;
         let depth = read_depth(&dir.join("depth").join(format!("{name}.npy")), (h, w))?;
         let cam_path = dir.join("camera").join(format!("{name}.json"));
-        let text = String::from_utf8(crate::eval::read_limited(&cam_path, 1 << 20)?)
-            .map_err(|_| Error::InvalidArgument(format!("{}: expected UTF-8 JSON", cam_path.display())))?;
-        let camera = Camera::from_json(&text).map_err(|e| Error::InvalidArgument(format!("{}: {e}", cam_path.display())))?;
+        let camera = Camera::read(&cam_path)?;
         let Some(k) = camera.intrinsics else {
             return Err(Error::InvalidArgument(format!("{}: expected intrinsics fx, fy, cx, cy", cam_path.display())));
         };

@@ -124,6 +124,14 @@ impl Camera {
         Ok(camera)
     }
 
+    /// [`Camera::from_json`] of a file of at most 1 MiB; errors name the file.
+    pub fn read(path: &std::path::Path) -> Result<Camera> {
+        let bytes = crate::files::read_limited(path, 1 << 20)?;
+        let text =
+            String::from_utf8(bytes).map_err(|_| Error::InvalidArgument(format!("camera {}: expected UTF-8 JSON", path.display())))?;
+        Camera::from_json(&text).map_err(|e| Error::InvalidArgument(format!("camera {}: {e}", path.display())))
+    }
+
     /// Refuses values no camera has.
     pub fn check(&self) -> Result<()> {
         if let Some(k) = self.intrinsics {
