@@ -81,6 +81,18 @@ pub struct EngineConfig {
     /// GPU conv tile shape (default: `SAFEUAV_TILES`, else [`crate::gpu::Tiles::SOFTWARE`] on a
     /// software adapter and [`crate::gpu::Tiles::HARDWARE`] on any other).
     pub tiles: Option<crate::gpu::Tiles>,
+    /// Run every GPU conv layer on the workgroup-tiled kernel with this block (exclusive with
+    /// `tiles`). Neither: each layer's kernel comes from `tuning`.
+    pub block: Option<crate::gpu::Block>,
+    /// How GPU conv kernels are tuned per layer (default: cached choices, read only).
+    pub tuning: crate::gpu::Tuning,
+}
+
+impl EngineConfig {
+    /// The GPU kernel choice it asks for.
+    pub fn kernels(&self) -> crate::gpu::KernelConfig {
+        crate::gpu::KernelConfig { tiles: self.tiles, block: self.block, tuning: self.tuning.clone() }
+    }
 }
 
 impl Default for EngineConfig {
@@ -95,6 +107,8 @@ impl Default for EngineConfig {
             softmax: false,
             memory_limit: None,
             tiles: None,
+            block: None,
+            tuning: crate::gpu::Tuning::default(),
         }
     }
 }
@@ -258,7 +272,7 @@ impl Engine {
                 model,
                 plan.clone(),
                 config.precision,
-                (config.adapter.as_deref(), config.tiles),
+                (config.adapter.as_deref(), &config.kernels()),
                 config.softmax,
                 config.memory_limit,
             )?;

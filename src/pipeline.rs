@@ -49,7 +49,7 @@ impl TwoStage {
                 (first, first.plan(h, w, b)?),
                 (second, second.plan(h, w, b)?),
                 config.precision,
-                (config.adapter.as_deref(), config.tiles),
+                (config.adapter.as_deref(), &config.kernels()),
                 config.memory_limit,
             )?;
             let device = format!("gpu {} [{}]", describe(stages.first().adapter()), config.precision.name());

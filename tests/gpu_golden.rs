@@ -67,6 +67,43 @@ fn whole_nets_f16_stay_close() {
     }
 }
 
+/// Every workgroup block the tuner can choose runs the nets as the CPU reference does, in f32 and
+/// (the default blocks) f16: the kernel real GPUs default to, which lavapipe never picks itself.
+#[test]
+fn every_tiled_block_matches_the_cpu_reference() {
+    use safeuav::gpu::{select::BLOCKS, Block};
+    let cases = net_cases().into_iter().filter(|c| {
+        c.batch == 2 && (c.name.starts_with("small") || c.name == "large_cin3_cout3_24x32_b2" || c.name == "large_cin4_cout1_24x32_b2")
+    });
+    for case in cases {
+        let model = case.model();
+        let config =
+            EngineConfig { height: case.height, width: case.width, batch: case.batch, backend: Backend::Cpu, ..Default::default() };
+        let mut reference = vec![0.0; case.output.len()];
+        Engine::new(&model, &config).unwrap().run(&case.input, &mut reference).unwrap();
+        // Large (an engine build of many pipelines per block on lavapipe) runs the default blocks.
+        let defaults = [Block::WIDE, Block::NARROW];
+        let blocks = if case.name.starts_with("large") { &defaults[..] } else { &BLOCKS[..] };
+        for &block in blocks {
+            let precisions: &[Precision] =
+                if block == Block::WIDE || block == Block::NARROW { &[Precision::F32, Precision::F16] } else { &[Precision::F32] };
+            for &precision in precisions {
+                let config = EngineConfig { backend: Backend::Gpu, precision, block: Some(block), ..config.clone() };
+                let Some(mut gpu) = common::engine_or_skip(&model, &config) else { return };
+                assert!(gpu.kernels().iter().any(|k| k.contains("tiled")), "{:?}", gpu.kernels());
+                let mut got = vec![0.0; case.output.len()];
+                gpu.run(&case.input, &mut got).unwrap();
+                let a = Agreement::of(&got, &reference, case.cout);
+                eprintln!("{} {block} {}: vs CPU {a}", case.name, precision.name());
+                match precision {
+                    Precision::F32 => assert!(a.within_f32(), "{} {block}: vs CPU {a}", case.name),
+                    _ => assert!(a.nmse <= 1e-4, "{} {block} f16: vs CPU {a}", case.name),
+                }
+            }
+        }
+    }
+}
+
 /// Every tile shape the engine can be given runs the nets as the CPU reference does, the real-GPU
 /// default (`Tiles::HARDWARE`, which lavapipe would not pick) included, in f32 and f16.
 #[test]

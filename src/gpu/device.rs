@@ -1,11 +1,13 @@
 //! Adapter choice and device creation: a real GPU first, else a software adapter (lavapipe);
 //! `SAFEUAV_ADAPTER` or [`crate::EngineConfig::adapter`] picks one by name or index instead.
 
+use super::select::{ConvKernel, KernelConfig};
+use super::Tuning;
 use crate::error::{Error, Result};
 use std::sync::{Arc, Mutex};
 
 /// Register-tile shape of the conv kernel, chosen per adapter.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub struct Tiles {
     /// Output pixels per invocation along a row (generic and transposed-conv kernels).
     pub px: u32,
@@ -51,8 +53,12 @@ pub struct Gpu {
     pub limits: wgpu::Limits,
     /// Features granted.
     pub features: wgpu::Features,
-    /// Conv tile shape for this adapter.
+    /// Register-tile shape for this adapter (the default of the register kernels).
     pub tiles: Tiles,
+    /// The kernel every conv layer must run, when the caller or `SAFEUAV_TILES` fixed one.
+    pub forced: Option<ConvKernel>,
+    /// How engines on it use the tuning cache.
+    pub tuning: Tuning,
     /// The first uncaptured device error, if any (validation, out of memory, device lost).
     pub error: Arc<Mutex<Option<String>>>,
     /// Why the device was lost, once it is (driver reset, removal, `Device::destroy`): every later
@@ -150,10 +156,15 @@ fn tiles_from_env() -> Result<Option<Tiles>> {
 
 impl Gpu {
     /// Opens the chosen adapter with every feature the engine can use that it has, and its own
-    /// limits; `tiles` (else `SAFEUAV_TILES`, else the adapter kind's default) shapes the convs.
-    pub fn open(choice: Option<&str>, tiles: Option<Tiles>) -> Result<Gpu> {
+    /// limits; `kernels` says how conv kernels are chosen (register tiles: `kernels.tiles`, else
+    /// `SAFEUAV_TILES`, else the adapter kind's default).
+    pub fn open(choice: Option<&str>, kernels: &KernelConfig) -> Result<Gpu> {
+        let tiles = kernels.tiles;
         if let Some(t) = tiles {
             t.check()?;
+        }
+        if let Some(b) = kernels.block {
+            b.check()?;
         }
         let adapter = pick(choice)?;
         let info = adapter.get_info();
@@ -187,11 +198,37 @@ impl Gpu {
             *lost_sink.lock().unwrap_or_else(|p| p.into_inner()) = Some(format!("{reason:?}: {message}"));
         });
         let env = tiles_from_env()?;
+        let forced = match (tiles.or(env), kernels.block) {
+            (Some(_), Some(b)) => {
+                return Err(Error::InvalidArgument(format!(
+                    "conv kernels: register tiles (tiles or SAFEUAV_TILES) and a workgroup block ({b}) were both given; give one"
+                )))
+            }
+            (Some(t), None) => Some(ConvKernel::Register(t)),
+            (None, Some(b)) => Some(ConvKernel::Tiled(b)),
+            (None, None) => None,
+        };
         let tiles = tiles.or(env).unwrap_or(match info.device_type {
             wgpu::DeviceType::Cpu => Tiles::SOFTWARE,
             _ => Tiles::HARDWARE,
         });
-        Ok(Gpu { device, queue, info, limits, features, tiles, error, lost })
+        Ok(Gpu { device, queue, info, limits, features, tiles, forced, tuning: kernels.tuning.clone(), error, lost })
+    }
+
+    /// Whether it is a software rasteriser (lavapipe, llvmpipe, SwiftShader).
+    pub fn software(&self) -> bool {
+        self.info.device_type == wgpu::DeviceType::Cpu
+    }
+
+    /// Waits for a submission (at most `timeout`), then reports any device error.
+    pub fn wait(&self, index: wgpu::SubmissionIndex, timeout: std::time::Duration) -> Result<()> {
+        self.device.poll(wgpu::PollType::Wait { submission_index: Some(index), timeout: Some(timeout) }).map_err(|e| {
+            // A lost device is reported by its callback, which runs on a poll: poll once more so
+            // that the error says the device is gone rather than that a wait failed.
+            let _ = self.device.poll(wgpu::PollType::Poll);
+            self.alive().err().unwrap_or_else(|| Error::Gpu(format!("waiting for the GPU: {e}")))
+        })?;
+        self.check()
     }
 
     /// [`Error::Gpu`] once the device is lost.

@@ -62,7 +62,7 @@ impl FrameInput {
         let mut make = |entry: &str| {
             let pipeline = f.pipeline(entry, &source, entry, &bindings, &constants);
             let bind_group = bind(f, &bindings, entry, [upload.as_entire_binding(), ranges.as_entire_binding(), input_binding()]);
-            Dispatch { label: entry.into(), kernel: entry.into(), pipeline, bind_group, groups: (gx, gy, 1), second: None }
+            Dispatch::single(entry, entry, pipeline, bind_group, (gx, gy, 1))
         };
         let range_pass = minmax.then(|| make("frame_range"));
         let normalize = make("normalize");
@@ -108,7 +108,7 @@ impl HeadPost {
             let constants = [("PIXELS", pixels as f64), ("CLASSES", c.out_channels as f64), ("ROW_INVOCATIONS", row_inv as f64)];
             let pipeline = f.pipeline(entry, &source, entry, &bindings, &constants);
             let bind_group = bind(f, &bindings, entry, [out_binding(), classes.as_entire_binding(), faults.as_entire_binding()]);
-            Dispatch { label: entry.into(), kernel: entry.into(), pipeline, bind_group, groups: (gx, gy, 1), second: None }
+            Dispatch::single(entry, entry, pipeline, bind_group, (gx, gy, 1))
         };
         let softmax = softmax.then(|| make("softmax", pixels));
         let argmax = make("argmax", pixels.div_ceil(4));

@@ -3,8 +3,12 @@
 
 use std::collections::HashMap;
 
-/// Source of each kernel family.
+/// What both conv families share (overrides, bindings, epilogue): put in front of either.
+pub const CONV_COMMON: &str = include_str!("../../kernels/conv_common.wgsl");
+/// Register-tiled convs.
 pub const CONV: &str = include_str!("../../kernels/conv.wgsl");
+/// Workgroup-tiled implicit-GEMM convs.
+pub const CONV_TILED: &str = include_str!("../../kernels/conv_tiled.wgsl");
 /// 2x2 max pool.
 pub const MAXPOOL: &str = include_str!("../../kernels/maxpool.wgsl");
 /// RGB8 normalisation.

@@ -1,38 +1,42 @@
 //! One recorded dispatch per plan layer: pipeline (shapes baked in), bind group, grid. Built once.
 
 use super::kernels::{self, grid_1d, PipelineFactory};
+use super::select::{self, Block, ConvKernel};
 use super::Tiles;
 use crate::model::ConvWeights;
 use crate::net::{Layer, Op, Plan, Slice};
 use crate::numeric::DType;
 use wgpu::util::DeviceExt;
 
-/// A dispatch ready to record.
+/// A dispatch ready to record: its pipelines (shapes baked in), each run over every bind group
+/// (one per slice of the batch, see [`images_per_dispatch`]).
 pub struct Dispatch {
     /// Layer name, for errors and profiles.
     pub label: String,
-    /// Kernel variant, for profiles (e.g. `conv-px8co8`, `convT-phase-px8co8`).
+    /// Kernel variant, for profiles (e.g. `conv-px8co8`, `convT-tiled-m64n32-t4x8-k16`).
     pub kernel: String,
-    /// The pipeline.
-    pub pipeline: wgpu::ComputePipeline,
-    /// Its bindings.
-    pub bind_group: wgpu::BindGroup,
-    /// Workgroups (x, y, z).
-    pub groups: (u32, u32, u32),
-    /// A second pipeline over the same bindings (the other column parity of a transposed conv).
-    pub second: Option<(wgpu::ComputePipeline, (u32, u32, u32))>,
+    /// Pipelines and their workgroup grids (x, y, z), in order (a register transposed conv has
+    /// one per output column parity).
+    pub pipelines: Vec<(wgpu::ComputePipeline, (u32, u32, u32))>,
+    /// Bindings of each slice of the batch.
+    pub bind_groups: Vec<wgpu::BindGroup>,
 }
 
 impl Dispatch {
     /// Records it into a pass.
     pub fn record(&self, pass: &mut wgpu::ComputePass<'_>) {
-        pass.set_pipeline(&self.pipeline);
-        pass.set_bind_group(0, &self.bind_group, &[]);
-        pass.dispatch_workgroups(self.groups.0, self.groups.1, self.groups.2);
-        if let Some((pipeline, (x, y, z))) = &self.second {
+        for (pipeline, (x, y, z)) in &self.pipelines {
             pass.set_pipeline(pipeline);
-            pass.dispatch_workgroups(*x, *y, *z);
+            for bg in &self.bind_groups {
+                pass.set_bind_group(0, bg, &[]);
+                pass.dispatch_workgroups(*x, *y, *z);
+            }
         }
+    }
+
+    /// One pipeline over one bind group (the input stage, the head, pools).
+    pub fn single(label: &str, kernel: &str, pipeline: wgpu::ComputePipeline, bind_group: wgpu::BindGroup, groups: (u32, u32, u32)) -> Dispatch {
+        Dispatch { label: label.into(), kernel: kernel.into(), pipelines: vec![(pipeline, groups)], bind_groups: vec![bind_group] }
     }
 }
 
@@ -60,8 +64,14 @@ impl Tensors<'_> {
         (self.plan.tensors[t].image_len() * self.plan.config.batch * self.ty[t].size()) as u64
     }
 
-    fn binding(&self, t: usize) -> wgpu::BindingResource<'_> {
-        wgpu::BindingResource::Buffer(wgpu::BufferBinding { buffer: self.buffer[t], offset: 0, size: wgpu::BufferSize::new(self.bytes(t)) })
+    /// Images `first .. first + images` of tensor `t`.
+    fn binding(&self, t: usize, first: usize, images: usize) -> wgpu::BindingResource<'_> {
+        let image = self.bytes(t) / self.plan.config.batch as u64;
+        wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+            buffer: self.buffer[t],
+            offset: first as u64 * image,
+            size: wgpu::BufferSize::new(images as u64 * image),
+        })
     }
 
     fn stride(&self, s: Slice) -> f64 {
@@ -92,14 +102,14 @@ pub struct LayerWeights {
     pub bias: wgpu::Buffer,
 }
 
-/// Uploads a layer's weights as `dtype`; errors if a weight does not fit the type (it would become
-/// infinite) or the weights exceed the adapter's binding size.
+/// Uploads a layer's weights as `dtype`, padded for `kernel`; errors if a weight does not fit the
+/// type (it would become infinite) or the weights exceed the adapter's binding size.
 pub fn upload_weights(
     device: &wgpu::Device,
     limits: &wgpu::Limits,
     layer: &Layer,
     w: &ConvWeights,
-    tiles: Tiles,
+    kernel: ConvKernel,
     dtype: DType,
 ) -> crate::Result<LayerWeights> {
     if let Some((index, &value)) = w.taps.iter().enumerate().find(|(_, v)| v.abs() > dtype.max()) {
@@ -110,7 +120,7 @@ pub fn upload_weights(
             crate::ModelError::OutOfRange { name, index, value, dtype: dtype.name(), max: dtype.max() }
         )));
     }
-    let (weights, bias) = pack_weights(w, cout_pad(layer, tiles), dtype);
+    let (weights, bias) = pack_weights(w, cout_pad(layer, kernel), dtype);
     if weights.len() as u64 > limits.max_storage_buffer_binding_size as u64 {
         return Err(crate::Error::TooLarge {
             what: format!("the weights of {}", layer.name),
@@ -125,47 +135,189 @@ pub fn upload_weights(
     Ok(LayerWeights { weights: make(&format!("{} weights", layer.name), &weights), bias: make(&format!("{} bias", layer.name), &bias) })
 }
 
-/// vec4 groups of output channels per invocation for this layer: `narrow_cov` when one such block
-/// covers a 9..=16-channel output (one co block, so the per-tile prologue is paid once), else `cov`.
-fn layer_cov(layer: &Layer, tiles: Tiles) -> u32 {
-    let c = layer.output.channels as u32;
-    if c > 4 * tiles.cov && c <= 4 * tiles.narrow_cov {
-        tiles.narrow_cov
-    } else {
-        tiles.cov
-    }
-}
-
-/// Device bytes of a layer's packed weights and bias (0 for a pool).
-pub fn weight_bytes(layer: &Layer, tiles: Tiles, dtype: DType) -> u64 {
+/// Device bytes of a layer's packed weights and bias for `kernel` (0 for a pool).
+pub fn weight_bytes(layer: &Layer, kernel: ConvKernel, dtype: DType) -> u64 {
     let Some((w, _)) = &layer.params else {
         return 0;
     };
     let taps = w.len() / (layer.input.channels * layer.output.channels);
-    let pad = cout_pad(layer, tiles);
+    let pad = cout_pad(layer, kernel);
     (taps * layer.input.channels * pad * dtype.size() + pad * 4) as u64
 }
 
-fn cout_pad(layer: &Layer, tiles: Tiles) -> usize {
-    let block = 4 * layer_cov(layer, tiles) as usize;
+fn cout_pad(layer: &Layer, kernel: ConvKernel) -> usize {
+    let block = kernel.channel_block(layer);
     layer.output.channels.div_ceil(block) * block
 }
 
-/// The conv kernel for a conv, transposed-conv or head layer (plan index `index`).
+/// Images per dispatch of a layer binding `tensors`: the whole batch when every binding fits the
+/// adapter's largest storage binding, else the largest divisor of the batch whose slices fit and
+/// start at offsets the adapter can bind (one dispatch per slice, same results).
+pub fn images_per_dispatch(t: &Tensors<'_>, tensors: &[usize], limits: &wgpu::Limits, layer: &str) -> crate::Result<usize> {
+    let batch = t.plan.config.batch;
+    let max = limits.max_storage_buffer_binding_size as u64;
+    let align = limits.min_storage_buffer_offset_alignment.max(1) as u64;
+    let image = |tensor: usize| t.bytes(tensor) / batch as u64;
+    let fits = |k: usize| tensors.iter().all(|&x| k as u64 * image(x) <= max && (k == batch || (k as u64 * image(x)) % align == 0));
+    match (1..=batch).rev().filter(|k| batch % k == 0).find(|&k| fits(k)) {
+        Some(k) => Ok(k),
+        None => {
+            let worst = tensors.iter().copied().max_by_key(|&x| image(x)).unwrap_or(0);
+            Err(crate::Error::TooLarge {
+                what: format!("one image of tensor '{}' (layer {layer})", t.plan.tensors[worst].name),
+                needed: image(worst),
+                limit: max,
+                limit_what: format!(
+                    "the largest storage binding of the adapter, at offsets that are multiples of {align} bytes; use a smaller frame size"
+                ),
+            })
+        }
+    }
+}
+
+/// The conv kernel for a conv, transposed-conv or head layer (plan index `index`), as `kernel`
+/// says; weights `w` must have been packed for the same kernel.
 pub fn conv(
     f: &mut PipelineFactory<'_>,
     t: &Tensors<'_>,
     (index, layer): (usize, &Layer),
     w: &LayerWeights,
-    tiles: Tiles,
-    max_groups: u32,
-) -> Dispatch {
+    kernel: ConvKernel,
+    limits: &wgpu::Limits,
+) -> crate::Result<Dispatch> {
     let (input, output, ep) = (layer.input, layer.output, layer.epilogue);
     // A slice read and written in one dispatch (Large's bottleneck) must be bound read_write twice:
     // wgpu forbids one buffer as both read-only and writable storage in a dispatch.
     let src_rw = t.buffer[input.tensor] == t.buffer[output.tensor];
     let skip_ty = ep.add.map_or(DType::F32, |s| t.ty[s.tensor]);
     let sum_ty = ep.sum_into.map_or(DType::F32, |s| t.ty[s.dst.tensor]);
+    let types = vec![
+        ("SRC_T", t.ty[input.tensor].name().to_string()),
+        ("SRC_ACCESS", if src_rw { "read_write" } else { "read" }.into()),
+        ("DST_T", t.ty[output.tensor].name().into()),
+        ("W_T", t.weights.name().into()),
+        ("SKIP_T", skip_ty.name().into()),
+        ("SUM_T", sum_ty.name().into()),
+        ("DST_MAX", format!("{:e}", t.ty[output.tensor].max())),
+    ];
+    let bound: Vec<usize> = [Some(input.tensor), Some(output.tensor), ep.add.map(|s| s.tensor), ep.sum_into.map(|s| s.dst.tensor)]
+        .into_iter()
+        .flatten()
+        .collect();
+    let images = images_per_dispatch(t, &bound, limits, &layer.name)?;
+    let max_groups = limits.max_compute_workgroups_per_dimension;
+    let shape = ConvShape::of(layer, cout_pad(layer, kernel));
+    let built = match kernel {
+        ConvKernel::Register(tiles) => register(layer, &shape, tiles, types, images, max_groups),
+        ConvKernel::Tiled(block) => tiled(&shape, block, types, images, max_groups),
+    };
+    let mut constants = shape.constants(t, layer, index, images);
+    constants.push(("ROW_INVOCATIONS", built.row_invocations as f64));
+    let bindings = [!src_rw, true, true, false, true, false, false];
+    let pipelines: Vec<wgpu::ComputePipeline> =
+        built.sources.iter().map(|s| f.pipeline(&layer.name, s, built.entry, &bindings, &constants)).collect();
+    let chunks = t.plan.config.batch / images;
+    let bind_groups = (0..chunks)
+        .map(|c| {
+            let at = |tensor: usize| t.binding(tensor, c * images, images);
+            let skip = ep.add.map_or(t.dummy_read.as_entire_binding(), |s| at(s.tensor));
+            let sum = ep.sum_into.map_or(t.dummy_rw.as_entire_binding(), |s| at(s.dst.tensor));
+            let resources =
+                [at(input.tensor), w.weights.as_entire_binding(), w.bias.as_entire_binding(), at(output.tensor), skip, sum, t.faults.as_entire_binding()];
+            bind(f, &bindings, &layer.name, resources)
+        })
+        .collect();
+    Ok(Dispatch {
+        label: layer.name.clone(),
+        kernel: built.name,
+        pipelines: pipelines.into_iter().map(|p| (p, built.groups)).collect(),
+        bind_groups,
+    })
+}
+
+/// The shapes of a conv layer, shared by both kernel families.
+struct ConvShape {
+    transposed: bool,
+    grid: (usize, usize),
+    co_pad: usize,
+}
+
+impl ConvShape {
+    fn of(layer: &Layer, co_pad: usize) -> ConvShape {
+        let transposed = matches!(layer.op, Op::ConvTranspose3x3 { .. });
+        let (out_h, out_w) = layer.out_size;
+        // A transposed conv's grid is one output parity's (q) grid.
+        let grid = if transposed { (out_h / 2, out_w / 2) } else { (out_h, out_w) };
+        ConvShape { transposed, grid, co_pad }
+    }
+
+    /// Override constants of `kernels/conv_common.wgsl` (all but ROW_INVOCATIONS).
+    fn constants(&self, t: &Tensors<'_>, layer: &Layer, index: usize, images: usize) -> Vec<(&'static str, f64)> {
+        let (input, output, ep) = (layer.input, layer.output, layer.epilogue);
+        let (in_h, in_w) = layer.in_size;
+        let (out_h, out_w) = layer.out_size;
+        let (mode, ksize, stride, dilation, pad) = match layer.op {
+            Op::Conv3x3 { stride, dilation } => (0, 3, stride, dilation, dilation as i64),
+            Op::ConvTranspose3x3 { padding } => (1, 3, 2, 1, padding as i64),
+            Op::Conv1x1 => (0, 1, 1, 1, 0),
+            Op::MaxPool2x2 => unreachable!("pools use their own kernel"),
+        };
+        let (valid_h, valid_w) = layer.valid_out();
+        let b = |v: bool| if v { 1.0 } else { 0.0 };
+        vec![
+            ("MODE", mode as f64),
+            ("KSIZE", ksize as f64),
+            ("STRIDE", stride as f64),
+            ("DILATION", dilation as f64),
+            ("PAD", pad as f64),
+            ("IN_H", in_h as f64),
+            ("IN_W", in_w as f64),
+            ("IN_STRIDE", t.stride(input)),
+            ("IN_OFFSET", input.offset as f64),
+            ("CIN", input.channels as f64),
+            ("GRID_H", self.grid.0 as f64),
+            ("GRID_W", self.grid.1 as f64),
+            ("OUT_H", out_h as f64),
+            ("OUT_W", out_w as f64),
+            ("OUT_STRIDE", t.stride(output)),
+            ("OUT_OFFSET", output.offset as f64),
+            ("COUT", output.channels as f64),
+            ("COUT_PAD", self.co_pad as f64),
+            ("IMAGES", images as f64),
+            ("RELU", b(ep.relu)),
+            ("VALID_H", valid_h as f64),
+            ("VALID_W", valid_w as f64),
+            ("HAS_SKIP", b(ep.add.is_some())),
+            ("SKIP_STRIDE", ep.add.map_or(0.0, |s| t.stride(s))),
+            ("SKIP_OFFSET", ep.add.map_or(0.0, |s| s.offset as f64)),
+            ("SUM_MODE", ep.sum_into.map_or(0.0, |s| if s.first { 1.0 } else { 2.0 })),
+            ("SUM_STRIDE", ep.sum_into.map_or(0.0, |s| t.stride(s.dst))),
+            ("SUM_OFFSET", ep.sum_into.map_or(0.0, |s| s.dst.offset as f64)),
+            ("LAYER", index as f64),
+        ]
+    }
+}
+
+/// What a kernel family builds for a layer: its sources (one per pipeline), entry point, grid.
+struct Built {
+    name: String,
+    entry: &'static str,
+    sources: Vec<String>,
+    groups: (u32, u32, u32),
+    row_invocations: u32,
+}
+
+/// The register-tiled family: `main`, `main_window` (stride-1 sliding window) or `main_phase`
+/// (transposed convs, one pipeline per output column parity).
+fn register(
+    layer: &Layer,
+    shape: &ConvShape,
+    tiles: Tiles,
+    types: Vec<(&'static str, String)>,
+    images: usize,
+    max_groups: u32,
+) -> Built {
+    let (input, output) = (layer.input, layer.output);
     // Stride-1 convs with dilation up to 4 use the sliding window: its PX+2D loads beat the
     // generic kernel's 3*PX until D reaches PX.
     // The wide window pays only with enough channels to amortise its longer prologue (lavapipe:
@@ -180,10 +332,10 @@ pub fn conv(
     let wide = window.is_some() && rich;
     // The transposed convs' column windows gain from wide tiles too, except Large's 3072-channel
     // one (lavapipe: up1/up2 192 -> 165 ms, the bottleneck's 1.10 -> 1.22 s).
-    let wide_phase = matches!(layer.op, Op::ConvTranspose3x3 { .. }) && rich && input.channels <= 256;
+    let wide_phase = shape.transposed && rich && input.channels <= 256;
     let px = if wide || wide_phase { tiles.window_px } else { tiles.px };
     let d = window.unwrap_or(1);
-    let cov = layer_cov(layer, tiles);
+    let cov = select::register_cov(layer, tiles);
     let pad_t = match layer.op {
         Op::ConvTranspose3x3 { padding } => padding,
         _ => 0,
@@ -196,101 +348,60 @@ pub fn conv(
             ("WIN_D", d.to_string()),
             ("WIN_2D", (2 * d).to_string()),
             ("COV", cov.to_string()),
-            ("SRC_T", t.ty[input.tensor].name().into()),
-            ("SRC_ACCESS", if src_rw { "read_write" } else { "read" }.into()),
-            ("DST_T", t.ty[output.tensor].name().into()),
-            ("W_T", t.weights.name().into()),
-            ("SKIP_T", skip_ty.name().into()),
-            ("SUM_T", sum_ty.name().into()),
-            ("DST_MAX", format!("{:e}", t.ty[output.tensor].max())),
         ]);
-        kernels::instantiate(kernels::CONV, &subs)
+        subs.extend(types.iter().cloned());
+        kernels::instantiate(&format!("{}\n{}", kernels::CONV_COMMON, kernels::CONV), &subs)
     };
-    let (in_h, in_w) = layer.in_size;
-    let (out_h, out_w) = layer.out_size;
-    let transposed = matches!(layer.op, Op::ConvTranspose3x3 { .. });
-    let (mode, ksize, stride, dilation, pad) = match layer.op {
-        Op::Conv3x3 { stride, dilation } => (0, 3, stride, dilation, dilation as i64),
-        Op::ConvTranspose3x3 { padding } => (1, 3, 2, 1, padding as i64),
-        Op::Conv1x1 => (0, 1, 1, 1, 0),
-        Op::MaxPool2x2 => unreachable!("pools use their own kernel"),
-    };
-    let (grid_h, grid_w) = if transposed { (out_h / 2, out_w / 2) } else { (out_h, out_w) };
-    let images = t.plan.config.batch;
-    let co_pad = cout_pad(layer, tiles);
-    let co_blocks = (co_pad / (4 * cov as usize)) as u32;
+    let (grid_h, grid_w) = shape.grid;
+    let co_blocks = (shape.co_pad / (4 * cov as usize)) as u32;
     let tiles_x = grid_w.div_ceil(px as usize);
     let (gx, gy, row_inv) = grid_1d((tiles_x * grid_h * images) as u64, max_groups);
-    let (valid_h, valid_w) = layer.valid_out();
-    let b = |v: bool| if v { 1.0 } else { 0.0 };
-    let constants: Vec<(&str, f64)> = vec![
-        ("MODE", mode as f64),
-        ("KSIZE", ksize as f64),
-        ("STRIDE", stride as f64),
-        ("DILATION", dilation as f64),
-        ("PAD", pad as f64),
-        ("IN_H", in_h as f64),
-        ("IN_W", in_w as f64),
-        ("IN_STRIDE", t.stride(input)),
-        ("IN_OFFSET", input.offset as f64),
-        ("CIN", input.channels as f64),
-        ("GRID_H", grid_h as f64),
-        ("GRID_W", grid_w as f64),
-        ("OUT_H", out_h as f64),
-        ("OUT_W", out_w as f64),
-        ("OUT_STRIDE", t.stride(output)),
-        ("OUT_OFFSET", output.offset as f64),
-        ("COUT", output.channels as f64),
-        ("COUT_PAD", co_pad as f64),
-        ("IMAGES", images as f64),
-        ("ROW_INVOCATIONS", row_inv as f64),
-        ("RELU", b(ep.relu)),
-        ("VALID_H", valid_h as f64),
-        ("VALID_W", valid_w as f64),
-        ("HAS_SKIP", b(ep.add.is_some())),
-        ("SKIP_STRIDE", ep.add.map_or(0.0, |s| t.stride(s))),
-        ("SKIP_OFFSET", ep.add.map_or(0.0, |s| s.offset as f64)),
-        ("SUM_MODE", ep.sum_into.map_or(0.0, |s| if s.first { 1.0 } else { 2.0 })),
-        ("SUM_STRIDE", ep.sum_into.map_or(0.0, |s| t.stride(s.dst))),
-        ("SUM_OFFSET", ep.sum_into.map_or(0.0, |s| s.dst.offset as f64)),
-        ("LAYER", index as f64),
-    ];
-    let bindings = [!src_rw, true, true, false, true, false, false];
-    let entry = if transposed {
-        "main_phase"
-    } else if window.is_some() {
-        "main_window"
-    } else {
-        "main"
-    };
-    let pipeline = f.pipeline(&layer.name, &source(0), entry, &bindings, &constants);
-    // A transposed conv runs one pipeline per output column parity, z = co blocks x row parity.
-    let second = transposed.then(|| (f.pipeline(&layer.name, &source(1), entry, &bindings, &constants), (gx, gy, co_blocks * 2)));
-    let skip = ep.add.map_or(t.dummy_read.as_entire_binding(), |s| t.binding(s.tensor));
-    let sum = ep.sum_into.map_or(t.dummy_rw.as_entire_binding(), |s| t.binding(s.dst.tensor));
-    let resources = [
-        t.binding(input.tensor),
-        w.weights.as_entire_binding(),
-        w.bias.as_entire_binding(),
-        t.binding(output.tensor),
-        skip,
-        sum,
-        t.faults.as_entire_binding(),
-    ];
-    let bind_group = bind(f, &bindings, &layer.name, resources);
     let variant = format!("px{px}co{}", 4 * cov);
-    Dispatch {
-        label: layer.name.clone(),
-        kernel: match (transposed, window) {
-            (true, _) => format!("convT-phase-{variant}"),
-            (false, Some(d)) => format!("conv-window-d{d}-{variant}"),
-            (false, None) => format!("conv-{variant}"),
-        },
-        pipeline,
-        bind_group,
-        groups: (gx, gy, if transposed { co_blocks * 2 } else { co_blocks }),
-        second,
-    }
+    let (entry, name, sources, z) = if shape.transposed {
+        // z = co blocks x row parity; a second pipeline for the other column parity.
+        ("main_phase", format!("convT-phase-{variant}"), vec![source(0), source(1)], co_blocks * 2)
+    } else if let Some(d) = window {
+        ("main_window", format!("conv-window-d{d}-{variant}"), vec![source(0)], co_blocks)
+    } else {
+        ("main", format!("conv-{variant}"), vec![source(0)], co_blocks)
+    };
+    Built { name, entry, sources, groups: (gx, gy, z), row_invocations: row_inv }
+}
+
+/// The workgroup-tiled implicit GEMM: one pipeline, z = channel blocks (x 4 output parities for a
+/// transposed conv).
+fn tiled(
+    shape: &ConvShape,
+    block: Block,
+    types: Vec<(&'static str, String)>,
+    images: usize,
+    max_groups: u32,
+) -> Built {
+    let mut subs = tiled_subs(block);
+    subs.extend(types);
+    let source = kernels::instantiate(&format!("{}\n{}", kernels::CONV_COMMON, kernels::CONV_TILED), &subs);
+    let (grid_h, grid_w) = shape.grid;
+    let m_tiles = (grid_h * grid_w * images).div_ceil(block.pixels() as usize) as u64;
+    let (gx, gy, row_inv) = grid_1d(m_tiles * 64, max_groups);
+    let co_blocks = (shape.co_pad / block.channels() as usize) as u32;
+    let z = if shape.transposed { co_blocks * 4 } else { co_blocks };
+    let name = if shape.transposed { format!("convT-{block}") } else { format!("conv-{block}") };
+    Built { name, entry: "main_tiled", sources: vec![source], groups: (gx, gy, z), row_invocations: row_inv }
+}
+
+/// Placeholders of `kernels/conv_tiled.wgsl` for `block`.
+pub fn tiled_subs(block: Block) -> Vec<(&'static str, String)> {
+    let (a_len, b_len) = block.tile_lens();
+    vec![
+        ("WM", block.wm.to_string()),
+        ("TM", block.tm.to_string()),
+        ("TN", block.tn.to_string()),
+        ("BK", block.bk.to_string()),
+        ("RA", (block.bk * block.pixels() / 64).to_string()),
+        ("RB", (block.bk * block.wn() * block.tn / 64).to_string()),
+        ("A_LEN", a_len.to_string()),
+        ("B_LEN", b_len.to_string()),
+    ]
 }
 
 /// Placeholders of `main_phase` for output column parity `parity` of a stride-2 transposed conv
@@ -321,16 +432,17 @@ fn phase_subs(parity: usize, pad: usize, px: u32) -> Vec<(&'static str, String)>
     subs
 }
 
-/// The 2x2 max pool.
-pub fn max_pool(f: &mut PipelineFactory<'_>, t: &Tensors<'_>, layer: &Layer, max_groups: u32) -> Dispatch {
+/// The 2x2 max pool, over slices of the batch as [`images_per_dispatch`] says.
+pub fn max_pool(f: &mut PipelineFactory<'_>, t: &Tensors<'_>, layer: &Layer, limits: &wgpu::Limits) -> crate::Result<Dispatch> {
     let (input, output) = (layer.input, layer.output);
     let source = kernels::instantiate(
         kernels::MAXPOOL,
         &[("SRC_T", t.ty[input.tensor].name().into()), ("DST_T", t.ty[output.tensor].name().into())],
     );
+    let images = images_per_dispatch(t, &[input.tensor, output.tensor], limits, &layer.name)?;
     let (in_h, in_w) = layer.in_size;
-    let total = (t.plan.config.batch * layer.out_size.0 * layer.out_size.1 * output.channels) as u64;
-    let (gx, gy, row_inv) = grid_1d(total, max_groups);
+    let total = (images * layer.out_size.0 * layer.out_size.1 * output.channels) as u64;
+    let (gx, gy, row_inv) = grid_1d(total, limits.max_compute_workgroups_per_dimension);
     let constants = [
         ("IN_H", in_h as f64),
         ("IN_W", in_w as f64),
@@ -344,8 +456,15 @@ pub fn max_pool(f: &mut PipelineFactory<'_>, t: &Tensors<'_>, layer: &Layer, max
     ];
     let bindings = [true, false];
     let pipeline = f.pipeline(&layer.name, &source, "main", &bindings, &constants);
-    let bind_group = bind(f, &bindings, &layer.name, [t.binding(input.tensor), t.binding(output.tensor)]);
-    Dispatch { label: layer.name.clone(), kernel: "maxpool2x2".into(), pipeline, bind_group, groups: (gx, gy, 1), second: None }
+    let bind_groups = (0..t.plan.config.batch / images)
+        .map(|c| bind(f, &bindings, &layer.name, [t.binding(input.tensor, c * images, images), t.binding(output.tensor, c * images, images)]))
+        .collect();
+    Ok(Dispatch {
+        label: layer.name.clone(),
+        kernel: "maxpool2x2".into(),
+        pipelines: vec![(pipeline, (gx, gy, 1))],
+        bind_groups,
+    })
 }
 
 /// A bind group of storage buffers in binding order.

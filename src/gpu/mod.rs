@@ -5,6 +5,7 @@
 //! override constants, bind groups, staging buffers; every pipeline is warmed by a first run so no
 //! frame pays a shader compile.
 
+mod autotune;
 mod device;
 mod frame;
 mod kernels;
@@ -12,16 +13,20 @@ mod layers;
 pub mod memory;
 mod profile;
 mod readback;
+pub mod select;
+pub mod tuning;
 mod two_stage;
 
 pub use device::{adapters, best_adapter, describe, requested_adapter, Gpu, Tiles};
 pub use profile::ProfileMethod;
+pub use select::{Block, ConvKernel, KernelConfig};
+pub use tuning::{LayerChoice, Source, Tuning};
 pub use two_stage::GpuTwoStage;
 
 use crate::error::{Error, Result};
 use crate::frame::Output;
 use crate::model::{layer_weights, ConvWeights, Model, ModelMeta};
-use crate::net::{Op, Plan};
+use crate::net::Plan;
 use crate::numeric::{check_len, DType, Precision};
 use layers::{Dispatch, LayerWeights, Tensors};
 use readback::FAULT_BYTES;
@@ -72,6 +77,8 @@ pub struct GpuEngine {
     faults: wgpu::Buffer,
     memory: DeviceMemory,
     softmax: bool,
+    choices: Vec<LayerChoice>,
+    warnings: Vec<String>,
     buffer_of: Vec<usize>,
     tensor_types: Vec<DType>,
     map_state: Arc<AtomicU8>,
@@ -87,12 +94,12 @@ impl GpuEngine {
         model: &Model,
         plan: Plan,
         precision: Precision,
-        (adapter, tiles): (Option<&str>, Option<Tiles>),
+        (adapter, kernels): (Option<&str>, &KernelConfig),
         softmax: bool,
         memory_limit: Option<u64>,
     ) -> Result<Self> {
         let weights = plan.layers.iter().map(|l| layer_weights(model, l)).collect();
-        Self::on_device(Arc::new(Gpu::open(adapter, tiles)?), plan, weights, &model.meta, (precision, softmax), memory_limit)
+        Self::on_device(Arc::new(Gpu::open(adapter, kernels)?), plan, weights, &model.meta, (precision, softmax), memory_limit)
     }
 
     /// An engine for any plan (e.g. one op alone, for tests) with repacked weights per layer;
@@ -102,10 +109,10 @@ impl GpuEngine {
         conv_weights: Vec<Option<ConvWeights>>,
         meta: &ModelMeta,
         precision: Precision,
-        (adapter, tiles): (Option<&str>, Option<Tiles>),
+        (adapter, kernels): (Option<&str>, &KernelConfig),
         softmax: bool,
     ) -> Result<Self> {
-        Self::on_device(Arc::new(Gpu::open(adapter, tiles)?), plan, conv_weights, meta, (precision, softmax), None)
+        Self::on_device(Arc::new(Gpu::open(adapter, kernels)?), plan, conv_weights, meta, (precision, softmax), None)
     }
 
     /// As [`GpuEngine::with_weights`], on a device already open (several engines can share one,
@@ -139,7 +146,10 @@ impl GpuEngine {
             }
         }
         let bytes = |t: usize| (plan.tensors[t].image_len() * plan.config.batch * ty[t].size()) as u64;
-        for t in 0..plan.tensors.len() {
+        // Convs and pools bind slices of the batch where a whole tensor exceeds a binding
+        // (`layers::images_per_dispatch`); the input stage and the head bind the input and output
+        // whole.
+        for t in [plan.input, plan.output] {
             if bytes(t) > max_binding {
                 return Err(Error::TooLarge {
                     what: format!("tensor '{}' at batch {}", plan.tensors[t].name, plan.config.batch),
@@ -150,9 +160,21 @@ impl GpuEngine {
             }
         }
         let mem = memory::plan_memory(&plan, bytes);
+        if let Some(&size) = mem.buffers.iter().max().filter(|&&b| b > limits.max_buffer_size) {
+            return Err(Error::TooLarge {
+                what: format!("an activation buffer at batch {}", plan.config.batch),
+                needed: size,
+                limit: limits.max_buffer_size,
+                limit_what: "the largest buffer of the adapter; use a smaller batch or size".into(),
+            });
+        }
+        let mut warnings = Vec::new();
+        let mut cache = tuning::Cache::load(gpu.tuning.cache_path(), &mut warnings);
+        let mut choices = autotune::initial(&gpu, &plan, &cache, weight_type);
         let c = plan.config;
         let pixels = (c.batch * c.height * c.width) as u64;
-        let weight_bytes: u64 = plan.layers.iter().map(|l| layers::weight_bytes(l, gpu.tiles, weight_type)).sum();
+        let weight_bytes: u64 =
+            plan.layers.iter().zip(&choices).filter_map(|(l, c)| Some(layers::weight_bytes(l, c.as_ref()?.kernel, weight_type))).sum();
         // Readbacks of the output and class map, the class map itself, the RGB8 upload.
         let staging_bytes = 2 * (bytes(plan.output) + pixels.div_ceil(4) * 4) + (pixels * 3).div_ceil(4) * 4;
         let needed = mem.total() + weight_bytes + staging_bytes;
@@ -201,17 +223,27 @@ impl GpuEngine {
         };
 
         let mut factory = kernels::PipelineFactory::new(device);
+        if let Tuning::Tune { budget, .. } = gpu.tuning {
+            let untimed = autotune::tune(&gpu, &mut factory, &tensors, &conv_weights, &mut choices, &mut cache, weight_type, budget)?;
+            if untimed > 0 {
+                warnings.push(format!("tuning: the budget of {budget:?} ran out; {untimed} layers keep their default kernel"));
+            }
+            if let Err(e) = cache.save() {
+                warnings.push(format!("tuning cache not written: {e}"));
+            }
+        }
         let mut weights = Vec::new();
         let mut layers = Vec::new();
         for (index, (layer, cw)) in plan.layers.iter().zip(&conv_weights).enumerate() {
-            let dispatch = if layer.op == Op::MaxPool2x2 {
-                layers::max_pool(&mut factory, &tensors, layer, max_groups)
-            } else {
-                let cw = cw.as_ref().ok_or_else(|| Error::InvalidArgument(format!("layer {} has no weights", layer.name)))?;
-                let lw = layers::upload_weights(device, &limits, layer, cw, gpu.tiles, weight_type)?;
-                let d = layers::conv(&mut factory, &tensors, (index, layer), &lw, gpu.tiles, max_groups);
-                weights.push(lw);
-                d
+            let dispatch = match &choices[index] {
+                None => layers::max_pool(&mut factory, &tensors, layer, &limits)?,
+                Some(choice) => {
+                    let cw = cw.as_ref().ok_or_else(|| Error::InvalidArgument(format!("layer {} has no weights", layer.name)))?;
+                    let lw = layers::upload_weights(device, &limits, layer, cw, choice.kernel, weight_type)?;
+                    let d = layers::conv(&mut factory, &tensors, (index, layer), &lw, choice.kernel, &limits)?;
+                    weights.push(lw);
+                    d
+                }
             };
             layers.push(dispatch);
         }
@@ -258,6 +290,8 @@ impl GpuEngine {
             faults,
             memory,
             softmax,
+            choices: choices.into_iter().flatten().collect(),
+            warnings,
             buffer_of: mem.buffer_of.clone(),
             tensor_types: ty,
             map_state: Arc::new(AtomicU8::new(0)),
@@ -299,6 +333,23 @@ impl GpuEngine {
     /// The plan it runs.
     pub fn plan(&self) -> &Plan {
         &self.plan
+    }
+
+    /// The conv kernel of every conv layer, and where each choice came from.
+    pub fn choices(&self) -> &[LayerChoice] {
+        &self.choices
+    }
+
+    /// What went wrong without failing the build (an unreadable, corrupt or stale tuning cache, a
+    /// tuning budget that ran out), for the caller to show.
+    pub fn warnings(&self) -> &[String] {
+        &self.warnings
+    }
+
+    /// Dispatches per run of each layer, in plan order: 1, or the slices of the batch a layer is
+    /// split into where its tensors exceed the adapter's largest storage binding.
+    pub fn batch_slices(&self) -> Vec<usize> {
+        self.layers.iter().map(|d| d.bind_groups.len()).collect()
     }
 
     /// Kernel variant of each layer, in plan order.
@@ -383,13 +434,7 @@ impl GpuEngine {
     }
 
     pub(crate) fn wait(&self, index: wgpu::SubmissionIndex) -> Result<()> {
-        self.gpu.device.poll(wgpu::PollType::Wait { submission_index: Some(index), timeout: Some(RUN_TIMEOUT) }).map_err(|e| {
-            // A lost device is reported by its callback, which runs on a poll: poll once more so
-            // that the error says the device is gone rather than that a wait failed.
-            let _ = self.gpu.device.poll(wgpu::PollType::Poll);
-            self.gpu.alive().err().unwrap_or_else(|| Error::Gpu(format!("waiting for the GPU: {e}")))
-        })?;
-        self.gpu.check()
+        self.gpu.wait(index, RUN_TIMEOUT)
     }
 
     /// Overwrites a whole tensor (e.g. a skip input of a one-op plan) before [`GpuEngine::run`],

@@ -116,3 +116,55 @@ impl GpuEngine {
         Ok((method, all))
     }
 }
+
+/// Seconds one dispatch takes alone on `gpu`: best of `repeats` after one untimed run, from pass
+/// timestamps where the adapter has them, else wall clock around a submit and wait.
+pub(crate) fn time_dispatch(gpu: &super::Gpu, dispatch: &super::layers::Dispatch, repeats: usize) -> Result<f64> {
+    const TIMEOUT: std::time::Duration = std::time::Duration::from_secs(60);
+    let device = &gpu.device;
+    let timestamps = gpu.features.contains(wgpu::Features::TIMESTAMP_QUERY);
+    let queries = timestamps.then(|| device.create_query_set(&wgpu::QuerySetDescriptor { label: Some("tuning"), ty: wgpu::QueryType::Timestamp, count: 2 }));
+    let buffer = |usage| device.create_buffer(&wgpu::BufferDescriptor { label: Some("tuning timestamps"), size: 16, usage, mapped_at_creation: false });
+    let resolve = buffer(wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC);
+    let readback = buffer(wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST);
+    let period_ns = gpu.queue.get_timestamp_period() as f64;
+    let mut best = f64::INFINITY;
+    for rep in 0..=repeats {
+        let mut encoder = device.create_command_encoder(&Default::default());
+        let writes = queries.as_ref().map(|q| wgpu::ComputePassTimestampWrites {
+            query_set: q,
+            beginning_of_pass_write_index: Some(0),
+            end_of_pass_write_index: Some(1),
+        });
+        dispatch.record(&mut encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some(&dispatch.label), timestamp_writes: writes }));
+        if let Some(q) = &queries {
+            encoder.resolve_query_set(q, 0..2, &resolve, 0);
+            encoder.copy_buffer_to_buffer(&resolve, 0, &readback, 0, 16);
+        }
+        let started = std::time::Instant::now();
+        let index = gpu.queue.submit([encoder.finish()]);
+        gpu.wait(index, TIMEOUT)?;
+        let wall = started.elapsed().as_secs_f64();
+        let seconds = if timestamps {
+            let state = Arc::new(AtomicU8::new(0));
+            let done = state.clone();
+            readback.slice(..).map_async(wgpu::MapMode::Read, move |r| done.store(if r.is_ok() { 1 } else { 2 }, Ordering::Release));
+            gpu.device.poll(wgpu::PollType::Wait { submission_index: None, timeout: Some(TIMEOUT) }).map_err(|e| Error::Gpu(format!("reading timestamps back: {e}")))?;
+            if state.load(Ordering::Acquire) != 1 {
+                return Err(Error::Gpu("reading timestamps back failed".into()));
+            }
+            let ticks: [u64; 2] = {
+                let view = readback.slice(..).get_mapped_range().map_err(|e| Error::Gpu(format!("cannot map timestamps: {e}")))?;
+                bytemuck::pod_read_unaligned(&view[..16])
+            };
+            readback.unmap();
+            ticks[1].saturating_sub(ticks[0]) as f64 * period_ns * 1e-9
+        } else {
+            wall
+        };
+        if rep > 0 {
+            best = best.min(seconds);
+        }
+    }
+    Ok(best)
+}

@@ -24,10 +24,10 @@ impl GpuTwoStage {
         first: (&Model, Plan),
         second: (&Model, Plan),
         precision: Precision,
-        (adapter, tiles): (Option<&str>, Option<super::Tiles>),
+        (adapter, kernels): (Option<&str>, &super::KernelConfig),
         memory_limit: Option<u64>,
     ) -> Result<Self> {
-        let gpu = Arc::new(Gpu::open(adapter, tiles)?);
+        let gpu = Arc::new(Gpu::open(adapter, kernels)?);
         let weights = |m: &Model, p: &Plan| p.layers.iter().map(|l| layer_weights(m, l)).collect();
         let (m1, p1) = first;
         let (m2, p2) = second;
@@ -54,14 +54,7 @@ impl GpuTwoStage {
             wgpu::BindingResource::Buffer(wgpu::BufferBinding { buffer, offset: 0, size: wgpu::BufferSize::new(size) })
         }
         let bind_group = bind(&mut f, &bindings, "place first output", [binding(first.output_buffer()), binding(second.input_buffer())]);
-        let place = Dispatch {
-            label: "place first output".into(),
-            kernel: "channels".into(),
-            pipeline,
-            bind_group,
-            groups: (gx, gy, 1),
-            second: None,
-        };
+        let place = Dispatch::single("place first output", "channels", pipeline, bind_group, (gx, gy, 1));
         gpu.check()?;
         Ok(GpuTwoStage { first, second, place })
     }

@@ -1,0 +1,109 @@
+// Shared by both conv families (conv.wgsl: register tiles; conv_tiled.wgsl: workgroup tiles):
+// the layer's shapes as override constants, the bindings, the tap-to-input mapping and the fused
+// epilogue. src/gpu/kernels.rs puts this file in front of either family's source.
+{{ENABLE_F16}}
+
+override MODE: u32;          // 0 = conv, 1 = transposed conv (stride 2, main_phase only)
+override KSIZE: u32;         // 3, or 1 for the head
+override STRIDE: u32;
+override DILATION: u32;
+override PAD: i32;
+override IN_H: u32;
+override IN_W: u32;
+override IN_STRIDE: u32;     // channels per pixel of the source tensor
+override IN_OFFSET: u32;     // first channel of the source slice
+override CIN: u32;
+override GRID_H: u32;        // rows of the dispatch grid (output rows, or q rows for MODE 1)
+override GRID_W: u32;
+override OUT_H: u32;
+override OUT_W: u32;
+override OUT_STRIDE: u32;
+override OUT_OFFSET: u32;
+override COUT: u32;
+override COUT_PAD: u32;      // COUT rounded up to 4*COV
+override IMAGES: u32;
+override ROW_INVOCATIONS: u32; // invocations per dispatch row (the grid is 2D past 65535 workgroups)
+override RELU: bool;
+override VALID_H: u32;       // outside [0, VALID_H) x [0, VALID_W) the conv value is 0
+override VALID_W: u32;
+override HAS_SKIP: bool;     // add skip[pixel, SKIP_OFFSET + co] after the ReLU
+override SKIP_STRIDE: u32;
+override SKIP_OFFSET: u32;
+override SUM_MODE: u32;      // 0 none, 1 sum = value, 2 sum += value
+override SUM_STRIDE: u32;
+override SUM_OFFSET: u32;
+override LAYER: u32;         // plan index, reported when this layer computes a non-finite value
+
+@group(0) @binding(0) var<storage, {{SRC_ACCESS}}> src: array<{{SRC_T}}>;
+@group(0) @binding(1) var<storage, read> weights: array<vec4<{{W_T}}>>;
+@group(0) @binding(2) var<storage, read> bias: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read_write> dst: array<{{DST_T}}>;
+@group(0) @binding(4) var<storage, read> skip: array<{{SKIP_T}}>;
+@group(0) @binding(5) var<storage, read_write> sum: array<{{SUM_T}}>;
+// Numerical faults of the run, cleared before it and read back with the output: [0] stores that
+// met a NaN, an infinity or a value beyond DST_T's range; [1] 65535 - the first such layer.
+@group(0) @binding(6) var<storage, read_write> faults: array<atomic<u32>, 4>;
+
+// Input coordinate read by tap k of output coordinate o, or -1.
+fn source(o: u32, k: u32, n: u32) -> i32 {
+    var i: i32;
+    if (MODE == 0u) {
+        i = i32(o * STRIDE + k * DILATION) - PAD;
+    } else {
+        let t = i32(o) + PAD - i32(k);
+        if ((t & 1) != 0) {
+            return -1;
+        }
+        i = t >> 1u;
+    }
+    return select(-1, i, i >= 0 && i < i32(n));
+}
+
+// NaN or infinity, tested on the bits: WGSL lets a compiler assume floats are finite and fold
+// `x != x` or `abs(x) > MAX` away, but not an integer test.
+fn not_finite(v: vec4<f32>) -> bool {
+    return any((bitcast<vec4<u32>>(v) & vec4<u32>(0x7f800000u)) == vec4<u32>(0x7f800000u));
+}
+
+fn fault() {
+    atomicAdd(&faults[0], 1u);
+    atomicMax(&faults[1], 65535u - LAYER);
+}
+
+// Epilogue of one vec4 of output channels at one pixel: ReLU, valid region, skip add, running sum.
+// The accumulator is checked before the ReLU (which could turn a NaN into 0), the stored value
+// against DST_T's range (beyond it an f16 store would be infinite).
+fn store(n: u32, oy: u32, x: u32, gx: u32, co_group: u32, acc: vec4<f32>) {
+    if (gx >= GRID_W || x >= OUT_W) {
+        return;
+    }
+    var bad = not_finite(acc);
+    let inside = oy < VALID_H && x < VALID_W;
+    let pixel = (n * OUT_H + oy) * OUT_W + x;
+    var v = acc;
+    if (RELU) {
+        v = max(v, vec4<f32>(0.0));
+    }
+    v = select(vec4<f32>(0.0), v, inside);
+    for (var e = 0u; e < 4u; e++) {
+        let co = co_group * 4u + e;
+        if (co >= COUT) {
+            break;
+        }
+        var value = v[e];
+        if (HAS_SKIP) {
+            value += f32(skip[pixel * SKIP_STRIDE + SKIP_OFFSET + co]);
+        }
+        bad = bad || not_finite(vec4<f32>(value)) || abs(value) > {{DST_MAX}};
+        dst[pixel * OUT_STRIDE + OUT_OFFSET + co] = {{DST_T}}(value);
+        if (SUM_MODE == 1u) {
+            sum[pixel * SUM_STRIDE + SUM_OFFSET + co] = {{SUM_T}}(value);
+        } else if (SUM_MODE == 2u) {
+            let at = pixel * SUM_STRIDE + SUM_OFFSET + co;
+            sum[at] = sum[at] + {{SUM_T}}(value);
+        }
+    }
+    if (bad) {
+        fault();
+    }
+}

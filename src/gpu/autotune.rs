@@ -1,0 +1,90 @@
+//! Choosing each conv layer's kernel at engine build: forced, cached, timed, or the default; and
+//! the timing itself (each candidate built on the engine's own buffers and timed alone).
+
+use super::layers::{self, Tensors};
+use super::select;
+use super::tuning::{Cache, LayerChoice, Source};
+use super::{describe, kernels::PipelineFactory, Gpu};
+use crate::error::Result;
+use crate::model::ConvWeights;
+use crate::net::{Op, Plan};
+use crate::numeric::DType;
+use std::time::{Duration, Instant};
+
+/// The cache key of an adapter: name, backend, type and driver (a new driver re-tunes).
+pub fn adapter_key(gpu: &Gpu) -> String {
+    describe(&gpu.info)
+}
+
+/// The first choice of every conv layer (`None` for pools): forced, else cached, else default.
+pub fn initial(gpu: &Gpu, plan: &Plan, cache: &Cache, dtype: DType) -> Vec<Option<LayerChoice>> {
+    let adapter = adapter_key(gpu);
+    plan.layers
+        .iter()
+        .enumerate()
+        .map(|(i, layer)| {
+            if layer.op == Op::MaxPool2x2 {
+                return None;
+            }
+            let shape = select::shape_key(layer, plan.config.batch);
+            let (kernel, source) = match (gpu.forced, cache.get(&adapter, dtype.name(), &shape)) {
+                (Some(k), _) => (k, Source::Forced),
+                (None, Some(k)) => (k, Source::Cache),
+                (None, None) => (select::default_kernel(layer, gpu.tiles, gpu.software()), Source::Default),
+            };
+            Some(LayerChoice { layer: i, name: layer.name.clone(), shape, kernel, source, timings: Vec::new() })
+        })
+        .collect()
+}
+
+/// Repeats per candidate after one untimed run (which also compiles lazily-compiling drivers).
+const REPEATS: usize = 3;
+
+/// Times the candidates of every layer still on its default, one layer shape at a time, until
+/// `budget` is spent; the fastest becomes the layer's kernel (and that of every layer of the same
+/// shape) and goes into `cache`. Returns how many shapes were left untimed for want of budget.
+#[allow(clippy::too_many_arguments)]
+pub fn tune(
+    gpu: &Gpu,
+    factory: &mut PipelineFactory<'_>,
+    tensors: &Tensors<'_>,
+    conv_weights: &[Option<ConvWeights>],
+    choices: &mut [Option<LayerChoice>],
+    cache: &mut Cache,
+    dtype: DType,
+    budget: Duration,
+) -> Result<usize> {
+    let start = Instant::now();
+    let adapter = adapter_key(gpu);
+    let plan = tensors.plan;
+    let mut untimed = 0;
+    for i in 0..choices.len() {
+        let Some(choice) = &choices[i] else { continue };
+        if choice.source != Source::Default {
+            continue;
+        }
+        if start.elapsed() >= budget {
+            untimed += 1;
+            continue;
+        }
+        let layer = &plan.layers[i];
+        let Some(w) = conv_weights[i].as_ref() else { continue };
+        let mut timings = Vec::new();
+        for kernel in select::candidates(layer, gpu.tiles) {
+            let lw = layers::upload_weights(&gpu.device, &gpu.limits, layer, w, kernel, dtype)?;
+            let dispatch = layers::conv(factory, tensors, (i, layer), &lw, kernel, &gpu.limits)?;
+            let seconds = super::profile::time_dispatch(gpu, &dispatch, REPEATS)?;
+            timings.push((kernel, seconds));
+        }
+        let Some(&(best, seconds)) = timings.iter().min_by(|a, b| a.1.total_cmp(&b.1)) else { continue };
+        let shape = choice.shape.clone();
+        cache.put(&adapter, dtype.name(), &shape, best, seconds);
+        // Later layers of the same shape take the same choice without timing again.
+        for c in choices[i..].iter_mut().flatten().filter(|c| c.shape == shape && c.source == Source::Default) {
+            c.kernel = best;
+            c.source = Source::Tuned;
+            c.timings = timings.clone();
+        }
+    }
+    Ok(untimed)
+}

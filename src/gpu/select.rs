@@ -1,0 +1,268 @@
+//! Which conv kernel each layer runs: the register-tiled family (`kernels/conv.wgsl`, what
+//! software adapters favour) or the workgroup-tiled implicit GEMM (`kernels/conv_tiled.wgsl`, what
+//! real GPUs favour), with its shape. Chosen per layer: explicitly, from the tuning cache, by timing
+//! (`tune.rs`), or by the adapter kind's default.
+
+use super::Tiles;
+use crate::error::{Error, Result};
+use crate::net::{Layer, Op};
+use std::fmt;
+use std::str::FromStr;
+
+/// Shape of the workgroup-tiled kernel: 64 invocations, `wm` along pixels and `64 / wm` along
+/// output-channel groups, each owning `tm` pixels x `tn` vec4 channel groups; `bk` input channels
+/// staged in workgroup memory per step.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct Block {
+    /// Invocations along pixels (a power of two, 1..=64).
+    pub wm: u32,
+    /// Pixels per invocation (1..=8).
+    pub tm: u32,
+    /// vec4 output-channel groups per invocation (1..=4).
+    pub tn: u32,
+    /// Input channels per staged step (4, 8, 16, 32 or 64).
+    pub bk: u32,
+}
+
+/// Workgroup memory the tiled kernel may use: WebGPU's default limit, which every adapter offers.
+const WORKGROUP_BYTES: u32 = 16 * 1024;
+
+impl Block {
+    /// 64 pixels x 32 channels, 16 channels per step: the default for layers of 32+ channels.
+    pub const WIDE: Block = Block { wm: 16, tm: 4, tn: 2, bk: 16 };
+    /// 64 pixels x 16 channels: the default for 16-channel layers (Small's full-resolution ones).
+    pub const NARROW: Block = Block { wm: 16, tm: 4, tn: 1, bk: 16 };
+
+    /// Invocations along channel groups.
+    pub fn wn(&self) -> u32 {
+        64 / self.wm
+    }
+    /// Output pixels per workgroup.
+    pub fn pixels(&self) -> u32 {
+        self.wm * self.tm
+    }
+    /// Output channels per workgroup.
+    pub fn channels(&self) -> u32 {
+        4 * self.wn() * self.tn
+    }
+    /// Elements of the A tile (padded rows) and vec4s of the B tile.
+    pub fn tile_lens(&self) -> (u32, u32) {
+        (self.bk * (self.pixels() + 1), self.bk * self.wn() * self.tn)
+    }
+    /// Bytes of workgroup memory.
+    pub fn workgroup_bytes(&self) -> u32 {
+        let (a, b) = self.tile_lens();
+        4 * a + 16 * b
+    }
+
+    /// Refuses shapes the kernel is not generated for; says which rule a shape breaks.
+    pub fn check(&self) -> Result<()> {
+        let bad = |why: &str| Err(Error::InvalidArgument(format!("conv block {self}: {why}")));
+        if !self.wm.is_power_of_two() || self.wm > 64 {
+            return bad("expected wm (invocations along pixels) a power of two in 1..=64");
+        }
+        if !(1..=8).contains(&self.tm) || !(1..=4).contains(&self.tn) {
+            return bad("expected tm in 1..=8 pixels and tn in 1..=4 vec4 groups per invocation");
+        }
+        if ![4, 8, 16, 32, 64].contains(&self.bk) {
+            return bad("expected bk (input channels per step) in 4, 8, 16, 32, 64");
+        }
+        // Every invocation stages whole rows: 64 must divide both tiles.
+        if (self.bk * self.pixels()) % 64 != 0 || (self.bk * self.wn() * self.tn) % 64 != 0 {
+            return bad("expected bk x pixels and bk x channel groups to be multiples of 64 (one value per invocation per pass)");
+        }
+        if self.workgroup_bytes() > WORKGROUP_BYTES {
+            return bad(&format!("needs {} bytes of workgroup memory, more than the {WORKGROUP_BYTES} every adapter offers", self.workgroup_bytes()));
+        }
+        Ok(())
+    }
+}
+
+impl fmt::Display for Block {
+    /// `tiled-m64n32-t4x8-k16`: pixels x channels per workgroup, per invocation, channels per step.
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "tiled-m{}n{}-t{}x{}-k{}", self.pixels(), self.channels(), self.tm, 4 * self.tn, self.bk)
+    }
+}
+
+/// The conv kernel of one layer.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum ConvKernel {
+    /// Register tiles per invocation, NHWC read straight from storage (`kernels/conv.wgsl`).
+    Register(Tiles),
+    /// Workgroup tiles staged in workgroup memory (`kernels/conv_tiled.wgsl`).
+    Tiled(Block),
+}
+
+impl ConvKernel {
+    /// Output channels the layer's packed weights are padded to a multiple of.
+    pub fn channel_block(&self, layer: &Layer) -> usize {
+        match self {
+            ConvKernel::Register(t) => 4 * register_cov(layer, *t) as usize,
+            ConvKernel::Tiled(b) => b.channels() as usize,
+        }
+    }
+
+    /// Refuses shapes the kernels are not generated for.
+    pub fn check(&self) -> Result<()> {
+        match self {
+            ConvKernel::Register(t) => t.check(),
+            ConvKernel::Tiled(b) => b.check(),
+        }
+    }
+}
+
+/// vec4 groups of output channels per invocation of the register kernel for this layer:
+/// `narrow_cov` when one such block covers a 9..=16-channel output (one co block, so the per-tile
+/// prologue is paid once), else `cov`.
+pub fn register_cov(layer: &Layer, tiles: Tiles) -> u32 {
+    let c = layer.output.channels as u32;
+    if c > 4 * tiles.cov && c <= 4 * tiles.narrow_cov {
+        tiles.narrow_cov
+    } else {
+        tiles.cov
+    }
+}
+
+impl fmt::Display for ConvKernel {
+    /// `register-px8co8-w16n16` (pixels, channels, window pixels, channels of 9..=16-channel
+    /// layers) or the block's name: what the tuning cache stores.
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            ConvKernel::Register(t) => write!(f, "register-px{}co{}-w{}n{}", t.px, 4 * t.cov, t.window_px, 4 * t.narrow_cov),
+            ConvKernel::Tiled(b) => b.fmt(f),
+        }
+    }
+}
+
+impl FromStr for ConvKernel {
+    type Err = Error;
+    /// Parses what [`fmt::Display`] writes (and checks it).
+    fn from_str(s: &str) -> Result<Self> {
+        let bad = || Error::InvalidArgument(format!("conv kernel: expected register-pxPcoC-wWnN or tiled-mMnN-tAxB-kK, found '{s}'"));
+        let nums = |rest: &str, keys: &[&str]| -> Option<Vec<u32>> {
+            let mut out = Vec::new();
+            let mut rest = rest;
+            for k in keys {
+                rest = rest.strip_prefix(k)?;
+                let end = rest.find(|c: char| !c.is_ascii_digit()).unwrap_or(rest.len());
+                out.push(rest[..end].parse().ok()?);
+                rest = &rest[end..];
+            }
+            rest.is_empty().then_some(out)
+        };
+        let kernel = if let Some(rest) = s.strip_prefix("register-") {
+            let v = nums(rest, &["px", "co", "-w", "n"]).ok_or_else(bad)?;
+            if v[1] % 4 != 0 || v[3] % 4 != 0 {
+                return Err(bad());
+            }
+            ConvKernel::Register(Tiles { px: v[0], cov: v[1] / 4, window_px: v[2], narrow_cov: v[3] / 4 })
+        } else if let Some(rest) = s.strip_prefix("tiled-") {
+            let v = nums(rest, &["m", "n", "-t", "x", "-k"]).ok_or_else(bad)?;
+            let (tm, tn4) = (v[2], v[3]);
+            if tm == 0 || tn4 % 4 != 0 || tn4 == 0 || v[0] % tm != 0 {
+                return Err(bad());
+            }
+            let b = Block { wm: v[0] / tm, tm, tn: tn4 / 4, bk: v[4] };
+            // The name must say what the block is (m and n follow from the rest).
+            if b.wm == 0 || 64 % b.wm != 0 || b.channels() != v[1] {
+                return Err(bad());
+            }
+            ConvKernel::Tiled(b)
+        } else {
+            return Err(bad());
+        };
+        kernel.check()?;
+        Ok(kernel)
+    }
+}
+
+/// How an engine picks its conv kernels.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct KernelConfig {
+    /// Register tiles for every conv layer (else `SAFEUAV_TILES`).
+    pub tiles: Option<Tiles>,
+    /// The workgroup-tiled kernel with this block for every conv layer.
+    pub block: Option<Block>,
+    /// Tuning-cache use for layers neither of the above fixes.
+    pub tuning: super::Tuning,
+}
+
+/// The tiled shapes the tuner times (each checked by the tests, and validated with naga).
+pub const BLOCKS: [Block; 5] = [
+    Block::WIDE,
+    Block::NARROW,
+    Block { wm: 8, tm: 4, tn: 2, bk: 16 },
+    Block { wm: 8, tm: 8, tn: 2, bk: 8 },
+    Block { wm: 32, tm: 2, tn: 2, bk: 16 },
+];
+
+/// Every kernel the tuner considers for `layer` on an adapter whose register default is `tiles`.
+pub fn candidates(layer: &Layer, tiles: Tiles) -> Vec<ConvKernel> {
+    let mut list = vec![ConvKernel::Register(tiles)];
+    for t in [Tiles::SOFTWARE, Tiles::HARDWARE] {
+        if t != tiles {
+            list.push(ConvKernel::Register(t));
+        }
+    }
+    // Blocks far wider than the layer's channels waste most of their work.
+    let channels = layer.output.channels as u32;
+    list.extend(BLOCKS.iter().filter(|b| b.channels() <= channels.next_power_of_two().max(16)).map(|b| ConvKernel::Tiled(*b)));
+    list
+}
+
+/// The kernel a layer runs when nothing chose one: on a software adapter the register tiles
+/// (lavapipe runs a workgroup on one CPU thread, and workgroup memory only adds copies there,
+/// lavapipe.md §5); on others the workgroup-tiled GEMM for layers of 16+ channels (the head and
+/// other narrow outputs keep register tiles: a 64-channel-wide tile would be mostly padding).
+/// Unmeasured on a real GPU yet: `safeuav tune` measures instead of trusting this.
+pub fn default_kernel(layer: &Layer, tiles: Tiles, software: bool) -> ConvKernel {
+    let channels = layer.output.channels;
+    match () {
+        _ if software || channels < 16 => ConvKernel::Register(tiles),
+        _ if channels < 32 => ConvKernel::Tiled(Block::NARROW),
+        _ => ConvKernel::Tiled(Block::WIDE),
+    }
+}
+
+/// A layer's shape as the tuning cache keys it: everything that changes the work of its kernel.
+pub fn shape_key(layer: &Layer, batch: usize) -> String {
+    let op = match layer.op {
+        Op::Conv3x3 { stride, dilation } => format!("conv3x3-s{stride}-d{dilation}"),
+        Op::ConvTranspose3x3 { padding } => format!("convT3x3-p{padding}"),
+        Op::Conv1x1 => "conv1x1".into(),
+        Op::MaxPool2x2 => "maxpool".into(),
+    };
+    let (ih, iw) = layer.in_size;
+    let (oh, ow) = layer.out_size;
+    let e = layer.epilogue;
+    format!(
+        "{op} {ih}x{iw}x{} -> {oh}x{ow}x{} b{batch}{}{}{}",
+        layer.input.channels,
+        layer.output.channels,
+        if e.relu { " relu" } else { "" },
+        if e.add.is_some() { " add" } else { "" },
+        if e.sum_into.is_some() { " sum" } else { "" },
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_round_trip_and_bad_names_are_refused() {
+        let mut all: Vec<ConvKernel> = BLOCKS.iter().map(|b| ConvKernel::Tiled(*b)).collect();
+        all.extend([Tiles::SOFTWARE, Tiles::HARDWARE, Tiles { px: 3, cov: 3, window_px: 5, narrow_cov: 1 }].map(ConvKernel::Register));
+        for k in all {
+            assert_eq!(k.to_string().parse::<ConvKernel>().unwrap(), k, "{k}");
+        }
+        for bad in ["", "tiled", "tiled-m64n32-t4x8-k15", "tiled-m64n33-t4x8-k16", "register-px0co8-w16n16", "register-px8co7-w16n16", "tiled-m64n32-t4x8-k16x"] {
+            assert!(bad.parse::<ConvKernel>().is_err(), "{bad}");
+        }
+        for b in BLOCKS {
+            b.check().unwrap();
+        }
+        assert!(Block { wm: 16, tm: 8, tn: 4, bk: 64 }.check().unwrap_err().to_string().contains("workgroup memory"));
+    }
+}
