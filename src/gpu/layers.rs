@@ -189,29 +189,21 @@ pub fn conv(
     // A slice read and written in one dispatch (Large's bottleneck) must be bound read_write twice:
     // wgpu forbids one buffer as both read-only and writable storage in a dispatch.
     let src_rw = t.buffer[input.tensor] == t.buffer[output.tensor];
-    let skip_ty = ep.add.map_or(DType::F32, |s| t.ty[s.tensor]);
-    let sum_ty = ep.sum_into.map_or(DType::F32, |s| t.ty[s.dst.tensor]);
-    let types = vec![
-        ("SRC_T", t.ty[input.tensor].name().to_string()),
-        ("SRC_ACCESS", if src_rw { "read_write" } else { "read" }.into()),
-        ("DST_T", t.ty[output.tensor].name().into()),
-        ("W_T", t.weights.name().into()),
-        ("SKIP_T", skip_ty.name().into()),
-        ("SUM_T", sum_ty.name().into()),
-        ("DST_MAX", format!("{:e}", t.ty[output.tensor].max())),
-    ];
+    let types = Types {
+        src: t.ty[input.tensor],
+        src_rw,
+        dst: t.ty[output.tensor],
+        weights: t.weights,
+        skip: ep.add.map_or(DType::F32, |s| t.ty[s.tensor]),
+        sum: ep.sum_into.map_or(DType::F32, |s| t.ty[s.dst.tensor]),
+    };
     let bound: Vec<usize> = [Some(input.tensor), Some(output.tensor), ep.add.map(|s| s.tensor), ep.sum_into.map(|s| s.dst.tensor)]
         .into_iter()
         .flatten()
         .collect();
     let images = images_per_dispatch(t, &bound, limits, &layer.name)?;
-    let max_groups = limits.max_compute_workgroups_per_dimension;
-    let shape = ConvShape::of(layer, cout_pad(layer, kernel));
-    let built = match kernel {
-        ConvKernel::Register(tiles) => register(layer, &shape, tiles, types, images, max_groups),
-        ConvKernel::Tiled(block) => tiled(&shape, block, types, images, max_groups),
-    };
-    let mut constants = shape.constants(t, layer, index, images);
+    let built = build(layer, kernel, types, images, limits.max_compute_workgroups_per_dimension);
+    let mut constants = ConvShape::of(layer, cout_pad(layer, kernel)).constants(t, layer, index, images);
     constants.push(("ROW_INVOCATIONS", built.row_invocations as f64));
     let bindings = [!src_rw, true, true, false, true, false, false];
     let pipelines: Vec<wgpu::ComputePipeline> =
@@ -233,6 +225,42 @@ pub fn conv(
         pipelines: pipelines.into_iter().map(|p| (p, built.groups)).collect(),
         bind_groups,
     })
+}
+
+/// Element types a conv kernel is generated for.
+#[derive(Clone, Copy)]
+struct Types {
+    src: DType,
+    /// The source slice shares its buffer with the output (bound read_write).
+    src_rw: bool,
+    dst: DType,
+    weights: DType,
+    skip: DType,
+    sum: DType,
+}
+
+impl Types {
+    fn subs(&self) -> Vec<(&'static str, String)> {
+        vec![
+            ("SRC_T", self.src.name().into()),
+            ("SRC_ACCESS", if self.src_rw { "read_write" } else { "read" }.into()),
+            ("DST_T", self.dst.name().into()),
+            ("W_T", self.weights.name().into()),
+            ("SKIP_T", self.skip.name().into()),
+            ("SUM_T", self.sum.name().into()),
+            ("DST_MAX", format!("{:e}", self.dst.max())),
+        ]
+    }
+}
+
+/// The sources, entry point and grid of `kernel` for `layer` (no device needed: the tests
+/// validate every variant with naga from here).
+fn build(layer: &Layer, kernel: ConvKernel, types: Types, images: usize, max_groups: u32) -> Built {
+    let shape = ConvShape::of(layer, cout_pad(layer, kernel));
+    match kernel {
+        ConvKernel::Register(tiles) => register(layer, &shape, tiles, types.subs(), images, max_groups),
+        ConvKernel::Tiled(block) => tiled(&shape, block, types.subs(), images, max_groups),
+    }
 }
 
 /// The shapes of a conv layer, shared by both kernel families.
@@ -478,4 +506,72 @@ pub fn bind<'a>(
         resources.into_iter().enumerate().map(|(i, resource)| wgpu::BindGroupEntry { binding: i as u32, resource }).collect();
     let layout = f.layout(bindings).clone();
     f.device().create_bind_group(&wgpu::BindGroupDescriptor { label: Some(label), layout: &layout, entries: &entries })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::net::{Arch, NetConfig};
+    use std::collections::HashSet;
+
+    /// Parses and validates one source (types, bindings, f16 where used; naga 30 does not check
+    /// that barriers sit in uniform control flow, so conv_tiled.wgsl's comments argue it).
+    fn validate(label: &str, source: &str) {
+        let module = naga::front::wgsl::parse_str(source).unwrap_or_else(|e| panic!("{label}: {}", e.emit_to_string(source)));
+        naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::all())
+            .validate(&module)
+            .unwrap_or_else(|e| panic!("{label}: {}", e.emit_to_string(source)));
+    }
+
+    /// Every conv kernel variant the selector can choose (every candidate, both adapter defaults,
+    /// the register shapes the tests run) for every layer of both nets, at both precisions with
+    /// the tensor types the engine gives them, validates with naga; so do the other kernels.
+    #[test]
+    fn every_kernel_variant_validates_with_naga() {
+        let mut kernels: Vec<ConvKernel> = select::BLOCKS.iter().map(|b| ConvKernel::Tiled(*b)).collect();
+        for tiles in [Tiles::SOFTWARE, Tiles::HARDWARE, Tiles { px: 1, cov: 1, window_px: 1, narrow_cov: 1 }, Tiles { px: 16, cov: 4, window_px: 16, narrow_cov: 4 }, Tiles { px: 3, cov: 3, window_px: 5, narrow_cov: 1 }] {
+            kernels.push(ConvKernel::Register(tiles));
+        }
+        let mut seen = HashSet::new();
+        for arch in [Arch::Large, Arch::Small] {
+            for (cin, cout) in [(3, 3), (4, 1)] {
+                let plan = Plan::new(NetConfig { height: 48, width: 64, batch: 2, ..NetConfig::new(arch, cin, cout) }).unwrap();
+                for layer in plan.layers.iter().filter(|l| l.op != Op::MaxPool2x2) {
+                    let mut all = kernels.clone();
+                    all.extend(select::candidates(layer, Tiles::HARDWARE));
+                    all.push(select::default_kernel(layer, Tiles::HARDWARE, false));
+                    for kernel in all {
+                        for f16 in [false, true] {
+                            let (act, w) = if f16 { (DType::F16, DType::F16) } else { (DType::F32, DType::F32) };
+                            let ty = |t: usize| if t == plan.input || t == plan.output { DType::F32 } else { act };
+                            let ep = layer.epilogue;
+                            let types = Types {
+                                src: ty(layer.input.tensor),
+                                src_rw: layer.input.tensor == layer.output.tensor,
+                                dst: ty(layer.output.tensor),
+                                weights: w,
+                                skip: ep.add.map_or(DType::F32, |s| ty(s.tensor)),
+                                // Running sums stay f32 at f16 (gpu/mod.rs).
+                                sum: DType::F32,
+                            };
+                            let built = build(layer, kernel, types, 1, 65535);
+                            for (i, source) in built.sources.iter().enumerate() {
+                                if seen.insert(source.clone()) {
+                                    validate(&format!("{arch} {} {kernel} {} #{i}", layer.name, built.name), source);
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        assert!(seen.len() > 100, "only {} distinct sources", seen.len());
+        for ty in ["f32", "f16"] {
+            let subs = [("SRC_T", ty.to_string()), ("DST_T", ty.to_string())];
+            validate("maxpool", &kernels::instantiate(kernels::MAXPOOL, &subs));
+        }
+        validate("channels", &kernels::instantiate(kernels::CHANNELS, &[]));
+        validate("frame", &kernels::instantiate(kernels::FRAME, &[]));
+        validate("head", &kernels::instantiate(kernels::HEAD, &[]));
+    }
 }
