@@ -22,6 +22,26 @@ pub struct BenchReport {
     pub device: DeviceReport,
     /// Net, size and batch.
     pub net: NetReport,
+    /// The GPU conv kernel of every conv layer, where it came from (tuned, cache, default,
+    /// forced) and the batch slices it runs in (empty on the CPU).
+    pub kernels: Vec<KernelReport>,
+    /// Build warnings (an unreadable, corrupt or stale tuning cache, ...).
+    pub warnings: Vec<String>,
+}
+
+/// The kernel one GPU conv layer runs.
+#[derive(Clone, Debug, Serialize)]
+pub struct KernelReport {
+    /// Plan index.
+    pub index: usize,
+    /// Layer name.
+    pub name: String,
+    /// Kernel name, as the tuning cache and `--kernel` spell it.
+    pub kernel: String,
+    /// Where the choice came from.
+    pub source: crate::gpu::Source,
+    /// Dispatches per run (slices of the batch past the largest storage binding).
+    pub slices: usize,
 }
 
 /// Latency statistics over the timed iterations.
@@ -60,6 +80,8 @@ pub struct LayerTime {
     pub op: String,
     /// Kernel variant.
     pub kernel: String,
+    /// Where a GPU conv layer's kernel came from (tuned, cache, default, forced).
+    pub kernel_source: Option<crate::gpu::Source>,
     /// Input shape NHWC.
     pub input: String,
     /// Output shape NHWC.
@@ -177,6 +199,9 @@ pub fn run(model: &Model, config: &EngineConfig, warmup: usize, iters: usize, pe
     if per_layer {
         let (method, runs) = engine.profile_layers(iters)?;
         let kernels = engine.kernels();
+        let sources: Vec<Option<crate::gpu::Source>> = (0..plan.layers.len())
+            .map(|i| engine.gpu_engine().and_then(|g| g.choices().iter().find(|c| c.layer == i).map(|c| c.source)))
+            .collect();
         let medians: Vec<(f64, f64)> = (0..plan.layers.len())
             .map(|i| {
                 let (min, median, ..) = stats(&runs.iter().map(|r| r[i]).collect::<Vec<_>>());
@@ -196,6 +221,7 @@ pub fn run(model: &Model, config: &EngineConfig, warmup: usize, iters: usize, pe
                     name: l.name.clone(),
                     op: l.op.label(),
                     kernel: kernels[i].clone(),
+                    kernel_source: sources[i],
                     input: shape(plan.slice_shape(&l.input)),
                     output: shape(plan.slice_shape(&l.output)),
                     macs,
@@ -235,7 +261,15 @@ pub fn run(model: &Model, config: &EngineConfig, warmup: usize, iters: usize, pe
         params: plan.param_count(),
         macs: plan.macs(),
     };
-    Ok(BenchReport { end_to_end, layers, unaccounted_ms, profile_method, device, net })
+    let kernels = engine.gpu_engine().map_or(Vec::new(), |g| {
+        let slices = g.batch_slices();
+        g.choices()
+            .iter()
+            .map(|c| KernelReport { index: c.layer, name: c.name.clone(), kernel: c.kernel.to_string(), source: c.source, slices: slices[c.layer] })
+            .collect()
+    });
+    let warnings = engine.warnings().to_vec();
+    Ok(BenchReport { end_to_end, layers, unaccounted_ms, profile_method, device, net, kernels, warnings })
 }
 
 #[cfg(test)]

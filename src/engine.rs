@@ -359,6 +359,20 @@ impl Engine {
         }
     }
 
+    /// The GPU engine, when on the GPU: its kernel choices per layer, tuning report, warnings.
+    pub fn gpu_engine(&self) -> Option<&GpuEngine> {
+        match &self.runner {
+            Runner::Gpu { engine, .. } => Some(engine),
+            Runner::Cpu { .. } => None,
+        }
+    }
+
+    /// What went wrong at build without failing it (e.g. a corrupt tuning cache), for the caller
+    /// to show; empty on the CPU.
+    pub fn warnings(&self) -> &[String] {
+        self.gpu_engine().map_or(&[], |g| g.warnings())
+    }
+
     /// The GPU device it runs on, when on the GPU (e.g. to share it, or to test device loss).
     pub fn gpu(&self) -> Option<&std::sync::Arc<crate::gpu::Gpu>> {
         match &self.runner {

@@ -59,6 +59,9 @@ pub fn run(a: Args) -> Result<()> {
     for &batch in &a.batch {
         let config = a.device.config(a.size, batch);
         let r = safeuav::bench::run(&model, &config, a.warmup, a.iters, a.per_layer)?;
+        for w in &r.warnings {
+            note!("warning: {w}");
+        }
         print_report(&r)?;
         reports.push(r);
     }
@@ -109,12 +112,21 @@ fn print_report(r: &BenchReport) -> Result<()> {
         mb(d.staging_bytes),
         mb(d.weights_bytes + d.activations_bytes + d.staging_bytes)
     )?;
+    if !r.kernels.is_empty() {
+        let mut counts: std::collections::BTreeMap<String, usize> = Default::default();
+        for k in &r.kernels {
+            *counts.entry(format!("{:?}", k.source).to_lowercase()).or_default() += 1;
+        }
+        let split = r.kernels.iter().filter(|k| k.slices > 1).count();
+        let from: Vec<String> = counts.iter().map(|(s, n)| format!("{n} {s}")).collect();
+        out!("conv kernels: {} (per layer with --per-layer); {split} layers split into batch slices", from.join(", "))?;
+    }
     if r.layers.is_empty() {
         return Ok(());
     }
     out!("per layer ({}):", r.profile_method.as_deref().unwrap_or(""))?;
     out!(
-        "{:>3}  {:<52} {:<14} {:<22} {:>20} -> {:<18} {:>9} {:>11} {:>11} {:>6} {:>8}",
+        "{:>3}  {:<52} {:<14} {:<38} {:>20} -> {:<18} {:>9} {:>11} {:>11} {:>6} {:>8}",
         "#",
         "name",
         "op",
@@ -129,11 +141,14 @@ fn print_report(r: &BenchReport) -> Result<()> {
     )?;
     for l in &r.layers {
         out!(
-            "{:>3}  {:<52} {:<14} {:<22} {:>20} -> {:<18} {:>9.1} {:>11.1} {:>11.1} {:>6.2} {:>8.2}",
+            "{:>3}  {:<52} {:<14} {:<38} {:>20} -> {:<18} {:>9.1} {:>11.1} {:>11.1} {:>6.2} {:>8.2}",
             l.index,
             l.name,
             l.op,
-            l.kernel,
+            match l.kernel_source {
+                Some(s) => format!("{} ({})", l.kernel, format!("{s:?}").to_lowercase()),
+                None => l.kernel.clone(),
+            },
             l.input,
             l.output,
             l.macs as f64 / 1e6,

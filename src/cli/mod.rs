@@ -9,10 +9,12 @@ mod land;
 mod plan;
 mod seeded;
 mod synth;
+mod tune;
 
 use clap::{Parser, Subcommand};
 use safeuav::{Error, Result};
 use std::io::Write;
+use std::path::PathBuf;
 
 /// Prints a line to stdout, as `println!` does, but a failed write (a full disk: ENOSPC) is an
 /// error value instead of a panic. A closed pipe ends the process quietly by SIGPIPE (main.rs).
@@ -64,6 +66,8 @@ enum Command {
     Synth(synth::Args),
     /// The paper's metrics (HVO accuracy, mIoU, ...; depth RMSE, meters, ...) of a model on a dataset.
     Eval(eval::Args),
+    /// Time every GPU conv kernel candidate per layer on this adapter and keep the fastest in the tuning cache.
+    Tune(tune::Args),
     /// Landing sites from an HVO model (and optionally a depth model) over a sequence of frames.
     Land(land::Args),
 }
@@ -78,6 +82,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::SeededModel(a) => seeded::run(a),
         Command::Synth(a) => synth::run(a),
         Command::Eval(a) => eval::run(a),
+        Command::Tune(a) => tune::run(a),
         Command::Land(a) => land::run(a),
     }
 }
@@ -96,11 +101,27 @@ pub struct DeviceArgs {
     /// GPU adapter: index, part of its name, or `cpu` for a software one (default: $SAFEUAV_ADAPTER, else the best).
     #[arg(long)]
     pub adapter: Option<String>,
+    /// GPU conv kernel for every layer, e.g. tiled-m64n32-t4x8-k16 or register-px8co8-w16n16
+    /// (default: per layer from the tuning cache, else the adapter kind's default).
+    #[arg(long)]
+    pub kernel: Option<safeuav::gpu::ConvKernel>,
+    /// The tuning cache to read (default: $SAFEUAV_TUNING_CACHE, else ~/.cache/safeuav/tuning.json).
+    #[arg(long)]
+    pub tuning_cache: Option<PathBuf>,
+    /// Ignore the tuning cache: every layer runs the adapter kind's default kernel.
+    #[arg(long, conflicts_with_all = ["tuning_cache", "kernel"])]
+    pub no_tuning: bool,
 }
 
 impl DeviceArgs {
     /// An engine configuration at a size and batch.
     pub fn config(&self, (height, width): (usize, usize), batch: usize) -> safeuav::EngineConfig {
+        use safeuav::gpu::{ConvKernel, Tuning};
+        let (tiles, block) = match self.kernel {
+            Some(ConvKernel::Register(t)) => (Some(t), None),
+            Some(ConvKernel::Tiled(b)) => (None, Some(b)),
+            None => (None, None),
+        };
         safeuav::EngineConfig {
             height,
             width,
@@ -108,8 +129,18 @@ impl DeviceArgs {
             backend: self.backend,
             precision: self.precision,
             adapter: self.adapter.clone(),
+            tiles,
+            block,
+            tuning: if self.no_tuning { Tuning::Off } else { Tuning::Cached { cache: self.tuning_cache.clone() } },
             ..Default::default()
         }
+    }
+}
+
+/// Shows an engine's build warnings (a corrupt or stale tuning cache, ...) on stderr.
+pub fn show_warnings(engine: &safeuav::Engine) {
+    for w in engine.warnings() {
+        note!("warning: {w}");
     }
 }
 

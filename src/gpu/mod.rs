@@ -20,7 +20,7 @@ mod two_stage;
 pub use device::{adapters, best_adapter, describe, requested_adapter, Gpu, Tiles};
 pub use profile::ProfileMethod;
 pub use select::{Block, ConvKernel, KernelConfig};
-pub use tuning::{LayerChoice, Source, Tuning};
+pub use tuning::{LayerChoice, Source, Tuning, TuningReport};
 pub use two_stage::GpuTwoStage;
 
 use crate::error::{Error, Result};
@@ -79,6 +79,7 @@ pub struct GpuEngine {
     softmax: bool,
     choices: Vec<LayerChoice>,
     warnings: Vec<String>,
+    tuning: TuningReport,
     buffer_of: Vec<usize>,
     tensor_types: Vec<DType>,
     map_state: Arc<AtomicU8>,
@@ -223,14 +224,19 @@ impl GpuEngine {
         };
 
         let mut factory = kernels::PipelineFactory::new(device);
+        let mut report = TuningReport { cache: cache.path().map(|p| p.to_path_buf()), ..Default::default() };
         if let Tuning::Tune { budget, .. } = gpu.tuning {
-            let untimed = autotune::tune(&gpu, &mut factory, &tensors, &conv_weights, &mut choices, &mut cache, weight_type, budget)?;
-            if untimed > 0 {
-                warnings.push(format!("tuning: the budget of {budget:?} ran out; {untimed} layers keep their default kernel"));
+            let started = std::time::Instant::now();
+            report.untimed = autotune::tune(&gpu, &mut factory, &tensors, &conv_weights, &mut choices, &mut cache, weight_type, budget)?;
+            report.seconds = started.elapsed().as_secs_f64();
+            if report.untimed > 0 {
+                warnings.push(format!("tuning: the budget of {budget:?} ran out; {} layers keep their default kernel", report.untimed));
             }
-            if let Err(e) = cache.save() {
+            let saved = cache.save().map_err(|e| e.to_string());
+            if let Err(e) = &saved {
                 warnings.push(format!("tuning cache not written: {e}"));
             }
+            report.saved = Some(saved);
         }
         let mut weights = Vec::new();
         let mut layers = Vec::new();
@@ -292,6 +298,7 @@ impl GpuEngine {
             softmax,
             choices: choices.into_iter().flatten().collect(),
             warnings,
+            tuning: report,
             buffer_of: mem.buffer_of.clone(),
             tensor_types: ty,
             map_state: Arc::new(AtomicU8::new(0)),
@@ -344,6 +351,11 @@ impl GpuEngine {
     /// tuning budget that ran out), for the caller to show.
     pub fn warnings(&self) -> &[String] {
         &self.warnings
+    }
+
+    /// What tuning did at this build.
+    pub fn tuning(&self) -> &TuningReport {
+        &self.tuning
     }
 
     /// Dispatches per run of each layer, in plan order: 1, or the slices of the batch a layer is

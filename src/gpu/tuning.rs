@@ -90,6 +90,19 @@ pub struct LayerChoice {
     pub timings: Vec<(ConvKernel, f64)>,
 }
 
+/// What tuning did at an engine build.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct TuningReport {
+    /// The cache file used (`None`: tuning off, or no cache location).
+    pub cache: Option<PathBuf>,
+    /// Whether the build timed layers and wrote their choices (`Some(Err)`: writing failed).
+    pub saved: Option<std::result::Result<(), String>>,
+    /// Conv layers left on their default kernel because the budget ran out.
+    pub untimed: usize,
+    /// Seconds spent timing.
+    pub seconds: f64,
+}
+
 /// Format tag of the cache file.
 const FORMAT: &str = "safeuav-tuning 1";
 /// Largest cache file read: far more entries than any set of adapters and shapes makes.

@@ -1,0 +1,93 @@
+//! `safeuav tune`: times every conv kernel candidate of every layer shape on the adapter, keeps the
+//! fastest in the tuning cache, and prints what each layer will run.
+
+use super::{note, out};
+use safeuav::gpu::{Source, Tuning};
+use safeuav::model::{DType, ModelMeta, Task};
+use safeuav::{Arch, Backend, Engine, Error, Model, Result};
+use std::path::PathBuf;
+use std::time::Duration;
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Which net (seeded weights: timings do not depend on the values) unless --model is given.
+    #[arg(long)]
+    arch: Option<Arch>,
+    /// A model file to tune for instead (its input channels and head).
+    #[arg(long)]
+    model: Option<PathBuf>,
+    /// Kernel precision: f32 or f16.
+    #[arg(long, default_value = "f32")]
+    precision: safeuav::Precision,
+    /// GPU adapter: index, part of its name, or `cpu` for a software one.
+    #[arg(long)]
+    adapter: Option<String>,
+    /// Frame size HxW.
+    #[arg(long, default_value = "240x320", value_parser = super::parse_size)]
+    size: (usize, usize),
+    /// Batches to tune for, comma-separated (each is its own set of layer shapes).
+    #[arg(long, default_value = "1", value_delimiter = ',')]
+    batch: Vec<usize>,
+    /// The cache to update (default: $SAFEUAV_TUNING_CACHE, else ~/.cache/safeuav/tuning.json).
+    #[arg(long)]
+    cache: Option<PathBuf>,
+    /// Longest the timing may take per batch, in seconds; layers left keep their defaults.
+    /// Shapes the cache already has are not timed again (delete the file to re-time them).
+    #[arg(long, default_value_t = 300.0)]
+    budget: f64,
+}
+
+pub fn run(a: Args) -> Result<()> {
+    let model = match (&a.model, a.arch) {
+        (Some(path), None) => Model::load(path)?,
+        (None, Some(arch)) => Model::seeded(ModelMeta::new(arch, Task::Depth, 3), 1, DType::F32)?,
+        _ => return Err(Error::InvalidArgument("give --arch large|small (seeded weights) or --model FILE, not both".into())),
+    };
+    if !(a.budget.is_finite() && a.budget > 0.0) {
+        return Err(Error::InvalidArgument(format!("--budget: expected seconds > 0, found {}", a.budget)));
+    }
+    let cache = a.cache.clone().or_else(safeuav::gpu::tuning::default_cache_path).ok_or_else(|| {
+        Error::InvalidArgument("no tuning cache location: give --cache FILE (or set SAFEUAV_TUNING_CACHE or HOME)".into())
+    })?;
+    for &batch in &a.batch {
+        let config = safeuav::EngineConfig {
+            height: a.size.0,
+            width: a.size.1,
+            batch,
+            backend: Backend::Gpu,
+            precision: a.precision,
+            adapter: a.adapter.clone(),
+            tuning: Tuning::Tune { cache: Some(cache.clone()), budget: Duration::from_secs_f64(a.budget) },
+            ..Default::default()
+        };
+        let engine = Engine::new(&model, &config)?;
+        super::show_warnings(&engine);
+        let gpu = engine.gpu_engine().ok_or_else(|| Error::NoDevice("tuning needs a GPU adapter".into()))?;
+        let report = gpu.tuning();
+        out!(
+            "=== tuned {} on {}: {:.1} s timing ===",
+            engine.plan().describe(),
+            engine.device(),
+            report.seconds
+        )?;
+        out!("{:>3}  {:<40} {:<48} {:<30} {:<7} {:>10}  candidates (us)", "#", "layer", "shape", "kernel", "from", "best us")?;
+        for c in gpu.choices() {
+            let best = c.timings.iter().map(|t| t.1).fold(f64::INFINITY, f64::min);
+            let from = match c.source {
+                Source::Tuned => "tuned",
+                Source::Cache => "cache",
+                Source::Default => "default",
+                Source::Forced => "forced",
+            };
+            let others: Vec<String> = c.timings.iter().map(|(k, s)| format!("{k} {:.0}", s * 1e6)).collect();
+            let best = if best.is_finite() { format!("{:.1}", best * 1e6) } else { "-".into() };
+            out!("{:>3}  {:<40} {:<48} {:<30} {:<7} {:>10}  {}", c.layer, c.name, c.shape, c.kernel.to_string(), from, best, others.join(", "))?;
+        }
+        match &report.saved {
+            Some(Ok(())) => note!("tuning cache: {}", cache.display()),
+            Some(Err(e)) => return Err(Error::InvalidArgument(format!("the tuning cache {} was not written: {e}", cache.display()))),
+            None => {}
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,141 @@
+//! Per-adapter tuning: timing every candidate kernel per layer shape, the cache it writes, and a
+//! cache that is corrupt, stale, unwritable or read-only never failing a build (on lavapipe in CI).
+
+mod common;
+
+use safeuav::compare::Agreement;
+use safeuav::gpu::{Block, ConvKernel, Source, Tiles, Tuning};
+use safeuav::model::{DType, ModelMeta, Task};
+use safeuav::{Arch, Backend, Engine, EngineConfig, Error, Model};
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("safeuav-tuning-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn config(tuning: Tuning) -> EngineConfig {
+    EngineConfig { height: 32, width: 48, batch: 1, backend: Backend::Gpu, tuning, ..Default::default() }
+}
+
+fn cached(path: &Path) -> Tuning {
+    Tuning::Cached { cache: Some(path.to_path_buf()) }
+}
+
+fn run(engine: &mut Engine, input: &[f32]) -> Vec<f32> {
+    let mut out = vec![0.0; engine.plan().output_len()];
+    engine.run(input, &mut out).unwrap();
+    out
+}
+
+#[test]
+fn tuning_times_every_candidate_caches_the_fastest_and_a_bad_cache_never_fails() {
+    let model = Model::seeded(ModelMeta::new(Arch::Small, Task::Hvo, 3), 3, DType::F32).unwrap();
+    let dir = temp_dir("cache");
+    let path = dir.join("nested/tuning.json");
+    let tune = Tuning::Tune { cache: Some(path.clone()), budget: Duration::from_secs(600) };
+    let Some(mut tuned) = common::engine_or_skip(&model, &config(tune)) else { return };
+    let input = safeuav::model::seeded::seeded_input(5, tuned.plan().input_len());
+    let g = tuned.gpu_engine().unwrap();
+    assert!(g.warnings().is_empty(), "{:?}", g.warnings());
+    assert_eq!(g.tuning().saved, Some(Ok(())));
+    let convs = g.choices().len();
+    assert_eq!(convs, tuned.plan().layers.len(), "Small has no pools: every layer is a conv");
+    for c in g.choices() {
+        assert_eq!(c.source, Source::Tuned, "{}", c.name);
+        // Register and tiled candidates were timed, and the fastest was kept.
+        assert!(c.timings.iter().any(|t| matches!(t.0, ConvKernel::Tiled(_))), "{}: {:?}", c.name, c.timings);
+        let best = c.timings.iter().min_by(|a, b| a.1.total_cmp(&b.1)).unwrap();
+        assert_eq!(best.0, c.kernel, "{}", c.name);
+        assert!(c.timings.iter().all(|t| t.1.is_finite() && t.1 > 0.0), "{}: {:?}", c.name, c.timings);
+    }
+    let kernels: Vec<ConvKernel> = g.choices().iter().map(|c| c.kernel).collect();
+    let tuned_out = run(&mut tuned, &input);
+    let reference = {
+        let mut cpu = Engine::new(&model, &EngineConfig { backend: Backend::Cpu, ..config(Tuning::Off) }).unwrap();
+        run(&mut cpu, &input)
+    };
+    let a = Agreement::of(&tuned_out, &reference, 3);
+    assert!(a.within_f32(), "tuned vs CPU: {a}");
+    let written = std::fs::read(&path).unwrap();
+
+    // A second build reads every choice from the cache, times nothing, writes nothing.
+    let start = std::time::Instant::now();
+    let mut again = Engine::new(&model, &config(cached(&path))).unwrap();
+    eprintln!("build with a warm cache: {:.0} ms", start.elapsed().as_secs_f64() * 1e3);
+    let g = again.gpu_engine().unwrap();
+    assert!(g.choices().iter().all(|c| c.source == Source::Cache && c.timings.is_empty()));
+    assert_eq!(g.choices().iter().map(|c| c.kernel).collect::<Vec<_>>(), kernels);
+    assert_eq!(g.tuning().saved, None);
+    assert!(run(&mut again, &input) == tuned_out);
+    // So does Tune mode when the cache has every shape: the file is left as it was.
+    let again = Engine::new(&model, &config(Tuning::Tune { cache: Some(path.clone()), budget: Duration::from_secs(600) })).unwrap();
+    assert!(again.gpu_engine().unwrap().choices().iter().all(|c| c.source == Source::Cache));
+    assert_eq!(std::fs::read(&path).unwrap(), written);
+
+    // Corrupt, truncated, stale, wrong-format and bad-entry caches: a warning, defaults, a build.
+    let text = String::from_utf8(written.clone()).unwrap();
+    let hash = safeuav::gpu::tuning::kernels_hash();
+    let bad_entry = text.replacen("\"kernel\": \"", "\"kernel\": \"bogus-", 1);
+    let variants = [
+        ("garbage", "not json at all".to_string(), "not a tuning cache"),
+        ("truncated", text[..text.len() / 2].to_string(), "not a tuning cache"),
+        ("stale", text.replace(&hash, "0000000000000000"), "stale"),
+        ("format", text.replace("safeuav-tuning 1", "safeuav-tuning 99"), "format"),
+        ("entry", bad_entry, "ignored (kernel 'bogus-"),
+    ];
+    for (name, contents, expect) in variants {
+        let p = dir.join(format!("{name}.json"));
+        std::fs::write(&p, &contents).unwrap();
+        let mut e = Engine::new(&model, &config(cached(&p))).unwrap();
+        let w = e.warnings().join("\n");
+        assert!(w.contains(expect), "{name}: {w}");
+        let g = e.gpu_engine().unwrap();
+        let defaults = g.choices().iter().filter(|c| c.source == Source::Default).count();
+        assert!(defaults >= 1, "{name}: {:?}", g.choices().iter().map(|c| c.source).collect::<Vec<_>>());
+        assert!(run(&mut e, &input) == tuned_out || Agreement::of(&run(&mut e, &input), &reference, 3).within_f32(), "{name}");
+        // Read only: the bad file is left alone.
+        assert_eq!(std::fs::read_to_string(&p).unwrap(), contents, "{name}");
+    }
+    // A folder where the cache should be: a warning, never a failure.
+    let folder = dir.join("folder.json");
+    std::fs::create_dir_all(&folder).unwrap();
+    let e = Engine::new(&model, &config(cached(&folder))).unwrap();
+    assert!(e.warnings().join("\n").contains("tuning cache ignored"), "{:?}", e.warnings());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_spent_budget_an_unwritable_cache_and_forced_kernels() {
+    let model = Model::seeded(ModelMeta::new(Arch::Small, Task::Depth, 3), 4, DType::F32).unwrap();
+    let dir = temp_dir("budget");
+    // No time at all: every layer keeps its default, the build still succeeds.
+    let spent = Tuning::Tune { cache: Some(dir.join("t.json")), budget: Duration::ZERO };
+    let Some(e) = common::engine_or_skip(&model, &config(spent)) else { return };
+    let g = e.gpu_engine().unwrap();
+    assert_eq!(g.tuning().untimed, g.choices().len());
+    assert!(g.choices().iter().all(|c| c.source == Source::Default));
+    assert!(e.warnings().join("\n").contains("budget"), "{:?}", e.warnings());
+
+    // A cache under a regular file cannot be written: a warning and a report, not a failure.
+    std::fs::write(dir.join("file"), b"x").unwrap();
+    let unwritable = Tuning::Tune { cache: Some(dir.join("file/t.json")), budget: Duration::from_secs(600) };
+    let e = Engine::new(&model, &EngineConfig { height: 16, width: 16, ..config(unwritable) }).unwrap();
+    assert!(matches!(e.gpu_engine().unwrap().tuning().saved, Some(Err(_))));
+    assert!(e.warnings().join("\n").contains("not written"), "{:?}", e.warnings());
+
+    // Forced kernels are used as given; both families at once is a clear error.
+    let forced = EngineConfig { block: Some(Block::NARROW), ..config(Tuning::Off) };
+    let e = Engine::new(&model, &forced).unwrap();
+    assert!(e.gpu_engine().unwrap().choices().iter().all(|c| c.source == Source::Forced && c.kernel == ConvKernel::Tiled(Block::NARROW)));
+    let both = EngineConfig { tiles: Some(Tiles::SOFTWARE), ..forced };
+    match Engine::new(&model, &both) {
+        Err(e @ Error::InvalidArgument(_)) => assert!(e.to_string().contains("give one"), "{e}"),
+        Err(e) => panic!("{e}"),
+        Ok(_) => panic!("tiles and block together were accepted"),
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
