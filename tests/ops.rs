@@ -6,7 +6,7 @@ use common::op_cases;
 use safeuav::compare::Agreement;
 use safeuav::cpu::CpuEngine;
 use safeuav::fast::{FastEngine, Isa, Winograd};
-use safeuav::gpu::GpuEngine;
+use safeuav::gpu::{GpuEngine, KernelConfig};
 use safeuav::model::{ModelMeta, Task};
 use safeuav::{Arch, Error, Precision};
 
@@ -59,8 +59,21 @@ fn every_op_on_the_fast_cpu_engine_matches_pytorch_and_the_reference() {
 
 #[test]
 fn every_op_on_the_gpu_matches_pytorch_and_the_cpu() {
+    every_op_matches(&KernelConfig::default());
+}
+
+/// The same single-op cases (odd widths, 1xN maps, dilation past the map, both transposed convs,
+/// stride 2, channel tails) on the workgroup-tiled kernel at every block the tuner can choose.
+#[test]
+fn every_op_on_every_tiled_block_matches_pytorch_and_the_cpu() {
+    for block in safeuav::gpu::select::BLOCKS {
+        every_op_matches(&KernelConfig { block: Some(block), ..Default::default() });
+    }
+}
+
+fn every_op_matches(kernels: &KernelConfig) {
     for case in op_cases() {
-        let Some(mut gpu) = gpu_engine(&case, Precision::F32) else {
+        let Some(mut gpu) = gpu_engine(&case, Precision::F32, kernels) else {
             return;
         };
         let mut cpu = CpuEngine::with_weights(case.plan.clone(), case.weights.clone()).unwrap();
@@ -71,17 +84,18 @@ fn every_op_on_the_gpu_matches_pytorch_and_the_cpu() {
         let mut got = vec![f32::NAN; case.output.len()];
         gpu.run(safeuav::gpu::GpuInput::F32(&case.input), safeuav::Output::F32(&mut got)).unwrap();
         let a = Agreement::of(&got, &case.output, 1);
-        assert!(a.within_f32(), "{} vs PyTorch: {a}", case.name);
+        let kernel = gpu.kernels().collect::<Vec<_>>().join(",");
+        assert!(a.within_f32(), "{} ({kernel}) vs PyTorch: {a}", case.name);
         let mut reference = vec![0.0; got.len()];
         cpu.run(&case.input, &mut reference).unwrap();
         let b = Agreement::of(&got, &reference, 1);
-        assert!(b.within_f32(), "{} vs CPU: {b}", case.name);
+        assert!(b.within_f32(), "{} ({kernel}) vs CPU: {b}", case.name);
     }
 }
 
-fn gpu_engine(case: &common::OpCase, precision: Precision) -> Option<GpuEngine> {
+fn gpu_engine(case: &common::OpCase, precision: Precision, kernels: &KernelConfig) -> Option<GpuEngine> {
     let meta = ModelMeta::new(Arch::Small, Task::Hvo, 3);
-    match GpuEngine::with_weights(case.plan.clone(), case.weights.clone(), &meta, precision, (None, None), false) {
+    match GpuEngine::with_weights(case.plan.clone(), case.weights.clone(), &meta, precision, (None, kernels), false) {
         Ok(e) => Some(e),
         Err(Error::NoDevice(why)) if std::env::var("SAFEUAV_REQUIRE_GPU").as_deref() != Ok("1") => {
             eprintln!("skipped: no GPU adapter ({why})");
@@ -96,17 +110,20 @@ fn gpu_engine(case: &common::OpCase, precision: Precision) -> Option<GpuEngine> 
 /// Same tolerance as the whole nets at f16 (tests/gpu_golden.rs).
 #[test]
 fn every_op_on_the_gpu_at_f16_stays_close_to_pytorch() {
+    let tiled = KernelConfig { block: Some(safeuav::gpu::Block::WIDE), ..Default::default() };
     for case in op_cases() {
-        let Some(mut gpu) = gpu_engine(&case, Precision::F16) else {
-            return;
-        };
-        if let Some((t, s)) = &case.skip {
-            gpu.write_tensor(*t, s).unwrap();
+        for kernels in [&KernelConfig::default(), &tiled] {
+            let Some(mut gpu) = gpu_engine(&case, Precision::F16, kernels) else {
+                return;
+            };
+            if let Some((t, s)) = &case.skip {
+                gpu.write_tensor(*t, s).unwrap();
+            }
+            let mut got = vec![f32::NAN; case.output.len()];
+            gpu.run(safeuav::gpu::GpuInput::F32(&case.input), safeuav::Output::F32(&mut got)).unwrap();
+            let a = Agreement::of(&got, &case.output, 1);
+            assert!(a.nmse <= 1e-4, "{} ({}) at f16 vs PyTorch: {a}", case.name, gpu.kernels().collect::<Vec<_>>().join(","));
         }
-        let mut got = vec![f32::NAN; case.output.len()];
-        gpu.run(safeuav::gpu::GpuInput::F32(&case.input), safeuav::Output::F32(&mut got)).unwrap();
-        let a = Agreement::of(&got, &case.output, 1);
-        assert!(a.nmse <= 1e-4, "{} at f16 vs PyTorch: {a}", case.name);
     }
 }
 

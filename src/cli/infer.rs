@@ -66,6 +66,7 @@ pub fn run(a: Args) -> Result<()> {
                 )));
             }
             let e = Engine::new(&model, &config)?;
+            super::show_warnings(&e);
             let d = e.device().to_string();
             (Runner::One(e), d)
         }

@@ -100,6 +100,8 @@ pub fn run(mut a: Args) -> Result<()> {
     let config = EngineConfig { softmax: true, ..a.device.config(a.size, 1) };
     let mut engine = Engine::new(&model, &config)?;
     let mut depth_engine = depth_model.as_ref().map(|m| Engine::new(m, &a.device.config(a.size, 1))).transpose()?;
+    super::show_warnings(&engine);
+    depth_engine.iter().for_each(super::show_warnings);
     let depth_scale = depth_model.as_ref().and_then(|m| m.meta.depth_scale).unwrap_or(1.0);
     note!("landing on {} frame(s) at {h}x{w} on {}", a.images.len(), engine.device());
     let motion = if a.motion == "poses" { Motion::Poses } else { Motion::Unknown };
