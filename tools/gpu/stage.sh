@@ -1,0 +1,15 @@
+#!/usr/bin/env bash
+# Stages what tools/gpu/device_run.sh needs on the lent machine into .dev/ (ignored by git): the
+# release binary, ../shared/peers, and the Vulkan loader's Debian packages (device README).
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+grep -qx '/.dev/' .git/info/exclude || echo /.dev/ >> .git/info/exclude
+mkdir -p .dev/gl /tmp/amd64/partial
+cp target/release/safeuav .dev/
+rm -rf .dev/peers && cp -r ../shared/peers .dev/peers
+o='-oAPT::Architecture=amd64 -oAPT::Architectures=amd64 -oDir::State::Lists=/tmp/amd64'
+if ! ls .dev/gl/*.deb >/dev/null 2>&1; then
+    apt-get $o update -qq
+    (cd .dev/gl && apt-get $o download libvulkan1)
+fi
+du -sh .dev
