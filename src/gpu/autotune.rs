@@ -42,7 +42,8 @@ const REPEATS: usize = 3;
 
 /// Times the candidates of every layer still on its default, one layer shape at a time, until
 /// `budget` is spent; the fastest becomes the layer's kernel (and that of every layer of the same
-/// shape) and goes into `cache`. Returns how many shapes were left untimed for want of budget.
+/// shape) and goes into `cache`. A candidate that cannot be built or run on this adapter is left
+/// out with a warning. Returns how many layers were left untimed for want of budget.
 #[allow(clippy::too_many_arguments)]
 pub fn tune(
     gpu: &Gpu,
@@ -53,6 +54,7 @@ pub fn tune(
     cache: &mut Cache,
     dtype: DType,
     budget: Duration,
+    warnings: &mut Vec<String>,
 ) -> Result<usize> {
     let start = Instant::now();
     let adapter = adapter_key(gpu);
@@ -71,10 +73,17 @@ pub fn tune(
         let Some(w) = conv_weights[i].as_ref() else { continue };
         let mut timings = Vec::new();
         for kernel in select::candidates(layer, gpu.tiles) {
-            let lw = layers::upload_weights(&gpu.device, &gpu.limits, layer, w, kernel, dtype)?;
-            let dispatch = layers::conv(factory, tensors, (i, layer), &lw, kernel, &gpu.limits)?;
-            let seconds = super::profile::time_dispatch(gpu, &dispatch, REPEATS)?;
-            timings.push((kernel, seconds));
+            let timed = layers::upload_weights(&gpu.device, &gpu.limits, layer, w, kernel, dtype)
+                .and_then(|lw| layers::conv(factory, tensors, (i, layer), &lw, kernel, &gpu.limits))
+                .and_then(|dispatch| super::profile::time_dispatch(gpu, &dispatch, REPEATS));
+            match timed {
+                Ok(seconds) => timings.push((kernel, seconds)),
+                // A lost device ends the build; anything else leaves this candidate out.
+                Err(e) => {
+                    gpu.alive()?;
+                    warnings.push(format!("tuning {}: {kernel} left out: {e}", layer.name));
+                }
+            }
         }
         let Some(&(best, seconds)) = timings.iter().min_by(|a, b| a.1.total_cmp(&b.1)) else { continue };
         let shape = choice.shape.clone();

@@ -5,7 +5,8 @@
         weights/logs/small-depth.log.json+weights/logs/small-depth-more.log.json+weights/logs/small-depth-5k-a.log.json+weights/logs/small-depth-5k-b.log.json \
         weights/logs/small-rgbd-hvo.log.json
 
-An argument A+B joins the epochs of B (a run started from A's weights with --init) after A's.
+An argument A+B joins the epochs of B (a run started from A's weights with --init) after A's;
+A:N keeps A's first N epochs (a run stopped and continued from its best epoch N).
 """
 import argparse
 import json
@@ -25,10 +26,11 @@ def main():
     for col, arg in enumerate(a.logs):
         epochs, task = [], None
         for part in arg.split("+"):
-            with open(part) as f:
+            path, _, keep = part.partition(":")
+            with open(path) as f:
                 log = json.load(f)
             task = log["args"]["task"]
-            epochs += log["epochs"]
+            epochs += log["epochs"][: int(keep)] if keep else log["epochs"]
         x = list(range(1, len(epochs) + 1))
         top, bottom = axes[0][col], axes[1][col]
         top.plot(x, [e["train_loss"] for e in epochs], label="train")
