@@ -2,7 +2,7 @@
 """Plots training curves from train.py --log files into one PNG (weights/training.png).
 
     V/bin/python tools/train/plot.py --out weights/training.png weights/logs/small-hvo.log.json \\
-        weights/logs/small-depth.log.json+weights/logs/small-depth-more.log.json+weights/logs/small-depth-5k-a.log.json+weights/logs/small-depth-5k-b.log.json \
+        weights/logs/small-depth.log.json+weights/logs/small-depth-more.log.json+weights/logs/small-depth-5k-a.log.json+weights/logs/small-depth-5k-b.log.json+weights/logs/small-depth-5k-c.log.json:5+weights/logs/small-depth-5k-d.log.json \
         weights/logs/small-rgbd-hvo.log.json
 
 An argument A+B joins the epochs of B (a run started from A's weights with --init) after A's;
