@@ -265,7 +265,13 @@ pub fn run(model: &Model, config: &EngineConfig, warmup: usize, iters: usize, pe
         let slices = g.batch_slices();
         g.choices()
             .iter()
-            .map(|c| KernelReport { index: c.layer, name: c.name.clone(), kernel: c.kernel.to_string(), source: c.source, slices: slices[c.layer] })
+            .map(|c| KernelReport {
+                index: c.layer,
+                name: c.name.clone(),
+                kernel: c.kernel.to_string(),
+                source: c.source,
+                slices: slices[c.layer],
+            })
             .collect()
     });
     let warnings = engine.warnings().to_vec();

@@ -79,11 +79,18 @@ fn split_batches_match_whole_ones_and_the_cpu_reference() {
             assert!(slices.iter().all(|&s| s == 1), "{}: {slices:?}", case.name);
             let (split, slices) = run(&case, Some(image), precision).unwrap();
             assert!(slices.iter().any(|&s| s == case.batch), "{}: nothing was split: {slices:?}", case.name);
-            assert!(split == whole, "{} {}: split and whole runs differ: {}", case.name, precision.name(), Agreement::of(&split, &whole, case.cout));
+            assert!(
+                split == whole,
+                "{} {}: split and whole runs differ: {}",
+                case.name,
+                precision.name(),
+                Agreement::of(&split, &whole, case.cout)
+            );
             eprintln!("{} {}: slices {slices:?}", case.name, precision.name());
         }
         let (split, _) = run(&case, Some(binding_for(model, &plan, 4)), Precision::F32).unwrap();
-        let config = EngineConfig { height: case.height, width: case.width, batch: case.batch, backend: Backend::Cpu, ..Default::default() };
+        let config =
+            EngineConfig { height: case.height, width: case.width, batch: case.batch, backend: Backend::Cpu, ..Default::default() };
         let mut reference = vec![0.0; split.len()];
         Engine::new(model, &config).unwrap().run(&case.input, &mut reference).unwrap();
         let a = Agreement::of(&split, &reference, case.cout);

@@ -64,12 +64,7 @@ pub fn run(a: Args) -> Result<()> {
         super::show_warnings(&engine);
         let gpu = engine.gpu_engine().ok_or_else(|| Error::NoDevice("tuning needs a GPU adapter".into()))?;
         let report = gpu.tuning();
-        out!(
-            "=== tuned {} on {}: {:.1} s timing ===",
-            engine.plan().describe(),
-            engine.device(),
-            report.seconds
-        )?;
+        out!("=== tuned {} on {}: {:.1} s timing ===", engine.plan().describe(), engine.device(), report.seconds)?;
         out!("{:>3}  {:<40} {:<48} {:<30} {:<7} {:>10}  candidates (us)", "#", "layer", "shape", "kernel", "from", "best us")?;
         for c in gpu.choices() {
             let best = c.timings.iter().map(|t| t.1).fold(f64::INFINITY, f64::min);
@@ -81,7 +76,16 @@ pub fn run(a: Args) -> Result<()> {
             };
             let others: Vec<String> = c.timings.iter().map(|(k, s)| format!("{k} {:.0}", s * 1e6)).collect();
             let best = if best.is_finite() { format!("{:.1}", best * 1e6) } else { "-".into() };
-            out!("{:>3}  {:<40} {:<48} {:<30} {:<7} {:>10}  {}", c.layer, c.name, c.shape, c.kernel.to_string(), from, best, others.join(", "))?;
+            out!(
+                "{:>3}  {:<40} {:<48} {:<30} {:<7} {:>10}  {}",
+                c.layer,
+                c.name,
+                c.shape,
+                c.kernel.to_string(),
+                from,
+                best,
+                others.join(", ")
+            )?;
         }
         match &report.saved {
             Some(Ok(())) => note!("tuning cache: {}", cache.display()),

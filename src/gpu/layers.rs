@@ -35,7 +35,13 @@ impl Dispatch {
     }
 
     /// One pipeline over one bind group (the input stage, the head, pools).
-    pub fn single(label: &str, kernel: &str, pipeline: wgpu::ComputePipeline, bind_group: wgpu::BindGroup, groups: (u32, u32, u32)) -> Dispatch {
+    pub fn single(
+        label: &str,
+        kernel: &str,
+        pipeline: wgpu::ComputePipeline,
+        bind_group: wgpu::BindGroup,
+        groups: (u32, u32, u32),
+    ) -> Dispatch {
         Dispatch { label: label.into(), kernel: kernel.into(), pipelines: vec![(pipeline, groups)], bind_groups: vec![bind_group] }
     }
 }
@@ -214,8 +220,15 @@ pub fn conv(
             let at = |tensor: usize| t.binding(tensor, c * images, images);
             let skip = ep.add.map_or(t.dummy_read.as_entire_binding(), |s| at(s.tensor));
             let sum = ep.sum_into.map_or(t.dummy_rw.as_entire_binding(), |s| at(s.dst.tensor));
-            let resources =
-                [at(input.tensor), w.weights.as_entire_binding(), w.bias.as_entire_binding(), at(output.tensor), skip, sum, t.faults.as_entire_binding()];
+            let resources = [
+                at(input.tensor),
+                w.weights.as_entire_binding(),
+                w.bias.as_entire_binding(),
+                at(output.tensor),
+                skip,
+                sum,
+                t.faults.as_entire_binding(),
+            ];
             bind(f, &bindings, &layer.name, resources)
         })
         .collect();
@@ -337,14 +350,7 @@ struct Built {
 
 /// The register-tiled family: `main`, `main_window` (stride-1 sliding window) or `main_phase`
 /// (transposed convs, one pipeline per output column parity).
-fn register(
-    layer: &Layer,
-    shape: &ConvShape,
-    tiles: Tiles,
-    types: Vec<(&'static str, String)>,
-    images: usize,
-    max_groups: u32,
-) -> Built {
+fn register(layer: &Layer, shape: &ConvShape, tiles: Tiles, types: Vec<(&'static str, String)>, images: usize, max_groups: u32) -> Built {
     let (input, output) = (layer.input, layer.output);
     // Stride-1 convs with dilation up to 4 use the sliding window: its PX+2D loads beat the
     // generic kernel's 3*PX until D reaches PX.
@@ -398,13 +404,7 @@ fn register(
 
 /// The workgroup-tiled implicit GEMM: one pipeline, z = channel blocks (x 4 output parities for a
 /// transposed conv).
-fn tiled(
-    shape: &ConvShape,
-    block: Block,
-    types: Vec<(&'static str, String)>,
-    images: usize,
-    max_groups: u32,
-) -> Built {
+fn tiled(shape: &ConvShape, block: Block, types: Vec<(&'static str, String)>, images: usize, max_groups: u32) -> Built {
     let mut subs = tiled_subs(block);
     subs.extend(types);
     let source = kernels::instantiate(&format!("{}\n{}", kernels::CONV_COMMON, kernels::CONV_TILED), &subs);
@@ -485,14 +485,11 @@ pub fn max_pool(f: &mut PipelineFactory<'_>, t: &Tensors<'_>, layer: &Layer, lim
     let bindings = [true, false];
     let pipeline = f.pipeline(&layer.name, &source, "main", &bindings, &constants);
     let bind_groups = (0..t.plan.config.batch / images)
-        .map(|c| bind(f, &bindings, &layer.name, [t.binding(input.tensor, c * images, images), t.binding(output.tensor, c * images, images)]))
+        .map(|c| {
+            bind(f, &bindings, &layer.name, [t.binding(input.tensor, c * images, images), t.binding(output.tensor, c * images, images)])
+        })
         .collect();
-    Ok(Dispatch {
-        label: layer.name.clone(),
-        kernel: "maxpool2x2".into(),
-        pipelines: vec![(pipeline, (gx, gy, 1))],
-        bind_groups,
-    })
+    Ok(Dispatch { label: layer.name.clone(), kernel: "maxpool2x2".into(), pipelines: vec![(pipeline, (gx, gy, 1))], bind_groups })
 }
 
 /// A bind group of storage buffers in binding order.
@@ -529,7 +526,13 @@ mod tests {
     #[test]
     fn every_kernel_variant_validates_with_naga() {
         let mut kernels: Vec<ConvKernel> = select::BLOCKS.iter().map(|b| ConvKernel::Tiled(*b)).collect();
-        for tiles in [Tiles::SOFTWARE, Tiles::HARDWARE, Tiles { px: 1, cov: 1, window_px: 1, narrow_cov: 1 }, Tiles { px: 16, cov: 4, window_px: 16, narrow_cov: 4 }, Tiles { px: 3, cov: 3, window_px: 5, narrow_cov: 1 }] {
+        for tiles in [
+            Tiles::SOFTWARE,
+            Tiles::HARDWARE,
+            Tiles { px: 1, cov: 1, window_px: 1, narrow_cov: 1 },
+            Tiles { px: 16, cov: 4, window_px: 16, narrow_cov: 4 },
+            Tiles { px: 3, cov: 3, window_px: 5, narrow_cov: 1 },
+        ] {
             kernels.push(ConvKernel::Register(tiles));
         }
         let mut seen = HashSet::new();

@@ -227,7 +227,8 @@ impl GpuEngine {
         let mut report = TuningReport { cache: cache.path().map(|p| p.to_path_buf()), ..Default::default() };
         if let Tuning::Tune { budget, .. } = gpu.tuning {
             let started = std::time::Instant::now();
-            report.untimed = autotune::tune(&gpu, &mut factory, &tensors, &conv_weights, &mut choices, &mut cache, weight_type, budget, &mut warnings)?;
+            report.untimed =
+                autotune::tune(&gpu, &mut factory, &tensors, &conv_weights, &mut choices, &mut cache, weight_type, budget, &mut warnings)?;
             report.seconds = started.elapsed().as_secs_f64();
             if report.untimed > 0 {
                 warnings.push(format!("tuning: the budget of {budget:?} ran out; {} layers keep their default kernel", report.untimed));

@@ -123,8 +123,11 @@ pub(crate) fn time_dispatch(gpu: &super::Gpu, dispatch: &super::layers::Dispatch
     const TIMEOUT: std::time::Duration = std::time::Duration::from_secs(60);
     let device = &gpu.device;
     let timestamps = gpu.features.contains(wgpu::Features::TIMESTAMP_QUERY);
-    let queries = timestamps.then(|| device.create_query_set(&wgpu::QuerySetDescriptor { label: Some("tuning"), ty: wgpu::QueryType::Timestamp, count: 2 }));
-    let buffer = |usage| device.create_buffer(&wgpu::BufferDescriptor { label: Some("tuning timestamps"), size: 16, usage, mapped_at_creation: false });
+    let queries = timestamps
+        .then(|| device.create_query_set(&wgpu::QuerySetDescriptor { label: Some("tuning"), ty: wgpu::QueryType::Timestamp, count: 2 }));
+    let buffer = |usage| {
+        device.create_buffer(&wgpu::BufferDescriptor { label: Some("tuning timestamps"), size: 16, usage, mapped_at_creation: false })
+    };
     let resolve = buffer(wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC);
     let readback = buffer(wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST);
     let period_ns = gpu.queue.get_timestamp_period() as f64;
@@ -136,7 +139,9 @@ pub(crate) fn time_dispatch(gpu: &super::Gpu, dispatch: &super::layers::Dispatch
             beginning_of_pass_write_index: Some(0),
             end_of_pass_write_index: Some(1),
         });
-        dispatch.record(&mut encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some(&dispatch.label), timestamp_writes: writes }));
+        dispatch.record(
+            &mut encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some(&dispatch.label), timestamp_writes: writes }),
+        );
         if let Some(q) = &queries {
             encoder.resolve_query_set(q, 0..2, &resolve, 0);
             encoder.copy_buffer_to_buffer(&resolve, 0, &readback, 0, 16);
@@ -149,7 +154,9 @@ pub(crate) fn time_dispatch(gpu: &super::Gpu, dispatch: &super::layers::Dispatch
             let state = Arc::new(AtomicU8::new(0));
             let done = state.clone();
             readback.slice(..).map_async(wgpu::MapMode::Read, move |r| done.store(if r.is_ok() { 1 } else { 2 }, Ordering::Release));
-            gpu.device.poll(wgpu::PollType::Wait { submission_index: None, timeout: Some(TIMEOUT) }).map_err(|e| Error::Gpu(format!("reading timestamps back: {e}")))?;
+            gpu.device
+                .poll(wgpu::PollType::Wait { submission_index: None, timeout: Some(TIMEOUT) })
+                .map_err(|e| Error::Gpu(format!("reading timestamps back: {e}")))?;
             if state.load(Ordering::Acquire) != 1 {
                 return Err(Error::Gpu("reading timestamps back failed".into()));
             }

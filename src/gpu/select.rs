@@ -72,7 +72,10 @@ impl Block {
             return bad("expected bk x pixels and bk x channel groups to be multiples of 64 (one value per invocation per pass)");
         }
         if self.workgroup_bytes() > WORKGROUP_BYTES {
-            return bad(&format!("needs {} bytes of workgroup memory, more than the {WORKGROUP_BYTES} every adapter offers", self.workgroup_bytes()));
+            return bad(&format!(
+                "needs {} bytes of workgroup memory, more than the {WORKGROUP_BYTES} every adapter offers",
+                self.workgroup_bytes()
+            ));
         }
         Ok(())
     }
@@ -257,7 +260,15 @@ mod tests {
         for k in all {
             assert_eq!(k.to_string().parse::<ConvKernel>().unwrap(), k, "{k}");
         }
-        for bad in ["", "tiled", "tiled-m64n32-t4x8-k15", "tiled-m64n33-t4x8-k16", "register-px0co8-w16n16", "register-px8co7-w16n16", "tiled-m64n32-t4x8-k16x"] {
+        for bad in [
+            "",
+            "tiled",
+            "tiled-m64n32-t4x8-k15",
+            "tiled-m64n33-t4x8-k16",
+            "register-px0co8-w16n16",
+            "register-px8co7-w16n16",
+            "tiled-m64n32-t4x8-k16x",
+        ] {
             assert!(bad.parse::<ConvKernel>().is_err(), "{bad}");
         }
         for b in BLOCKS {

@@ -185,7 +185,13 @@ impl Cache {
                 Ok(k) if e.seconds.is_finite() && e.seconds >= 0.0 => {
                     cache.entries.insert((e.adapter, e.precision, e.shape), (k, e.seconds));
                 }
-                _ => warnings.push(format!("tuning cache {}: entry for '{}' ignored (kernel '{}', {} s)", path.display(), e.shape, e.kernel, e.seconds)),
+                _ => warnings.push(format!(
+                    "tuning cache {}: entry for '{}' ignored (kernel '{}', {} s)",
+                    path.display(),
+                    e.shape,
+                    e.kernel,
+                    e.seconds
+                )),
             }
         }
         cache
