@@ -67,20 +67,31 @@ fn whole_nets_f16_stay_close() {
     }
 }
 
+/// The batch-2 cases of both nets (every kernel, both input widths, both heads, batch offsets),
+/// one Large per head (a Large engine per kernel shape costs seconds on lavapipe), each with its
+/// model, a CPU config and the CPU reference's output.
+fn batch2_cases() -> Vec<(common::NetCase, safeuav::Model, EngineConfig, Vec<f32>)> {
+    let cases = net_cases().into_iter().filter(|c| {
+        c.batch == 2 && (c.name.starts_with("small") || c.name == "large_cin3_cout3_24x32_b2" || c.name == "large_cin4_cout1_24x32_b2")
+    });
+    cases
+        .map(|case| {
+            let model = case.model();
+            let config =
+                EngineConfig { height: case.height, width: case.width, batch: case.batch, backend: Backend::Cpu, ..Default::default() };
+            let mut reference = vec![0.0; case.output.len()];
+            Engine::new(&model, &config).unwrap().run(&case.input, &mut reference).unwrap();
+            (case, model, config, reference)
+        })
+        .collect()
+}
+
 /// Every workgroup block the tuner can choose runs the nets as the CPU reference does, in f32 and
 /// (the default blocks) f16: the kernel real GPUs default to, which lavapipe never picks itself.
 #[test]
 fn every_tiled_block_matches_the_cpu_reference() {
     use safeuav::gpu::{select::BLOCKS, Block};
-    let cases = net_cases().into_iter().filter(|c| {
-        c.batch == 2 && (c.name.starts_with("small") || c.name == "large_cin3_cout3_24x32_b2" || c.name == "large_cin4_cout1_24x32_b2")
-    });
-    for case in cases {
-        let model = case.model();
-        let config =
-            EngineConfig { height: case.height, width: case.width, batch: case.batch, backend: Backend::Cpu, ..Default::default() };
-        let mut reference = vec![0.0; case.output.len()];
-        Engine::new(&model, &config).unwrap().run(&case.input, &mut reference).unwrap();
+    for (case, model, config, reference) in batch2_cases() {
         // Large (an engine build of many pipelines per block on lavapipe) runs the default blocks.
         let defaults = [Block::WIDE, Block::NARROW];
         let blocks = if case.name.starts_with("large") { &defaults[..] } else { &BLOCKS[..] };
@@ -116,17 +127,7 @@ fn every_tile_shape_matches_the_cpu_reference() {
         Tiles { px: 16, cov: 4, window_px: 16, narrow_cov: 4 },
         Tiles { px: 3, cov: 3, window_px: 5, narrow_cov: 1 },
     ];
-    // The batch-2 cases of both nets (every kernel, both input widths, both heads, batch offsets),
-    // one Large per head: a Large engine per shape costs seconds on lavapipe.
-    let cases = net_cases().into_iter().filter(|c| {
-        c.batch == 2 && (c.name.starts_with("small") || c.name == "large_cin3_cout3_24x32_b2" || c.name == "large_cin4_cout1_24x32_b2")
-    });
-    for case in cases {
-        let model = case.model();
-        let config =
-            EngineConfig { height: case.height, width: case.width, batch: case.batch, backend: Backend::Cpu, ..Default::default() };
-        let mut reference = vec![0.0; case.output.len()];
-        Engine::new(&model, &config).unwrap().run(&case.input, &mut reference).unwrap();
+    for (case, model, config, reference) in batch2_cases() {
         for (i, tiles) in shapes.iter().enumerate() {
             let precisions: &[Precision] = if i == 0 { &[Precision::F32, Precision::F16] } else { &[Precision::F32] };
             for &precision in precisions {

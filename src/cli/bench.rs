@@ -2,18 +2,13 @@
 
 use super::{note, out};
 use safeuav::bench::BenchReport;
-use safeuav::model::{DType, ModelMeta, Task};
-use safeuav::{Arch, Error, Model, Result};
+use safeuav::{Error, Result};
 use std::path::PathBuf;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Which net (with seeded weights unless --model is given).
-    #[arg(long)]
-    arch: Option<Arch>,
-    /// A model file to benchmark instead of seeded weights.
-    #[arg(long)]
-    model: Option<PathBuf>,
+    #[command(flatten)]
+    net: super::ModelArgs,
     #[command(flatten)]
     device: super::DeviceArgs,
     /// Frame size HxW.
@@ -37,21 +32,7 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> Result<()> {
-    let model = match (&a.model, a.arch) {
-        (Some(path), arch) => {
-            let m = Model::load(path)?;
-            if let Some(arch) = arch.filter(|&arch| arch != m.meta.arch) {
-                return Err(Error::InvalidArgument(format!(
-                    "--arch {arch} contradicts the model file {}, which holds a {} net; give one or the other",
-                    path.display(),
-                    m.meta.arch
-                )));
-            }
-            m
-        }
-        (None, Some(arch)) => Model::seeded(ModelMeta::new(arch, Task::Depth, 3), 1, DType::F32)?,
-        (None, None) => return Err(Error::InvalidArgument("give --arch large|small (seeded weights) or --model FILE".into())),
-    };
+    let model = a.net.load()?;
     if a.iters == 0 {
         return Err(Error::InvalidArgument("--iters must be at least 1".into()));
     }

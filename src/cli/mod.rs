@@ -137,6 +137,40 @@ impl DeviceArgs {
     }
 }
 
+/// `--arch` (seeded weights) or `--model FILE`, for commands that time a net rather than use its
+/// results (`bench`, `tune`).
+#[derive(clap::Args, Debug)]
+pub struct ModelArgs {
+    /// Which net (with seeded weights unless --model is given: timings do not depend on the values).
+    #[arg(long)]
+    pub arch: Option<safeuav::Arch>,
+    /// A model file instead of seeded weights.
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+}
+
+impl ModelArgs {
+    /// The model file, or a seeded net of `--arch`; an `--arch` contradicting the file is an error.
+    pub fn load(&self) -> Result<safeuav::Model> {
+        use safeuav::model::{DType, ModelMeta, Task};
+        match (&self.model, self.arch) {
+            (Some(path), arch) => {
+                let m = safeuav::Model::load(path)?;
+                if let Some(arch) = arch.filter(|&arch| arch != m.meta.arch) {
+                    return Err(Error::InvalidArgument(format!(
+                        "--arch {arch} contradicts the model file {}, which holds a {} net; give one or the other",
+                        path.display(),
+                        m.meta.arch
+                    )));
+                }
+                Ok(m)
+            }
+            (None, Some(arch)) => safeuav::Model::seeded(ModelMeta::new(arch, Task::Depth, 3), 1, DType::F32),
+            (None, None) => Err(Error::InvalidArgument("give --arch large|small (seeded weights) or --model FILE".into())),
+        }
+    }
+}
+
 /// Shows an engine's build warnings (a corrupt or stale tuning cache, ...) on stderr.
 pub fn show_warnings(engine: &safeuav::Engine) {
     for w in engine.warnings() {

@@ -3,19 +3,14 @@
 
 use super::{note, out};
 use safeuav::gpu::{Source, Tuning};
-use safeuav::model::{DType, ModelMeta, Task};
-use safeuav::{Arch, Backend, Engine, Error, Model, Result};
+use safeuav::{Backend, Engine, Error, Result};
 use std::path::PathBuf;
 use std::time::Duration;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Which net (seeded weights: timings do not depend on the values) unless --model is given.
-    #[arg(long)]
-    arch: Option<Arch>,
-    /// A model file to tune for instead (its input channels and head).
-    #[arg(long)]
-    model: Option<PathBuf>,
+    #[command(flatten)]
+    net: super::ModelArgs,
     /// Kernel precision: f32 or f16.
     #[arg(long, default_value = "f32")]
     precision: safeuav::Precision,
@@ -38,11 +33,7 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> Result<()> {
-    let model = match (&a.model, a.arch) {
-        (Some(path), None) => Model::load(path)?,
-        (None, Some(arch)) => Model::seeded(ModelMeta::new(arch, Task::Depth, 3), 1, DType::F32)?,
-        _ => return Err(Error::InvalidArgument("give --arch large|small (seeded weights) or --model FILE, not both".into())),
-    };
+    let model = a.net.load()?;
     if !(a.budget.is_finite() && a.budget > 0.0) {
         return Err(Error::InvalidArgument(format!("--budget: expected seconds > 0, found {}", a.budget)));
     }
