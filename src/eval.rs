@@ -177,6 +177,8 @@ pub struct Report {
     pub depth: Option<DepthMetrics>,
     /// Seconds for the whole evaluation (reading included).
     pub seconds: f64,
+    /// The engines' build warnings (a corrupt or stale tuning cache, ...).
+    pub warnings: Vec<String>,
 }
 
 /// The frames of a dataset folder (its `dataset.json`) and their size.
@@ -239,9 +241,9 @@ pub fn evaluate(model: &Model, second: Option<&Model>, dir: &Path, config: &Engi
         None => Runner::One(Engine::new(model, &config)?),
         Some(s) => Runner::Two(TwoStage::new(model, s, &config)?),
     };
-    let device = match &runner {
-        Runner::One(e) => e.device().to_string(),
-        Runner::Two(t) => t.device().to_string(),
+    let (device, warnings) = match &runner {
+        Runner::One(e) => (e.device().to_string(), e.warnings().to_vec()),
+        Runner::Two(t) => (t.device().to_string(), t.warnings()),
     };
     let (first_task, last_task) = (model.meta.task, second.map_or(model.meta.task, |s| s.meta.task));
     let mut first_out = vec![0.0f32; h * w * model.meta.out_channels];
@@ -279,6 +281,7 @@ pub fn evaluate(model: &Model, second: Option<&Model>, dir: &Path, config: &Engi
         hvo: (last_task == Task::Hvo).then(|| confusion.metrics()),
         depth: (first_task == Task::Depth).then(|| depth.metrics(depth_factor(model), truth_sum / truth_n.max(1) as f64)),
         seconds: start.elapsed().as_secs_f64(),
+        warnings,
     })
 }
 

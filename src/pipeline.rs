@@ -76,6 +76,14 @@ impl TwoStage {
         })
     }
 
+    /// Both stages' build warnings (a corrupt or stale tuning cache, ...), the first's first.
+    pub fn warnings(&self) -> Vec<String> {
+        match &self.stages {
+            Stages::Gpu { stages, .. } => [stages.first().warnings(), stages.second().warnings()].concat(),
+            Stages::Cpu { first, second, .. } => [first.warnings(), second.warnings()].concat(),
+        }
+    }
+
     /// What it runs on.
     pub fn device(&self) -> &str {
         &self.device

@@ -391,3 +391,30 @@ fn the_flat_ground_margin_applies_without_depth_only() {
     assert!(Lander::new(H, W, LandingParams { flat_ground_margin: -0.1, ..Default::default() }).is_err());
     assert!(Lander::new(H, W, LandingParams { flat_ground_margin: f32::NAN, ..Default::default() }).is_err());
 }
+
+#[test]
+fn a_disc_of_a_few_pixels_is_no_site_however_many_metres() {
+    // Far down the view a 0.7 m disc is about two pixels across its radius: enough metres for a
+    // 0.4 m clearance, too few pixels for the HVO map to be evidence of it.
+    let p = pose(0.0, 40.0);
+    let centre = ground(&p, 160, 130).unwrap();
+    let (probs, depth) = painted(&p, &[([centre[0], centre[1]], 0.7)]);
+    let with_pose = Camera { intrinsics: Some(K), pose: Some(p) };
+    let with_depth = Camera { intrinsics: Some(K), pose: None };
+    for (what, camera, d) in [("pose", with_pose, None), ("depth", with_depth, Some(&depth[..]))] {
+        let sites = |min_radius_px: f32| {
+            let params = LandingParams { radius_m: 0.4, flat_ground_margin: 0.0, min_radius_px, ..Default::default() };
+            Lander::new(H, W, params).unwrap().extract(&probs, d, &camera).unwrap().sites.clone()
+        };
+        let trusting = sites(0.0);
+        assert!(!trusting.is_empty(), "{what}: metres alone make it a site");
+        assert!(trusting.iter().all(|s| s.radius_px < 3.0 && s.radius_m.unwrap() >= 0.4), "{what}: {trusting:?}");
+        assert!(sites(LandingParams::default().min_radius_px).is_empty(), "{what}: a disc under 3 pixels is a site");
+    }
+    // The same metres over more pixels (a 2 m disc) are a site with the defaults.
+    let (probs, _) = painted(&p, &[([centre[0], centre[1]], 2.0)]);
+    let params = LandingParams { radius_m: 0.4, flat_ground_margin: 0.0, ..Default::default() };
+    assert!(!Lander::new(H, W, params).unwrap().extract(&probs, None, &with_pose).unwrap().sites.is_empty());
+    assert!(Lander::new(H, W, LandingParams { min_radius_px: -1.0, ..Default::default() }).is_err());
+    assert!(Lander::new(H, W, LandingParams { min_radius_px: f32::NAN, ..Default::default() }).is_err());
+}

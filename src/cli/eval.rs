@@ -32,6 +32,10 @@ pub struct Args {
     /// (a site must clear radius x (1 + margin)).
     #[arg(long, default_value_t = 0.1)]
     flat_ground_margin: f32,
+    /// For --landing: least clearance in pixels of a site measured in metres: a disc of fewer pixels is no
+    /// evidence of clearance, however many metres its pixels span (far from the camera).
+    #[arg(long, default_value_t = 3.0)]
+    min_radius_px: f32,
     /// For --landing: a depth model whose depth the sites are measured on (slope, roughness and
     /// metres from it) instead of the flat ground below the camera's pose.
     #[arg(long)]
@@ -53,11 +57,16 @@ pub fn run(a: Args) -> Result<()> {
         bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
     }
     let value = if a.landing {
-        let params =
-            safeuav::landing::LandingParams { radius_m: a.radius_m, flat_ground_margin: a.flat_ground_margin, ..Default::default() };
+        let params = safeuav::landing::LandingParams {
+            radius_m: a.radius_m,
+            flat_ground_margin: a.flat_ground_margin,
+            min_radius_px: a.min_radius_px,
+            ..Default::default()
+        };
         let depth_model = a.depth_model.as_deref().map(Model::load).transpose()?;
         let r = safeuav::landing::eval::evaluate(&model, depth_model.as_ref(), &a.data, &a.device.config(size, 1), params, &|| bar.inc(1))?;
         bar.finish_and_clear();
+        r.warnings.iter().for_each(|w| note!("warning: {w}"));
         let pct = |a: usize, b: usize| if b == 0 { "n/a".to_string() } else { format!("{:.1} %", 100.0 * a as f64 / b as f64) };
         out!("{} frames, clearance radius {} m", r.frames, r.radius_m)?;
         out!(
@@ -74,6 +83,7 @@ pub fn run(a: Args) -> Result<()> {
     } else {
         let report = evaluate(&model, second.as_ref(), &a.data, &a.device.config(size, 1), &|| bar.inc(1))?;
         bar.finish_and_clear();
+        report.warnings.iter().for_each(|w| note!("warning: {w}"));
         print(&report)?;
         serde_json::to_value(&report)
     };

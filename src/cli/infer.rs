@@ -72,6 +72,7 @@ pub fn run(a: Args) -> Result<()> {
         }
         Some(second) => {
             let stages = TwoStage::new(&model, &second, &config)?;
+            stages.warnings().iter().for_each(|w| note!("warning: {w}"));
             let d = stages.device().to_string();
             let first_out = vec![0.0; height * width * model.meta.out_channels];
             (Runner::Two { stages, second, first_out }, d)

@@ -43,6 +43,10 @@ pub struct Args {
     /// clear radius x (1 + margin) (hills and roofs nearer than flat ground shrink real metres).
     #[arg(long, default_value_t = 0.1)]
     flat_ground_margin: f32,
+    /// Least clearance in pixels of a site measured in metres: a disc of fewer pixels is no
+    /// evidence of clearance, however many metres its pixels span (far from the camera).
+    #[arg(long, default_value_t = 3.0)]
+    min_radius_px: f32,
     /// Least P(H) of a safe pixel.
     #[arg(long, default_value_t = 0.5)]
     min_p_h: f32,
@@ -91,6 +95,7 @@ pub fn run(mut a: Args) -> Result<()> {
         top: a.top,
         min_p_h: a.min_p_h,
         flat_ground_margin: a.flat_ground_margin,
+        min_radius_px: a.min_radius_px,
         ..Default::default()
     };
     let tparams = TrackerParams { confirm_frames: a.confirm, ..Default::default() };

@@ -64,6 +64,11 @@ impl GpuTwoStage {
         &self.first
     }
 
+    /// The second stage's engine.
+    pub fn second(&self) -> &GpuEngine {
+        &self.second
+    }
+
     /// Runs both nets on packed RGB8 frames; `first_out` receives the first net's output too. A
     /// numerical fault in either poisons both outputs.
     pub fn run(&mut self, rgb: &[u8], first_out: &mut [f32], mut second_out: Output<'_>) -> Result<()> {

@@ -46,6 +46,8 @@ pub struct LandingReport {
     pub extract_ms_max: f64,
     /// Per frame: what was found and what was true.
     pub per_frame: Vec<FrameResult>,
+    /// The engines' build warnings (a corrupt or stale tuning cache, ...).
+    pub warnings: Vec<String>,
 }
 
 /// One frame of [`LandingReport`].
@@ -56,19 +58,33 @@ pub struct FrameResult {
     /// Whether it truly holds a safe area of the radius.
     pub has_area: bool,
     /// The first site: centre (pixels), radius (metres when known), and whether it is truly safe.
-    pub top: Option<TopSite>,
+    pub top: Option<SiteCheck>,
+    /// Every site, best first (the first is `top`), each checked the same way.
+    pub sites: Vec<SiteCheck>,
 }
 
-/// The first site of a frame in [`FrameResult`].
+/// A site of a frame in [`FrameResult`], against the truth.
 #[derive(Clone, Copy, Debug, Serialize)]
-pub struct TopSite {
+pub struct SiteCheck {
     /// Centre, pixels.
     pub x: f32,
     /// Centre, pixels.
     pub y: f32,
     /// Clearance the lander measured, metres.
     pub radius_m: Option<f32>,
-    /// Truly safe (see the module's doc).
+    /// Clearance the lander measured, pixels.
+    pub radius_px: f32,
+    /// The lander's confidence.
+    pub confidence: f32,
+    /// Least P(H) over the disc.
+    pub min_p_h: f32,
+    /// Distance from the camera the lander measured, metres.
+    pub distance_m: Option<f32>,
+    /// The true clearance, metres: from the site's true 3-D point to the nearest truly not-H
+    /// point (0 when the site's own pixel is not H or has no depth; None when the frame holds
+    /// no such point). Beside `radius_m` it says how far off an unsafe site's measure was.
+    pub true_clearance_m: Option<f32>,
+    /// Truly safe (see the module's doc): the true clearance covers the radius.
     pub truly_safe: bool,
 }
 
@@ -81,14 +97,14 @@ fn point(depth: &[f32], k: &super::Intrinsics, w: usize, x: usize, y: usize) -> 
     })
 }
 
-/// Whether a site is truly safe (see the module's doc).
-fn truly_safe(s: &Site, hvo: &[u8], depth: &[f32], k: &super::Intrinsics, (h, w): (usize, usize), radius: f32) -> bool {
+/// A site's true clearance (see [`SiteCheck::true_clearance_m`]): brute force over the frame.
+fn true_clearance(s: &Site, hvo: &[u8], depth: &[f32], k: &super::Intrinsics, (h, w): (usize, usize)) -> Option<f64> {
     let (x, y) = ((s.x as usize).min(w - 1), (s.y as usize).min(h - 1));
     if hvo[y * w + x] != 0 {
-        return false;
+        return Some(0.0);
     }
-    let Some(c) = point(depth, k, w, x, y) else { return false };
-    let r2 = (radius as f64).powi(2);
+    let Some(c) = point(depth, k, w, x, y) else { return Some(0.0) };
+    let mut nearest2 = f64::INFINITY;
     for yy in 0..h {
         for xx in 0..w {
             if hvo[yy * w + xx] == 0 {
@@ -96,13 +112,27 @@ fn truly_safe(s: &Site, hvo: &[u8], depth: &[f32], k: &super::Intrinsics, (h, w)
             }
             if let Some(q) = point(depth, k, w, xx, yy) {
                 let d = [q[0] - c[0], q[1] - c[1], q[2] - c[2]];
-                if d[0] * d[0] + d[1] * d[1] + d[2] * d[2] < r2 {
-                    return false;
-                }
+                nearest2 = nearest2.min(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
             }
         }
     }
-    true
+    nearest2.is_finite().then(|| nearest2.sqrt())
+}
+
+/// A site against the truth: truly safe when its true clearance covers `radius`.
+fn check(s: &Site, hvo: &[u8], depth: &[f32], k: &super::Intrinsics, hw: (usize, usize), radius: f32) -> SiteCheck {
+    let clearance = true_clearance(s, hvo, depth, k, hw);
+    SiteCheck {
+        x: s.x,
+        y: s.y,
+        radius_m: s.radius_m,
+        radius_px: s.radius_px,
+        confidence: s.confidence,
+        min_p_h: s.min_p_h,
+        distance_m: s.distance_m,
+        true_clearance_m: clearance.map(|c| c as f32),
+        truly_safe: clearance.is_none_or(|c| c >= radius as f64),
+    }
 }
 
 /// Evaluates the sites of HVO `model` on the dataset in `dir`, with the depth of `depth_model`
@@ -138,7 +168,8 @@ pub fn evaluate(
     let depth_scale = depth_model.and_then(|m| m.meta.depth_scale).unwrap_or(1.0);
     let mut predicted = vec![0.0f32; h * w];
     let mut lander = Lander::new(h, w, params)?;
-    let mut truth_lander = Lander::new(h, w, params)?;
+    // On the true classes every pixel is evidence: no least pixel clearance for the witness.
+    let mut truth_lander = Lander::new(h, w, LandingParams { min_radius_px: 0.0, ..params })?;
     let mut edt = super::edt::Edt::new(h, w)?;
     let mut clear = vec![0.0f32; h * w];
     let mut probs = vec![0.0f32; h * w * 3];
@@ -159,6 +190,7 @@ pub fn evaluate(
         extract_ms_median: 0.0,
         extract_ms_max: 0.0,
         per_frame: Vec::with_capacity(frames.len()),
+        warnings: engine.warnings().iter().chain(depth_engine.iter().flat_map(|e| e.warnings())).cloned().collect(),
     };
     for name in &frames {
         let frame = crate::images::load(&dir.join("rgb").join(format!("{name}.png")), h, w)?;
@@ -178,11 +210,10 @@ pub fn evaluate(
         let start = std::time::Instant::now();
         let sites = lander.extract(&probs, depth_engine.as_ref().map(|_| &predicted[..]), &camera)?;
         times.push(start.elapsed().as_secs_f64() * 1e3);
-        let safe: Vec<bool> = sites.sites.iter().map(|s| truly_safe(s, &hvo, &depth, &k, (h, w), params.radius_m)).collect();
-        let top = sites.sites.first().map(|_| safe[0]);
-        let top_site = sites.sites.first().map(|s| TopSite { x: s.x, y: s.y, radius_m: s.radius_m, truly_safe: safe[0] });
-        r.all_sites += safe.len();
-        r.all_sites_safe += safe.iter().filter(|&&s| s).count();
+        let checked: Vec<SiteCheck> = sites.sites.iter().map(|s| check(s, &hvo, &depth, &k, (h, w), params.radius_m)).collect();
+        let top = checked.first().map(|c| c.truly_safe);
+        r.all_sites += checked.len();
+        r.all_sites_safe += checked.iter().filter(|c| c.truly_safe).count();
         // Does the frame truly hold such an area?
         edt.run(|i| hvo[i] != 0, &mut clear);
         // A first site that passes the brute-force check is itself a witness of an area.
@@ -197,9 +228,9 @@ pub fn evaluate(
                 truth_probs[i * 3..i * 3 + 3].copy_from_slice(&[0, 1, 2].map(|j| if j == c { 1.0 } else { 0.0 }));
             }
             let truth = truth_lander.extract(&truth_probs, Some(&depth), &Camera { pose: None, ..camera })?;
-            has = truth.sites.first().is_some_and(|s| truly_safe(s, &hvo, &depth, &k, (h, w), params.radius_m));
+            has = truth.sites.first().is_some_and(|s| check(s, &hvo, &depth, &k, (h, w), params.radius_m).truly_safe);
         }
-        r.per_frame.push(FrameResult { frame: name.clone(), has_area: has, top: top_site });
+        r.per_frame.push(FrameResult { frame: name.clone(), has_area: has, top: checked.first().copied(), sites: checked });
         if has {
             r.with_area += 1;
             match top {

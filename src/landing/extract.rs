@@ -461,7 +461,7 @@ impl Lander {
             // (clearance, distance to V, required) in one unit; candidates by the optimistic bound.
             let (clear, dv, need) = if frame.metric {
                 let Some((m, stretch)) = self.scale(frame, x, y) else { continue };
-                if c * m * stretch * 1.25 < frame.required_m {
+                if c * m * stretch * 1.25 < frame.required_m || c < p.min_radius_px {
                     continue;
                 }
                 (c * m, self.dist_v_est(x, y) * m, frame.required_m)
@@ -645,7 +645,7 @@ impl Lander {
             // Metres that overflowed (absurd depths or intrinsics) say nothing: not a site.
             let finite = [radius_m, site.dist_v_m.unwrap_or(0.0), site.distance_m.unwrap_or(0.0)].iter().all(|v| v.is_finite())
                 && site.position_m.is_some_and(|q| q.iter().all(|v| v.is_finite()));
-            if !finite || radius_m < frame.required_m {
+            if !finite || radius_m < frame.required_m || clear_px < p.min_radius_px {
                 return None;
             }
             (radius_m / frame.required_m, (frame.required_m / m).min(clear_px).max(1.0))

@@ -187,6 +187,11 @@ pub struct LandingParams {
     /// where the ground rises (hills, roofs): a site must then clear `radius_m x (1 + margin)`
     /// (default 0.1; 0 trusts flat ground; at most 1).
     pub flat_ground_margin: f32,
+    /// Least clearance in pixels of a site measured in metres (default 3). The HVO map cannot show
+    /// an obstacle a pixel or two wide (the labels it learnt are a 5x5 majority), so a disc a few
+    /// pixels across is no evidence of clearance however many metres its pixels span: far from
+    /// the camera, 1.5 pixels can measure 2 m. 0 trusts the metres alone; at most 64.
+    pub min_radius_px: f32,
 }
 
 impl Default for LandingParams {
@@ -200,6 +205,7 @@ impl Default for LandingParams {
             max_roughness_m: 0.25,
             weights: [0.4, 0.3, 0.2, 0.1],
             flat_ground_margin: 0.1,
+            min_radius_px: 3.0,
         }
     }
 }
@@ -218,13 +224,14 @@ impl LandingParams {
             && self.max_roughness_m >= 0.0
             && self.weights.iter().all(|w| w.is_finite() && *w >= 0.0)
             && self.weights.iter().sum::<f32>() > 0.0
-            && (0.0..=1.0).contains(&self.flat_ground_margin);
+            && (0.0..=1.0).contains(&self.flat_ground_margin)
+            && (0.0..=64.0).contains(&self.min_radius_px);
         if ok {
             Ok(())
         } else {
             Err(Error::InvalidArgument(format!(
                 "landing parameters: expected radius_m, radius_px > 0, top in 1..={MAX_TOP}, min_p_h in [0, 1], max_slope_deg in [0, 90], \
-                 max_roughness_m >= 0, non-negative weights not all zero and flat_ground_margin in [0, 1], found {self:?}"
+                 max_roughness_m >= 0, non-negative weights not all zero, flat_ground_margin in [0, 1] and min_radius_px in [0, 64], found {self:?}"
             )))
         }
     }
