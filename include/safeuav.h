@@ -72,6 +72,29 @@ suav_status suav_engine_create(const char *model_path, const suav_config *config
 /* The same from a model file held in memory (len bytes). */
 suav_status suav_engine_create_from_memory(const uint8_t *data, size_t len, const suav_config *config, suav_engine **out);
 
+/* ---- GPU kernel tuning (see README "Kernel choice and tuning"); the CPU backends ignore it ---- */
+typedef enum suav_tuning_mode {
+    SUAV_TUNING_CACHED = 0, /* cached per-layer choices where the cache has them, defaults elsewhere; never written (flight builds) */
+    SUAV_TUNING_OFF = 1,    /* no cache: each layer runs the adapter kind's default kernel (cache_path must be NULL) */
+    SUAV_TUNING_TUNE = 2    /* layers the cache lacks are timed at build, within budget_ms in all, and written back */
+} suav_tuning_mode;
+
+typedef struct suav_tuning {
+    suav_tuning_mode mode;
+    const char *cache_path; /* NULL: SAFEUAV_TUNING_CACHE, else $XDG_CACHE_HOME or ~/.cache /safeuav/tuning.json */
+    uint32_t budget_ms;     /* SUAV_TUNING_TUNE: 1..3600000 */
+} suav_tuning;
+
+/* As suav_engine_create, with the kernel tuning given (NULL: as suav_engine_create, i.e. the default
+ * cache, read only). A corrupt, stale or missing cache is not an error: a warning (below). */
+suav_status suav_engine_create_tuned(const char *model_path, const suav_config *config, const suav_tuning *tuning, suav_engine **out);
+
+/* What the engine's build warned of (a corrupt or stale tuning cache, a kernel candidate the adapter
+ * could not run): how many, and each as a string owned by the engine (valid until
+ * suav_engine_destroy; NULL past the last one or for a pointer that is not a live engine). */
+size_t suav_engine_warning_count(const suav_engine *e);
+const char *suav_engine_warning(const suav_engine *e, size_t i);
+
 /* One output frame: height, width and channels (1 = depth, 3 = HVO logits). */
 suav_status suav_engine_output_shape(const suav_engine *e, uint32_t *height, uint32_t *width, uint32_t *channels);
 
@@ -114,6 +137,8 @@ typedef struct suav_landing_params {
     uint32_t confirm_frames; /* consecutive frames to confirm a site (suav_lander_update) [3] */
     float decay;           /* log-odds decay per frame, [0, 1) [0.7] */
     float flat_ground_margin; /* without depth, sites must clear radius_m x (1 + margin), [0, 1] [0.1] */
+    float min_radius_px;   /* least clearance in pixels of a site measured in metres: fewer pixels are no
+                              evidence, however many metres they span, [0, 64] [3] */
 } suav_landing_params;
 
 /* fx <= 0 or NaN: no intrinsics (no bearings, no metres). altitude NaN: no pose (metres then need

@@ -20,7 +20,9 @@ fn last_error() -> String {
 #[test]
 fn header_declares_exactly_the_exported_functions_and_values() {
     let header = std::fs::read_to_string(root().join("include/safeuav.h")).unwrap();
-    let source = ["src/capi/mod.rs", "src/capi/landing.rs"].map(|f| std::fs::read_to_string(root().join(f)).unwrap()).join("\n");
+    let source = ["src/capi/mod.rs", "src/capi/landing.rs", "src/capi/tuning.rs"]
+        .map(|f| std::fs::read_to_string(root().join(f)).unwrap())
+        .join("\n");
     let exported: Vec<&str> =
         source.lines().filter_map(|l| l.split("extern \"C\" fn ").nth(1)).map(|rest| rest.split('(').next().unwrap().trim()).collect();
     assert!(exported.len() >= 15, "{exported:?}");
@@ -62,6 +64,9 @@ fn header_declares_exactly_the_exported_functions_and_values() {
         ("SUAV_NO_SITE", suav_frame_status::SUAV_NO_SITE as i32),
         ("SUAV_CANDIDATE", suav_frame_status::SUAV_CANDIDATE as i32),
         ("SUAV_CONFIRMED", suav_frame_status::SUAV_CONFIRMED as i32),
+        ("SUAV_TUNING_CACHED", tuning::suav_tuning_mode::SUAV_TUNING_CACHED as i32),
+        ("SUAV_TUNING_OFF", tuning::suav_tuning_mode::SUAV_TUNING_OFF as i32),
+        ("SUAV_TUNING_TUNE", tuning::suav_tuning_mode::SUAV_TUNING_TUNE as i32),
     ];
     for (name, v) in values {
         assert!(header.contains(&format!("{name} = {v}")), "header: {name} should be {v}");

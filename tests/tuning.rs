@@ -139,3 +139,68 @@ fn a_spent_budget_an_unwritable_cache_and_forced_kernels() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The C ABI's tuning: `suav_engine_create_tuned` tunes into a cache and reads it back, hands the
+/// build's warnings (a corrupt cache) to C, and refuses options that mean nothing.
+#[test]
+fn c_abi_tunes_reads_the_cache_and_reports_warnings() {
+    use safeuav::capi::tuning::{suav_engine_create_tuned, suav_engine_warning, suav_engine_warning_count, suav_tuning};
+    use safeuav::capi::{suav_config, suav_engine_destroy, suav_status};
+    use std::ffi::{CStr, CString};
+
+    let model = Model::seeded(ModelMeta::new(Arch::Small, Task::Hvo, 3), 4, DType::F32).unwrap();
+    let dir = temp_dir("capi");
+    let model_path = CString::new(dir.join("m.safetensors").to_str().unwrap()).unwrap();
+    model.save(std::path::Path::new(model_path.to_str().unwrap()), DType::F32).unwrap();
+    let cache = dir.join("tuning.json");
+    let cache_c = CString::new(cache.to_str().unwrap()).unwrap();
+    let config = suav_config { height: 32, width: 48, batch: 1, backend: 1, precision: 0 };
+    let create = |t: &suav_tuning| {
+        let mut e = std::ptr::null_mut();
+        let status = unsafe { suav_engine_create_tuned(model_path.as_ptr(), &config, t, &mut e) };
+        (status, e)
+    };
+    let tune = suav_tuning { mode: 2, cache_path: cache_c.as_ptr(), budget_ms: 600_000 };
+    let (status, e) = create(&tune);
+    if status == suav_status::SUAV_ERR_NO_DEVICE && std::env::var("SAFEUAV_REQUIRE_GPU").as_deref() != Ok("1") {
+        eprintln!("skipped: no GPU adapter");
+        return;
+    }
+    assert_eq!(status, suav_status::SUAV_OK);
+    assert_eq!(unsafe { suav_engine_warning_count(e) }, 0);
+    assert!(unsafe { suav_engine_warning(e, 0) }.is_null(), "past the last warning: null");
+    unsafe { suav_engine_destroy(e) };
+    assert!(std::fs::metadata(&cache).unwrap().len() > 0, "tune mode wrote the cache");
+
+    // Read only: the cache as tuned is used as it is, and not rewritten.
+    let written = std::fs::read(&cache).unwrap();
+    let (status, e) = create(&suav_tuning { mode: 0, ..tune });
+    assert_eq!(status, suav_status::SUAV_OK);
+    assert_eq!(unsafe { suav_engine_warning_count(e) }, 0);
+    unsafe { suav_engine_destroy(e) };
+    assert_eq!(std::fs::read(&cache).unwrap(), written);
+
+    // A corrupt cache: a build, and a warning C can read.
+    std::fs::write(&cache, b"{ not json").unwrap();
+    let (status, e) = create(&suav_tuning { mode: 0, ..tune });
+    assert_eq!(status, suav_status::SUAV_OK);
+    let n = unsafe { suav_engine_warning_count(e) };
+    assert!(n >= 1);
+    let w = unsafe { CStr::from_ptr(suav_engine_warning(e, 0)) }.to_str().unwrap().to_string();
+    assert!(w.contains("tuning.json"), "the warning names the cache: {w}");
+    unsafe { suav_engine_destroy(e) };
+    assert_eq!(unsafe { suav_engine_warning_count(e) }, 0, "a destroyed engine has no warnings");
+
+    // Options that mean nothing: a status with a message, no engine.
+    for (bad, what) in [
+        (suav_tuning { mode: 7, ..tune }, "mode"),
+        (suav_tuning { budget_ms: 0, ..tune }, "budget_ms"),
+        (suav_tuning { mode: 1, ..tune }, "cache_path"),
+    ] {
+        let (status, e) = create(&bad);
+        assert_eq!(status, suav_status::SUAV_ERR_INVALID_ARGUMENT, "{what}");
+        assert!(e.is_null());
+        let msg = unsafe { CStr::from_ptr(safeuav::capi::suav_last_error()) }.to_str().unwrap().to_string();
+        assert!(msg.contains(what), "{what}: {msg}");
+    }
+}

@@ -45,6 +45,8 @@ pub struct suav_landing_params {
     pub decay: f32,
     /// Without depth, a site must clear radius_m x (1 + margin) over flat ground (0..=1).
     pub flat_ground_margin: f32,
+    /// Least clearance in pixels of a site measured in metres (0..=64).
+    pub min_radius_px: f32,
 }
 
 /// The camera of a frame (`suav_camera`): NaN (or fx <= 0) intrinsics = unknown; NaN altitude = no
@@ -150,6 +152,7 @@ fn defaults() -> suav_landing_params {
         confirm_frames: t.confirm_frames,
         decay: t.decay,
         flat_ground_margin: l.flat_ground_margin,
+        min_radius_px: l.min_radius_px,
     }
 }
 
@@ -190,6 +193,7 @@ pub unsafe extern "C" fn suav_lander_create(
             max_slope_deg: p.max_slope_deg,
             max_roughness_m: p.max_roughness_m,
             flat_ground_margin: p.flat_ground_margin,
+            min_radius_px: p.min_radius_px,
             ..Default::default()
         };
         let tracking = TrackerParams { confirm_frames: p.confirm_frames, decay: p.decay, ..Default::default() };

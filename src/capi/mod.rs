@@ -13,6 +13,7 @@
 #![allow(non_camel_case_types)]
 
 pub mod landing;
+pub mod tuning;
 
 use crate::engine::{Backend, Engine, EngineConfig, Input, Output, Precision};
 use crate::error::Error;
@@ -26,7 +27,7 @@ use std::sync::Mutex;
 /// Addresses of the engines `create` returned and `destroy` has not freed.
 static LIVE: Mutex<BTreeSet<usize>> = Mutex::new(BTreeSet::new());
 
-fn live() -> std::sync::MutexGuard<'static, BTreeSet<usize>> {
+pub(crate) fn live() -> std::sync::MutexGuard<'static, BTreeSet<usize>> {
     LIVE.lock().unwrap_or_else(|p| p.into_inner())
 }
 
@@ -100,6 +101,8 @@ pub struct suav_engine {
     engine: Engine,
     /// [`Engine::device`] for `suav_engine_device`, made once.
     device: CString,
+    /// [`Engine::warnings`] for `suav_engine_warning`, made once.
+    warnings: Vec<CString>,
 }
 
 thread_local! {
@@ -146,7 +149,7 @@ pub(crate) fn null(what: &str) -> Error {
     Error::InvalidArgument(format!("{what} is null"))
 }
 
-fn engine_config(config: *const suav_config) -> Result<EngineConfig, Error> {
+pub(crate) fn engine_config(config: *const suav_config) -> Result<EngineConfig, Error> {
     // SAFETY: the caller passes a valid pointer or null (checked).
     let c = unsafe { config.as_ref() }.ok_or_else(|| null("config"))?;
     let backend = match c.backend {
@@ -169,14 +172,15 @@ fn engine_config(config: *const suav_config) -> Result<EngineConfig, Error> {
 }
 
 /// The shared body of the create entry points: check `out`, load the model, build, hand it over.
-fn create(out: *mut *mut suav_engine, config: *const suav_config, load: impl FnOnce() -> Result<Model, Error>) -> Result<(), Error> {
+pub(crate) fn create(out: *mut *mut suav_engine, config: EngineConfig, load: impl FnOnce() -> Result<Model, Error>) -> Result<(), Error> {
     if out.is_null() {
         return Err(null("out"));
     }
-    let config = engine_config(config)?;
     let engine = Engine::new(&load()?, &config)?;
-    let device = CString::new(engine.device().replace('\0', " ")).unwrap_or_default();
-    let handle = Box::into_raw(Box::new(suav_engine { engine, device }));
+    let c_string = |s: &str| CString::new(s.replace('\0', " ")).unwrap_or_default();
+    let device = c_string(engine.device());
+    let warnings = engine.warnings().iter().map(|w| c_string(w)).collect();
+    let handle = Box::into_raw(Box::new(suav_engine { engine, device, warnings }));
     live().insert(handle as usize);
     // SAFETY: `out` was checked non-null above.
     unsafe { *out = handle };
@@ -194,7 +198,7 @@ pub unsafe extern "C" fn suav_engine_create(
     out: *mut *mut suav_engine,
 ) -> suav_status {
     guard(|| {
-        create(out, config, || {
+        create(out, engine_config(config)?, || {
             // SAFETY: checked non-null; the caller promises NUL termination.
             let path = unsafe { model_path.as_ref().map(|p| CStr::from_ptr(p)) }.ok_or_else(|| null("model_path"))?;
             Model::load(path.to_str().map_err(|_| Error::InvalidArgument("model_path is not UTF-8".into()))?)
@@ -214,7 +218,7 @@ pub unsafe extern "C" fn suav_engine_create_from_memory(
     out: *mut *mut suav_engine,
 ) -> suav_status {
     guard(|| {
-        create(out, config, || {
+        create(out, engine_config(config)?, || {
             if data.is_null() {
                 return Err(null("data"));
             }
