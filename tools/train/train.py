@@ -29,25 +29,36 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 from make_golden import Large, Small  # noqa: E402  (one definition of the nets)
 
 
-def load(folder, task, factor):
-    """(inputs [N, H, W, Cin] float32, targets) of a dataset folder in the synth layout."""
-    with open(os.path.join(folder, "dataset.json")) as f:
-        info = json.load(f)
+def load(folders, task, factor):
+    """(inputs [N, H, W, Cin], targets) of one or more dataset folders in the synth layout. RGB stays
+    uint8 (a quarter of the memory of float32, so 10,000 frames of 240x320 fit in a few GB) and
+    becomes float in [0, 1] per batch (`as_input`); a second-stage depth channel is float32."""
     xs, ys = [], []
-    for name in info["frames"]:
-        rgb = np.asarray(Image.open(os.path.join(folder, "rgb", name + ".png")).convert("RGB"), dtype=np.float32) / 255.0
-        depth = np.load(os.path.join(folder, "depth", name + ".npy")).astype(np.float32)
-        if task == "depth":
-            xs.append(rgb)
-            # Rays that meet nothing (NaN) stay NaN: the loss and metrics leave them out.
-            ys.append(depth[..., None] / factor)
-        else:
-            hvo = np.asarray(Image.open(os.path.join(folder, "hvo", name + ".png")), dtype=np.int64)
-            # As a second-stage input, no depth reads as far: F metres (1.0).
-            d = np.nan_to_num(depth / factor, nan=1.0, posinf=1.0, neginf=1.0)[..., None]
-            xs.append(rgb if task == "hvo" else np.concatenate([rgb, d], -1))
-            ys.append(hvo)
+    for folder in folders:
+        with open(os.path.join(folder, "dataset.json")) as f:
+            info = json.load(f)
+        for name in info["frames"]:
+            rgb = np.asarray(Image.open(os.path.join(folder, "rgb", name + ".png")).convert("RGB"), dtype=np.uint8)
+            depth = np.load(os.path.join(folder, "depth", name + ".npy")).astype(np.float32)
+            if task == "depth":
+                xs.append(rgb)
+                # Rays that meet nothing (NaN) stay NaN: the loss and metrics leave them out.
+                ys.append(depth[..., None] / factor)
+            else:
+                hvo = np.asarray(Image.open(os.path.join(folder, "hvo", name + ".png")), dtype=np.int64)
+                if task == "hvo":
+                    xs.append(rgb)
+                else:
+                    # As a second-stage input, no depth reads as far: F metres (1.0).
+                    d = np.nan_to_num(depth / factor, nan=1.0, posinf=1.0, neginf=1.0)[..., None]
+                    xs.append(np.concatenate([rgb.astype(np.float32) / 255.0, d], -1))
+                ys.append(hvo)
     return torch.from_numpy(np.stack(xs)), torch.from_numpy(np.stack(ys))
+
+
+def as_input(x):
+    """A batch of stored inputs as the net's float input: uint8 RGB to [0, 1]; float stays."""
+    return x.float() / 255.0 if x.dtype == torch.uint8 else x
 
 
 def loss_of(task, out, y):
@@ -65,7 +76,7 @@ def evaluate(model, task, x, y, factor, batch):
     confusion = torch.zeros(3, 3, dtype=torch.int64)
     with torch.no_grad():
         for i in range(0, len(x), batch):
-            out = model(x[i:i + batch])
+            out = model(as_input(x[i:i + batch]))
             yb = y[i:i + batch]
             total += loss_of(task, out, yb).item() * len(yb)
             if task == "depth":
@@ -83,15 +94,18 @@ def evaluate(model, task, x, y, factor, batch):
             "val_miou": iou.mean().item(), "val_iou": [round(v, 4) for v in iou.tolist()]}
 
 
-def dataset_info(folder):
-    with open(os.path.join(folder, "dataset.json")) as f:
-        info = json.load(f)
-    return {k: info[k] for k in ("generator", "seed", "split", "count", "height", "width") if k in info}
+def dataset_info(folders):
+    """The provenance of one dataset folder, or a list of them for several."""
+    def one(folder):
+        with open(os.path.join(folder, "dataset.json")) as f:
+            info = json.load(f)
+        return {k: info[k] for k in ("generator", "seed", "split", "count", "height", "width") if k in info}
+    return one(folders) if isinstance(folders, str) else (one(folders[0]) if len(folders) == 1 else [one(f) for f in folders])
 
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--data", required=True)
+    ap.add_argument("--data", required=True, nargs="+", help="one or more training dataset folders")
     ap.add_argument("--val", required=True)
     ap.add_argument("--arch", choices=["small", "large"], default="small")
     ap.add_argument("--task", choices=["depth", "hvo", "rgbd-hvo"], required=True)
@@ -116,7 +130,7 @@ def main():
     torch.set_num_threads(a.threads)
     torch.manual_seed(a.seed)
     x, y = load(a.data, a.task, a.depth_factor)
-    vx, vy = load(a.val, a.task, a.depth_factor)
+    vx, vy = load([a.val], a.task, a.depth_factor)
     cin, cout = x.shape[-1], (1 if a.task == "depth" else 3)
     model = (Large if a.arch == "large" else Small)(cin, cout).to(a.device)
     if a.init:
@@ -139,7 +153,7 @@ def main():
             if a.flip == "on" and torch.rand(()) < 0.5:
                 xb, yb = xb.flip(2), yb.flip(2)
             with torch.autocast(amp_device, dtype=torch.bfloat16, enabled=a.amp == "bf16"):
-                out = model(xb)
+                out = model(as_input(xb))
             loss = loss_of(a.task, out.float(), yb)
             opt.zero_grad()
             loss.backward()
