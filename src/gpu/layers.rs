@@ -34,6 +34,19 @@ impl Dispatch {
         }
     }
 
+    /// Records one workgroup of each pipeline: enough for a driver that compiles at first dispatch
+    /// (lavapipe JITs each pipeline then) to do it, at a sliver of a frame's work. Used by the
+    /// build's warm-up only; what it writes is overwritten by the next real run.
+    pub fn record_one_group(&self, pass: &mut wgpu::ComputePass<'_>) {
+        for (pipeline, _) in &self.pipelines {
+            pass.set_pipeline(pipeline);
+            if let Some(bg) = self.bind_groups.first() {
+                pass.set_bind_group(0, bg, &[]);
+                pass.dispatch_workgroups(1, 1, 1);
+            }
+        }
+    }
+
     /// One pipeline over one bind group (the input stage, the head, pools).
     pub fn single(
         label: &str,

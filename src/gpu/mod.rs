@@ -88,6 +88,43 @@ pub struct GpuEngine {
 /// Longest a run may take before it is reported as hung.
 const RUN_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(600);
 
+/// Builds every layer's dispatch with `build(factory, layer index)`, on up to 4 threads, in plan
+/// order. Pipelines are most of a build (each a shader compile: 25-120 ms on lavapipe) and layers
+/// are independent, so compiling them side by side cuts build to first frame by about the thread
+/// count; each thread has its own factory (its own shader modules and layouts). Only pipelines and
+/// bind groups are made here: their errors are validation errors (bugs), which reach the device's
+/// uncaptured-error sink and `Gpu::check` from any thread.
+fn build_layers<F>(device: &wgpu::Device, plan: &Plan, build: F) -> Result<Vec<layers::Dispatch>>
+where
+    F: Fn(&mut kernels::PipelineFactory<'_>, usize) -> Result<layers::Dispatch> + Sync,
+{
+    let n = plan.layers.len();
+    let threads = std::thread::available_parallelism().map_or(1, |t| t.get()).clamp(1, 4).min(n.max(1));
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let work = || {
+        let mut f = kernels::PipelineFactory::new(device);
+        let mut done = Vec::new();
+        loop {
+            let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            if i >= n {
+                return done;
+            }
+            done.push((i, build(&mut f, i)));
+        }
+    };
+    let mut built: Vec<(usize, Result<layers::Dispatch>)> = std::thread::scope(|scope| {
+        let helpers: Vec<_> = (1..threads).map(|_| scope.spawn(work)).collect();
+        let mut all = work();
+        for h in helpers {
+            // A panic in a helper is a bug: carried over to this thread as it would be had it run here.
+            all.extend(h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)));
+        }
+        all
+    });
+    built.sort_by_key(|(i, _)| *i);
+    built.into_iter().map(|(_, d)| d).collect()
+}
+
 impl GpuEngine {
     /// Opens the adapter (`adapter` as in [`Gpu::open`]) and builds everything for `plan`;
     /// `memory_limit` as in [`crate::EngineConfig::memory_limit`].
@@ -239,21 +276,26 @@ impl GpuEngine {
             }
             report.saved = Some(saved);
         }
+        // Weights on this thread: a buffer the device refuses lands in the out-of-memory scope
+        // above (wgpu's error scopes are per thread).
         let mut weights = Vec::new();
-        let mut layers = Vec::new();
-        for (index, (layer, cw)) in plan.layers.iter().zip(&conv_weights).enumerate() {
-            let dispatch = match &choices[index] {
-                None => layers::max_pool(&mut factory, &tensors, layer, &limits)?,
+        for ((layer, cw), choice) in plan.layers.iter().zip(&conv_weights).zip(&choices) {
+            weights.push(match choice {
+                None => None,
                 Some(choice) => {
                     let cw = cw.as_ref().ok_or_else(|| Error::InvalidArgument(format!("layer {} has no weights", layer.name)))?;
-                    let lw = layers::upload_weights(device, &limits, layer, cw, choice.kernel, weight_type)?;
-                    let d = layers::conv(&mut factory, &tensors, (index, layer), &lw, choice.kernel, &limits)?;
-                    weights.push(lw);
-                    d
+                    Some(layers::upload_weights(device, &limits, layer, cw, choice.kernel, weight_type)?)
                 }
-            };
-            layers.push(dispatch);
+            });
         }
+        let layers = build_layers(device, &plan, |f, index| {
+            let layer = &plan.layers[index];
+            match (&choices[index], &weights[index]) {
+                (Some(choice), Some(lw)) => layers::conv(f, &tensors, (index, layer), lw, choice.kernel, &limits),
+                _ => layers::max_pool(f, &tensors, layer, &limits),
+            }
+        })?;
+        let weights: Vec<_> = weights.into_iter().flatten().collect();
         let input = (mem.buffer_of[plan.input], bytes(plan.input));
         let output = (mem.buffer_of[plan.output], bytes(plan.output));
         let frame = frame::FrameInput::new(&mut factory, &plan, meta, &buffers[input.0], input.1, max_groups);
@@ -322,7 +364,7 @@ impl GpuEngine {
                 .chain(&self.layers)
                 .chain(&self.head.softmax)
                 .chain([&self.head.argmax])
-                .for_each(|d| d.record(&mut pass));
+                .for_each(|d| d.record_one_group(&mut pass));
         }
         let index = self.gpu.queue.submit([encoder.finish()]);
         self.wait(index)
