@@ -351,8 +351,9 @@ impl GpuEngine {
         Ok(engine)
     }
 
-    /// One run through every pipeline (input stage, layers, head), so drivers that compile lazily
-    /// (lavapipe JITs at first dispatch) do it now rather than on the first frame.
+    /// One workgroup of every pipeline (input stage, layers, head), so drivers that compile lazily
+    /// (lavapipe JITs at first dispatch) do it now rather than on the first frame, without paying
+    /// for a whole frame (a third of a second for Small on lavapipe).
     fn warm_up(&mut self) -> Result<()> {
         let mut encoder = self.gpu.device.create_command_encoder(&Default::default());
         {
