@@ -116,11 +116,12 @@ where
         let helpers: Vec<_> = (1..threads).map(|_| scope.spawn(work)).collect();
         let mut all = work();
         for h in helpers {
-            // A panic in a helper is a bug: carried over to this thread as it would be had it run here.
-            all.extend(h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)));
+            // A panic in a helper is a bug; the build fails with an error rather than taking the
+            // caller (flight software) down with it.
+            all.extend(h.join().map_err(|_| Error::Gpu("a thread building the layers' pipelines panicked (a bug)".into()))?);
         }
-        all
-    });
+        Ok::<_, Error>(all)
+    })?;
     built.sort_by_key(|(i, _)| *i);
     built.into_iter().map(|(_, d)| d).collect()
 }
