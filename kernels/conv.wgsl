@@ -11,12 +11,21 @@
 // parity is a dense sub-conv over the q grid; no zeros are inserted. Large's crop = the q grid stops
 // at h (never computes row 2h); Small's pad = rows/cols >= VALID_* store 0 before the skip add.
 //
+// Channels are read CI_STEP at a time: 4 where every pixel's source channels start on a vec4 and
+// come in whole vec4s (src is then array<vec4<SRC_T>>), else 1. On lavapipe every load whose
+// address differs between invocations is a loop over the SIMD lanes, whatever its width, so one
+// vec4 load instead of four scalar ones cuts that cost by four (Small: about 20 % a frame).
+//
 // Taps that fall wholly outside the input (padding, dilation past the map) are skipped.
 // Placeholders in double braces are filled per adapter and precision by src/gpu/kernels.rs;
 // shapes are override constants.
 // The shared part (overrides, bindings, source(), store()) is kernels/conv_common.wgsl.
 
 const PX: u32 = {{PX}}u;
+const CI_STEP: u32 = {{CI_STEP}}u;
+
+// CI_STEP source channels from element index i (component 0 only when CI_STEP is 1).
+{{SRC_FN}}
 const COV: u32 = {{COV}}u;
 
 // The invocation's tile: PX grid columns from gx0 on grid row gy of image n (the dispatch grid is
@@ -75,17 +84,24 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) wi
                 continue;
             }
             var w_at = ((ky * KSIZE + kx) * CIN * COUT_PAD) / 4u + co4;
-            for (var ci = 0u; ci < CIN; ci++) {
-                // @unroll(j, COV)
-                let w_{j} = vec4<f32>(weights[w_at + {j}u]);
-                // @end
+            for (var ci = 0u; ci < CIN; ci += CI_STEP) {
                 // @unroll(p, PX)
-                let a_{p} = vec4<f32>(f32(src[base_{p} + ci]) * mask_{p});
-                // @unroll(j, COV)
-                acc_{p}_{j} = fma(a_{p}, w_{j}, acc_{p}_{j});
+                let v_{p} = read_src(base_{p} + ci) * mask_{p};
                 // @end
+                // @unroll(e, CI_STEP)
+                {
+                    // @unroll(j, COV)
+                    let w_{j} = vec4<f32>(weights[w_at + {j}u]);
+                    // @end
+                    // @unroll(p, PX)
+                    let a_{p} = vec4<f32>(v_{p}[{e}]);
+                    // @unroll(j, COV)
+                    acc_{p}_{j} = fma(a_{p}, w_{j}, acc_{p}_{j});
+                    // @end
+                    // @end
+                    w_at += COUT_PAD / 4u;
+                }
                 // @end
-                w_at += COUT_PAD / 4u;
             }
         }
     }
@@ -131,23 +147,30 @@ fn main_window(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup
         let base_{t} = select(0u, (row_base + u32(x_{t})) * IN_STRIDE + IN_OFFSET, ok_{t});
         // @end
         var w_at = ky * 3u * tap_step + co4;
-        for (var ci = 0u; ci < CIN; ci++) {
+        for (var ci = 0u; ci < CIN; ci += CI_STEP) {
             // @unroll(t, PX2)
-            let a_{t} = vec4<f32>(f32(src[base_{t} + ci]) * mask_{t});
+            let v_{t} = read_src(base_{t} + ci) * mask_{t};
             // @end
-            // @unroll(j, COV)
-            let w0_{j} = vec4<f32>(weights[w_at + {j}u]);
-            let w1_{j} = vec4<f32>(weights[w_at + tap_step + {j}u]);
-            let w2_{j} = vec4<f32>(weights[w_at + 2u * tap_step + {j}u]);
+            // @unroll(e, CI_STEP)
+            {
+                // @unroll(t, PX2)
+                let a_{t} = vec4<f32>(v_{t}[{e}]);
+                // @end
+                // @unroll(j, COV)
+                let w0_{j} = vec4<f32>(weights[w_at + {j}u]);
+                let w1_{j} = vec4<f32>(weights[w_at + tap_step + {j}u]);
+                let w2_{j} = vec4<f32>(weights[w_at + 2u * tap_step + {j}u]);
+                // @end
+                // @unroll(p, PX)
+                // @unroll(j, COV)
+                acc_{p}_{j} = fma(a_{p}, w0_{j}, acc_{p}_{j});
+                acc_{p}_{j} = fma(a_{p+{{WIN_D}}}, w1_{j}, acc_{p}_{j});
+                acc_{p}_{j} = fma(a_{p+{{WIN_2D}}}, w2_{j}, acc_{p}_{j});
+                // @end
+                // @end
+                w_at += COUT_PAD / 4u;
+            }
             // @end
-            // @unroll(p, PX)
-            // @unroll(j, COV)
-            acc_{p}_{j} = fma(a_{p}, w0_{j}, acc_{p}_{j});
-            acc_{p}_{j} = fma(a_{p+{{WIN_D}}}, w1_{j}, acc_{p}_{j});
-            acc_{p}_{j} = fma(a_{p+{{WIN_2D}}}, w2_{j}, acc_{p}_{j});
-            // @end
-            // @end
-            w_at += COUT_PAD / 4u;
         }
     }
     // @unroll(p, PX)
@@ -192,21 +215,28 @@ fn main_phase(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_
         let base_{t} = select(0u, (row_base + u32(x_{t})) * IN_STRIDE + IN_OFFSET, ok_{t});
         // @end
         var w_at = ky * 3u * tap_step + co4;
-        for (var ci = 0u; ci < CIN; ci++) {
+        for (var ci = 0u; ci < CIN; ci += CI_STEP) {
             // @unroll(t, PXW)
-            let a_{t} = vec4<f32>(f32(src[base_{t} + ci]) * mask_{t});
+            let v_{t} = read_src(base_{t} + ci) * mask_{t};
             // @end
-            // @unroll(j, COV)
-            let wa_{j} = vec4<f32>(weights[w_at + {{KX0}}u * tap_step + {j}u]);
-            {{SECOND_W}}
+            // @unroll(e, CI_STEP)
+            {
+                // @unroll(t, PXW)
+                let a_{t} = vec4<f32>(v_{t}[{e}]);
+                // @end
+                // @unroll(j, COV)
+                let wa_{j} = vec4<f32>(weights[w_at + {{KX0}}u * tap_step + {j}u]);
+                {{SECOND_W}}
+                // @end
+                // @unroll(p, PX)
+                // @unroll(j, COV)
+                acc_{p}_{j} = fma(a_{p+{{T0}}}, wa_{j}, acc_{p}_{j});
+                {{SECOND_FMA}}
+                // @end
+                // @end
+                w_at += COUT_PAD / 4u;
+            }
             // @end
-            // @unroll(p, PX)
-            // @unroll(j, COV)
-            acc_{p}_{j} = fma(a_{p+{{T0}}}, wa_{j}, acc_{p}_{j});
-            {{SECOND_FMA}}
-            // @end
-            // @end
-            w_at += COUT_PAD / 4u;
         }
     }
     // @unroll(p, PX)

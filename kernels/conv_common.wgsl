@@ -37,9 +37,27 @@ override LAYER: u32;         // plan index, reported when this layer computes a 
 @group(0) @binding(0) var<storage, {{SRC_ACCESS}}> src: array<{{SRC_T}}>;
 @group(0) @binding(1) var<storage, read> weights: array<vec4<{{W_T}}>>;
 @group(0) @binding(2) var<storage, read> bias: array<vec4<f32>>;
+// dst, skip and sum are arrays of vec4 where every pixel's channels of that slice start on a vec4
+// and come in whole vec4s (the *_VEC4 flags), so the epilogue moves four channels an access (on
+// lavapipe each access is a loop over the SIMD lanes, whatever its width).
+// @if(DST_VEC4)
+@group(0) @binding(3) var<storage, read_write> dst: array<vec4<{{DST_T}}>>;
+// @end
+// @if(!DST_VEC4)
 @group(0) @binding(3) var<storage, read_write> dst: array<{{DST_T}}>;
+// @end
+// @if(SKIP_VEC4)
+@group(0) @binding(4) var<storage, read> skip: array<vec4<{{SKIP_T}}>>;
+// @end
+// @if(!SKIP_VEC4)
 @group(0) @binding(4) var<storage, read> skip: array<{{SKIP_T}}>;
+// @end
+// @if(SUM_VEC4)
+@group(0) @binding(5) var<storage, read_write> sum: array<vec4<{{SUM_T}}>>;
+// @end
+// @if(!SUM_VEC4)
 @group(0) @binding(5) var<storage, read_write> sum: array<{{SUM_T}}>;
+// @end
 // Numerical faults of the run, cleared before it and read back with the output: [0] stores that
 // met a NaN, an infinity or a value beyond DST_T's range; [1] 65535 - the first such layer.
 @group(0) @binding(6) var<storage, read_write> faults: array<atomic<u32>, 4>;
@@ -61,8 +79,8 @@ fn source(o: u32, k: u32, n: u32) -> i32 {
 
 // NaN or infinity, tested on the bits: WGSL lets a compiler assume floats are finite and fold
 // `x != x` or `abs(x) > MAX` away, but not an integer test.
-fn not_finite(v: vec4<f32>) -> bool {
-    return any((bitcast<vec4<u32>>(v) & vec4<u32>(0x7f800000u)) == vec4<u32>(0x7f800000u));
+fn not_finite(v: vec4<f32>) -> vec4<bool> {
+    return (bitcast<vec4<u32>>(v) & vec4<u32>(0x7f800000u)) == vec4<u32>(0x7f800000u);
 }
 
 fn fault() {
@@ -70,14 +88,68 @@ fn fault() {
     atomicMax(&faults[1], 65535u - LAYER);
 }
 
-// Epilogue of one vec4 of output channels at one pixel: ReLU, valid region, skip add, running sum.
-// The accumulator is checked before the ReLU (which could turn a NaN into 0), the stored value
-// against DST_T's range (beyond it an f16 store would be infinite).
-fn store(n: u32, oy: u32, x: u32, gx: u32, co_group: u32, acc: vec4<f32>) {
-    if (gx >= GRID_W || x >= OUT_W) {
+// Channel e of group `co_group` is a real channel (the last group may be padding past COUT).
+fn live(co_group: u32) -> vec4<bool> {
+    return vec4<u32>(co_group * 4u) + vec4<u32>(0u, 1u, 2u, 3u) < vec4<u32>(COUT);
+}
+
+// The skip input's four channels of group `co_group` at `pixel` (0 past COUT).
+fn read_skip(pixel: u32, co_group: u32) -> vec4<f32> {
+    let at = pixel * SKIP_STRIDE + SKIP_OFFSET + co_group * 4u;
+    // @if(SKIP_VEC4)
+    return vec4<f32>(skip[at / 4u]);
+    // @end
+    // @if(!SKIP_VEC4)
+    var v = vec4<f32>(0.0);
+    for (var e = 0u; e < 4u && co_group * 4u + e < COUT; e++) {
+        v[e] = f32(skip[at + e]);
+    }
+    return v;
+    // @end
+}
+
+// Writes the real channels of `v` to dst, and to the running sum as SUM_MODE says.
+fn write(pixel: u32, co_group: u32, v: vec4<f32>) {
+    let at = pixel * OUT_STRIDE + OUT_OFFSET + co_group * 4u;
+    let at_sum = pixel * SUM_STRIDE + SUM_OFFSET + co_group * 4u;
+    // @if(DST_VEC4)
+    dst[at / 4u] = vec4<{{DST_T}}>(v);
+    // @end
+    // @if(!DST_VEC4)
+    for (var e = 0u; e < 4u && co_group * 4u + e < COUT; e++) {
+        dst[at + e] = {{DST_T}}(v[e]);
+    }
+    // @end
+    if (SUM_MODE == 0u) {
         return;
     }
-    var bad = not_finite(acc);
+    // @if(SUM_VEC4)
+    if (SUM_MODE == 1u) {
+        sum[at_sum / 4u] = vec4<{{SUM_T}}>(v);
+    } else {
+        sum[at_sum / 4u] = sum[at_sum / 4u] + vec4<{{SUM_T}}>(v);
+    }
+    // @end
+    // @if(!SUM_VEC4)
+    for (var e = 0u; e < 4u && co_group * 4u + e < COUT; e++) {
+        if (SUM_MODE == 1u) {
+            sum[at_sum + e] = {{SUM_T}}(v[e]);
+        } else {
+            sum[at_sum + e] = sum[at_sum + e] + {{SUM_T}}(v[e]);
+        }
+    }
+    // @end
+}
+
+// Epilogue of one vec4 of output channels at one pixel: ReLU, valid region, skip add, running sum.
+// The accumulator is checked before the ReLU (which could turn a NaN into 0), the stored value
+// against DST_T's range (beyond it an f16 store would be infinite); both on real channels only (a
+// group wholly past COUT, padding of the channel blocks, is not stored at all).
+fn store(n: u32, oy: u32, x: u32, gx: u32, co_group: u32, acc: vec4<f32>) {
+    let live = live(co_group);
+    if (gx >= GRID_W || x >= OUT_W || !live.x) {
+        return;
+    }
     let inside = oy < VALID_H && x < VALID_W;
     let pixel = (n * OUT_H + oy) * OUT_W + x;
     var v = acc;
@@ -85,25 +157,12 @@ fn store(n: u32, oy: u32, x: u32, gx: u32, co_group: u32, acc: vec4<f32>) {
         v = max(v, vec4<f32>(0.0));
     }
     v = select(vec4<f32>(0.0), v, inside);
-    for (var e = 0u; e < 4u; e++) {
-        let co = co_group * 4u + e;
-        if (co >= COUT) {
-            break;
-        }
-        var value = v[e];
-        if (HAS_SKIP) {
-            value += f32(skip[pixel * SKIP_STRIDE + SKIP_OFFSET + co]);
-        }
-        bad = bad || not_finite(vec4<f32>(value)) || abs(value) > {{DST_MAX}};
-        dst[pixel * OUT_STRIDE + OUT_OFFSET + co] = {{DST_T}}(value);
-        if (SUM_MODE == 1u) {
-            sum[pixel * SUM_STRIDE + SUM_OFFSET + co] = {{SUM_T}}(value);
-        } else if (SUM_MODE == 2u) {
-            let at = pixel * SUM_STRIDE + SUM_OFFSET + co;
-            sum[at] = sum[at] + {{SUM_T}}(value);
-        }
+    if (HAS_SKIP) {
+        v += read_skip(pixel, co_group);
     }
-    if (bad) {
+    let bad = not_finite(acc) | not_finite(v) | (abs(v) > vec4<f32>({{DST_MAX}}));
+    write(pixel, co_group, v);
+    if (any(bad & live)) {
         fault();
     }
 }

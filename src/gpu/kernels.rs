@@ -21,7 +21,7 @@ pub const CHANNELS: &str = include_str!("../../kernels/channels.wgsl");
 /// Fills `{{NAME}}` placeholders. `ENABLE_F16` is set from whether any type is f16.
 pub fn instantiate(source: &str, subs: &[(&str, String)]) -> String {
     let mut out = source.to_string();
-    let f16 = subs.iter().any(|(_, v)| v == "f16");
+    let f16 = subs.iter().any(|(_, v)| v == "f16" || v.contains("<f16>"));
     out = out.replace("{{ENABLE_F16}}", if f16 { "enable f16;" } else { "" });
     for (k, v) in subs {
         out = out.replace(&format!("{{{{{k}}}}}"), v);
@@ -58,7 +58,7 @@ fn substitute(line: &str, var: &str, k: usize) -> String {
     out
 }
 
-/// Expands `// @unroll(v, N)` ... `// @end` blocks (nestable): the lines in between repeated with
+/// Expands `// @unroll(v, N)` ... `// @end` blocks (nestable; `// @if(FLAG)` blocks too, below): the lines in between repeated with
 /// `{v}` replaced by 0..N-1 (and `{v+K}` by the K-th next one), N being a numeric placeholder value (e.g. PX). Register tiles stay
 /// registers this way on drivers that would not unroll the loop themselves.
 fn unroll(lines: &[&str], counts: &HashMap<String, usize>) -> Vec<String> {
@@ -66,19 +66,34 @@ fn unroll(lines: &[&str], counts: &HashMap<String, usize>) -> Vec<String> {
     let mut i = 0;
     while i < lines.len() {
         let line = lines[i].trim();
-        if let Some(args) = line.strip_prefix("// @unroll(").and_then(|r| r.strip_suffix(')')) {
-            let (var, count) = args.split_once(',').expect("@unroll(var, COUNT)");
-            let n = counts[count.trim()];
+        let opens = |l: &str| l.starts_with("// @unroll(") || l.starts_with("// @if(");
+        // The block's end: its matching `// @end`.
+        let end = || {
             let (mut depth, mut j) = (1, i + 1);
             while depth > 0 {
                 let l = lines[j].trim();
-                depth += l.starts_with("// @unroll(") as i32 - (l == "// @end") as i32;
+                depth += opens(l) as i32 - (l == "// @end") as i32;
                 j += 1;
             }
+            j
+        };
+        if let Some(args) = line.strip_prefix("// @unroll(").and_then(|r| r.strip_suffix(')')) {
+            let (var, count) = args.split_once(',').expect("@unroll(var, COUNT)");
+            let n = counts[count.trim()];
+            let j = end();
             let body = unroll(&lines[i + 1..j - 1], counts);
             let var = var.trim();
             for k in 0..n {
                 out.extend(body.iter().map(|l| substitute(l, var, k)));
+            }
+            i = j;
+        } else if let Some(flag) = line.strip_prefix("// @if(").and_then(|r| r.strip_suffix(')')) {
+            // `// @if(FLAG)` / `// @if(!FLAG)` ... `// @end`: the lines kept when the numeric
+            // placeholder FLAG is non-zero (zero).
+            let (negated, flag) = flag.strip_prefix('!').map_or((false, flag), |f| (true, f));
+            let j = end();
+            if (counts[flag.trim()] != 0) != negated {
+                out.extend(unroll(&lines[i + 1..j - 1], counts));
             }
             i = j;
         } else {
@@ -183,5 +198,19 @@ pub fn grid_1d(invocations: u64, max_per_dim: u32) -> (u32, u32, u32) {
     } else {
         let y = groups.div_ceil(max_per_dim as u64);
         (max_per_dim, y as u32, max_per_dim * 64)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn unroll_repeats_and_if_keeps_or_drops() {
+        let src = "a\n// @unroll(k, N)\nx{k} y{k+1}\n// @if(F)\nf{k}\n// @end\n// @if(!F)\nnf{k}\n// @end\n// @end\nb";
+        let on = instantiate(src, &[("N", "2".into()), ("F", "1".into())]);
+        assert_eq!(on, "a\nx0 y1\nf0\nx1 y2\nf1\nb");
+        let off = instantiate(src, &[("N", "2".into()), ("F", "0".into())]);
+        assert_eq!(off, "a\nx0 y1\nnf0\nx1 y2\nnf1\nb");
     }
 }

@@ -215,6 +215,7 @@ pub fn conv(
         weights: t.weights,
         skip: ep.add.map_or(DType::F32, |s| t.ty[s.tensor]),
         sum: ep.sum_into.map_or(DType::F32, |s| t.ty[s.dst.tensor]),
+        vec4: Vec4Access::of(layer, |s| t.plan.tensors[s.tensor].channels),
     };
     let bound: Vec<usize> = [Some(input.tensor), Some(output.tensor), ep.add.map(|s| s.tensor), ep.sum_into.map(|s| s.dst.tensor)]
         .into_iter()
@@ -263,6 +264,31 @@ struct Types {
     weights: DType,
     skip: DType,
     sum: DType,
+    vec4: Vec4Access,
+}
+
+/// Which of a conv's slices are accessed four channels at a time: those whose every pixel's
+/// channels start on a vec4 and come in whole vec4s.
+#[derive(Clone, Copy)]
+struct Vec4Access {
+    src: bool,
+    dst: bool,
+    skip: bool,
+    sum: bool,
+}
+
+impl Vec4Access {
+    /// For `layer`, whose tensors have `stride(slice)` channels per pixel.
+    fn of(layer: &Layer, stride: impl Fn(Slice) -> usize) -> Vec4Access {
+        let aligned = |s: Slice| s.channels % 4 == 0 && s.offset % 4 == 0 && stride(s) % 4 == 0;
+        let ep = layer.epilogue;
+        Vec4Access {
+            src: aligned(layer.input),
+            dst: aligned(layer.output),
+            skip: ep.add.is_some_and(aligned),
+            sum: ep.sum_into.is_some_and(|s| aligned(s.dst)),
+        }
+    }
 }
 
 impl Types {
@@ -275,6 +301,9 @@ impl Types {
             ("SKIP_T", self.skip.name().into()),
             ("SUM_T", self.sum.name().into()),
             ("DST_MAX", format!("{:e}", self.dst.max())),
+            ("DST_VEC4", u8::from(self.vec4.dst).to_string()),
+            ("SKIP_VEC4", u8::from(self.vec4.skip).to_string()),
+            ("SUM_VEC4", u8::from(self.vec4.sum).to_string()),
         ]
     }
 }
@@ -284,7 +313,7 @@ impl Types {
 fn build(layer: &Layer, kernel: ConvKernel, types: Types, images: usize, max_groups: u32) -> Built {
     let shape = ConvShape::of(layer, cout_pad(layer, kernel));
     match kernel {
-        ConvKernel::Register(tiles) => register(layer, &shape, tiles, types.subs(), images, max_groups),
+        ConvKernel::Register(tiles) => register(layer, &shape, tiles, types, images, max_groups),
         ConvKernel::Tiled(block) => tiled(&shape, block, types.subs(), images, max_groups),
     }
 }
@@ -363,7 +392,7 @@ struct Built {
 
 /// The register-tiled family: `main`, `main_window` (stride-1 sliding window) or `main_phase`
 /// (transposed convs, one pipeline per output column parity).
-fn register(layer: &Layer, shape: &ConvShape, tiles: Tiles, types: Vec<(&'static str, String)>, images: usize, max_groups: u32) -> Built {
+fn register(layer: &Layer, shape: &ConvShape, tiles: Tiles, types: Types, images: usize, max_groups: u32) -> Built {
     let (input, output) = (layer.input, layer.output);
     // Stride-1 convs with dilation up to 4 use the sliding window: its PX+2D loads beat the
     // generic kernel's 3*PX until D reaches PX.
@@ -383,6 +412,21 @@ fn register(layer: &Layer, shape: &ConvShape, tiles: Tiles, types: Vec<(&'static
     let px = if wide || wide_phase { tiles.window_px } else { tiles.px };
     let d = window.unwrap_or(1);
     let cov = select::register_cov(layer, tiles);
+    // Four channels a load where the source allows (kernels/conv.wgsl says why).
+    // Not in the sliding window, nor in tiles of more than 128 accumulators: their inputs would
+    // have to stay live four channels deep (lavapipe, Small: the window layers 4-27 % slower that
+    // way, up1_tr's 16x16 tile 5 %; the other layers 13-37 % faster).
+    let ci_step = if types.vec4.src && window.is_none() && px * cov <= 32 { 4 } else { 1 };
+    let mut types = types.subs();
+    let read_src = if ci_step == 4 {
+        if let Some(src) = types.iter_mut().find(|(k, _)| *k == "SRC_T") {
+            src.1 = format!("vec4<{}>", src.1);
+        }
+        "fn read_src(i: u32) -> vec4<f32> { return vec4<f32>(src[i / 4u]); }"
+    } else {
+        "fn read_src(i: u32) -> vec4<f32> { return vec4<f32>(f32(src[i]), 0.0, 0.0, 0.0); }"
+    };
+    types.push(("SRC_FN", read_src.to_string()));
     let pad_t = match layer.op {
         Op::ConvTranspose3x3 { padding } => padding,
         _ => 0,
@@ -395,6 +439,7 @@ fn register(layer: &Layer, shape: &ConvShape, tiles: Tiles, types: Vec<(&'static
             ("WIN_D", d.to_string()),
             ("WIN_2D", (2 * d).to_string()),
             ("COV", cov.to_string()),
+            ("CI_STEP", ci_step.to_string()),
         ]);
         subs.extend(types.iter().cloned());
         kernels::instantiate(&format!("{}\n{}", kernels::CONV_COMMON, kernels::CONV), &subs)
@@ -569,6 +614,7 @@ mod tests {
                                 skip: ep.add.map_or(DType::F32, |s| ty(s.tensor)),
                                 // Running sums stay f32 at f16 (gpu/mod.rs).
                                 sum: DType::F32,
+                                vec4: Vec4Access::of(layer, |s| plan.tensors[s.tensor].channels),
                             };
                             let built = build(layer, kernel, types, 1, 65535);
                             for (i, source) in built.sources.iter().enumerate() {
