@@ -52,11 +52,21 @@ fn main_tiled(@builtin(local_invocation_index) l: u32, @builtin(workgroup_id) wi
     let px = parity % 2u;
     let co4 = select(wid.z, wid.z / 4u, MODE == 1u) * BN4;
 
-    // The pixels this invocation stages into A: m = l / BK + SPAN * r. Their input base (tap
-    // offsets are added per tap) and image row, or !ok past the end of the batch.
+    // The pixels this invocation stages into A: m = l / BK + SPAN * r (with A_VEC4, four
+    // channels a load: m = l / (BK / 4) + 4 * SPAN * r). Their input base (tap offsets are added
+    // per tap) and image row, or !ok past the end of the batch.
+    // @if(!A_VEC4)
     let kk = l % BK;
+    let sl = l / BK;
+    let span = SPAN;
+    // @end
+    // @if(A_VEC4)
+    let kk = (l % (BK / 4u)) * 4u;
+    let sl = l / (BK / 4u);
+    let span = 4u * SPAN;
+    // @end
     // @unroll(r, RA)
-    let sm_{r} = m0 + l / BK + SPAN * {r}u;
+    let sm_{r} = m0 + sl + span * {r}u;
     let sok_{r} = sm_{r} < m_total;
     let sn_{r} = sm_{r} / grid;
     let sgy_{r} = (sm_{r} % grid) / GRID_W;
@@ -102,7 +112,16 @@ fn main_tiled(@builtin(local_invocation_index) l: u32, @builtin(workgroup_id) wi
                 let ix_{r} = sxb_{r} + dx;
                 let aok_{r} = sok_{r} && ci < CIN && iy_{r} >= 0 && iy_{r} < i32(IN_H) && ix_{r} >= 0 && ix_{r} < i32(IN_W);
                 let at_{r} = select(0u, ((srow_{r} + u32(iy_{r})) * IN_W + u32(ix_{r})) * IN_STRIDE + IN_OFFSET + ci, aok_{r});
-                a_tile[kk * BMP + l / BK + SPAN * {r}u] = select(0.0, f32(src[at_{r}]), aok_{r});
+                // @if(!A_VEC4)
+                a_tile[kk * BMP + sl + span * {r}u] = select(0.0, f32(src[at_{r}]), aok_{r});
+                // @end
+                // @if(A_VEC4)
+                // CIN is a multiple of 4 here: the four channels are in or out together.
+                let av_{r} = select(vec4<f32>(0.0), vec4<f32>(src[at_{r} / 4u]), aok_{r});
+                // @unroll(e, FOUR)
+                a_tile[(kk + {e}u) * BMP + sl + span * {r}u] = av_{r}[{e}];
+                // @end
+                // @end
                 // @end
                 // Stage B: weight rows c0 .. c0 + BK of the tap, BN4 vec4s each (0 past CIN).
                 // @unroll(r, RB)

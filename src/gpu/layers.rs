@@ -314,7 +314,7 @@ fn build(layer: &Layer, kernel: ConvKernel, types: Types, images: usize, max_gro
     let shape = ConvShape::of(layer, cout_pad(layer, kernel));
     match kernel {
         ConvKernel::Register(tiles) => register(layer, &shape, tiles, types, images, max_groups),
-        ConvKernel::Tiled(block) => tiled(&shape, block, types.subs(), images, max_groups),
+        ConvKernel::Tiled(block) => tiled(&shape, block, types, images, max_groups),
     }
 }
 
@@ -419,9 +419,7 @@ fn register(layer: &Layer, shape: &ConvShape, tiles: Tiles, types: Types, images
     let ci_step = if types.vec4.src && window.is_none() && px * cov <= 32 { 4 } else { 1 };
     let mut types = types.subs();
     let read_src = if ci_step == 4 {
-        if let Some(src) = types.iter_mut().find(|(k, _)| *k == "SRC_T") {
-            src.1 = format!("vec4<{}>", src.1);
-        }
+        vec4_src(&mut types);
         "fn read_src(i: u32) -> vec4<f32> { return vec4<f32>(src[i / 4u]); }"
     } else {
         "fn read_src(i: u32) -> vec4<f32> { return vec4<f32>(f32(src[i]), 0.0, 0.0, 0.0); }"
@@ -462,9 +460,15 @@ fn register(layer: &Layer, shape: &ConvShape, tiles: Tiles, types: Types, images
 
 /// The workgroup-tiled implicit GEMM: one pipeline, z = channel blocks (x 4 output parities for a
 /// transposed conv).
-fn tiled(shape: &ConvShape, block: Block, types: Vec<(&'static str, String)>, images: usize, max_groups: u32) -> Built {
-    let mut subs = tiled_subs(block);
-    subs.extend(types);
+fn tiled(shape: &ConvShape, block: Block, types: Types, images: usize, max_groups: u32) -> Built {
+    // The A tile staged four channels a load where the source allows and every invocation's
+    // passes cover whole vec4s (bk x pixels a multiple of 4 x 64).
+    let a_vec4 = types.vec4.src && (block.bk * block.pixels()) % 256 == 0;
+    let mut subs = tiled_subs(block, a_vec4);
+    subs.extend(types.subs());
+    if a_vec4 {
+        vec4_src(&mut subs);
+    }
     let source = kernels::instantiate(&format!("{}\n{}", kernels::CONV_COMMON, kernels::CONV_TILED), &subs);
     let (grid_h, grid_w) = shape.grid;
     let m_tiles = (grid_h * grid_w * images).div_ceil(block.pixels() as usize) as u64;
@@ -475,15 +479,26 @@ fn tiled(shape: &ConvShape, block: Block, types: Vec<(&'static str, String)>, im
     Built { name, entry: "main_tiled", sources: vec![source], groups: (gx, gy, z), row_invocations: row_inv }
 }
 
-/// Placeholders of `kernels/conv_tiled.wgsl` for `block`.
-pub fn tiled_subs(block: Block) -> Vec<(&'static str, String)> {
+/// Binds the source as vec4s of its element type.
+fn vec4_src(subs: &mut [(&'static str, String)]) {
+    if let Some(src) = subs.iter_mut().find(|(k, _)| *k == "SRC_T") {
+        src.1 = format!("vec4<{}>", src.1);
+    }
+}
+
+/// Placeholders of `kernels/conv_tiled.wgsl` for `block` (`a_vec4`: the A tile staged four
+/// channels a load).
+pub fn tiled_subs(block: Block, a_vec4: bool) -> Vec<(&'static str, String)> {
     let (a_len, b_len) = block.tile_lens();
+    let lanes = if a_vec4 { 4 } else { 1 };
     vec![
         ("WM", block.wm.to_string()),
         ("TM", block.tm.to_string()),
         ("TN", block.tn.to_string()),
         ("BK", block.bk.to_string()),
-        ("RA", (block.bk * block.pixels() / 64).to_string()),
+        ("A_VEC4", u8::from(a_vec4).to_string()),
+        ("FOUR", "4".to_string()),
+        ("RA", (block.bk * block.pixels() / (64 * lanes)).to_string()),
         ("RB", (block.bk * block.wn() * block.tn / 64).to_string()),
         ("A_LEN", a_len.to_string()),
         ("B_LEN", b_len.to_string()),
