@@ -2,10 +2,11 @@
 //! the timing itself (each candidate built on the engine's own buffers and timed alone).
 
 use super::layers::{self, Tensors};
-use super::select;
+use super::select::{self, ConvKernel};
 use super::tuning::{Cache, LayerChoice, Source};
+use super::verify::Probe;
 use super::{describe, kernels::PipelineFactory, Gpu};
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::model::ConvWeights;
 use crate::net::{Op, Plan};
 use crate::numeric::DType;
@@ -42,8 +43,9 @@ const REPEATS: usize = 3;
 
 /// Times the candidates of every layer still on its default, one layer shape at a time, until
 /// `budget` is spent; the fastest becomes the layer's kernel (and that of every layer of the same
-/// shape) and goes into `cache`. A candidate that cannot be built or run on this adapter is left
-/// out with a warning. Returns how many layers were left untimed for want of budget.
+/// shape) and goes into `cache`. A candidate that cannot be built or run on this adapter, or whose
+/// output on the same inputs differs from the first candidate's, is left out with a warning.
+/// Returns how many layers were left untimed for want of budget.
 #[allow(clippy::too_many_arguments)]
 pub fn tune(
     gpu: &Gpu,
@@ -72,10 +74,22 @@ pub fn tune(
         let layer = &plan.layers[i];
         let Some(w) = conv_weights[i].as_ref() else { continue };
         let mut timings = Vec::new();
+        // Each candidate's output on the same inputs, held to the first one's (verify.rs says why).
+        let probe = Probe::new(tensors, layer, dtype);
+        let mut reference: Option<(ConvKernel, Vec<f32>)> = None;
         for kernel in select::candidates(layer, gpu.tiles) {
             let timed = layers::upload_weights(&gpu.device, &gpu.limits, layer, w, kernel, dtype)
                 .and_then(|lw| layers::conv(factory, tensors, (i, layer), &lw, kernel, &gpu.limits))
-                .and_then(|dispatch| super::profile::time_dispatch(gpu, &dispatch, REPEATS));
+                .and_then(|dispatch| {
+                    let out = probe.run(gpu, tensors, &dispatch)?;
+                    match &reference {
+                        Some((first, expected)) => probe
+                            .agrees(&out, expected)
+                            .map_err(|why| Error::Gpu(format!("its output differs from {first}'s on the same inputs: {why}")))?,
+                        None => reference = Some((kernel, out)),
+                    }
+                    super::profile::time_dispatch(gpu, &dispatch, REPEATS)
+                });
             match timed {
                 Ok(seconds) => timings.push((kernel, seconds)),
                 // A lost device ends the build; anything else leaves this candidate out.

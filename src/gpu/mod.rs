@@ -16,6 +16,7 @@ mod readback;
 pub mod select;
 pub mod tuning;
 mod two_stage;
+mod verify;
 
 pub use device::{adapters, best_adapter, describe, requested_adapter, Gpu, Tiles};
 pub use profile::ProfileMethod;
