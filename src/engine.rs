@@ -84,6 +84,9 @@ pub struct EngineConfig {
     /// Run every GPU conv layer on the workgroup-tiled kernel with this block (exclusive with
     /// `tiles`). Neither: each layer's kernel comes from `tuning`.
     pub block: Option<crate::gpu::Block>,
+    /// Run every GPU conv layer on the cooperative-matrix kernel with this shape (f16 precision,
+    /// an adapter with 16x16x16 f16 matrices; exclusive with `tiles` and `block`).
+    pub matrix: Option<crate::gpu::Matrix>,
     /// How GPU conv kernels are tuned per layer (default: cached choices, read only).
     pub tuning: crate::gpu::Tuning,
 }
@@ -91,7 +94,7 @@ pub struct EngineConfig {
 impl EngineConfig {
     /// The GPU kernel choice it asks for.
     pub fn kernels(&self) -> crate::gpu::KernelConfig {
-        crate::gpu::KernelConfig { tiles: self.tiles, block: self.block, tuning: self.tuning.clone() }
+        crate::gpu::KernelConfig { tiles: self.tiles, block: self.block, matrix: self.matrix, tuning: self.tuning.clone() }
     }
 }
 
@@ -108,6 +111,7 @@ impl Default for EngineConfig {
             memory_limit: None,
             tiles: None,
             block: None,
+            matrix: None,
             tuning: crate::gpu::Tuning::default(),
         }
     }

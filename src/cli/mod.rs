@@ -117,10 +117,11 @@ impl DeviceArgs {
     /// An engine configuration at a size and batch.
     pub fn config(&self, (height, width): (usize, usize), batch: usize) -> safeuav::EngineConfig {
         use safeuav::gpu::{ConvKernel, Tuning};
-        let (tiles, block) = match self.kernel {
-            Some(ConvKernel::Register(t)) => (Some(t), None),
-            Some(ConvKernel::Tiled(b)) => (None, Some(b)),
-            None => (None, None),
+        let (tiles, block, matrix) = match self.kernel {
+            Some(ConvKernel::Register(t)) => (Some(t), None, None),
+            Some(ConvKernel::Tiled(b)) => (None, Some(b), None),
+            Some(ConvKernel::Matrix(m)) => (None, None, Some(m)),
+            None => (None, None, None),
         };
         safeuav::EngineConfig {
             height,
@@ -131,6 +132,7 @@ impl DeviceArgs {
             adapter: self.adapter.clone(),
             tiles,
             block,
+            matrix,
             tuning: if self.no_tuning { Tuning::Off } else { Tuning::Cached { cache: self.tuning_cache.clone() } },
             ..Default::default()
         }

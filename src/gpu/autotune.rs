@@ -77,7 +77,9 @@ pub fn tune(
         // Each candidate's output on the same inputs, held to the first one's (verify.rs says why).
         let probe = Probe::new(tensors, layer, dtype);
         let mut reference: Option<(ConvKernel, Vec<f32>)> = None;
-        for kernel in select::candidates(layer, gpu.tiles) {
+        // The cooperative-matrix kernel computes in f16: a candidate at f16 only.
+        let matrix = gpu.matrix_subgroup.filter(|_| dtype == DType::F16);
+        for kernel in select::candidates(layer, gpu.tiles, matrix) {
             let timed = layers::upload_weights(&gpu.device, &gpu.limits, layer, w, kernel, dtype)
                 .and_then(|lw| layers::conv(factory, tensors, (i, layer), &lw, kernel, &gpu.limits))
                 .and_then(|dispatch| {

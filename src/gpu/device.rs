@@ -57,6 +57,10 @@ pub struct Gpu {
     pub tiles: Tiles,
     /// The kernel every conv layer must run, when the caller or `SAFEUAV_TILES` fixed one.
     pub forced: Option<ConvKernel>,
+    /// The subgroup size, where the cooperative-matrix kernel can run at f16: the adapter offers
+    /// 16x16x16 f16 x f16 + f32 matrices (`EXPERIMENTAL_COOPERATIVE_MATRIX`, granted) and one fixed
+    /// subgroup size. `None` elsewhere (lavapipe among them).
+    pub matrix_subgroup: Option<u32>,
     /// How engines on it use the tuning cache.
     pub tuning: Tuning,
     /// The first uncaptured device error, if any (validation, out of memory, device lost).
@@ -172,12 +176,27 @@ impl Gpu {
             | wgpu::Features::TIMESTAMP_QUERY
             | wgpu::Features::TIMESTAMP_QUERY_INSIDE_PASSES
             | wgpu::Features::TIMESTAMP_QUERY_INSIDE_ENCODERS;
-        let features = adapter.features() & wanted;
+        // Cooperative matrices where the adapter has the one shape conv_matrix.wgsl uses and a
+        // fixed subgroup size (its workgroup is one subgroup).
+        let matrix_shape = adapter.cooperative_matrix_properties().iter().any(|p| {
+            use wgpu::CooperativeScalarType as T;
+            (p.m_size, p.n_size, p.k_size, p.ab_type, p.cr_type) == (16, 16, 16, T::F16, T::F32)
+        });
+        let matrix = adapter.features().contains(wgpu::Features::EXPERIMENTAL_COOPERATIVE_MATRIX | wgpu::Features::SHADER_F16)
+            && matrix_shape
+            && info.subgroup_min_size == info.subgroup_max_size;
+        let features =
+            adapter.features() & wanted | if matrix { wgpu::Features::EXPERIMENTAL_COOPERATIVE_MATRIX } else { wgpu::Features::empty() };
         let limits = adapter.limits();
         let desc = wgpu::DeviceDescriptor {
             label: Some("safeuav"),
             required_features: features,
             required_limits: limits.clone(),
+            // SAFETY: wgpu's experimental features are only enabled when the adapter reports
+            // cooperative matrices; conv_matrix.wgsl keeps its matrix operations in uniform
+            // control flow of whole subgroups, as the Vulkan and Metal specs require, and tuning
+            // holds its output to the register kernel's before using it (gpu/verify.rs).
+            experimental_features: if matrix { unsafe { wgpu::ExperimentalFeatures::enabled() } } else { Default::default() },
             ..Default::default()
         };
         let (device, queue) = pollster::block_on(adapter.request_device(&desc))
@@ -198,21 +217,38 @@ impl Gpu {
             *lost_sink.lock().unwrap_or_else(|p| p.into_inner()) = Some(format!("{reason:?}: {message}"));
         });
         let env = tiles_from_env()?;
-        let forced = match (tiles.or(env), kernels.block) {
-            (Some(_), Some(b)) => {
+        let given: Vec<ConvKernel> =
+            [tiles.or(env).map(ConvKernel::Register), kernels.block.map(ConvKernel::Tiled), kernels.matrix.map(ConvKernel::Matrix)]
+                .into_iter()
+                .flatten()
+                .collect();
+        if given.len() > 1 {
+            let names: Vec<String> = given.iter().map(|k| k.to_string()).collect();
+            return Err(Error::InvalidArgument(format!(
+                "conv kernels: {} were all given (register tiles by tiles or SAFEUAV_TILES, a workgroup block, a matrix shape); give one",
+                names.join(" and ")
+            )));
+        }
+        let forced = given.first().copied();
+        let matrix_subgroup = matrix.then_some(info.subgroup_min_size);
+        if let Some(ConvKernel::Matrix(m)) = forced {
+            m.check()?;
+            if matrix_subgroup != Some(m.subgroup) {
                 return Err(Error::InvalidArgument(format!(
-                    "conv kernels: register tiles (tiles or SAFEUAV_TILES) and a workgroup block ({b}) were both given; give one"
-                )))
+                    "conv kernel {m}: this adapter ({}) {}",
+                    describe(&info),
+                    match matrix_subgroup {
+                        Some(s) => format!("has subgroups of {s} invocations, not {}", m.subgroup),
+                        None => "offers no 16x16x16 f16 cooperative matrices with a fixed subgroup size".to_string(),
+                    }
+                )));
             }
-            (Some(t), None) => Some(ConvKernel::Register(t)),
-            (None, Some(b)) => Some(ConvKernel::Tiled(b)),
-            (None, None) => None,
-        };
+        }
         let tiles = tiles.or(env).unwrap_or(match info.device_type {
             wgpu::DeviceType::Cpu => Tiles::SOFTWARE,
             _ => Tiles::HARDWARE,
         });
-        Ok(Gpu { device, queue, info, limits, features, tiles, forced, tuning: kernels.tuning.clone(), error, lost })
+        Ok(Gpu { device, queue, info, limits, features, tiles, forced, matrix_subgroup, tuning: kernels.tuning.clone(), error, lost })
     }
 
     /// Whether it is a software rasteriser (lavapipe, llvmpipe, SwiftShader).

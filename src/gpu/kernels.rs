@@ -9,6 +9,8 @@ pub const CONV_COMMON: &str = include_str!("../../kernels/conv_common.wgsl");
 pub const CONV: &str = include_str!("../../kernels/conv.wgsl");
 /// Workgroup-tiled implicit-GEMM convs.
 pub const CONV_TILED: &str = include_str!("../../kernels/conv_tiled.wgsl");
+/// Implicit-GEMM convs on cooperative matrices (f16, tensor cores).
+pub const CONV_MATRIX: &str = include_str!("../../kernels/conv_matrix.wgsl");
 /// 2x2 max pool.
 pub const MAXPOOL: &str = include_str!("../../kernels/maxpool.wgsl");
 /// RGB8 normalisation.

@@ -1,7 +1,7 @@
 //! One recorded dispatch per plan layer: pipeline (shapes baked in), bind group, grid. Built once.
 
 use super::kernels::{self, grid_1d, PipelineFactory};
-use super::select::{self, Block, ConvKernel};
+use super::select::{self, Block, ConvKernel, Matrix};
 use super::Tiles;
 use crate::model::ConvWeights;
 use crate::net::{Layer, Op, Plan, Slice};
@@ -205,6 +205,11 @@ pub fn conv(
     limits: &wgpu::Limits,
 ) -> crate::Result<Dispatch> {
     let (input, output, ep) = (layer.input, layer.output, layer.epilogue);
+    if matches!(kernel, ConvKernel::Matrix(_)) && t.weights != DType::F16 {
+        return Err(crate::Error::InvalidArgument(format!(
+            "conv kernel {kernel}: cooperative matrices compute in f16; run at f16 precision"
+        )));
+    }
     // A slice read and written in one dispatch (Large's bottleneck) must be bound read_write twice:
     // wgpu forbids one buffer as both read-only and writable storage in a dispatch.
     let src_rw = t.buffer[input.tensor] == t.buffer[output.tensor];
@@ -315,6 +320,7 @@ fn build(layer: &Layer, kernel: ConvKernel, types: Types, images: usize, max_gro
     match kernel {
         ConvKernel::Register(tiles) => register(layer, &shape, tiles, types, images, max_groups),
         ConvKernel::Tiled(block) => tiled(&shape, block, types, images, max_groups),
+        ConvKernel::Matrix(m) => matrix(&shape, m, types, images, max_groups),
     }
 }
 
@@ -479,6 +485,32 @@ fn tiled(shape: &ConvShape, block: Block, types: Types, images: usize, max_group
     Built { name, entry: "main_tiled", sources: vec![source], groups: (gx, gy, z), row_invocations: row_inv }
 }
 
+/// The cooperative-matrix implicit GEMM: one pipeline, one subgroup per workgroup, z = channel
+/// blocks (x 4 output parities for a transposed conv), as the tiled family.
+fn matrix(shape: &ConvShape, m: Matrix, types: Types, images: usize, max_groups: u32) -> Built {
+    let (a_len, b_len, c_len) = m.tile_lens();
+    let mut subs = vec![
+        ("SG", m.subgroup.to_string()),
+        ("TM", m.tm.to_string()),
+        ("TN", m.tn.to_string()),
+        ("A_LEN", a_len.to_string()),
+        ("B_LEN", b_len.to_string()),
+        ("C_LEN", c_len.to_string()),
+    ];
+    subs.extend(types.subs());
+    // Enables precede every declaration; the kernel's tiles are f16 whatever the tensors.
+    let source =
+        kernels::instantiate(&format!("enable wgpu_cooperative_matrix;\n{}\n{}", kernels::CONV_COMMON, kernels::CONV_MATRIX), &subs);
+    let source = if source.contains("enable f16;") { source } else { format!("enable f16;\n{source}") };
+    let (grid_h, grid_w) = shape.grid;
+    let m_tiles = (grid_h * grid_w * images).div_ceil(m.pixels() as usize) as u64;
+    let (gx, gy, row_inv) = grid_1d(m_tiles * 64, max_groups);
+    let co_blocks = (shape.co_pad / m.channels() as usize) as u32;
+    let z = if shape.transposed { co_blocks * 4 } else { co_blocks };
+    let name = if shape.transposed { format!("convT-{m}") } else { format!("conv-{m}") };
+    Built { name, entry: "main_matrix", sources: vec![source], groups: (gx, gy, z), row_invocations: row_inv }
+}
+
 /// Binds the source as vec4s of its element type.
 fn vec4_src(subs: &mut [(&'static str, String)]) {
     if let Some(src) = subs.iter_mut().find(|(k, _)| *k == "SRC_T") {
@@ -588,9 +620,25 @@ mod tests {
     /// that barriers sit in uniform control flow, so conv_tiled.wgsl's comments argue it).
     fn validate(label: &str, source: &str) {
         let module = naga::front::wgsl::parse_str(source).unwrap_or_else(|e| panic!("{label}: {}", e.emit_to_string(source)));
-        naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::all())
+        let info = naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::all())
             .validate(&module)
             .unwrap_or_else(|e| panic!("{label}: {}", e.emit_to_string(source)));
+        if source.contains("coopMultiplyAdd") {
+            // No adapter here runs cooperative matrices: also write the SPIR-V wgpu would hand a
+            // Vulkan driver (overrides at 1: the code, not the shapes, is what is checked).
+            let mut constants = naga::back::PipelineConstants::default();
+            for (_, o) in module.overrides.iter() {
+                constants.insert(o.name.clone().expect("named override"), 1.0);
+            }
+            let entry = (naga::ShaderStage::Compute, "main_matrix");
+            let (module, info) = naga::back::pipeline_constants::process_overrides(&module, &info, Some(entry), &constants)
+                .unwrap_or_else(|e| panic!("{label}: overrides: {e}"));
+            let options = naga::back::spv::Options { lang_version: (1, 6), ..Default::default() };
+            let pipeline = naga::back::spv::PipelineOptions { shader_stage: entry.0, entry_point: entry.1.into() };
+            let words =
+                naga::back::spv::write_vec(&module, &info, &options, Some(&pipeline)).unwrap_or_else(|e| panic!("{label}: SPIR-V: {e}"));
+            assert!(words.len() > 1000, "{label}: {} SPIR-V words", words.len());
+        }
     }
 
     /// Every conv kernel variant the selector can choose (every candidate, both adapter defaults,
@@ -614,10 +662,13 @@ mod tests {
                 let plan = Plan::new(NetConfig { height: 48, width: 64, batch: 2, ..NetConfig::new(arch, cin, cout) }).unwrap();
                 for layer in plan.layers.iter().filter(|l| l.op != Op::MaxPool2x2) {
                     let mut all = kernels.clone();
-                    all.extend(select::candidates(layer, Tiles::HARDWARE));
+                    all.extend(select::candidates(layer, Tiles::HARDWARE, Some(32)));
                     all.push(select::default_kernel(layer, Tiles::HARDWARE, false));
                     for kernel in all {
                         for f16 in [false, true] {
+                            if matches!(kernel, ConvKernel::Matrix(_)) && !f16 {
+                                continue; // f16 only (conv() refuses it at f32)
+                            }
                             let (act, w) = if f16 { (DType::F16, DType::F16) } else { (DType::F32, DType::F32) };
                             let ty = |t: usize| if t == plan.input || t == plan.output { DType::F32 } else { act };
                             let ep = layer.epilogue;
@@ -643,6 +694,7 @@ mod tests {
             }
         }
         assert!(seen.len() > 100, "only {} distinct sources", seen.len());
+        assert!(seen.iter().any(|s| s.contains("coopMultiplyAdd")), "no cooperative-matrix source was validated");
         for ty in ["f32", "f16"] {
             let subs = [("SRC_T", ty.to_string()), ("DST_T", ty.to_string())];
             validate("maxpool", &kernels::instantiate(kernels::MAXPOOL, &subs));

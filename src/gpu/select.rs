@@ -88,6 +88,62 @@ impl fmt::Display for Block {
     }
 }
 
+/// Shape of the cooperative-matrix kernel (`kernels/conv_matrix.wgsl`, f16 on tensor cores): a
+/// workgroup of one subgroup of `subgroup` invocations owns `tm` x `tn` 16x16 accumulators.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct Matrix {
+    /// 16-pixel blocks per workgroup (1..=4).
+    pub tm: u32,
+    /// 16-channel blocks per workgroup (1..=4).
+    pub tn: u32,
+    /// Invocations: the adapter's (fixed) subgroup size, a power of two in 4..=128.
+    pub subgroup: u32,
+}
+
+impl Matrix {
+    /// Output pixels per workgroup.
+    pub fn pixels(&self) -> u32 {
+        16 * self.tm
+    }
+    /// Output channels per workgroup.
+    pub fn channels(&self) -> u32 {
+        16 * self.tn
+    }
+    /// Elements of the A (f16), B (f16) and C (f32) tiles.
+    pub fn tile_lens(&self) -> (u32, u32, u32) {
+        (16 * self.pixels(), 16 * self.channels(), self.pixels() * self.channels())
+    }
+    /// Bytes of workgroup memory.
+    pub fn workgroup_bytes(&self) -> u32 {
+        let (a, b, c) = self.tile_lens();
+        2 * a + 2 * b + 4 * c
+    }
+    /// Refuses shapes the kernel is not generated for; says which rule a shape breaks.
+    pub fn check(&self) -> Result<()> {
+        let bad = |why: &str| Err(Error::InvalidArgument(format!("conv matrix {self}: {why}")));
+        if !(1..=4).contains(&self.tm) || !(1..=4).contains(&self.tn) {
+            return bad("expected 1..=4 16-pixel and 16-channel blocks");
+        }
+        if !self.subgroup.is_power_of_two() || !(4..=128).contains(&self.subgroup) {
+            return bad("expected a subgroup of a power of two in 4..=128 invocations");
+        }
+        if self.workgroup_bytes() > WORKGROUP_BYTES {
+            return bad(&format!("needs {} bytes of workgroup memory, more than {WORKGROUP_BYTES}", self.workgroup_bytes()));
+        }
+        Ok(())
+    }
+}
+
+impl fmt::Display for Matrix {
+    /// `matrix-m32n32-s32`: pixels x channels per workgroup, subgroup size.
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "matrix-m{}n{}-s{}", self.pixels(), self.channels(), self.subgroup)
+    }
+}
+
+/// The cooperative-matrix shapes the tuner times, in 16x16 blocks (pixels, channels).
+pub const MATRICES: [(u32, u32); 3] = [(2, 2), (4, 2), (2, 1)];
+
 /// The conv kernel of one layer.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum ConvKernel {
@@ -95,6 +151,9 @@ pub enum ConvKernel {
     Register(Tiles),
     /// Workgroup tiles staged in workgroup memory (`kernels/conv_tiled.wgsl`).
     Tiled(Block),
+    /// Cooperative matrices, f16 only (`kernels/conv_matrix.wgsl`): a tuning candidate where the
+    /// adapter offers 16x16x16 f16 x f16 + f32 matrices and a fixed subgroup size.
+    Matrix(Matrix),
 }
 
 impl ConvKernel {
@@ -103,6 +162,7 @@ impl ConvKernel {
         match self {
             ConvKernel::Register(t) => 4 * register_cov(layer, *t) as usize,
             ConvKernel::Tiled(b) => b.channels() as usize,
+            ConvKernel::Matrix(m) => m.channels() as usize,
         }
     }
 
@@ -111,6 +171,7 @@ impl ConvKernel {
         match self {
             ConvKernel::Register(t) => t.check(),
             ConvKernel::Tiled(b) => b.check(),
+            ConvKernel::Matrix(m) => m.check(),
         }
     }
 }
@@ -134,6 +195,7 @@ impl fmt::Display for ConvKernel {
         match self {
             ConvKernel::Register(t) => write!(f, "register-px{}co{}-w{}n{}", t.px, 4 * t.cov, t.window_px, 4 * t.narrow_cov),
             ConvKernel::Tiled(b) => b.fmt(f),
+            ConvKernel::Matrix(m) => m.fmt(f),
         }
     }
 }
@@ -142,7 +204,9 @@ impl FromStr for ConvKernel {
     type Err = Error;
     /// Parses what [`fmt::Display`] writes (and checks it).
     fn from_str(s: &str) -> Result<Self> {
-        let bad = || Error::InvalidArgument(format!("conv kernel: expected register-pxPcoC-wWnN or tiled-mMnN-tAxB-kK, found '{s}'"));
+        let bad = || {
+            Error::InvalidArgument(format!("conv kernel: expected register-pxPcoC-wWnN, tiled-mMnN-tAxB-kK or matrix-mMnN-sS, found '{s}'"))
+        };
         let nums = |rest: &str, keys: &[&str]| -> Option<Vec<u32>> {
             let mut out = Vec::new();
             let mut rest = rest;
@@ -172,6 +236,12 @@ impl FromStr for ConvKernel {
                 return Err(bad());
             }
             ConvKernel::Tiled(b)
+        } else if let Some(rest) = s.strip_prefix("matrix-") {
+            let v = nums(rest, &["m", "n", "-s"]).ok_or_else(bad)?;
+            if v[0] % 16 != 0 || v[1] % 16 != 0 {
+                return Err(bad());
+            }
+            ConvKernel::Matrix(Matrix { tm: v[0] / 16, tn: v[1] / 16, subgroup: v[2] })
         } else {
             return Err(bad());
         };
@@ -187,6 +257,8 @@ pub struct KernelConfig {
     pub tiles: Option<Tiles>,
     /// The workgroup-tiled kernel with this block for every conv layer.
     pub block: Option<Block>,
+    /// The cooperative-matrix kernel with this shape for every conv layer (f16 only).
+    pub matrix: Option<Matrix>,
     /// Tuning-cache use for layers neither of the above fixes.
     pub tuning: super::Tuning,
 }
@@ -200,8 +272,10 @@ pub const BLOCKS: [Block; 5] = [
     Block { wm: 32, tm: 2, tn: 2, bk: 16 },
 ];
 
-/// Every kernel the tuner considers for `layer` on an adapter whose register default is `tiles`.
-pub fn candidates(layer: &Layer, tiles: Tiles) -> Vec<ConvKernel> {
+/// Every kernel the tuner considers for `layer` on an adapter whose register default is `tiles`;
+/// `matrix_subgroup`: the subgroup size where the cooperative-matrix kernel can run (f16 on an
+/// adapter with 16x16x16 f16 matrices and a fixed subgroup size), else `None`.
+pub fn candidates(layer: &Layer, tiles: Tiles, matrix_subgroup: Option<u32>) -> Vec<ConvKernel> {
     let mut list = vec![ConvKernel::Register(tiles)];
     for t in [Tiles::SOFTWARE, Tiles::HARDWARE] {
         if t != tiles {
@@ -211,6 +285,10 @@ pub fn candidates(layer: &Layer, tiles: Tiles) -> Vec<ConvKernel> {
     // Blocks far wider than the layer's channels waste most of their work.
     let channels = layer.output.channels as u32;
     list.extend(BLOCKS.iter().filter(|b| b.channels() <= channels.next_power_of_two().max(16)).map(|b| ConvKernel::Tiled(*b)));
+    if let Some(subgroup) = matrix_subgroup {
+        let shapes = MATRICES.iter().map(|&(tm, tn)| Matrix { tm, tn, subgroup });
+        list.extend(shapes.filter(|m| m.channels() <= channels.next_power_of_two().max(16) && m.check().is_ok()).map(ConvKernel::Matrix));
+    }
     list
 }
 
@@ -257,6 +335,7 @@ mod tests {
     fn names_round_trip_and_bad_names_are_refused() {
         let mut all: Vec<ConvKernel> = BLOCKS.iter().map(|b| ConvKernel::Tiled(*b)).collect();
         all.extend([Tiles::SOFTWARE, Tiles::HARDWARE, Tiles { px: 3, cov: 3, window_px: 5, narrow_cov: 1 }].map(ConvKernel::Register));
+        all.extend(MATRICES.iter().map(|&(tm, tn)| ConvKernel::Matrix(Matrix { tm, tn, subgroup: 32 })));
         for k in all {
             assert_eq!(k.to_string().parse::<ConvKernel>().unwrap(), k, "{k}");
         }
@@ -268,6 +347,10 @@ mod tests {
             "register-px0co8-w16n16",
             "register-px8co7-w16n16",
             "tiled-m64n32-t4x8-k16x",
+            "matrix-m24n32-s32",
+            "matrix-m32n32-s24",
+            "matrix-m80n16-s32",
+            "matrix-m64n64-s32",
         ] {
             assert!(bad.parse::<ConvKernel>().is_err(), "{bad}");
         }

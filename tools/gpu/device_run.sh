@@ -33,6 +33,14 @@ mkdir -p -m 700 /tmp/xdg && export XDG_RUNTIME_DIR=${XDG_RUNTIME_DIR:-/tmp/xdg}
 nvidia-smi --query-gpu=name,driver_version,clocks.max.sm --format=csv 2>&1 | tee -a "$OUT/run.log"
 "$BIN" bench --arch small --backend gpu --size 48x64 --iters 1 --warmup 0 2>&1 | head -1 | tee -a "$OUT/run.log"
 
+# The cooperative-matrix kernel against the CPU reference, f16, every shape (refused, with the
+# reason, where the driver offers no 16x16x16 f16 matrices).
+if [ -x .dev/tuning-test ]; then
+    log "cooperative-matrix test"
+    SAFEUAV_REQUIRE_GPU=1 timeout 120 .dev/tuning-test the_cooperative_matrix_kernel --nocapture >> "$OUT/run.log" 2>&1 \
+        || log "cooperative-matrix test failed ($?)"
+fi
+
 CACHE="$OUT/tuning.json"
 for net in small large; do
     for p in f32 f16; do

@@ -1,0 +1,142 @@
+// Implicit GEMM on cooperative matrices (tensor cores: Vulkan VK_KHR_cooperative_matrix, Metal
+// simdgroup matrices), f16 inputs with f32 accumulation, for the same convs as conv_tiled.wgsl.
+//
+// A workgroup is one subgroup (SG invocations: cooperative-matrix operations are subgroup-wide,
+// so the selector offers this kernel only where the adapter's subgroup size is fixed). It owns a
+// BM x BN output tile of TM x TN 16x16 accumulators. Per tap and 16 input channels it stages the
+// input tile A (BM pixels x 16 channels, gathered from NHWC, 0 outside the input) and the weight tile
+// B (16 channels x BN, rows of the [tap][ci][co_pad] packing) in workgroup memory, row-major, then
+// multiplies them on the matrix units. The accumulators go through workgroup memory to the shared
+// epilogue (bias, ReLU, crop/pad, skip add, concat slice, running sum, fault counters).
+//
+// Taps are skipped exactly as in conv_tiled.wgsl (a transposed conv's parity from workgroup_id.z
+// % 4; taps no output reaches): all uniform, so the matrix operations stay in uniform control flow.
+// The shared part (overrides, bindings, source(), store()) is kernels/conv_common.wgsl; the
+// builder puts `enable wgpu_cooperative_matrix;` in front of both (enables precede declarations).
+
+const SG: u32 = {{SG}}u;         // invocations: one subgroup
+const TM: u32 = {{TM}}u;         // 16-pixel blocks per workgroup
+const TN: u32 = {{TN}}u;         // 16-channel blocks per workgroup
+const BM: u32 = 16u * TM;        // pixels per workgroup
+const BN: u32 = 16u * TN;        // output channels per workgroup
+
+var<workgroup> a_mat: array<f16, {{A_LEN}}>;  // [m][k], BM x 16
+var<workgroup> b_mat: array<f16, {{B_LEN}}>;  // [k][n], 16 x BN
+var<workgroup> c_mat: array<f32, {{C_LEN}}>;  // [m][n], BM x BN
+
+// Whether tap offset `d` reaches the input for some output of the layer (as in conv_tiled.wgsl).
+fn tap_alive(lo: i32, hi: i32, d: i32, size: u32) -> bool {
+    return hi + d >= 0 && lo + d < i32(size);
+}
+
+// Grid coordinates of tile pixel m: image, grid row, grid column (GRID_W past the batch: a column
+// store() refuses).
+struct GridPixel {
+    n: u32,
+    gy: u32,
+    gx: u32,
+    ok: bool,
+}
+
+fn grid_pixel(m0: u32, m: u32) -> GridPixel {
+    let grid = GRID_H * GRID_W;
+    let at = m0 + m;
+    let ok = at < IMAGES * grid;
+    return GridPixel(at / grid, (at % grid) / GRID_W, select(GRID_W, at % GRID_W, ok), ok);
+}
+
+@compute @workgroup_size({{SG}}, 1, 1)
+fn main_matrix(@builtin(local_invocation_index) l: u32, @builtin(workgroup_id) wid: vec3<u32>) {
+    let m_total = IMAGES * GRID_H * GRID_W;
+    // The dispatch grid counts 64-lane rows (kernels.rs grid_1d): one workgroup per row slot.
+    let m0 = (wid.y * (ROW_INVOCATIONS / 64u) + wid.x) * BM;
+    if (m0 >= m_total) {
+        return;
+    }
+    let parity = select(0u, wid.z % 4u, MODE == 1u);
+    let py = parity / 2u;
+    let px = parity % 2u;
+    let co0 = select(wid.z, wid.z / 4u, MODE == 1u) * BN;
+
+    for (var i = l; i < BM * BN; i += SG) {
+        c_mat[i] = 0.0;
+    }
+    workgroupBarrier();
+    // @unroll(i, TM)
+    // @unroll(j, TN)
+    var acc_{i}_{j} = coopLoadT<coop_mat16x16<f32, C>>(&c_mat[{i}u * 16u * BN + {j}u * 16u], BN);
+    // @end
+    // @end
+
+    let y_lo = select(-PAD, 0, MODE == 1u);
+    let y_hi = select(i32((GRID_H - 1u) * STRIDE) - PAD, i32(GRID_H) - 1, MODE == 1u);
+    let x_lo = y_lo;
+    let x_hi = select(i32((GRID_W - 1u) * STRIDE) - PAD, i32(GRID_W) - 1, MODE == 1u);
+    for (var ky = 0u; ky < KSIZE; ky++) {
+        let ty = i32(py) + PAD - i32(ky);
+        let dy = select(i32(ky * DILATION), ty / 2, MODE == 1u);
+        if ((MODE == 1u && (ty & 1) != 0) || !tap_alive(y_lo, y_hi, dy, IN_H)) {
+            continue;
+        }
+        for (var kx = 0u; kx < KSIZE; kx++) {
+            let tx = i32(px) + PAD - i32(kx);
+            let dx = select(i32(kx * DILATION), tx / 2, MODE == 1u);
+            if ((MODE == 1u && (tx & 1) != 0) || !tap_alive(x_lo, x_hi, dx, IN_W)) {
+                continue;
+            }
+            let w_tap = (ky * KSIZE + kx) * CIN;
+            for (var c0 = 0u; c0 < CIN; c0 += 16u) {
+                workgroupBarrier();
+                // Stage A: channel c0 + k of tile pixel m at a_mat[m * 16 + k] (0 outside).
+                for (var e = l; e < BM * 16u; e += SG) {
+                    let p = grid_pixel(m0, e / 16u);
+                    let ci = c0 + e % 16u;
+                    let iy = select(i32(p.gy * STRIDE) - PAD, i32(p.gy), MODE == 1u) + dy;
+                    let ix = select(i32(p.gx * STRIDE) - PAD, i32(p.gx), MODE == 1u) + dx;
+                    let ok = p.ok && ci < CIN && iy >= 0 && iy < i32(IN_H) && ix >= 0 && ix < i32(IN_W);
+                    let at = select(0u, ((p.n * IN_H + u32(iy)) * IN_W + u32(ix)) * IN_STRIDE + IN_OFFSET + ci, ok);
+                    a_mat[e] = select(f16(0.0), f16(src[at]), ok);
+                }
+                // Stage B: weight row c0 + k, channels co0 .. co0 + BN, at b_mat[k * BN + n].
+                for (var e = l; e < 16u * BN; e += SG) {
+                    let k = e / BN;
+                    let co = co0 + e % BN;
+                    let ok = c0 + k < CIN;
+                    let w = weights[select(0u, ((w_tap + c0 + k) * COUT_PAD + co) / 4u, ok)];
+                    b_mat[e] = select(f16(0.0), f16(w[co % 4u]), ok);
+                }
+                workgroupBarrier();
+                // @unroll(i, TM)
+                let a_{i} = coopLoadT<coop_mat16x16<f16, A>>(&a_mat[{i}u * 256u], 16u);
+                // @end
+                // @unroll(j, TN)
+                let b_{j} = coopLoadT<coop_mat16x16<f16, B>>(&b_mat[{j}u * 16u], BN);
+                // @end
+                // @unroll(i, TM)
+                // @unroll(j, TN)
+                acc_{i}_{j} = coopMultiplyAdd(a_{i}, b_{j}, acc_{i}_{j});
+                // @end
+                // @end
+            }
+        }
+    }
+
+    workgroupBarrier();
+    // @unroll(i, TM)
+    // @unroll(j, TN)
+    coopStoreT(acc_{i}_{j}, &c_mat[{i}u * 16u * BN + {j}u * 16u], BN);
+    // @end
+    // @end
+    workgroupBarrier();
+    // Epilogue: one vec4 of channels of one pixel per step.
+    for (var e = l; e < BM * BN / 4u; e += SG) {
+        let m = e / (BN / 4u);
+        let g = e % (BN / 4u);
+        let p = grid_pixel(m0, m);
+        let at = m * BN + 4u * g;
+        let acc = vec4<f32>(c_mat[at], c_mat[at + 1u], c_mat[at + 2u], c_mat[at + 3u]) + bias[co0 / 4u + g];
+        let oy = select(p.gy, 2u * p.gy + py, MODE == 1u);
+        let ox = select(p.gx, 2u * p.gx + px, MODE == 1u);
+        store(p.n, oy, ox, p.gx, co0 / 4u + g, acc);
+    }
+}
