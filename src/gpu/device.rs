@@ -182,25 +182,33 @@ impl Gpu {
             use wgpu::CooperativeScalarType as T;
             (p.m_size, p.n_size, p.k_size, p.ab_type, p.cr_type) == (16, 16, 16, T::F16, T::F32)
         });
-        let matrix = adapter.features().contains(wgpu::Features::EXPERIMENTAL_COOPERATIVE_MATRIX | wgpu::Features::SHADER_F16)
+        let offered = adapter.features().contains(wgpu::Features::EXPERIMENTAL_COOPERATIVE_MATRIX | wgpu::Features::SHADER_F16)
             && matrix_shape
             && info.subgroup_min_size == info.subgroup_max_size;
-        let features =
-            adapter.features() & wanted | if matrix { wgpu::Features::EXPERIMENTAL_COOPERATIVE_MATRIX } else { wgpu::Features::empty() };
         let limits = adapter.limits();
-        let desc = wgpu::DeviceDescriptor {
-            label: Some("safeuav"),
-            required_features: features,
-            required_limits: limits.clone(),
-            // SAFETY: wgpu's experimental features are only enabled when the adapter reports
-            // cooperative matrices; conv_matrix.wgsl keeps its matrix operations in uniform
-            // control flow of whole subgroups, as the Vulkan and Metal specs require, and tuning
-            // holds its output to the register kernel's before using it (gpu/verify.rs).
-            experimental_features: if matrix { unsafe { wgpu::ExperimentalFeatures::enabled() } } else { Default::default() },
-            ..Default::default()
+        let open = |matrix: bool| {
+            let extra = if matrix { wgpu::Features::EXPERIMENTAL_COOPERATIVE_MATRIX } else { wgpu::Features::empty() };
+            let desc = wgpu::DeviceDescriptor {
+                label: Some("safeuav"),
+                required_features: adapter.features() & wanted | extra,
+                required_limits: limits.clone(),
+                // SAFETY: wgpu's experimental features are only enabled when the adapter reports
+                // cooperative matrices; conv_matrix.wgsl keeps its matrix operations in uniform
+                // control flow of whole subgroups, as the Vulkan and Metal specs require, and
+                // tuning holds its output to the register kernel's before using it (verify.rs).
+                experimental_features: if matrix { unsafe { wgpu::ExperimentalFeatures::enabled() } } else { Default::default() },
+                ..Default::default()
+            };
+            pollster::block_on(adapter.request_device(&desc)).map(|(d, q)| (d, q, desc.required_features))
         };
-        let (device, queue) = pollster::block_on(adapter.request_device(&desc))
-            .map_err(|e| Error::NoDevice(format!("{}: cannot open device: {e}", describe(&info))))?;
+        // An experimental feature must never cost the engine its device: without it on refusal.
+        let (device, queue, features, matrix) = match offered.then(|| open(true)) {
+            Some(Ok((d, q, f))) => (d, q, f, true),
+            _ => {
+                let (d, q, f) = open(false).map_err(|e| Error::NoDevice(format!("{}: cannot open device: {e}", describe(&info))))?;
+                (d, q, f, false)
+            }
+        };
         let error = Arc::new(Mutex::new(None));
         let sink = error.clone();
         device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
