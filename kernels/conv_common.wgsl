@@ -77,6 +77,23 @@ fn source(o: u32, k: u32, n: u32) -> i32 {
     return select(-1, i, i >= 0 && i < i32(n));
 }
 
+// One kernel tap along one axis of the GEMM families (conv_tiled.wgsl, conv_matrix.wgsl): the input
+// offset of tap k from an output's base, and whether the tap is live — for a transposed conv it
+// meets output parity `parity` ((parity + PAD - k) even), and it reaches the input for some output
+// of the layer (grid positions 0..grid-1, of `size` inputs). Uniform: overrides and uniform values only.
+struct Tap {
+    d: i32,
+    live: bool,
+}
+
+fn gemm_tap(k: u32, parity: u32, grid: u32, size: u32) -> Tap {
+    let t = i32(parity) + PAD - i32(k);
+    let d = select(i32(k * DILATION), t / 2, MODE == 1u);
+    let lo = select(-PAD, 0, MODE == 1u);
+    let hi = select(i32((grid - 1u) * STRIDE) - PAD, i32(grid) - 1, MODE == 1u);
+    return Tap(d, !(MODE == 1u && (t & 1) != 0) && hi + d >= 0 && lo + d < i32(size));
+}
+
 // NaN or infinity, tested on the bits: WGSL lets a compiler assume floats are finite and fold
 // `x != x` or `abs(x) > MAX` away, but not an integer test.
 fn not_finite(v: vec4<f32>) -> vec4<bool> {

@@ -9,7 +9,7 @@
 // multiplies them on the matrix units. The accumulators go through workgroup memory to the shared
 // epilogue (bias, ReLU, crop/pad, skip add, concat slice, running sum, fault counters).
 //
-// Taps are skipped exactly as in conv_tiled.wgsl (a transposed conv's parity from workgroup_id.z
+// Taps are skipped exactly as in conv_tiled.wgsl, by gemm_tap() (a transposed conv's parity from workgroup_id.z
 // % 4; taps no output reaches): all uniform, so the matrix operations stay in uniform control flow.
 // The shared part (overrides, bindings, source(), store()) is kernels/conv_common.wgsl; the
 // builder puts `enable wgpu_cooperative_matrix;` in front of both (enables precede declarations).
@@ -23,11 +23,6 @@ const BN: u32 = 16u * TN;        // output channels per workgroup
 var<workgroup> a_mat: array<f16, {{A_LEN}}>;  // [m][k], BM x 16
 var<workgroup> b_mat: array<f16, {{B_LEN}}>;  // [k][n], 16 x BN
 var<workgroup> c_mat: array<f32, {{C_LEN}}>;  // [m][n], BM x BN
-
-// Whether tap offset `d` reaches the input for some output of the layer (as in conv_tiled.wgsl).
-fn tap_alive(lo: i32, hi: i32, d: i32, size: u32) -> bool {
-    return hi + d >= 0 && lo + d < i32(size);
-}
 
 // Grid coordinates of tile pixel m: image, grid row, grid column (GRID_W past the batch: a column
 // store() refuses).
@@ -68,20 +63,18 @@ fn main_matrix(@builtin(local_invocation_index) l: u32, @builtin(workgroup_id) w
     // @end
     // @end
 
-    let y_lo = select(-PAD, 0, MODE == 1u);
-    let y_hi = select(i32((GRID_H - 1u) * STRIDE) - PAD, i32(GRID_H) - 1, MODE == 1u);
-    let x_lo = y_lo;
-    let x_hi = select(i32((GRID_W - 1u) * STRIDE) - PAD, i32(GRID_W) - 1, MODE == 1u);
     for (var ky = 0u; ky < KSIZE; ky++) {
-        let ty = i32(py) + PAD - i32(ky);
-        let dy = select(i32(ky * DILATION), ty / 2, MODE == 1u);
-        if ((MODE == 1u && (ty & 1) != 0) || !tap_alive(y_lo, y_hi, dy, IN_H)) {
+        // Row offset of the tap (dilation steps, or a transposed conv's half-step for this
+        // parity); taps that miss the parity or every output's input are skipped.
+        let row = gemm_tap(ky, py, GRID_H, IN_H);
+        let dy = row.d;
+        if (!row.live) {
             continue;
         }
         for (var kx = 0u; kx < KSIZE; kx++) {
-            let tx = i32(px) + PAD - i32(kx);
-            let dx = select(i32(kx * DILATION), tx / 2, MODE == 1u);
-            if ((MODE == 1u && (tx & 1) != 0) || !tap_alive(x_lo, x_hi, dx, IN_W)) {
+            let col = gemm_tap(kx, px, GRID_W, IN_W);
+            let dx = col.d;
+            if (!col.live) {
                 continue;
             }
             let w_tap = (ky * KSIZE + kx) * CIN;

@@ -32,12 +32,6 @@ const SPAN: u32 = 64u / BK;      // pixels one pass of 64 invocations stages
 var<workgroup> a_tile: array<f32, {{A_LEN}}>;        // [k][m], BK x BMP
 var<workgroup> b_tile: array<vec4<f32>, {{B_LEN}}>;  // [k][n4], BK x BN4
 
-// Whether tap offset `d` (input = base + d) reaches the input for some output of the layer, whose
-// bases run from `lo` to `hi` (uniform: overrides only).
-fn tap_alive(lo: i32, hi: i32, d: i32, size: u32) -> bool {
-    return hi + d >= 0 && lo + d < i32(size);
-}
-
 @compute @workgroup_size(64, 1, 1)
 fn main_tiled(@builtin(local_invocation_index) l: u32, @builtin(workgroup_id) wid: vec3<u32>) {
     let grid = GRID_H * GRID_W;
@@ -82,24 +76,19 @@ fn main_tiled(@builtin(local_invocation_index) l: u32, @builtin(workgroup_id) wi
     // @end
     // @end
 
-    // The range of input bases over the whole layer, for skipping taps no output reaches.
-    let y_lo = select(-PAD, 0, MODE == 1u);
-    let y_hi = select(i32((GRID_H - 1u) * STRIDE) - PAD, i32(GRID_H) - 1, MODE == 1u);
-    let x_lo = y_lo;
-    let x_hi = select(i32((GRID_W - 1u) * STRIDE) - PAD, i32(GRID_W) - 1, MODE == 1u);
     let row4 = COUT_PAD / 4u;
     for (var ky = 0u; ky < KSIZE; ky++) {
-        // Row offset of the tap: dilation steps, or for a transposed conv (py + PAD - ky) / 2 when
-        // that is even (the tap meets this parity's rows), else the tap is skipped.
-        let ty = i32(py) + PAD - i32(ky);
-        let dy = select(i32(ky * DILATION), ty / 2, MODE == 1u);
-        if ((MODE == 1u && (ty & 1) != 0) || !tap_alive(y_lo, y_hi, dy, IN_H)) {
+        // Row offset of the tap (dilation steps, or a transposed conv's half-step for this
+        // parity); taps that miss the parity or every output's input are skipped.
+        let row = gemm_tap(ky, py, GRID_H, IN_H);
+        let dy = row.d;
+        if (!row.live) {
             continue;
         }
         for (var kx = 0u; kx < KSIZE; kx++) {
-            let tx = i32(px) + PAD - i32(kx);
-            let dx = select(i32(kx * DILATION), tx / 2, MODE == 1u);
-            if ((MODE == 1u && (tx & 1) != 0) || !tap_alive(x_lo, x_hi, dx, IN_W)) {
+            let col = gemm_tap(kx, px, GRID_W, IN_W);
+            let dx = col.d;
+            if (!col.live) {
                 continue;
             }
             let w_tap = (ky * KSIZE + kx) * CIN;

@@ -283,6 +283,27 @@ impl Gpu {
         }
     }
 
+    /// Maps `buffer` (MAP_READ, its work submitted) and copies it out: for build-time and profiling
+    /// reads (the frame loop's readback reuses its own buffers, `readback.rs`). `what` names it in
+    /// errors.
+    pub fn read_mapped(&self, buffer: &wgpu::Buffer, what: &str, timeout: std::time::Duration) -> Result<Vec<u8>> {
+        let state = Arc::new(std::sync::atomic::AtomicU8::new(0));
+        let done = state.clone();
+        buffer
+            .slice(..)
+            .map_async(wgpu::MapMode::Read, move |r| done.store(if r.is_ok() { 1 } else { 2 }, std::sync::atomic::Ordering::Release));
+        self.device
+            .poll(wgpu::PollType::Wait { submission_index: None, timeout: Some(timeout) })
+            .map_err(|e| Error::Gpu(format!("reading {what} back: {e}")))?;
+        if state.load(std::sync::atomic::Ordering::Acquire) != 1 {
+            return Err(Error::Gpu(format!("reading {what} back failed")));
+        }
+        let bytes = buffer.slice(..).get_mapped_range().map(|view| view.to_vec());
+        // Unmapped whatever happened.
+        buffer.unmap();
+        bytes.map_err(|e| Error::Gpu(format!("cannot map {what}: {e}")))
+    }
+
     /// The first device error since it was opened (or its loss), as an [`Error::Gpu`].
     pub fn check(&self) -> Result<()> {
         self.alive()?;

@@ -476,13 +476,7 @@ fn tiled(shape: &ConvShape, block: Block, types: Types, images: usize, max_group
         vec4_src(&mut subs);
     }
     let source = kernels::instantiate(&format!("{}\n{}", kernels::CONV_COMMON, kernels::CONV_TILED), &subs);
-    let (grid_h, grid_w) = shape.grid;
-    let m_tiles = (grid_h * grid_w * images).div_ceil(block.pixels() as usize) as u64;
-    let (gx, gy, row_inv) = grid_1d(m_tiles * 64, max_groups);
-    let co_blocks = (shape.co_pad / block.channels() as usize) as u32;
-    let z = if shape.transposed { co_blocks * 4 } else { co_blocks };
-    let name = if shape.transposed { format!("convT-{block}") } else { format!("conv-{block}") };
-    Built { name, entry: "main_tiled", sources: vec![source], groups: (gx, gy, z), row_invocations: row_inv }
+    gemm_built(shape, &block, (block.pixels(), block.channels()), "main_tiled", source, images, max_groups)
 }
 
 /// The cooperative-matrix implicit GEMM: one pipeline, one subgroup per workgroup, z = channel
@@ -502,13 +496,28 @@ fn matrix(shape: &ConvShape, m: Matrix, types: Types, images: usize, max_groups:
     let source =
         kernels::instantiate(&format!("enable wgpu_cooperative_matrix;\n{}\n{}", kernels::CONV_COMMON, kernels::CONV_MATRIX), &subs);
     let source = if source.contains("enable f16;") { source } else { format!("enable f16;\n{source}") };
+    gemm_built(shape, &m, (m.pixels(), m.channels()), "main_matrix", source, images, max_groups)
+}
+
+/// What both GEMM families build: one pipeline of `entry`, one workgroup per (pixels x channels)
+/// output tile (a 64-lane row slot of the grid), z = channel blocks (x 4 output parities for a
+/// transposed conv).
+fn gemm_built(
+    shape: &ConvShape,
+    kernel: &dyn std::fmt::Display,
+    (pixels, channels): (u32, u32),
+    entry: &'static str,
+    source: String,
+    images: usize,
+    max_groups: u32,
+) -> Built {
     let (grid_h, grid_w) = shape.grid;
-    let m_tiles = (grid_h * grid_w * images).div_ceil(m.pixels() as usize) as u64;
+    let m_tiles = (grid_h * grid_w * images).div_ceil(pixels as usize) as u64;
     let (gx, gy, row_inv) = grid_1d(m_tiles * 64, max_groups);
-    let co_blocks = (shape.co_pad / m.channels() as usize) as u32;
+    let co_blocks = (shape.co_pad / channels as usize) as u32;
     let z = if shape.transposed { co_blocks * 4 } else { co_blocks };
-    let name = if shape.transposed { format!("convT-{m}") } else { format!("conv-{m}") };
-    Built { name, entry: "main_matrix", sources: vec![source], groups: (gx, gy, z), row_invocations: row_inv }
+    let name = if shape.transposed { format!("convT-{kernel}") } else { format!("conv-{kernel}") };
+    Built { name, entry, sources: vec![source], groups: (gx, gy, z), row_invocations: row_inv }
 }
 
 /// Binds the source as vec4s of its element type.

@@ -3,9 +3,7 @@
 //! per layer with pass timestamps, else wall clock around one submit per layer.
 
 use super::GpuEngine;
-use crate::error::{Error, Result};
-use std::sync::atomic::{AtomicU8, Ordering};
-use std::sync::Arc;
+use crate::error::Result;
 
 /// How per-layer times were taken.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -95,18 +93,9 @@ impl GpuEngine {
             encoder.resolve_query_set(&queries, 0..count, &resolve, 0);
             encoder.copy_buffer_to_buffer(&resolve, 0, &readback, 0, bytes);
             let index = self.gpu.queue.submit([encoder.finish()]);
-            let state = Arc::new(AtomicU8::new(0));
-            let done = state.clone();
-            readback.slice(..).map_async(wgpu::MapMode::Read, move |r| done.store(if r.is_ok() { 1 } else { 2 }, Ordering::Release));
             self.wait(index)?;
-            if state.load(Ordering::Acquire) != 1 {
-                return Err(Error::Gpu("reading timestamps back failed".into()));
-            }
-            let ticks: Vec<u64> = {
-                let view = readback.slice(..).get_mapped_range().map_err(|e| Error::Gpu(format!("cannot map timestamps: {e}")))?;
-                bytemuck::cast_slice(&view[..]).to_vec()
-            };
-            readback.unmap();
+            let bytes = self.gpu.read_mapped(&readback, "timestamps", std::time::Duration::from_secs(60))?;
+            let ticks: Vec<u64> = bytes.chunks_exact(8).map(|c| u64::from_le_bytes(c.try_into().unwrap_or_default())).collect();
             let span = |a: u64, b: u64| b.saturating_sub(a) as f64 * period_ns * 1e-9;
             all.push(match method {
                 ProfileMethod::InsidePasses => ticks.windows(2).map(|w| span(w[0], w[1])).collect(),
@@ -151,20 +140,7 @@ pub(crate) fn time_dispatch(gpu: &super::Gpu, dispatch: &super::layers::Dispatch
         gpu.wait(index, TIMEOUT)?;
         let wall = started.elapsed().as_secs_f64();
         let seconds = if timestamps {
-            let state = Arc::new(AtomicU8::new(0));
-            let done = state.clone();
-            readback.slice(..).map_async(wgpu::MapMode::Read, move |r| done.store(if r.is_ok() { 1 } else { 2 }, Ordering::Release));
-            gpu.device
-                .poll(wgpu::PollType::Wait { submission_index: None, timeout: Some(TIMEOUT) })
-                .map_err(|e| Error::Gpu(format!("reading timestamps back: {e}")))?;
-            if state.load(Ordering::Acquire) != 1 {
-                return Err(Error::Gpu("reading timestamps back failed".into()));
-            }
-            let ticks: [u64; 2] = {
-                let view = readback.slice(..).get_mapped_range().map_err(|e| Error::Gpu(format!("cannot map timestamps: {e}")))?;
-                bytemuck::pod_read_unaligned(&view[..16])
-            };
-            readback.unmap();
+            let ticks: [u64; 2] = bytemuck::pod_read_unaligned(&gpu.read_mapped(&readback, "timestamps", TIMEOUT)?[..16]);
             ticks[1].saturating_sub(ticks[0]) as f64 * period_ns * 1e-9
         } else {
             wall

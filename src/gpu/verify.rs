@@ -7,11 +7,9 @@
 
 use super::layers::{Dispatch, Tensors};
 use super::Gpu;
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::net::Layer;
 use crate::numeric::DType;
-use std::sync::atomic::{AtomicU8, Ordering};
-use std::sync::Arc;
 use std::time::Duration;
 
 /// Most normalised squared error a candidate may show against the reference: far above what a
@@ -88,29 +86,16 @@ impl Probe {
         }
         let index = gpu.queue.submit([encoder.finish()]);
         gpu.wait(index, TIMEOUT)?;
-        let state = Arc::new(AtomicU8::new(0));
-        let done = state.clone();
-        readback.slice(..).map_async(wgpu::MapMode::Read, move |r| done.store(if r.is_ok() { 1 } else { 2 }, Ordering::Release));
-        device
-            .poll(wgpu::PollType::Wait { submission_index: None, timeout: Some(TIMEOUT) })
-            .map_err(|e| Error::Gpu(format!("reading a tuning check back: {e}")))?;
-        if state.load(Ordering::Acquire) != 1 {
-            return Err(Error::Gpu("reading a tuning check back failed".into()));
-        }
-        let values = {
-            let view = readback.slice(..).get_mapped_range().map_err(|e| Error::Gpu(format!("cannot map a tuning check: {e}")))?;
-            let (mut values, mut at) = (Vec::new(), 0usize);
-            for (&t, &size) in self.outputs.iter().zip(&sizes) {
-                let bytes = &view[at..at + size as usize];
-                match tensors.ty[t] {
-                    DType::F32 => values.extend(bytes.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))),
-                    DType::F16 => values.extend(bytes.chunks_exact(2).map(|c| half::f16::from_le_bytes([c[0], c[1]]).to_f32())),
-                }
-                at += size as usize;
+        let view = gpu.read_mapped(&readback, "a tuning check", TIMEOUT)?;
+        let (mut values, mut at) = (Vec::new(), 0usize);
+        for (&t, &size) in self.outputs.iter().zip(&sizes) {
+            let bytes = &view[at..at + size as usize];
+            match tensors.ty[t] {
+                DType::F32 => values.extend(bytes.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))),
+                DType::F16 => values.extend(bytes.chunks_exact(2).map(|c| half::f16::from_le_bytes([c[0], c[1]]).to_f32())),
             }
-            values
-        };
-        readback.unmap();
+            at += size as usize;
+        }
         Ok(values)
     }
 
