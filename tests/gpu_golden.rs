@@ -87,7 +87,7 @@ fn batch2_cases() -> Vec<(common::NetCase, safeuav::Model, EngineConfig, Vec<f32
 }
 
 /// Every workgroup block the tuner can choose runs the nets as the CPU reference does, in f32 and
-/// (the default blocks) f16: the kernel real GPUs default to, which lavapipe never picks itself.
+/// (the default blocks, single and double-buffered) f16: the kernel real GPUs default to, which lavapipe never picks itself.
 #[test]
 fn every_tiled_block_matches_the_cpu_reference() {
     use safeuav::gpu::{select::BLOCKS, Block};
@@ -96,8 +96,9 @@ fn every_tiled_block_matches_the_cpu_reference() {
         let defaults = [Block::WIDE, Block::NARROW];
         let blocks = if case.name.starts_with("large") { &defaults[..] } else { &BLOCKS[..] };
         for &block in blocks {
-            let precisions: &[Precision] =
-                if block == Block::WIDE || block == Block::NARROW { &[Precision::F32, Precision::F16] } else { &[Precision::F32] };
+            // The defaults, in one buffer and two, at both precisions.
+            let default = [Block::WIDE, Block::NARROW].contains(&Block { double: false, ..block });
+            let precisions: &[Precision] = if default { &[Precision::F32, Precision::F16] } else { &[Precision::F32] };
             for &precision in precisions {
                 let config = EngineConfig { backend: Backend::Gpu, precision, block: Some(block), ..config.clone() };
                 let Some(mut gpu) = common::engine_or_skip(&model, &config) else { return };

@@ -30,8 +30,47 @@ pub fn instantiate(source: &str, subs: &[(&str, String)]) -> String {
     }
     assert!(!out.contains("{{"), "unfilled placeholder in kernel: {}", &out[out.find("{{").unwrap()..][..30]);
     let counts: HashMap<String, usize> = subs.iter().filter_map(|(k, v)| Some((k.to_string(), v.parse().ok()?))).collect();
-    let lines: Vec<&str> = out.lines().collect();
+    let lines = expand_uses(out.lines().collect());
+    let lines: Vec<&str> = lines.iter().map(|l| l.as_str()).collect();
     unroll(&lines, &counts).join("\n")
+}
+
+/// Takes out `// @define(NAME)` ... `// @end` blocks and puts each block's lines in place of every
+/// `// @use(NAME)` line (uses inside a block too): one text for code a kernel needs in two places
+/// (the double-buffered tiled kernel's prologue and loop) without a function call between register
+/// tiles and their use.
+fn expand_uses(lines: Vec<&str>) -> Vec<String> {
+    let opens = |l: &str| l.starts_with("// @unroll(") || l.starts_with("// @if(") || l.starts_with("// @define(");
+    let mut blocks: HashMap<&str, Vec<&str>> = HashMap::new();
+    let mut rest = Vec::new();
+    let mut i = 0;
+    while i < lines.len() {
+        if let Some(name) = lines[i].trim().strip_prefix("// @define(").and_then(|r| r.strip_suffix(')')) {
+            let (mut depth, mut j) = (1, i + 1);
+            while depth > 0 {
+                let l = lines[j].trim();
+                depth += opens(l) as i32 - (l == "// @end") as i32;
+                j += 1;
+            }
+            blocks.insert(name.trim(), lines[i + 1..j - 1].to_vec());
+            i = j;
+        } else {
+            rest.push(lines[i]);
+            i += 1;
+        }
+    }
+    fn put(lines: &[&str], blocks: &HashMap<&str, Vec<&str>>, depth: usize, out: &mut Vec<String>) {
+        assert!(depth < 8, "kernel template: @use nested too deep (a block using itself?)");
+        for l in lines {
+            match l.trim().strip_prefix("// @use(").and_then(|r| r.strip_suffix(')')) {
+                Some(name) => put(&blocks[name.trim()], blocks, depth + 1, out),
+                None => out.push(l.to_string()),
+            }
+        }
+    }
+    let mut out = Vec::new();
+    put(&rest, &blocks, 0, &mut out);
+    out
 }
 
 /// Replaces `{var}` by `k` and `{var+N}` by `k + N` (neighbours in a sliding window).
@@ -214,5 +253,12 @@ mod tests {
         assert_eq!(on, "a\nx0 y1\nf0\nx1 y2\nf1\nb");
         let off = instantiate(src, &[("N", "2".into()), ("F", "0".into())]);
         assert_eq!(off, "a\nx0 y1\nnf0\nx1 y2\nnf1\nb");
+    }
+
+    #[test]
+    fn a_defined_block_stands_in_for_each_use() {
+        let src = "// @define(B)\n  b{k}\n// @if(F)\n  f\n// @end\n// @end\na\n// @unroll(k, N)\n// @use(B)\n// @end\n// @use(B)\nz";
+        let out = instantiate(src, &[("N", "2".into()), ("F", "1".into())]);
+        assert_eq!(out, "a\n  b0\n  f\n  b1\n  f\n  b{k}\n  f\nz");
     }
 }

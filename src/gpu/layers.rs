@@ -538,6 +538,7 @@ pub fn tiled_subs(block: Block, a_vec4: bool) -> Vec<(&'static str, String)> {
         ("TN", block.tn.to_string()),
         ("BK", block.bk.to_string()),
         ("A_VEC4", u8::from(a_vec4).to_string()),
+        ("DB", u8::from(block.double).to_string()),
         ("FOUR", "4".to_string()),
         ("RA", (block.bk * block.pixels() / (64 * lanes)).to_string()),
         ("RB", (block.bk * block.wn() * block.tn / 64).to_string()),

@@ -11,7 +11,7 @@ use std::str::FromStr;
 
 /// Shape of the workgroup-tiled kernel: 64 invocations, `wm` along pixels and `64 / wm` along
 /// output-channel groups, each owning `tm` pixels x `tn` vec4 channel groups; `bk` input channels
-/// staged in workgroup memory per step.
+/// staged in workgroup memory per step, in one buffer or (`double`) two.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub struct Block {
     /// Invocations along pixels (a power of two, 1..=64).
@@ -22,6 +22,8 @@ pub struct Block {
     pub tn: u32,
     /// Input channels per staged step (4, 8, 16, 32 or 64).
     pub bk: u32,
+    /// Two halves of workgroup memory: the next step's loads overlap this step's FMAs.
+    pub double: bool,
 }
 
 /// Workgroup memory the tiled kernel may use: WebGPU's default limit, which every adapter offers.
@@ -29,9 +31,9 @@ const WORKGROUP_BYTES: u32 = 16 * 1024;
 
 impl Block {
     /// 64 pixels x 32 channels, 16 channels per step: the default for layers of 32+ channels.
-    pub const WIDE: Block = Block { wm: 16, tm: 4, tn: 2, bk: 16 };
+    pub const WIDE: Block = Block { wm: 16, tm: 4, tn: 2, bk: 16, double: false };
     /// 64 pixels x 16 channels: the default for 16-channel layers (Small's full-resolution ones).
-    pub const NARROW: Block = Block { wm: 16, tm: 4, tn: 1, bk: 16 };
+    pub const NARROW: Block = Block { wm: 16, tm: 4, tn: 1, bk: 16, double: false };
 
     /// Invocations along channel groups.
     pub fn wn(&self) -> u32 {
@@ -45,9 +47,14 @@ impl Block {
     pub fn channels(&self) -> u32 {
         4 * self.wn() * self.tn
     }
-    /// Elements of the A tile (padded rows) and vec4s of the B tile.
+    /// Elements of the A tile (padded rows) and vec4s of the B tile, both halves if double.
     pub fn tile_lens(&self) -> (u32, u32) {
-        (self.bk * (self.pixels() + 1), self.bk * self.wn() * self.tn)
+        let halves = if self.double { 2 } else { 1 };
+        (halves * self.bk * (self.pixels() + 1), halves * self.bk * self.wn() * self.tn)
+    }
+    /// The same block with two buffers.
+    pub const fn doubled(self) -> Block {
+        Block { double: true, ..self }
     }
     /// Bytes of workgroup memory.
     pub fn workgroup_bytes(&self) -> u32 {
@@ -82,9 +89,11 @@ impl Block {
 }
 
 impl fmt::Display for Block {
-    /// `tiled-m64n32-t4x8-k16`: pixels x channels per workgroup, per invocation, channels per step.
+    /// `tiled-m64n32-t4x8-k16`: pixels x channels per workgroup, per invocation, channels per step;
+    /// `-db` when double-buffered.
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "tiled-m{}n{}-t{}x{}-k{}", self.pixels(), self.channels(), self.tm, 4 * self.tn, self.bk)
+        write!(f, "tiled-m{}n{}-t{}x{}-k{}", self.pixels(), self.channels(), self.tm, 4 * self.tn, self.bk)?;
+        f.write_str(if self.double { "-db" } else { "" })
     }
 }
 
@@ -225,12 +234,13 @@ impl FromStr for ConvKernel {
             }
             ConvKernel::Register(Tiles { px: v[0], cov: v[1] / 4, window_px: v[2], narrow_cov: v[3] / 4 })
         } else if let Some(rest) = s.strip_prefix("tiled-") {
+            let (rest, double) = rest.strip_suffix("-db").map_or((rest, false), |r| (r, true));
             let v = nums(rest, &["m", "n", "-t", "x", "-k"]).ok_or_else(bad)?;
             let (tm, tn4) = (v[2], v[3]);
             if tm == 0 || tn4 % 4 != 0 || tn4 == 0 || v[0] % tm != 0 {
                 return Err(bad());
             }
-            let b = Block { wm: v[0] / tm, tm, tn: tn4 / 4, bk: v[4] };
+            let b = Block { wm: v[0] / tm, tm, tn: tn4 / 4, bk: v[4], double };
             // The name must say what the block is (m and n follow from the rest).
             if b.wm == 0 || 64 % b.wm != 0 || b.channels() != v[1] {
                 return Err(bad());
@@ -263,13 +273,20 @@ pub struct KernelConfig {
     pub tuning: super::Tuning,
 }
 
-/// The tiled shapes the tuner times (each checked by the tests, and validated with naga).
-pub const BLOCKS: [Block; 5] = [
+/// The tiled shapes the tuner times, each in one buffer and double-buffered (each checked by the
+/// tests, and validated with naga): whether the overlap pays depends on the GPU's latency hiding
+/// and occupancy, so the tuner measures it.
+pub const BLOCKS: [Block; 10] = [
     Block::WIDE,
     Block::NARROW,
-    Block { wm: 8, tm: 4, tn: 2, bk: 16 },
-    Block { wm: 8, tm: 8, tn: 2, bk: 8 },
-    Block { wm: 32, tm: 2, tn: 2, bk: 16 },
+    Block { wm: 8, tm: 4, tn: 2, bk: 16, double: false },
+    Block { wm: 8, tm: 8, tn: 2, bk: 8, double: false },
+    Block { wm: 32, tm: 2, tn: 2, bk: 16, double: false },
+    Block::WIDE.doubled(),
+    Block::NARROW.doubled(),
+    Block { wm: 8, tm: 4, tn: 2, bk: 16, double: true },
+    Block { wm: 8, tm: 8, tn: 2, bk: 8, double: true },
+    Block { wm: 32, tm: 2, tn: 2, bk: 16, double: true },
 ];
 
 /// Every kernel the tuner considers for `layer` on an adapter whose register default is `tiles`;
@@ -347,6 +364,8 @@ mod tests {
             "register-px0co8-w16n16",
             "register-px8co7-w16n16",
             "tiled-m64n32-t4x8-k16x",
+            "tiled-m64n32-t4x8-k16-dbx",
+            "tiled-m64n32-t4x8-k16db",
             "matrix-m24n32-s32",
             "matrix-m32n32-s24",
             "matrix-m80n16-s32",
@@ -357,6 +376,11 @@ mod tests {
         for b in BLOCKS {
             b.check().unwrap();
         }
-        assert!(Block { wm: 16, tm: 8, tn: 4, bk: 64 }.check().unwrap_err().to_string().contains("workgroup memory"));
+        assert!(Block { wm: 16, tm: 8, tn: 4, bk: 64, double: false }.check().unwrap_err().to_string().contains("workgroup memory"));
+        // One buffer fits, two do not.
+        let big = Block { wm: 16, tm: 4, tn: 2, bk: 32, double: false };
+        big.check().unwrap();
+        assert!(big.doubled().check().unwrap_err().to_string().contains("workgroup memory"));
+        assert_eq!("tiled-m64n32-t4x8-k16-db".parse::<ConvKernel>().unwrap(), ConvKernel::Tiled(Block::WIDE.doubled()));
     }
 }
