@@ -118,7 +118,7 @@ pub fn capi(data: &[u8]) {
         precision: (b.u8() % 3) as u32,
     };
     let mut created: *mut suav_engine = std::ptr::null_mut();
-    let sizes_ok = |v: u32| v > 0 && v % 8 == 0 && v <= 4096;
+    let sizes_ok = |v: u32| v > 0 && v.is_multiple_of(8) && v <= 4096;
     // Configs refused before the model is read are cheap: every one is tried. The others would
     // read the model; tests/capi.rs covers them.
     let refused_early = backend != 2 || config.precision > 1 || !sizes_ok(config.height) || !sizes_ok(config.width);

@@ -78,7 +78,7 @@ fn split_batches_match_whole_ones_and_the_cpu_reference() {
             let Some((whole, slices)) = run(&case, None, precision) else { return };
             assert!(slices.iter().all(|&s| s == 1), "{}: {slices:?}", case.name);
             let (split, slices) = run(&case, Some(image), precision).unwrap();
-            assert!(slices.iter().any(|&s| s == case.batch), "{}: nothing was split: {slices:?}", case.name);
+            assert!(slices.contains(&case.batch), "{}: nothing was split: {slices:?}", case.name);
             assert!(
                 split == whole,
                 "{} {}: split and whole runs differ: {}",

@@ -53,7 +53,7 @@ fn soak(backend: Backend) {
     let mut step = |i: usize, engine: &mut Engine| {
         // A different frame each time, so nothing is cached by accident.
         rgb.iter_mut().enumerate().for_each(|(k, v)| *v = ((k * 7 + i * 13) % 256) as u8);
-        if i % 2 == 0 {
+        if i.is_multiple_of(2) {
             engine.run_rgb8(&rgb, 72, &mut logits).unwrap();
         } else {
             engine.infer(Input::Rgb8 { data: &rgb, row_stride: 72 }, Output::Classes(&mut classes)).unwrap();

@@ -140,11 +140,11 @@ pub fn upload_weights(
         )));
     }
     let (weights, bias) = pack_weights(w, cout_pad(layer, kernel), dtype);
-    if weights.len() as u64 > limits.max_storage_buffer_binding_size as u64 {
+    if weights.len() as u64 > limits.max_storage_buffer_binding_size {
         return Err(crate::Error::TooLarge {
             what: format!("the weights of {}", layer.name),
             needed: weights.len() as u64,
-            limit: limits.max_storage_buffer_binding_size as u64,
+            limit: limits.max_storage_buffer_binding_size,
             limit_what: "the largest storage binding of the adapter".into(),
         });
     }
@@ -174,11 +174,12 @@ fn cout_pad(layer: &Layer, kernel: ConvKernel) -> usize {
 /// start at offsets the adapter can bind (one dispatch per slice, same results).
 pub fn images_per_dispatch(t: &Tensors<'_>, tensors: &[usize], limits: &wgpu::Limits, layer: &str) -> crate::Result<usize> {
     let batch = t.plan.config.batch;
-    let max = limits.max_storage_buffer_binding_size as u64;
+    let max = limits.max_storage_buffer_binding_size;
     let align = limits.min_storage_buffer_offset_alignment.max(1) as u64;
     let image = |tensor: usize| t.bytes(tensor) / batch as u64;
-    let fits = |k: usize| tensors.iter().all(|&x| k as u64 * image(x) <= max && (k == batch || (k as u64 * image(x)) % align == 0));
-    match (1..=batch).rev().filter(|k| batch % k == 0).find(|&k| fits(k)) {
+    let fits =
+        |k: usize| tensors.iter().all(|&x| k as u64 * image(x) <= max && (k == batch || (k as u64 * image(x)).is_multiple_of(align)));
+    match (1..=batch).rev().filter(|k| batch.is_multiple_of(*k)).find(|&k| fits(k)) {
         Some(k) => Ok(k),
         None => {
             let worst = tensors.iter().copied().max_by_key(|&x| image(x)).unwrap_or(0);
@@ -285,7 +286,7 @@ struct Vec4Access {
 impl Vec4Access {
     /// For `layer`, whose tensors have `stride(slice)` channels per pixel.
     fn of(layer: &Layer, stride: impl Fn(Slice) -> usize) -> Vec4Access {
-        let aligned = |s: Slice| s.channels % 4 == 0 && s.offset % 4 == 0 && stride(s) % 4 == 0;
+        let aligned = |s: Slice| s.channels.is_multiple_of(4) && s.offset.is_multiple_of(4) && stride(s).is_multiple_of(4);
         let ep = layer.epilogue;
         Vec4Access {
             src: aligned(layer.input),
@@ -469,7 +470,7 @@ fn register(layer: &Layer, shape: &ConvShape, tiles: Tiles, types: Types, images
 fn tiled(shape: &ConvShape, block: Block, types: Types, images: usize, max_groups: u32) -> Built {
     // The A tile staged four channels a load where the source allows and every invocation's
     // passes cover whole vec4s (bk x pixels a multiple of 4 x 64).
-    let a_vec4 = types.vec4.src && (block.bk * block.pixels()) % 256 == 0;
+    let a_vec4 = types.vec4.src && (block.bk * block.pixels()).is_multiple_of(256);
     let mut subs = tiled_subs(block, a_vec4);
     subs.extend(types.subs());
     if a_vec4 {

@@ -173,7 +173,7 @@ impl GpuEngine {
             return Err(Error::InvalidArgument(format!("precision f16 needs SHADER_F16, which {} lacks; use f32", describe(&gpu.info))));
         }
         let limits = gpu.limits.clone();
-        let max_binding = limits.max_storage_buffer_binding_size as u64;
+        let max_binding = limits.max_storage_buffer_binding_size;
         let max_groups = limits.max_compute_workgroups_per_dimension;
 
         // f16 keeps f32 where precision or the caller needs it: input, output, Small's running sum.

@@ -58,9 +58,8 @@ impl GpuEngine {
         // Unmapped whatever happened, so that the next run can map it again.
         staging.unmap();
         let faults = faults.map_err(|e| Error::Gpu(format!("cannot map the output: {e}")))?;
-        self.fault_error(faults).map_err(|e| {
+        self.fault_error(faults).inspect_err(|_| {
             output.poison();
-            e
         })
     }
 

@@ -75,7 +75,7 @@ impl Block {
             return bad("expected bk (input channels per step) in 4, 8, 16, 32, 64");
         }
         // Every invocation stages whole rows: 64 must divide both tiles.
-        if (self.bk * self.pixels()) % 64 != 0 || (self.bk * self.wn() * self.tn) % 64 != 0 {
+        if !(self.bk * self.pixels()).is_multiple_of(64) || !(self.bk * self.wn() * self.tn).is_multiple_of(64) {
             return bad("expected bk x pixels and bk x channel groups to be multiples of 64 (one value per invocation per pass)");
         }
         if self.workgroup_bytes() > WORKGROUP_BYTES {

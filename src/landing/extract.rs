@@ -718,7 +718,7 @@ impl Lander {
         site.min_p_h = if count > 0 { least } else { self.p_h[y * w + x] };
         if axes.is_some() {
             let sol = (pts >= 6).then(|| inverse(&ata)).flatten().map(|inv| [dot(inv[0], atb), dot(inv[1], atb), dot(inv[2], atb)]);
-            let Some([a, b, c]) = sol else { return None };
+            let [a, b, c] = sol?;
             // Residual sum of squares = b'b - x'A'b for the least-squares solution.
             let rss = (bb - (a * atb[0] + b * atb[1] + c * atb[2])).max(0.0);
             let slope = a.hypot(b).atan().to_degrees() as f32;

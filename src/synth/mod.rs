@@ -200,10 +200,7 @@ pub fn write_dataset(
                 })
             })
             .collect();
-        workers
-            .into_iter()
-            .map(|w| w.join().unwrap_or_else(|_| Err(Error::InvalidArgument("a render thread panicked".into()))))
-            .collect::<Result<()>>()
+        workers.into_iter().try_for_each(|w| w.join().unwrap_or_else(|_| Err(Error::InvalidArgument("a render thread panicked".into()))))
     })?;
     let info = DatasetInfo {
         generator: GENERATOR,
