@@ -706,6 +706,7 @@ mod tests {
         }
         assert!(seen.len() > 100, "only {} distinct sources", seen.len());
         assert!(seen.iter().any(|s| s.contains("coopMultiplyAdd")), "no cooperative-matrix source was validated");
+        assert!(seen.iter().any(|s| s.contains("buf ^= 1u")), "no double-buffered tiled source was validated");
         for ty in ["f32", "f16"] {
             let subs = [("SRC_T", ty.to_string()), ("DST_T", ty.to_string())];
             validate("maxpool", &kernels::instantiate(kernels::MAXPOOL, &subs));
