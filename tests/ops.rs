@@ -111,8 +111,9 @@ fn gpu_engine(case: &common::OpCase, precision: Precision, kernels: &KernelConfi
 #[test]
 fn every_op_on_the_gpu_at_f16_stays_close_to_pytorch() {
     let tiled = KernelConfig { block: Some(safeuav::gpu::Block::WIDE), ..Default::default() };
+    let double = KernelConfig { block: Some(safeuav::gpu::Block::WIDE.doubled()), ..Default::default() };
     for case in op_cases() {
-        for kernels in [&KernelConfig::default(), &tiled] {
+        for kernels in [&KernelConfig::default(), &tiled, &double] {
             let Some(mut gpu) = gpu_engine(&case, Precision::F16, kernels) else {
                 return;
             };
