@@ -89,8 +89,8 @@ pub struct GpuEngine {
 /// Longest a run may take before it is reported as hung.
 const RUN_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(600);
 
-/// Builds every layer's dispatch with `build(factory, layer index)`, on up to 4 threads, in plan
-/// order. Pipelines are most of a build (each a shader compile: 25-120 ms on lavapipe) and layers
+/// Builds every layer's dispatch with `build(factory, layer index)`, on up to 4 threads; returns
+/// them in plan order. Pipelines are most of a build (each a shader compile: 25-120 ms on lavapipe) and layers
 /// are independent, so compiling them side by side cuts build to first frame by about the thread
 /// count; each thread has its own factory (its own shader modules and layouts). Only pipelines and
 /// bind groups are made here: their errors are validation errors (bugs), which reach the device's
@@ -102,14 +102,19 @@ where
     let n = plan.layers.len();
     let threads = std::thread::available_parallelism().map_or(1, |t| t.get()).clamp(1, 4).min(n.max(1));
     let next = std::sync::atomic::AtomicUsize::new(0);
+    // Longest first, so that no thread is left compiling a long one while the others idle: the
+    // transposed convs (two pipelines each in the register family, and its largest sources: 85-95
+    // ms a pipeline on lavapipe against 25-50 for the rest) come last in plan order. Small on
+    // lavapipe, 5 alternating runs: pipelines 620 -> 565 ms (mean).
+    let mut order: Vec<usize> = (0..n).collect();
+    order.sort_by_key(|&i| !matches!(plan.layers[i].op, crate::net::Op::ConvTranspose3x3 { .. }));
+    let order = &order;
     let work = || {
         let mut f = kernels::PipelineFactory::new(device);
         let mut done = Vec::new();
         loop {
-            let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-            if i >= n {
-                return done;
-            }
+            let k = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            let Some(&i) = order.get(k) else { return done };
             done.push((i, build(&mut f, i)));
         }
     };
