@@ -106,11 +106,20 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) wi
         }
     }
 
+    // The epilogue in a loop, through a private array, once per invocation: inlined once per
+    // accumulator (32 copies at 16x8) it was most of the kernel's code, and lavapipe's compile time
+    // grows with code (Small's build 1.0 s -> 0.42 s; the frame unchanged, 232.5 / 231.8 ms summed
+    // per-layer minimums). The array's memory traffic is paid once, not per FMA.
+    var outs: array<vec4<f32>, PX * COV>;
     // @unroll(p, PX)
     // @unroll(j, COV)
-    store(n, oy, ox_{p}, gx0 + {p}u, co4 + {j}u, acc_{p}_{j});
+    outs[{p}u * COV + {j}u] = acc_{p}_{j};
     // @end
     // @end
+    for (var k = 0u; k < PX * COV; k++) {
+        let gx = gx0 + k / COV;
+        store(n, oy, gx, gx, co4 + k % COV, outs[k]);
+    }
 }
 
 // Stride-1 convs with small dilation D as a sliding window: per kernel row and input channel,
@@ -173,11 +182,17 @@ fn main_window(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup
             // @end
         }
     }
+    // The epilogue in a loop, as in main.
+    var outs: array<vec4<f32>, PX * COV>;
     // @unroll(p, PX)
     // @unroll(j, COV)
-    store(n, oy, gx0 + {p}u, gx0 + {p}u, co4 + {j}u, acc_{p}_{j});
+    outs[{p}u * COV + {j}u] = acc_{p}_{j};
     // @end
     // @end
+    for (var k = 0u; k < PX * COV; k++) {
+        let gx = gx0 + k / COV;
+        store(n, oy, gx, gx, co4 + k % COV, outs[k]);
+    }
 }
 
 // Transposed conv, one output column parity per pipeline ({{PXP}} baked in): that parity meets one
@@ -239,10 +254,16 @@ fn main_phase(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_
             // @end
         }
     }
+    // The epilogue in a loop, as in main.
+    var outs: array<vec4<f32>, PX * COV>;
     // @unroll(p, PX)
     // @unroll(j, COV)
-    store(n, oy, 2u * (gx0 + {p}u) + {{PXP}}u, gx0 + {p}u, co4 + {j}u, acc_{p}_{j});
+    outs[{p}u * COV + {j}u] = acc_{p}_{j};
     // @end
     // @end
+    for (var k = 0u; k < PX * COV; k++) {
+        let gx = gx0 + k / COV;
+        store(n, oy, 2u * gx + {{PXP}}u, gx, co4 + k % COV, outs[k]);
+    }
 }
 
