@@ -44,6 +44,7 @@ fn tile_at(gid: vec3<u32>) -> Tile {
     return Tile(tile < tiles_x * GRID_H * IMAGES, (tile % tiles_x) * PX, row % GRID_H, row / GRID_H);
 }
 
+// @if(MAIN_ENTRY)
 @compute @workgroup_size(64, 1, 1)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) wid: vec3<u32>) {
     let tile = tile_at(gid);
@@ -121,7 +122,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) wi
         store(n, oy, gx, gx, co4 + k % COV, outs[k]);
     }
 }
+// @end
 
+// @if(WINDOW_ENTRY)
 // Stride-1 convs with small dilation D as a sliding window: per kernel row and input channel,
 // PX+2D input values serve all three taps of PX outputs (PX+2D loads, not 3*PX). D is baked into
 // the source ({{WIN_D}}) because the window offsets must be constants of the unrolled code.
@@ -194,7 +197,9 @@ fn main_window(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup
         store(n, oy, gx, gx, co4 + k % COV, outs[k]);
     }
 }
+// @end
 
+// @if(PHASE_ENTRY)
 // Transposed conv, one output column parity per pipeline ({{PXP}} baked in): that parity meets one
 // or two kernel columns at fixed input offsets, so a window of PX (+1) input columns serves them
 // all, as in main_window. The row parity comes from workgroup_id.z (its kernel rows are chosen at
@@ -266,4 +271,5 @@ fn main_phase(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_
         store(n, oy, 2u * gx + {{PXP}}u, gx, co4 + k % COV, outs[k]);
     }
 }
+// @end
 

@@ -436,8 +436,18 @@ fn register(layer: &Layer, shape: &ConvShape, tiles: Tiles, types: Types, images
         Op::ConvTranspose3x3 { padding } => padding,
         _ => 0,
     };
+    let entry = match (shape.transposed, window) {
+        (true, _) => "main_phase",
+        (false, Some(_)) => "main_window",
+        (false, None) => "main",
+    };
     let source = |parity: usize| {
         let mut subs = phase_subs(parity, pad_t, px);
+        // Only the entry point this layer runs: naga parses and validates the whole module, twice
+        // (module, then pipeline with its constants), so the other two would be a third of a
+        // register pipeline's build on lavapipe.
+        let flag = |e: &str| u8::from(entry == e).to_string();
+        subs.extend([("MAIN_ENTRY", flag("main")), ("WINDOW_ENTRY", flag("main_window")), ("PHASE_ENTRY", flag("main_phase"))]);
         subs.extend([
             ("PX", px.to_string()),
             ("PX2", (px as usize + 2 * d).to_string()),
@@ -454,13 +464,13 @@ fn register(layer: &Layer, shape: &ConvShape, tiles: Tiles, types: Types, images
     let tiles_x = grid_w.div_ceil(px as usize);
     let (gx, gy, row_inv) = grid_1d((tiles_x * grid_h * images) as u64, max_groups);
     let variant = format!("px{px}co{}", 4 * cov);
-    let (entry, name, sources, z) = if shape.transposed {
+    let (name, sources, z) = if shape.transposed {
         // z = co blocks x row parity; a second pipeline for the other column parity.
-        ("main_phase", format!("convT-phase-{variant}"), vec![source(0), source(1)], co_blocks * 2)
+        (format!("convT-phase-{variant}"), vec![source(0), source(1)], co_blocks * 2)
     } else if let Some(d) = window {
-        ("main_window", format!("conv-window-d{d}-{variant}"), vec![source(0)], co_blocks)
+        (format!("conv-window-d{d}-{variant}"), vec![source(0)], co_blocks)
     } else {
-        ("main", format!("conv-{variant}"), vec![source(0)], co_blocks)
+        (format!("conv-{variant}"), vec![source(0)], co_blocks)
     };
     Built { name, entry, sources, groups: (gx, gy, z), row_invocations: row_inv }
 }
