@@ -44,6 +44,29 @@ fn tile_at(gid: vec3<u32>) -> Tile {
     return Tile(tile < tiles_x * GRID_H * IMAGES, (tile % tiles_x) * PX, row % GRID_H, row / GRID_H);
 }
 
+// Output column of grid column gx: itself, or for a transposed conv's column parity PXP
+// (main_phase) 2 gx + PXP.
+fn out_x(gx: u32) -> u32 {
+    return select(gx, 2u * gx + {{PXP}}u, {{PHASE_ENTRY}}u == 1u);
+}
+
+// @define(EPILOGUE)
+    // Every entry point's stores: a loop through a private array, once per invocation. Inlined once
+    // per accumulator (32 copies at 16x8) the epilogue was most of a kernel's code, and lavapipe's
+    // compile time grows with code (Small's build 1.0 s -> 0.42 s; the frame unchanged, 232.5 / 231.8
+    // ms summed per-layer minimums). The array's memory traffic is paid once, not per FMA.
+    var outs: array<vec4<f32>, PX * COV>;
+    // @unroll(p, PX)
+    // @unroll(j, COV)
+    outs[{p}u * COV + {j}u] = acc_{p}_{j};
+    // @end
+    // @end
+    for (var k = 0u; k < PX * COV; k++) {
+        let gx = gx0 + k / COV;
+        store(n, oy, out_x(gx), gx, co4 + k % COV, outs[k]);
+    }
+// @end
+
 // @if(MAIN_ENTRY)
 @compute @workgroup_size(64, 1, 1)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) wid: vec3<u32>) {
@@ -107,20 +130,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) wi
         }
     }
 
-    // The epilogue in a loop, through a private array, once per invocation: inlined once per
-    // accumulator (32 copies at 16x8) it was most of the kernel's code, and lavapipe's compile time
-    // grows with code (Small's build 1.0 s -> 0.42 s; the frame unchanged, 232.5 / 231.8 ms summed
-    // per-layer minimums). The array's memory traffic is paid once, not per FMA.
-    var outs: array<vec4<f32>, PX * COV>;
-    // @unroll(p, PX)
-    // @unroll(j, COV)
-    outs[{p}u * COV + {j}u] = acc_{p}_{j};
-    // @end
-    // @end
-    for (var k = 0u; k < PX * COV; k++) {
-        let gx = gx0 + k / COV;
-        store(n, oy, gx, gx, co4 + k % COV, outs[k]);
-    }
+    // @use(EPILOGUE)
 }
 // @end
 
@@ -185,17 +195,7 @@ fn main_window(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup
             // @end
         }
     }
-    // The epilogue in a loop, as in main.
-    var outs: array<vec4<f32>, PX * COV>;
-    // @unroll(p, PX)
-    // @unroll(j, COV)
-    outs[{p}u * COV + {j}u] = acc_{p}_{j};
-    // @end
-    // @end
-    for (var k = 0u; k < PX * COV; k++) {
-        let gx = gx0 + k / COV;
-        store(n, oy, gx, gx, co4 + k % COV, outs[k]);
-    }
+    // @use(EPILOGUE)
 }
 // @end
 
@@ -259,17 +259,7 @@ fn main_phase(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_
             // @end
         }
     }
-    // The epilogue in a loop, as in main.
-    var outs: array<vec4<f32>, PX * COV>;
-    // @unroll(p, PX)
-    // @unroll(j, COV)
-    outs[{p}u * COV + {j}u] = acc_{p}_{j};
-    // @end
-    // @end
-    for (var k = 0u; k < PX * COV; k++) {
-        let gx = gx0 + k / COV;
-        store(n, oy, 2u * gx + {{PXP}}u, gx, co4 + k % COV, outs[k]);
-    }
+    // @use(EPILOGUE)
 }
 // @end
 

@@ -38,7 +38,9 @@ pub fn instantiate(source: &str, subs: &[(&str, String)]) -> String {
 /// Takes out `// @define(NAME)` ... `// @end` blocks and puts each block's lines in place of every
 /// `// @use(NAME)` line (uses inside a block too): one text for code a kernel needs in two places
 /// (the double-buffered tiled kernel's prologue and loop) without a function call between register
-/// tiles and their use.
+/// tiles and their use. The templates are this crate's own constants: a malformed one (an unclosed
+/// block, an unknown name) is a bug that panics here as it does in `unroll`, and the naga test
+/// instantiates every variant, so none reaches a user.
 fn expand_uses(lines: Vec<&str>) -> Vec<String> {
     let opens = |l: &str| l.starts_with("// @unroll(") || l.starts_with("// @if(") || l.starts_with("// @define(");
     let mut blocks: HashMap<&str, Vec<&str>> = HashMap::new();
