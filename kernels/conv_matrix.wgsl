@@ -3,10 +3,10 @@
 //
 // A workgroup is one subgroup (SG invocations: cooperative-matrix operations are subgroup-wide,
 // so the selector offers this kernel only where the adapter's subgroup size is fixed). It owns a
-// BM x BN output tile of TM x TN 16x16 accumulators. Per tap and 16 input channels it stages the
-// input tile A (BM pixels x 16 channels, gathered from NHWC, 0 outside the input) and the weight tile
-// B (16 channels x BN, rows of the [tap][ci][co_pad] packing) in workgroup memory, row-major, then
-// multiplies them on the matrix units. The accumulators go through workgroup memory to the shared
+// BM x BN output tile of TM x TN F x F accumulators (F: the adapter's square fragments, 16 or 8).
+// Per tap and F input channels it stages the input tile A (BM pixels x F channels, gathered from
+// NHWC, 0 outside the input) and the weight tile B (F channels x BN, rows of the [tap][ci][co_pad]
+// packing) in workgroup memory, row-major, then multiplies them on the matrix units. The accumulators go through workgroup memory to the shared
 // epilogue (bias, ReLU, crop/pad, skip add, concat slice, running sum, fault counters).
 //
 // Taps are skipped exactly as in conv_tiled.wgsl, by gemm_tap() (a transposed conv's parity from workgroup_id.z
@@ -15,13 +15,14 @@
 // builder puts `enable wgpu_cooperative_matrix;` in front of both (enables precede declarations).
 
 const SG: u32 = {{SG}}u;         // invocations: one subgroup
-const TM: u32 = {{TM}}u;         // 16-pixel blocks per workgroup
-const TN: u32 = {{TN}}u;         // 16-channel blocks per workgroup
-const BM: u32 = 16u * TM;        // pixels per workgroup
-const BN: u32 = 16u * TN;        // output channels per workgroup
+const F: u32 = {{F}}u;           // fragment side: M = N = K of one matrix operation
+const TM: u32 = {{TM}}u;         // F-pixel blocks per workgroup
+const TN: u32 = {{TN}}u;         // F-channel blocks per workgroup
+const BM: u32 = F * TM;          // pixels per workgroup
+const BN: u32 = F * TN;          // output channels per workgroup
 
-var<workgroup> a_mat: array<f16, {{A_LEN}}>;  // [m][k], BM x 16
-var<workgroup> b_mat: array<f16, {{B_LEN}}>;  // [k][n], 16 x BN
+var<workgroup> a_mat: array<f16, {{A_LEN}}>;  // [m][k], BM x F
+var<workgroup> b_mat: array<f16, {{B_LEN}}>;  // [k][n], F x BN
 var<workgroup> c_mat: array<f32, {{C_LEN}}>;  // [m][n], BM x BN
 
 // Grid coordinates of tile pixel m: image, grid row, grid column (GRID_W past the batch: a column
@@ -59,7 +60,7 @@ fn main_matrix(@builtin(local_invocation_index) l: u32, @builtin(workgroup_id) w
     workgroupBarrier();
     // @unroll(i, TM)
     // @unroll(j, TN)
-    var acc_{i}_{j} = coopLoadT<coop_mat16x16<f32, C>>(&c_mat[{i}u * 16u * BN + {j}u * 16u], BN);
+    var acc_{i}_{j} = coopLoadT<coop_mat{{F}}x{{F}}<f32, C>>(&c_mat[{i}u * F * BN + {j}u * F], BN);
     // @end
     // @end
 
@@ -78,12 +79,12 @@ fn main_matrix(@builtin(local_invocation_index) l: u32, @builtin(workgroup_id) w
                 continue;
             }
             let w_tap = (ky * KSIZE + kx) * CIN;
-            for (var c0 = 0u; c0 < CIN; c0 += 16u) {
+            for (var c0 = 0u; c0 < CIN; c0 += F) {
                 workgroupBarrier();
-                // Stage A: channel c0 + k of tile pixel m at a_mat[m * 16 + k] (0 outside).
-                for (var e = l; e < BM * 16u; e += SG) {
-                    let p = grid_pixel(m0, e / 16u);
-                    let ci = c0 + e % 16u;
+                // Stage A: channel c0 + k of tile pixel m at a_mat[m * F + k] (0 outside).
+                for (var e = l; e < BM * F; e += SG) {
+                    let p = grid_pixel(m0, e / F);
+                    let ci = c0 + e % F;
                     let iy = select(i32(p.gy * STRIDE) - PAD, i32(p.gy), MODE == 1u) + dy;
                     let ix = select(i32(p.gx * STRIDE) - PAD, i32(p.gx), MODE == 1u) + dx;
                     let ok = p.ok && ci < CIN && iy >= 0 && iy < i32(IN_H) && ix >= 0 && ix < i32(IN_W);
@@ -91,7 +92,7 @@ fn main_matrix(@builtin(local_invocation_index) l: u32, @builtin(workgroup_id) w
                     a_mat[e] = select(f16(0.0), f16(src[at]), ok);
                 }
                 // Stage B: weight row c0 + k, channels co0 .. co0 + BN, at b_mat[k * BN + n].
-                for (var e = l; e < 16u * BN; e += SG) {
+                for (var e = l; e < F * BN; e += SG) {
                     let k = e / BN;
                     let co = co0 + e % BN;
                     let ok = c0 + k < CIN;
@@ -100,10 +101,10 @@ fn main_matrix(@builtin(local_invocation_index) l: u32, @builtin(workgroup_id) w
                 }
                 workgroupBarrier();
                 // @unroll(i, TM)
-                let a_{i} = coopLoadT<coop_mat16x16<f16, A>>(&a_mat[{i}u * 256u], 16u);
+                let a_{i} = coopLoadT<coop_mat{{F}}x{{F}}<f16, A>>(&a_mat[{i}u * F * F], F);
                 // @end
                 // @unroll(j, TN)
-                let b_{j} = coopLoadT<coop_mat16x16<f16, B>>(&b_mat[{j}u * 16u], BN);
+                let b_{j} = coopLoadT<coop_mat{{F}}x{{F}}<f16, B>>(&b_mat[{j}u * F], BN);
                 // @end
                 // @unroll(i, TM)
                 // @unroll(j, TN)
@@ -117,7 +118,7 @@ fn main_matrix(@builtin(local_invocation_index) l: u32, @builtin(workgroup_id) w
     workgroupBarrier();
     // @unroll(i, TM)
     // @unroll(j, TN)
-    coopStoreT(acc_{i}_{j}, &c_mat[{i}u * 16u * BN + {j}u * 16u], BN);
+    coopStoreT(acc_{i}_{j}, &c_mat[{i}u * F * BN + {j}u * F], BN);
     // @end
     // @end
     workgroupBarrier();

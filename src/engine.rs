@@ -85,7 +85,8 @@ pub struct EngineConfig {
     /// `tiles`). Neither: each layer's kernel comes from `tuning`.
     pub block: Option<crate::gpu::Block>,
     /// Run every GPU conv layer on the cooperative-matrix kernel with this shape (f16 precision,
-    /// an adapter with 16x16x16 f16 matrices; exclusive with `tiles` and `block`).
+    /// an adapter with f16 matrices of the shape's fragments and subgroup size, see
+    /// [`crate::gpu::MatrixUnit`]; exclusive with `tiles` and `block`).
     pub matrix: Option<crate::gpu::Matrix>,
     /// How GPU conv kernels are tuned per layer (default: cached choices, read only).
     pub tuning: crate::gpu::Tuning,

@@ -78,7 +78,7 @@ pub fn tune(
         let probe = Probe::new(tensors, layer, dtype);
         let mut reference: Option<(ConvKernel, Vec<f32>)> = None;
         // The cooperative-matrix kernel computes in f16: a candidate at f16 only.
-        let matrix = gpu.matrix_subgroup.filter(|_| dtype == DType::F16);
+        let matrix = gpu.matrix.filter(|_| dtype == DType::F16);
         for kernel in select::candidates(layer, gpu.tiles, matrix) {
             let timed = layers::upload_weights(&gpu.device, &gpu.limits, layer, w, kernel, dtype)
                 .and_then(|lw| layers::conv(factory, tensors, (i, layer), &lw, kernel, &gpu.limits))

@@ -1,7 +1,7 @@
 //! Adapter choice and device creation: a real GPU first, else a software adapter (lavapipe);
 //! `SAFEUAV_ADAPTER` or [`crate::EngineConfig::adapter`] picks one by name or index instead.
 
-use super::select::{ConvKernel, KernelConfig};
+use super::select::{ConvKernel, KernelConfig, MatrixUnit};
 use super::Tuning;
 use crate::error::{Error, Result};
 use std::sync::{Arc, Mutex};
@@ -57,10 +57,10 @@ pub struct Gpu {
     pub tiles: Tiles,
     /// The kernel every conv layer must run, when the caller or `SAFEUAV_TILES` fixed one.
     pub forced: Option<ConvKernel>,
-    /// The subgroup size, where the cooperative-matrix kernel can run at f16: the adapter offers
-    /// 16x16x16 f16 x f16 + f32 matrices (`EXPERIMENTAL_COOPERATIVE_MATRIX`, granted) and one fixed
-    /// subgroup size. `None` elsewhere (lavapipe among them).
-    pub matrix_subgroup: Option<u32>,
+    /// Where the cooperative-matrix kernel can run at f16: the adapter offers square f16 x f16 +
+    /// f32 matrices of 16 or 8 (`EXPERIMENTAL_COOPERATIVE_MATRIX`, granted) and one fixed subgroup
+    /// size. `None` elsewhere (lavapipe before Mesa 24.x among them).
+    pub matrix: Option<MatrixUnit>,
     /// How engines on it use the tuning cache.
     pub tuning: Tuning,
     /// The first uncaptured device error, if any (validation, out of memory, device lost).
@@ -68,6 +68,40 @@ pub struct Gpu {
     /// Why the device was lost, once it is (driver reset, removal, `Device::destroy`): every later
     /// run is refused with it; the remedy is a new engine.
     pub lost: Arc<Mutex<Option<String>>>,
+}
+
+/// Whether the adapter can run conv_matrix.wgsl, and on which fragments: cooperative matrices
+/// (wgpu's experimental feature) of f16 x f16 + f32, 16x16x16 or else 8x8x8, and one fixed
+/// subgroup size (its workgroup is one subgroup). Else what it offers instead, for the refusal of a
+/// forced matrix kernel.
+fn matrix_offer(adapter: &wgpu::Adapter, info: &wgpu::AdapterInfo) -> std::result::Result<MatrixUnit, String> {
+    use wgpu::CooperativeScalarType as T;
+    let features = adapter.features();
+    if !features.contains(wgpu::Features::EXPERIMENTAL_COOPERATIVE_MATRIX) {
+        return Err("wgpu reports no cooperative matrices on it (EXPERIMENTAL_COOPERATIVE_MATRIX)".into());
+    }
+    if !features.contains(wgpu::Features::SHADER_F16) {
+        return Err("it has cooperative matrices but no f16 in shaders (SHADER_F16)".into());
+    }
+    let shapes = adapter.cooperative_matrix_properties();
+    let has = |f: u32| shapes.iter().any(|p| (p.m_size, p.n_size, p.k_size, p.ab_type, p.cr_type) == (f, f, f, T::F16, T::F32));
+    let Some(frag) = [16, 8].into_iter().find(|&f| has(f)) else {
+        let found: Vec<String> = shapes
+            .iter()
+            .map(|p| format!("{}x{}x{} {:?}x{:?}+{:?}", p.m_size, p.n_size, p.k_size, p.ab_type, p.ab_type, p.cr_type))
+            .collect();
+        return Err(format!(
+            "expected 16x16x16 or 8x8x8 f16 x f16 + f32 cooperative matrices, found {}",
+            if found.is_empty() { "no shapes".to_string() } else { found.join(", ") }
+        ));
+    };
+    if info.subgroup_min_size != info.subgroup_max_size {
+        return Err(format!(
+            "it has {frag}x{frag}x{frag} f16 matrices but subgroups of {} to {} invocations, not one fixed size",
+            info.subgroup_min_size, info.subgroup_max_size
+        ));
+    }
+    Ok(MatrixUnit { subgroup: info.subgroup_min_size, frag })
 }
 
 /// Rank of an adapter kind: real GPUs before virtual ones before software rasterisers.
@@ -176,15 +210,7 @@ impl Gpu {
             | wgpu::Features::TIMESTAMP_QUERY
             | wgpu::Features::TIMESTAMP_QUERY_INSIDE_PASSES
             | wgpu::Features::TIMESTAMP_QUERY_INSIDE_ENCODERS;
-        // Cooperative matrices where the adapter has the one shape conv_matrix.wgsl uses and a
-        // fixed subgroup size (its workgroup is one subgroup).
-        let matrix_shape = adapter.cooperative_matrix_properties().iter().any(|p| {
-            use wgpu::CooperativeScalarType as T;
-            (p.m_size, p.n_size, p.k_size, p.ab_type, p.cr_type) == (16, 16, 16, T::F16, T::F32)
-        });
-        let offered = adapter.features().contains(wgpu::Features::EXPERIMENTAL_COOPERATIVE_MATRIX | wgpu::Features::SHADER_F16)
-            && matrix_shape
-            && info.subgroup_min_size == info.subgroup_max_size;
+        let offered = matrix_offer(&adapter, &info);
         let limits = adapter.limits();
         let open = |matrix: bool| {
             let extra = if matrix { wgpu::Features::EXPERIMENTAL_COOPERATIVE_MATRIX } else { wgpu::Features::empty() };
@@ -202,11 +228,11 @@ impl Gpu {
             pollster::block_on(adapter.request_device(&desc)).map(|(d, q)| (d, q, desc.required_features))
         };
         // An experimental feature must never cost the engine its device: without it on refusal.
-        let (device, queue, features, matrix) = match offered.then(|| open(true)) {
-            Some(Ok((d, q, f))) => (d, q, f, true),
+        let (device, queue, features, matrix) = match offered.is_ok().then(|| open(true)) {
+            Some(Ok((d, q, f))) => (d, q, f, offered.clone()),
             _ => {
                 let (d, q, f) = open(false).map_err(|e| Error::NoDevice(format!("{}: cannot open device: {e}", describe(&info))))?;
-                (d, q, f, false)
+                (d, q, f, Err(offered.err().unwrap_or_else(|| "it refused a device with cooperative matrices".into())))
             }
         };
         let error = Arc::new(Mutex::new(None));
@@ -238,16 +264,19 @@ impl Gpu {
             )));
         }
         let forced = given.first().copied();
-        let matrix_subgroup = matrix.then_some(info.subgroup_min_size);
         if let Some(ConvKernel::Matrix(m)) = forced {
             m.check()?;
-            if matrix_subgroup != Some(m.subgroup) {
+            let unit = MatrixUnit { subgroup: m.subgroup, frag: m.frag };
+            if matrix.as_ref() != Ok(&unit) {
                 return Err(Error::InvalidArgument(format!(
                     "conv kernel {m}: this adapter ({}) {}",
                     describe(&info),
-                    match matrix_subgroup {
-                        Some(s) => format!("has subgroups of {s} invocations, not {}", m.subgroup),
-                        None => "offers no 16x16x16 f16 cooperative matrices with a fixed subgroup size".to_string(),
+                    match &matrix {
+                        Ok(u) => format!(
+                            "has k{} fragments and subgroups of {}: a matrix kernel -k{}-s{} runs there",
+                            u.frag, u.subgroup, u.frag, u.subgroup
+                        ),
+                        Err(why) => format!("cannot run it: {why}"),
                     }
                 )));
             }
@@ -256,7 +285,7 @@ impl Gpu {
             wgpu::DeviceType::Cpu => Tiles::SOFTWARE,
             _ => Tiles::HARDWARE,
         });
-        Ok(Gpu { device, queue, info, limits, features, tiles, forced, matrix_subgroup, tuning: kernels.tuning.clone(), error, lost })
+        Ok(Gpu { device, queue, info, limits, features, tiles, forced, matrix: matrix.ok(), tuning: kernels.tuning.clone(), error, lost })
     }
 
     /// Whether it is a software rasteriser (lavapipe, llvmpipe, SwiftShader).

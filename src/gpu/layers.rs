@@ -496,6 +496,7 @@ fn matrix(shape: &ConvShape, m: Matrix, types: Types, images: usize, max_groups:
     let (a_len, b_len, c_len) = m.tile_lens();
     let mut subs = vec![
         ("SG", m.subgroup.to_string()),
+        ("F", m.frag.to_string()),
         ("TM", m.tm.to_string()),
         ("TN", m.tn.to_string()),
         ("A_LEN", a_len.to_string()),
@@ -683,7 +684,9 @@ mod tests {
                 let plan = Plan::new(NetConfig { height: 48, width: 64, batch: 2, ..NetConfig::new(arch, cin, cout) }).unwrap();
                 for layer in plan.layers.iter().filter(|l| l.op != Op::MaxPool2x2) {
                     let mut all = kernels.clone();
-                    all.extend(select::candidates(layer, Tiles::HARDWARE, Some(32)));
+                    for unit in [select::MatrixUnit { subgroup: 32, frag: 16 }, select::MatrixUnit { subgroup: 8, frag: 8 }] {
+                        all.extend(select::candidates(layer, Tiles::HARDWARE, Some(unit)));
+                    }
                     all.push(select::default_kernel(layer, Tiles::HARDWARE, false));
                     for kernel in all {
                         for f16 in [false, true] {

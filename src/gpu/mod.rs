@@ -20,7 +20,7 @@ mod verify;
 
 pub use device::{adapters, best_adapter, describe, requested_adapter, Gpu, Tiles};
 pub use profile::ProfileMethod;
-pub use select::{Block, ConvKernel, KernelConfig, Matrix};
+pub use select::{Block, ConvKernel, KernelConfig, Matrix, MatrixUnit};
 pub use tuning::{LayerChoice, Source, Tuning, TuningReport};
 pub use two_stage::GpuTwoStage;
 

@@ -97,41 +97,68 @@ impl fmt::Display for Block {
     }
 }
 
-/// Shape of the cooperative-matrix kernel (`kernels/conv_matrix.wgsl`, f16 on tensor cores): a
-/// workgroup of one subgroup of `subgroup` invocations owns `tm` x `tn` 16x16 accumulators.
+/// Shape of the cooperative-matrix kernel (`kernels/conv_matrix.wgsl`, f16 inputs with f32
+/// accumulation on the matrix units): a workgroup of one subgroup of `subgroup` invocations owns
+/// `tm` x `tn` accumulators of `frag` x `frag`, and steps the GEMM's K by `frag` channels.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub struct Matrix {
-    /// 16-pixel blocks per workgroup (1..=4).
+    /// Fragment blocks of pixels per workgroup.
     pub tm: u32,
-    /// 16-channel blocks per workgroup (1..=4).
+    /// Fragment blocks of output channels per workgroup.
     pub tn: u32,
     /// Invocations: the adapter's (fixed) subgroup size, a power of two in 4..=128.
     pub subgroup: u32,
+    /// The side of the square fragments, M = N = K: 16 (NVIDIA and AMD Vulkan drivers) or 8
+    /// (Metal's simdgroup matrices, lavapipe), the two wgpu 30 maps.
+    pub frag: u32,
+}
+
+/// What an adapter's matrix units offer the kernel: one fixed subgroup size and the fragment side
+/// of its f16 x f16 + f32 square matrices (16 where it has both).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct MatrixUnit {
+    /// Invocations of its (only) subgroup size.
+    pub subgroup: u32,
+    /// Fragment side, 8 or 16.
+    pub frag: u32,
 }
 
 impl Matrix {
     /// Output pixels per workgroup.
     pub fn pixels(&self) -> u32 {
-        16 * self.tm
+        self.frag * self.tm
     }
     /// Output channels per workgroup.
     pub fn channels(&self) -> u32 {
-        16 * self.tn
+        self.frag * self.tn
     }
     /// Elements of the A (f16), B (f16) and C (f32) tiles.
     pub fn tile_lens(&self) -> (u32, u32, u32) {
-        (16 * self.pixels(), 16 * self.channels(), self.pixels() * self.channels())
+        (self.frag * self.pixels(), self.frag * self.channels(), self.pixels() * self.channels())
     }
     /// Bytes of workgroup memory.
     pub fn workgroup_bytes(&self) -> u32 {
         let (a, b, c) = self.tile_lens();
         2 * a + 2 * b + 4 * c
     }
+    /// The shape of `pixels` x `channels` per workgroup on `unit`, if whole fragments make it.
+    pub fn on(unit: MatrixUnit, (pixels, channels): (u32, u32)) -> Option<Matrix> {
+        let f = unit.frag;
+        (f > 0 && pixels.is_multiple_of(f) && channels.is_multiple_of(f)).then(|| Matrix {
+            tm: pixels / f,
+            tn: channels / f,
+            subgroup: unit.subgroup,
+            frag: f,
+        })
+    }
     /// Refuses shapes the kernel is not generated for; says which rule a shape breaks.
     pub fn check(&self) -> Result<()> {
         let bad = |why: &str| Err(Error::InvalidArgument(format!("conv matrix {self}: {why}")));
-        if !(1..=4).contains(&self.tm) || !(1..=4).contains(&self.tn) {
-            return bad("expected 1..=4 16-pixel and 16-channel blocks");
+        if self.frag != 8 && self.frag != 16 {
+            return bad("expected fragments of 8 or 16 (k8 or k16)");
+        }
+        if !(1..=8).contains(&self.tm) || !(1..=8).contains(&self.tn) || self.tm * self.tn > 16 {
+            return bad("expected 1..=8 fragment blocks of pixels and of channels, at most 16 accumulators");
         }
         if !self.subgroup.is_power_of_two() || !(4..=128).contains(&self.subgroup) {
             return bad("expected a subgroup of a power of two in 4..=128 invocations");
@@ -144,14 +171,16 @@ impl Matrix {
 }
 
 impl fmt::Display for Matrix {
-    /// `matrix-m32n32-s32`: pixels x channels per workgroup, subgroup size.
+    /// `matrix-m32n32-k16-s32`: pixels x channels per workgroup, fragment side (the GEMM's K
+    /// step), subgroup size.
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "matrix-m{}n{}-s{}", self.pixels(), self.channels(), self.subgroup)
+        write!(f, "matrix-m{}n{}-k{}-s{}", self.pixels(), self.channels(), self.frag, self.subgroup)
     }
 }
 
-/// The cooperative-matrix shapes the tuner times, in 16x16 blocks (pixels, channels).
-pub const MATRICES: [(u32, u32); 3] = [(2, 2), (4, 2), (2, 1)];
+/// The cooperative-matrix shapes the tuner times, pixels x channels per workgroup (in fragments of
+/// the adapter's side).
+pub const MATRICES: [(u32, u32); 3] = [(32, 32), (64, 32), (32, 16)];
 
 /// The conv kernel of one layer.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -161,7 +190,7 @@ pub enum ConvKernel {
     /// Workgroup tiles staged in workgroup memory (`kernels/conv_tiled.wgsl`).
     Tiled(Block),
     /// Cooperative matrices, f16 only (`kernels/conv_matrix.wgsl`): a tuning candidate where the
-    /// adapter offers 16x16x16 f16 x f16 + f32 matrices and a fixed subgroup size.
+    /// adapter offers square f16 x f16 + f32 matrices and a fixed subgroup size ([`MatrixUnit`]).
     Matrix(Matrix),
 }
 
@@ -214,7 +243,9 @@ impl FromStr for ConvKernel {
     /// Parses what [`fmt::Display`] writes (and checks it).
     fn from_str(s: &str) -> Result<Self> {
         let bad = || {
-            Error::InvalidArgument(format!("conv kernel: expected register-pxPcoC-wWnN, tiled-mMnN-tAxB-kK or matrix-mMnN-sS, found '{s}'"))
+            Error::InvalidArgument(format!(
+                "conv kernel: expected register-pxPcoC-wWnN, tiled-mMnN-tAxB-kK or matrix-mMnN-kK-sS, found '{s}'"
+            ))
         };
         let nums = |rest: &str, keys: &[&str]| -> Option<Vec<u32>> {
             let mut out = Vec::new();
@@ -247,11 +278,9 @@ impl FromStr for ConvKernel {
             }
             ConvKernel::Tiled(b)
         } else if let Some(rest) = s.strip_prefix("matrix-") {
-            let v = nums(rest, &["m", "n", "-s"]).ok_or_else(bad)?;
-            if v[0] % 16 != 0 || v[1] % 16 != 0 {
-                return Err(bad());
-            }
-            ConvKernel::Matrix(Matrix { tm: v[0] / 16, tn: v[1] / 16, subgroup: v[2] })
+            let v = nums(rest, &["m", "n", "-k", "-s"]).ok_or_else(bad)?;
+            let unit = MatrixUnit { subgroup: v[3], frag: v[2] };
+            ConvKernel::Matrix(Matrix::on(unit, (v[0], v[1])).ok_or_else(bad)?)
         } else {
             return Err(bad());
         };
@@ -290,9 +319,9 @@ pub const BLOCKS: [Block; 10] = [
 ];
 
 /// Every kernel the tuner considers for `layer` on an adapter whose register default is `tiles`;
-/// `matrix_subgroup`: the subgroup size where the cooperative-matrix kernel can run (f16 on an
-/// adapter with 16x16x16 f16 matrices and a fixed subgroup size), else `None`.
-pub fn candidates(layer: &Layer, tiles: Tiles, matrix_subgroup: Option<u32>) -> Vec<ConvKernel> {
+/// `matrix`: the adapter's matrix units where the cooperative-matrix kernel can run (f16 on an
+/// adapter with square f16 x f16 + f32 matrices and a fixed subgroup size), else `None`.
+pub fn candidates(layer: &Layer, tiles: Tiles, matrix: Option<MatrixUnit>) -> Vec<ConvKernel> {
     let mut list = vec![ConvKernel::Register(tiles)];
     for t in [Tiles::SOFTWARE, Tiles::HARDWARE] {
         if t != tiles {
@@ -302,8 +331,8 @@ pub fn candidates(layer: &Layer, tiles: Tiles, matrix_subgroup: Option<u32>) -> 
     // Blocks far wider than the layer's channels waste most of their work.
     let channels = layer.output.channels as u32;
     list.extend(BLOCKS.iter().filter(|b| b.channels() <= channels.next_power_of_two().max(16)).map(|b| ConvKernel::Tiled(*b)));
-    if let Some(subgroup) = matrix_subgroup {
-        let shapes = MATRICES.iter().map(|&(tm, tn)| Matrix { tm, tn, subgroup });
+    if let Some(unit) = matrix {
+        let shapes = MATRICES.iter().filter_map(|&shape| Matrix::on(unit, shape));
         list.extend(shapes.filter(|m| m.channels() <= channels.next_power_of_two().max(16) && m.check().is_ok()).map(ConvKernel::Matrix));
     }
     list
@@ -352,7 +381,10 @@ mod tests {
     fn names_round_trip_and_bad_names_are_refused() {
         let mut all: Vec<ConvKernel> = BLOCKS.iter().map(|b| ConvKernel::Tiled(*b)).collect();
         all.extend([Tiles::SOFTWARE, Tiles::HARDWARE, Tiles { px: 3, cov: 3, window_px: 5, narrow_cov: 1 }].map(ConvKernel::Register));
-        all.extend(MATRICES.iter().map(|&(tm, tn)| ConvKernel::Matrix(Matrix { tm, tn, subgroup: 32 })));
+        for unit in [MatrixUnit { subgroup: 32, frag: 16 }, MatrixUnit { subgroup: 8, frag: 8 }] {
+            let shapes = MATRICES.iter().map(|&shape| Matrix::on(unit, shape).unwrap());
+            all.extend(shapes.filter(|m| m.check().is_ok()).map(ConvKernel::Matrix));
+        }
         for k in all {
             assert_eq!(k.to_string().parse::<ConvKernel>().unwrap(), k, "{k}");
         }
@@ -366,10 +398,14 @@ mod tests {
             "tiled-m64n32-t4x8-k16x",
             "tiled-m64n32-t4x8-k16-dbx",
             "tiled-m64n32-t4x8-k16db",
-            "matrix-m24n32-s32",
-            "matrix-m32n32-s24",
-            "matrix-m80n16-s32",
-            "matrix-m64n64-s32",
+            "matrix-m32n32-s32",
+            "matrix-m24n32-k16-s32",
+            "matrix-m32n32-k16-s24",
+            "matrix-m144n16-k16-s32",
+            "matrix-m64n64-k16-s32",
+            "matrix-m32n32-k12-s32",
+            "matrix-m32n32-k0-s32",
+            "matrix-m128n16-k8-s8",
         ] {
             assert!(bad.parse::<ConvKernel>().is_err(), "{bad}");
         }
