@@ -128,6 +128,40 @@ fn every_op_on_the_gpu_at_f16_stays_close_to_pytorch() {
     }
 }
 
+/// The same single-op cases at f16 on the cooperative-matrix kernel, every shape the tuner times,
+/// where the adapter has matrix units (lavapipe of Mesa 26, tools/lavapipe-next/; a real GPU): the
+/// odd shapes, dilations, transposed convs and channel tails the nets never reach with whole
+/// fragments. Elsewhere (CI's Mesa 22 lavapipe) nothing can run it, and the test says so.
+#[test]
+fn every_op_on_the_matrix_units_at_f16_stays_close_to_pytorch() {
+    use safeuav::gpu::select::MATRICES;
+    use safeuav::gpu::Matrix;
+    let cases = op_cases();
+    let Some(probe) = gpu_engine(&cases[0], Precision::F16, &KernelConfig::default()) else { return };
+    let Some(unit) = probe.gpu().matrix else {
+        // tools/lavapipe-next/run.sh sets it: there the adapter must have them.
+        assert!(std::env::var("SAFEUAV_REQUIRE_MATRIX").as_deref() != Ok("1"), "{} has no cooperative matrices", probe.adapter().name);
+        eprintln!("skipped: {} has no cooperative matrices wgpu maps", probe.adapter().name);
+        return;
+    };
+    let shapes: Vec<Matrix> = MATRICES.iter().filter_map(|&s| Matrix::on(unit, s)).filter(|m| m.check().is_ok()).collect();
+    assert!(!shapes.is_empty(), "{unit:?}: no matrix shape to time");
+    for m in shapes {
+        let kernels = KernelConfig { matrix: Some(m), ..Default::default() };
+        for case in &cases {
+            let mut gpu = gpu_engine(case, Precision::F16, &kernels).unwrap();
+            if let Some((t, s)) = &case.skip {
+                gpu.write_tensor(*t, s).unwrap();
+            }
+            let mut got = vec![f32::NAN; case.output.len()];
+            gpu.run(safeuav::gpu::GpuInput::F32(&case.input), safeuav::Output::F32(&mut got)).unwrap();
+            let a = Agreement::of(&got, &case.output, 1);
+            eprintln!("{} {m}: vs PyTorch {a}", case.name);
+            assert!(a.nmse <= 1e-4, "{} ({m}) at f16 vs PyTorch: {a}", case.name);
+        }
+    }
+}
+
 /// A hand-made plan the kernels cannot run safely is an error, not a write past a buffer: a slice
 /// beyond its tensor, a pool larger than its input, a layer writing what it reads.
 #[test]
