@@ -160,3 +160,33 @@ fn every_tile_shape_matches_the_cpu_reference() {
         Ok(_) => panic!("a zero-pixel tile was accepted"),
     }
 }
+
+/// The cooperative-matrix kernel (f16) runs both nets as PyTorch does, at every shape the tuner
+/// times on the adapter's matrix units, to the tolerance of the other f16 kernels: only where the
+/// adapter has them (lavapipe of Mesa 26, tools/lavapipe-next/; a real GPU). Elsewhere, CI's
+/// Mesa 22 lavapipe among them, it says it skipped; SAFEUAV_REQUIRE_MATRIX=1 makes that a failure.
+#[test]
+fn the_matrix_kernel_runs_both_nets_as_pytorch_does_at_f16() {
+    use safeuav::gpu::{select::MATRICES, Matrix};
+    for (case, model, config, _) in batch2_cases() {
+        let probe = EngineConfig { backend: Backend::Gpu, precision: Precision::F16, ..config.clone() };
+        let Some(probe) = common::engine_or_skip(&model, &probe) else { return };
+        let Some(unit) = probe.gpu().and_then(|g| g.matrix) else {
+            assert!(std::env::var("SAFEUAV_REQUIRE_MATRIX").as_deref() != Ok("1"), "{}: no cooperative matrices", probe.device());
+            eprintln!("skipped: {} has no cooperative matrices wgpu maps", probe.device());
+            return;
+        };
+        for m in MATRICES.iter().filter_map(|&s| Matrix::on(unit, s)).filter(|m| m.check().is_ok()) {
+            let config = EngineConfig { backend: Backend::Gpu, precision: Precision::F16, matrix: Some(m), ..config.clone() };
+            let mut gpu = Engine::new(&model, &config).unwrap();
+            let mut got = vec![0.0; case.output.len()];
+            gpu.run(&case.input, &mut got).unwrap();
+            let a = Agreement::of(&got, &case.output, case.cout);
+            eprintln!("{} {m}: vs PyTorch {a}", case.name);
+            assert!(a.nmse <= 1e-4, "{} {m}: vs PyTorch {a}", case.name);
+            if case.cout == 3 {
+                assert!(a.argmax >= 0.995, "{} {m}: vs PyTorch {a}", case.name);
+            }
+        }
+    }
+}

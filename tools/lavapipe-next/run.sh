@@ -20,9 +20,9 @@ if ! [ -e "$root/.ready" ]; then
 fi
 chroot "$root" dpkg-query -W -f='lavapipe-next: ${Package} ${Version}\n' mesa-vulkan-drivers
 
-# The two tests that run the matrix kernel, built as `cargo test` builds them; the fixtures at the
+# The three tests that run the matrix kernel, built as `cargo test` builds them; the fixtures at the
 # path the binaries were compiled with (CARGO_MANIFEST_DIR).
-bins=$(cargo test --locked --no-run --test tuning --test ops --message-format=json 2>/dev/null \
+bins=$(cargo test --locked --no-run --test tuning --test ops --test gpu_golden --message-format=json 2>/dev/null \
     | sed -n 's/.*"executable":"\([^"]*\)".*/\1/p')
 mkdir -p "$root/opt/safeuav" "$root$PWD/tests"
 rm -rf "$root$PWD/tests/fixtures" && cp -r tests/fixtures "$root$PWD/tests/fixtures"
@@ -30,3 +30,4 @@ for b in $bins; do cp "$b" "$root/opt/safeuav/$(basename "$b" | sed 's/-[0-9a-f]
 run() { chroot "$root" env XDG_RUNTIME_DIR=/tmp SAFEUAV_REQUIRE_GPU=1 SAFEUAV_REQUIRE_MATRIX=1 "$@"; }
 run /opt/safeuav/tuning the_cooperative_matrix_kernel_matches_the_reference_or_is_refused --exact --nocapture
 run /opt/safeuav/ops every_op_on_the_matrix_units_at_f16_stays_close_to_pytorch --exact
+run /opt/safeuav/gpu_golden the_matrix_kernel_runs_both_nets_as_pytorch_does_at_f16 --exact --nocapture
