@@ -6,6 +6,7 @@
 //! frame pays a shader compile.
 
 mod autotune;
+mod conv_build;
 mod device;
 mod frame;
 mod kernels;
