@@ -107,13 +107,14 @@ fn gpu_engine(case: &common::OpCase, precision: Precision, kernels: &KernelConfi
 
 /// The f16 kernels on one-op plans, whose input and output tensors stay f32: the weights must be
 /// read as the f16 they were uploaded as (a plan without any f16 activation once read them as f32).
-/// Same tolerance as the whole nets at f16 (tests/gpu_golden.rs).
+/// Same tolerance as the whole nets at f16 (tests/gpu_golden.rs). The adapter's default kernels and
+/// every tiled block the tuner can choose, single and double-buffered.
 #[test]
 fn every_op_on_the_gpu_at_f16_stays_close_to_pytorch() {
-    let tiled = KernelConfig { block: Some(safeuav::gpu::Block::WIDE), ..Default::default() };
-    let double = KernelConfig { block: Some(safeuav::gpu::Block::WIDE.doubled()), ..Default::default() };
+    let mut configs = vec![KernelConfig::default()];
+    configs.extend(safeuav::gpu::select::BLOCKS.iter().map(|&b| KernelConfig { block: Some(b), ..Default::default() }));
     for case in op_cases() {
-        for kernels in [&KernelConfig::default(), &tiled, &double] {
+        for kernels in &configs {
             let Some(mut gpu) = gpu_engine(&case, Precision::F16, kernels) else {
                 return;
             };
