@@ -168,7 +168,9 @@ fn every_tile_shape_matches_the_cpu_reference() {
 #[test]
 fn the_matrix_kernel_runs_both_nets_as_pytorch_does_at_f16() {
     use safeuav::gpu::{select::MATRICES, Matrix};
-    for (case, model, config, _) in batch2_cases() {
+    let cases = batch2_cases();
+    assert!(cases.iter().any(|c| c.0.name.starts_with("large")) && cases.iter().any(|c| c.0.name.starts_with("small")));
+    for (case, model, config, _) in cases {
         let probe = EngineConfig { backend: Backend::Gpu, precision: Precision::F16, ..config.clone() };
         let Some(probe) = common::engine_or_skip(&model, &probe) else { return };
         let Some(unit) = probe.gpu().and_then(|g| g.matrix) else {
@@ -176,7 +178,9 @@ fn the_matrix_kernel_runs_both_nets_as_pytorch_does_at_f16() {
             eprintln!("skipped: {} has no cooperative matrices wgpu maps", probe.device());
             return;
         };
-        for m in MATRICES.iter().filter_map(|&s| Matrix::on(unit, s)).filter(|m| m.check().is_ok()) {
+        let shapes: Vec<Matrix> = MATRICES.iter().filter_map(|&s| Matrix::on(unit, s)).filter(|m| m.check().is_ok()).collect();
+        assert!(!shapes.is_empty(), "{unit:?}: no matrix shape to time");
+        for m in shapes {
             let config = EngineConfig { backend: Backend::Gpu, precision: Precision::F16, matrix: Some(m), ..config.clone() };
             let mut gpu = Engine::new(&model, &config).unwrap();
             let mut got = vec![0.0; case.output.len()];

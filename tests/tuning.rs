@@ -100,6 +100,31 @@ fn tuning_times_every_candidate_caches_the_fastest_and_a_bad_cache_never_fails()
         // Read only: the bad file is left alone.
         assert_eq!(std::fs::read_to_string(&p).unwrap(), contents, "{name}");
     }
+    // Matrix kernels this adapter cannot run (a cache from another machine, or edited): at f32
+    // never, at f16 only on the adapter's own units (k16-s32 is no lavapipe's): a warning, defaults.
+    let every_kernel = |text: &str, kernel: &str| -> String {
+        let mut parts = text.split("\"kernel\": \"");
+        let mut out = parts.next().unwrap().to_string();
+        for p in parts {
+            out += &format!("\"kernel\": \"{kernel}{}", &p[p.find('"').unwrap()..]);
+        }
+        out
+    };
+    let matrix = every_kernel(&text, "matrix-m32n32-k16-s32");
+    for (name, contents, precision) in [
+        ("matrix-f32", matrix.clone(), Precision::F32),
+        ("matrix-f16", matrix.replace("\"precision\": \"f32\"", "\"precision\": \"f16\""), Precision::F16),
+    ] {
+        assert!(contents.contains("matrix-m32n32-k16-s32") && contents != text, "{name}");
+        let p = dir.join(format!("{name}.json"));
+        std::fs::write(&p, &contents).unwrap();
+        let mut e = Engine::new(&model, &EngineConfig { precision, ..config(cached(&p)) }).unwrap();
+        let w = e.warnings().join("\n");
+        assert!(w.contains("matrix-m32n32-k16-s32 ignored"), "{name}: {w}");
+        let g = e.gpu_engine().unwrap();
+        assert!(g.choices().iter().all(|c| c.source == Source::Default), "{name}");
+        let _ = run(&mut e, &input);
+    }
     // A folder where the cache should be: a warning, never a failure.
     let folder = dir.join("folder.json");
     std::fs::create_dir_all(&folder).unwrap();
@@ -222,6 +247,7 @@ fn the_cooperative_matrix_kernel_matches_the_reference_or_is_refused() {
     };
     let f16 = |m: Matrix| EngineConfig { precision: Precision::F16, matrix: Some(m), ..config(Tuning::Off) };
     let mut ran = 0;
+    let offered = probe.gpu().and_then(|g| g.matrix);
     for frag in [8, 16] {
         for subgroup in [8, 16, 32, 64] {
             // The shapes the tuner would time on such units (it skips those check() refuses).
@@ -230,10 +256,13 @@ fn the_cooperative_matrix_kernel_matches_the_reference_or_is_refused() {
                 match Engine::new(&model, &f16(m)) {
                     Err(e @ Error::InvalidArgument(_)) => {
                         let e = e.to_string();
+                        // Refused only where it is not the adapter's own unit, saying why.
+                        assert!(offered != Some(MatrixUnit { subgroup, frag }), "{m} on its own units: {e}");
                         assert!(e.contains("cooperative matrices") || e.contains("subgroups of"), "{m}: {e}");
                     }
                     Err(e) => panic!("{m}: {e}"),
                     Ok(mut e) => {
+                        assert_eq!(offered, Some(MatrixUnit { subgroup, frag }), "{m} ran on other units");
                         let got = run(&mut e, &input);
                         let a = Agreement::of(&got, &reference, 3);
                         eprintln!("{m} on {}: vs CPU {a}", e.device());
@@ -245,7 +274,7 @@ fn the_cooperative_matrix_kernel_matches_the_reference_or_is_refused() {
         }
     }
     // Where the adapter says it has the units, the kernel must have run on them.
-    match probe.gpu().and_then(|g| g.matrix) {
+    match offered {
         Some(unit) => assert!(ran > 0, "the adapter offers {unit:?} but no matrix shape ran"),
         // tools/lavapipe-next/run.sh sets it: there the adapter must have them.
         None => assert!(std::env::var("SAFEUAV_REQUIRE_MATRIX").as_deref() != Ok("1"), "{}: no cooperative matrices", probe.device()),

@@ -17,8 +17,10 @@ pub fn adapter_key(gpu: &Gpu) -> String {
     describe(&gpu.info)
 }
 
-/// The first choice of every conv layer (`None` for pools): forced, else cached, else default.
-pub fn initial(gpu: &Gpu, plan: &Plan, cache: &Cache, dtype: DType) -> Vec<Option<LayerChoice>> {
+/// The first choice of every conv layer (`None` for pools): forced, else cached, else default. A
+/// cached kernel this adapter cannot run (a matrix kernel of other fragments or subgroups, or none
+/// here, or at f32: a cache copied between machines or edited) is left out with a warning.
+pub fn initial(gpu: &Gpu, plan: &Plan, cache: &Cache, dtype: DType, warnings: &mut Vec<String>) -> Vec<Option<LayerChoice>> {
     let adapter = adapter_key(gpu);
     plan.layers
         .iter()
@@ -28,7 +30,14 @@ pub fn initial(gpu: &Gpu, plan: &Plan, cache: &Cache, dtype: DType) -> Vec<Optio
                 return None;
             }
             let shape = select::shape_key(layer, plan.config.batch);
-            let (kernel, source) = match (gpu.forced, cache.get(&adapter, dtype.name(), &shape)) {
+            let cached = cache.get(&adapter, dtype.name(), &shape).filter(|&k| match runs_here(gpu, k, dtype) {
+                Ok(()) => true,
+                Err(why) => {
+                    warnings.push(format!("tuning cache: {} ({shape}): {k} ignored: {why}", layer.name));
+                    false
+                }
+            });
+            let (kernel, source) = match (gpu.forced, cached) {
                 (Some(k), _) => (k, Source::Forced),
                 (None, Some(k)) => (k, Source::Cache),
                 (None, None) => (select::default_kernel(layer, gpu.tiles, gpu.software()), Source::Default),
@@ -36,6 +45,20 @@ pub fn initial(gpu: &Gpu, plan: &Plan, cache: &Cache, dtype: DType) -> Vec<Optio
             Some(LayerChoice { layer: i, name: layer.name.clone(), shape, kernel, source, timings: Vec::new() })
         })
         .collect()
+}
+
+/// Whether `kernel` can run on this adapter at `dtype`: every register and tiled shape can; a
+/// matrix kernel only at f16 on the adapter's own matrix units.
+fn runs_here(gpu: &Gpu, kernel: ConvKernel, dtype: DType) -> std::result::Result<(), String> {
+    let ConvKernel::Matrix(m) = kernel else { return Ok(()) };
+    if dtype != DType::F16 {
+        return Err("cooperative matrices compute in f16".into());
+    }
+    match gpu.matrix {
+        Some(u) if (u.subgroup, u.frag) == (m.subgroup, m.frag) => Ok(()),
+        Some(u) => Err(format!("this adapter's matrix units have k{} fragments and subgroups of {}", u.frag, u.subgroup)),
+        None => Err("this adapter has no cooperative matrices".into()),
+    }
 }
 
 /// Repeats per candidate after one untimed run (which also compiles lazily-compiling drivers).

@@ -59,7 +59,7 @@ pub struct Gpu {
     pub forced: Option<ConvKernel>,
     /// Where the cooperative-matrix kernel can run at f16: the adapter offers square f16 x f16 +
     /// f32 matrices of 16 or 8 (`EXPERIMENTAL_COOPERATIVE_MATRIX`, granted) and one fixed subgroup
-    /// size. `None` elsewhere (lavapipe before Mesa 24.x among them).
+    /// size. `None` elsewhere (lavapipe of Mesa 22 among them; Mesa 26's has 8x8x8).
     pub matrix: Option<MatrixUnit>,
     /// How engines on it use the tuning cache.
     pub tuning: Tuning,

@@ -216,7 +216,7 @@ impl GpuEngine {
         }
         let mut warnings = Vec::new();
         let mut cache = tuning::Cache::load(gpu.tuning.cache_path(), &mut warnings);
-        let mut choices = autotune::initial(&gpu, &plan, &cache, weight_type);
+        let mut choices = autotune::initial(&gpu, &plan, &cache, weight_type, &mut warnings);
         let c = plan.config;
         let pixels = (c.batch * c.height * c.width) as u64;
         let weight_bytes: u64 =

@@ -174,7 +174,9 @@ impl fmt::Display for Matrix {
     /// `matrix-m32n32-k16-s32`: pixels x channels per workgroup, fragment side (the GEMM's K
     /// step), subgroup size.
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "matrix-m{}n{}-k{}-s{}", self.pixels(), self.channels(), self.frag, self.subgroup)
+        // In u64: check() names a shape by this before it has refused fields whose product overflows.
+        let (frag, tm, tn) = (u64::from(self.frag), u64::from(self.tm), u64::from(self.tn));
+        write!(f, "matrix-m{}n{}-k{}-s{}", frag * tm, frag * tn, self.frag, self.subgroup)
     }
 }
 
@@ -412,6 +414,9 @@ mod tests {
         for b in BLOCKS {
             b.check().unwrap();
         }
+        // From the API (no name to parse): refused with its name, no overflow on the way.
+        let huge = Matrix { tm: 1 << 29, tn: 1, subgroup: 32, frag: 16 };
+        assert!(huge.check().unwrap_err().to_string().contains("matrix-m8589934592n16-k16-s32"));
         assert!(Block { wm: 16, tm: 8, tn: 4, bk: 64, double: false }.check().unwrap_err().to_string().contains("workgroup memory"));
         // One buffer fits, two do not.
         let big = Block { wm: 16, tm: 4, tn: 2, bk: 32, double: false };

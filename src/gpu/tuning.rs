@@ -129,7 +129,7 @@ struct Entry {
 pub fn kernels_hash() -> String {
     use sha2::Digest;
     let mut h = sha2::Sha256::new();
-    for s in [kernels::CONV_COMMON, kernels::CONV, kernels::CONV_TILED] {
+    for s in [kernels::CONV_COMMON, kernels::CONV, kernels::CONV_TILED, kernels::CONV_MATRIX] {
         h.update(s.as_bytes());
     }
     h.finalize().iter().take(8).map(|b| format!("{b:02x}")).collect()

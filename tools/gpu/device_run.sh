@@ -52,8 +52,8 @@ if [ "$PEERS" = on ]; then
     [ -f "$OUT/gpu_peers.json" ] || cp .dev/peers/gpu_peers.json "$OUT/" 2>/dev/null || true
 fi
 
-# The cooperative-matrix kernel against the CPU reference, f16, every shape (refused, with the
-# reason, where the driver offers no 16x16x16 f16 matrices).
+# The cooperative-matrix kernel against the CPU reference, f16, every shape on the adapter's units
+# (refused, with what the driver offers instead, where it has no 16x16x16 or 8x8x8 f16 matrices).
 if [ -x .dev/tuning-test ]; then
     step 60 "cooperative-matrix test" env SAFEUAV_REQUIRE_GPU=1 .dev/tuning-test the_cooperative_matrix_kernel --nocapture
 fi

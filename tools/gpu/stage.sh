@@ -7,7 +7,8 @@ grep -qx '/.dev/' .git/info/exclude || echo /.dev/ >> .git/info/exclude
 mkdir -p .dev/gl /tmp/amd64/partial
 cp target/release/safeuav .dev/
 # The tuning test binary: it runs the cooperative-matrix kernel against the CPU reference where the
-# adapter has cooperative matrices (no test here can: lavapipe has none).
+# adapter has cooperative matrices (here only Mesa 26's lavapipe has them, 8x8x8 emulated:
+# tools/lavapipe-next/; a GPU's 16x16x16 tensor-core path runs only there).
 test_bin=$(cargo test --release --no-run --test tuning --message-format=json 2>/dev/null \
     | sed -n 's/.*"executable":"\([^"]*\)".*/\1/p' | tail -1)
 cp "$test_bin" .dev/tuning-test
