@@ -49,6 +49,15 @@ fn whole_nets_f32_match_pytorch_and_the_cpu_reference() {
     }
 }
 
+/// The f16 tolerance of a whole net against PyTorch: nmse, and for HVO the per-pixel class.
+fn assert_f16_close(what: &str, a: &Agreement, cout: usize) {
+    eprintln!("{what} f16 vs PyTorch: {a}");
+    assert!(a.nmse <= 1e-4, "{what}: {a}");
+    if cout == 3 {
+        assert!(a.argmax >= 0.995, "{what}: {a}");
+    }
+}
+
 #[test]
 fn whole_nets_f16_stay_close() {
     for case in net_cases() {
@@ -58,12 +67,7 @@ fn whole_nets_f16_stay_close() {
         };
         let mut got = vec![0.0; case.output.len()];
         gpu.run(&case.input, &mut got).unwrap();
-        let a = Agreement::of(&got, &case.output, case.cout);
-        eprintln!("{} f16: {a}", case.name);
-        assert!(a.nmse <= 1e-4, "{}: {a}", case.name);
-        if case.cout == 3 {
-            assert!(a.argmax >= 0.995, "{}: {a}", case.name);
-        }
+        assert_f16_close(&case.name, &Agreement::of(&got, &case.output, case.cout), case.cout);
     }
 }
 
@@ -167,30 +171,21 @@ fn every_tile_shape_matches_the_cpu_reference() {
 /// Mesa 22 lavapipe among them, it says it skipped; SAFEUAV_REQUIRE_MATRIX=1 makes that a failure.
 #[test]
 fn the_matrix_kernel_runs_both_nets_as_pytorch_does_at_f16() {
-    use safeuav::gpu::{select::MATRICES, Matrix};
+    use safeuav::gpu::{select, Matrix};
     let cases = batch2_cases();
     assert!(cases.iter().any(|c| c.0.name.starts_with("large")) && cases.iter().any(|c| c.0.name.starts_with("small")));
     for (case, model, config, _) in cases {
         let probe = EngineConfig { backend: Backend::Gpu, precision: Precision::F16, ..config.clone() };
         let Some(probe) = common::engine_or_skip(&model, &probe) else { return };
-        let Some(unit) = probe.gpu().and_then(|g| g.matrix) else {
-            assert!(std::env::var("SAFEUAV_REQUIRE_MATRIX").as_deref() != Ok("1"), "{}: no cooperative matrices", probe.device());
-            eprintln!("skipped: {} has no cooperative matrices wgpu maps", probe.device());
-            return;
-        };
-        let shapes: Vec<Matrix> = MATRICES.iter().filter_map(|&s| Matrix::on(unit, s)).filter(|m| m.check().is_ok()).collect();
+        let Some(unit) = common::matrix_unit_or_skip(probe.gpu().expect("a GPU engine")) else { return };
+        let shapes: Vec<Matrix> = select::matrix_shapes(unit).collect();
         assert!(!shapes.is_empty(), "{unit:?}: no matrix shape to time");
         for m in shapes {
             let config = EngineConfig { backend: Backend::Gpu, precision: Precision::F16, matrix: Some(m), ..config.clone() };
             let mut gpu = Engine::new(&model, &config).unwrap();
             let mut got = vec![0.0; case.output.len()];
             gpu.run(&case.input, &mut got).unwrap();
-            let a = Agreement::of(&got, &case.output, case.cout);
-            eprintln!("{} {m}: vs PyTorch {a}", case.name);
-            assert!(a.nmse <= 1e-4, "{} {m}: vs PyTorch {a}", case.name);
-            if case.cout == 3 {
-                assert!(a.argmax >= 0.995, "{} {m}: vs PyTorch {a}", case.name);
-            }
+            assert_f16_close(&format!("{} {m}", case.name), &Agreement::of(&got, &case.output, case.cout), case.cout);
         }
     }
 }

@@ -135,17 +135,11 @@ fn every_op_on_the_gpu_at_f16_stays_close_to_pytorch() {
 /// fragments. Elsewhere (CI's Mesa 22 lavapipe) nothing can run it, and the test says so.
 #[test]
 fn every_op_on_the_matrix_units_at_f16_stays_close_to_pytorch() {
-    use safeuav::gpu::select::MATRICES;
-    use safeuav::gpu::Matrix;
+    use safeuav::gpu::{select, Matrix};
     let cases = op_cases();
     let Some(probe) = gpu_engine(&cases[0], Precision::F16, &KernelConfig::default()) else { return };
-    let Some(unit) = probe.gpu().matrix else {
-        // tools/lavapipe-next/run.sh sets it: there the adapter must have them.
-        assert!(std::env::var("SAFEUAV_REQUIRE_MATRIX").as_deref() != Ok("1"), "{} has no cooperative matrices", probe.adapter().name);
-        eprintln!("skipped: {} has no cooperative matrices wgpu maps", probe.adapter().name);
-        return;
-    };
-    let shapes: Vec<Matrix> = MATRICES.iter().filter_map(|&s| Matrix::on(unit, s)).filter(|m| m.check().is_ok()).collect();
+    let Some(unit) = common::matrix_unit_or_skip(probe.gpu()) else { return };
+    let shapes: Vec<Matrix> = select::matrix_shapes(unit).collect();
     assert!(!shapes.is_empty(), "{unit:?}: no matrix shape to time");
     for m in shapes {
         let kernels = KernelConfig { matrix: Some(m), ..Default::default() };

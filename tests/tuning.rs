@@ -250,9 +250,8 @@ fn the_cooperative_matrix_kernel_matches_the_reference_or_is_refused() {
     let offered = probe.gpu().and_then(|g| g.matrix);
     for frag in [8, 16] {
         for subgroup in [8, 16, 32, 64] {
-            // The shapes the tuner would time on such units (it skips those check() refuses).
-            let shapes = safeuav::gpu::select::MATRICES.iter().filter_map(|&s| Matrix::on(MatrixUnit { subgroup, frag }, s));
-            for m in shapes.filter(|m| m.check().is_ok()) {
+            // The shapes the tuner would time on such units.
+            for m in safeuav::gpu::select::matrix_shapes(MatrixUnit { subgroup, frag }) {
                 match Engine::new(&model, &f16(m)) {
                     Err(e @ Error::InvalidArgument(_)) => {
                         let e = e.to_string();

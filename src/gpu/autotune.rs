@@ -55,7 +55,7 @@ fn runs_here(gpu: &Gpu, kernel: ConvKernel, dtype: DType) -> std::result::Result
         return Err("cooperative matrices compute in f16".into());
     }
     match gpu.matrix {
-        Some(u) if (u.subgroup, u.frag) == (m.subgroup, m.frag) => Ok(()),
+        Some(u) if u == m.unit() => Ok(()),
         Some(u) => Err(format!("this adapter's matrix units have k{} fragments and subgroups of {}", u.frag, u.subgroup)),
         None => Err("this adapter has no cooperative matrices".into()),
     }

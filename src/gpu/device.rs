@@ -266,8 +266,7 @@ impl Gpu {
         let forced = given.first().copied();
         if let Some(ConvKernel::Matrix(m)) = forced {
             m.check()?;
-            let unit = MatrixUnit { subgroup: m.subgroup, frag: m.frag };
-            if matrix.as_ref() != Ok(&unit) {
+            if matrix.as_ref() != Ok(&m.unit()) {
                 return Err(Error::InvalidArgument(format!(
                     "conv kernel {m}: this adapter ({}) {}",
                     describe(&info),

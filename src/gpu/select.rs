@@ -141,6 +141,10 @@ impl Matrix {
         let (a, b, c) = self.tile_lens();
         2 * a + 2 * b + 4 * c
     }
+    /// The units it runs on: its subgroup size and fragment side.
+    pub fn unit(&self) -> MatrixUnit {
+        MatrixUnit { subgroup: self.subgroup, frag: self.frag }
+    }
     /// The shape of `pixels` x `channels` per workgroup on `unit`, if whole fragments make it.
     pub fn on(unit: MatrixUnit, (pixels, channels): (u32, u32)) -> Option<Matrix> {
         let f = unit.frag;
@@ -183,6 +187,12 @@ impl fmt::Display for Matrix {
 /// The cooperative-matrix shapes the tuner times, pixels x channels per workgroup (in fragments of
 /// the adapter's side).
 pub const MATRICES: [(u32, u32); 3] = [(32, 32), (64, 32), (32, 16)];
+
+/// The matrix kernels the tuner times on `unit`: each shape of [`MATRICES`] that whole fragments
+/// make and [`Matrix::check`] accepts (64x32 is 32 accumulators of 8x8: refused).
+pub fn matrix_shapes(unit: MatrixUnit) -> impl Iterator<Item = Matrix> {
+    MATRICES.iter().filter_map(move |&shape| Matrix::on(unit, shape)).filter(|m| m.check().is_ok())
+}
 
 /// The conv kernel of one layer.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -334,8 +344,7 @@ pub fn candidates(layer: &Layer, tiles: Tiles, matrix: Option<MatrixUnit>) -> Ve
     let channels = layer.output.channels as u32;
     list.extend(BLOCKS.iter().filter(|b| b.channels() <= channels.next_power_of_two().max(16)).map(|b| ConvKernel::Tiled(*b)));
     if let Some(unit) = matrix {
-        let shapes = MATRICES.iter().filter_map(|&shape| Matrix::on(unit, shape));
-        list.extend(shapes.filter(|m| m.channels() <= channels.next_power_of_two().max(16) && m.check().is_ok()).map(ConvKernel::Matrix));
+        list.extend(matrix_shapes(unit).filter(|m| m.channels() <= channels.next_power_of_two().max(16)).map(ConvKernel::Matrix));
     }
     list
 }
@@ -384,8 +393,7 @@ mod tests {
         let mut all: Vec<ConvKernel> = BLOCKS.iter().map(|b| ConvKernel::Tiled(*b)).collect();
         all.extend([Tiles::SOFTWARE, Tiles::HARDWARE, Tiles { px: 3, cov: 3, window_px: 5, narrow_cov: 1 }].map(ConvKernel::Register));
         for unit in [MatrixUnit { subgroup: 32, frag: 16 }, MatrixUnit { subgroup: 8, frag: 8 }] {
-            let shapes = MATRICES.iter().map(|&shape| Matrix::on(unit, shape).unwrap());
-            all.extend(shapes.filter(|m| m.check().is_ok()).map(ConvKernel::Matrix));
+            all.extend(matrix_shapes(unit).map(ConvKernel::Matrix));
         }
         for k in all {
             assert_eq!(k.to_string().parse::<ConvKernel>().unwrap(), k, "{k}");
