@@ -255,6 +255,7 @@ pub fn landing(data: &[u8]) {
             tilt_deg: float(&mut b) * 100.0,
             heading_deg: float(&mut b) * 360.0,
             position_m: [float(&mut b), float(&mut b), float(&mut b) * 100.0],
+            roll_deg: float(&mut b) * 20.0,
         });
         let homography: Vec<f64> = (0..9).map(|_| float(&mut b) as f64).collect();
         let cap = b.u8() as usize % 10;
@@ -266,8 +267,8 @@ pub fn landing(data: &[u8]) {
         let s = match b.u8() % 4 {
             0 => unsafe { suav_lander_extract(l, probs.as_ptr(), probs.len(), dp, dl, cam, sp, cap, &mut count, &mut status) },
             k => {
-                let motion =
-                    [suav_motion::SUAV_MOTION_UNKNOWN, suav_motion::SUAV_MOTION_HOMOGRAPHY, suav_motion::SUAV_MOTION_POSES][k as usize - 1];
+                // Mostly the three motions, sometimes any integer (refused, never undefined).
+                let motion = if b.u8() % 8 == 0 { b.u32() } else { k as u32 - 1 };
                 unsafe {
                     suav_lander_update(
                         l,
@@ -292,10 +293,23 @@ pub fn landing(data: &[u8]) {
         }
         assert!(count <= cap && count <= top, "{count} sites, cap {cap}, top {top}");
         assert!(count == 0 || status != suav_frame_status::SUAV_NO_SITE, "{count} sites with status 'no site'");
+        let min_p = if with_params { params.min_p_h } else { 0.5 };
         for s in &sites[..count] {
             assert!(s.x >= 0.0 && s.y >= 0.0 && s.x <= w as f32 && s.y <= h as f32, "{s:?}");
             assert!((0.0..=1.0).contains(&s.confidence) && s.score.is_finite() && s.radius_px.is_finite(), "{s:?}");
             assert!(!s.radius_m.is_infinite() && !s.distance_m.is_infinite(), "{s:?}");
+            // The current frame's own map vouches for every pixel within the site's clearance,
+            // whatever the fusion says: argmax H and P(H) at least the threshold.
+            let r = s.radius_px + 0.5 - 1e-3;
+            for y in 0..h as usize {
+                for x in 0..w as usize {
+                    if (x as f32 + 0.5 - s.x).hypot(y as f32 + 0.5 - s.y) < r {
+                        let p = &probs[(y * w as usize + x) * 3..][..3];
+                        let ok = p[0] >= min_p && p[0] > p[1] && p[0] > p[2];
+                        assert!(ok, "site {s:?} holds pixel ({x}, {y}) = {p:?} of this frame");
+                    }
+                }
+            }
         }
     }
     unsafe { suav_lander_destroy(l) };

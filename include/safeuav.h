@@ -141,15 +141,18 @@ typedef struct suav_landing_params {
                               evidence, however many metres they span, [0, 64] [3] */
 } suav_landing_params;
 
-/* fx <= 0 or NaN: no intrinsics (no bearings, no metres). altitude NaN: no pose (metres then need
- * depth). position NaN: no position (SUAV_MOTION_POSES needs it). Tilt from straight down, heading
- * anticlockwise from the world's x axis, world z up; no roll. Refused (SUAV_ERR_INVALID_ARGUMENT):
- * fx or fy outside [0.01, 1e7] pixels, |cx| or |cy| above 1e7, altitude above 1e5 m, tilt outside
- * [0, 90) degrees. */
+/* fx, fy, cx, cy all NaN: no intrinsics (no bearings, no metres). altitude NaN: no pose (metres then
+ * need depth). position all NaN: no position (SUAV_MOTION_POSES needs it). Tilt from straight down,
+ * heading anticlockwise from the world's x axis, world z up; roll_deg about the optical axis
+ * (right' = cos r right + sin r down; NaN reads as 0). Refused (SUAV_ERR_INVALID_ARGUMENT), never
+ * silently dropped: intrinsics or a position only partly given or not finite, fx or fy outside
+ * [0.01, 1e7] pixels, |cx| or |cy| above 1e7, altitude outside (0, 1e5] m, tilt outside [0, 90)
+ * degrees, |roll| above 45 degrees. */
 typedef struct suav_camera {
     float fx, fy, cx, cy;
     float altitude_m, tilt_deg, heading_deg;
     float position_m[3];
+    float roll_deg;
 } suav_camera;
 
 typedef struct suav_site {
@@ -168,6 +171,7 @@ typedef struct suav_site {
     float score;
 } suav_site;
 
+/* Ego-motion, passed as an int: any other value is SUAV_ERR_INVALID_ARGUMENT. */
 typedef enum suav_motion {
     SUAV_MOTION_UNKNOWN = 0,    /* hover / slow descent: a changed view resets the fusion */
     SUAV_MOTION_HOMOGRAPHY = 1, /* 9 doubles, row-major: previous frame's pixels to this frame's */
@@ -175,25 +179,60 @@ typedef enum suav_motion {
 } suav_motion;
 
 typedef enum suav_frame_status {
-    SUAV_NO_SITE = 0,  /* nowhere in view is known to be safe */
+    SUAV_NO_SITE = 0,  /* nowhere in view is known to be safe: suav_lander_reason says why */
     SUAV_CANDIDATE = 1,
-    SUAV_CONFIRMED = 2 /* the first site was found in confirm_frames consecutive frames */
+    SUAV_CONFIRMED = 2, /* the first site was found in confirm_frames consecutive frames */
+    SUAV_OUT_OF_DOMAIN = 3 /* the frame is outside the model's domain: no site, none kept through it */
 } suav_frame_status;
 
+/* Why a frame had no site (suav_lander_reason_code). */
+typedef enum suav_no_site_reason {
+    SUAV_REASON_NONE = 0,             /* the frame had sites (or none has run) */
+    SUAV_REASON_OUT_OF_DOMAIN = 1,
+    SUAV_REASON_UNKNOWN = 2,          /* probabilities not finite */
+    SUAV_REASON_HORIZON = 3,          /* every pixel above the horizon */
+    SUAV_REASON_LOW_P_H = 4,          /* no pixel with P(H) >= min_p_h */
+    SUAV_REASON_NOT_H = 5,            /* pixels with P(H) enough are not H (argmax) in this frame */
+    SUAV_REASON_NO_LAND = 6,          /* a no-land map covers what was left */
+    SUAV_REASON_SLOPE = 7,            /* depth: every pixel steep or without depth */
+    SUAV_REASON_CLEARANCE_METRES = 8, /* safe pixels, but no area clears the radius in metres */
+    SUAV_REASON_CLEARANCE_PIXELS = 9, /* safe pixels, but no area spans enough pixels */
+    SUAV_REASON_DISC_SLOPE = 10,      /* wide areas, but their fitted planes too steep (depth) */
+    SUAV_REASON_DISC_ROUGHNESS = 11,  /* wide areas, but too rough (depth) */
+    SUAV_REASON_OVERFLOW = 12         /* metres overflowed (absurd depth or intrinsics) */
+} suav_no_site_reason;
+
 void suav_landing_params_default(suav_landing_params *p);
-/* params NULL: defaults. */
+/* params NULL: defaults. A lander must be used from one thread at a time: a call on a lander that
+ * another thread's call is using is refused (SUAV_ERR_INVALID_ARGUMENT), never raced. */
 suav_status suav_lander_create(uint32_t height, uint32_t width, const suav_landing_params *params, suav_lander **out);
-/* One frame alone. probs: softmax [H, W, 3] (H, V, O), probs_len floats; a pixel whose
- * probabilities are not finite is unsafe. depth: NULL or [H, W] metres along the optical axis
- * (needs intrinsics). camera: NULL or the frame's. Up to sites_cap sites, best first. */
+/* One frame alone. probs: softmax probabilities [H, W, 3] (H, V, O), probs_len floats: each in [0, 1],
+ * each pixel's three summing to 1 within 0.01 (logits are refused: use suav_softmax, or
+ * suav_lander_run_rgb8); a pixel whose values are not finite is unknown, never safe. A pixel is safe
+ * only when its class is H and its P(H) >= min_p_h. depth: NULL or [H, W] metres along the optical
+ * axis (needs intrinsics). camera: NULL or the frame's. Up to sites_cap (>= 1) sites, best first. */
 suav_status suav_lander_extract(suav_lander *l, const float *probs, size_t probs_len, const float *depth, size_t depth_len,
                                 const suav_camera *camera, suav_site *sites, size_t sites_cap, size_t *n_sites,
                                 suav_frame_status *status);
-/* One frame of a sequence, fused with the previous ones (per-pixel log-odds, site tracks). */
+/* One frame of a sequence, fused with the previous ones (per-pixel log-odds, site tracks); the
+ * frame's own map rules pixels out at once, whatever the fusion says. motion: a suav_motion value. */
 suav_status suav_lander_update(suav_lander *l, const float *probs, size_t probs_len, const float *depth, size_t depth_len,
-                               const suav_camera *camera, suav_motion motion, const double *homography, suav_site *sites,
+                               const suav_camera *camera, uint32_t motion, const double *homography, suav_site *sites,
                                size_t sites_cap, size_t *n_sites, suav_frame_status *status);
-/* Softmax in place over each pixel's `channels` values: engine HVO logits to probabilities. */
+/* The whole per-frame job: runs the HVO engine e (built at the lander's size, batch 1) on one RGB8
+ * frame (height rows of row_stride_bytes), turns its output into probabilities and updates the
+ * lander's sequence with them, as suav_lander_update. */
+suav_status suav_lander_run_rgb8(suav_lander *l, suav_engine *e, const uint8_t *rgb, size_t row_stride_bytes, const float *depth,
+                                 size_t depth_len, const suav_camera *camera, uint32_t motion, const double *homography,
+                                 suav_site *sites, size_t sites_cap, size_t *n_sites, suav_frame_status *status);
+/* Why the lander's last frame had no site: a suav_no_site_reason (-1: not a live lander). */
+int32_t suav_lander_reason_code(const suav_lander *l);
+/* The same as one line with its numbers (e.g. "clearance-metres: 36 safe pixel(s), but no area clears
+ * 1.65 m: widest safe area 0.95 m (2.5 px)"), "" when it had sites; written NUL-terminated into buf
+ * (cap bytes, cut to fit). Returns the line's full length. */
+size_t suav_lander_reason(const suav_lander *l, char *buf, size_t cap);
+/* Softmax in place over each pixel's `channels` values (1..64; len a multiple, at most 4096 x 4096 x
+ * 64): engine HVO logits to probabilities. */
 suav_status suav_softmax(float *values, size_t len, size_t channels);
 /* NULL and pointers that are not live landers are ignored. */
 void suav_lander_destroy(suav_lander *l);

@@ -400,6 +400,11 @@ impl Engine {
         matches!(self.runner, Runner::Gpu { .. })
     }
 
+    /// Whether its HVO outputs are softmax probabilities (`EngineConfig::softmax`) rather than logits.
+    pub fn softmax(&self) -> bool {
+        self.softmax
+    }
+
     /// The plan it runs.
     pub fn plan(&self) -> &Plan {
         &self.plan

@@ -64,6 +64,9 @@ fn header_declares_exactly_the_exported_functions_and_values() {
         ("SUAV_NO_SITE", suav_frame_status::SUAV_NO_SITE as i32),
         ("SUAV_CANDIDATE", suav_frame_status::SUAV_CANDIDATE as i32),
         ("SUAV_CONFIRMED", suav_frame_status::SUAV_CONFIRMED as i32),
+        ("SUAV_OUT_OF_DOMAIN", suav_frame_status::SUAV_OUT_OF_DOMAIN as i32),
+        ("SUAV_REASON_LOW_P_H", 4),
+        ("SUAV_REASON_OVERFLOW", 12),
         ("SUAV_TUNING_CACHED", tuning::suav_tuning_mode::SUAV_TUNING_CACHED as i32),
         ("SUAV_TUNING_OFF", tuning::suav_tuning_mode::SUAV_TUNING_OFF as i32),
         ("SUAV_TUNING_TUNE", tuning::suav_tuning_mode::SUAV_TUNING_TUNE as i32),
@@ -292,4 +295,123 @@ fn the_c_landing_example_prints_what_the_rust_api_computes() {
     }
     assert!(text.contains("after 3 frames: status 2, 1 site(s)"), "{text}");
     assert!(text.contains("wrong length -> status 1, 0 site(s), status 0"), "{text}");
+    let all_o: Vec<f32> = (0..h * w).flat_map(|_| [0.1, 0.1, 0.8]).collect();
+    let why = lander.extract(&all_o, None, &cam).unwrap().diagnosis.describe();
+    assert!(text.contains(&format!("all O: status 0, 0 site(s), reason 4: {why}")), "C printed:\n{text}\nRust: {why}");
+    assert!(text.contains("logits -> status 1, 0 site(s)"), "{text}");
+}
+
+/// The landing calls' misuse found by the adversarial pass: each is a status with a message, and
+/// reports no site.
+#[test]
+fn landing_misuse_is_refused() {
+    use safeuav::capi::landing::*;
+    let (h, w) = (24u32, 32u32);
+    let n = (h * w) as usize;
+    let mut l = std::ptr::null_mut();
+    unsafe { assert_eq!(suav_lander_create(h, w, std::ptr::null(), &mut l), suav_status::SUAV_OK) };
+    let probs: Vec<f32> = (0..n).flat_map(|_| [0.9, 0.05, 0.05]).collect();
+    let cam = suav_camera {
+        fx: 40.0,
+        fy: 40.0,
+        cx: 16.0,
+        cy: 12.0,
+        altitude_m: f32::NAN,
+        tilt_deg: 0.0,
+        heading_deg: 0.0,
+        position_m: [f32::NAN; 3],
+        roll_deg: 0.0,
+    };
+    let mut sites = [suav_site::default(); 4];
+    let (mut count, mut status) = (9usize, suav_frame_status::SUAV_CONFIRMED);
+    let update = |motion: u32, cam: &suav_camera, cap: usize, count: &mut usize, status: &mut suav_frame_status, sites: &mut [suav_site]| unsafe {
+        suav_lander_update(l, probs.as_ptr(), probs.len(), std::ptr::null(), 0, cam, motion, std::ptr::null(), sites.as_mut_ptr(), cap, count, status)
+    };
+    assert_eq!(update(0, &cam, 4, &mut count, &mut status, &mut sites), suav_status::SUAV_OK);
+    assert!(count > 0);
+    for motion in [3u32, 7, u32::MAX, 255] {
+        assert_eq!(update(motion, &cam, 4, &mut count, &mut status, &mut sites), suav_status::SUAV_ERR_INVALID_ARGUMENT);
+        assert!(last_error().contains("motion must be 0"), "{}", last_error());
+        assert_eq!((count, status), (0, suav_frame_status::SUAV_NO_SITE));
+    }
+    // A status about a site the caller cannot receive.
+    assert_eq!(update(0, &cam, 0, &mut count, &mut status, &mut sites), suav_status::SUAV_ERR_INVALID_ARGUMENT);
+    assert!(last_error().contains("at least 1 suav_site"), "{}", last_error());
+    assert_eq!((count, status), (0, suav_frame_status::SUAV_NO_SITE));
+    // Half-given or non-finite cameras are refused, not dropped.
+    for bad in [
+        suav_camera { fy: f32::NAN, ..cam },
+        suav_camera { fy: -1.0, ..cam },
+        suav_camera { cx: f32::NAN, ..cam },
+        suav_camera { altitude_m: 30.0, tilt_deg: 20.0, position_m: [0.0, f32::INFINITY, 3.0], ..cam },
+        suav_camera { altitude_m: 30.0, tilt_deg: 20.0, roll_deg: 90.0, ..cam },
+    ] {
+        assert_eq!(update(0, &bad, 4, &mut count, &mut status, &mut sites), suav_status::SUAV_ERR_INVALID_ARGUMENT, "{bad:?}");
+        assert!(last_error().contains("camera"), "{}", last_error());
+    }
+    let none = suav_camera { fx: f32::NAN, fy: f32::NAN, cx: f32::NAN, cy: f32::NAN, ..cam };
+    assert_eq!(update(0, &none, 4, &mut count, &mut status, &mut sites), suav_status::SUAV_OK);
+    // softmax with an absurd length is refused before the buffer is looked at.
+    let mut one = [0.0f32; 3];
+    unsafe {
+        assert_eq!(suav_softmax(one.as_mut_ptr(), usize::MAX - 2, 3), suav_status::SUAV_ERR_INVALID_ARGUMENT);
+        assert_eq!(suav_softmax(one.as_mut_ptr(), 3, 0), suav_status::SUAV_ERR_INVALID_ARGUMENT);
+        assert_eq!(suav_softmax(one.as_mut_ptr(), 3, 3), suav_status::SUAV_OK);
+    }
+    // Logits: refused with the call to make.
+    let logits: Vec<f32> = (0..n).flat_map(|_| [5.0, 9.0, 9.0]).collect();
+    let s = unsafe {
+        suav_lander_extract(l, logits.as_ptr(), logits.len(), std::ptr::null(), 0, &cam, sites.as_mut_ptr(), 4, &mut count, &mut status)
+    };
+    assert_eq!(s, suav_status::SUAV_ERR_INVALID_ARGUMENT);
+    assert!(last_error().contains("suav_lander_run_rgb8"), "{}", last_error());
+    unsafe { suav_lander_destroy(l) };
+}
+
+/// Two threads on one lander: every call either runs or is refused as "in use"; none crashes.
+#[test]
+fn a_lander_used_from_two_threads_refuses_instead_of_racing() {
+    use safeuav::capi::landing::*;
+    let (h, w) = (120u32, 160u32);
+    let n = (h * w) as usize;
+    let mut l = std::ptr::null_mut();
+    unsafe { assert_eq!(suav_lander_create(h, w, std::ptr::null(), &mut l), suav_status::SUAV_OK) };
+    let addr = l as usize;
+    let refused = std::sync::atomic::AtomicUsize::new(0);
+    std::thread::scope(|s| {
+        for t in 0..2 {
+            let refused = &refused;
+            s.spawn(move || {
+                let l = addr as *mut suav_lander;
+                let probs: Vec<f32> = (0..n).flat_map(|i| if (i + t) % 7 == 0 { [0.1, 0.8, 0.1] } else { [0.9, 0.05, 0.05] }).collect();
+                let mut sites = [suav_site::default(); 5];
+                let (mut count, mut status) = (0usize, suav_frame_status::SUAV_NO_SITE);
+                for _ in 0..40 {
+                    let st = unsafe {
+                        suav_lander_update(
+                            l,
+                            probs.as_ptr(),
+                            probs.len(),
+                            std::ptr::null(),
+                            0,
+                            std::ptr::null(),
+                            0,
+                            std::ptr::null(),
+                            sites.as_mut_ptr(),
+                            5,
+                            &mut count,
+                            &mut status,
+                        )
+                    };
+                    if st != suav_status::SUAV_OK {
+                        assert_eq!(st, suav_status::SUAV_ERR_INVALID_ARGUMENT);
+                        assert!(last_error().contains("in use by another call"), "{}", last_error());
+                        refused.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    }
+                }
+            });
+        }
+    });
+    eprintln!("{} of 80 calls refused as concurrent", refused.load(std::sync::atomic::Ordering::Relaxed));
+    unsafe { suav_lander_destroy(l) };
 }

@@ -10,7 +10,7 @@ const W: usize = 320;
 const K: Intrinsics = Intrinsics { fx: 300.0, fy: 300.0, cx: 160.0, cy: 120.0 };
 
 fn pose(east: f32, tilt: f32) -> Pose {
-    Pose { altitude_m: 50.0, tilt_deg: tilt, heading_deg: 90.0, position_m: Some([east, 0.0, 50.0]) }
+    Pose { altitude_m: 50.0, tilt_deg: tilt, heading_deg: 90.0, roll_deg: 0.0, position_m: Some([east, 0.0, 50.0]) }
 }
 
 /// Where pixel (x, y)'s ray meets the ground z = 0, in world metres.
@@ -108,10 +108,12 @@ fn every_site_is_truly_safe_and_too_small_areas_give_none() {
     assert_eq!(none.status, FrameStatus::NoSite);
     assert!(none.sites.is_empty());
     // Nothing H, or a poisoned map: no site.
-    for v in [0.0, f32::NAN] {
-        let probs = vec![v; H * W * 3];
+    for v in [[0.0, 0.0, 1.0], [f32::NAN; 3]] {
+        let probs: Vec<f32> = (0..H * W).flat_map(|_| v).collect();
         assert_eq!(lander.extract(&probs, None, &camera).unwrap().status, FrameStatus::NoSite);
     }
+    // All zero is not a probability map at all: refused.
+    assert!(lander.extract(&vec![0.0; H * W * 3], None, &camera).is_err());
     // NaN in the middle of the large disc: its clearance is cut at the NaN pixel.
     let mut holed = probs.clone();
     let i = 100 * W + 200;
@@ -152,6 +154,7 @@ fn synth_frames_top_site_is_in_true_h_with_true_clearance() {
                 altitude_m: f.camera.altitude as f32,
                 tilt_deg: f.camera.tilt_deg as f32,
                 heading_deg: 0.0,
+                roll_deg: 0.0,
                 position_m: None,
             }),
         };
@@ -265,11 +268,16 @@ fn random_maps_never_panic_and_stay_bounded() {
         let mut tracker = LandingTracker::new(h, w, params, TrackerParams::default()).unwrap();
         for _ in 0..3 {
             let blob = rnd();
-            let probs: Vec<f32> = (0..h * w * 3)
-                .map(|_| match rnd() {
-                    v if v < 0.01 => f32::NAN,
-                    v if v < 0.02 => f32::INFINITY,
-                    v => v * blob,
+            // Random probabilities (each pixel's three normalised), with unknown pixels.
+            let probs: Vec<f32> = (0..h * w)
+                .flat_map(|_| match rnd() {
+                    v if v < 0.01 => [f32::NAN; 3],
+                    v if v < 0.02 => [f32::INFINITY, 0.0, 0.0],
+                    _ => {
+                        let p = [rnd() * blob + 1e-3, rnd() + 1e-3, rnd() + 1e-3];
+                        let sum = p[0] + p[1] + p[2];
+                        p.map(|v| v / sum)
+                    }
                 })
                 .collect();
             let depth: Vec<f32> = (0..h * w).map(|_| if rnd() < 0.05 { f32::NAN } else { 10.0 + rnd() * 3.0 }).collect();
@@ -278,7 +286,7 @@ fn random_maps_never_panic_and_stay_bounded() {
                 1 => Camera { intrinsics: Some(Intrinsics { fx: 50.0, fy: 50.0, cx: w as f32 / 2.0, cy: h as f32 / 2.0 }), pose: None },
                 _ => Camera {
                     intrinsics: Some(Intrinsics { fx: 50.0, fy: 60.0, cx: 3.0, cy: 4.0 }),
-                    pose: Some(Pose { altitude_m: 5.0 + rnd() * 50.0, tilt_deg: rnd() * 89.0, heading_deg: 0.0, position_m: None }),
+                    pose: Some(Pose { altitude_m: 5.0 + rnd() * 50.0, tilt_deg: rnd() * 89.0, heading_deg: 0.0, roll_deg: 0.0, position_m: None }),
                 },
             };
             let depth = (case % 3 != 0 && case % 2 == 0).then_some(&depth[..]);
@@ -300,7 +308,8 @@ fn random_maps_never_panic_and_stay_bounded() {
 #[test]
 fn bad_inputs_are_errors() {
     let mut lander = Lander::new(4, 5, LandingParams::default()).unwrap();
-    let probs = vec![0.5; 4 * 5 * 3];
+    let probs: Vec<f32> = (0..20).flat_map(|_| [0.5, 0.25, 0.25]).collect();
+    assert!(lander.extract(&probs, None, &Camera::default()).is_ok());
     assert!(lander.extract(&probs[1..], None, &Camera::default()).is_err());
     assert!(lander.extract(&probs, Some(&[1.0; 20]), &Camera::default()).is_err(), "depth without intrinsics");
     assert!(lander.extract(&probs, Some(&[1.0; 19]), &Camera { intrinsics: Some(K), pose: None }).is_err());
@@ -312,7 +321,7 @@ fn bad_inputs_are_errors() {
         let e = lander.extract(&probs, None, &Camera { intrinsics: Some(k), pose: None }).unwrap_err().to_string();
         assert!(e.contains("expected fx, fy in"), "{e}");
     }
-    let high = Camera { intrinsics: Some(K), pose: Some(Pose { altitude_m: 1e30, tilt_deg: 10.0, heading_deg: 0.0, position_m: None }) };
+    let high = Camera { intrinsics: Some(K), pose: Some(Pose { altitude_m: 1e30, tilt_deg: 10.0, heading_deg: 0.0, roll_deg: 0.0, position_m: None }) };
     assert!(lander.extract(&probs, None, &high).unwrap_err().to_string().contains("altitude in"));
     // Depths near f32::MAX: whatever is found, no metre is infinite.
     let huge = vec![3e38f32; 20];
@@ -347,7 +356,7 @@ fn the_sites_do_not_depend_on_the_thread_count() {
             })
             .collect();
         let k = Intrinsics { fx: f.camera.fx as f32, fy: f.camera.fy as f32, cx: f.camera.cx as f32, cy: f.camera.cy as f32 };
-        let pose = Pose { altitude_m: f.camera.altitude as f32, tilt_deg: f.camera.tilt_deg as f32, heading_deg: 0.0, position_m: None };
+        let pose = Pose { altitude_m: f.camera.altitude as f32, tilt_deg: f.camera.tilt_deg as f32, heading_deg: 0.0, roll_deg: 0.0, position_m: None };
         for (camera, depth) in [
             (Camera { intrinsics: Some(k), pose: Some(pose) }, None),
             (Camera { intrinsics: Some(k), pose: None }, Some(&f.depth[..])),

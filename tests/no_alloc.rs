@@ -117,6 +117,7 @@ fn landing_allocates_nothing_per_frame() {
             altitude_m: f.camera.altitude as f32,
             tilt_deg: f.camera.tilt_deg as f32,
             heading_deg: 0.0,
+            roll_deg: 0.0,
             position_m: Some([0.0, 0.0, 50.0]),
         }),
     };

@@ -2,17 +2,43 @@
 //! [`Lander`] (single frames) and a [`LandingTracker`] (sequences), checked like engine handles.
 //! Unknown values cross as NaN, so a caller cannot mistake "not known" for a number.
 
-use super::{caller_slice, guard, null, suav_status};
+use super::{caller_slice, engine_mut, guard, null, rgb_frames, suav_engine, suav_status};
 use crate::error::Error;
-use crate::landing::{Camera, FrameStatus, Intrinsics, Lander, LandingParams, LandingTracker, Motion, Pose, Site, Sites, TrackerParams};
+use crate::landing::{
+    Camera, FrameStatus, Intrinsics, Lander, LandingParams, LandingTracker, Motion, Pose, Reason, Site, Sites, TrackerParams,
+};
 use std::collections::BTreeSet;
 use std::sync::Mutex;
 
 /// Addresses of the landers `create` returned and `destroy` has not freed.
 static LIVE: Mutex<BTreeSet<usize>> = Mutex::new(BTreeSet::new());
+/// Addresses of the landers a call is running on now: a second call on one of them (from another
+/// thread) is refused instead of racing the first inside the lander's buffers and thread pool.
+static BUSY: Mutex<BTreeSet<usize>> = Mutex::new(BTreeSet::new());
 
 fn live() -> std::sync::MutexGuard<'static, BTreeSet<usize>> {
     LIVE.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// A lander claimed by one call until it is dropped.
+struct Claim(usize);
+
+impl Claim {
+    fn take(l: *mut suav_lander) -> Result<Claim, Error> {
+        let mut busy = BUSY.lock().unwrap_or_else(|p| p.into_inner());
+        if !busy.insert(l as usize) {
+            return Err(Error::InvalidArgument(
+                "lander is in use by another call (a lander must be used from one thread at a time; make one per thread)".into(),
+            ));
+        }
+        Ok(Claim(l as usize))
+    }
+}
+
+impl Drop for Claim {
+    fn drop(&mut self) {
+        BUSY.lock().unwrap_or_else(|p| p.into_inner()).remove(&self.0);
+    }
 }
 
 /// A lander handle.
@@ -21,6 +47,10 @@ pub struct suav_lander {
     tracker: LandingTracker,
     height: usize,
     width: usize,
+    /// `suav_lander_run_rgb8`'s probabilities, made once.
+    probs: Vec<f32>,
+    /// What the last call found (its diagnosis, for `suav_lander_reason`).
+    last: Sites,
 }
 
 /// Parameters (`suav_landing_params`); `suav_landing_params_default` fills the defaults.
@@ -49,8 +79,9 @@ pub struct suav_landing_params {
     pub min_radius_px: f32,
 }
 
-/// The camera of a frame (`suav_camera`): NaN (or fx <= 0) intrinsics = unknown; NaN altitude = no
-/// pose; NaN position = no position.
+/// The camera of a frame (`suav_camera`): all four intrinsics NaN = unknown; NaN altitude = no
+/// pose; all three position values NaN = no position. Anything else that is not a valid camera is
+/// refused (a half-given camera is never silently dropped).
 #[repr(C)]
 #[derive(Clone, Copy, Debug)]
 pub struct suav_camera {
@@ -70,6 +101,8 @@ pub struct suav_camera {
     pub heading_deg: f32,
     /// World position (z up), metres.
     pub position_m: [f32; 3],
+    /// Degrees of rotation about the optical axis (see `landing::Pose::roll_deg`); NaN reads as 0.
+    pub roll_deg: f32,
 }
 
 /// One site (`suav_site`); NaN where unknown, `track` = `UINT32_MAX` without a track.
@@ -138,6 +171,8 @@ pub enum suav_frame_status {
     SUAV_CANDIDATE = 1,
     /// The first site confirmed over frames.
     SUAV_CONFIRMED = 2,
+    /// The frame is outside the model's domain: no site, and the tracker keeps none through it.
+    SUAV_OUT_OF_DOMAIN = 3,
 }
 
 fn defaults() -> suav_landing_params {
@@ -198,12 +233,11 @@ pub unsafe extern "C" fn suav_lander_create(
         };
         let tracking = TrackerParams { confirm_frames: p.confirm_frames, decay: p.decay, ..Default::default() };
         let (h, w) = (height as usize, width as usize);
-        let handle = Box::into_raw(Box::new(suav_lander {
-            lander: Lander::new(h, w, landing)?,
-            tracker: LandingTracker::new(h, w, landing, tracking)?,
-            height: h,
-            width: w,
-        }));
+        let lander = Lander::new(h, w, landing)?;
+        let tracker = LandingTracker::new(h, w, landing, tracking)?;
+        let probs = crate::alloc::filled(h * w * 3, 0.0f32, "lander probabilities")?;
+        let last = Sites::with_capacity(landing.top);
+        let handle = Box::into_raw(Box::new(suav_lander { lander, tracker, height: h, width: w, probs, last }));
         live().insert(handle as usize);
         // SAFETY: checked non-null.
         unsafe { *out = handle };
@@ -222,14 +256,36 @@ fn lander_mut<'a>(l: *mut suav_lander) -> Result<&'a mut suav_lander, Error> {
     Ok(unsafe { &mut *l })
 }
 
-fn camera_of(c: Option<&suav_camera>) -> Camera {
-    let Some(c) = c else { return Camera::default() };
-    let intrinsics =
-        (c.fx > 0.0 && c.fy > 0.0 && c.cx.is_finite() && c.cy.is_finite()).then_some(Intrinsics { fx: c.fx, fy: c.fy, cx: c.cx, cy: c.cy });
-    let position_m = c.position_m.iter().all(|v| v.is_finite()).then_some(c.position_m);
-    let pose =
-        (!c.altitude_m.is_nan()).then_some(Pose { altitude_m: c.altitude_m, tilt_deg: c.tilt_deg, heading_deg: c.heading_deg, position_m });
-    Camera { intrinsics, pose }
+fn camera_of(c: Option<&suav_camera>) -> Result<Camera, Error> {
+    let Some(c) = c else { return Ok(Camera::default()) };
+    let bad = |what: &str| Error::InvalidArgument(format!("camera: {what}, found {c:?}"));
+    let k = [c.fx, c.fy, c.cx, c.cy];
+    let intrinsics = if k.iter().all(|v| v.is_nan()) {
+        None
+    } else if k.iter().all(|v| v.is_finite()) {
+        Some(Intrinsics { fx: c.fx, fy: c.fy, cx: c.cx, cy: c.cy })
+    } else {
+        return Err(bad("expected fx, fy, cx, cy all finite (or all NaN: no intrinsics)"));
+    };
+    let position_m = if c.position_m.iter().all(|v| v.is_nan()) {
+        None
+    } else if c.position_m.iter().all(|v| v.is_finite()) {
+        Some(c.position_m)
+    } else {
+        return Err(bad("expected a position of three finite values (or all NaN: no position)"));
+    };
+    let roll_deg = if c.roll_deg.is_nan() { 0.0 } else { c.roll_deg };
+    let pose = (!c.altitude_m.is_nan()).then_some(Pose {
+        altitude_m: c.altitude_m,
+        tilt_deg: c.tilt_deg,
+        heading_deg: c.heading_deg,
+        roll_deg,
+        position_m,
+    });
+    let camera = Camera { intrinsics, pose };
+    // Ranges (focal lengths, altitude, tilt, roll) as the Rust API checks them.
+    camera.check()?;
+    Ok(camera)
 }
 
 fn site_of(s: &Site) -> suav_site {
@@ -275,6 +331,7 @@ fn write(out: &Outputs, result: &Sites) {
         FrameStatus::NoSite => suav_frame_status::SUAV_NO_SITE,
         FrameStatus::Candidate => suav_frame_status::SUAV_CANDIDATE,
         FrameStatus::Confirmed => suav_frame_status::SUAV_CONFIRMED,
+        FrameStatus::OutOfDomain => suav_frame_status::SUAV_OUT_OF_DOMAIN,
     };
     // SAFETY: checked non-null by `run`.
     unsafe {
@@ -283,7 +340,51 @@ fn write(out: &Outputs, result: &Sites) {
     }
 }
 
-/// Shared by extract and update; `tracked` picks the tracker.
+/// `suav_motion` as the integer C passes: anything but the three values is refused (a C enum
+/// holds any int, and a Rust enum holding another value is undefined behaviour).
+fn motion_of(kind: u32, h: *const f64) -> Result<Motion, Error> {
+    Ok(match kind {
+        0 => Motion::Unknown,
+        2 => Motion::Poses,
+        1 => {
+            if h.is_null() {
+                return Err(null("homography"));
+            }
+            // SAFETY: 9 doubles by the caller's contract.
+            let v = unsafe { std::slice::from_raw_parts(h, 9) };
+            Motion::Homography([[v[0], v[1], v[2]], [v[3], v[4], v[5]], [v[6], v[7], v[8]]])
+        }
+        other => {
+            return Err(Error::InvalidArgument(format!(
+                "motion must be 0 (SUAV_MOTION_UNKNOWN), 1 (SUAV_MOTION_HOMOGRAPHY) or 2 (SUAV_MOTION_POSES), found {other}"
+            )))
+        }
+    })
+}
+
+/// The caller's output pointers, checked; the outputs say "no site" until the run says otherwise.
+fn begin(out: &Outputs) -> Result<(), Error> {
+    if out.count.is_null() || out.status.is_null() {
+        return Err(null("n_sites or status"));
+    }
+    // Nothing is known until the run says so: a failed call reports no site.
+    // SAFETY: checked non-null.
+    unsafe {
+        *out.count = 0;
+        *out.status = suav_frame_status::SUAV_NO_SITE;
+    }
+    if out.cap == 0 || out.sites.is_null() {
+        // A status without its site would say "confirmed" of nothing the caller can see.
+        return Err(Error::InvalidArgument(format!(
+            "sites: expected a buffer of at least 1 suav_site (the first site is what the status is about), found {} with sites_cap {}",
+            if out.sites.is_null() { "NULL" } else { "a pointer" },
+            out.cap
+        )));
+    }
+    Ok(())
+}
+
+/// Shared by extract and update; `motion` None for a single frame.
 ///
 /// # Safety
 /// As the two entry points.
@@ -293,44 +394,25 @@ unsafe fn run(
     probs: (*const f32, usize),
     depth: (*const f32, usize),
     camera: *const suav_camera,
-    motion: Option<(suav_motion, *const f64)>,
+    motion: Option<(u32, *const f64)>,
     out: Outputs,
 ) -> Result<(), Error> {
+    begin(&out)?;
+    let l_ptr = l;
     let l = lander_mut(l)?;
-    if out.count.is_null() || out.status.is_null() || (out.cap > 0 && out.sites.is_null()) {
-        return Err(null("sites, n_sites or status"));
-    }
-    // Nothing is known until the run says so: a failed call reports no site.
-    // SAFETY: checked non-null.
-    unsafe {
-        *out.count = 0;
-        *out.status = suav_frame_status::SUAV_NO_SITE;
-    }
+    let _claim = Claim::take(l_ptr)?;
     let n = l.height * l.width;
     // SAFETY: the caller's lengths, checked against the map's before the slices are made.
     let probs = unsafe { caller_slice(probs.0.cast_mut(), probs.1, n * 3, "probs", "f32 elements")? };
     let depth =
         if depth.0.is_null() { None } else { Some(&*unsafe { caller_slice(depth.0.cast_mut(), depth.1, n, "depth", "f32 elements")? }) };
     // SAFETY: null or valid by the caller's contract.
-    let camera = camera_of(unsafe { camera.as_ref() });
+    let camera = camera_of(unsafe { camera.as_ref() })?;
     let result = match motion {
         None => l.lander.extract(probs, depth, &camera)?,
-        Some((kind, h)) => {
-            let motion = match kind {
-                suav_motion::SUAV_MOTION_UNKNOWN => Motion::Unknown,
-                suav_motion::SUAV_MOTION_POSES => Motion::Poses,
-                suav_motion::SUAV_MOTION_HOMOGRAPHY => {
-                    if h.is_null() {
-                        return Err(null("homography"));
-                    }
-                    // SAFETY: 9 doubles by the caller's contract.
-                    let v = unsafe { std::slice::from_raw_parts(h, 9) };
-                    Motion::Homography([[v[0], v[1], v[2]], [v[3], v[4], v[5]], [v[6], v[7], v[8]]])
-                }
-            };
-            l.tracker.update(probs, depth, &camera, motion, None)?
-        }
+        Some((kind, h)) => l.tracker.update(probs, depth, &camera, motion_of(kind, h)?, None)?,
     };
+    l.last.clone_from(result);
     write(&out, result);
     Ok(())
 }
@@ -375,7 +457,7 @@ pub unsafe extern "C" fn suav_lander_update(
     depth: *const f32,
     depth_len: usize,
     camera: *const suav_camera,
-    motion: suav_motion,
+    motion: u32,
     homography: *const f64,
     sites: *mut suav_site,
     sites_cap: usize,
@@ -387,6 +469,120 @@ pub unsafe extern "C" fn suav_lander_update(
     guard(|| unsafe { run(l, (probs, probs_len), (depth, depth_len), camera, Some((motion, homography)), out) })
 }
 
+/// Runs `engine` on one RGB8 frame and the frame's probabilities through the lander's tracker:
+/// the whole per-frame job in one call, with the softmax done for the caller (the engine's
+/// `suav_engine_run_rgb8` returns logits, which the lander refuses). The engine must be an HVO
+/// model built at the lander's size with batch 1.
+///
+/// # Safety
+/// `rgb` holds `height * row_stride_bytes` bytes; the other pointers as `suav_lander_update`.
+#[no_mangle]
+#[allow(clippy::too_many_arguments)]
+pub unsafe extern "C" fn suav_lander_run_rgb8(
+    l: *mut suav_lander,
+    e: *mut suav_engine,
+    rgb: *const u8,
+    row_stride_bytes: usize,
+    depth: *const f32,
+    depth_len: usize,
+    camera: *const suav_camera,
+    motion: u32,
+    homography: *const f64,
+    sites: *mut suav_site,
+    sites_cap: usize,
+    n_sites: *mut usize,
+    status: *mut suav_frame_status,
+) -> suav_status {
+    let out = Outputs { sites, cap: sites_cap, count: n_sites, status };
+    guard(|| {
+        begin(&out)?;
+        let engine = engine_mut(e)?;
+        let lp = l;
+        let l = lander_mut(l)?;
+        let _claim = Claim::take(lp)?;
+        let c = engine.plan().config;
+        if engine.meta().task != crate::model::Task::Hvo || c.out_channels != 3 || c.batch != 1 || (c.height, c.width) != (l.height, l.width) {
+            return Err(Error::InvalidArgument(format!(
+                "engine: expected an HVO model (3 output channels) at the lander's {}x{} with batch 1, found {} channels at {}x{} batch {}",
+                l.height, l.width, c.out_channels, c.height, c.width, c.batch
+            )));
+        }
+        let frames = rgb_frames(engine, rgb, row_stride_bytes)?;
+        engine.infer(crate::Input::Rgb8 { data: frames, row_stride: row_stride_bytes }, crate::Output::F32(&mut l.probs))?;
+        if !engine.softmax() {
+            l.probs.chunks_exact_mut(3).for_each(crate::engine::softmax);
+        }
+        let n = l.height * l.width;
+        let depth = if depth.is_null() {
+            None
+        } else {
+            // SAFETY: the caller's length, checked against the map's.
+            Some(&*unsafe { caller_slice(depth.cast_mut(), depth_len, n, "depth", "f32 elements")? })
+        };
+        // SAFETY: null or valid by the caller's contract.
+        let camera = camera_of(unsafe { camera.as_ref() })?;
+        let result = l.tracker.update(&l.probs, depth, &camera, motion_of(motion, homography)?, Some(frames))?;
+        l.last.clone_from(result);
+        write(&out, result);
+        Ok(())
+    })
+}
+
+/// Why the last frame had no site, as a code (`suav_no_site_reason`; 0 when it had sites or no
+/// frame has run, -1 for a pointer that is not a live lander).
+///
+/// # Safety
+/// `l` is null or a lander.
+#[no_mangle]
+pub unsafe extern "C" fn suav_lander_reason_code(l: *const suav_lander) -> i32 {
+    let Ok(l) = lander_mut(l.cast_mut()) else { return -1 };
+    match l.last.reason() {
+        None => 0,
+        Some(r) => reason_code(r),
+    }
+}
+
+/// The code of a reason (`suav_no_site_reason` in the header).
+fn reason_code(r: Reason) -> i32 {
+    match r {
+        Reason::OutOfDomain => 1,
+        Reason::Unknown => 2,
+        Reason::Horizon => 3,
+        Reason::LowPH => 4,
+        Reason::NotH => 5,
+        Reason::NoLand => 6,
+        Reason::Slope => 7,
+        Reason::ClearanceMetres => 8,
+        Reason::ClearancePixels => 9,
+        Reason::DiscSlope => 10,
+        Reason::DiscRoughness => 11,
+        Reason::Overflow => 12,
+    }
+}
+
+/// Writes why the last frame had no site (one line with the numbers; "" when it had sites) into
+/// `buf` (`cap` bytes, NUL-terminated, cut to fit); returns the line's full length in bytes.
+///
+/// # Safety
+/// `buf` holds `cap` bytes (or is null with cap 0).
+#[no_mangle]
+pub unsafe extern "C" fn suav_lander_reason(l: *const suav_lander, buf: *mut std::ffi::c_char, cap: usize) -> usize {
+    let Ok(l) = lander_mut(l.cast_mut()) else { return 0 };
+    let text = if l.last.sites.is_empty() && l.last.diagnosis.pixels > 0 { l.last.diagnosis.describe() } else { String::new() };
+    if !buf.is_null() && cap > 0 {
+        let n = text.len().min(cap - 1);
+        // SAFETY: `buf` holds `cap` bytes and n < cap.
+        unsafe {
+            std::ptr::copy_nonoverlapping(text.as_ptr(), buf.cast::<u8>(), n);
+            *buf.add(n) = 0;
+        }
+    }
+    text.len()
+}
+
+/// Most values `suav_softmax` takes: the largest map (4096 x 4096) of 64 channels.
+const MAX_SOFTMAX_VALUES: usize = 4096 * 4096 * 64;
+
 /// Softmax in place over each pixel's `channels` values (`len` floats): engine logits to the
 /// probabilities the lander takes.
 ///
@@ -395,8 +591,10 @@ pub unsafe extern "C" fn suav_lander_update(
 #[no_mangle]
 pub unsafe extern "C" fn suav_softmax(values: *mut f32, len: usize, channels: usize) -> suav_status {
     guard(|| {
-        if channels == 0 || !len.is_multiple_of(channels) {
-            return Err(Error::InvalidArgument(format!("softmax: expected a multiple of {channels} channels, found {len} values")));
+        if !(1..=64).contains(&channels) || !len.is_multiple_of(channels) || len > MAX_SOFTMAX_VALUES {
+            return Err(Error::InvalidArgument(format!(
+                "softmax: expected 1..=64 channels and a multiple of them up to {MAX_SOFTMAX_VALUES} values, found {len} values of {channels} channels"
+            )));
         }
         // SAFETY: the caller's length.
         let v = unsafe { caller_slice(values, len, len, "values", "f32 elements")? };

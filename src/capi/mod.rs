@@ -274,7 +274,7 @@ pub unsafe extern "C" fn suav_engine_device(e: *const suav_engine) -> *const c_c
     out
 }
 
-fn engine_mut<'a>(e: *mut suav_engine) -> Result<&'a mut Engine, Error> {
+pub(crate) fn engine_mut<'a>(e: *mut suav_engine) -> Result<&'a mut Engine, Error> {
     if e.is_null() {
         return Err(null("engine"));
     }
@@ -288,7 +288,7 @@ fn engine_mut<'a>(e: *mut suav_engine) -> Result<&'a mut Engine, Error> {
 
 /// The caller's RGB8 frames: exactly the bytes the engine reads (every row but the last at full
 /// stride), computed with overflow checks before a slice is made.
-fn rgb_frames<'a>(e: &Engine, rgb: *const u8, row_stride: usize) -> Result<&'a [u8], Error> {
+pub(crate) fn rgb_frames<'a>(e: &Engine, rgb: *const u8, row_stride: usize) -> Result<&'a [u8], Error> {
     if rgb.is_null() {
         return Err(null("rgb"));
     }

@@ -2,6 +2,7 @@
 //! suppression with an exact metric check of each pick. Every buffer is made by [`Lander::new`];
 //! a frame allocates nothing, and its time is bounded by O(pixels x tries) whatever the map.
 
+use super::diagnosis::Diagnosis;
 use super::edt::{Edt, Envelope};
 use super::geometry::{cross, dot, inverse, norm, sub, V3};
 use super::{Camera, FrameStatus, LandingParams, Site, Sites};
@@ -27,7 +28,11 @@ pub struct Lander {
     height: usize,
     width: usize,
     params: LandingParams,
+    /// P(H) per pixel: this frame's, or fused over frames by the tracker.
     p_h: Vec<f32>,
+    /// Whether this frame's own evidence rules each pixel out, and why ([`cause`]): fusion may
+    /// vouch for a pixel only where the current frame does too.
+    evidence: Vec<u8>,
     is_v: Vec<bool>,
     safe: Vec<bool>,
     /// Depth along the optical axis per pixel (NaN: unknown).
@@ -53,8 +58,68 @@ pub struct Lander {
     out: Sites,
 }
 
-/// What [`Lander::fill_maps`] runs for each row: `(y, P(H) row, V-mask row)`.
-pub(crate) type RowFill<'a> = dyn Fn(usize, &mut [f32], &mut [bool]) + Sync + 'a;
+/// What [`Lander::fill_maps`] runs for each row: `(y, P(H) row, evidence row, V-mask row)`.
+pub(crate) type RowFill<'a> = dyn Fn(usize, &mut [f32], &mut [u8], &mut [bool]) + Sync + 'a;
+
+/// Why a frame's own evidence rules a pixel out; [`cause::OK`] when it does not.
+pub(crate) mod cause {
+    /// This frame says nothing against the pixel.
+    pub const OK: u8 = 0;
+    /// Its probabilities are not finite: nothing is known.
+    pub const UNKNOWN: u8 = 1;
+    /// Its P(H) in this frame is below the threshold.
+    pub const LOW_P_H: u8 = 2;
+    /// Its class in this frame (argmax) is not H: a pixel the net calls V or O is never safe,
+    /// whatever the threshold (a `min_p_h` below 0.5 must not make a V pixel landable).
+    pub const NOT_H: u8 = 3;
+}
+
+/// Largest distance of a pixel's three probabilities' sum from 1 (f16 storage of a softmax, and
+/// a caller's own rounding, stay far inside it; logits and unnormalised scores do not).
+pub const PROB_SUM_TOLERANCE: f32 = 0.01;
+
+/// Refuses what is not a probability map: a finite value outside \[0, 1\] or a pixel whose three
+/// finite values do not sum to 1 within [`PROB_SUM_TOLERANCE`] (logits, scores, two maps added).
+/// A pixel with a non-finite value is allowed: it is unknown, and never safe.
+pub(crate) fn check_probabilities(probs: &[f32], width: usize) -> Result<()> {
+    // One branch-free pass; the pixel is found only when something is wrong.
+    let bad = |p: &[f32]| {
+        let finite = p[0].is_finite() & p[1].is_finite() & p[2].is_finite();
+        let in_range = (p[0] >= 0.0) & (p[0] <= 1.0) & (p[1] >= 0.0) & (p[1] <= 1.0) & (p[2] >= 0.0) & (p[2] <= 1.0);
+        finite & !(in_range & ((p[0] + p[1] + p[2] - 1.0).abs() <= PROB_SUM_TOLERANCE))
+    };
+    if !probs.chunks_exact(3).fold(false, |any, p| any | bad(p)) {
+        return Ok(());
+    }
+    let i = probs.chunks_exact(3).position(bad).unwrap_or(0);
+    let p = &probs[i * 3..i * 3 + 3];
+    Err(Error::InvalidArgument(format!(
+        "landing: expected probabilities (each in [0, 1], a pixel's H, V, O summing to 1 within {PROB_SUM_TOLERANCE}), found [{}, {}, {}] at pixel ({}, {}): \
+         logits or scores? Run the engine with softmax (EngineConfig::softmax, suav_lander_run_rgb8 in C)",
+        p[0],
+        p[1],
+        p[2],
+        i % width.max(1),
+        i / width.max(1)
+    )))
+}
+
+/// This frame's evidence at one pixel of probabilities `p` (H, V, O): `(cause, is V)`.
+#[inline]
+pub(crate) fn evidence_of(p: &[f32], min_p_h: f32) -> (u8, bool) {
+    if !(p[0].is_finite() & p[1].is_finite() & p[2].is_finite()) {
+        return (cause::UNKNOWN, false);
+    }
+    let is_v = (p[1] > p[0]) & (p[1] > p[2]);
+    let c = if p[0] < min_p_h {
+        cause::LOW_P_H
+    } else if !((p[0] > p[1]) & (p[0] > p[2])) {
+        cause::NOT_H
+    } else {
+        cause::OK
+    };
+    (c, is_v)
+}
 
 /// Locks a mutex that is never contended (one per thread or per job); a poisoned one (a panic
 /// elsewhere) is still usable, its data being rewritten every frame.
@@ -101,6 +166,7 @@ impl Lander {
             width,
             params,
             p_h: buf(n, "P(H)")?,
+            evidence: crate::alloc::filled(n, cause::UNKNOWN, &format!("landing map {height}x{width}: evidence"))?,
             is_v: flags(n, "V mask")?,
             safe: flags(n, "safe mask")?,
             z: crate::alloc::filled(n, f32::NAN, "landing depth")?,
@@ -137,7 +203,9 @@ impl Lander {
 
     /// Sites from softmax probabilities `[H, W, 3]` (H, V, O), an optional depth map `[H, W]` in
     /// metres along the optical axis, and the camera. A pixel whose probabilities are not finite
-    /// is unsafe (so a poisoned engine output gives no site).
+    /// is unsafe (so a poisoned engine output gives no site); values that are not probabilities
+    /// (logits: outside \[0, 1\], or not summing to 1) are an error. A pixel is safe only when its
+    /// class is H and its P(H) is at least `min_p_h`.
     pub fn extract(&mut self, probs: &[f32], depth: Option<&[f32]>, camera: &Camera) -> Result<&Sites> {
         let n = self.height * self.width;
         if probs.len() != n * 3 {
@@ -149,12 +217,11 @@ impl Lander {
                 probs.len()
             )));
         }
-        // Non-short-circuit `&`: no branch per pixel.
-        for ((ph, v), p) in self.p_h.iter_mut().zip(self.is_v.iter_mut()).zip(probs.chunks_exact(3)) {
-            let (h, vv, o) = (p[0], p[1], p[2]);
-            let finite = h.is_finite() & vv.is_finite() & o.is_finite();
-            *ph = if finite { h.clamp(0.0, 1.0) } else { 0.0 };
-            *v = finite & (vv > h) & (vv > o);
+        check_probabilities(probs, self.width)?;
+        let min_p = self.params.min_p_h;
+        for (((ph, ev), v), p) in self.p_h.iter_mut().zip(self.evidence.iter_mut()).zip(self.is_v.iter_mut()).zip(probs.chunks_exact(3)) {
+            (*ev, *v) = evidence_of(p, min_p);
+            *ph = if *ev == cause::UNKNOWN { 0.0 } else { p[0] };
         }
         self.run(depth, camera)
     }
@@ -164,17 +231,24 @@ impl Lander {
         &self.p_h
     }
 
-    /// Fills the P(H) map and the V mask row by row over the lander's threads: `fill(y, p_h, is_v)`
-    /// for each row `y` (what the tracker fuses; then [`Lander::run`]).
+    /// Whether pixel (x, y) was safe in the last frame's mask (false outside the map).
+    pub(crate) fn safe_at(&self, x: f32, y: f32) -> bool {
+        let ok = x >= 0.0 && y >= 0.0 && (x as usize) < self.width && (y as usize) < self.height;
+        ok && self.safe[y as usize * self.width + x as usize]
+    }
+
+    /// Fills the P(H) map, this frame's evidence and the V mask row by row over the lander's
+    /// threads: `fill(y, p_h, evidence, is_v)` for each row `y` (what the tracker fuses; then
+    /// [`Lander::run`]).
     pub(crate) fn fill_maps(&mut self, fill: &RowFill<'_>) {
         let w = self.width;
-        let (mut p_h, mut is_v) = (std::mem::take(&mut self.p_h), std::mem::take(&mut self.is_v));
+        let (mut p_h, mut ev, mut is_v) = (std::mem::take(&mut self.p_h), std::mem::take(&mut self.evidence), std::mem::take(&mut self.is_v));
         {
-            let (p_rows, v_rows) = (RowSlice::new(&mut p_h), RowSlice::new(&mut is_v));
+            let (p_rows, e_rows, v_rows) = (RowSlice::new(&mut p_h), RowSlice::new(&mut ev), RowSlice::new(&mut is_v));
             // SAFETY: row y's job alone touches row y.
-            self.pool.for_each_row(self.height, &|y| fill(y, unsafe { p_rows.range(y * w, w) }, unsafe { v_rows.range(y * w, w) }));
+            self.pool.for_each_row(self.height, &|y| unsafe { fill(y, p_rows.range(y * w, w), e_rows.range(y * w, w), v_rows.range(y * w, w)) });
         }
-        (self.p_h, self.is_v) = (p_h, is_v);
+        (self.p_h, self.evidence, self.is_v) = (p_h, ev, is_v);
     }
 
     pub(crate) fn run(&mut self, depth: Option<&[f32]>, camera: &Camera) -> Result<&Sites> {
@@ -189,6 +263,12 @@ impl Lander {
             }
         }
         let frame = self.geometry(depth, camera);
+        self.out.diagnosis = Diagnosis {
+            pixels: (h * w) as u32,
+            metric: frame.metric,
+            required: if frame.metric { frame.required_m } else { self.params.radius_px },
+            ..Default::default()
+        };
         self.mask(&frame);
         self.transforms();
         self.scores(&frame);
@@ -326,17 +406,29 @@ impl Lander {
         (l > 0.0).then(|| [sum[0] / l, sum[1] / l, sum[2] / l])
     }
 
+    /// The safe mask: this frame's evidence allows the pixel and its (fused) P(H) is high enough;
+    /// with depth, also not too steep. Counts what ruled each pixel out into the diagnosis.
     fn mask(&mut self, frame: &Frame) {
         let min_p = self.params.min_p_h;
-        for (safe, &p) in self.safe.iter_mut().zip(&self.p_h) {
-            *safe = p >= min_p;
+        let mut counts = [0u32; 4];
+        let mut low_fused = 0u32;
+        for ((safe, &p), &ev) in self.safe.iter_mut().zip(&self.p_h).zip(&self.evidence) {
+            let fused_ok = p >= min_p;
+            *safe = (ev == cause::OK) & fused_ok;
+            counts[(ev as usize).min(3)] += 1;
+            low_fused += u32::from((ev == cause::OK) & !fused_ok);
         }
+        let d = &mut self.out.diagnosis;
+        (d.unknown, d.low_p_h, d.not_h) = (counts[cause::UNKNOWN as usize], counts[cause::LOW_P_H as usize] + low_fused, counts[cause::NOT_H as usize]);
+        d.safe = counts[cause::OK as usize] - low_fused;
         if !frame.depth {
             return;
         }
         // With depth: the surface normal within max_slope of up; unknown depth or no up is unsafe.
         let Some(up) = frame.up.map(|u| u.map(|c| c as f32)) else {
             self.safe.fill(false);
+            let d = &mut self.out.diagnosis;
+            (d.steep, d.safe) = (d.safe, 0);
             return;
         };
         let w = self.width;
@@ -347,6 +439,9 @@ impl Lander {
             me.pool.for_each_row(me.height, &|y| me.slope_row(up, y, unsafe { rows.range(y * w, w) }));
         }
         self.safe = safe;
+        let left = self.safe.iter().filter(|&&s| s).count() as u32;
+        let d = &mut self.out.diagnosis;
+        (d.steep, d.safe) = (d.safe - left, left);
     }
 
     /// Marks unsafe the pixels of row `y` whose depth normal (the cross product of central
@@ -555,13 +650,27 @@ impl Lander {
                 }
             }
             let i = (y * self.width + x) as u32;
+            self.out.diagnosis.measured += 1;
             match self.measure(frame, x, y) {
-                Some((site, disc_px)) => {
+                Ok((site, disc_px)) => {
                     self.out.sites.push(site);
                     self.suppress(x, y, self.clear[i as usize].max(disc_px));
                 }
-                None => self.suppress(x, y, (self.clear[i as usize] * 0.5).max(2.0)),
+                Err(why) => {
+                    let d = &mut self.out.diagnosis;
+                    *match why {
+                        Reject::SmallM => &mut d.small_m,
+                        Reject::SmallPx => &mut d.small_px,
+                        Reject::DiscSlope => &mut d.disc_slope,
+                        Reject::DiscRough => &mut d.disc_rough,
+                        Reject::Overflow => &mut d.overflow,
+                    } += 1;
+                    self.suppress(x, y, (self.clear[i as usize] * 0.5).max(2.0))
+                }
             }
+        }
+        if self.out.sites.len() < self.params.top {
+            self.widest(frame);
         }
         self.out.sites.sort_unstable_by(|a, b| b.score.total_cmp(&a.score));
         for (r, s) in self.out.sites.iter_mut().enumerate() {
@@ -571,8 +680,32 @@ impl Lander {
         self.out.status = if self.out.sites.is_empty() { FrameStatus::NoSite } else { FrameStatus::Candidate };
     }
 
-    /// The exact site at (x, y), or None when it fails the metric check; with its disc's radius in pixels.
-    fn measure(&self, frame: &Frame, x: usize, y: usize) -> Option<(Site, f32)> {
+    /// The widest safe area of the candidate rows, in pixels and (when metric) metres, for the
+    /// diagnosis of a frame with fewer sites than asked: one pass over the even rows, only then.
+    fn widest(&mut self, frame: &Frame) {
+        let (h, w) = (self.height, self.width);
+        let (mut best_px, mut best_m) = (0.0f32, None::<f32>);
+        for y in (0..h).step_by(2) {
+            for x in 0..w {
+                let i = y * w + x;
+                if !self.safe[i] {
+                    continue;
+                }
+                best_px = best_px.max(self.clear[i]);
+                if let Some((m, _)) = self.scale(frame, x, y) {
+                    let metres = self.clear[i] * m;
+                    if metres.is_finite() {
+                        best_m = Some(best_m.map_or(metres, |b| b.max(metres)));
+                    }
+                }
+            }
+        }
+        self.out.diagnosis.best_clearance_px = best_px;
+        self.out.diagnosis.best_clearance_m = best_m;
+    }
+
+    /// The exact site at (x, y), or why it fails the checks; with its disc's radius in pixels.
+    fn measure(&self, frame: &Frame, x: usize, y: usize) -> std::result::Result<(Site, f32), Reject> {
         let (h, w) = (self.height, self.width);
         let p = self.params;
         let i = y * w + x;
@@ -583,7 +716,11 @@ impl Lander {
             site.angle_x = Some(((site.x - k.cx) / k.fx).atan());
             site.angle_y = Some(((site.y - k.cy) / k.fy).atan());
         }
-        let metric = if frame.metric { Some((self.scale(frame, x, y)?, self.point(frame, x, y)?)) } else { None };
+        let metric = if frame.metric {
+            Some((self.scale(frame, x, y).ok_or(Reject::Overflow)?, self.point(frame, x, y).ok_or(Reject::Overflow)?))
+        } else {
+            None
+        };
         let stretch = metric.map_or(1.0, |((_, s), _)| s);
         // Scan a window for the nearest V pixel (pixels) and, when metric, the nearest unsafe and V
         // pixels' 3-D points.
@@ -645,13 +782,19 @@ impl Lander {
             // Metres that overflowed (absurd depths or intrinsics) say nothing: not a site.
             let finite = [radius_m, site.dist_v_m.unwrap_or(0.0), site.distance_m.unwrap_or(0.0)].iter().all(|v| v.is_finite())
                 && site.position_m.is_some_and(|q| q.iter().all(|v| v.is_finite()));
-            if !finite || radius_m < frame.required_m || clear_px < p.min_radius_px {
-                return None;
+            if !finite {
+                return Err(Reject::Overflow);
+            }
+            if radius_m < frame.required_m {
+                return Err(Reject::SmallM);
+            }
+            if clear_px < p.min_radius_px {
+                return Err(Reject::SmallPx);
             }
             (radius_m / frame.required_m, (frame.required_m / m).min(clear_px).max(1.0))
         } else {
             if clear_px < p.radius_px {
-                return None;
+                return Err(Reject::SmallPx);
             }
             (clear_px / p.radius_px, p.radius_px)
         };
@@ -665,12 +808,12 @@ impl Lander {
         let half_diag = ((h * h + w * w) as f32).sqrt() / 2.0;
         let centre = (site.x - w as f32 / 2.0).hypot(site.y - h as f32 / 2.0) / half_diag;
         site.score = score_of(&p, need, site.confidence, dv, centre);
-        Some((site, disc_px))
+        Ok((site, disc_px))
     }
 
     /// Mean and least P(H) over the disc, and with depth its fitted plane's slope and roughness;
-    /// None when the plane is too steep or rough.
-    fn disc(&self, frame: &Frame, x: usize, y: usize, r: f32, site: &mut Site) -> Option<()> {
+    /// an error when the plane is too steep or rough (or cannot be fitted).
+    fn disc(&self, frame: &Frame, x: usize, y: usize, r: f32, site: &mut Site) -> std::result::Result<(), Reject> {
         let (h, w) = (self.height, self.width);
         let ri = r.ceil() as usize;
         let area = std::f32::consts::PI * r * r;
@@ -718,19 +861,32 @@ impl Lander {
         site.min_p_h = if count > 0 { least } else { self.p_h[y * w + x] };
         if axes.is_some() {
             let sol = (pts >= 6).then(|| inverse(&ata)).flatten().map(|inv| [dot(inv[0], atb), dot(inv[1], atb), dot(inv[2], atb)]);
-            let [a, b, c] = sol?;
+            let [a, b, c] = sol.ok_or(Reject::DiscSlope)?;
             // Residual sum of squares = b'b - x'A'b for the least-squares solution.
             let rss = (bb - (a * atb[0] + b * atb[1] + c * atb[2])).max(0.0);
             let slope = a.hypot(b).atan().to_degrees() as f32;
             let rough = (rss / pts as f64).sqrt() as f32;
             site.slope_deg = Some(slope);
             site.roughness_m = Some(rough);
-            if slope > self.params.max_slope_deg || rough > self.params.max_roughness_m {
-                return None;
+            if slope > self.params.max_slope_deg {
+                return Err(Reject::DiscSlope);
+            }
+            if rough > self.params.max_roughness_m {
+                return Err(Reject::DiscRough);
             }
         }
-        Some(())
+        Ok(())
     }
+}
+
+/// Why a candidate was refused.
+#[derive(Clone, Copy, Debug)]
+enum Reject {
+    SmallM,
+    SmallPx,
+    DiscSlope,
+    DiscRough,
+    Overflow,
 }
 
 /// The documented score: each term in [0, 1], weighted.

@@ -83,7 +83,11 @@ impl Pose {
         // forward x up, normalised; written out so that a nadir camera (t = 0) keeps its heading.
         let right = [h.sin(), -h.cos(), 0.0];
         let down = cross(forward, right);
-        [right, down, forward]
+        let r = (self.roll_deg as f64).to_radians();
+        let (c, s) = (r.cos(), r.sin());
+        let rolled_right = [0, 1, 2].map(|k| c * right[k] + s * down[k]);
+        let rolled_down = [0, 1, 2].map(|k| -s * right[k] + c * down[k]);
+        [rolled_right, rolled_down, forward]
     }
 
     /// World up in the camera frame.
@@ -125,7 +129,7 @@ mod tests {
 
     #[test]
     fn pose_axes_are_orthonormal_and_up_is_consistent() {
-        let p = Pose { altitude_m: 50.0, tilt_deg: 40.0, heading_deg: 123.0, position_m: None };
+        let p = Pose { altitude_m: 50.0, tilt_deg: 40.0, heading_deg: 123.0, roll_deg: 0.0, position_m: None };
         let r = p.rotation();
         for i in 0..3 {
             for j in 0..3 {
@@ -142,11 +146,28 @@ mod tests {
         assert!((z - 50.0 / t.cos()).abs() < 1e-9);
     }
 
+    /// A rolled camera sees the nadir point where the roll puts it: with tilt t and roll r, world
+    /// up in the camera frame is (-sin t sin r, -sin t cos r, -cos t).
+    #[test]
+    fn roll_turns_the_image_axes_about_the_optical_axis() {
+        let p = Pose { altitude_m: 50.0, tilt_deg: 40.0, heading_deg: 70.0, roll_deg: 8.0, position_m: None };
+        let (t, r) = (40f64.to_radians(), 8f64.to_radians());
+        let up = p.up();
+        let want = [-t.sin() * r.sin(), -t.sin() * r.cos(), -t.cos()];
+        assert!((0..3).all(|k| (up[k] - want[k]).abs() < 1e-12), "{up:?} {want:?}");
+        let m = p.rotation();
+        for i in 0..3 {
+            for j in 0..3 {
+                assert!((dot(m[i], m[j]) - if i == j { 1.0 } else { 0.0 }).abs() < 1e-12);
+            }
+        }
+    }
+
     #[test]
     fn homography_of_identical_poses_is_identity_and_inverts() {
         let k = Intrinsics { fx: 300.0, fy: 300.0, cx: 160.0, cy: 120.0 };
-        let a = Pose { altitude_m: 50.0, tilt_deg: 40.0, heading_deg: 10.0, position_m: Some([3.0, 4.0, 60.0]) };
-        let b = Pose { altitude_m: 48.0, tilt_deg: 42.0, heading_deg: 14.0, position_m: Some([5.0, 3.0, 58.0]) };
+        let a = Pose { altitude_m: 50.0, tilt_deg: 40.0, heading_deg: 10.0, roll_deg: 0.0, position_m: Some([3.0, 4.0, 60.0]) };
+        let b = Pose { altitude_m: 48.0, tilt_deg: 42.0, heading_deg: 14.0, roll_deg: 6.0, position_m: Some([5.0, 3.0, 58.0]) };
         let h = ground_homography(&k, &a, &k, &a).unwrap();
         let s = h[2][2];
         for i in 0..3 {

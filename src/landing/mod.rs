@@ -25,6 +25,7 @@
 //! Units: pixels are columns/rows of the map (`x` right, `y` down, centre of pixel `(i, j)` at
 //! `(i + 0.5, j + 0.5)`), metres, radians for bearings, degrees for slope and pose.
 
+mod diagnosis;
 mod draw;
 mod edt;
 pub mod eval;
@@ -32,8 +33,9 @@ mod extract;
 pub mod geometry;
 mod track;
 
+pub use diagnosis::{Diagnosis, Reason};
 pub use draw::{overlay, summary};
-pub use extract::{Lander, DEFAULT_MAX_THREADS};
+pub use extract::{Lander, DEFAULT_MAX_THREADS, PROB_SUM_TOLERANCE};
 pub use track::{LandingTracker, Motion, TrackerParams};
 
 use crate::{Error, Result};
@@ -60,9 +62,15 @@ pub struct Pose {
     pub tilt_deg: f32,
     /// Degrees of the optical axis's ground direction, anticlockwise from the world's x axis.
     pub heading_deg: f32,
+    /// Degrees of rotation of the image axes about the optical axis (`geometry`'s convention,
+    /// that of `safeuav synth`), within ±[`MAX_ROLL_DEG`].
+    pub roll_deg: f32,
     /// The camera's position in a world frame (metres, z up), for warping between frames.
     pub position_m: Option<[f32; 3]>,
 }
+
+/// Largest |roll| a pose may declare, degrees.
+pub const MAX_ROLL_DEG: f32 = 45.0;
 
 /// Smallest and largest focal length a camera may declare, pixels.
 pub const MIN_FOCAL_PX: f32 = 0.01;
@@ -70,6 +78,9 @@ pub const MIN_FOCAL_PX: f32 = 0.01;
 pub const MAX_FOCAL_PX: f32 = 1e7;
 /// Highest altitude a pose may declare, metres.
 pub const MAX_ALTITUDE_M: f32 = 1e5;
+
+/// The keys a camera JSON may hold.
+pub const CAMERA_KEYS: [&str; 10] = ["fx", "fy", "cx", "cy", "altitude", "tilt_deg", "heading_deg", "roll_deg", "position", "hfov_deg"];
 
 /// What is known of the camera for one frame.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -81,17 +92,33 @@ pub struct Camera {
 }
 
 impl Camera {
-    /// A camera from JSON: `fx`, `fy`, `cx`, `cy` (all or none), optionally `altitude` (m),
-    /// `tilt_deg`, `heading_deg` (default 0) and `position` ([x, y, z] m) — the layout of
-    /// `safeuav synth`'s `camera/NAME.json`.
+    /// A camera from a JSON object: `fx`, `fy`, `cx`, `cy` (required, together), optionally
+    /// `altitude` (m) and `tilt_deg` (together), `heading_deg` and `roll_deg` (default 0),
+    /// `position` ([x, y, z] m) and `hfov_deg` (informational) — the layout of `safeuav synth`'s
+    /// `camera/NAME.json`. Anything else is refused, naming what was found: not an object, an
+    /// unknown key (a misspelt `tilt_deg` would otherwise read as "no pose"), a missing intrinsic.
     pub fn from_json(text: &str) -> Result<Camera> {
         let v: serde_json::Value = serde_json::from_str(text)
             .map_err(|e| Error::InvalidArgument(format!("camera JSON: expected an object, found invalid JSON ({e})")))?;
+        let Some(obj) = v.as_object() else {
+            let kind = match &v {
+                serde_json::Value::Null => "null",
+                serde_json::Value::Bool(_) => "a boolean",
+                serde_json::Value::Number(_) => "a number",
+                serde_json::Value::String(_) => "a string",
+                serde_json::Value::Array(_) => "an array",
+                serde_json::Value::Object(_) => "an object",
+            };
+            return Err(Error::InvalidArgument(format!("camera JSON: expected an object with fx, fy, cx, cy, found {kind}")));
+        };
+        if let Some(k) = obj.keys().find(|k| !CAMERA_KEYS.contains(&k.as_str())) {
+            return Err(Error::InvalidArgument(format!("camera JSON: unknown key '{k}' (expected only {})", CAMERA_KEYS.join(", "))));
+        }
         let num = |k: &str| -> Result<Option<f32>> {
             match v.get(k) {
                 None | Some(serde_json::Value::Null) => Ok(None),
                 Some(x) => match x.as_f64() {
-                    Some(f) if f.is_finite() => Ok(Some(f as f32)),
+                    Some(f) if f.is_finite() && (f as f32).is_finite() => Ok(Some(f as f32)),
                     _ => Err(Error::InvalidArgument(format!("camera JSON: '{k}': expected a finite number, found {x}"))),
                 },
             }
@@ -99,24 +126,39 @@ impl Camera {
         let intr = [num("fx")?, num("fy")?, num("cx")?, num("cy")?];
         let intrinsics = match intr {
             [Some(fx), Some(fy), Some(cx), Some(cy)] => Some(Intrinsics { fx, fy, cx, cy }),
-            [None, None, None, None] => None,
-            _ => return Err(Error::InvalidArgument("camera JSON: expected all of fx, fy, cx, cy or none, found some".into())),
+            _ => {
+                let missing: Vec<&str> = ["fx", "fy", "cx", "cy"].into_iter().zip(intr).filter(|(_, v)| v.is_none()).map(|(k, _)| k).collect();
+                return Err(Error::InvalidArgument(format!(
+                    "camera JSON: expected fx, fy, cx, cy (pixels of the frame), found no {}",
+                    missing.join(", ")
+                )));
+            }
         };
         let position_m = match v.get("position") {
             None | Some(serde_json::Value::Null) => None,
             Some(p) => {
                 let a = p.as_array().filter(|a| a.len() == 3).and_then(|a| a.iter().map(|x| x.as_f64()).collect::<Option<Vec<_>>>());
                 match a {
-                    Some(a) if a.iter().all(|x| x.is_finite()) => Some([a[0] as f32, a[1] as f32, a[2] as f32]),
+                    Some(a) if a.iter().all(|x| x.is_finite() && (*x as f32).is_finite()) => Some([a[0] as f32, a[1] as f32, a[2] as f32]),
                     _ => return Err(Error::InvalidArgument(format!("camera JSON: 'position': expected [x, y, z] in metres, found {p}"))),
                 }
             }
         };
+        num("hfov_deg")?;
         let pose = match (num("altitude")?, num("tilt_deg")?) {
-            (Some(altitude_m), Some(tilt_deg)) => {
-                Some(Pose { altitude_m, tilt_deg, heading_deg: num("heading_deg")?.unwrap_or(0.0), position_m })
+            (Some(altitude_m), Some(tilt_deg)) => Some(Pose {
+                altitude_m,
+                tilt_deg,
+                heading_deg: num("heading_deg")?.unwrap_or(0.0),
+                roll_deg: num("roll_deg")?.unwrap_or(0.0),
+                position_m,
+            }),
+            (None, None) => {
+                if let Some(k) = ["heading_deg", "roll_deg", "position"].iter().find(|k| obj.get(**k).is_some_and(|v| !v.is_null())) {
+                    return Err(Error::InvalidArgument(format!("camera JSON: '{k}' without a pose: expected altitude and tilt_deg with it")));
+                }
+                None
             }
-            (None, None) => None,
             _ => return Err(Error::InvalidArgument("camera JSON: expected both altitude and tilt_deg or neither, found one".into())),
         };
         let camera = Camera { intrinsics, pose };
@@ -150,10 +192,12 @@ impl Camera {
                 && p.altitude_m <= MAX_ALTITUDE_M
                 && (0.0..90.0).contains(&p.tilt_deg)
                 && p.heading_deg.is_finite()
+                && p.roll_deg.is_finite()
+                && p.roll_deg.abs() <= MAX_ROLL_DEG
                 && p.position_m.is_none_or(|q| q.iter().all(|x| x.is_finite()));
             if !ok {
                 return Err(Error::InvalidArgument(format!(
-                    "camera pose: expected altitude in (0, {MAX_ALTITUDE_M}] m, tilt in [0, 90) degrees and finite heading and position, found {p:?}"
+                    "camera pose: expected altitude in (0, {MAX_ALTITUDE_M}] m, tilt in [0, 90) degrees, |roll| <= {MAX_ROLL_DEG} degrees and finite heading and position, found {p:?}"
                 )));
             }
             if self.intrinsics.is_none() {
@@ -293,15 +337,19 @@ pub enum FrameStatus {
     Candidate,
     /// The first site has been confirmed over consecutive frames.
     Confirmed,
+    /// The frame is outside the model's domain: it cannot be judged, so it has no site, and a
+    /// tracker neither confirms nor keeps a site through it.
+    OutOfDomain,
 }
 
 impl FrameStatus {
-    /// `no-site`, `candidate`, `confirmed`.
+    /// `no-site`, `candidate`, `confirmed`, `out-of-domain`.
     pub fn name(self) -> &'static str {
         match self {
             FrameStatus::NoSite => "no-site",
             FrameStatus::Candidate => "candidate",
             FrameStatus::Confirmed => "confirmed",
+            FrameStatus::OutOfDomain => "out-of-domain",
         }
     }
 }
@@ -313,11 +361,18 @@ pub struct Sites {
     pub sites: Vec<Site>,
     /// The frame's status.
     pub status: FrameStatus,
+    /// What ruled pixels and candidates out: the reason when there is no site.
+    pub diagnosis: Diagnosis,
 }
 
 impl Sites {
     pub(crate) fn with_capacity(n: usize) -> Sites {
-        Sites { sites: Vec::with_capacity(n), status: FrameStatus::NoSite }
+        Sites { sites: Vec::with_capacity(n), status: FrameStatus::NoSite, diagnosis: Diagnosis::default() }
+    }
+
+    /// Why there is no site (None when there are sites).
+    pub fn reason(&self) -> Option<Reason> {
+        self.sites.is_empty().then(|| self.diagnosis.reason())
     }
 
     /// One JSON object: status and sites (unknown values as null).
@@ -337,6 +392,11 @@ impl Sites {
                 })
             })
             .collect();
-        serde_json::json!({ "status": self.status.name(), "sites": sites })
+        let reason = self.reason().map_or(serde_json::Value::Null, |r| serde_json::json!(r.name()));
+        let detail = if self.sites.is_empty() { serde_json::json!(self.diagnosis.describe()) } else { serde_json::Value::Null };
+        serde_json::json!({
+            "status": self.status.name(), "sites": sites, "reason": reason, "reason_detail": detail,
+            "diagnosis": serde_json::to_value(self.diagnosis).unwrap_or(serde_json::Value::Null),
+        })
     }
 }

@@ -2,7 +2,7 @@
 //! ego-motion, reset when the view changes), and site tracks with a confirmation count and
 //! hysteresis. All buffers are made by [`LandingTracker::new`].
 
-use super::extract::Lander;
+use super::extract::{cause, check_probabilities, evidence_of, Lander};
 use super::geometry::{apply, ground_homography, inverse, M3};
 use super::{Camera, FrameStatus, LandingParams, Sites};
 use crate::cpu::threads::RowSlice;
@@ -176,6 +176,8 @@ impl LandingTracker {
             }
         }
         camera.check()?;
+        // Refused before anything changes: a bad frame leaves the fusion as it was.
+        check_probabilities(probs, w)?;
         self.signature(probs, rgb, h, w);
         let homography = match motion {
             Motion::Unknown => None,
@@ -201,21 +203,24 @@ impl LandingTracker {
         std::mem::swap(&mut self.sig, &mut self.prev_sig);
         self.prev_camera = Some(*camera);
         self.frames += 1;
-        // Fuse, and hand the fused P(H) with this frame's V mask to the lander.
+        // Fuse, and hand the fused P(H) with this frame's own evidence and V mask to the lander:
+        // fusion vouches for a pixel only where this frame does too, so an obstacle that appears
+        // rules its pixels out at once, however long they were H before.
         let (decay, max) = (self.params.decay, self.params.max_log_odds);
+        let min_p = self.lander.params().min_p_h;
         let mut log_odds = std::mem::take(&mut self.log_odds);
         {
             let rows = RowSlice::new(&mut log_odds);
-            self.lander.fill_maps(&|y, p_h, is_v| {
+            self.lander.fill_maps(&|y, p_h, ev, is_v| {
                 // SAFETY: row y's job alone touches row y.
                 let l_row = unsafe { rows.range(y * w, w) };
-                for (((p, l), ph), v) in probs[y * w * 3..(y + 1) * w * 3].chunks_exact(3).zip(l_row).zip(p_h).zip(is_v) {
-                    let finite = p[0].is_finite() & p[1].is_finite() & p[2].is_finite();
+                let pixels = probs[y * w * 3..(y + 1) * w * 3].chunks_exact(3).zip(l_row).zip(p_h).zip(ev).zip(is_v);
+                for ((((p, l), ph), e), v) in pixels {
+                    (*e, *v) = evidence_of(p, min_p);
                     // A non-finite frame pixel is evidence of nothing safe: it pulls towards unsafe.
-                    let q = if finite { p[0].clamp(0.02, 0.98) } else { 0.02 };
+                    let q = if *e != cause::UNKNOWN { p[0].clamp(0.02, 0.98) } else { 0.02 };
                     *l = (decay * *l + (q / (1.0 - q)).ln()).clamp(-max, max);
                     *ph = 1.0 / (1.0 + (-*l).exp());
-                    *v = finite & (p[1] > p[0]) & (p[1] > p[2]);
                 }
             });
         }
@@ -223,7 +228,8 @@ impl LandingTracker {
         let sites = self.lander.run(depth, camera)?;
         self.out.sites.clear();
         self.out.sites.extend_from_slice(&sites.sites);
-        self.associate(w);
+        self.out.diagnosis = sites.diagnosis;
+        self.associate();
         Ok(&self.out)
     }
 
@@ -300,7 +306,7 @@ impl LandingTracker {
         true
     }
 
-    fn associate(&mut self, w: usize) {
+    fn associate(&mut self) {
         let p = self.params;
         for t in self.tracks.iter_mut() {
             t.seen = false;
@@ -339,19 +345,17 @@ impl LandingTracker {
             s.track = Some(t.id);
             s.frames = t.hits;
         }
-        let min_p = self.lander.params().min_p_h;
-        let fused = self.lander.p_h();
+        let lander = &self.lander;
         self.tracks.retain_mut(|t| {
             if t.seen {
                 return true;
             }
             // Unseen: the streak ends (confirmation needs consecutive frames); an area that turned
-            // unsafe drops the track at once.
+            // unsafe, in the fusion or in this frame's own map, drops the track at once.
             t.misses += 1;
             t.hits = 0;
             t.confirmed = false;
-            let safe_here = fused.get(t.y as usize * w + t.x as usize).is_some_and(|&v| v >= min_p);
-            t.misses <= p.drop_misses && safe_here
+            t.misses <= p.drop_misses && lander.safe_at(t.x, t.y)
         });
         // Order: score, except that the confirmed first choice keeps its place unless beaten by margin.
         let confirmed =
