@@ -132,13 +132,15 @@ typedef struct suav_landing_params {
     float radius_px;       /* clearance in pixels when nothing metric is known [8] */
     uint32_t top;          /* most sites per frame, 1..64 [5] */
     float min_p_h;         /* least P(H) of a safe pixel [0.5] */
-    float max_slope_deg;   /* steepest slope, depth only [10] */
+    float max_slope_deg;   /* steepest slope of a site's fitted plane, depth only [10] */
     float max_roughness_m; /* largest RMS distance from the site's plane, depth only [0.25] */
     uint32_t confirm_frames; /* consecutive frames to confirm a site (suav_lander_update) [3] */
     float decay;           /* log-odds decay per frame, [0, 1) [0.7] */
     float flat_ground_margin; /* without depth, sites must clear radius_m x (1 + margin), [0, 1] [0.1] */
     float min_radius_px;   /* least clearance in pixels of a site measured in metres: fewer pixels are no
                               evidence, however many metres they span, [0, 64] [3] */
+    float max_pixel_slope_deg; /* steepest local slope of a safe pixel, depth only; the site's plane over
+                                  its disc is held to max_slope_deg [30] */
 } suav_landing_params;
 
 /* fx, fy, cx, cy all NaN: no intrinsics (no bearings, no metres). altitude NaN: no pose (metres then

@@ -249,6 +249,162 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     Ok(())
 }
 
+/// The files one command reads and writes, checked together before anything is written, so that
+/// no output is an input (a frame, a model, a dataset's file, a camera file, a cache), two outputs
+/// are never one file, and an output is never a symbolic link, a device or a folder, nor in a folder
+/// that does not exist. Every command's outputs go through it.
+#[derive(Default)]
+pub struct Io {
+    inputs: Vec<PathBuf>,
+    /// `(path, what it is: "the --json file", "a.land.png")`.
+    outputs: Vec<(PathBuf, String)>,
+    /// Folders the command makes before writing into them.
+    folders: Vec<PathBuf>,
+}
+
+impl Io {
+    /// A file the command reads.
+    pub fn read(&mut self, path: impl Into<PathBuf>) -> &mut Io {
+        self.inputs.push(path.into());
+        self
+    }
+
+    /// Files the command reads.
+    pub fn read_all<P: Into<PathBuf>>(&mut self, paths: impl IntoIterator<Item = P>) -> &mut Io {
+        self.inputs.extend(paths.into_iter().map(Into::into));
+        self
+    }
+
+    /// A folder the command will make (if missing) and write into.
+    pub fn folder(&mut self, dir: impl Into<PathBuf>) -> &mut Io {
+        self.folders.push(dir.into());
+        self
+    }
+
+    /// A file the command writes; `what` names it in messages.
+    pub fn write(&mut self, path: impl Into<PathBuf>, what: impl Into<String>) -> &mut Io {
+        self.outputs.push((path.into(), what.into()));
+        self
+    }
+
+    /// Every rule, on every output; the first broken one is the error.
+    pub fn check(&self) -> Result<()> {
+        use std::collections::HashMap;
+        let input_paths: HashMap<PathBuf, &PathBuf> = self.inputs.iter().map(|p| (normalize(p), p)).collect();
+        let input_ids: HashMap<(u64, u64), &PathBuf> = self.inputs.iter().filter_map(|p| Some((file_id(p)?, p))).collect();
+        let folders: Vec<PathBuf> = self.folders.iter().map(|d| normalize(d)).collect();
+        for d in &self.folders {
+            if let Ok(m) = std::fs::metadata(d) {
+                if !m.is_dir() {
+                    return Err(Error::InvalidArgument(format!("{} is {}: expected a folder for the outputs", d.display(), kind(&m))));
+                }
+            }
+        }
+        let mut seen: HashMap<PathBuf, &str> = HashMap::new();
+        for (path, what) in &self.outputs {
+            let norm = normalize(path);
+            if let Ok(m) = std::fs::symlink_metadata(path) {
+                if m.file_type().is_symlink() {
+                    return Err(Error::InvalidArgument(format!(
+                        "output {} ({what}) is a symbolic link: refused (an output is written in place, never through a link)",
+                        path.display()
+                    )));
+                }
+                if !m.is_file() {
+                    return Err(not_regular(path, &m));
+                }
+            }
+            let clash = input_paths.get(&norm).copied().or_else(|| file_id(path).and_then(|id| input_ids.get(&id).copied()));
+            if let Some(input) = clash {
+                return Err(Error::InvalidArgument(format!(
+                    "output {} ({what}) would overwrite the input {}; choose another output or rename the input",
+                    path.display(),
+                    input.display()
+                )));
+            }
+            if let Some(other) = seen.get(&norm) {
+                return Err(Error::InvalidArgument(format!("{other} and {what} would both write {}: choose other names", path.display())));
+            }
+            seen.insert(norm.clone(), what);
+            let parent = norm.parent().map(Path::to_path_buf).unwrap_or_default();
+            let made = folders.iter().any(|f| parent.starts_with(f));
+            if !made {
+                match std::fs::metadata(&parent) {
+                    Ok(m) if m.is_dir() => {}
+                    Ok(m) => return Err(Error::InvalidArgument(format!("{}: its folder is {}", path.display(), kind(&m)))),
+                    Err(e) => {
+                        return Err(Error::InvalidArgument(format!(
+                            "{} ({what}): its folder {} cannot be used ({e}); make it first",
+                            path.display(),
+                            parent.display()
+                        )))
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// A file of lines written as they come (JSON lines, one per frame), so that a run stopped midway
+/// keeps every line it finished: each line is one write, flushed to the file. The lines go into a
+/// new temporary file, which replaces the target (atomically) when the first line is in; until
+/// then the target is untouched, and a run that fails before its first line leaves it as it was.
+pub struct LineFile {
+    file: File,
+    target: PathBuf,
+    tmp: Option<PathBuf>,
+}
+
+impl LineFile {
+    /// Opens the temporary file beside `path` (which must be absent or a regular file).
+    pub fn create(path: &Path) -> Result<LineFile> {
+        if let Ok(m) = std::fs::symlink_metadata(path) {
+            if !m.is_file() {
+                return Err(not_regular(path, &m));
+            }
+        }
+        let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        sweep_once(dir);
+        let tmp = temp_path(dir);
+        let file = std::fs::OpenOptions::new().write(true).create_new(true).open(&tmp).map_err(|e| Error::io(path, e))?;
+        Ok(LineFile { file, target: path.to_path_buf(), tmp: Some(tmp) })
+    }
+
+    /// Appends `line` and a newline, in one write; the first line puts the file in place.
+    pub fn line(&mut self, line: &str) -> Result<()> {
+        let mut bytes = Vec::with_capacity(line.len() + 1);
+        bytes.extend_from_slice(line.as_bytes());
+        bytes.push(b'\n');
+        self.file.write_all(&bytes).and_then(|()| self.file.flush()).map_err(|e| Error::io(&self.target, e))?;
+        self.place()
+    }
+
+    fn place(&mut self) -> Result<()> {
+        if let Some(tmp) = self.tmp.take() {
+            std::fs::rename(&tmp, &self.target).map_err(|e| {
+                let _ = std::fs::remove_file(&tmp);
+                Error::io(&self.target, e)
+            })?;
+        }
+        Ok(())
+    }
+
+    /// Flushes to disk and puts the file in place (an empty one if no line came).
+    pub fn finish(mut self) -> Result<()> {
+        self.file.sync_all().map_err(|e| Error::io(&self.target, e))?;
+        self.place()
+    }
+}
+
+impl Drop for LineFile {
+    fn drop(&mut self) {
+        if let Some(tmp) = self.tmp.take() {
+            let _ = std::fs::remove_file(tmp);
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -77,6 +77,8 @@ pub struct suav_landing_params {
     pub flat_ground_margin: f32,
     /// Least clearance in pixels of a site measured in metres (0..=64).
     pub min_radius_px: f32,
+    /// Steepest local slope of a safe pixel, degrees (depth only).
+    pub max_pixel_slope_deg: f32,
 }
 
 /// The camera of a frame (`suav_camera`): all four intrinsics NaN = unknown; NaN altitude = no
@@ -188,6 +190,7 @@ fn defaults() -> suav_landing_params {
         decay: t.decay,
         flat_ground_margin: l.flat_ground_margin,
         min_radius_px: l.min_radius_px,
+        max_pixel_slope_deg: l.max_pixel_slope_deg,
     }
 }
 
@@ -229,6 +232,7 @@ pub unsafe extern "C" fn suav_lander_create(
             max_roughness_m: p.max_roughness_m,
             flat_ground_margin: p.flat_ground_margin,
             min_radius_px: p.min_radius_px,
+            max_pixel_slope_deg: p.max_pixel_slope_deg,
             ..Default::default()
         };
         let tracking = TrackerParams { confirm_frames: p.confirm_frames, decay: p.decay, ..Default::default() };

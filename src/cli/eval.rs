@@ -36,6 +36,10 @@ pub struct Args {
     /// evidence of clearance, however many metres its pixels span (far from the camera).
     #[arg(long, default_value_t = 3.0)]
     min_radius_px: f32,
+    /// With a depth model: the steepest local slope of a safe pixel, degrees (the site's plane over
+    /// its disc must be within 10°; predicted depth is too noisy for that test per pixel).
+    #[arg(long, default_value_t = 30.0)]
+    max_pixel_slope: f32,
     /// For --landing: a depth model whose depth the sites are measured on (slope, roughness and
     /// metres from it) instead of the flat ground below the camera's pose.
     #[arg(long)]
@@ -61,6 +65,7 @@ pub fn run(a: Args) -> Result<()> {
             radius_m: a.radius_m,
             flat_ground_margin: a.flat_ground_margin,
             min_radius_px: a.min_radius_px,
+            max_pixel_slope_deg: a.max_pixel_slope,
             ..Default::default()
         };
         let depth_model = a.depth_model.as_deref().map(Model::load).transpose()?;

@@ -1,16 +1,18 @@
 //! `safeuav land`: frames as a sequence in, landing sites per frame out (printed, JSON lines,
 //! overlay pictures and a summary picture).
 //!
-//! Every output path is checked against every input before anything runs, as `infer` does; the
-//! JSON file is written atomically when the sequence ends.
+//! Before the first output: the models load and build, every output path is checked against every
+//! input (frames, models, camera files) and the others, and every frame decodes and has its camera.
+//! Then frames run in order; the JSON lines are written as they come (one per frame, flushed), so a
+//! run stopped midway keeps the frames it finished.
 
 use super::infer::write_png;
 use super::{note, out};
-use safeuav::files::{file_id, normalize, write_atomic};
-use safeuav::landing::{self, Camera, FrameStatus, LandingParams, LandingTracker, Motion, TrackerParams};
+use safeuav::files::{Io, LineFile};
+use safeuav::landing::{self, Camera, LandingParams, LandingTracker, Motion, TrackerParams};
 use safeuav::model::Task;
 use safeuav::{images, Engine, EngineConfig, Error, Model, Output, Result};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 #[derive(clap::Args, Debug)]
@@ -23,7 +25,9 @@ pub struct Args {
     depth_model: Option<PathBuf>,
     #[command(flatten)]
     device: super::DeviceArgs,
-    /// Size HxW the nets run at; frames of another size are resized (and the intrinsics with them).
+    /// Size HxW the nets run at; frames of another size are resized (and the intrinsics with them),
+    /// and the command says so. A frame smaller than half this size either way is refused: a map
+    /// upscaled further shows what the frame does not have.
     #[arg(long, default_value = "240x320", value_parser = super::parse_size)]
     size: (usize, usize),
     /// Camera JSON (fx, fy, cx, cy in the frame's pixels; altitude, tilt_deg, heading_deg,
@@ -43,13 +47,18 @@ pub struct Args {
     /// clear radius x (1 + margin) (hills and roofs nearer than flat ground shrink real metres).
     #[arg(long, default_value_t = 0.1)]
     flat_ground_margin: f32,
-    /// Least clearance in pixels of a site measured in metres: a disc of fewer pixels is no
-    /// evidence of clearance, however many metres its pixels span (far from the camera).
+    /// Least clearance in pixels of a site measured in metres, counted in the frame's own pixels
+    /// (and never fewer map pixels): a disc of fewer pixels is no evidence of clearance, however
+    /// many metres its pixels span (far from the camera).
     #[arg(long, default_value_t = 3.0)]
     min_radius_px: f32,
     /// Least P(H) of a safe pixel.
     #[arg(long, default_value_t = 0.5)]
     min_p_h: f32,
+    /// With a depth model: the steepest local slope of a safe pixel, degrees (the site's plane over
+    /// its disc must be within 10°; predicted depth is too noisy for that test per pixel).
+    #[arg(long, default_value_t = 30.0)]
+    max_pixel_slope: f32,
     /// Frames a site must be seen in, consecutively, to be confirmed.
     #[arg(long, default_value_t = 3)]
     confirm: u32,
@@ -57,7 +66,8 @@ pub struct Args {
     /// (from each frame's camera position, altitude, tilt and heading).
     #[arg(long, default_value = "none", value_parser = ["none", "poses"])]
     motion: String,
-    /// JSON lines, one object per frame: frame, status, sites, extraction milliseconds.
+    /// JSON lines, one object per frame (frame, status, sites, reason, extraction milliseconds),
+    /// written as each frame is done.
     #[arg(long)]
     json: Option<PathBuf>,
     /// Folder for <stem>.land.png (sites drawn on the frame) and summary.png.
@@ -67,6 +77,9 @@ pub struct Args {
     #[arg(required = true)]
     images: Vec<PathBuf>,
 }
+
+/// The most a frame may be upscaled, per axis, to the nets' size.
+pub const MAX_UPSCALE: f64 = 2.0;
 
 pub fn run(mut a: Args) -> Result<()> {
     a.images.sort_by(|x, y| x.file_name().cmp(&y.file_name()).then(x.cmp(y)));
@@ -96,33 +109,43 @@ pub fn run(mut a: Args) -> Result<()> {
         min_p_h: a.min_p_h,
         flat_ground_margin: a.flat_ground_margin,
         min_radius_px: a.min_radius_px,
+        max_pixel_slope_deg: a.max_pixel_slope,
         ..Default::default()
     };
     let tparams = TrackerParams { confirm_frames: a.confirm, ..Default::default() };
     let mut tracker = LandingTracker::new(h, w, params, tparams)?;
-    let stems = check_outputs(&a)?;
     let cameras = Cameras::new(&a.camera)?;
+    let stems = check_outputs(&a, &cameras)?;
     let config = EngineConfig { softmax: true, ..a.device.config(a.size, 1) };
     let mut engine = Engine::new(&model, &config)?;
     let mut depth_engine = depth_model.as_ref().map(|m| Engine::new(m, &a.device.config(a.size, 1))).transpose()?;
     super::show_warnings(&engine);
     depth_engine.iter().for_each(super::show_warnings);
     let depth_scale = depth_model.as_ref().and_then(|m| m.meta.depth_scale).unwrap_or(1.0);
+    // Every frame and its camera before the first output: a bad third frame fails the run here,
+    // not after two frames' pictures exist.
+    let frames = check_frames(&a, &stems, &cameras)?;
     note!("landing on {} frame(s) at {h}x{w} on {}", a.images.len(), engine.device());
     let motion = if a.motion == "poses" { Motion::Poses } else { Motion::Unknown };
     let mut probs = vec![0.0f32; h * w * 3];
     let mut depth = vec![0.0f32; h * w];
-    let mut lines = String::new();
     let mut times = Vec::with_capacity(a.images.len());
     let mut path = Vec::with_capacity(a.images.len());
     let mut last: Option<(Vec<u8>, landing::Sites)> = None;
     if let Some(dir) = &a.out {
         std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     }
-    for (image, stem) in a.images.iter().zip(&stems) {
-        let frame = images::load(image, h, w)?;
+    let mut json = a.json.as_deref().map(LineFile::create).transpose()?;
+    for ((image, stem), kept) in a.images.iter().zip(&stems).zip(frames) {
+        let (frame, camera) = match kept {
+            Some(k) => k,
+            None => load_frame(image, stem, &cameras, a.size)?,
+        };
+        // The least clearance in the frame's own pixels: an upscaled frame's map pixels are
+        // smaller than what the frame can show.
         let (fh, fw) = frame.resized_from.unwrap_or((h, w));
-        let camera = cameras.get(stem, (fh, fw), (h, w))?;
+        let upscale = (h as f32 / fh as f32).max(w as f32 / fw as f32).max(1.0);
+        tracker.set_landing_params(LandingParams { min_radius_px: (a.min_radius_px * upscale).min(64.0), ..params })?;
         engine.infer(safeuav::Input::Rgb8 { data: &frame.rgb, row_stride: w * 3 }, Output::F32(&mut probs))?;
         if let Some(e) = &mut depth_engine {
             e.infer(safeuav::Input::Rgb8 { data: &frame.rgb, row_stride: w * 3 }, Output::F32(&mut depth))?;
@@ -132,11 +155,12 @@ pub fn run(mut a: Args) -> Result<()> {
         let sites = tracker.update(&probs, depth_engine.as_ref().map(|_| &depth[..]), &camera, motion, Some(&frame.rgb))?;
         let ms = start.elapsed().as_secs_f64() * 1e3;
         times.push(ms);
-        let mut line = sites.to_json();
-        line["frame"] = serde_json::json!(image.display().to_string());
-        line["extract_ms"] = serde_json::json!((ms * 1000.0).round() / 1000.0);
-        lines.push_str(&line.to_string());
-        lines.push('\n');
+        if let Some(json) = &mut json {
+            let mut line = sites.to_json();
+            line["frame"] = serde_json::json!(image.display().to_string());
+            line["extract_ms"] = serde_json::json!((ms * 1000.0).round() / 1000.0);
+            json.line(&line.to_string())?;
+        }
         out!("{stem}: {}", describe(sites))?;
         if let Some(s) = sites.sites.first() {
             path.push((s.x, s.y, sites.status));
@@ -149,8 +173,8 @@ pub fn run(mut a: Args) -> Result<()> {
     if let (Some(dir), Some((rgb, sites))) = (&a.out, &last) {
         write_png(&dir.join("summary.png"), &landing::summary(rgb, h, w, &path, sites), h, w)?;
     }
-    if let Some(json) = &a.json {
-        write_atomic(json, lines.as_bytes())?;
+    if let Some(json) = json {
+        json.finish()?;
     }
     times.sort_by(f64::total_cmp);
     let (frames, resets) = tracker.counts();
@@ -162,9 +186,51 @@ pub fn run(mut a: Args) -> Result<()> {
     Ok(())
 }
 
+/// Decoded frames kept between the check and the run, up to this many bytes; beyond, they are
+/// decoded again when their turn comes (memory stays bounded for any number of frames).
+const KEEP_DECODED: usize = 256 << 20;
+
+/// A frame at the nets' size and its camera (intrinsics scaled to it); refuses a frame that would
+/// be upscaled more than [`MAX_UPSCALE`].
+fn load_frame(image: &Path, stem: &str, cameras: &Cameras, (h, w): (usize, usize)) -> Result<(images::Frame, Camera)> {
+    let frame = images::load(image, h, w)?;
+    let (fh, fw) = frame.resized_from.unwrap_or((h, w));
+    if (h as f64 / fh as f64).max(w as f64 / fw as f64) > MAX_UPSCALE {
+        return Err(Error::InvalidArgument(format!(
+            "{}: {fh}x{fw} is more than {MAX_UPSCALE}x smaller than the nets' {h}x{w}: a map upscaled that far shows what the frame does not have; \
+             give a smaller --size (e.g. --size {}x{})",
+            image.display(),
+            (fh / 8 * 8).max(8),
+            (fw / 8 * 8).max(8)
+        )));
+    }
+    let camera = cameras.get(stem, (fh, fw), (h, w))?;
+    Ok((frame, camera))
+}
+
+/// Every frame decoded whole and its camera read, before anything is written; says which are
+/// resized; keeps them while they fit [`KEEP_DECODED`].
+fn check_frames(a: &Args, stems: &[String], cameras: &Cameras) -> Result<Vec<Option<(images::Frame, Camera)>>> {
+    let mut kept = 0;
+    a.images
+        .iter()
+        .zip(stems)
+        .map(|(image, stem)| {
+            let (frame, camera) = load_frame(image, stem, cameras, a.size)?;
+            if let Some((fh, fw)) = frame.resized_from {
+                let (h, w) = a.size;
+                let how = if fh > h || fw > w { "downscaled" } else { "upscaled" };
+                note!("{}: {fh}x{fw} {how} to {h}x{w} (bilinear; intrinsics scaled with it)", image.display());
+            }
+            kept += frame.rgb.len();
+            Ok((kept <= KEEP_DECODED).then_some((frame, camera)))
+        })
+        .collect()
+}
+
 fn describe(s: &landing::Sites) -> String {
-    if s.status == FrameStatus::NoSite {
-        return "no site".into();
+    if s.sites.is_empty() {
+        return format!("{}: {}", s.status.name(), s.diagnosis.describe());
     }
     let first = s.sites[0];
     let radius = first.radius_m.map_or(format!("{:.0} px", first.radius_px), |m| format!("{m:.1} m"));
@@ -200,6 +266,14 @@ impl Cameras {
         })
     }
 
+    /// The file frame `stem`'s camera is read from.
+    fn file(&self, stem: &str) -> Option<PathBuf> {
+        match self {
+            Cameras::PerFrame(dir) => Some(dir.join(format!("{stem}.json"))),
+            _ => None,
+        }
+    }
+
     /// The camera of frame `stem`, its intrinsics scaled from the frame's `(fh, fw)` to the nets' `(h, w)`.
     fn get(&self, stem: &str, (fh, fw): (usize, usize), (h, w): (usize, usize)) -> Result<Camera> {
         let mut cam = match self {
@@ -215,8 +289,9 @@ impl Cameras {
     }
 }
 
-/// Stems of the frames; refuses outputs that would overwrite an input or each other.
-fn check_outputs(a: &Args) -> Result<Vec<String>> {
+/// Stems of the frames; refuses outputs that would overwrite an input (a frame, a model, a camera
+/// file) or each other, or that cannot be written.
+fn check_outputs(a: &Args, cameras: &Cameras) -> Result<Vec<String>> {
     let stems: Vec<String> = a
         .images
         .iter()
@@ -226,21 +301,19 @@ fn check_outputs(a: &Args) -> Result<Vec<String>> {
                 .ok_or_else(|| Error::Image { path: p.clone(), message: "no file name".into() })
         })
         .collect::<Result<_>>()?;
-    let mut outputs: Vec<PathBuf> = a.json.iter().cloned().collect();
+    let mut io = Io::default();
+    io.read_all(&a.images).read(&a.model).read_all(&a.depth_model).read_all(&a.camera);
+    io.read_all(stems.iter().filter_map(|s| cameras.file(s)));
+    if let Some(json) = &a.json {
+        io.write(json, "the --json file");
+    }
     if let Some(dir) = &a.out {
-        outputs.extend(stems.iter().map(|s| dir.join(format!("{s}.land.png"))));
-        outputs.push(dir.join("summary.png"));
-    }
-    let inputs: Vec<&PathBuf> = a.images.iter().chain([&a.model]).chain(&a.depth_model).chain(&a.camera).collect();
-    let mut seen = std::collections::HashSet::new();
-    for o in &outputs {
-        let norm = normalize(o);
-        if let Some(input) = inputs.iter().find(|i| normalize(i) == norm || (file_id(o).is_some() && file_id(o) == file_id(i))) {
-            return Err(Error::InvalidArgument(format!("output {} would overwrite the input {}", o.display(), input.display())));
+        io.folder(dir);
+        for (stem, image) in stems.iter().zip(&a.images) {
+            io.write(dir.join(format!("{stem}.land.png")), format!("the overlay of {}", image.display()));
         }
-        if !seen.insert(norm) {
-            return Err(Error::InvalidArgument(format!("two inputs would both write {}: their stems collide", o.display())));
-        }
+        io.write(dir.join("summary.png"), "the summary picture");
     }
+    io.check()?;
     Ok(stems)
 }

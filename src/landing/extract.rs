@@ -196,6 +196,17 @@ impl Lander {
         &self.params
     }
 
+    /// New parameters for the next frames (e.g. `min_radius_px` counted in the pixels of a frame
+    /// that was resized); `top` cannot change (the sites' buffer was made for it).
+    pub fn set_params(&mut self, params: LandingParams) -> Result<()> {
+        params.check()?;
+        if params.top != self.params.top {
+            return Err(Error::InvalidArgument(format!("landing: top cannot change after the lander is made ({} -> {})", self.params.top, params.top)));
+        }
+        self.params = params;
+        Ok(())
+    }
+
     /// `(height, width)`.
     pub fn size(&self) -> (usize, usize) {
         (self.height, self.width)
@@ -449,7 +460,7 @@ impl Lander {
     /// Compared squared, unnormalised: (up . n)^2 >= cos^2 |n|^2 with up . n > 0 (n facing the camera).
     fn slope_row(&self, up: [f32; 3], y: usize, safe: &mut [bool]) {
         let (h, w) = (self.height, self.width);
-        let cos2 = ((self.params.max_slope_deg as f64).to_radians().cos().powi(2)) as f32;
+        let cos2 = ((self.params.max_pixel_slope_deg as f64).to_radians().cos().powi(2)) as f32;
         let s = NORMAL_STEP;
         for (x, safe) in safe.iter_mut().enumerate() {
             if !*safe {

@@ -4,7 +4,7 @@
 //! Per frame ([`Lander`]):
 //! 1. Safe mask: P(H) at least [`LandingParams::min_p_h`] (a pixel whose probabilities are not
 //!    finite is unsafe), and, when depth is given, a finite positive depth and a local slope (the
-//!    depth surface's normal against up) of at most [`LandingParams::max_slope_deg`].
+//!    depth surface's normal against up) of at most [`LandingParams::max_pixel_slope_deg`].
 //! 2. Exact Euclidean distance transforms (linear time) of the unsafe pixels, the frame's edge
 //!    counted as unsafe, and of the V pixels (argmax V).
 //! 3. Candidates: pixels whose clearance could cover the required radius, scored by the documented
@@ -219,8 +219,14 @@ pub struct LandingParams {
     pub top: usize,
     /// Least P(H) of a safe pixel (default 0.5).
     pub min_p_h: f32,
-    /// Steepest local slope of a safe pixel and of a site's fitted plane, degrees (depth only) (default 10).
+    /// Steepest slope of a site's fitted plane, degrees (depth only) (default 10).
     pub max_slope_deg: f32,
+    /// Steepest local slope of a safe pixel, degrees (depth only): the depth surface's normal
+    /// from central differences 2 pixels either side. Looser than `max_slope_deg` because a
+    /// predicted depth map is noisy pixel to pixel (its 10° test ruled out nearly every pixel):
+    /// this rules out walls and steep banks, and the site's plane over its whole disc is held to
+    /// `max_slope_deg` (default 30; 90 turns it off).
+    pub max_pixel_slope_deg: f32,
     /// Largest RMS distance of a site's disc from its fitted plane, metres (depth only) (default 0.25).
     pub max_roughness_m: f32,
     /// Score weights (the score is their weighted sum, each term in \[0, 1\]): clearance
@@ -246,6 +252,7 @@ impl Default for LandingParams {
             top: 5,
             min_p_h: 0.5,
             max_slope_deg: 10.0,
+            max_pixel_slope_deg: 30.0,
             max_roughness_m: 0.25,
             weights: [0.4, 0.3, 0.2, 0.1],
             flat_ground_margin: 0.1,
@@ -264,6 +271,7 @@ impl LandingParams {
             && (0.0..=1.0).contains(&self.min_p_h)
             && self.max_slope_deg.is_finite()
             && (0.0..=90.0).contains(&self.max_slope_deg)
+            && (0.0..=90.0).contains(&self.max_pixel_slope_deg)
             && self.max_roughness_m.is_finite()
             && self.max_roughness_m >= 0.0
             && self.weights.iter().all(|w| w.is_finite() && *w >= 0.0)
@@ -274,7 +282,7 @@ impl LandingParams {
             Ok(())
         } else {
             Err(Error::InvalidArgument(format!(
-                "landing parameters: expected radius_m, radius_px > 0, top in 1..={MAX_TOP}, min_p_h in [0, 1], max_slope_deg in [0, 90], \
+                "landing parameters: expected radius_m, radius_px > 0, top in 1..={MAX_TOP}, min_p_h in [0, 1], max_slope_deg and max_pixel_slope_deg in [0, 90], \
                  max_roughness_m >= 0, non-negative weights not all zero, flat_ground_margin in [0, 1] and min_radius_px in [0, 64], found {self:?}"
             )))
         }

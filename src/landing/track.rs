@@ -140,6 +140,16 @@ impl LandingTracker {
         })
     }
 
+    /// The landing parameters.
+    pub fn landing_params(&self) -> &LandingParams {
+        self.lander.params()
+    }
+
+    /// New landing parameters for the next frames ([`Lander::set_params`]).
+    pub fn set_landing_params(&mut self, params: LandingParams) -> Result<()> {
+        self.lander.set_params(params)
+    }
+
     /// Frames seen, and how many of them reset the fusion (the first included).
     pub fn counts(&self) -> (u64, u64) {
         (self.frames, self.resets)
