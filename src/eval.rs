@@ -181,14 +181,22 @@ pub struct Report {
     pub warnings: Vec<String>,
 }
 
-/// The frames of a dataset folder (its `dataset.json`) and their size.
+/// The frames of a dataset folder (its `dataset.json`) and their size. The size must be one the
+/// nets run at (a multiple of 8 up to 4096), checked before anything is allocated for it, and a
+/// `count` must agree with the frames listed.
 pub fn dataset(dir: &Path) -> Result<(Vec<String>, (usize, usize))> {
     let path = dir.join("dataset.json");
     let bytes = crate::files::read_limited(&path, 64 << 20)?;
     let v: serde_json::Value = serde_json::from_slice(&bytes)
         .map_err(|e| Error::InvalidArgument(format!("{}: not a dataset description ({e})", path.display())))?;
     let bad = |what: &str| Error::InvalidArgument(format!("{}: expected {what}", path.display()));
-    let dim = |k: &str| v[k].as_u64().map(|d| d as usize).ok_or_else(|| bad(&format!("a number '{k}'")));
+    let dim = |k: &str| -> Result<usize> {
+        let d = v[k].as_u64().ok_or_else(|| bad(&format!("a number '{k}'")))?;
+        if !(8..=crate::net::MAX_SIDE as u64).contains(&d) || d % 8 != 0 {
+            return Err(bad(&format!("'{k}' a multiple of 8 in 8..={} (a size the nets run at), found {d}", crate::net::MAX_SIDE)));
+        }
+        Ok(d as usize)
+    };
     let size = (dim("height")?, dim("width")?);
     let frames = v["frames"]
         .as_array()
@@ -199,20 +207,78 @@ pub fn dataset(dir: &Path) -> Result<(Vec<String>, (usize, usize))> {
     if frames.is_empty() || frames.len() > crate::synth::MAX_FRAMES {
         return Err(bad(&format!("1..={} frames", crate::synth::MAX_FRAMES)));
     }
+    match v.get("count") {
+        None | Some(serde_json::Value::Null) => {}
+        Some(c) if c.as_u64() == Some(frames.len() as u64) => {}
+        Some(c) => return Err(bad(&format!("'count' to agree with the {} frames listed, found {c}", frames.len()))),
+    }
     Ok((frames, size))
 }
 
-/// Ground-truth classes of a frame (`hvo/NAME.png`, 8-bit gray), checked against the size.
+/// Every file `eval` reads in a dataset (its description and each frame's files of the kinds
+/// given, e.g. `["rgb", "hvo"]`), for the output check.
+pub fn dataset_files(dir: &Path, frames: &[String], kinds: &[&str]) -> Vec<std::path::PathBuf> {
+    let mut files = vec![dir.join("dataset.json")];
+    for name in frames {
+        for kind in kinds {
+            let ext = match *kind {
+                "depth" => "npy",
+                "camera" => "json",
+                _ => "png",
+            };
+            files.push(dir.join(kind).join(format!("{name}.{ext}")));
+        }
+    }
+    files
+}
+
+/// A dataset frame's RGB, which must have the dataset's size (a frame of another size is a wrong
+/// file, not one to resize: its labels would not match).
+pub fn read_rgb(path: &Path, (h, w): (usize, usize)) -> Result<Vec<u8>> {
+    let frame = crate::images::load(path, h, w)?;
+    if let Some((fh, fw)) = frame.resized_from {
+        return Err(Error::InvalidArgument(format!("{}: a {fh}x{fw} frame in a {h}x{w} dataset", path.display())));
+    }
+    Ok(frame.rgb)
+}
+
+/// Class of a label pixel that is not labelled (left out of every count).
+pub const UNLABELLED: u8 = 255;
+
+/// Ground-truth classes of a frame (`hvo/NAME.png`: an 8-bit single-channel PNG of 0 = H, 1 = V,
+/// 2 = O and 255 = unlabelled), checked against the size. Anything else is refused with the file
+/// named: a 16-bit or colour PNG (read as gray it would be all H), JPEG bytes, another value.
 pub fn read_labels(path: &Path, (h, w): (usize, usize)) -> Result<Vec<u8>> {
-    let img = image::load_from_memory(&crate::files::read_limited(path, 256 << 20)?)
-        .map_err(|e| Error::Image { path: path.into(), message: e.to_string() })?;
+    read_class_png(path, (h, w), 2)
+}
+
+/// An 8-bit single-channel PNG of class numbers `0..=max` (or [`UNLABELLED`]) of size `(h, w)`.
+pub fn read_class_png(path: &Path, (h, w): (usize, usize), max: u8) -> Result<Vec<u8>> {
+    let bytes = crate::files::read_limited(path, 256 << 20)?;
+    let bad = |m: String| Error::Image { path: path.into(), message: m };
+    if !bytes.starts_with(b"\x89PNG\r\n\x1a\n") {
+        return Err(bad("expected a PNG of class numbers, found another format (a label map must be lossless)".into()));
+    }
+    let img = image::load_from_memory_with_format(&bytes, image::ImageFormat::Png).map_err(|e| bad(e.to_string()))?;
+    if img.color() != image::ColorType::L8 {
+        return Err(bad(format!("expected an 8-bit single-channel (L8) PNG of class numbers, found {:?}", img.color())));
+    }
     if (img.height() as usize, img.width() as usize) != (h, w) {
         return Err(Error::InvalidArgument(format!("{}: {}x{} labels, the dataset is {h}x{w}", path.display(), img.height(), img.width())));
     }
-    Ok(img.into_luma8().into_raw())
+    let labels = img.into_luma8().into_raw();
+    if let Some(i) = labels.iter().position(|&c| c > max && c != UNLABELLED) {
+        return Err(bad(format!(
+            "pixel ({}, {}) is {}: expected class numbers 0..={max} or {UNLABELLED} (unlabelled), not a colour-coded picture",
+            i % w,
+            i / w,
+            labels[i]
+        )));
+    }
+    Ok(labels)
 }
 
-/// Ground-truth depth of a frame (`depth/NAME.npy`, float32 `[H, W]` metres).
+/// Ground-truth depth of a frame (`depth/NAME.npy`, float32 `[H, W]` metres, C order).
 pub fn read_depth(path: &Path, (h, w): (usize, usize)) -> Result<Vec<f32>> {
     // A float32 map of the largest frame (4096 x 4096) and a header.
     let bytes = crate::files::read_limited(path, (4096 * 4096 * 4 + 4096) as u64)?;
@@ -221,7 +287,14 @@ pub fn read_depth(path: &Path, (h, w): (usize, usize)) -> Result<Vec<f32>> {
     if npy.shape() != [h as u64, w as u64] {
         return Err(bad(format!("shape {:?}, expected [{h}, {w}]", npy.shape())));
     }
-    npy.into_vec::<f32>().map_err(|e| bad(format!("not float32 ({e})")))
+    if npy.order() != npyz::Order::C {
+        return Err(bad("Fortran (column-major) order: expected C order (row-major), as numpy.save writes a C array".into()));
+    }
+    let depth = npy.into_vec::<f32>().map_err(|e| bad(format!("not float32 ({e})")))?;
+    if !depth.iter().any(|d| d.is_finite() && *d > 0.0) {
+        return Err(bad("no pixel has a finite positive depth: nothing to measure against".into()));
+    }
+    Ok(depth)
 }
 
 /// Evaluates `model` (and `second`, fed with its output) on the dataset in `dir`; `progress` is
@@ -248,13 +321,13 @@ pub fn evaluate(model: &Model, second: Option<&Model>, dir: &Path, config: &Engi
     let (first_task, last_task) = (model.meta.task, second.map_or(model.meta.task, |s| s.meta.task));
     let mut first_out = vec![0.0f32; h * w * model.meta.out_channels];
     for name in &frames {
-        let frame = crate::images::load(&dir.join("rgb").join(format!("{name}.png")), h, w)?;
+        let rgb = read_rgb(&dir.join("rgb").join(format!("{name}.png")), (h, w))?;
         match &mut runner {
             Runner::One(e) if first_task == Task::Hvo => {
-                e.infer(crate::Input::Rgb8 { data: &frame.rgb, row_stride: w * 3 }, Output::Classes(&mut classes))?
+                e.infer(crate::Input::Rgb8 { data: &rgb, row_stride: w * 3 }, Output::Classes(&mut classes))?
             }
-            Runner::One(e) => e.run_rgb8(&frame.rgb, w * 3, &mut first_out)?,
-            Runner::Two(t) if last_task == Task::Hvo => t.run_rgb8(&frame.rgb, w * 3, &mut first_out, Output::Classes(&mut classes))?,
+            Runner::One(e) => e.run_rgb8(&rgb, w * 3, &mut first_out)?,
+            Runner::Two(t) if last_task == Task::Hvo => t.run_rgb8(&rgb, w * 3, &mut first_out, Output::Classes(&mut classes))?,
             Runner::Two(_) => {
                 return Err(Error::InvalidArgument("--stage2 evaluates an HVO second model; this one is a depth model".into()))
             }
@@ -273,6 +346,12 @@ pub fn evaluate(model: &Model, second: Option<&Model>, dir: &Path, config: &Engi
             }
         }
         progress();
+    }
+    if last_task == Task::Hvo && confusion.total() == 0 {
+        return Err(Error::InvalidArgument(format!(
+            "{}: no frame has a labelled pixel (every label is {UNLABELLED}): nothing to measure against",
+            dir.display()
+        )));
     }
     Ok(Report {
         frames: frames.len(),

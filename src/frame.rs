@@ -144,6 +144,46 @@ pub fn depth_picture(depth: &[f32]) -> Vec<u8> {
     depth.iter().flat_map(|&v| hot((v - lo) / range)).collect()
 }
 
+/// Colour of depth pixels that are not a depth (negative, zero or not finite: a net out of its domain).
+pub const NO_DEPTH_COLOR: [u8; 3] = [0, 230, 230];
+
+/// Depth in metres `[h, w]` as RGB8 for people: "hot" from the frame's nearest to its farthest
+/// valid depth (near dark), a scale bar down the right edge labelled with both ends in metres, and
+/// pixels that are not a depth (negative, zero, not finite) in [`NO_DEPTH_COLOR`]. Returns the
+/// picture and how many pixels were not a depth.
+pub fn depth_picture_m(depth: &[f32], h: usize, w: usize) -> (Vec<u8>, usize) {
+    let valid = |v: f32| v.is_finite() && v > 0.0;
+    let (lo, hi) = depth.iter().filter(|v| valid(**v)).fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &v| (lo.min(v), hi.max(v)));
+    let range = if hi > lo { hi - lo } else { 1.0 };
+    let mut bad = 0;
+    let mut img: Vec<u8> = depth
+        .iter()
+        .flat_map(|&v| {
+            if valid(v) {
+                hot((v - lo) / range)
+            } else {
+                bad += 1;
+                NO_DEPTH_COLOR
+            }
+        })
+        .collect();
+    if lo.is_finite() && h >= 40 && w >= 48 {
+        use crate::picture::{fill, text, text_width, TEXT_HEIGHT};
+        // The bar: far at the top, near at the bottom, 6 pixels wide, inset from the edge.
+        let (x0, top, bottom) = (w as i64 - 10, TEXT_HEIGHT + 6, h as i64 - TEXT_HEIGHT - 6);
+        fill(&mut img, h, w, (x0 - 1, top - 1, x0 + 7, bottom + 1), [0, 0, 0]);
+        for y in top..bottom {
+            let t = (bottom - 1 - y) as f32 / (bottom - top - 1).max(1) as f32;
+            fill(&mut img, h, w, (x0, y, x0 + 6, y + 1), hot(t));
+        }
+        let metres = |v: f32| if v < 100.0 { format!("{v:.1}m") } else { format!("{v:.0}m") };
+        let (far, near) = (metres(hi), metres(lo));
+        text(&mut img, h, w, w as i64 - 2 - text_width(&far), 2, &far, [255, 255, 255]);
+        text(&mut img, h, w, w as i64 - 2 - text_width(&near), h as i64 - TEXT_HEIGHT - 2, &near, [255, 255, 255]);
+    }
+    (img, bad)
+}
+
 /// Class of each pixel of `[H*W, channels]` logits (first on ties), [`CLASS_UNKNOWN`] where a
 /// logit is NaN or infinite (an argmax over NaN would say class 0, H).
 pub fn classes(logits: &[f32], channels: usize) -> impl Iterator<Item = u8> + '_ {

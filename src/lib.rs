@@ -50,6 +50,7 @@ pub mod landing;
 pub mod model;
 pub mod net;
 pub mod numeric;
+pub mod picture;
 pub mod pipeline;
 pub mod synth;
 

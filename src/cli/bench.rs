@@ -32,6 +32,12 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> Result<()> {
+    a.device.check()?;
+    if let Some(json) = &a.json {
+        // Checked before minutes of timing: never the model file, a link or a device.
+        let mut io = safeuav::files::Io::default();
+        io.read_all(&a.net.model).write(json, "the --json file").check()?;
+    }
     let model = a.net.load()?;
     if a.iters == 0 {
         return Err(Error::InvalidArgument("--iters must be at least 1".into()));

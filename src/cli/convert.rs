@@ -92,9 +92,8 @@ pub fn run(a: Args) -> Result<()> {
     if a.out.is_dir() {
         return Err(Error::InvalidArgument(format!("{} is a folder; give the model file's path", a.out.display())));
     }
-    if safeuav::files::file_id(&a.out).is_some() && safeuav::files::file_id(&a.out) == safeuav::files::file_id(&a.input) {
-        return Err(Error::InvalidArgument(format!("{} is the input itself; write the model file elsewhere", a.out.display())));
-    }
+    let mut io = safeuav::files::Io::default();
+    io.read(&a.input).read_all(&a.meta_json).write(&a.out, "the model file (-o)").check()?;
     let ck = read_checkpoint(&a.input)?;
     let opts = ConvertOptions {
         arch: a.arch,

@@ -25,21 +25,22 @@ pub struct Args {
     /// truly safe, and is there none where no area is.
     #[arg(long)]
     landing: bool,
-    /// Clearance radius for --landing, metres.
-    #[arg(long, default_value_t = 1.5)]
-    radius_m: f32,
+    /// Clearance radius for --landing, metres [default: 1.5].
+    #[arg(long)]
+    radius_m: Option<f32>,
     /// For --landing without --depth-model: the clearance margin over flat ground below the pose
-    /// (a site must clear radius x (1 + margin)).
-    #[arg(long, default_value_t = 0.1)]
-    flat_ground_margin: f32,
+    /// (a site must clear radius x (1 + margin)) [default: 0.1].
+    #[arg(long)]
+    flat_ground_margin: Option<f32>,
     /// For --landing: least clearance in pixels of a site measured in metres: a disc of fewer pixels is no
-    /// evidence of clearance, however many metres its pixels span (far from the camera).
-    #[arg(long, default_value_t = 3.0)]
-    min_radius_px: f32,
-    /// With a depth model: the steepest local slope of a safe pixel, degrees (the site's plane over
-    /// its disc must be within 10°; predicted depth is too noisy for that test per pixel).
-    #[arg(long, default_value_t = 30.0)]
-    max_pixel_slope: f32,
+    /// evidence of clearance, however many metres its pixels span (far from the camera) [default: 3].
+    #[arg(long)]
+    min_radius_px: Option<f32>,
+    /// For --landing with --depth-model: the steepest local slope of a safe pixel, degrees (the
+    /// site's plane over its disc must be within 10°; predicted depth is too noisy for that test
+    /// per pixel) [default: 30].
+    #[arg(long)]
+    max_pixel_slope: Option<f32>,
     /// For --landing: a depth model whose depth the sites are measured on (slope, roughness and
     /// metres from it) instead of the flat ground below the camera's pose.
     #[arg(long)]
@@ -47,6 +48,20 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> Result<()> {
+    // Options that only --landing reads are refused without it: silently ignored they would
+    // make a user believe the figures used them.
+    if !a.landing {
+        let given = [
+            ("--radius-m", a.radius_m.is_some()),
+            ("--flat-ground-margin", a.flat_ground_margin.is_some()),
+            ("--min-radius-px", a.min_radius_px.is_some()),
+            ("--max-pixel-slope", a.max_pixel_slope.is_some()),
+        ];
+        if let Some((flag, _)) = given.iter().find(|(_, g)| *g) {
+            return Err(Error::InvalidArgument(format!("{flag} is for --landing; without it eval reports the HVO/depth metrics")));
+        }
+    }
+    a.device.check()?;
     let model = Model::load(&a.model)?;
     let second = a.stage2.as_deref().map(Model::load).transpose()?;
     if a.landing && a.stage2.is_some() {
@@ -56,17 +71,25 @@ pub fn run(a: Args) -> Result<()> {
         return Err(Error::InvalidArgument("--depth-model is for --landing; a two-stage HVO evaluation takes --stage2".into()));
     }
     let (frames, size) = safeuav::eval::dataset(&a.data)?;
+    // The report's file is checked first (not after minutes of work), against every file read.
+    if let Some(json) = &a.json {
+        let mut io = safeuav::files::Io::default();
+        io.read(&a.model).read_all(&a.stage2).read_all(&a.depth_model);
+        io.read_all(safeuav::eval::dataset_files(&a.data, &frames, &["rgb", "hvo", "depth", "camera", "semantic"]));
+        io.write(json, "the --json file").check()?;
+    }
     let bar = indicatif::ProgressBar::new(frames.len() as u64);
     if frames.len() < 2 {
         bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
     }
     let value = if a.landing {
+        let d = safeuav::landing::LandingParams::default();
         let params = safeuav::landing::LandingParams {
-            radius_m: a.radius_m,
-            flat_ground_margin: a.flat_ground_margin,
-            min_radius_px: a.min_radius_px,
-            max_pixel_slope_deg: a.max_pixel_slope,
-            ..Default::default()
+            radius_m: a.radius_m.unwrap_or(d.radius_m),
+            flat_ground_margin: a.flat_ground_margin.unwrap_or(d.flat_ground_margin),
+            min_radius_px: a.min_radius_px.unwrap_or(d.min_radius_px),
+            max_pixel_slope_deg: a.max_pixel_slope.unwrap_or(d.max_pixel_slope_deg),
+            ..d
         };
         let depth_model = a.depth_model.as_deref().map(Model::load).transpose()?;
         let r = safeuav::landing::eval::evaluate(&model, depth_model.as_ref(), &a.data, &a.device.config(size, 1), params, &|| bar.inc(1))?;

@@ -7,11 +7,10 @@
 use super::note;
 use image::ImageEncoder;
 use npyz::WriterBuilder;
-use safeuav::files::{file_id, normalize, write_atomic};
+use safeuav::files::write_atomic;
 use safeuav::images::{self, Frame};
 use safeuav::model::Task;
 use safeuav::{frame, Engine, Error, Model, Output, Result, TwoStage};
-use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -28,8 +27,9 @@ pub struct Args {
     /// Folder for the pictures.
     #[arg(long, default_value = "out")]
     out: PathBuf,
-    /// Also write <stem>.npy: the unprocessed output, float32, shape [H, W, Cout] (with --stage2 also
-    /// <stem>.stage1.npy, the first model's).
+    /// Also write the output as .npy, float32 [H, W, Cout]: <stem>.npy, an HVO model's logits, or
+    /// <stem>.depth_m.npy, a depth model's depth in metres (NaN where the net gave no positive
+    /// depth); with --stage2 the first model's as <stem>.stage1.*.
     #[arg(long)]
     raw: bool,
     /// A second model fed with the frame and the first model's output (e.g. HVO from RGB + depth),
@@ -52,6 +52,7 @@ enum Runner {
 const KEEP_DECODED: usize = 256 << 20;
 
 pub fn run(a: Args) -> Result<()> {
+    a.device.check()?;
     let model = Model::load(&a.model)?;
     let (height, width) = a.size;
     let config = a.device.config(a.size, 1);
@@ -113,12 +114,17 @@ pub fn run(a: Args) -> Result<()> {
             Runner::Two { stages, first_out, .. } => stages.run_rgb8(rgb, width * 3, first_out, Output::F32(&mut output))?,
         }
         times.push(start.elapsed().as_secs_f64());
-        match &runner {
+        let bad = match &runner {
             Runner::One(_) => write_outputs(&outputs[0], &model, rgb, &output, (height, width))?,
             Runner::Two { second, first_out, .. } => {
-                write_outputs(&outputs[0], &model, rgb, first_out, (height, width))?;
-                write_outputs(&outputs[1], second, rgb, &output, (height, width))?;
+                write_outputs(&outputs[0], &model, rgb, first_out, (height, width))? + write_outputs(&outputs[1], second, rgb, &output, (height, width))?
             }
+        };
+        if bad > 0 {
+            note!(
+                "{}: {bad} depth pixel(s) negative, zero or not finite (the frame may be outside the model's domain): drawn cyan, NaN in the raw file",
+                path.display()
+            );
         }
         bar.inc(1);
     }
@@ -155,7 +161,12 @@ impl Outputs {
             Task::Depth => vec![dir.join(format!("{stem}.depth.png"))],
             Task::Hvo => vec![dir.join(format!("{stem}.hvo.png")), dir.join(format!("{stem}.overlay.png"))],
         };
-        Outputs { pictures, raw: raw.then(|| dir.join(format!("{stem}.npy"))) }
+        // A depth model's raw output is written in metres, and named so.
+        let raw_name = match task {
+            Task::Depth => format!("{stem}.depth_m.npy"),
+            Task::Hvo => format!("{stem}.npy"),
+        };
+        Outputs { pictures, raw: raw.then(|| dir.join(raw_name)) }
     }
 
     fn paths(&self) -> impl Iterator<Item = &PathBuf> {
@@ -176,32 +187,14 @@ fn plan_outputs(a: &Args, model: &Model, runner: &Runner, stems: &[String]) -> R
             ],
         })
         .collect();
-    let inputs: Vec<&PathBuf> = a.images.iter().chain([&a.model]).chain(&a.stage2).collect();
-    let input_ids: HashMap<(u64, u64), &PathBuf> = inputs.iter().filter_map(|p| Some((file_id(p)?, *p))).collect();
-    let input_paths: HashMap<PathBuf, &PathBuf> = inputs.iter().map(|p| (normalize(p), *p)).collect();
-    let mut seen: HashMap<PathBuf, usize> = HashMap::new();
-    for (i, outputs) in plans.iter().enumerate() {
+    let mut io = safeuav::files::Io::default();
+    io.read_all(&a.images).read(&a.model).read_all(&a.stage2).folder(&a.out);
+    for (image, outputs) in a.images.iter().zip(&plans) {
         for path in outputs.iter().flat_map(Outputs::paths) {
-            let norm = normalize(path);
-            let clash = input_paths.get(&norm).copied().or_else(|| file_id(path).and_then(|id| input_ids.get(&id).copied()));
-            if let Some(input) = clash {
-                return Err(Error::InvalidArgument(format!(
-                    "output {} would overwrite the input {}; choose another --out folder or rename the input",
-                    path.display(),
-                    input.display()
-                )));
-            }
-            if let Some(&j) = seen.get(&norm) {
-                return Err(Error::InvalidArgument(format!(
-                    "inputs {} and {} would both write {}: their outputs would collide",
-                    a.images[j].display(),
-                    a.images[i].display(),
-                    path.display()
-                )));
-            }
-            seen.insert(norm, i);
+            io.write(path, format!("an output of {}", image.display()));
         }
     }
+    io.check()?;
     Ok(plans)
 }
 
@@ -222,24 +215,38 @@ fn decode_all(images: &[PathBuf], (height, width): (usize, usize)) -> Result<Vec
         .collect()
 }
 
-fn write_outputs(outputs: &Outputs, model: &Model, rgb: &[u8], output: &[f32], (h, w): (usize, usize)) -> Result<()> {
-    match model.meta.task {
-        Task::Depth => write_png(&outputs.pictures[0], &frame::depth_picture(output), h, w)?,
+/// Writes one model's outputs for one frame; returns how many depth pixels were not a depth
+/// (negative, zero or not finite: the net is out of its domain there).
+fn write_outputs(outputs: &Outputs, model: &Model, rgb: &[u8], output: &[f32], (h, w): (usize, usize)) -> Result<usize> {
+    let mut not_depth = 0;
+    let mut metres = Vec::new();
+    let raw: &[f32] = match model.meta.task {
+        Task::Depth => {
+            // Metres, from the model's declared scale; what is not a depth is NaN in the raw file.
+            let scale = model.meta.depth_scale.unwrap_or(1.0);
+            metres = output.iter().map(|&v| if v.is_finite() && v > 0.0 { v * scale } else { f32::NAN }).collect();
+            let (picture, bad) = frame::depth_picture_m(&metres, h, w);
+            not_depth = bad;
+            write_png(&outputs.pictures[0], &picture, h, w)?;
+            &metres
+        }
         Task::Hvo => {
             let classes = frame::hvo_picture(output);
             write_png(&outputs.pictures[0], &classes, h, w)?;
             write_png(&outputs.pictures[1], &frame::blend(rgb, &classes, 0.45), h, w)?;
+            output
         }
-    }
+    };
     if let Some(path) = &outputs.raw {
         let mut bytes = Vec::new();
         let shape = [h as u64, w as u64, model.meta.out_channels as u64];
         let mut writer = npyz::WriteOptions::<f32>::new().default_dtype().shape(&shape).writer(&mut bytes).begin_nd().map_err(npy_err)?;
-        writer.extend(output.iter().copied()).map_err(npy_err)?;
+        writer.extend(raw.iter().copied()).map_err(npy_err)?;
         writer.finish().map_err(npy_err)?;
         write_atomic(path, &bytes)?;
     }
-    Ok(())
+    drop(metres);
+    Ok(not_depth)
 }
 
 fn npy_err(e: std::io::Error) -> Error {

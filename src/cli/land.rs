@@ -84,6 +84,7 @@ pub const MAX_UPSCALE: f64 = 2.0;
 pub fn run(mut a: Args) -> Result<()> {
     a.images.sort_by(|x, y| x.file_name().cmp(&y.file_name()).then(x.cmp(y)));
     let (h, w) = a.size;
+    a.device.check()?;
     let model = Model::load(&a.model)?;
     if model.meta.task != Task::Hvo || !safeuav::frame::takes_rgb8(&model.meta) {
         return Err(Error::InvalidArgument(format!(

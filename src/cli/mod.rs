@@ -114,6 +114,26 @@ pub struct DeviceArgs {
 }
 
 impl DeviceArgs {
+    /// Refuses GPU options with a CPU backend: silently ignored, they would say the run used them.
+    pub fn check(&self) -> Result<()> {
+        if matches!(self.backend, safeuav::Backend::Cpu | safeuav::Backend::Reference) {
+            let given = [
+                ("--adapter", self.adapter.is_some()),
+                ("--kernel", self.kernel.is_some()),
+                ("--tuning-cache", self.tuning_cache.is_some()),
+                ("--no-tuning", self.no_tuning),
+                ("--precision f16", self.precision == safeuav::Precision::F16),
+            ];
+            if let Some((flag, _)) = given.iter().find(|(_, g)| *g) {
+                return Err(Error::InvalidArgument(format!(
+                    "{flag} is for the GPU backend; --backend {} runs on the CPU in f32 (drop {flag}, or use --backend gpu|auto)",
+                    self.backend.name()
+                )));
+            }
+        }
+        Ok(())
+    }
+
     /// An engine configuration at a size and batch.
     pub fn config(&self, (height, width): (usize, usize), batch: usize) -> safeuav::EngineConfig {
         use safeuav::gpu::{ConvKernel, Tuning};

@@ -31,6 +31,7 @@ pub fn run(a: Args) -> Result<()> {
     if !safeuav::net::IN_CHANNELS.contains(&a.in_channels) {
         return Err(Error::InvalidArgument(format!("--in-channels must be in 1..=8, found {}", a.in_channels)));
     }
+    safeuav::files::Io::default().write(&a.out, "the model file (-o)").check()?;
     let model = Model::seeded(ModelMeta::new(a.arch, task, a.in_channels), a.seed, dtype)?;
     model.save(&a.out, dtype)?;
     out!(

@@ -32,14 +32,23 @@ pub struct Args {
     budget: f64,
 }
 
+/// The longest budget `--budget` takes: a day.
+const MAX_BUDGET_S: f64 = 86_400.0;
+
 pub fn run(a: Args) -> Result<()> {
     let model = a.net.load()?;
-    if !(a.budget.is_finite() && a.budget > 0.0) {
-        return Err(Error::InvalidArgument(format!("--budget: expected seconds > 0, found {}", a.budget)));
+    if !(a.budget.is_finite() && a.budget > 0.0 && a.budget <= MAX_BUDGET_S) {
+        return Err(Error::InvalidArgument(format!("--budget: expected seconds in (0, {MAX_BUDGET_S}], found {}", a.budget)));
     }
     let cache = a.cache.clone().or_else(safeuav::gpu::tuning::default_cache_path).ok_or_else(|| {
         Error::InvalidArgument("no tuning cache location: give --cache FILE (or set SAFEUAV_TUNING_CACHE or HOME)".into())
     })?;
+    let mut io = safeuav::files::Io::default();
+    io.read_all(&a.net.model).write(&cache, "the tuning cache");
+    if let Some(dir) = cache.parent().filter(|d| !d.as_os_str().is_empty()) {
+        io.folder(dir);
+    }
+    io.check()?;
     for &batch in &a.batch {
         let config = safeuav::EngineConfig {
             height: a.size.0,

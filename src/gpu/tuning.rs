@@ -142,6 +142,9 @@ pub struct Cache {
     entries: BTreeMap<(String, String, String), (ConvKernel, f64)>,
     /// Whether this build added entries (the file is written only then).
     changed: bool,
+    /// Why the file at `path` is not a tuning cache, when it exists and is not one: it is then
+    /// never replaced (it may be a model, a picture, anyone's file).
+    foreign: Option<String>,
 }
 
 impl Cache {
@@ -157,13 +160,15 @@ impl Cache {
             Err(Error::Io { source, .. }) if source.kind() == std::io::ErrorKind::NotFound => return cache,
             Err(e) => {
                 warnings.push(format!("tuning cache ignored: {e}"));
+                cache.foreign = Some(e.to_string());
                 return cache;
             }
         };
         let file: File = match serde_json::from_slice(&bytes) {
             Ok(f) => f,
             Err(e) => {
-                warnings.push(format!("tuning cache {} ignored: not a tuning cache ({e})", path.display()));
+                warnings.push(format!("tuning cache {} ignored: not a tuning cache ({e}); it will not be replaced", path.display()));
+                cache.foreign = Some(format!("not a tuning cache ({e})"));
                 return cache;
             }
         };
@@ -218,6 +223,12 @@ impl Cache {
         let (Some(path), true) = (&self.path, self.changed) else {
             return Ok(());
         };
+        if let Some(why) = &self.foreign {
+            return Err(Error::InvalidArgument(format!(
+                "tuning cache {}: the file there is {why}: not replaced (a tuning cache is only ever replaced by a tuning cache); give another path",
+                path.display()
+            )));
+        }
         let entries = self
             .entries
             .iter()
@@ -235,5 +246,38 @@ impl Cache {
             std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
         }
         crate::files::write_atomic(path, &json)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A file that is not a tuning cache (a model, a picture) is never replaced by one; a cache is.
+    #[test]
+    fn only_a_tuning_cache_is_replaced_by_one() {
+        let d = std::env::temp_dir().join(format!("safeuav-tuning-foreign-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        let kernel: ConvKernel = "register-px8co8-w16n16".parse().unwrap();
+        for (name, bytes) in [("model.safetensors", &b"\x08\x00\x00\x00\x00\x00\x00\x00{}      "[..]), ("frame.png", &b"\x89PNG\r\n\x1a\nrest"[..])] {
+            let path = d.join(name);
+            std::fs::write(&path, bytes).unwrap();
+            let mut warnings = vec![];
+            let mut cache = Cache::load(Some(path.clone()), &mut warnings);
+            assert!(warnings.iter().any(|w| w.contains("will not be replaced")), "{warnings:?}");
+            cache.put("lavapipe", "f32", "conv 3x3", kernel, 1e-3);
+            let e = cache.save().unwrap_err().to_string();
+            assert!(e.contains("only ever replaced by a tuning cache"), "{e}");
+            assert_eq!(std::fs::read(&path).unwrap(), bytes, "{name} was replaced");
+        }
+        let path = d.join("tuning.json");
+        let mut cache = Cache::load(Some(path.clone()), &mut vec![]);
+        cache.put("lavapipe", "f32", "conv 3x3", kernel, 1e-3);
+        cache.save().unwrap();
+        let mut again = Cache::load(Some(path.clone()), &mut vec![]);
+        assert_eq!(again.get("lavapipe", "f32", "conv 3x3"), Some(kernel));
+        again.put("lavapipe", "f32", "conv 1x1", kernel, 2e-3);
+        again.save().unwrap();
+        std::fs::remove_dir_all(&d).unwrap();
     }
 }

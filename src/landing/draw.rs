@@ -1,110 +1,80 @@
-//! Pictures of sites: circles with rank and radius drawn onto a frame (for people, not the loop).
+//! Pictures of sites: circles with rank and radius drawn onto a frame, labels placed so they never
+//! run into each other, and a legend (for people, not the loop).
 
 use super::{FrameStatus, Sites};
-
-/// 3x5 glyphs: digits, '.', 'm', '#', '?'; each row's three bits, high bit left.
-fn glyph(c: char) -> [u8; 5] {
-    match c {
-        '0' => [7, 5, 5, 5, 7],
-        '1' => [2, 6, 2, 2, 7],
-        '2' => [7, 1, 7, 4, 7],
-        '3' => [7, 1, 7, 1, 7],
-        '4' => [5, 5, 7, 1, 1],
-        '5' => [7, 4, 7, 1, 7],
-        '6' => [7, 4, 7, 5, 7],
-        '7' => [7, 1, 1, 2, 2],
-        '8' => [7, 5, 7, 5, 7],
-        '9' => [7, 5, 7, 1, 7],
-        '.' => [0, 0, 0, 0, 2],
-        'm' => [0, 0, 7, 7, 5],
-        'p' => [0, 7, 5, 7, 4],
-        'x' => [0, 5, 2, 5, 0],
-        ' ' => [0; 5],
-        _ => [7, 1, 2, 0, 2],
-    }
-}
-
-fn put(img: &mut [u8], h: usize, w: usize, x: i64, y: i64, c: [u8; 3]) {
-    if x >= 0 && y >= 0 && (x as usize) < w && (y as usize) < h {
-        let i = (y as usize * w + x as usize) * 3;
-        img[i..i + 3].copy_from_slice(&c);
-    }
-}
-
-/// Text at (x, y), 2x scaled, with a dark outline so it reads on any ground.
-fn text(img: &mut [u8], h: usize, w: usize, x: i64, y: i64, s: &str, c: [u8; 3]) {
-    for pass in 0..2 {
-        for (k, ch) in s.chars().enumerate() {
-            let g = glyph(ch);
-            for (row, bits) in g.iter().enumerate() {
-                for col in 0..3 {
-                    if bits >> (2 - col) & 1 == 0 {
-                        continue;
-                    }
-                    for (dy, dx) in [(0, 0), (0, 1), (1, 0), (1, 1)] {
-                        let (px, py) = (x + (k as i64 * 4 + col) * 2 + dx, y + row as i64 * 2 + dy);
-                        if pass == 0 {
-                            for (oy, ox) in [(-1, 0), (1, 0), (0, -1), (0, 1)] {
-                                put(img, h, w, px + ox, py + oy, [0, 0, 0]);
-                            }
-                        } else {
-                            put(img, h, w, px, py, c);
-                        }
-                    }
-                }
-            }
-        }
-    }
-}
-
-fn circle(img: &mut [u8], h: usize, w: usize, cx: f32, cy: f32, r: f32, c: [u8; 3]) {
-    let steps = ((r * 8.0).ceil() as usize).clamp(16, 4096);
-    for k in 0..steps {
-        let a = k as f32 / steps as f32 * std::f32::consts::TAU;
-        for t in [-0.5f32, 0.5] {
-            let (x, y) = (cx + (r + t) * a.cos(), cy + (r + t) * a.sin());
-            put(img, h, w, x.floor() as i64, y.floor() as i64, c);
-        }
-    }
-}
+use crate::picture::{circle, fill, text, text_width, Labels, TEXT_HEIGHT};
 
 const BEST: [u8; 3] = [40, 255, 60];
 const CONFIRMED: [u8; 3] = [60, 200, 255];
 const OTHER: [u8; 3] = [255, 220, 40];
+const WHITE: [u8; 3] = [255, 255, 255];
 
-/// `rgb` (`h x w` RGB8) with each site drawn as a circle of its clearance radius, labelled with
-/// its rank and radius (metres when known, else pixels); the first site green (blue when
-/// confirmed), the others yellow.
-pub fn overlay(rgb: &[u8], h: usize, w: usize, sites: &Sites) -> Vec<u8> {
-    let mut img = rgb.to_vec();
-    for s in sites.sites.iter().rev() {
+fn draw_sites(img: &mut [u8], h: usize, w: usize, sites: &Sites, labels: &mut Labels) {
+    // Best first, so its label gets the first place.
+    for s in &sites.sites {
         let colour = match (s.rank, sites.status) {
             (0, FrameStatus::Confirmed) => CONFIRMED,
             (0, _) => BEST,
             _ => OTHER,
         };
-        circle(&mut img, h, w, s.x, s.y, s.radius_px.max(2.0), colour);
-        circle(&mut img, h, w, s.x, s.y, 1.5, colour);
+        circle(img, h, w, s.x, s.y, s.radius_px.max(2.0), colour);
+        circle(img, h, w, s.x, s.y, 1.5, colour);
         let label = match s.radius_m {
             Some(m) => format!("{} {:.1}m", s.rank + 1, m),
             None => format!("{} {:.0}px", s.rank + 1, s.radius_px),
         };
-        text(&mut img, h, w, s.x as i64 + 4, s.y as i64 - 12, &label, colour);
+        // Beside the circle's rim; a label with no free place is left out (its circle stays).
+        let gap = (s.radius_px * std::f32::consts::FRAC_1_SQRT_2).clamp(2.0, 40.0) as i64;
+        if let Some((x, y)) = labels.place((h, w), s.x as i64, s.y as i64, gap, &label) {
+            text(img, h, w, x, y, &label, colour);
+        }
     }
+}
+
+/// A legend line at the bottom-left: what is drawn and in which colour.
+fn legend(img: &mut [u8], h: usize, w: usize, parts: &[(&str, [u8; 3])], labels: &mut Labels) {
+    let y = h as i64 - TEXT_HEIGHT - 3;
+    let width: i64 = parts.iter().map(|(s, _)| text_width(s) + 8).sum();
+    fill(img, h, w, (0, y - 2, (width + 2).min(w as i64), h as i64), [0, 0, 0]);
+    labels.reserve((0, y - 2, width + 2, h as i64));
+    let mut x = 3;
+    for (s, c) in parts {
+        text(img, h, w, x, y, s, *c);
+        x += text_width(s) + 8;
+    }
+}
+
+/// `rgb` (`h x w` RGB8) with each site drawn as a circle of its clearance radius, labelled with
+/// its rank and radius (metres when known, else pixels); the first site green (blue when
+/// confirmed), the others yellow; a legend says so, or says why there is no site.
+pub fn overlay(rgb: &[u8], h: usize, w: usize, sites: &Sites) -> Vec<u8> {
+    let mut img = rgb.to_vec();
+    let mut labels = Labels::default();
+    if sites.sites.is_empty() {
+        let why = sites.reason().map_or("no site", |r| r.name());
+        legend(&mut img, h, w, &[("no site:", WHITE), (why, OTHER)], &mut labels);
+    } else {
+        let first = if sites.status == FrameStatus::Confirmed { ("confirmed", CONFIRMED) } else { ("best", BEST) };
+        legend(&mut img, h, w, &[first, ("other", OTHER)], &mut labels);
+    }
+    draw_sites(&mut img, h, w, sites, &mut labels);
     img
 }
 
-/// The last frame with the path of the first site over the sequence (dots: green when the frame
-/// was confirmed, yellow when a candidate) and its final sites.
+/// The last frame with the path of the first site over the sequence (dots: blue when the frame
+/// was confirmed, yellow when a candidate), its final sites, and a legend with the counts.
 pub fn summary(rgb: &[u8], h: usize, w: usize, path: &[(f32, f32, FrameStatus)], last: &Sites) -> Vec<u8> {
-    let mut img = overlay(rgb, h, w, last);
+    let mut img = rgb.to_vec();
+    let mut labels = Labels::default();
+    let confirmed = path.iter().filter(|p| p.2 == FrameStatus::Confirmed).count();
+    let (frames, conf) = (format!("{} frames with a site", path.len()), format!("{confirmed} confirmed"));
+    legend(&mut img, h, w, &[(&frames, WHITE), (&conf, CONFIRMED), ("candidate", OTHER)], &mut labels);
     for &(x, y, status) in path {
         let c = if status == FrameStatus::Confirmed { CONFIRMED } else { OTHER };
         for (dy, dx) in [(0, 0), (0, 1), (1, 0), (1, 1), (-1, 0), (0, -1)] {
-            put(&mut img, h, w, x as i64 + dx, y as i64 + dy, c);
+            crate::picture::put(&mut img, h, w, x as i64 + dx, y as i64 + dy, c);
         }
     }
-    let confirmed = path.iter().filter(|p| p.2 == FrameStatus::Confirmed).count();
-    text(&mut img, h, w, 4, 4, &format!("{} {}", path.len(), confirmed), [255, 255, 255]);
+    draw_sites(&mut img, h, w, last, &mut labels);
     img
 }

@@ -10,7 +10,7 @@
 //! the brute-force check, or when the model's own first site passes it (a witness).
 
 use super::{Camera, Lander, LandingParams, Site};
-use crate::eval::{dataset, read_depth, read_labels};
+use crate::eval::{dataset, read_depth, read_labels, read_rgb};
 use crate::{Engine, EngineConfig, Error, Model, Output, Result};
 use serde::Serialize;
 use std::path::Path;
@@ -98,22 +98,30 @@ fn point(depth: &[f32], k: &super::Intrinsics, w: usize, x: usize, y: usize) -> 
 }
 
 /// A site's true clearance (see [`SiteCheck::true_clearance_m`]): brute force over the frame.
+/// Unknown truth is never safe: a not-H pixel whose true depth is unknown (not finite, or not
+/// positive) counts at its image distance, at the site's metres per pixel, as the lander itself
+/// treats pixels without a 3-D point.
 fn true_clearance(s: &Site, hvo: &[u8], depth: &[f32], k: &super::Intrinsics, (h, w): (usize, usize)) -> Option<f64> {
     let (x, y) = ((s.x as usize).min(w - 1), (s.y as usize).min(h - 1));
     if hvo[y * w + x] != 0 {
         return Some(0.0);
     }
     let Some(c) = point(depth, k, w, x, y) else { return Some(0.0) };
+    let per_px = c[2] / k.fx as f64;
     let mut nearest2 = f64::INFINITY;
     for yy in 0..h {
         for xx in 0..w {
             if hvo[yy * w + xx] == 0 {
                 continue;
             }
-            if let Some(q) = point(depth, k, w, xx, yy) {
-                let d = [q[0] - c[0], q[1] - c[1], q[2] - c[2]];
-                nearest2 = nearest2.min(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
-            }
+            let d2 = match point(depth, k, w, xx, yy) {
+                Some(q) => {
+                    let d = [q[0] - c[0], q[1] - c[1], q[2] - c[2]];
+                    d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
+                }
+                None => ((xx as f64 - x as f64).powi(2) + (yy as f64 - y as f64).powi(2)) * per_px * per_px,
+            };
+            nearest2 = nearest2.min(d2);
         }
     }
     nearest2.is_finite().then(|| nearest2.sqrt())
@@ -193,7 +201,7 @@ pub fn evaluate(
         warnings: engine.warnings().iter().chain(depth_engine.iter().flat_map(|e| e.warnings())).cloned().collect(),
     };
     for name in &frames {
-        let frame = crate::images::load(&dir.join("rgb").join(format!("{name}.png")), h, w)?;
+        let rgb = read_rgb(&dir.join("rgb").join(format!("{name}.png")), (h, w))?;
         let hvo = read_labels(&dir.join("hvo").join(format!("{name}.png")), (h, w))?;
         let depth = read_depth(&dir.join("depth").join(format!("{name}.npy")), (h, w))?;
         let cam_path = dir.join("camera").join(format!("{name}.json"));
@@ -201,7 +209,7 @@ pub fn evaluate(
         let Some(k) = camera.intrinsics else {
             return Err(Error::InvalidArgument(format!("{}: expected intrinsics fx, fy, cx, cy", cam_path.display())));
         };
-        let input = || crate::Input::Rgb8 { data: &frame.rgb, row_stride: w * 3 };
+        let input = || crate::Input::Rgb8 { data: &rgb, row_stride: w * 3 };
         engine.infer(input(), Output::F32(&mut probs))?;
         if let Some(e) = &mut depth_engine {
             e.infer(input(), Output::F32(&mut predicted))?;
@@ -250,4 +258,29 @@ pub fn evaluate(
     r.extract_ms_median = times.get(times.len() / 2).copied().unwrap_or(0.0);
     r.extract_ms_max = times.last().copied().unwrap_or(0.0);
     Ok(r)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Finding 5: an obstacle whose true depth is unknown (NaN, 0, negative) is never far away: it
+    /// counts at its image distance, so a site next to it is not truly safe.
+    #[test]
+    fn unknown_true_depth_is_never_safe() {
+        let (h, w) = (20, 20);
+        let k = super::super::Intrinsics { fx: 10.0, fy: 10.0, cx: 10.0, cy: 10.0 };
+        let mut hvo = vec![0u8; h * w];
+        let site = Site { x: 10.5, y: 10.5, ..Default::default() };
+        for bad in [f32::NAN, 0.0, -5.0] {
+            let mut depth = vec![20.0f32; h * w];
+            // A V pixel two columns from the site, its depth unknown: 2 px at 20 m / 10 px = 4 m.
+            hvo[10 * w + 12] = 1;
+            depth[10 * w + 12] = bad;
+            let c = true_clearance(&site, &hvo, &depth, &k, (h, w)).unwrap();
+            assert!((c - 4.0).abs() < 1e-9, "depth {bad}: true clearance {c}");
+            assert!(!check(&site, &hvo, &depth, &k, (h, w), 5.0).truly_safe);
+            assert!(check(&site, &hvo, &depth, &k, (h, w), 3.0).truly_safe);
+        }
+    }
 }
