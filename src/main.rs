@@ -11,6 +11,15 @@ fn main() -> std::process::ExitCode {
     unsafe {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
+    // The Vulkan loader's Wayland support asks libwayland for a display while wgpu looks for
+    // adapters; without XDG_RUNTIME_DIR (a service, ssh, CI) libwayland prints "error:
+    // XDG_RUNTIME_DIR is invalid or not set" on every run that succeeds. safeuav never draws to a
+    // display: an absolute WAYLAND_DISPLAY that does not exist makes that probe fail quietly.
+    #[cfg(unix)]
+    if std::env::var_os("WAYLAND_DISPLAY").is_none() && !std::env::var("XDG_RUNTIME_DIR").is_ok_and(|d| d.starts_with('/')) {
+        // SAFETY: at start-up, before any thread exists.
+        unsafe { std::env::set_var("WAYLAND_DISPLAY", "/nonexistent/safeuav-no-display") };
+    }
     let args = match cli::Cli::try_parse() {
         Ok(args) => args,
         Err(e) => {

@@ -107,6 +107,11 @@ pub fn run(a: Args) -> Result<()> {
     };
     let model = convert(&ck, &a.input.display().to_string(), &opts)?;
     let dtype = a.dtype;
+    if dtype == DType::F16 {
+        for (name, n, i, v) in model.f16_underflows() {
+            super::note!("warning: tensor '{name}': {n} non-zero value(s) round to 0 in f16 (e.g. {v:e} at flat index {i})");
+        }
+    }
     model.save(&a.out, dtype)?;
     let m = &model.meta;
     out!(

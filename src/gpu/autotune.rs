@@ -102,7 +102,14 @@ pub fn tune(
         let mut reference: Option<(ConvKernel, Vec<f32>)> = None;
         // The cooperative-matrix kernel computes in f16: a candidate at f16 only.
         let matrix = gpu.matrix.filter(|_| dtype == DType::F16);
+        let mut out_of_budget = false;
         for kernel in select::candidates(layer, gpu.tiles, matrix) {
+            // Compiles count against the budget too (a cold one takes seconds): a layer the
+            // budget ends in the middle of keeps its default, rather than the best of a few.
+            if start.elapsed() >= budget {
+                out_of_budget = true;
+                break;
+            }
             let timed = layers::upload_weights(&gpu.device, &gpu.limits, layer, w, kernel, dtype)
                 .and_then(|lw| layers::conv(factory, tensors, (i, layer), &lw, kernel, &gpu.limits))
                 .and_then(|dispatch| {
@@ -123,6 +130,10 @@ pub fn tune(
                     warnings.push(format!("tuning {}: {kernel} left out: {e}", layer.name));
                 }
             }
+        }
+        if out_of_budget {
+            untimed += 1;
+            continue;
         }
         let Some(&(best, seconds)) = timings.iter().min_by(|a, b| a.1.total_cmp(&b.1)) else { continue };
         let shape = choice.shape.clone();

@@ -67,7 +67,13 @@ impl GpuEngine {
     fn fault_error(&self, [stores, first, pixels, _]: [u32; 4]) -> Result<()> {
         if stores > 0 {
             let layer = self.plan.layers.get(65535usize.saturating_sub(first as usize)).map_or("?", |l| l.name.as_str());
-            let place = format!("layer '{layer}' (the first of the layers that computed one, or stored one beyond its f16 range)");
+            // Only an engine that stores tensors in f16 can overflow on the store.
+            let f16 = self.tensor_types.contains(&crate::numeric::DType::F16);
+            let place = if f16 {
+                format!("layer '{layer}' (the first of the layers that computed one, or stored one beyond its f16 range)")
+            } else {
+                format!("layer '{layer}' (the first of the layers that computed one)")
+            };
             return Err(Error::NonFinite { place, count: stores as usize });
         }
         if pixels > 0 {

@@ -67,7 +67,7 @@ pub fn summary(rgb: &[u8], h: usize, w: usize, path: &[(f32, f32, FrameStatus)],
     let mut img = rgb.to_vec();
     let mut labels = Labels::default();
     let confirmed = path.iter().filter(|p| p.2 == FrameStatus::Confirmed).count();
-    let (frames, conf) = (format!("{} frames with a site", path.len()), format!("{confirmed} confirmed"));
+    let (frames, conf) = (format!("{} frames", path.len()), format!("{confirmed} confirmed"));
     legend(&mut img, h, w, &[(&frames, WHITE), (&conf, CONFIRMED), ("candidate", OTHER)], &mut labels);
     for &(x, y, status) in path {
         let c = if status == FrameStatus::Confirmed { CONFIRMED } else { OTHER };

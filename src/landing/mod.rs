@@ -171,7 +171,13 @@ impl Camera {
         let bytes = crate::files::read_limited(path, 1 << 20)?;
         let text =
             String::from_utf8(bytes).map_err(|_| Error::InvalidArgument(format!("camera {}: expected UTF-8 JSON", path.display())))?;
-        Camera::from_json(&text).map_err(|e| Error::InvalidArgument(format!("camera {}: {e}", path.display())))
+        Camera::from_json(&text).map_err(|e| {
+            let why = match e {
+                Error::InvalidArgument(m) => m,
+                other => other.to_string(),
+            };
+            Error::InvalidArgument(format!("camera {}: {}", path.display(), why.trim_start_matches("camera JSON: ")))
+        })
     }
 
     /// Refuses values no camera has.

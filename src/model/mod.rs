@@ -172,6 +172,21 @@ impl Model {
         self.tensors.values().map(|t| t.values.len()).sum()
     }
 
+    /// Tensors with non-zero values that f16 stores as zero (below 2^-25 in magnitude): per tensor,
+    /// its name, how many, and the first such value with its flat index. Not an error (such
+    /// weights matter little), but a conversion should say so.
+    pub fn f16_underflows(&self) -> Vec<(String, usize, usize, f32)> {
+        self.tensors
+            .iter()
+            .filter_map(|(name, t)| {
+                let lost = |v: &f32| *v != 0.0 && half::f16::from_f32(*v).to_f32() == 0.0;
+                let n = t.values.iter().filter(|v| lost(v)).count();
+                let (i, v) = t.values.iter().enumerate().find(|(_, v)| lost(v))?;
+                Some((name.clone(), n, i, *v))
+            })
+            .collect()
+    }
+
     /// The safetensors bytes of this model, tensors stored as `dtype`. A value that `dtype` cannot
     /// hold (beyond f16's range, where it would become infinite) is an error naming it: the file is
     /// validated after narrowing, not before.

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Fail-safe probes of issue 9, run against a `safeuav` binary: every finding the CLI can reach.
+"""Fail-safe probes of issues 9 and 24, run against a `safeuav` binary: every finding the CLI can reach.
 
     python3 tools/probes/failsafe.py [BIN]      (default: target/release/safeuav)
 
@@ -121,6 +121,7 @@ def main():
     village = os.path.join(FRAMES, "village.png")
     try:
         probes(d, village)
+        probes_landing(d)
     finally:
         shutil.rmtree(d, ignore_errors=True)
     print(f"binary: {BIN}\n")
@@ -280,6 +281,54 @@ def probes(d, village):
     out = os.path.join(d, "gray")
     rc, _, err = run(["infer", "--model", gray, "--backend", "cpu", "--out", out, village])
     row("10. infer a gray (Cin 1) model", rc, (last_line(err) if rc else "ran") + f"; out folder: {'exists, ' + str(os.listdir(out)) if os.path.isdir(out) else 'not created'}")
+
+
+def probes_landing(d):
+    """Issue 24 (fail safe II): land, eval, bench, tune and the tuning cache."""
+    hvo = seeded(d, name="l-hvo.safetensors")
+    data = os.path.join(d, "l-data")
+    rc, _, err = run(["synth", "--out", data, "--count", "2", "--size", "48x64", "--split", "test", "--seed", "5"])
+    assert rc == 0, err
+    rgb = os.path.join(data, "rgb", "test_000000.png")
+    keep = lambda p: open(p, "rb").read()
+    for target in ("dataset.json", "rgb/test_000000.png"):
+        path = os.path.join(data, target)
+        before = keep(path)
+        rc, _, err = run(["eval", "--model", hvo, "--data", data, "--backend", "cpu", "--json", path])
+        row(f"eval --json over the dataset's {target}", rc, ("input kept; " if keep(path) == before else "INPUT REPLACED; ") + last_line(err))
+    before = keep(hvo)
+    rc, _, err = run(["bench", "--model", hvo, "--backend", "cpu", "--iters", "1", "--size", "16x16", "--json", hvo])
+    row("bench --json over the model", rc, ("model kept; " if keep(hvo) == before else "MODEL REPLACED; ") + last_line(err))
+    rc, _, err = run(["tune", "--model", hvo, "--cache", hvo, "--size", "16x16", "--budget", "1"])
+    row("tune --cache over the model", rc, ("model kept; " if keep(hvo) == before else "MODEL REPLACED; ") + last_line(err))
+    cam = os.path.join(data, "camera", "test_000000.json")
+    before = keep(cam)
+    rc, _, err = run(["land", "--model", hvo, "--camera", os.path.join(data, "camera"), "--backend", "cpu", "--size", "48x64", "--json", cam, rgb])
+    row("land --json into its camera folder", rc, ("camera kept; " if keep(cam) == before else "CAMERA REPLACED; ") + last_line(err))
+    rc, _, err = run(["land", "--model", hvo, "--backend", "cpu", rgb])
+    row("land: a 48x64 frame at 240x320 (5x upscale)", rc, last_line(err))
+    rc, _, err = run(["tune", "--arch", "small", "--budget", "1e300", "--cache", os.path.join(d, "t.json")])
+    row("tune --budget 1e300", rc, last_line(err))
+    for text in ("[1, 2, 3]", "{}", '{"fx": 1, "fy": 1, "cx": 1, "cy": 1, "roll": 3}'):
+        c = os.path.join(d, "cam.json")
+        open(c, "w").write(text)
+        rc, _, err = run(["land", "--model", hvo, "--backend", "cpu", "--size", "48x64", "--camera", c, rgb])
+        row(f"land --camera holding {text}", rc, last_line(err))
+    bad = os.path.join(d, "zz_bad.png")
+    open(bad, "wb").write(keep(rgb)[:200])
+    out = os.path.join(d, "l-out")
+    rc, _, err = run(["land", "--model", hvo, "--backend", "cpu", "--size", "48x64", "--out", out, rgb, bad])
+    row("land: a truncated second frame", rc, ("no output written; " if not os.path.exists(out) else "OUTPUTS WRITTEN; ") + last_line(err))
+    rc, _, err = run(["land", "--model", hvo, "--backend", "cpu", "--size", "48x64", "--json", "/dev/full", rgb])
+    row("land --json /dev/full", rc, last_line(err))
+    desc = os.path.join(data, "dataset.json")
+    v = json.loads(keep(desc))
+    v["height"] = 1 << 40
+    open(desc, "w").write(json.dumps(v))
+    rc, _, err = run(["eval", "--model", hvo, "--data", data, "--backend", "cpu"])
+    row("eval: dataset.json height 2^40", rc, last_line(err))
+    rc, _, err = run(["eval", "--model", hvo, "--data", data, "--radius-m", "3"])
+    row("eval --radius-m without --landing", rc, last_line(err))
 
 
 def peak(err):
