@@ -3,6 +3,7 @@
 override PIXELS: u32;        // images * height * width
 override CLASSES: u32;
 override ROW_INVOCATIONS: u32;
+override INV_TEMPERATURE: f32 = 1.0; // 1 / the model's softmax temperature (calibration)
 
 @group(0) @binding(0) var<storage, read_write> logits: array<f32>;
 @group(0) @binding(1) var<storage, read_write> classes: array<u32>; // 4 class indices per u32
@@ -24,16 +25,16 @@ fn softmax(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (p >= PIXELS) {
         return;
     }
-    var m = logits[p * CLASSES];
+    var m = logits[p * CLASSES] * INV_TEMPERATURE;
     for (var c = 1u; c < CLASSES; c++) {
-        m = max(m, logits[p * CLASSES + c]);
+        m = max(m, logits[p * CLASSES + c] * INV_TEMPERATURE);
     }
     var total = 0.0;
     for (var c = 0u; c < CLASSES; c++) {
-        total += exp(logits[p * CLASSES + c] - m);
+        total += exp(logits[p * CLASSES + c] * INV_TEMPERATURE - m);
     }
     for (var c = 0u; c < CLASSES; c++) {
-        logits[p * CLASSES + c] = exp(logits[p * CLASSES + c] - m) / total;
+        logits[p * CLASSES + c] = exp(logits[p * CLASSES + c] * INV_TEMPERATURE - m) / total;
     }
 }
 

@@ -90,6 +90,9 @@ pub struct EngineConfig {
     pub matrix: Option<crate::gpu::Matrix>,
     /// How GPU conv kernels are tuned per layer (default: cached choices, read only).
     pub tuning: crate::gpu::Tuning,
+    /// Pool the out-of-domain guard's features every run even when the model has no guard
+    /// (`safeuav calibrate` fits one from them); with a guard they are pooled anyway.
+    pub features: bool,
 }
 
 impl EngineConfig {
@@ -109,6 +112,7 @@ impl Default for EngineConfig {
             precision: Precision::F32,
             adapter: None,
             softmax: false,
+            features: false,
             memory_limit: None,
             tiles: None,
             block: None,
@@ -180,6 +184,14 @@ impl HostNet {
         match self {
             HostNet::Fast(e) => e.run(input, output),
             HostNet::Reference(e) => e.run(input, output),
+        }
+    }
+
+    /// A tensor's values after a run, `[batch, H, W, C]`.
+    pub(crate) fn tensor(&self, t: usize) -> &[f32] {
+        match self {
+            HostNet::Fast(e) => e.tensor(t),
+            HostNet::Reference(e) => e.tensor(t),
         }
     }
 
@@ -255,6 +267,18 @@ enum Runner {
     },
 }
 
+/// The out-of-domain guard of an engine: its taps, the features of the last run, and (with a
+/// fitted guard) the verdict on each image.
+struct GuardState {
+    taps: Vec<crate::guard::Tap>,
+    guard: Option<crate::guard::Guard>,
+    /// `[batch, dim]`.
+    features: Vec<f32>,
+    domain: Vec<crate::guard::Domain>,
+    /// Whether `features` hold the last run's (false after a failed run).
+    fresh: bool,
+}
+
 /// A model ready to run at one size and batch.
 pub struct Engine {
     meta: ModelMeta,
@@ -262,6 +286,9 @@ pub struct Engine {
     runner: Runner,
     device: String,
     softmax: bool,
+    /// `1 / T` of the model's calibrated softmax.
+    inv_temperature: f32,
+    guard: Option<GuardState>,
 }
 
 impl Engine {
@@ -272,13 +299,37 @@ impl Engine {
             return Err(Error::InvalidArgument("softmax needs a model with several output channels; this one has 1".into()));
         }
         let c = plan.config;
+        let temperature = crate::model::temperature(&model.meta);
+        let guard = if model.meta.guard.is_some() || config.features {
+            let taps = crate::guard::taps(&plan)?;
+            let dim = crate::guard::dim(&taps);
+            if let Some(g) = &model.meta.guard {
+                if g.dim != dim {
+                    return Err(Error::InvalidArgument(format!("the model's guard has {} features, its net's taps make {dim}", g.dim)));
+                }
+            }
+            Some(GuardState {
+                features: crate::alloc::zeroed(c.batch * dim, "the guard's features")?,
+                domain: vec![crate::guard::Domain::default(); c.batch],
+                taps,
+                guard: model.meta.guard.clone(),
+                fresh: false,
+            })
+        } else {
+            None
+        };
+        let post = crate::gpu::Post {
+            softmax: config.softmax,
+            temperature,
+            taps: guard.as_ref().map_or_else(Vec::new, |g| g.taps.clone()),
+        };
         let gpu = || -> Result<(Runner, String)> {
             let engine = GpuEngine::new(
                 model,
                 plan.clone(),
                 config.precision,
                 (config.adapter.as_deref(), &config.kernels()),
-                config.softmax,
+                &post,
                 config.memory_limit,
             )?;
             let device = format!("gpu {} [{}]", describe(engine.adapter()), config.precision.name());
@@ -301,7 +352,59 @@ impl Engine {
             Ok((Runner::Cpu { engine, logits, input }, device))
         };
         let (runner, device) = on_backend(config, gpu, cpu)?;
-        Ok(Engine { meta: model.meta.clone(), plan, runner, device, softmax: config.softmax })
+        Ok(Engine { meta: model.meta.clone(), plan, runner, device, softmax: config.softmax, inv_temperature: 1.0 / temperature, guard })
+    }
+
+    /// The out-of-domain verdict on each image of the last run (None when the model has no guard,
+    /// or the last run failed).
+    pub fn domain(&self) -> Option<&[crate::guard::Domain]> {
+        self.guard.as_ref().filter(|g| g.fresh && g.guard.is_some()).map(|g| &g.domain[..])
+    }
+
+    /// The guard's features of each image of the last run, `[batch, dim]` (None without a guard
+    /// or `EngineConfig::features`, or after a failed run).
+    pub fn features(&self) -> Option<&[f32]> {
+        self.guard.as_ref().filter(|g| g.fresh).map(|g| &g.features[..])
+    }
+
+    /// Whether the model carries a fitted out-of-domain guard.
+    pub fn has_guard(&self) -> bool {
+        self.guard.as_ref().is_some_and(|g| g.guard.is_some())
+    }
+
+    /// The guard's features and verdicts after a successful run, from the backend's tensors (CPU)
+    /// or pooled sums (GPU).
+    fn judge(&mut self) {
+        let Some(g) = &mut self.guard else { return };
+        let dim = crate::guard::dim(&g.taps);
+        let plan = &self.plan;
+        for image in 0..plan.config.batch {
+            let out = &mut g.features[image * dim..(image + 1) * dim];
+            let mut at = 0;
+            match &self.runner {
+                Runner::Cpu { engine, .. } => {
+                    for tap in &g.taps {
+                        let len = plan.tensors[tap.tensor].image_len();
+                        crate::guard::pool(&engine.tensor(tap.tensor)[image * len..(image + 1) * len], tap, &mut out[at..at + 2 * tap.groups]);
+                        at += 2 * tap.groups;
+                    }
+                }
+                Runner::Gpu { engine, .. } => {
+                    let Some((pooled, stride)) = engine.pooled() else { return };
+                    let sums = &pooled[image * stride..];
+                    for tap in &g.taps {
+                        let t = &plan.tensors[tap.tensor];
+                        let (s, q) = (&sums[at..at + tap.groups], &sums[at + tap.groups..at + 2 * tap.groups]);
+                        crate::guard::from_sums(s, q, t.height * t.width * tap.per_group(), &mut out[at..at + 2 * tap.groups]);
+                        at += 2 * tap.groups;
+                    }
+                }
+            }
+            if let Some(fitted) = &g.guard {
+                g.domain[image] = fitted.judge(out);
+            }
+        }
+        g.fresh = true;
     }
 
     /// Device memory the GPU engine allocated (`None` on the CPU).
@@ -439,9 +542,15 @@ impl Engine {
     /// One run, any input form to any output form. A run that fails for any reason but an
     /// invalid argument poisons the output (NaN values, [`frame::CLASS_UNKNOWN`] classes).
     pub fn infer(&mut self, input: Input<'_>, mut output: Output<'_>) -> Result<()> {
+        if let Some(g) = &mut self.guard {
+            g.fresh = false;
+        }
         let result = self.infer_unpoisoned(input, &mut output);
         if matches!(&result, Err(e) if e.poisons()) {
             output.poison();
+        }
+        if result.is_ok() {
+            self.judge();
         }
         result
     }
@@ -482,7 +591,8 @@ impl Engine {
                     Output::F32(y) => {
                         engine.run(x, y)?;
                         if self.softmax {
-                            y.chunks_exact_mut(c.out_channels).for_each(softmax);
+                            let inv = self.inv_temperature;
+                            y.chunks_exact_mut(c.out_channels).for_each(|p| softmax_at(p, inv));
                         }
                         Ok(())
                     }
@@ -517,10 +627,16 @@ impl std::fmt::Debug for Engine {
 
 /// Softmax in place over one pixel's channels.
 pub fn softmax(v: &mut [f32]) {
-    let m = v.iter().cloned().fold(f32::NEG_INFINITY, f32::max);
+    softmax_at(v, 1.0)
+}
+
+/// Softmax of `logits * inv_temperature` in place over one pixel's channels (a calibrated
+/// model's probabilities: `softmax(logits / T)`), in the order of operations the GPU's head uses.
+pub fn softmax_at(v: &mut [f32], inv_temperature: f32) {
+    let m = v.iter().map(|x| x * inv_temperature).fold(f32::NEG_INFINITY, f32::max);
     let mut total = 0.0;
     for x in v.iter_mut() {
-        *x = (*x - m).exp();
+        *x = (*x * inv_temperature - m).exp();
         total += *x;
     }
     v.iter_mut().for_each(|x| *x /= total);

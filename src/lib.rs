@@ -35,6 +35,7 @@
 #![warn(missing_docs)]
 pub mod alloc;
 pub mod bench;
+pub mod calibrate;
 pub mod capi;
 pub mod compare;
 mod contain;
@@ -45,6 +46,7 @@ pub mod eval;
 pub mod fast;
 pub mod files;
 pub mod frame;
+pub mod guard;
 pub mod images;
 pub mod landing;
 pub mod model;

@@ -126,7 +126,7 @@ fn infer_fails_cleanly_on_bad_models_and_images() {
         (vec!["--model", &model, not_image.to_str().unwrap()], "notes.png"),
         (vec!["--model", &model, &village, "/no/such.png"], "/no/such.png"),
         (vec!["--model", &model, "--size", "250x320", &village], "height must be a positive multiple of 8, found 250"),
-        (vec!["--model", &model, "--backend", "cpu", "--precision", "f16", &village], "f32 only"),
+        (vec!["--model", &model, "--backend", "cpu", "--precision", "f16", &village], "is for the GPU backend"),
         (vec!["--model", &model, "--backend", "tpu", &village], "backend must be auto, gpu, cpu or reference"),
     ];
     for (args, msg) in cases {
@@ -209,7 +209,7 @@ fn infer_runs_two_stages() {
         &frame("village.png"),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
-    assert_eq!(files(&out), ["village.hvo.png", "village.npy", "village.overlay.png", "village.stage1.depth.png", "village.stage1.npy"]);
+    assert_eq!(files(&out), ["village.hvo.png", "village.npy", "village.overlay.png", "village.stage1.depth.png", "village.stage1.depth_m.npy"]);
     // An RGB-only second stage cannot take the depth.
     let hvo = seeded(&dir, "small", "hvo");
     let o = safeuav(&["infer", "--model", &depth, "--stage2", &hvo, "--out", dir.join("bad").to_str().unwrap(), &frame("village.png")]);

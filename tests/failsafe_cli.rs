@@ -116,7 +116,8 @@ fn outputs_never_overwrite_inputs_or_each_other() {
     let s2 = d.join("s2");
     std::fs::create_dir_all(&s2).unwrap();
     std::fs::copy(frame("village.png"), s2.join("a.png")).unwrap();
-    std::fs::copy(frame("farm.jpg"), s2.join("a.stage1.jpg")).unwrap();
+    std::fs::create_dir_all(s2.join("sub")).unwrap();
+    std::fs::copy(frame("farm.jpg"), s2.join("sub/a.jpg")).unwrap();
     let out = d.join("s2out");
     let o = run(&[
         "infer",
@@ -130,9 +131,9 @@ fn outputs_never_overwrite_inputs_or_each_other() {
         "--out",
         s(&out),
         s(&s2.join("a.png")),
-        s(&s2.join("a.stage1.jpg")),
+        s(&s2.join("sub/a.jpg")),
     ]);
-    assert!(!o.status.success() && err(&o).contains("would both write") && err(&o).contains("a.stage1.npy"), "{}", err(&o));
+    assert!(!o.status.success() && err(&o).contains("would both write") && err(&o).contains("a.stage1.depth.png"), "{}", err(&o));
     assert!(!out.exists(), "the out folder was made for a refused run");
     // The model file is an input too.
     let o = run(&["infer", "--model", s(&model), "--backend", "cpu", "--raw", "--out", s(&d), s(&d.join("small-hvo-3.npy"))]);

@@ -1,7 +1,7 @@
 //! `safeuav eval`: the paper's metrics of a model on a dataset in the `synth` layout.
 
 use super::{note, out};
-use safeuav::eval::{evaluate, Report};
+use safeuav::eval::{corrupt::Corruption, evaluate, EvalOptions, Report};
 use safeuav::{Error, Model, Result};
 use std::path::PathBuf;
 
@@ -41,6 +41,15 @@ pub struct Args {
     /// per pixel) [default: 30].
     #[arg(long)]
     max_pixel_slope: Option<f32>,
+    /// Corrupt every frame first (robustness): NAME:1 or NAME:2 with NAME blur, noise, jpeg,
+    /// brightness, contrast or fog; `all` runs the clean frames and every corruption at both
+    /// strengths and prints the table.
+    #[arg(long)]
+    corrupt: Option<String>,
+    /// Draw the reliability diagram of the class probabilities (accuracy against confidence) into
+    /// this PNG.
+    #[arg(long)]
+    reliability: Option<PathBuf>,
     /// For --landing: a depth model whose depth the sites are measured on (slope, roughness and
     /// metres from it) instead of the flat ground below the camera's pose.
     #[arg(long)]
@@ -72,11 +81,27 @@ pub fn run(a: Args) -> Result<()> {
     }
     let (frames, size) = safeuav::eval::dataset(&a.data)?;
     // The report's file is checked first (not after minutes of work), against every file read.
-    if let Some(json) = &a.json {
+    if a.json.is_some() || a.reliability.is_some() {
         let mut io = safeuav::files::Io::default();
         io.read(&a.model).read_all(&a.stage2).read_all(&a.depth_model);
         io.read_all(safeuav::eval::dataset_files(&a.data, &frames, &["rgb", "hvo", "depth", "camera", "semantic"]));
-        io.write(json, "the --json file").check()?;
+        if let Some(json) = &a.json {
+            io.write(json, "the --json file");
+        }
+        if let Some(png) = &a.reliability {
+            io.write(png, "the --reliability picture");
+        }
+        io.check()?;
+    }
+    let corruptions: Vec<Option<Corruption>> = match a.corrupt.as_deref() {
+        None => vec![None],
+        Some("all") => std::iter::once(None)
+            .chain(safeuav::eval::corrupt::KINDS.iter().flat_map(|&kind| (1..=2).map(move |strength| Some(Corruption { kind, strength }))))
+            .collect(),
+        Some(c) => vec![Some(c.parse()?)],
+    };
+    if a.landing && a.corrupt.is_some() {
+        return Err(Error::InvalidArgument("--corrupt is for the model metrics; --landing measures sites on clean frames".into()));
     }
     let bar = indicatif::ProgressBar::new(frames.len() as u64);
     if frames.len() < 2 {
@@ -109,11 +134,29 @@ pub fn run(a: Args) -> Result<()> {
         out!("  extraction {:.2} ms/frame median, {:.2} ms max", r.extract_ms_median, r.extract_ms_max)?;
         serde_json::to_value(&r)
     } else {
-        let report = evaluate(&model, second.as_ref(), &a.data, &a.device.config(size, 1), &|| bar.inc(1))?;
+        bar.set_length((frames.len() * corruptions.len()) as u64);
+        let mut reports = Vec::new();
+        for c in &corruptions {
+            let report = evaluate(&model, second.as_ref(), &a.data, &a.device.config(size, 1), &EvalOptions { corruption: *c }, &|| bar.inc(1))?;
+            bar.suspend(|| {
+                report.warnings.iter().for_each(|w| note!("warning: {w}"));
+                print(&report)
+            })?;
+            reports.push(report);
+        }
         bar.finish_and_clear();
-        report.warnings.iter().for_each(|w| note!("warning: {w}"));
-        print(&report)?;
-        serde_json::to_value(&report)
+        if let (Some(png), Some(r)) = (&a.reliability, reports[0].reliability.as_ref()) {
+            let label = format!("t {:.2}", r.temperature);
+            let img = safeuav::eval::reliability::diagram(&r.bins, r.ece, &label, (240, 320));
+            super::infer::write_png(png, &img, 240, 320)?;
+            note!("wrote {}", png.display());
+        }
+        if reports.len() > 1 {
+            robustness_table(&reports)?;
+            serde_json::to_value(&reports)
+        } else {
+            serde_json::to_value(&reports[0])
+        }
     };
     if let Some(path) = &a.json {
         let value = value.map_err(|e| Error::InvalidArgument(format!("the report does not serialise: {e}")))?;
@@ -123,8 +166,55 @@ pub fn run(a: Args) -> Result<()> {
     Ok(())
 }
 
+/// mIoU per corruption against the clean frames', as the robustness table.
+fn robustness_table(reports: &[Report]) -> Result<()> {
+    let miou = |r: &Report| r.hvo.as_ref().or(r.hazard.as_ref()).map(|m| m.miou);
+    let meters = |r: &Report| r.depth.as_ref().map(|d| d.meters);
+    let clean = &reports[0];
+    out!("robustness ({} frames): corruption | mIoU | ratio to clean | depth metres", clean.frames)?;
+    let (mut sum, mut n) = (0.0, 0);
+    for r in reports {
+        let m = miou(r);
+        let ratio = match (m, miou(clean)) {
+            (Some(a), Some(b)) if b > 0.0 => format!("{:.3}", a / b),
+            _ => "-".into(),
+        };
+        if let (Some(a), Some(_), true) = (m, miou(clean), r.corruption.is_some()) {
+            sum += a;
+            n += 1;
+        }
+        out!(
+            "  {:<14} {:>8} {:>8} {:>10}",
+            r.corruption.as_deref().unwrap_or("clean"),
+            m.map_or("-".into(), |v| format!("{v:.4}")),
+            ratio,
+            meters(r).map_or("-".into(), |v| format!("{v:.2}"))
+        )?;
+    }
+    if let (true, Some(b)) = (n > 0, miou(clean)) {
+        out!("  mean corrupted mIoU {:.4} = {:.3} x clean", sum / n as f64, sum / n as f64 / b)?;
+    }
+    Ok(())
+}
+
 fn print(r: &Report) -> Result<()> {
-    out!("{} frames of {}x{} on {} in {:.1} s", r.frames, r.size.0, r.size.1, r.device, r.seconds)?;
+    let corrupt = r.corruption.as_ref().map_or(String::new(), |c| format!(", corrupted {c}"));
+    out!("{} frames of {}x{} on {} in {:.1} s{corrupt}", r.frames, r.size.0, r.size.1, r.device, r.seconds)?;
+    if let Some(m) = &r.hazard {
+        let n = safeuav::model::HAZARD_CLASSES;
+        out!("hazard mIoU {:.4}  pixel accuracy {:.4}  IoU {} {:.4}  {} {:.4}  {} {:.4}", m.miou, m.pixel_accuracy, n[0], m.iou[0], n[1], m.iou[1], n[2], m.iou[2])?;
+    }
+    if let Some(rel) = &r.reliability {
+        out!("      calibration: ECE {:.4} (15 bins, top label) at temperature {:.3}", rel.ece, rel.temperature)?;
+    }
+    if let Some(shares) = &r.read_h_by_semantic {
+        let parts: Vec<String> =
+            shares.iter().filter(|s| s.pixels > 0).map(|s| format!("{} {:.2} %", s.class, 100.0 * s.read_h)).collect();
+        out!("      read as H, by true semantic class: {}", parts.join(", "))?;
+    }
+    if r.sky_pixels > 0 {
+        out!("      sky: {} pixels, left out of the depth metrics", r.sky_pixels)?;
+    }
     if let Some(m) = &r.hvo {
         out!(
             "HVO   accuracy {:.4}  precision {:.4}  recall {:.4}  mIoU {:.4}  (means over H, V, O, as the paper)",

@@ -1,6 +1,7 @@
 //! Subcommands of the `safeuav` binary, one file each.
 
 mod bench;
+mod calibrate;
 mod convert;
 mod eval;
 mod infer;
@@ -70,6 +71,8 @@ enum Command {
     Tune(tune::Args),
     /// Landing sites from an HVO model (and optionally a depth model) over a sequence of frames.
     Land(land::Args),
+    /// Fit a model's softmax temperature and out-of-domain guard on synth splits, into a copy of it.
+    Calibrate(calibrate::Args),
 }
 
 pub fn run(cli: Cli) -> Result<()> {
@@ -84,6 +87,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Eval(a) => eval::run(a),
         Command::Tune(a) => tune::run(a),
         Command::Land(a) => land::run(a),
+        Command::Calibrate(a) => calibrate::run(a),
     }
 }
 

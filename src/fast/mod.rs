@@ -207,6 +207,11 @@ impl FastEngine {
         settle_output(output, first_fault.map(|i| (self.plan.layers[i].name.as_str(), faults)))
     }
 
+    /// A tensor's values after a run, `[batch, H, W, C]` (every tensor has its own buffer).
+    pub fn tensor(&self, t: usize) -> &[f32] {
+        &self.tensors[t]
+    }
+
     /// Overwrites a whole tensor (e.g. a skip input of a one-op plan) before [`FastEngine::run`].
     pub fn write_tensor(&mut self, tensor: usize, data: &[f32]) -> Result<()> {
         check_len("tensor", "f32 elements", data.len(), self.tensors[tensor].len())?;

@@ -70,7 +70,8 @@ impl FrameInput {
     }
 }
 
-/// Softmax in place over the output logits, and argmax into a packed u8 class map.
+/// Softmax (at the model's temperature) in place over the output logits, and argmax into a
+/// packed u8 class map.
 pub struct HeadPost {
     /// Softmax (when the engine returns probabilities).
     pub softmax: Option<Dispatch>,
@@ -88,7 +89,7 @@ impl HeadPost {
         plan: &Plan,
         (output, output_bytes): (&wgpu::Buffer, u64),
         faults: &wgpu::Buffer,
-        softmax: bool,
+        (softmax, temperature): (bool, f32),
         max_groups: u32,
     ) -> Self {
         let c = plan.config;
@@ -105,7 +106,12 @@ impl HeadPost {
             || wgpu::BindingResource::Buffer(wgpu::BufferBinding { buffer: output, offset: 0, size: wgpu::BufferSize::new(output_bytes) });
         let mut make = |entry: &str, items: u64| {
             let (gx, gy, row_inv) = grid_1d(items, max_groups);
-            let constants = [("PIXELS", pixels as f64), ("CLASSES", c.out_channels as f64), ("ROW_INVOCATIONS", row_inv as f64)];
+            let constants = [
+                ("PIXELS", pixels as f64),
+                ("CLASSES", c.out_channels as f64),
+                ("ROW_INVOCATIONS", row_inv as f64),
+                ("INV_TEMPERATURE", 1.0 / temperature as f64),
+            ];
             let pipeline = f.pipeline(entry, &source, entry, &bindings, &constants);
             let bind_group = bind(f, &bindings, entry, [out_binding(), classes.as_entire_binding(), faults.as_entire_binding()]);
             Dispatch::single(entry, entry, pipeline, bind_group, (gx, gy, 1))

@@ -17,6 +17,8 @@ pub const MAXPOOL: &str = include_str!("../../kernels/maxpool.wgsl");
 pub const FRAME: &str = include_str!("../../kernels/frame.wgsl");
 /// Softmax and argmax of the head.
 pub const HEAD: &str = include_str!("../../kernels/head.wgsl");
+/// The out-of-domain guard's pooling.
+pub const GUARD: &str = include_str!("../../kernels/guard.wgsl");
 /// Channel placement between tensors (two-stage pipeline).
 pub const CHANNELS: &str = include_str!("../../kernels/channels.wgsl");
 

@@ -84,7 +84,7 @@ impl Tensors<'_> {
     }
 
     /// Images `first .. first + images` of tensor `t`.
-    fn binding(&self, t: usize, first: usize, images: usize) -> wgpu::BindingResource<'_> {
+    pub(crate) fn binding(&self, t: usize, first: usize, images: usize) -> wgpu::BindingResource<'_> {
         let image = self.bytes(t) / self.plan.config.batch as u64;
         wgpu::BindingResource::Buffer(wgpu::BufferBinding {
             buffer: self.buffer[t],

@@ -9,6 +9,7 @@ mod autotune;
 mod conv_build;
 mod device;
 mod frame;
+mod guard;
 mod kernels;
 mod layers;
 pub mod memory;
@@ -79,12 +80,33 @@ pub struct GpuEngine {
     faults: wgpu::Buffer,
     memory: DeviceMemory,
     softmax: bool,
+    /// The out-of-domain guard's pools, and their sums as the last run read them back.
+    guard: Option<guard::GuardPool>,
+    pooled: Vec<f32>,
     choices: Vec<LayerChoice>,
     warnings: Vec<String>,
     tuning: TuningReport,
     buffer_of: Vec<usize>,
     tensor_types: Vec<DType>,
     map_state: Arc<AtomicU8>,
+}
+
+/// What the engine does after the net: softmax (at a temperature) for probabilities, and the
+/// out-of-domain guard's pooling of its taps.
+#[derive(Clone, Debug)]
+pub struct Post {
+    /// Softmax over the output (HVO probabilities instead of logits).
+    pub softmax: bool,
+    /// Its temperature: `softmax(logits / temperature)`.
+    pub temperature: f32,
+    /// Tensors the guard pools (empty: none).
+    pub taps: Vec<crate::guard::Tap>,
+}
+
+impl Default for Post {
+    fn default() -> Self {
+        Post { softmax: false, temperature: 1.0, taps: Vec::new() }
+    }
 }
 
 /// Longest a run may take before it is reported as hung.
@@ -141,11 +163,11 @@ impl GpuEngine {
         plan: Plan,
         precision: Precision,
         (adapter, kernels): (Option<&str>, &KernelConfig),
-        softmax: bool,
+        post: &Post,
         memory_limit: Option<u64>,
     ) -> Result<Self> {
         let weights = plan.layers.iter().map(|l| layer_weights(model, l)).collect();
-        Self::on_device(Arc::new(Gpu::open(adapter, kernels)?), plan, weights, &model.meta, (precision, softmax), memory_limit)
+        Self::on_device(Arc::new(Gpu::open(adapter, kernels)?), plan, weights, &model.meta, (precision, post), memory_limit)
     }
 
     /// An engine for any plan (e.g. one op alone, for tests) with repacked weights per layer;
@@ -158,7 +180,8 @@ impl GpuEngine {
         (adapter, kernels): (Option<&str>, &KernelConfig),
         softmax: bool,
     ) -> Result<Self> {
-        Self::on_device(Arc::new(Gpu::open(adapter, kernels)?), plan, conv_weights, meta, (precision, softmax), None)
+        let post = Post { softmax, ..Default::default() };
+        Self::on_device(Arc::new(Gpu::open(adapter, kernels)?), plan, conv_weights, meta, (precision, &post), None)
     }
 
     /// As [`GpuEngine::with_weights`], on a device already open (several engines can share one,
@@ -171,9 +194,10 @@ impl GpuEngine {
         plan: Plan,
         conv_weights: Vec<Option<ConvWeights>>,
         meta: &ModelMeta,
-        (precision, softmax): (Precision, bool),
+        (precision, post): (Precision, &Post),
         memory_limit: Option<u64>,
     ) -> Result<Self> {
+        let softmax = post.softmax;
         let weight_type = precision.storage();
         if weight_type == DType::F16 && !gpu.features.contains(wgpu::Features::SHADER_F16) {
             return Err(Error::InvalidArgument(format!("precision f16 needs SHADER_F16, which {} lacks; use f32", describe(&gpu.info))));
@@ -221,8 +245,10 @@ impl GpuEngine {
         let pixels = (c.batch * c.height * c.width) as u64;
         let weight_bytes: u64 =
             plan.layers.iter().zip(&choices).filter_map(|(l, c)| Some(layers::weight_bytes(l, c.as_ref()?.kernel, weight_type))).sum();
-        // Readbacks of the output and class map, the class map itself, the RGB8 upload.
-        let staging_bytes = 2 * (bytes(plan.output) + pixels.div_ceil(4) * 4) + (pixels * 3).div_ceil(4) * 4;
+        // Readbacks of the output and class map (each with the guard's pooled sums), the class
+        // map itself, the RGB8 upload, the pooled sums.
+        let pooled_bytes = if post.taps.is_empty() { 0 } else { (c.batch * guard::image_stride(&post.taps) * 4) as u64 };
+        let staging_bytes = 2 * (bytes(plan.output) + pixels.div_ceil(4) * 4 + pooled_bytes) + (pixels * 3).div_ceil(4) * 4 + pooled_bytes;
         let needed = mem.total() + weight_bytes + staging_bytes;
         let software = gpu.info.device_type == wgpu::DeviceType::Cpu;
         let limit = crate::alloc::limit(memory_limit, software)?;
@@ -307,7 +333,10 @@ impl GpuEngine {
         let input = (mem.buffer_of[plan.input], bytes(plan.input));
         let output = (mem.buffer_of[plan.output], bytes(plan.output));
         let frame = frame::FrameInput::new(&mut factory, &plan, meta, &buffers[input.0], input.1, max_groups);
-        let head = frame::HeadPost::new(&mut factory, &plan, (&buffers[output.0], output.1), &faults, softmax, max_groups);
+        let head =
+            frame::HeadPost::new(&mut factory, &plan, (&buffers[output.0], output.1), &faults, (softmax, post.temperature), max_groups);
+        let guard = guard::GuardPool::new(&mut factory, &tensors, &post.taps);
+        let pooled_bytes = guard.as_ref().map_or(0, |g| g.bytes());
         let readback = |label, size| {
             device.create_buffer(&wgpu::BufferDescriptor {
                 label: Some(label),
@@ -316,13 +345,20 @@ impl GpuEngine {
                 mapped_at_creation: false,
             })
         };
-        let staging = readback("output readback", output.1 + FAULT_BYTES);
-        let class_staging = readback("class readback", head.classes.size() + FAULT_BYTES);
+        let staging = readback("output readback", output.1 + FAULT_BYTES + pooled_bytes);
+        let class_staging = readback("class readback", head.classes.size() + FAULT_BYTES + pooled_bytes);
         let memory = DeviceMemory {
             weights: weights.iter().map(|w| w.weights.size() + w.bias.size()).sum(),
             activations: mem.total(),
-            staging: staging.size() + class_staging.size() + frame.upload.size() + frame.ranges.size() + head.classes.size() + FAULT_BYTES,
+            staging: staging.size()
+                + class_staging.size()
+                + frame.upload.size()
+                + frame.ranges.size()
+                + head.classes.size()
+                + FAULT_BYTES
+                + pooled_bytes,
         };
+        let pooled = crate::alloc::zeroed((pooled_bytes / 4) as usize, "the guard's pooled sums")?;
         drop(tensors);
         if let Some(e) = pollster::block_on(out_of_memory.pop()) {
             return Err(Error::TooLarge {
@@ -347,6 +383,8 @@ impl GpuEngine {
             faults,
             memory,
             softmax,
+            guard,
+            pooled,
             choices: choices.into_iter().flatten().collect(),
             warnings,
             tuning: report,
@@ -371,6 +409,7 @@ impl GpuEngine {
                 .iter()
                 .chain([&f.normalize])
                 .chain(&self.layers)
+                .chain(self.guard.iter().flat_map(|g| g.dispatches.iter().map(|(_, d)| d)))
                 .chain(&self.head.softmax)
                 .chain([&self.head.argmax])
                 .for_each(|d| d.record_one_group(&mut pass));
@@ -473,13 +512,25 @@ impl GpuEngine {
         if rgb {
             self.frame.range_pass.iter().chain([&self.frame.normalize]).for_each(|d| d.record(&mut pass));
         }
-        self.layers.iter().for_each(|d| d.record(&mut pass));
+        for (i, d) in self.layers.iter().enumerate() {
+            // A tap is pooled just before the layer that reads it: whole, and not yet reused.
+            for (_, pool) in self.guard.iter().flat_map(|g| &g.dispatches).filter(|(before, _)| *before == i) {
+                pool.record(&mut pass);
+            }
+            d.record(&mut pass);
+        }
         if let Some(s) = &self.head.softmax {
             s.record(&mut pass);
         }
         if classes {
             self.head.argmax.record(&mut pass);
         }
+    }
+
+    /// The guard's pooled sums of the last run: per image `image_stride` floats (per tap, the
+    /// group sums then the group sums of squares); None without taps.
+    pub fn pooled(&self) -> Option<(&[f32], usize)> {
+        self.guard.as_ref().map(|g| (&self.pooled[..], g.stride))
     }
 
     /// The device it runs on.

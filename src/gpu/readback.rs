@@ -22,6 +22,9 @@ impl GpuEngine {
         };
         encoder.copy_buffer_to_buffer(src, 0, staging, 0, bytes);
         encoder.copy_buffer_to_buffer(&self.faults, 0, staging, bytes, FAULT_BYTES);
+        if let Some(g) = &self.guard {
+            encoder.copy_buffer_to_buffer(&g.pooled, 0, staging, bytes + FAULT_BYTES, g.bytes());
+        }
         // A wgpu::Buffer is a reference-counted handle: the clone does not allocate.
         (staging.clone(), bytes)
     }
@@ -29,7 +32,7 @@ impl GpuEngine {
     /// Waits for `index`, maps the readback buffer and copies it into `output`; a numerical fault
     /// the kernels counted poisons it and is the error.
     pub(crate) fn read_back(
-        &self,
+        &mut self,
         index: wgpu::SubmissionIndex,
         (staging, bytes): (wgpu::Buffer, u64),
         mut output: Output<'_>,
@@ -37,15 +40,23 @@ impl GpuEngine {
         // The map status flag is made once and reused (an Arc clone does not allocate).
         self.map_state.store(0, Ordering::Relaxed);
         let done = self.map_state.clone();
+        let pooled_bytes = self.guard.as_ref().map_or(0, |g| g.bytes());
+        let mapped = bytes + FAULT_BYTES + pooled_bytes;
         staging
-            .slice(..bytes + FAULT_BYTES)
+            .slice(..mapped)
             .map_async(wgpu::MapMode::Read, move |r| done.store(if r.is_ok() { 1 } else { 2 }, Ordering::Release));
         self.wait(index)?;
         if self.map_state.load(Ordering::Acquire) != 1 {
             return Err(Error::Gpu("reading the output back failed (device lost?)".into()));
         }
-        let faults = staging.slice(..bytes + FAULT_BYTES).get_mapped_range().map(|view| {
-            let (data, counters) = view.split_at(bytes as usize);
+        let pooled = &mut self.pooled;
+        let faults = staging.slice(..mapped).get_mapped_range().map(|view| {
+            let (data, rest) = view.split_at(bytes as usize);
+            let (counters, sums) = rest.split_at(FAULT_BYTES as usize);
+            // By bytes: the mapped range's alignment past the output is only 4 bytes' worth.
+            for (v, b) in pooled.iter_mut().zip(sums.chunks_exact(4)) {
+                *v = f32::from_le_bytes([b[0], b[1], b[2], b[3]]);
+            }
             match &mut output {
                 Output::F32(y) => y.copy_from_slice(bytemuck::cast_slice(data)),
                 Output::Classes(y) => {

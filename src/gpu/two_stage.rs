@@ -33,8 +33,8 @@ impl GpuTwoStage {
         let (m2, p2) = second;
         let w1 = weights(m1, &p1);
         let w2 = weights(m2, &p2);
-        let first = GpuEngine::on_device(gpu.clone(), p1, w1, &m1.meta, (precision, false), memory_limit)?;
-        let second = GpuEngine::on_device(gpu.clone(), p2, w2, &m2.meta, (precision, false), memory_limit)?;
+        let first = GpuEngine::on_device(gpu.clone(), p1, w1, &m1.meta, (precision, &super::Post::default()), memory_limit)?;
+        let second = GpuEngine::on_device(gpu.clone(), p2, w2, &m2.meta, (precision, &super::Post::default()), memory_limit)?;
         let c1 = first.plan().config;
         let c2 = second.plan().config;
         let items = (c1.batch * c1.height * c1.width * c1.out_channels) as u64;

@@ -20,6 +20,14 @@ pub const MAX_SIDE: usize = 4096;
 const DISC_SAMPLES: usize = 1024;
 /// Pixels either side used for a depth normal.
 const NORMAL_STEP: usize = 2;
+/// Side of the cells a site's confidence multiplies over, pixels (see [`Lander::disc`]).
+pub const CONFIDENCE_CELL_PX: usize = 4;
+/// Most cells a disc is cut into: a disc sampled at most DISC_SAMPLES times has fewer.
+const MAX_CELLS: usize = 2048;
+/// Beyond this distance along its ray a pixel's flat ground is too far to judge (a pose's
+/// horizon), metres: never safe, whatever the net says.
+pub const MAX_GROUND_RANGE_M: f32 = 2000.0;
+
 /// Most threads [`Lander::new`] takes: a 240x320 frame's rows are too little work for more.
 pub const DEFAULT_MAX_THREADS: usize = 4;
 
@@ -30,6 +38,9 @@ pub struct Lander {
     params: LandingParams,
     /// P(H) per pixel: this frame's, or fused over frames by the tracker.
     p_h: Vec<f32>,
+    /// This frame's own P(H) (the same as `p_h` for a single frame): what a site's confidence is
+    /// computed from, since the fusion's clamped log-odds saturate at a constant.
+    p_now: Vec<f32>,
     /// Whether this frame's own evidence rules each pixel out, and why ([`cause`]): fusion may
     /// vouch for a pixel only where the current frame does too.
     evidence: Vec<u8>,
@@ -58,8 +69,9 @@ pub struct Lander {
     out: Sites,
 }
 
-/// What [`Lander::fill_maps`] runs for each row: `(y, P(H) row, evidence row, V-mask row)`.
-pub(crate) type RowFill<'a> = dyn Fn(usize, &mut [f32], &mut [u8], &mut [bool]) + Sync + 'a;
+/// What [`Lander::fill_maps`] runs for each row: `(y, fused P(H) row, this frame's P(H) row,
+/// evidence row, V-mask row)`.
+pub(crate) type RowFill<'a> = dyn Fn(usize, &mut [f32], &mut [f32], &mut [u8], &mut [bool]) + Sync + 'a;
 
 /// Why a frame's own evidence rules a pixel out; [`cause::OK`] when it does not.
 pub(crate) mod cause {
@@ -135,6 +147,9 @@ struct Frame {
     required_m: f32,
     depth: bool,
     up: Option<V3>,
+    /// Up from the pose (not estimated from depth), and the pose's altitude: the horizon.
+    pose_up: Option<V3>,
+    altitude: Option<f32>,
     k: Option<super::Intrinsics>,
 }
 
@@ -166,6 +181,7 @@ impl Lander {
             width,
             params,
             p_h: buf(n, "P(H)")?,
+            p_now: buf(n, "P(H) of the frame")?,
             evidence: crate::alloc::filled(n, cause::UNKNOWN, &format!("landing map {height}x{width}: evidence"))?,
             is_v: flags(n, "V mask")?,
             safe: flags(n, "safe mask")?,
@@ -234,7 +250,18 @@ impl Lander {
             (*ev, *v) = evidence_of(p, min_p);
             *ph = if *ev == cause::UNKNOWN { 0.0 } else { p[0] };
         }
+        self.p_now.copy_from_slice(&self.p_h);
         self.run(depth, camera)
+    }
+
+    /// A frame outside the model's domain (the engine's guard refused it): no site, status
+    /// [`FrameStatus::OutOfDomain`], and the diagnosis says so.
+    pub fn out_of_domain(&mut self) -> &Sites {
+        self.out.sites.clear();
+        self.out.status = FrameStatus::OutOfDomain;
+        let n = (self.height * self.width) as u32;
+        self.out.diagnosis = Diagnosis { pixels: n, out_of_domain: n, ..Default::default() };
+        &self.out
     }
 
     /// The P(H) map the last sites were found on.
@@ -253,13 +280,16 @@ impl Lander {
     /// [`Lander::run`]).
     pub(crate) fn fill_maps(&mut self, fill: &RowFill<'_>) {
         let w = self.width;
-        let (mut p_h, mut ev, mut is_v) = (std::mem::take(&mut self.p_h), std::mem::take(&mut self.evidence), std::mem::take(&mut self.is_v));
+        let (mut p_h, mut now, mut ev, mut is_v) =
+            (std::mem::take(&mut self.p_h), std::mem::take(&mut self.p_now), std::mem::take(&mut self.evidence), std::mem::take(&mut self.is_v));
         {
-            let (p_rows, e_rows, v_rows) = (RowSlice::new(&mut p_h), RowSlice::new(&mut ev), RowSlice::new(&mut is_v));
+            let rows = (RowSlice::new(&mut p_h), RowSlice::new(&mut now), RowSlice::new(&mut ev), RowSlice::new(&mut is_v));
             // SAFETY: row y's job alone touches row y.
-            self.pool.for_each_row(self.height, &|y| unsafe { fill(y, p_rows.range(y * w, w), e_rows.range(y * w, w), v_rows.range(y * w, w)) });
+            self.pool.for_each_row(self.height, &|y| unsafe {
+                fill(y, rows.0.range(y * w, w), rows.1.range(y * w, w), rows.2.range(y * w, w), rows.3.range(y * w, w))
+            });
         }
-        (self.p_h, self.evidence, self.is_v) = (p_h, ev, is_v);
+        (self.p_h, self.p_now, self.evidence, self.is_v) = (p_h, now, ev, is_v);
     }
 
     pub(crate) fn run(&mut self, depth: Option<&[f32]>, camera: &Camera) -> Result<&Sites> {
@@ -359,7 +389,8 @@ impl Lander {
         // Without depth the metres come from flat ground below the pose, which overstates them
         // wherever the ground rises towards the camera: a site must clear the margin too.
         let required_m = self.params.radius_m * if depth.is_some() { 1.0 } else { 1.0 + self.params.flat_ground_margin };
-        let mut frame = Frame { metric, required_m, depth: depth.is_some(), up: pose_up, k };
+        let mut frame =
+            Frame { metric, required_m, depth: depth.is_some(), up: pose_up, pose_up, altitude: camera.pose.map(|p| p.altitude_m), k };
         if frame.depth && frame.up.is_none() {
             frame.up = self.estimate_up(&frame);
         }
@@ -432,6 +463,32 @@ impl Lander {
         let d = &mut self.out.diagnosis;
         (d.unknown, d.low_p_h, d.not_h) = (counts[cause::UNKNOWN as usize], counts[cause::LOW_P_H as usize] + low_fused, counts[cause::NOT_H as usize]);
         d.safe = counts[cause::OK as usize] - low_fused;
+        // With a pose: the horizon. A pixel whose ray does not meet the ground below the camera,
+        // or meets it beyond MAX_GROUND_RANGE_M, is never safe (the sky, or ground too far to
+        // judge), whatever the net says.
+        if let (Some(up), Some(_), Some(alt)) = (frame.pose_up, frame.k, frame.altitude) {
+            let up = up.map(|c| c as f32);
+            let mut ruled = 0u32;
+            let (w, h) = (self.width, self.height);
+            for y in 0..h {
+                let v = self.ray_v[y];
+                for x in 0..w {
+                    let i = y * w + x;
+                    if !self.safe[i] {
+                        continue;
+                    }
+                    let u = self.ray_u[x];
+                    let down = -(up[0] * u + up[1] * v + up[2]);
+                    let range = alt / down * (u * u + v * v + 1.0).sqrt();
+                    if !(down > 1e-6 && range <= MAX_GROUND_RANGE_M) {
+                        self.safe[i] = false;
+                        ruled += 1;
+                    }
+                }
+            }
+            let d = &mut self.out.diagnosis;
+            (d.horizon, d.safe) = (ruled, d.safe - ruled);
+        }
         if !frame.depth {
             return;
         }
@@ -810,8 +867,6 @@ impl Lander {
             (clear_px / p.radius_px, p.radius_px)
         };
         self.disc(frame, x, y, disc_px, &mut site)?;
-        let margin = (need - 1.0).clamp(0.0, 1.0);
-        site.confidence = site.mean_p_h * (0.5 + 0.5 * margin);
         let dv = match (site.dist_v_m, frame.metric) {
             (Some(v), true) => v / frame.required_m,
             _ => site.dist_v_px / p.radius_px,
@@ -830,6 +885,12 @@ impl Lander {
         let area = std::f32::consts::PI * r * r;
         let step = ((area / DISC_SAMPLES as f32).sqrt().ceil() as usize).max(1);
         let (mut sum, mut least, mut count) = (0.0f64, 1.0f32, 0usize);
+        // The confidence's cells: squares of CONFIDENCE_CELL_PX (or the sampling step) pixels
+        // from the disc's corner, each holding the least P(H) of this frame sampled in it.
+        let side = CONFIDENCE_CELL_PX.max(step);
+        let across = (2 * ri + 1).div_ceil(side);
+        let mut cells = [f32::INFINITY; MAX_CELLS];
+        let (cx0, cy0) = (x as isize - ri as isize, y as isize - ri as isize);
         // Plane fit in a frame with `up` as height: normal equations of height = a e1 + b e2 + c.
         let axes = frame.up.filter(|_| frame.depth).map(|up| {
             let e1 = cross(up, [0.0, 1.0, 0.0]);
@@ -853,6 +914,10 @@ impl Lander {
                 sum += ph as f64;
                 least = least.min(ph);
                 count += 1;
+                let cell = ((yy as isize - cy0) as usize / side) * across + (xx as isize - cx0) as usize / side;
+                if let Some(c) = cells.get_mut(cell) {
+                    *c = c.min(self.p_now[yy * w + xx]);
+                }
                 if let (Some((up, e1, e2)), Some(o), Some(q)) = (axes, origin, self.point(frame, xx, yy)) {
                     let d = sub(q, o);
                     let row = [dot(d, e1), dot(d, e2), 1.0];
@@ -870,6 +935,11 @@ impl Lander {
         }
         site.mean_p_h = if count > 0 { (sum / count as f64) as f32 } else { self.p_h[y * w + x] };
         site.min_p_h = if count > 0 { least } else { self.p_h[y * w + x] };
+        // P(every pixel of the disc is truly H), from this frame's calibrated probabilities: the
+        // cells are taken as independent and each as safe as its least pixel (pixels closer than
+        // a cell are too correlated for a product over pixels, which would be far too low).
+        let product = cells.iter().filter(|c| c.is_finite()).fold(1.0f64, |p, &c| p * c.clamp(0.0, 1.0) as f64);
+        site.confidence = if count > 0 { product as f32 } else { self.p_now[y * w + x] };
         if axes.is_some() {
             let sol = (pts >= 6).then(|| inverse(&ata)).flatten().map(|inv| [dot(inv[0], atb), dot(inv[1], atb), dot(inv[2], atb)]);
             let [a, b, c] = sol.ok_or(Reject::DiscSlope)?;

@@ -29,13 +29,13 @@ mod diagnosis;
 mod draw;
 mod edt;
 pub mod eval;
-mod extract;
+pub mod extract;
 pub mod geometry;
 mod track;
 
 pub use diagnosis::{Diagnosis, Reason};
 pub use draw::{overlay, summary};
-pub use extract::{Lander, DEFAULT_MAX_THREADS, PROB_SUM_TOLERANCE};
+pub use extract::{Lander, CONFIDENCE_CELL_PX, DEFAULT_MAX_THREADS, MAX_GROUND_RANGE_M, PROB_SUM_TOLERANCE};
 pub use track::{LandingTracker, Motion, TrackerParams};
 
 use crate::{Error, Result};
@@ -311,8 +311,12 @@ pub struct Site {
     pub radius_px: f32,
     /// Clearance radius in metres, when depth or a pose is known.
     pub radius_m: Option<f32>,
-    /// In \[0, 1\]: mean P(H) over the disc, scaled by the clearance margin (0.5 when the clearance
-    /// just covers the radius, 1 from twice the radius).
+    /// The estimated probability that the site is truly safe: that every pixel of its disc of the
+    /// required radius is truly H. From this frame's (calibrated) P(H): the product over the
+    /// disc's cells of [`extract::CONFIDENCE_CELL_PX`] pixels of each cell's least P(H) (one bad
+    /// pixel lowers it; the mean would hide it). Over frames ([`LandingTracker`]), the mean over
+    /// the track's consecutive frames, never above this frame's. `eval --landing` checks it
+    /// against the truth per confidence decile.
     pub confidence: f32,
     /// Mean P(H) over the disc of the required radius.
     pub mean_p_h: f32,

@@ -98,6 +98,8 @@ struct Track {
     confirmed: bool,
     seen: bool,
     score: f32,
+    /// Mean confidence over the current streak of frames.
+    confidence: f32,
 }
 
 /// Fuses frames of one size into confirmed landing sites.
@@ -158,6 +160,20 @@ impl LandingTracker {
     /// The fused P(H) map, `[H, W]`.
     pub fn fused(&self) -> &[f32] {
         self.lander.p_h()
+    }
+
+    /// A frame outside the model's domain (the engine's guard refused it): it cannot be judged,
+    /// so it has no site, the tracks end (none is kept or confirmed through it) and the fusion
+    /// starts afresh after it.
+    pub fn out_of_domain(&mut self) -> &Sites {
+        self.reset();
+        self.frames += 1;
+        self.resets += 1;
+        self.out.sites.clear();
+        self.out.status = FrameStatus::OutOfDomain;
+        let (h, w) = self.lander.size();
+        self.out.diagnosis = super::Diagnosis { pixels: (h * w) as u32, out_of_domain: (h * w) as u32, ..Default::default() };
+        &self.out
     }
 
     /// Forgets everything (a new sequence).
@@ -221,12 +237,13 @@ impl LandingTracker {
         let mut log_odds = std::mem::take(&mut self.log_odds);
         {
             let rows = RowSlice::new(&mut log_odds);
-            self.lander.fill_maps(&|y, p_h, ev, is_v| {
+            self.lander.fill_maps(&|y, p_h, now, ev, is_v| {
                 // SAFETY: row y's job alone touches row y.
                 let l_row = unsafe { rows.range(y * w, w) };
-                let pixels = probs[y * w * 3..(y + 1) * w * 3].chunks_exact(3).zip(l_row).zip(p_h).zip(ev).zip(is_v);
-                for ((((p, l), ph), e), v) in pixels {
+                let pixels = probs[y * w * 3..(y + 1) * w * 3].chunks_exact(3).zip(l_row).zip(p_h).zip(now).zip(ev).zip(is_v);
+                for (((((p, l), ph), n), e), v) in pixels {
                     (*e, *v) = evidence_of(p, min_p);
+                    *n = if *e != cause::UNKNOWN { p[0] } else { 0.0 };
                     // A non-finite frame pixel is evidence of nothing safe: it pulls towards unsafe.
                     let q = if *e != cause::UNKNOWN { p[0].clamp(0.02, 0.98) } else { 0.02 };
                     *l = (decay * *l + (q / (1.0 - q)).ln()).clamp(-max, max);
@@ -351,6 +368,10 @@ impl LandingTracker {
             t.misses = 0;
             t.seen = true;
             t.score = s.score;
+            // The streak's mean confidence, never above this frame's: steady evidence holds it,
+            // a bad frame lowers it at once, and it does not climb to a constant with the frames.
+            t.confidence += (s.confidence - t.confidence) / t.hits as f32;
+            s.confidence = s.confidence.min(t.confidence);
             t.confirmed |= t.hits >= p.confirm_frames;
             s.track = Some(t.id);
             s.frames = t.hits;
@@ -364,6 +385,7 @@ impl LandingTracker {
             // unsafe, in the fusion or in this frame's own map, drops the track at once.
             t.misses += 1;
             t.hits = 0;
+            t.confidence = 0.0;
             t.confirmed = false;
             t.misses <= p.drop_misses && lander.safe_at(t.x, t.y)
         });

@@ -58,11 +58,13 @@ pub fn convert(ck: &Checkpoint, source: &str, opts: &ConvertOptions) -> Result<M
     }
     let task = match (opts.task, prior.get("safeuav.task")) {
         (Some(t), _) => t,
-        (None, Some(v)) => parsed("safeuav.task", v, "depth or hvo (or give --task)").map_err(e)?,
+        (None, Some(v)) => parsed("safeuav.task", v, "depth, hvo or hazard (or give --task)").map_err(e)?,
         (None, None) => match found.out_channels {
             1 => Task::Depth,
             3 => Task::Hvo,
-            n => return Err(e(bad("safeuav.task", "--task depth (1 output channel) or hvo (3)".into(), format!("{n} output channels")))),
+            n => {
+                return Err(e(bad("safeuav.task", "--task depth (1 output channel), hvo or hazard (3)".into(), format!("{n} output channels"))))
+            }
         },
     };
     if task.out_channels() != found.out_channels {
@@ -95,11 +97,11 @@ pub fn convert(ck: &Checkpoint, source: &str, opts: &ConvertOptions) -> Result<M
         }
     };
     meta.depth_scale = match task {
-        Task::Hvo => {
+        Task::Hvo | Task::Hazard => {
             if let Some(s) = opts.depth_scale {
                 return Err(e(bad(
                     "--depth-scale",
-                    "no depth scale: it applies to depth models, and this is an hvo model".into(),
+                    format!("no depth scale: it applies to depth models, and this is a {} model", task.name()),
                     s.to_string(),
                 )));
             }

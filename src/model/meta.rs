@@ -21,10 +21,20 @@ macro_rules! names {
     };
 }
 
-names!(Task, "task", "depth" => Task::Depth, "hvo" => Task::Hvo);
+names!(Task, "task", "depth" => Task::Depth, "hvo" => Task::Hvo, "hazard" => Task::Hazard);
 names!(ColorOrder, "color order", "rgb" => ColorOrder::Rgb, "bgr" => ColorOrder::Bgr);
 names!(Normalize, "normalization", "div255" => Normalize::Div255, "minmax-frame" => Normalize::MinMaxFrame);
 names!(InputMap, "input map", "rgb" => InputMap::Rgb, "gray" => InputMap::Gray, "depth" => InputMap::Depth, "hvo" => InputMap::Hvo);
+
+/// Temperatures a model may declare.
+pub const MIN_TEMPERATURE: f32 = 0.05;
+/// See [`MIN_TEMPERATURE`].
+pub const MAX_TEMPERATURE: f32 = 20.0;
+
+/// The softmax temperature of a model's probabilities (1 when it declares none).
+pub fn temperature(meta: &ModelMeta) -> f32 {
+    meta.temperature.unwrap_or(1.0)
+}
 
 /// Format version this engine writes and reads.
 pub const FORMAT_VERSION: u32 = 1;
@@ -36,7 +46,14 @@ pub enum Task {
     Depth,
     /// Per-pixel logits of H(orizontal), V(ertical), O(ther).
     Hvo,
+    /// Per-pixel logits of where not to land whatever the geometry: [`HAZARD_CLASSES`] (other,
+    /// water, avoid). H says a surface is level; this says what it is.
+    Hazard,
 }
+
+/// The classes of a hazard (no-land) model, in output order: 0 `other` (nothing against landing
+/// there), 1 `water` (lakes, rivers, sea), 2 `avoid` (roads, rail, vehicles, people).
+pub const HAZARD_CLASSES: [&str; 3] = ["other", "water", "avoid"];
 
 impl Task {
     /// The name used in model files and on the command line.
@@ -44,14 +61,19 @@ impl Task {
         match self {
             Task::Depth => "depth",
             Task::Hvo => "hvo",
+            Task::Hazard => "hazard",
         }
     }
     /// Output channels the task needs.
     pub fn out_channels(self) -> usize {
         match self {
             Task::Depth => 1,
-            Task::Hvo => 3,
+            Task::Hvo | Task::Hazard => 3,
         }
+    }
+    /// Whether its output is per-pixel class logits (HVO, hazard).
+    pub fn is_classes(self) -> bool {
+        self != Task::Depth
     }
 }
 
@@ -129,11 +151,16 @@ pub struct ModelMeta {
     pub normalize: Normalize,
     /// Metres per output unit (depth models).
     pub depth_scale: Option<f32>,
+    /// Softmax temperature fitted on validation frames (`safeuav calibrate`): probabilities are
+    /// `softmax(logits / T)`; None reads as 1 (the model's own, uncalibrated).
+    pub temperature: Option<f32>,
+    /// The out-of-domain guard's statistics (`safeuav calibrate`); None: the guard is off.
+    pub guard: Option<crate::guard::Guard>,
     /// Every other key (provenance: source file, its sha256, converter version, ...).
     pub extra: BTreeMap<String, String>,
 }
 
-pub(crate) const KEYS: [&str; 9] = [
+pub(crate) const KEYS: [&str; 10] = [
     "safeuav.format_version",
     "safeuav.arch",
     "safeuav.in_channels",
@@ -143,11 +170,15 @@ pub(crate) const KEYS: [&str; 9] = [
     "safeuav.color_order",
     "safeuav.normalize",
     "safeuav.depth_scale",
+    "safeuav.temperature",
 ];
 
 /// The keys of a metadata map that are not the engine's own (provenance and the like).
 pub(crate) fn extra_keys(map: &BTreeMap<String, String>) -> BTreeMap<String, String> {
-    map.iter().filter(|(k, _)| !KEYS.contains(&k.as_str())).map(|(k, v)| (k.clone(), v.clone())).collect()
+    map.iter()
+        .filter(|(k, _)| !KEYS.contains(&k.as_str()) && !crate::guard::KEYS.contains(&k.as_str()))
+        .map(|(k, v)| (k.clone(), v.clone()))
+        .collect()
 }
 
 fn bad(key: &str, expected: impl Into<String>, found: impl Into<String>) -> ModelError {
@@ -171,6 +202,8 @@ impl ModelMeta {
             color_order: ColorOrder::Rgb,
             normalize: Normalize::Div255,
             depth_scale: (task == Task::Depth).then_some(323.485),
+            temperature: None,
+            guard: None,
             extra: BTreeMap::new(),
         }
     }
@@ -195,7 +228,7 @@ impl ModelMeta {
         fn parsed<T: FromStr>(v: &str, key: &'static str, expected: &'static str) -> Result<T, ModelError> {
             v.parse().map_err(|_| bad(key, expected, v))
         }
-        let task: Task = parsed(get("safeuav.task", "depth or hvo")?, "safeuav.task", "depth or hvo")?;
+        let task: Task = parsed(get("safeuav.task", "depth, hvo or hazard")?, "safeuav.task", "depth, hvo or hazard")?;
         let inputs = InputMap::parse_list(get("safeuav.inputs", "comma-separated maps, e.g. rgb or rgb,depth")?)?;
         let color_order: ColorOrder = parsed(get("safeuav.color_order", "rgb or bgr")?, "safeuav.color_order", "rgb or bgr")?;
         let normalize: Normalize =
@@ -207,8 +240,17 @@ impl ModelMeta {
                 _ => return Err(bad("safeuav.depth_scale", "a positive number of metres per output unit", v)),
             },
         };
+        let temperature = match map.get("safeuav.temperature") {
+            None => None,
+            Some(v) => match v.parse::<f32>() {
+                Ok(t) if t.is_finite() && (MIN_TEMPERATURE..=MAX_TEMPERATURE).contains(&t) => Some(t),
+                _ => return Err(bad("safeuav.temperature", format!("a softmax temperature in [{MIN_TEMPERATURE}, {MAX_TEMPERATURE}]"), v)),
+            },
+        };
+        let guard = crate::guard::Guard::from_map(map, arch)?;
         let extra = extra_keys(map);
-        let meta = ModelMeta { arch, in_channels, out_channels, task, inputs, color_order, normalize, depth_scale, extra };
+        let meta =
+            ModelMeta { arch, in_channels, out_channels, task, inputs, color_order, normalize, depth_scale, temperature, guard, extra };
         meta.check()?;
         Ok(meta)
     }
@@ -235,7 +277,10 @@ impl ModelMeta {
                 key: "safeuav.depth_scale",
                 expected: "metres per output unit, required for depth models",
             }),
-            (Task::Hvo, Some(s)) => Err(bad("safeuav.depth_scale", "absent for an hvo model", s.to_string())),
+            (Task::Hvo | Task::Hazard, Some(s)) => {
+                Err(bad("safeuav.depth_scale", format!("absent for a {} model", self.task.name()), s.to_string()))
+            }
+            (Task::Depth, _) if self.temperature.is_some() => Err(bad("safeuav.temperature", "absent for a depth model", "a temperature")),
             _ => Ok(()),
         }
     }
@@ -259,6 +304,12 @@ impl ModelMeta {
         put("safeuav.normalize", self.normalize.to_string());
         if let Some(s) = self.depth_scale {
             put("safeuav.depth_scale", s.to_string());
+        }
+        if let Some(t) = self.temperature {
+            put("safeuav.temperature", t.to_string());
+        }
+        if let Some(g) = &self.guard {
+            g.to_map(&mut m);
         }
         m
     }

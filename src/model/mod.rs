@@ -15,7 +15,7 @@ mod weights;
 pub use crate::numeric::DType;
 pub use convert::{convert, ConvertOptions};
 pub use import::{find_net, read_checkpoint, read_checkpoint_bytes, Checkpoint, Found, Layout, RawTensor, MAX_CHECKPOINT_FILE};
-pub use meta::{ColorOrder, InputMap, ModelMeta, Normalize, Task, FORMAT_VERSION};
+pub use meta::{temperature, ColorOrder, InputMap, ModelMeta, Normalize, Task, FORMAT_VERSION, HAZARD_CLASSES, MAX_TEMPERATURE, MIN_TEMPERATURE};
 pub use weights::{layer_weights, ConvWeights};
 
 use crate::error::{Error, ModelError, Result};
@@ -131,6 +131,16 @@ impl Model {
             })
             .collect();
         Model::new(meta, tensors).map_err(|e| model_err("<seeded>", e))
+    }
+
+    /// How the file stores its tensors: f16 when any tensor is f16, else f32 (so a rewrite, e.g.
+    /// by `safeuav calibrate`, keeps the file's precision).
+    pub fn dtype(&self) -> DType {
+        if self.tensors.values().any(|t| t.dtype == DType::F16) {
+            DType::F16
+        } else {
+            DType::F32
+        }
     }
 
     /// The plan of this model's net at a size and batch.

@@ -11,8 +11,9 @@ divided by F as its fourth channel: what a first-stage depth model outputs in it
         --epochs 10 --out target/small-hvo.pth --log target/small-hvo.log.json
     cargo run --release -- convert target/small-hvo.pth -o weights/small-hvo.safetensors --arch small --task hvo --dtype f16
 
-Tasks: depth (RGB -> depth), hvo (RGB -> HVO), rgbd-hvo (RGB + depth/F -> HVO). Prints one line per
-epoch (train loss, validation loss and metric) and writes them to --log as JSON.
+Tasks: depth (RGB -> depth), hvo (RGB -> HVO), rgbd-hvo (RGB + depth/F -> HVO), noland (RGB -> other /
+water / avoid, from world v2's semantic labels: NOLAND_CLASSES). Prints one line per epoch (train loss,
+validation loss and metric) and writes them to --log as JSON.
 """
 import argparse
 import json
@@ -28,37 +29,61 @@ from PIL import Image
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "tests", "fixtures"))
 from make_golden import Large, Small  # noqa: E402  (one definition of the nets)
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from augment import augment  # noqa: E402
+
+
+# The no-land model's classes (task "noland"), from the semantic codes of `safeuav synth`
+# (dataset.json "semantic_classes"): 0 other (nothing against landing on it), 1 water, 2 avoid
+# (roads, rail, vehicles, people: surfaces where a landing endangers someone or the vehicle).
+NOLAND_CLASSES = ["other", "water", "avoid"]
+SEMANTIC_TO_NOLAND = {"water": 1, "road": 2, "rail": 2, "vehicle": 2, "person": 2}
+
+
+def noland_map(info):
+    """A lookup table semantic code -> no-land class for a dataset's `semantic_classes`."""
+    names = info.get("semantic_classes")
+    if not names:
+        raise SystemExit("task noland needs semantic labels: a world v2 dataset (dataset.json 'semantic_classes')")
+    lut = np.zeros(256, dtype=np.int64)
+    lut[:] = 255  # unknown codes are left out of the loss
+    for code, name in enumerate(names):
+        lut[code] = SEMANTIC_TO_NOLAND.get(name, 0)
+    return lut
+
 
 def load(folders, task, factor):
-    """(inputs [N, H, W, Cin], targets) of one or more dataset folders in the synth layout. RGB stays
-    uint8 (a quarter of the memory of float32, so 10,000 frames of 240x320 fit in a few GB) and
-    becomes float in [0, 1] per batch (`as_input`); a second-stage depth channel is float32."""
-    xs, ys = [], []
+    """(RGB uint8 [N, H, W, 3], extra input float16 [N, H, W, 1] or None, targets) of one or more
+    dataset folders in the synth layout. RGB stays uint8 (10,000 frames of 240x320 fit in 2.3 GB)
+    and becomes float in [0, 1] per batch (`as_input`); a second-stage depth channel is float16."""
+    rgbs, extras, ys = [], [], []
     for folder in folders:
         with open(os.path.join(folder, "dataset.json")) as f:
             info = json.load(f)
+        lut = noland_map(info) if task == "noland" else None
         for name in info["frames"]:
-            rgb = np.asarray(Image.open(os.path.join(folder, "rgb", name + ".png")).convert("RGB"), dtype=np.uint8)
-            depth = np.load(os.path.join(folder, "depth", name + ".npy")).astype(np.float32)
+            rgbs.append(np.asarray(Image.open(os.path.join(folder, "rgb", name + ".png")).convert("RGB"), dtype=np.uint8))
+            if task in ("depth", "rgbd-hvo"):
+                depth = np.load(os.path.join(folder, "depth", name + ".npy")).astype(np.float32)
             if task == "depth":
-                xs.append(rgb)
-                # Rays that meet nothing (NaN) stay NaN: the loss and metrics leave them out.
+                # Rays that meet nothing (NaN, world v1) stay NaN: the loss and metrics leave them
+                # out. World v2 caps every depth (the sky's too) at its depth_cap.
                 ys.append(depth[..., None] / factor)
+            elif task == "noland":
+                ys.append(lut[np.asarray(Image.open(os.path.join(folder, "semantic", name + ".png")), dtype=np.uint8)])
             else:
-                hvo = np.asarray(Image.open(os.path.join(folder, "hvo", name + ".png")), dtype=np.int64)
-                if task == "hvo":
-                    xs.append(rgb)
-                else:
+                ys.append(np.asarray(Image.open(os.path.join(folder, "hvo", name + ".png")), dtype=np.int64))
+                if task == "rgbd-hvo":
                     # As a second-stage input, no depth reads as far: F metres (1.0).
-                    d = np.nan_to_num(depth / factor, nan=1.0, posinf=1.0, neginf=1.0)[..., None]
-                    xs.append(np.concatenate([rgb.astype(np.float32) / 255.0, d], -1))
-                ys.append(hvo)
-    return torch.from_numpy(np.stack(xs)), torch.from_numpy(np.stack(ys))
+                    extras.append(np.nan_to_num(np.minimum(depth / factor, 1.0), nan=1.0, posinf=1.0, neginf=1.0)[..., None].astype(np.float16))
+    extra = torch.from_numpy(np.stack(extras)) if extras else None
+    return torch.from_numpy(np.stack(rgbs)), extra, torch.from_numpy(np.stack(ys))
 
 
-def as_input(x):
-    """A batch of stored inputs as the net's float input: uint8 RGB to [0, 1]; float stays."""
-    return x.float() / 255.0 if x.dtype == torch.uint8 else x
+def as_input(rgb, extra):
+    """A batch as the net's float input: uint8 RGB to [0, 1], with the extra channel after it."""
+    x = rgb.float() / 255.0
+    return torch.cat([x, extra.float()], -1) if extra is not None else x
 
 
 def loss_of(task, out, y):
@@ -68,28 +93,32 @@ def loss_of(task, out, y):
     return F.cross_entropy(out.permute(0, 3, 1, 2), y, ignore_index=255)
 
 
-def evaluate(model, task, x, y, factor, batch):
+def evaluate(model, task, data, factor, batch):
     """Validation loss and metrics, in f32 (no autocast): depth mean absolute error in metres, or
-    HVO pixel accuracy and the paper's mIoU (one-vs-rest IoU averaged over H, V, O)."""
+    pixel accuracy and mIoU (one-vs-rest IoU averaged over the classes) for HVO and no-land."""
+    x, extra, y = data
     model.eval()
     total, meters, n = 0.0, 0.0, 0
-    confusion = torch.zeros(3, 3, dtype=torch.int64)
+    classes = 3
+    confusion = torch.zeros(classes, classes, dtype=torch.int64)
     with torch.no_grad():
         for i in range(0, len(x), batch):
-            out = model(as_input(x[i:i + batch]))
+            out = model(as_input(x[i:i + batch], None if extra is None else extra[i:i + batch]))
             yb = y[i:i + batch]
             total += loss_of(task, out, yb).item() * len(yb)
             if task == "depth":
                 known = torch.isfinite(yb)
                 meters += (out[known] - yb[known]).abs().mean().item() * factor * len(yb)
             else:
-                confusion += torch.bincount(yb.flatten() * 3 + out.argmax(-1).flatten(), minlength=9).reshape(3, 3)
+                labelled = yb != 255
+                t, p = yb[labelled], out.argmax(-1)[labelled]
+                confusion += torch.bincount(t * classes + p, minlength=classes * classes).reshape(classes, classes)
             n += len(yb)
     model.train()
     if task == "depth":
         return {"val_loss": total / n, "val_meters": meters / n}
     tp = confusion.diag().double()
-    iou = tp / (confusion.sum(0) + confusion.sum(1) - tp.long()).double()
+    iou = tp / (confusion.sum(0) + confusion.sum(1) - tp.long()).double().clamp(min=1)
     return {"val_loss": total / n, "val_pixel_accuracy": (tp.sum() / confusion.sum()).item(),
             "val_miou": iou.mean().item(), "val_iou": [round(v, 4) for v in iou.tolist()]}
 
@@ -108,7 +137,7 @@ def main():
     ap.add_argument("--data", required=True, nargs="+", help="one or more training dataset folders")
     ap.add_argument("--val", required=True)
     ap.add_argument("--arch", choices=["small", "large"], default="small")
-    ap.add_argument("--task", choices=["depth", "hvo", "rgbd-hvo"], required=True)
+    ap.add_argument("--task", choices=["depth", "hvo", "rgbd-hvo", "noland"], required=True)
     ap.add_argument("--epochs", type=int, default=10)
     ap.add_argument("--batch", type=int, default=8)
     ap.add_argument("--lr", type=float, default=1e-3)
@@ -118,49 +147,58 @@ def main():
     ap.add_argument("--out", required=True, help="the .pth state_dict to write (best validation loss)")
     ap.add_argument("--log", help="per-epoch losses and metrics as JSON")
     ap.add_argument("--meta", help="provenance for `safeuav convert --meta-json`: datasets, command, best validation metrics")
-    ap.add_argument("--amp", choices=["bf16", "off"], default="bf16",
-                    help="bf16 autocast for the training steps (about 2x faster on CPUs with AVX512-BF16/AMX; "
+    ap.add_argument("--amp", choices=["bf16", "off"], default="off",
+                    help="bf16 autocast for the training steps (about 2x faster on CPUs with AVX512-BF16/AMX, 15x SLOWER "
+                         "on CPUs without: an AMD EPYC with AVX2 only took 97.6 s against 6.4 s for the same epoch; "
                          "weights, optimizer and validation stay f32)")
     ap.add_argument("--flip", choices=["on", "off"], default="on",
                     help="random horizontal flips (the synth camera's heading is uniform, so a flipped frame is as likely)")
+    ap.add_argument("--augment", choices=["on", "off"], default="on",
+                    help="photometric and geometric augmentation (tools/train/augment.py; includes the flips)")
+    ap.add_argument("--max-hours", type=float, default=0.0, help="stop after this many hours (0: no limit), keeping the best epoch")
     ap.add_argument("--device", default="cpu", help="torch device, e.g. cuda for a GPU")
     ap.add_argument("--init", help="start from this state_dict (.pth) instead of random weights (to train on)")
     a = ap.parse_args()
     command = "python3 tools/train/train.py " + " ".join(sys.argv[1:])
     torch.set_num_threads(a.threads)
     torch.manual_seed(a.seed)
-    x, y = load(a.data, a.task, a.depth_factor)
-    vx, vy = load([a.val], a.task, a.depth_factor)
-    cin, cout = x.shape[-1], (1 if a.task == "depth" else 3)
+    x, extra, y = load(a.data, a.task, a.depth_factor)
+    val = load([a.val], a.task, a.depth_factor)
+    cin, cout = 3 + (0 if extra is None else extra.shape[-1]), (1 if a.task == "depth" else 3)
     model = (Large if a.arch == "large" else Small)(cin, cout).to(a.device)
     if a.init:
         model.load_state_dict(torch.load(a.init, map_location=a.device))
-    x, y, vx, vy = x.to(a.device), y.to(a.device), vx.to(a.device), vy.to(a.device)
     amp_device = "cuda" if a.device.startswith("cuda") else "cpu"
     opt = torch.optim.Adam(model.parameters(), lr=a.lr)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(1, a.epochs))
-    # Depth keeps the epoch of least validation loss; HVO the epoch of highest validation mIoU (the
-    # metric the targets are in: with H at ~80 % of pixels the loss is dominated by H).
+    # Depth keeps the epoch of least validation loss; classes the epoch of highest validation
+    # mIoU (the metric the targets are in: with H at ~80 % of pixels the loss is dominated by H).
     key, sign = ("val_loss", 1.0) if a.task == "depth" else ("val_miou", -1.0)
     log, best, best_entry, began = [], float("inf"), None, time.time()
-    print(f"{a.arch} {a.task}: {len(x)} training / {len(vx)} validation frames of {tuple(x.shape[1:3])}, Cin {cin}, F {a.depth_factor}")
+    print(f"{a.arch} {a.task}: {len(x)} training / {len(val[0])} validation frames of {tuple(x.shape[1:3])}, Cin {cin}, "
+          f"F {a.depth_factor}, augment {a.augment}", flush=True)
+    step = 0
     for epoch in range(a.epochs):
         start, total = time.time(), 0.0
         order = torch.randperm(len(x))
         for i in range(0, len(x), a.batch):
-            idx = order[i:i + a.batch].to(a.device)
-            xb, yb = x[idx], y[idx]
-            if a.flip == "on" and torch.rand(()) < 0.5:
+            idx = order[i:i + a.batch]
+            xb, yb = as_input(x[idx], None if extra is None else extra[idx]), y[idx]
+            if a.augment == "on":
+                xb, yb = augment(xb, yb, a.seed * 1_000_003 + step)
+            elif a.flip == "on" and torch.rand(()) < 0.5:
                 xb, yb = xb.flip(2), yb.flip(2)
+            step += 1
+            xb, yb = xb.to(a.device), yb.to(a.device)
             with torch.autocast(amp_device, dtype=torch.bfloat16, enabled=a.amp == "bf16"):
-                out = model(as_input(xb))
+                out = model(xb)
             loss = loss_of(a.task, out.float(), yb)
             opt.zero_grad()
             loss.backward()
             opt.step()
             total += loss.item() * len(idx)
         sched.step()
-        entry = {"epoch": epoch + 1, "train_loss": total / len(x), **evaluate(model, a.task, vx, vy, a.depth_factor, a.batch),
+        entry = {"epoch": epoch + 1, "train_loss": total / len(x), **evaluate(model, a.task, val, a.depth_factor, a.batch),
                  "seconds": round(time.time() - start, 1)}
         log.append(entry)
         print(json.dumps(entry), flush=True)
@@ -170,6 +208,9 @@ def main():
             os.replace(a.out + ".tmp", a.out)
         # Log and provenance after every epoch, so a run stopped early still says what it made.
         write_records(a, command, log, best_entry, began)
+        if a.max_hours and time.time() - began > a.max_hours * 3600:
+            print(f"stopping after {epoch + 1} epochs: --max-hours {a.max_hours}", flush=True)
+            break
 
 
 def write_records(a, command, log, best_entry, began):

@@ -10,6 +10,9 @@
 //! normalised depth), mean absolute error in metres (the paper's "Meters"), AbsRel and the share
 //! of pixels with max(y/t, t/y) < 1.25.
 
+pub mod corrupt;
+pub mod reliability;
+
 use crate::engine::{Engine, EngineConfig, Output};
 use crate::error::{Error, Result};
 use crate::model::{Model, Task};
@@ -171,14 +174,77 @@ pub struct Report {
     pub size: (usize, usize),
     /// What it ran on.
     pub device: String,
+    /// The corruption applied to every frame, if any (`blur:2`, ...).
+    pub corruption: Option<String>,
     /// HVO metrics of the (last) HVO model, if any.
     pub hvo: Option<HvoMetrics>,
-    /// Depth metrics of the depth model (the first stage of a two-stage run), if any.
+    /// A hazard model's metrics over its classes (other, water, avoid: the IoU per class).
+    pub hazard: Option<HvoMetrics>,
+    /// The calibration of the class probabilities (single class models): ECE over 15 bins of the
+    /// top label, and the bins.
+    pub reliability: Option<ReliabilityReport>,
+    /// With semantic labels (world v2), per semantic class: its pixels and the share of them the
+    /// HVO model read as H (hazards and sky should be near 0).
+    pub read_h_by_semantic: Option<Vec<SemanticShare>>,
+    /// Depth metrics of the depth model (the first stage of a two-stage run), if any; sky pixels
+    /// (semantic labels) are left out.
     pub depth: Option<DepthMetrics>,
+    /// Sky pixels left out of the depth metrics.
+    pub sky_pixels: u64,
     /// Seconds for the whole evaluation (reading included).
     pub seconds: f64,
     /// The engines' build warnings (a corrupt or stale tuning cache, ...).
     pub warnings: Vec<String>,
+}
+
+/// [`Report::reliability`].
+#[derive(Clone, Debug, Serialize)]
+pub struct ReliabilityReport {
+    /// Expected calibration error.
+    pub ece: f64,
+    /// The model's temperature (1 when it declares none).
+    pub temperature: f32,
+    /// `(mean confidence, accuracy, pixels)` per non-empty bin.
+    pub bins: Vec<(f64, f64, u64)>,
+}
+
+/// [`Report::read_h_by_semantic`].
+#[derive(Clone, Debug, Serialize)]
+pub struct SemanticShare {
+    /// The semantic class.
+    pub class: String,
+    /// Its labelled pixels.
+    pub pixels: u64,
+    /// Share of them read H.
+    pub read_h: f64,
+}
+
+/// How to evaluate.
+#[derive(Clone, Debug, Default)]
+pub struct EvalOptions {
+    /// Corrupt every frame before the net sees it.
+    pub corruption: Option<corrupt::Corruption>,
+}
+
+/// Whether a dataset has semantic labels (world v2's `semantic/`), with the codes this engine knows.
+pub fn has_semantic(dir: &Path) -> Result<bool> {
+    let path = dir.join("dataset.json");
+    let bytes = crate::files::read_limited(&path, 64 << 20)?;
+    let v: serde_json::Value = serde_json::from_slice(&bytes).map_err(|e| Error::InvalidArgument(format!("{}: {e}", path.display())))?;
+    match v.get("semantic_classes") {
+        None | Some(serde_json::Value::Null) => Ok(false),
+        Some(names) => {
+            let want: Vec<serde_json::Value> = crate::synth::semantic::NAMES.iter().map(|n| serde_json::json!(n)).collect();
+            if names.as_array() != Some(&want) {
+                return Err(Error::InvalidArgument(format!(
+                    "{}: 'semantic_classes' {names}, expected {:?} (the codes of this engine's synth)",
+                    path.display(),
+                    crate::synth::semantic::NAMES
+                )));
+            }
+            Ok(true)
+        }
+    }
 }
 
 /// The frames of a dataset folder (its `dataset.json`) and their size. The size must be one the
@@ -242,6 +308,19 @@ pub fn read_rgb(path: &Path, (h, w): (usize, usize)) -> Result<Vec<u8>> {
     Ok(frame.rgb)
 }
 
+/// The hazard (no-land) class of a semantic code of `safeuav synth` (world v2's `semantic/*.png`):
+/// water is 1; roads, rail, vehicles and people are 2 (avoid); every other surface is 0 (other);
+/// [`UNLABELLED`] stays unlabelled. (See [`crate::model::HAZARD_CLASSES`].)
+pub fn hazard_class(code: u8) -> u8 {
+    use crate::synth::semantic::*;
+    match code {
+        WATER => 1,
+        ROAD | RAIL | VEHICLE | PERSON => 2,
+        UNLABELLED => UNLABELLED,
+        _ => 0,
+    }
+}
+
 /// Class of a label pixel that is not labelled (left out of every count).
 pub const UNLABELLED: u8 = 255;
 
@@ -299,12 +378,32 @@ pub fn read_depth(path: &Path, (h, w): (usize, usize)) -> Result<Vec<f32>> {
 
 /// Evaluates `model` (and `second`, fed with its output) on the dataset in `dir`; `progress` is
 /// called after each frame.
-pub fn evaluate(model: &Model, second: Option<&Model>, dir: &Path, config: &EngineConfig, progress: &dyn Fn()) -> Result<Report> {
+pub fn evaluate(
+    model: &Model,
+    second: Option<&Model>,
+    dir: &Path,
+    config: &EngineConfig,
+    options: &EvalOptions,
+    progress: &dyn Fn(),
+) -> Result<Report> {
+    use crate::synth::semantic;
     let start = std::time::Instant::now();
     let (frames, (h, w)) = dataset(dir)?;
-    let config = EngineConfig { height: h, width: w, batch: 1, softmax: false, ..config.clone() };
+    let semantic_labels = has_semantic(dir)?;
+    let last = second.unwrap_or(model);
+    let (first_task, last_task) = (model.meta.task, last.meta.task);
+    if last_task == Task::Hazard && !semantic_labels {
+        return Err(Error::InvalidArgument(format!("{}: a hazard model is measured on semantic labels (world v2's semantic/)", dir.display())));
+    }
+    // A single class model runs with its (calibrated) softmax: the class is the argmax either way,
+    // and the probabilities give the reliability.
+    let probabilities = second.is_none() && first_task.is_classes();
+    let config = EngineConfig { height: h, width: w, batch: 1, softmax: probabilities, ..config.clone() };
     let depth_factor = |m: &Model| m.meta.depth_scale.map(f64::from).unwrap_or(1.0);
     let (mut confusion, mut depth, mut truth_sum, mut truth_n) = (Confusion::default(), DepthSums::default(), 0.0, 0u64);
+    let mut reliability = reliability::Reliability::default();
+    let mut by_semantic = [[0u64; 2]; semantic::NAMES.len()];
+    let mut sky_pixels = 0u64;
     let mut classes = vec![0u8; h * w];
     enum Runner {
         One(Engine),
@@ -318,25 +417,60 @@ pub fn evaluate(model: &Model, second: Option<&Model>, dir: &Path, config: &Engi
         Runner::One(e) => (e.device().to_string(), e.warnings().to_vec()),
         Runner::Two(t) => (t.device().to_string(), t.warnings()),
     };
-    let (first_task, last_task) = (model.meta.task, second.map_or(model.meta.task, |s| s.meta.task));
     let mut first_out = vec![0.0f32; h * w * model.meta.out_channels];
-    for name in &frames {
-        let rgb = read_rgb(&dir.join("rgb").join(format!("{name}.png")), (h, w))?;
+    for (index, name) in frames.iter().enumerate() {
+        let mut rgb = read_rgb(&dir.join("rgb").join(format!("{name}.png")), (h, w))?;
+        if let Some(c) = &options.corruption {
+            c.apply(&mut rgb, (h, w), index as u64)?;
+        }
         match &mut runner {
-            Runner::One(e) if first_task == Task::Hvo => {
-                e.infer(crate::Input::Rgb8 { data: &rgb, row_stride: w * 3 }, Output::Classes(&mut classes))?
+            Runner::One(e) => {
+                e.run_rgb8(&rgb, w * 3, &mut first_out)?;
+                if first_task.is_classes() {
+                    classes.iter_mut().zip(crate::frame::classes(&first_out, 3)).for_each(|(d, k)| *d = k);
+                }
             }
-            Runner::One(e) => e.run_rgb8(&rgb, w * 3, &mut first_out)?,
-            Runner::Two(t) if last_task == Task::Hvo => t.run_rgb8(&rgb, w * 3, &mut first_out, Output::Classes(&mut classes))?,
+            Runner::Two(t) if last_task.is_classes() => t.run_rgb8(&rgb, w * 3, &mut first_out, Output::Classes(&mut classes))?,
             Runner::Two(_) => {
-                return Err(Error::InvalidArgument("--stage2 evaluates an HVO second model; this one is a depth model".into()))
+                return Err(Error::InvalidArgument("--stage2 evaluates a class model second; this one is a depth model".into()))
             }
         }
-        if last_task == Task::Hvo {
-            confusion.add(&read_labels(&dir.join("hvo").join(format!("{name}.png")), (h, w))?, &classes)?;
+        let sem = if semantic_labels {
+            Some(read_class_png(&dir.join("semantic").join(format!("{name}.png")), (h, w), (semantic::NAMES.len() - 1) as u8)?)
+        } else {
+            None
+        };
+        if last_task.is_classes() {
+            let truth = match last_task {
+                Task::Hazard => sem.as_ref().map(|s| s.iter().map(|&c| hazard_class(c)).collect()).unwrap_or_default(),
+                _ => read_labels(&dir.join("hvo").join(format!("{name}.png")), (h, w))?,
+            };
+            confusion.add(&truth, &classes)?;
+            if probabilities {
+                for (p, &t) in first_out.chunks_exact(3).zip(&truth) {
+                    reliability.add(p, t);
+                }
+            }
+            if let (Task::Hvo, Some(sem)) = (last_task, &sem) {
+                for (&c, &k) in sem.iter().zip(&classes) {
+                    if let Some(row) = by_semantic.get_mut(c as usize) {
+                        row[0] += 1;
+                        row[1] += u64::from(k == crate::synth::H);
+                    }
+                }
+            }
         }
         if first_task == Task::Depth {
-            let truth = read_depth(&dir.join("depth").join(format!("{name}.npy")), (h, w))?;
+            let mut truth = read_depth(&dir.join("depth").join(format!("{name}.npy")), (h, w))?;
+            if let Some(sem) = &sem {
+                // The sky has no surface: its stored depth (the cap) is no distance to measure against.
+                for (t, &c) in truth.iter_mut().zip(sem) {
+                    if c == semantic::SKY {
+                        *t = f32::NAN;
+                        sky_pixels += 1;
+                    }
+                }
+            }
             let f = depth_factor(model);
             let metres: Vec<f32> = first_out.iter().map(|&v| (v as f64 * f) as f32).collect();
             depth.add(&metres, &truth, f)?;
@@ -347,18 +481,34 @@ pub fn evaluate(model: &Model, second: Option<&Model>, dir: &Path, config: &Engi
         }
         progress();
     }
-    if last_task == Task::Hvo && confusion.total() == 0 {
+    if last_task.is_classes() && confusion.total() == 0 {
         return Err(Error::InvalidArgument(format!(
             "{}: no frame has a labelled pixel (every label is {UNLABELLED}): nothing to measure against",
             dir.display()
         )));
     }
+    let metrics = last_task.is_classes().then(|| confusion.metrics());
     Ok(Report {
         frames: frames.len(),
         size: (h, w),
         device,
-        hvo: (last_task == Task::Hvo).then(|| confusion.metrics()),
+        corruption: options.corruption.map(|c| c.to_string()),
+        hvo: metrics.clone().filter(|_| last_task == Task::Hvo),
+        hazard: metrics.filter(|_| last_task == Task::Hazard),
+        reliability: probabilities.then(|| ReliabilityReport {
+            ece: reliability.ece(),
+            temperature: crate::model::temperature(&model.meta),
+            bins: reliability.bins(),
+        }),
+        read_h_by_semantic: (semantic_labels && last_task == Task::Hvo).then(|| {
+            semantic::NAMES
+                .iter()
+                .zip(&by_semantic)
+                .map(|(n, r)| SemanticShare { class: n.to_string(), pixels: r[0], read_h: r[1] as f64 / r[0].max(1) as f64 })
+                .collect()
+        }),
         depth: (first_task == Task::Depth).then(|| depth.metrics(depth_factor(model), truth_sum / truth_n.max(1) as f64)),
+        sky_pixels,
         seconds: start.elapsed().as_secs_f64(),
         warnings,
     })

@@ -1,0 +1,164 @@
+//! Calibration of a model on a validation split (`safeuav calibrate`): the softmax temperature
+//! that makes its class probabilities honest, and the out-of-domain guard's statistics.
+//!
+//! Temperature: the T minimising the mean negative log-likelihood of the true class over the
+//! labelled pixels of the validation frames (a sample of them: every `PIXEL_STEP`-th row and
+//! column), found by golden-section search over log T in [`MIN_TEMPERATURE`, `MAX_TEMPERATURE`]
+//! (the NLL is convex in 1/T). Guard: a Gaussian over the pooled features of the fitting frames
+//! and a threshold refusing the asked share of the validation frames ([`crate::guard::Guard::fit`]).
+
+use crate::engine::{softmax_at, Engine, EngineConfig, Output};
+use crate::error::{Error, Result};
+use crate::guard::Guard;
+use crate::model::{Model, Task, MAX_TEMPERATURE, MIN_TEMPERATURE};
+use std::path::Path;
+
+/// Every this many rows and columns a pixel enters the temperature fit.
+pub const PIXEL_STEP: usize = 4;
+
+/// Logits of sampled pixels and their true classes, for the temperature.
+#[derive(Default)]
+pub struct Samples {
+    /// `[n, classes]`.
+    pub logits: Vec<f32>,
+    /// `[n]`.
+    pub truth: Vec<u8>,
+    /// Classes per pixel.
+    pub classes: usize,
+}
+
+impl Samples {
+    /// Mean negative log-likelihood of the truth at `1 / T = inv`.
+    pub fn nll(&self, inv: f32) -> f64 {
+        let c = self.classes;
+        let mut p = [0f32; 8];
+        let mut total = 0f64;
+        for (l, &t) in self.logits.chunks_exact(c).zip(&self.truth) {
+            p[..c].copy_from_slice(l);
+            softmax_at(&mut p[..c], inv);
+            total -= (p[t as usize].max(1e-12) as f64).ln();
+        }
+        total / self.truth.len().max(1) as f64
+    }
+
+    /// The fitted temperature: golden-section search of the NLL over log T.
+    pub fn temperature(&self) -> Result<f32> {
+        if self.truth.is_empty() {
+            return Err(Error::InvalidArgument("calibration: no labelled pixel to fit a temperature on".into()));
+        }
+        let (mut a, mut b) = ((MIN_TEMPERATURE as f64).ln(), (MAX_TEMPERATURE as f64).ln());
+        let g = (5f64.sqrt() - 1.0) / 2.0;
+        let f = |lt: f64| self.nll((-lt).exp() as f32);
+        let (mut x1, mut x2) = (b - g * (b - a), a + g * (b - a));
+        let (mut f1, mut f2) = (f(x1), f(x2));
+        for _ in 0..60 {
+            if f1 < f2 {
+                (b, x2, f2) = (x2, x1, f1);
+                x1 = b - g * (b - a);
+                f1 = f(x1);
+            } else {
+                (a, x1, f1) = (x1, x2, f2);
+                x2 = a + g * (b - a);
+                f2 = f(x2);
+            }
+        }
+        Ok(((a + b) / 2.0).exp() as f32)
+    }
+}
+
+/// What one pass over a dataset gathers: each frame's guard features, and sampled logits.
+pub struct Pass {
+    /// One feature vector per frame.
+    pub features: Vec<Vec<f32>>,
+    /// Sampled pixels (class models).
+    pub samples: Samples,
+}
+
+/// The true classes of a frame for a class model: HVO labels, or the semantic map's codes turned
+/// into the hazard classes (other / water / avoid).
+pub fn truth_of(task: Task, dir: &Path, name: &str, (h, w): (usize, usize)) -> Result<Vec<u8>> {
+    match task {
+        Task::Hvo => crate::eval::read_labels(&dir.join("hvo").join(format!("{name}.png")), (h, w)),
+        Task::Hazard => {
+            let codes = crate::eval::read_class_png(&dir.join("semantic").join(format!("{name}.png")), (h, w), 254)?;
+            Ok(codes.iter().map(|&c| crate::eval::hazard_class(c)).collect())
+        }
+        Task::Depth => Err(Error::InvalidArgument("a depth model has no classes".into())),
+    }
+}
+
+/// Runs `model` over the frames of the dataset in `dir` (at most `limit`), gathering features and
+/// (for class models, when `sample`) sampled logits with their truth; `progress` per frame.
+pub fn gather(model: &Model, dir: &Path, config: &EngineConfig, limit: usize, sample: bool, progress: &dyn Fn()) -> Result<Pass> {
+    let (frames, (h, w)) = crate::eval::dataset(dir)?;
+    let config = EngineConfig { height: h, width: w, batch: 1, softmax: false, features: true, ..config.clone() };
+    // Calibration measures the model as it is, not as an earlier calibration scaled it.
+    let mut bare = model.clone();
+    bare.meta.temperature = None;
+    bare.meta.guard = None;
+    let mut engine = Engine::new(&bare, &config)?;
+    let c = engine.output_shape().2;
+    let mut out = vec![0f32; h * w * c];
+    let mut pass = Pass { features: Vec::new(), samples: Samples { classes: c, ..Default::default() } };
+    let task = model.meta.task;
+    for name in frames.iter().take(limit) {
+        let rgb = crate::eval::read_rgb(&dir.join("rgb").join(format!("{name}.png")), (h, w))?;
+        engine.infer(crate::Input::Rgb8 { data: &rgb, row_stride: w * 3 }, Output::F32(&mut out))?;
+        pass.features.push(engine.features().map(<[f32]>::to_vec).unwrap_or_default());
+        if sample && task.is_classes() {
+            let truth = truth_of(task, dir, name, (h, w))?;
+            for y in (0..h).step_by(PIXEL_STEP) {
+                for x in (0..w).step_by(PIXEL_STEP) {
+                    let i = y * w + x;
+                    if (truth[i] as usize) < c {
+                        pass.samples.logits.extend_from_slice(&out[i * c..(i + 1) * c]);
+                        pass.samples.truth.push(truth[i]);
+                    }
+                }
+            }
+        }
+        progress();
+    }
+    Ok(pass)
+}
+
+/// The calibrated copy of `model`: temperature (class models) and guard, with provenance.
+pub struct Calibrated {
+    /// The model with `safeuav.temperature` and `safeuav.guard.*` set.
+    pub model: Model,
+    /// The fitted temperature (None for depth models).
+    pub temperature: Option<f32>,
+    /// NLL of the validation sample before and after.
+    pub nll: Option<(f64, f64)>,
+    /// Share of validation frames the guard refuses.
+    pub refused: f64,
+}
+
+/// Fits the guard on `fit` and its threshold (and the temperature) on `val`.
+pub fn calibrate(model: &Model, fit: &Pass, val: &Pass, refuse: f64, provenance: serde_json::Value) -> Result<Calibrated> {
+    if !(0.0..0.5).contains(&refuse) {
+        return Err(Error::InvalidArgument(format!("calibration: the share refused must be in [0, 0.5), found {refuse}")));
+    }
+    let mut guard = Guard::fit(&fit.features, &val.features, 0.1, refuse, String::new())?;
+    let refused = val.features.iter().filter(|f| !guard.judge(f).in_domain).count() as f64 / val.features.len() as f64;
+    let mut out = model.clone();
+    let (temperature, nll) = if model.meta.task.is_classes() {
+        let t = val.samples.temperature()?;
+        (Some(t), Some((val.samples.nll(1.0), val.samples.nll(1.0 / t))))
+    } else {
+        (None, None)
+    };
+    let mut prov = provenance;
+    prov["fit_frames"] = serde_json::json!(fit.features.len());
+    prov["val_frames"] = serde_json::json!(val.features.len());
+    prov["val_refused"] = serde_json::json!(refused);
+    if let (Some(t), Some((a, b))) = (temperature, nll) {
+        prov["temperature"] = serde_json::json!(t);
+        prov["val_nll_before"] = serde_json::json!(a);
+        prov["val_nll_after"] = serde_json::json!(b);
+    }
+    guard.fit = prov.to_string();
+    out.meta.temperature = temperature;
+    out.meta.guard = Some(guard);
+    Ok(Calibrated { model: out, temperature, nll, refused })
+}

@@ -1,0 +1,80 @@
+//! Calibration of class probabilities: the expected calibration error over the top label (15
+//! equal-width confidence bins) and a reliability diagram (accuracy against confidence per bin).
+
+use serde::Serialize;
+
+/// Bins of the top-label confidence.
+pub const BINS: usize = 15;
+
+/// Per-bin sums of the top-label confidence and hits.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct Reliability {
+    /// Pixels per bin.
+    pub count: [u64; BINS],
+    /// Sum of their top-label confidences.
+    pub confidence: [f64; BINS],
+    /// How many of them the top label was right.
+    pub correct: [u64; BINS],
+}
+
+impl Reliability {
+    /// Adds one pixel: its probabilities and its true class (out of range: skipped).
+    pub fn add(&mut self, probs: &[f32], truth: u8) {
+        if truth as usize >= probs.len() || !probs.iter().all(|p| p.is_finite()) {
+            return;
+        }
+        let (best, p) = probs.iter().enumerate().fold((0, f32::NEG_INFINITY), |b, (i, &v)| if v > b.1 { (i, v) } else { b });
+        let bin = ((p.clamp(0.0, 1.0) * BINS as f32) as usize).min(BINS - 1);
+        self.count[bin] += 1;
+        self.confidence[bin] += p as f64;
+        self.correct[bin] += u64::from(best == truth as usize);
+    }
+
+    /// Expected calibration error: the count-weighted mean |accuracy - confidence| over bins.
+    pub fn ece(&self) -> f64 {
+        let n: u64 = self.count.iter().sum();
+        (0..BINS)
+            .filter(|&b| self.count[b] > 0)
+            .map(|b| {
+                let c = self.count[b] as f64;
+                (self.correct[b] as f64 / c - self.confidence[b] / c).abs() * c / n as f64
+            })
+            .sum()
+    }
+
+    /// `(mean confidence, accuracy, count)` per non-empty bin.
+    pub fn bins(&self) -> Vec<(f64, f64, u64)> {
+        (0..BINS)
+            .filter(|&b| self.count[b] > 0)
+            .map(|b| (self.confidence[b] / self.count[b] as f64, self.correct[b] as f64 / self.count[b] as f64, self.count[b]))
+            .collect()
+    }
+}
+
+/// A reliability diagram, `h x w` RGB8: per bin a bar of its accuracy (blue) beside the diagonal
+/// of perfect calibration (grey), the bin's mean confidence a tick; the title says `label` and ECE.
+pub fn diagram(bins: &[(f64, f64, u64)], ece: f64, label: &str, (h, w): (usize, usize)) -> Vec<u8> {
+    use crate::picture::{fill, put, text};
+    let mut img = vec![255u8; h * w * 3];
+    let (x0, y0, x1, y1) = (40i64, 24i64, w as i64 - 10, h as i64 - 30);
+    let (pw, ph) = ((x1 - x0) as f64, (y1 - y0) as f64);
+    let px = |v: f64| x0 + (v * pw) as i64;
+    let py = |v: f64| y1 - (v * ph) as i64;
+    for (conf, acc, _) in bins {
+        let b = ((conf * BINS as f64) as usize).min(BINS - 1) as f64;
+        let (a, z) = (b / BINS as f64, (b + 1.0) / BINS as f64);
+        fill(&mut img, h, w, (px(a) + 1, py(*acc), px(z) - 1, y1), [70, 110, 200]);
+        fill(&mut img, h, w, (px(a) + 1, py(*conf) - 1, px(z) - 1, py(*conf) + 1), [230, 120, 30]);
+    }
+    for k in 0..=400 {
+        let t = k as f64 / 400.0;
+        put(&mut img, h, w, px(t), py(t), [120, 120, 120]);
+    }
+    fill(&mut img, h, w, (x0, y1, x1, y1 + 1), [0, 0, 0]);
+    fill(&mut img, h, w, (x0 - 1, y0, x0, y1), [0, 0, 0]);
+    let white = [255, 255, 255];
+    text(&mut img, h, w, 4, 4, &format!("{label} ece {ece:.4}"), white);
+    text(&mut img, h, w, x0, h as i64 - 14, "confidence 0 to 1", white);
+    text(&mut img, h, w, 2, y0, "acc", white);
+    img
+}

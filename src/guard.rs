@@ -1,0 +1,398 @@
+//! The out-of-domain guard: does a frame look like what the model was trained on?
+//!
+//! Per image, the per-channel (or channel-group) mean and standard deviation of two internal
+//! tensors — the bottleneck (input of the first transposed conv) and the last decoder block (input
+//! of the final 1x1 conv) — make a feature vector; its Mahalanobis distance to a Gaussian fitted on
+//! training frames is the domain score. A frame scoring above the threshold (set by `safeuav
+//! calibrate` so that 1 % of validation frames are refused) is out of the model's domain: the
+//! engine says so and the landing layer offers no site on it.
+//!
+//! Why these features: measured on synth test frames against pictures that are not aerial views
+//! (`tools/guard/measure.py`, `docs/GUARD.md`), output scores (max softmax, entropy, energy) do not
+//! separate them (AUROC 0.46-0.56: the net is as sure of a checkerboard as of a lawn), while the
+//! pooled activations do (0.99). Cost: one pass over the two tensors per image (a few hundred
+//! thousand additions at 240x320) and a d x d quadratic form (d = 288 for Small).
+
+use crate::error::{Error, ModelError, Result};
+use crate::net::{Arch, Op, Plan};
+use serde::Serialize;
+use std::collections::BTreeMap;
+
+/// Most channel groups pooled per tap (wider tensors pool neighbouring channels together).
+pub const MAX_GROUPS: usize = 128;
+/// What `safeuav.guard.version` says: the features and the distance.
+pub const VERSION: &str = "pooled-mahalanobis-1";
+
+/// One tensor the guard pools.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Tap {
+    /// Plan tensor index.
+    pub tensor: usize,
+    /// Its channels.
+    pub channels: usize,
+    /// Channel groups pooled (each `channels / groups` neighbouring channels).
+    pub groups: usize,
+}
+
+impl Tap {
+    /// Channels per group.
+    pub fn per_group(&self) -> usize {
+        self.channels / self.groups
+    }
+}
+
+/// The channel groups of a tensor of `channels`: the largest divisor at most [`MAX_GROUPS`].
+fn groups_of(channels: usize) -> usize {
+    (1..=channels.min(MAX_GROUPS)).rev().find(|g| channels % g == 0).unwrap_or(1)
+}
+
+/// The guard's taps in a plan: the bottleneck and the last decoder block.
+pub fn taps(plan: &Plan) -> Result<Vec<Tap>> {
+    let first_tr = plan.layers.iter().find(|l| matches!(l.op, Op::ConvTranspose3x3 { .. }));
+    let last = plan.layers.last();
+    let (Some(a), Some(b)) = (first_tr, last) else {
+        return Err(Error::InvalidArgument("guard: the plan has no transposed conv or no final layer".into()));
+    };
+    Ok([a.input.tensor, b.input.tensor]
+        .iter()
+        .map(|&t| {
+            let channels = plan.tensors[t].channels;
+            Tap { tensor: t, channels, groups: groups_of(channels) }
+        })
+        .collect())
+}
+
+/// Feature values per image: a mean and a standard deviation per channel group of each tap.
+pub fn dim(taps: &[Tap]) -> usize {
+    taps.iter().map(|t| 2 * t.groups).sum()
+}
+
+/// The feature dimension of an arch (its taps' channels do not depend on size or channels in/out).
+pub fn arch_dim(arch: Arch) -> usize {
+    let tap = |c: usize| 2 * groups_of(c);
+    match arch {
+        Arch::Small => tap(128) + tap(16),
+        Arch::Large => tap(3072) + tap(64),
+    }
+}
+
+/// Pools one image of a tap: `data` is the image's `[pixels, channels]` values (NHWC, no other
+/// channels); writes `2 * groups` values (the means, then the standard deviations) into `out`.
+/// Sums in f64, so the result does not depend on the order of a backend's partial sums beyond
+/// rounding.
+pub fn pool(data: &[f32], tap: &Tap, out: &mut [f32]) {
+    let (g, per) = (tap.groups, tap.per_group());
+    let pixels = data.len() / tap.channels;
+    let mut sums = [0f64; MAX_GROUPS];
+    let mut squares = [0f64; MAX_GROUPS];
+    for px in data.chunks_exact(tap.channels) {
+        for (k, chunk) in px.chunks_exact(per).enumerate() {
+            for &v in chunk {
+                sums[k] += v as f64;
+                squares[k] += v as f64 * v as f64;
+            }
+        }
+    }
+    let n = (pixels * per).max(1) as f64;
+    for k in 0..g {
+        let mean = sums[k] / n;
+        out[k] = mean as f32;
+        out[g + k] = (squares[k] / n - mean * mean).max(0.0).sqrt() as f32;
+    }
+}
+
+/// Features from pooled sums (the GPU's reduction): per group `(sum, sum of squares)` over
+/// `count` values, into means then standard deviations.
+pub fn from_sums(sums: &[f32], squares: &[f32], count: usize, out: &mut [f32]) {
+    let g = sums.len();
+    let n = count.max(1) as f64;
+    for k in 0..g {
+        let mean = sums[k] as f64 / n;
+        out[k] = mean as f32;
+        out[g + k] = (squares[k] as f64 / n - mean * mean).max(0.0).sqrt() as f32;
+    }
+}
+
+/// A frame's verdict.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct Domain {
+    /// Mahalanobis distance of the frame's features to the training frames'.
+    pub score: f32,
+    /// Above this the frame is out of the domain.
+    pub threshold: f32,
+    /// `score <= threshold` (false when the score is not finite).
+    pub in_domain: bool,
+}
+
+/// The fitted guard: a Gaussian over the features, and the threshold.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Guard {
+    /// Feature dimension.
+    pub dim: usize,
+    /// Mean of the training frames' features.
+    pub mean: Vec<f32>,
+    /// Inverse of their (shrunk) covariance, `dim x dim`, row-major, symmetric.
+    pub precision: Vec<f32>,
+    /// Distance above which a frame is out of the domain.
+    pub threshold: f32,
+    /// Provenance of the fit (dataset, frames, refusal rate), free-form JSON.
+    pub fit: String,
+}
+
+/// Metadata keys of the guard.
+pub const KEYS: [&str; 6] =
+    ["safeuav.guard.version", "safeuav.guard.dim", "safeuav.guard.mean", "safeuav.guard.precision", "safeuav.guard.threshold", "safeuav.guard.fit"];
+
+fn bad(key: &str, expected: impl Into<String>, found: impl Into<String>) -> ModelError {
+    ModelError::BadMetadata { key: key.into(), expected: expected.into(), found: found.into() }
+}
+
+/// f32 values as base64 of their little-endian bytes (metadata values are strings).
+pub fn encode(values: &[f32]) -> String {
+    use base64::Engine as _;
+    let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+    base64::engine::general_purpose::STANDARD.encode(bytes)
+}
+
+fn decode(key: &str, text: &str, len: usize) -> std::result::Result<Vec<f32>, ModelError> {
+    use base64::Engine as _;
+    let short = |s: &str| if s.len() > 40 { format!("{}... ({} characters)", &s[..40], s.len()) } else { s.to_string() };
+    let bytes = base64::engine::general_purpose::STANDARD
+        .decode(text)
+        .map_err(|e| bad(key, format!("base64 of {len} little-endian f32 values"), format!("{} ({e})", short(text))))?;
+    if bytes.len() != len * 4 {
+        return Err(bad(key, format!("{len} f32 values ({} bytes)", len * 4), format!("{} bytes", bytes.len())));
+    }
+    let values: Vec<f32> = bytes.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
+    if let Some(i) = values.iter().position(|v| !v.is_finite()) {
+        return Err(bad(key, "finite values", format!("{} at index {i}", values[i])));
+    }
+    Ok(values)
+}
+
+impl Guard {
+    /// The guard a metadata map declares for `arch`: None when it has no `safeuav.guard.*` key;
+    /// an error naming the key when one is missing, misshaped or not finite.
+    pub fn from_map(map: &BTreeMap<String, String>, arch: Arch) -> std::result::Result<Option<Guard>, ModelError> {
+        if !KEYS.iter().any(|k| map.contains_key(*k)) {
+            return Ok(None);
+        }
+        let get = |key: &'static str, expected: &'static str| map.get(key).map(String::as_str).ok_or(ModelError::MissingMetadata { key, expected });
+        let version = get("safeuav.guard.version", VERSION)?;
+        if version != VERSION {
+            return Err(bad("safeuav.guard.version", VERSION, version));
+        }
+        let want = arch_dim(arch);
+        let dim_text = get("safeuav.guard.dim", "the feature dimension")?;
+        let dim: usize = dim_text.parse().map_err(|_| bad("safeuav.guard.dim", "an integer", dim_text))?;
+        if dim != want {
+            return Err(bad("safeuav.guard.dim", format!("{want} for the {arch} net"), dim_text));
+        }
+        let mean = decode("safeuav.guard.mean", get("safeuav.guard.mean", "base64 f32 values")?, dim)?;
+        let precision = decode("safeuav.guard.precision", get("safeuav.guard.precision", "base64 f32 values")?, dim * dim)?;
+        for i in 0..dim {
+            if precision[i * dim + i] <= 0.0 {
+                return Err(bad("safeuav.guard.precision", "a positive definite matrix (positive diagonal)", format!("{} at ({i}, {i})", precision[i * dim + i])));
+            }
+            for j in 0..i {
+                let (a, b) = (precision[i * dim + j], precision[j * dim + i]);
+                if (a - b).abs() > 1e-4 * (a.abs() + b.abs()).max(1e-12) {
+                    return Err(bad("safeuav.guard.precision", "a symmetric matrix", format!("{a} at ({i}, {j}), {b} at ({j}, {i})")));
+                }
+            }
+        }
+        let t = get("safeuav.guard.threshold", "a positive distance")?;
+        let threshold = match t.parse::<f32>() {
+            Ok(v) if v.is_finite() && v > 0.0 => v,
+            _ => return Err(bad("safeuav.guard.threshold", "a positive finite distance", t)),
+        };
+        let fit = map.get("safeuav.guard.fit").cloned().unwrap_or_default();
+        Ok(Some(Guard { dim, mean, precision, threshold, fit }))
+    }
+
+    /// Its metadata keys.
+    pub fn to_map(&self, map: &mut BTreeMap<String, String>) {
+        map.insert("safeuav.guard.version".into(), VERSION.into());
+        map.insert("safeuav.guard.dim".into(), self.dim.to_string());
+        map.insert("safeuav.guard.mean".into(), encode(&self.mean));
+        map.insert("safeuav.guard.precision".into(), encode(&self.precision));
+        map.insert("safeuav.guard.threshold".into(), self.threshold.to_string());
+        map.insert("safeuav.guard.fit".into(), self.fit.clone());
+    }
+
+    /// The Mahalanobis distance of `features` (`dim` values); NaN if any is not finite.
+    pub fn distance(&self, features: &[f32]) -> f32 {
+        let d = self.dim;
+        let mut total = 0f64;
+        let mut diff = [0f64; 2 * MAX_GROUPS * 2];
+        for (k, (f, m)) in features.iter().zip(&self.mean).enumerate() {
+            diff[k] = *f as f64 - *m as f64;
+        }
+        for i in 0..d {
+            let row = &self.precision[i * d..(i + 1) * d];
+            let mut s = 0f64;
+            for j in 0..d {
+                s += row[j] as f64 * diff[j];
+            }
+            total += diff[i] * s;
+        }
+        total.max(0.0).sqrt() as f32
+    }
+
+    /// The verdict on one image's features.
+    pub fn judge(&self, features: &[f32]) -> Domain {
+        let score = self.distance(features);
+        Domain { score, threshold: self.threshold, in_domain: score.is_finite() && score <= self.threshold }
+    }
+
+    /// Fits the Gaussian on `fit` (one feature vector per frame), shrinking the covariance towards
+    /// its diagonal by `shrink` (few frames for many dimensions), and sets the threshold so that a
+    /// share `refuse` of the `val` frames score above it.
+    pub fn fit(fit: &[Vec<f32>], val: &[Vec<f32>], shrink: f64, refuse: f64, provenance: String) -> Result<Guard> {
+        let dim = fit.first().map_or(0, Vec::len);
+        if dim == 0 || dim > 2 * MAX_GROUPS * 2 || fit.len() < 2 || val.is_empty() || fit.iter().chain(val).any(|f| f.len() != dim) {
+            return Err(Error::InvalidArgument(format!(
+                "guard fit: expected at least 2 fitting and 1 validation feature vectors of one dimension (1..={}), found {} and {}",
+                4 * MAX_GROUPS,
+                fit.len(),
+                val.len()
+            )));
+        }
+        let n = fit.len() as f64;
+        let mut mean = vec![0f64; dim];
+        for f in fit {
+            for (m, v) in mean.iter_mut().zip(f) {
+                *m += *v as f64 / n;
+            }
+        }
+        let mut cov = vec![0f64; dim * dim];
+        for f in fit {
+            for i in 0..dim {
+                let di = f[i] as f64 - mean[i];
+                for j in 0..=i {
+                    cov[i * dim + j] += di * (f[j] as f64 - mean[j]) / (n - 1.0);
+                }
+            }
+        }
+        for i in 0..dim {
+            for j in 0..i {
+                let v = cov[i * dim + j] * (1.0 - shrink);
+                cov[i * dim + j] = v;
+                cov[j * dim + i] = v;
+            }
+            // A floor on the variance: a feature constant over the fit (a dead channel) would
+            // otherwise make any change infinitely far.
+            cov[i * dim + i] = cov[i * dim + i].max(1e-8) + 1e-6;
+        }
+        let precision = invert_spd(&cov, dim)
+            .ok_or_else(|| Error::InvalidArgument("guard fit: the features' covariance is not positive definite".into()))?;
+        let mut guard = Guard {
+            dim,
+            mean: mean.iter().map(|&v| v as f32).collect(),
+            precision: precision.iter().map(|&v| v as f32).collect(),
+            threshold: 1.0,
+            fit: provenance,
+        };
+        let mut scores: Vec<f32> = val.iter().map(|f| guard.distance(f)).collect();
+        scores.sort_by(f32::total_cmp);
+        // The smallest threshold refusing at most `refuse` of them.
+        let keep = ((1.0 - refuse) * scores.len() as f64).ceil() as usize;
+        guard.threshold = scores[keep.clamp(1, scores.len()) - 1].max(f32::MIN_POSITIVE);
+        if !guard.threshold.is_finite() {
+            return Err(Error::InvalidArgument("guard fit: a validation frame's features are not finite".into()));
+        }
+        Ok(guard)
+    }
+}
+
+/// The inverse of a symmetric positive definite matrix by Cholesky, or None if it is not one.
+fn invert_spd(a: &[f64], n: usize) -> Option<Vec<f64>> {
+    let mut l = vec![0f64; n * n];
+    for i in 0..n {
+        for j in 0..=i {
+            let s: f64 = (0..j).map(|k| l[i * n + k] * l[j * n + k]).sum();
+            if i == j {
+                let d = a[i * n + i] - s;
+                if !(d > 0.0) {
+                    return None;
+                }
+                l[i * n + i] = d.sqrt();
+            } else {
+                l[i * n + j] = (a[i * n + j] - s) / l[j * n + j];
+            }
+        }
+    }
+    // L^-1 by forward substitution, then A^-1 = L^-T L^-1.
+    let mut li = vec![0f64; n * n];
+    for c in 0..n {
+        for i in c..n {
+            let s: f64 = (c..i).map(|k| l[i * n + k] * li[k * n + c]).sum();
+            li[i * n + c] = (if i == c { 1.0 } else { 0.0 } - s) / l[i * n + i];
+        }
+    }
+    let mut inv = vec![0f64; n * n];
+    for i in 0..n {
+        for j in 0..=i {
+            let s: f64 = (i.max(j)..n).map(|k| li[k * n + i] * li[k * n + j]).sum();
+            inv[i * n + j] = s;
+            inv[j * n + i] = s;
+        }
+    }
+    Some(inv)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pooled_features_are_means_and_deviations() {
+        let tap = Tap { tensor: 0, channels: 4, groups: 2 };
+        // Two pixels: channels (1, 3 | 5, 7) and (3, 5 | 7, 9): group 0 holds 1, 3, 3, 5.
+        let mut out = [0f32; 4];
+        pool(&[1.0, 3.0, 5.0, 7.0, 3.0, 5.0, 7.0, 9.0], &tap, &mut out);
+        assert_eq!(&out[..2], &[3.0, 7.0]);
+        assert!((out[2] - 2f32.sqrt()).abs() < 1e-6 && (out[3] - 2f32.sqrt()).abs() < 1e-6, "{out:?}");
+        let mut again = [0f32; 4];
+        from_sums(&[12.0, 28.0], &[44.0, 204.0], 4, &mut again);
+        assert!(out.iter().zip(&again).all(|(a, b)| (a - b).abs() < 1e-6), "{again:?}");
+        assert_eq!(groups_of(3072), 128);
+        assert_eq!(groups_of(16), 16);
+        assert_eq!((arch_dim(Arch::Small), arch_dim(Arch::Large)), (288, 384));
+    }
+
+    #[test]
+    fn the_fit_inverts_the_covariance_and_sets_the_threshold() {
+        // Two correlated features: points along a line are near, off it far.
+        let mut state = 7u64;
+        let mut rnd = || {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (state >> 40) as f32 / (1u64 << 24) as f32 - 0.5
+        };
+        let fit: Vec<Vec<f32>> = (0..500).map(|_| { let t = rnd(); vec![t, t + 0.05 * rnd()] }).collect();
+        let val: Vec<Vec<f32>> = (0..200).map(|_| { let t = rnd(); vec![t, t + 0.05 * rnd()] }).collect();
+        let g = Guard::fit(&fit, &val, 0.0, 0.01, "{}".into()).unwrap();
+        let refused = val.iter().filter(|f| !g.judge(f).in_domain).count();
+        assert!(refused <= 2, "{refused} of 200 validation frames refused at 1 %");
+        assert!(g.judge(&[0.0, 0.0]).in_domain);
+        assert!(!g.judge(&[0.3, -0.3]).in_domain, "off the line: {}", g.distance(&[0.3, -0.3]));
+        assert!(!g.judge(&[f32::NAN, 0.0]).in_domain);
+        // Through metadata and back, exactly.
+        let mut map = BTreeMap::new();
+        let g2 = Guard { dim: arch_dim(Arch::Small), mean: vec![0.5; 288], precision: (0..288 * 288).map(|i| if i % 289 == 0 { 2.0 } else { 0.0 }).collect(), ..g };
+        g2.to_map(&mut map);
+        assert_eq!(Guard::from_map(&map, Arch::Small).unwrap(), Some(g2.clone()));
+        let e = Guard::from_map(&map, Arch::Large).unwrap_err().to_string();
+        assert!(e.contains("safeuav.guard.dim") && e.contains("384"), "{e}");
+        let mut broken = map.clone();
+        broken.insert("safeuav.guard.mean".into(), encode(&[f32::NAN; 288]));
+        assert!(Guard::from_map(&broken, Arch::Small).unwrap_err().to_string().contains("safeuav.guard.mean"));
+        let mut broken = map.clone();
+        broken.insert("safeuav.guard.mean".into(), encode(&[0.0; 7]));
+        assert!(Guard::from_map(&broken, Arch::Small).unwrap_err().to_string().contains("288 f32 values"));
+        let mut broken = map.clone();
+        broken.remove("safeuav.guard.threshold");
+        assert!(Guard::from_map(&broken, Arch::Small).unwrap_err().to_string().contains("safeuav.guard.threshold"));
+        assert_eq!(Guard::from_map(&BTreeMap::new(), Arch::Small).unwrap(), None);
+    }
+}
