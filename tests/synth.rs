@@ -111,3 +111,27 @@ fn the_cli_writes_the_dataset_layout_and_refuses_bad_arguments() {
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("is not a folder"));
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// FNV-1a over a frame's RGB, depth bits and HVO labels.
+fn frame_hash(f: &safeuav::synth::SynthFrame) -> u64 {
+    let mut h = 0xcbf2_9ce4_8422_2325u64;
+    let mut eat = |b: u8| {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    };
+    f.rgb.iter().for_each(|&b| eat(b));
+    f.depth.iter().flat_map(|d| d.to_bits().to_le_bytes()).for_each(&mut eat);
+    f.hvo.iter().for_each(|&b| eat(b));
+    h
+}
+
+/// World v1 stays bit-exact: these hashes were computed from the v1 generator before world v2
+/// was written.
+#[test]
+fn v1_frames_are_unchanged() {
+    let got: Vec<u64> = [(frame_seed(9, Split::Val, 2), 48, 64), (frame_seed(0, Split::Train, 0), 96, 128), (77, 64, 80)]
+        .iter()
+        .map(|&(s, h, w)| frame_hash(&render(s, h, w)))
+        .collect();
+    assert_eq!(got, [0xc3ba_592d_c613_fb16, 0x8e0d_118b_4119_6f6c, 0x98bf_2a82_4b41_7e06], "v1 hashes now {got:x?}");
+}

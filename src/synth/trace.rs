@@ -24,6 +24,9 @@ pub struct Camera {
     pub heading_deg: f64,
     /// Horizontal field of view, degrees.
     pub hfov_deg: f64,
+    /// Degrees of roll about the optical axis (world v2; 0 in v1): after tilt and heading give
+    /// (right, down, forward), `right' = cos r right + sin r down`, `down' = -sin r right + cos r down`.
+    pub roll_deg: f64,
     /// Camera position in the world (metres, z up).
     pub position: [f64; 3],
     /// Optical axis (unit).
@@ -54,6 +57,7 @@ impl Camera {
             tilt_deg,
             heading_deg,
             hfov_deg,
+            roll_deg: 0.0,
             position: [0.0, 0.0, world.height(0.0, 0.0) + altitude],
             forward,
             right,
