@@ -7,17 +7,20 @@
 //! light, mild sensor noise. [`render`] makes one frame; [`write_dataset`] a folder in the layout
 //! `safeuav eval` and the training tools read (README: "Datasets").
 
+mod dataset;
 mod labels;
 mod trace;
+pub mod v2;
 mod world;
 
+pub use dataset::{write_dataset, write_frame, write_set, DatasetInfo, Generator, SetSpec, SetStatus, MAX_FRAMES};
 pub use labels::{H, O, V};
 pub use trace::Camera;
+pub use v2::semantic;
 pub use world::World;
 
 use crate::error::{Error, Result};
 use serde::Serialize;
-use std::path::Path;
 
 /// Written into every `dataset.json`: what made the frames (bump it when a frame would change).
 pub const GENERATOR: &str = "safeuav-synth 1";
@@ -81,6 +84,8 @@ pub struct SynthFrame {
     pub depth: Vec<f32>,
     /// Class per pixel: 0 = H, 1 = V, 2 = O.
     pub hvo: Vec<u8>,
+    /// Semantic class per pixel ([`semantic`]); empty for world v1, which has none.
+    pub semantic: Vec<u8>,
     /// The camera.
     pub camera: Camera,
 }
@@ -121,126 +126,6 @@ pub fn render_with(world: &World, camera: &Camera, height: usize, width: usize, 
         }
     }
     let hvo = labels::hvo(&theta, height, width);
-    SynthFrame { height, width, rgb, depth, hvo, camera: *camera }
+    SynthFrame { height, width, rgb, depth, hvo, semantic: Vec::new(), camera: *camera }
 }
 
-/// The most frames one dataset may hold (its `dataset.json` lists them all).
-pub const MAX_FRAMES: usize = 1_000_000;
-
-/// What `dataset.json` says of a folder.
-#[derive(Serialize)]
-pub struct DatasetInfo<'a> {
-    /// [`GENERATOR`].
-    pub generator: &'a str,
-    /// The dataset seed.
-    pub seed: u64,
-    /// The split.
-    pub split: Split,
-    /// Frames.
-    pub count: usize,
-    /// Frame height.
-    pub height: usize,
-    /// Frame width.
-    pub width: usize,
-    /// Frame names, in order (`rgb/NAME.png`, `depth/NAME.npy`, `hvo/NAME.png`, `camera/NAME.json`).
-    pub frames: Vec<String>,
-    /// Class numbers of `hvo/*.png`.
-    pub classes: [&'a str; 3],
-    /// Units of `depth/*.npy`.
-    pub depth: &'a str,
-}
-
-/// Writes `count` frames of `split` into `dir` (made if missing): `rgb/`, `depth/`, `hvo/`,
-/// `camera/`, then `dataset.json` last (an old one is removed first), so a folder with one is complete. Frames are rendered on
-/// every core; `progress` is called once per frame written. Every file is written atomically.
-pub fn write_dataset(
-    dir: &Path,
-    seed: u64,
-    split: Split,
-    count: usize,
-    (height, width): (usize, usize),
-    progress: &(dyn Fn() + Sync),
-) -> Result<()> {
-    if !(1..=MAX_FRAMES).contains(&count) {
-        return Err(Error::InvalidArgument(format!("count must be in 1..={MAX_FRAMES}, found {count}")));
-    }
-    for (dim, v) in [("height", height), ("width", width)] {
-        if !(16..=4096).contains(&v) || v % 8 != 0 {
-            return Err(Error::InvalidArgument(format!("{dim} must be a multiple of 8 in 16..=4096 (the nets' sizes), found {v}")));
-        }
-    }
-    if dir.exists() && !dir.is_dir() {
-        return Err(Error::InvalidArgument(format!("{} exists and is not a folder", dir.display())));
-    }
-    for sub in ["rgb", "depth", "hvo", "camera"] {
-        std::fs::create_dir_all(dir.join(sub)).map_err(|e| Error::io(dir.join(sub), e))?;
-    }
-    // A folder being (re)written has no description until it is whole again.
-    let described = dir.join("dataset.json");
-    match std::fs::remove_file(&described) {
-        Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(Error::io(described, e)),
-        _ => {}
-    }
-    let names: Vec<String> = (0..count).map(|i| format!("{}_{i:06}", split.name())).collect();
-    let next = std::sync::atomic::AtomicUsize::new(0);
-    let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).min(count);
-    std::thread::scope(|s| {
-        let workers: Vec<_> = (0..threads)
-            .map(|_| {
-                s.spawn(|| -> Result<()> {
-                    loop {
-                        let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                        if i >= count {
-                            return Ok(());
-                        }
-                        let frame = render(frame_seed(seed, split, i as u64), height, width);
-                        write_frame(dir, &names[i], &frame)?;
-                        progress();
-                    }
-                })
-            })
-            .collect();
-        workers.into_iter().try_for_each(|w| w.join().unwrap_or_else(|_| Err(Error::InvalidArgument("a render thread panicked".into()))))
-    })?;
-    let info = DatasetInfo {
-        generator: GENERATOR,
-        seed,
-        split,
-        count,
-        height,
-        width,
-        frames: names,
-        classes: ["H", "V", "O"],
-        depth: "metres along the optical axis, float32 [H, W]",
-    };
-    let json = serde_json::to_vec_pretty(&info).map_err(|e| Error::InvalidArgument(e.to_string()))?;
-    crate::files::write_atomic(&dir.join("dataset.json"), &json)
-}
-
-/// One frame's four files.
-pub fn write_frame(dir: &Path, name: &str, f: &SynthFrame) -> Result<()> {
-    use image::ImageEncoder;
-    use npyz::WriterBuilder;
-    let png = |path: &Path, data: &[u8], colour: image::ExtendedColorType| -> Result<()> {
-        let mut bytes = Vec::new();
-        image::codecs::png::PngEncoder::new(&mut bytes)
-            .write_image(data, f.width as u32, f.height as u32, colour)
-            .map_err(|e| Error::Image { path: path.into(), message: e.to_string() })?;
-        crate::files::write_atomic(path, &bytes)
-    };
-    png(&dir.join("rgb").join(format!("{name}.png")), &f.rgb, image::ExtendedColorType::Rgb8)?;
-    png(&dir.join("hvo").join(format!("{name}.png")), &f.hvo, image::ExtendedColorType::L8)?;
-    let mut npy = Vec::new();
-    let npy_err = |e: std::io::Error| Error::InvalidArgument(format!("cannot encode .npy: {e}"));
-    let mut w = npyz::WriteOptions::<f32>::new()
-        .default_dtype()
-        .shape(&[f.height as u64, f.width as u64])
-        .writer(&mut npy)
-        .begin_nd()
-        .map_err(npy_err)?;
-    w.extend(f.depth.iter().copied()).map_err(npy_err)?;
-    w.finish().map_err(npy_err)?;
-    crate::files::write_atomic(&dir.join("depth").join(format!("{name}.npy")), &npy)?;
-    let json = serde_json::to_vec_pretty(&f.camera).map_err(|e| Error::InvalidArgument(e.to_string()))?;
-    crate::files::write_atomic(&dir.join("camera").join(format!("{name}.json")), &json)
-}
