@@ -31,6 +31,8 @@ pub struct Effects {
     pub filmic: bool,
     /// Saturation multiplier.
     pub saturation: f64,
+    /// S-curve contrast (0 = none).
+    pub contrast: f64,
     /// JPEG quality, if compressed.
     pub jpeg: Option<u8>,
     /// Noise seed.
@@ -51,11 +53,12 @@ impl Effects {
         let motion = if r.chance(0.15) { (r.range(1.0, 5.0), r.range(0.0, std::f64::consts::PI)) } else { (0.0, 0.0) };
         let aberration = if r.chance(0.2) { r.range(0.3, 1.2) } else { 0.0 };
         let noise = (r.range(0.0002, 0.004), r.range(0.0005, 0.006));
-        let gamma = r.range(1.9, 2.5);
+        let gamma = r.range(1.8, 2.4);
         let filmic = r.chance(0.6);
-        let saturation = r.range(0.8, 1.25);
+        let saturation = r.range(0.7, 1.15);
+        let contrast = r.range(0.0, 0.6);
         let jpeg = r.chance(0.7).then(|| r.range(40.0, 96.0) as u8);
-        Effects { scale, ev, wb, vignette, defocus, motion, aberration, noise, gamma, filmic, saturation, jpeg, seed: r.bits() }
+        Effects { scale, ev, wb, vignette, defocus, motion, aberration, noise, gamma, filmic, saturation, contrast, jpeg, seed: r.bits() }
     }
 
     /// No effects at all (tests).
@@ -72,6 +75,7 @@ impl Effects {
             gamma: 2.2,
             filmic: false,
             saturation: 1.0,
+            contrast: 0.0,
             jpeg: None,
             seed: 0,
         }
@@ -204,7 +208,7 @@ pub fn develop(mut img: Vec<f32>, (h, w): (usize, usize), fx: &Effects) -> Vec<u
     lums.select_nth_unstable_by(k.min(last), |a, b| a.total_cmp(b));
     let kept = &lums[..k.max(1)];
     let mean_log = kept.iter().map(|&l| (l.max(1e-4) as f64).ln()).sum::<f64>() / kept.len() as f64;
-    let gain = (0.2 / mean_log.exp()).clamp(0.05, 40.0) * 2f64.powf(fx.ev);
+    let gain = (0.16 / mean_log.exp()).clamp(0.05, 40.0) * 2f64.powf(fx.ev);
     let (cy, cx) = (h as f64 / 2.0, w as f64 / 2.0);
     let rmax2 = cx * cx + cy * cy;
     for y in 0..h {
@@ -254,7 +258,9 @@ pub fn develop(mut img: Vec<f32>, (h, w): (usize, usize), fx: &Effects) -> Vec<u
         for c in 0..3 {
             let x = (l + (v[c] - l) * fx.saturation).max(0.0);
             let t = if fx.filmic { (x * (2.51 * x + 0.03)) / (x * (2.43 * x + 0.59) + 0.14) * 1.15 } else { x };
-            out[i * 3 + c] = (t.clamp(0.0, 1.0).powf(1.0 / fx.gamma) * 255.0).round() as u8;
+            let g = t.clamp(0.0, 1.0).powf(1.0 / fx.gamma);
+            let g = g + fx.contrast * (g * g * (3.0 - 2.0 * g) - g);
+            out[i * 3 + c] = (g * 255.0).round() as u8;
         }
     }
     if let Some(q) = fx.jpeg {

@@ -49,9 +49,10 @@ impl Light {
         let haze = rng.f();
         let mut zenith = mix([0.09, 0.2, 0.5], [0.25, 0.33, 0.48], haze * 0.7);
         let mut horizon = mix([0.5, 0.6, 0.72], [0.65, 0.66, 0.66], haze);
-        let mut sky_rgb = scale(mix(zenith, horizon, 0.5), 0.75);
+        let mut sky_rgb = scale(mix(zenith, horizon, 0.5), 0.42);
         let mut clouds = if rng.chance(0.35) { 0.0 } else { rng.range(0.05, 0.7) };
         let mut visibility = (rng.range(7.0f64.ln(), 60.0f64.ln())).exp() * 1000.0;
+        sky_rgb = scale(sky_rgb, 1.0 + 0.8 * clouds);
         if overcast {
             let g = rng.range(0.45, 0.8);
             sun_rgb = scale(sun_rgb, 0.08);

@@ -32,8 +32,8 @@ pub fn ground(pal: &Palette, tex: u32, at: &At, x: f64, y: f64, fp: f64) -> (V3,
     let fin = Finish { gloss: 0.0, ao: 1.0 };
     let c = match at.g {
         Ground::Grass => {
-            let dry = super::math::smooth(0.55, 0.75, n(1, 60.0, 3) + 0.5);
-            let base = mix(pal.grass, pal.grass_dry, dry * 0.6);
+            let dry = super::math::smooth(0.5, 0.75, n(1, 40.0, 4) + 0.5);
+            let base = mix(pal.grass, pal.grass_dry, dry * 0.7);
             let mow = if h1(at.id, 2) < 0.4 { 0.07 * (stripes(at.a, 3.0, 0.5, fp) - 0.5) } else { 0.0 };
             vary(base, 1.0 + k * (0.35 * n(2, 12.0, 5) + mow + 0.2 * n(3, 1.2, 2)))
         }
@@ -102,11 +102,15 @@ pub fn ground(pal: &Palette, tex: u32, at: &At, x: f64, y: f64, fp: f64) -> (V3,
         Ground::Rail => rail(pal, s, at, x, y, fp),
         Ground::Water => pal.water_deep,
         Ground::Plaza => {
-            let (d1, d2, id) = worley(s ^ 21, at.a / 2.2, at.b / 2.2);
-            let edge = super::math::smooth(0.0, 0.06 / vis(0.5, fp).max(0.05), d2 - d1);
-            let slab = 1.0 + 0.18 * (h01(id, 3, 4) - 0.5) * vis(2.2, fp);
-            let c = mix(scale(pal.plaza, 0.75), pal.plaza, 0.4 + 0.6 * edge);
-            vary(c, slab + k * 0.25 * n(22, 12.0, 4))
+            // Rectangular slabs in courses, each its own shade; joints; stains.
+            let (sw, sl) = (0.6 + 1.4 * h1(at.id, 11), 0.6 + 0.9 * h1(at.id, 12));
+            let course = (at.b / sw).floor();
+            let shift = if h1(at.id, 13) < 0.5 { 0.5 * sl * (course.rem_euclid(2.0)) } else { 0.0 };
+            let slab = h01(hash(at.id, ((at.a + shift) / sl).floor() as i32, course as i32), 5, 5);
+            let joints = (1.0 - stripes(at.a + shift, sl, 0.94, fp)) + (1.0 - stripes(at.b, sw, 0.94, fp));
+            let band_pattern = if h1(at.id, 14) < 0.3 { 0.12 * stripes(at.a, 12.0, 0.1, fp) } else { 0.0 };
+            let c = vary(pal.plaza, 1.0 + 0.16 * (slab - 0.5) * vis(sl, fp) - 0.25 * (joints * 0.5).min(1.0) - band_pattern);
+            vary(c, 1.0 + k * 0.3 * n(22, 10.0, 4))
         }
     };
     (c, at.g.semantic(), fin)
@@ -190,27 +194,20 @@ pub fn part(pal: &Palette, part: &Part, p: V3, n: V3, fp: f64) -> (V3, u8, Finis
         Mat::Building => {
             if up > 0.5 {
                 if roof_garden(part, p[0], p[1]) {
-                    let c = vary(pick(&pal.foliage, seed), 1.0 + 0.6 * nz(1, 1.5, 3));
+                    let c = vary(mix(pal.grass, pal.foliage[1], h1(seed, 35)), 1.0 + 0.6 * nz(1, 1.5, 3));
                     return (c, sem::VEGETATION, fin);
                 }
-                let roof = pick(&pal.flat_roofs, seed ^ 3);
-                let seams = stripes(p[0] * 0.7 + p[1] * 0.7, 1.0 + h1(seed, 33), 0.95, fp);
-                let mut c = vary(roof, 1.0 + 0.3 * nz(2, 8.0, 4) - 0.08 * (1.0 - seams));
-                if h1(seed, 32) < 0.2 {
-                    // Solar panels in rows.
-                    let rows = stripes(p[0] * 0.6 - p[1] * 0.8, 2.2, 0.6, fp) * band(value(seed, p[0] / 6.0, p[1] / 6.0) - 0.5, 0.3, 0.0);
-                    c = mix(c, [0.03, 0.04, 0.08], rows);
-                    fin.gloss = 0.1 * rows;
-                }
+                let (c, gloss) = super::facades::flat_roof(pal, part, p, fp);
+                fin.gloss = gloss;
                 return (c, sem::ROOF, fin);
             }
-            let (c, glass) = facade(pal, part, p, n, fp, tint);
-            fin.gloss = glass * 0.8;
+            let (c, glass) = super::facades::facade(pal, part, p, n, fp, tint);
+            fin.gloss = glass;
             (c, sem::FACADE, fin)
         }
         Mat::PitchedRoof => {
             if up.abs() < 0.3 {
-                let (c, _) = facade(pal, part, p, n, fp, pick(&pal.walls, seed));
+                let (c, _) = super::facades::facade(pal, part, p, n, fp, pick(&pal.walls, seed));
                 return (c, sem::FACADE, fin);
             }
             let rows = stripes(p[2], 0.33, 0.8, fp);
@@ -226,11 +223,20 @@ pub fn part(pal: &Palette, part: &Part, p: V3, n: V3, fp: f64) -> (V3, u8, Finis
             (c, sem::FACADE, fin)
         }
         Mat::Foliage => {
-            let clump = fbm_lod(seed ^ 8, p[0] + 0.6 * p[2], p[1] - 0.6 * p[2], 1.2, 4, fp);
-            let leaves = (clump - 0.5) * 1.4;
+            // Leaf clusters (cells about half a metre across, bright in the middle, dark gaps
+            // between), clumps of a few metres, fine leaves up close.
+            let (q0, q1) = (p[0] + 0.55 * p[2], p[1] - 0.55 * p[2]);
+            let size = if matches!(part.shape, Shape::Cone { .. }) { 0.35 } else { 0.55 };
+            let v = vis(size, fp);
+            let warp = fbm_lod(seed ^ 7, q0, q1, size * 1.5, 2, fp) - 0.5;
+            let (d1, _, id) = worley(seed ^ 8, q0 / size + warp, q1 / size - warp);
+            let cluster = v * (0.3 + 0.9 * super::math::smooth(0.95, 0.15, d1) * (0.8 + 0.4 * h01(id, 1, 1))) + (1.0 - v) * 0.72;
+            let clump = fbm_lod(seed ^ 9, q0, q1, 3.0, 5, fp) - 0.5;
             let rel = crown_height(part, p);
-            fin.ao = 0.45 + 0.55 * rel;
-            (vary(tint, 1.0 + pal.contrast * leaves), sem::VEGETATION, fin)
+            fin.ao = 0.4 + 0.6 * rel;
+            // Conifers: branch whorls, darker towards the trunk side of each.
+            let whorls = if matches!(part.shape, Shape::Cone { .. }) { 0.75 + 0.25 * stripes(p[2] + 0.3 * value(seed, q0, q1), 0.7, 0.6, fp) } else { 1.0 };
+            (vary(tint, whorls * cluster * (1.0 + pal.contrast * 0.8 * clump)), sem::VEGETATION, fin)
         }
         Mat::Trunk => (vary(tint, 1.0 + 0.3 * nz(9, 0.3, 2)), sem::VEGETATION, fin),
         Mat::Vehicle => {
@@ -238,7 +244,7 @@ pub fn part(pal: &Palette, part: &Part, p: V3, n: V3, fp: f64) -> (V3, u8, Finis
             (vary(tint, 1.0 + 0.05 * nz(10, 0.5, 1)), sem::VEHICLE, fin)
         }
         Mat::VehicleGlass => {
-            if up > 0.5 {
+            if up > 0.9 {
                 fin.gloss = 0.25;
                 return (tint, sem::VEHICLE, fin);
             }
@@ -266,39 +272,3 @@ fn crown_height(part: &Part, p: V3) -> f64 {
     }
 }
 
-/// A wall: storeys of windows (with frames, some lit or with blinds), a ground floor with
-/// larger openings, or cladding for halls. Returns the colour and how much of it is glass.
-fn facade(pal: &Palette, part: &Part, p: V3, n: V3, fp: f64, wall: V3) -> (V3, f64) {
-    let seed = part.seed;
-    let storey = part.aux.max(2.5) as f64;
-    let base = match part.shape {
-        Shape::Box { z0, .. } => z0 + 1.0,
-        _ => 0.0,
-    };
-    // Horizontal coordinate along the wall.
-    let along = -n[1] * p[0] + n[0] * p[1];
-    let z = p[2] - base;
-    let grime = 0.2 * (fbm_lod(seed ^ 50, along, z, 6.0, 3, fp) - 0.5) - 0.12 * (1.0 - (z / 6.0).min(1.0));
-    let wall_c = scale(wall, 1.0 + grime);
-    if storey > 5.0 {
-        // A hall: vertical cladding ribs and a band of windows high up.
-        let ribs = stripes(along, 0.9, 0.5, fp) - 0.5;
-        let band_win = band(z - (storey - 1.5), 0.5, fp) * stripes(along, 4.0, 0.7, fp);
-        let c = scale(wall_c, 1.0 + 0.08 * ribs);
-        return (mix(c, pal.glass, band_win), band_win);
-    }
-    let col = 2.4 + 2.0 * h1(seed, 51);
-    let win_w = 0.35 + 0.35 * h1(seed, 52);
-    let win_h = 0.4 + 0.25 * h1(seed, 53);
-    let floor = (z / storey).floor();
-    let (fu, fz) = ((along / col).rem_euclid(1.0), (z / storey).rem_euclid(1.0));
-    let ground_floor = floor < 1.0 && h1(seed, 54) < 0.5;
-    let (ww, wh) = if ground_floor { (0.85, 0.7) } else { (win_w, win_h) };
-    // Coverage of the window opening, filtered: x and y parts separable.
-    let cov_x = if vis(col, fp) <= 0.0 { ww } else { band((fu - 0.5) * col, ww * col / 2.0, fp) };
-    let cov_z = if vis(storey, fp) <= 0.0 { wh } else { band((fz - 0.45) * storey, wh * storey / 2.0, fp) };
-    let glass = (cov_x * cov_z).clamp(0.0, 1.0);
-    let cell = hash(seed, (along / col).floor() as i32, floor as i32);
-    let pane = if h1(cell, 1) < 0.1 { mix(pal.glass, [0.6, 0.55, 0.45], 0.5) } else if h1(cell, 2) < 0.25 { mix(pal.glass, wall, 0.5) } else { pal.glass };
-    (mix(wall_c, pane, glass), glass)
-}

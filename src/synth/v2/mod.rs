@@ -17,6 +17,7 @@ pub mod camera;
 pub mod effects;
 pub mod layout;
 mod light;
+mod facades;
 mod materials;
 pub mod math;
 pub mod noise;
@@ -80,10 +81,14 @@ pub fn draw_view(scene_seed: u64) -> (View, u64) {
     (view, rng.bits())
 }
 
-/// The v2 frame of `scene_seed`: its own view ([`View::draw`]) and camera effects.
+/// The v2 frame of `scene_seed`: its own view ([`View::draw`], above the scene's origin, raised
+/// where needed to fly [`render::CLEARANCE`] metres above the objects around it) and camera
+/// effects.
 pub fn render(scene_seed: u64, height: usize, width: usize) -> SynthFrame {
     let (view, effects_seed) = draw_view(scene_seed);
-    render_view(scene_seed, (height, width), view, effects_seed)
+    let mut scene = Scene::new(scene_seed);
+    let camera = render::place_clear(&mut scene, &view, (0.0, 0.0), (height, width));
+    render_camera(&mut scene, &camera, (height, width), &Effects::draw(effects_seed))
 }
 
 /// The scene of `scene_seed` seen through `view` from above its origin, with the camera effects

@@ -271,6 +271,29 @@ impl Objects {
         }
     }
 
+    /// The highest object top whose box reaches within `r` (horizontally) of (x, y), if any.
+    pub fn top_near(&self, x: f64, y: f64, r: f64) -> Option<f64> {
+        if self.nx == 0 {
+            return None;
+        }
+        let c = |v: f64, v0: f64, m: usize| (((v - v0) / CELL).floor().max(0.0) as usize).min(m - 1);
+        let (i0, i1) = (c(x - r, self.x0, self.nx), c(x + r, self.x0, self.nx));
+        let (j0, j1) = (c(y - r, self.y0, self.ny), c(y + r, self.y0, self.ny));
+        let mut top: Option<f64> = None;
+        for j in j0..=j1 {
+            for i in i0..=i1 {
+                let k = j * self.nx + i;
+                for &o in &self.items[self.offsets[k] as usize..self.offsets[k + 1] as usize] {
+                    let o = &self.objs[o as usize];
+                    if o.lo[0] <= x + r && o.hi[0] >= x - r && o.lo[1] <= y + r && o.hi[1] >= y - r {
+                        top = Some(top.map_or(o.hi[2], |t: f64| t.max(o.hi[2])));
+                    }
+                }
+            }
+        }
+        top
+    }
+
     /// Whether `p` lies inside (or within `margin` of) the bounding box of an object.
     pub fn blocked(&self, p: V3, margin: f64) -> bool {
         if self.nx == 0 {

@@ -49,7 +49,7 @@ pub struct Palette {
 
 fn jitter(rng: &mut Rng, c: V3, amount: f64) -> V3 {
     let k = 1.0 + rng.range(-amount, amount);
-    [0, 1, 2].map(|i| (c[i] * k * (1.0 + rng.range(-amount, amount) * 0.6)).clamp(0.005, 0.95))
+    [0, 1, 2].map(|i| (c[i] * k * (1.0 + rng.range(-amount, amount) * 0.3)).clamp(0.005, 0.95))
 }
 
 impl Palette {
@@ -93,7 +93,7 @@ impl Palette {
         }
         // Season: 0 = spring/summer green .. 1 = dry late summer / autumn.
         let season = rng.f().powf(1.5);
-        let green = mix([0.07, 0.16, 0.04], [0.2, 0.19, 0.07], season);
+        let green = mix([0.075, 0.13, 0.045], [0.18, 0.17, 0.08], season);
         let j = |rng: &mut Rng, c: V3| jitter(rng, c, 0.18);
         let foliage_base = mix([0.05, 0.12, 0.03], [0.12, 0.11, 0.035], season * 0.8);
         Palette {
@@ -142,7 +142,7 @@ impl Palette {
                 j(rng, [0.55, 0.45, 0.3]),
             ],
             flat_roofs: [j(rng, [0.3, 0.3, 0.3]), j(rng, [0.18, 0.18, 0.19]), j(rng, [0.45, 0.44, 0.42]), j(rng, [0.28, 0.25, 0.22])],
-            tile_roofs: [j(rng, [0.35, 0.11, 0.06]), j(rng, [0.16, 0.15, 0.16]), j(rng, [0.28, 0.17, 0.12]), j(rng, [0.12, 0.13, 0.16])],
+            tile_roofs: [j(rng, [0.32, 0.13, 0.08]), j(rng, [0.14, 0.14, 0.14]), j(rng, [0.25, 0.17, 0.12]), j(rng, [0.09, 0.09, 0.1])],
             glass: j(rng, [0.04, 0.06, 0.08]),
             cars: [[0.7, 0.7, 0.7], [0.03, 0.03, 0.03], [0.3, 0.31, 0.33], [0.5, 0.04, 0.03], [0.05, 0.1, 0.35], [0.45, 0.45, 0.47], [0.6, 0.6, 0.55], [0.1, 0.2, 0.12]],
             clothes: [[0.05, 0.05, 0.06], [0.5, 0.1, 0.08], [0.1, 0.15, 0.4], [0.6, 0.6, 0.6], [0.3, 0.25, 0.15], [0.55, 0.45, 0.1]],

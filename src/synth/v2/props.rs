@@ -26,7 +26,11 @@ pub enum Roof {
 #[allow(clippy::too_many_arguments)]
 pub fn building(ctx: &mut Ctx, (x, y): (f64, f64), (ha, hb): (f64, f64), (c, s): (f64, f64), height: f64, storey: f64, roof: Roof, seed: u32, balconies: bool) {
     let corner = |sa: f64, sb: f64| (x + c * ha * sa - s * hb * sb, y + s * ha * sa + c * hb * sb);
-    let (glo, ghi) = ctx.ground_range(&[corner(-1.0, -1.0), corner(1.0, -1.0), corner(-1.0, 1.0), corner(1.0, 1.0), (x, y)]);
+    let pts = [corner(-1.0, -1.0), corner(1.0, -1.0), corner(-1.0, 1.0), corner(1.0, 1.0), (x, y)];
+    if pts.iter().any(|&(px, py)| ctx.layout.water(px, py).0 < 1.0) {
+        return;
+    }
+    let (glo, ghi) = ctx.ground_range(&pts);
     let base = glo - 1.0;
     let eave = ghi + height;
     let wall = pick(&ctx.pal.walls, seed);
@@ -104,18 +108,36 @@ pub fn building(ctx: &mut Ctx, (x, y): (f64, f64), (ha, hb): (f64, f64), (c, s):
 /// ground; a trunk when `trunk`.
 #[allow(clippy::too_many_arguments)]
 pub fn tree(ctx: &mut Ctx, x: f64, y: f64, r: f64, top: f64, conifer: bool, tint: V3, seed: u32, trunk: bool) {
+    if ctx.wet(x, y) {
+        return;
+    }
     let g = ctx.z(x, y);
     ctx.objs.begin();
     if conifer {
-        let h = (top * 0.8).max(2.0 * r);
-        ctx.objs.push(Shape::Cone { x, y, z0: g + top - h, r, h }, Mat::Foliage, tint, seed, 1.0);
+        // Two stacked cones: a spire over a broader skirt, so the silhouette steps.
+        let h = (top * 0.75).min(r * 5.0).max(2.0 * r);
+        let z0 = g + top - h;
+        ctx.objs.push(Shape::Cone { x, y, z0, r, h: h * 0.72 }, Mat::Foliage, tint, seed, 1.0);
+        let (ox, oy) = (0.15 * r * (h1(seed, 8) - 0.5), 0.15 * r * (h1(seed, 9) - 0.5));
+        ctx.objs.push(Shape::Cone { x: x + ox, y: y + oy, z0: z0 + h * 0.42, r: r * 0.68, h: h * 0.58 }, Mat::Foliage, tint, seed ^ 1, 1.0);
         if trunk {
             ctx.objs.push(Shape::Cylinder { x, y, r: 0.15 + 0.04 * r, z0: g - 0.3, z1: g + top - h + 0.2 }, Mat::Trunk, ctx.pal.trunk, seed, 0.0);
         }
     } else {
         let rz = r * (0.75 + 0.35 * h1(seed, 3));
         let cz = g + top - rz;
-        ctx.objs.push(Shape::Ellipsoid { c: [x, y, cz], r, rz }, Mat::Foliage, tint, seed, 0.0);
+        let core = if r > 1.2 { 0.8 } else { 1.0 };
+        ctx.objs.push(Shape::Ellipsoid { c: [x, y, cz], r: r * core, rz: rz * core }, Mat::Foliage, tint, seed, 0.0);
+        // Lobes: smaller spheroids breaking the silhouette, so a crown is lumpy, not a ball.
+        if r > 1.2 {
+            let lobes = 2 + (h1(seed, 30) * 2.0) as u32;
+            for k in 0..lobes {
+                let a = h1(seed, 31 + k) * std::f64::consts::TAU;
+                let (d, lr) = (r * (0.5 + 0.2 * h1(seed, 41 + k)), r * (0.4 + 0.2 * h1(seed, 51 + k)));
+                let lz = cz + rz * (h1(seed, 61 + k) * 0.6 - 0.2);
+                ctx.objs.push(Shape::Ellipsoid { c: [x + d * a.cos(), y + d * a.sin(), lz], r: lr, rz: lr * 0.85 }, Mat::Foliage, tint, seed ^ (k + 1), 0.0);
+            }
+        }
         if trunk {
             let tr = 0.12 + 0.05 * r;
             ctx.objs.push(Shape::Cylinder { x, y, r: tr, z0: g - 0.3, z1: cz - rz * 0.3 }, Mat::Trunk, ctx.pal.trunk, seed, 0.0);
@@ -126,13 +148,16 @@ pub fn tree(ctx: &mut Ctx, x: f64, y: f64, r: f64, top: f64, conifer: bool, tint
 /// A foliage tint for a tree, varied per tree.
 pub fn leaf(ctx: &Ctx, seed: u32, conifer: bool) -> V3 {
     let base = if conifer { ctx.pal.conifer } else { pick(&ctx.pal.foliage, seed) };
-    let k = 0.7 + 0.6 * h1(seed, 21);
-    let warm = (h1(seed, 22) - 0.5) * 0.3;
+    let k = 0.75 + 0.5 * h1(seed, 21);
+    let warm = (h1(seed, 22) - 0.5) * 0.2;
     [base[0] * k * (1.0 + warm), base[1] * k, base[2] * k * (1.0 - warm)]
 }
 
 /// A person (about 0.5 m wide, 1.7 m tall) standing at (x, y).
 pub fn person(ctx: &mut Ctx, x: f64, y: f64, seed: u32) {
+    if ctx.wet(x, y) {
+        return;
+    }
     let g = ctx.z(x, y);
     let clothes = pick(&ctx.pal.clothes, seed);
     let skin = [[0.45, 0.3, 0.22], [0.25, 0.15, 0.1], [0.6, 0.45, 0.35]][(seed % 3) as usize];
@@ -158,6 +183,9 @@ pub enum Vehicle {
 
 /// A vehicle at (x, y) heading along (c, s).
 pub fn vehicle(ctx: &mut Ctx, x: f64, y: f64, (c, s): (f64, f64), kind: Vehicle, seed: u32) {
+    if ctx.wet(x, y) || ctx.wet(x + 2.5 * c, y + 2.5 * s) || ctx.wet(x - 2.5 * c, y - 2.5 * s) {
+        return;
+    }
     let g = ctx.z(x, y);
     let colour = if kind == Vehicle::Bus { [[0.6, 0.55, 0.1], [0.5, 0.05, 0.04], [0.6, 0.6, 0.6]][(seed % 3) as usize] } else { pick(&ctx.pal.cars, seed) };
     let glass = ctx.pal.glass;
@@ -166,12 +194,14 @@ pub fn vehicle(ctx: &mut Ctx, x: f64, y: f64, (c, s): (f64, f64), kind: Vehicle,
         Vehicle::Car => {
             let (l, w) = (2.05 + 0.3 * h1(seed, 1), 0.88 + 0.06 * h1(seed, 2));
             ctx.objs.push(Shape::Box { x, y, ha: l, hb: w, c, s, z0: g + 0.18, z1: g + 0.85 }, Mat::Vehicle, colour, seed, 0.0);
-            let back = -0.25 * l;
+            let back = -0.2 * l;
             let (px, py) = (x + c * back, y + s * back);
-            ctx.objs.push(Shape::Box { x: px, y: py, ha: l * 0.5, hb: w - 0.08, c, s, z0: g + 0.85, z1: g + 1.42 }, Mat::VehicleGlass, colour, seed, 0.0);
+            ctx.objs.push(Shape::Frustum { x: px, y: py, ha: l * 0.55, hb: w - 0.05, c, s, z0: g + 0.85, z1: g + 1.45, inset: 0.32 }, Mat::VehicleGlass, colour, seed, 0.0);
         }
         Vehicle::Van => {
             ctx.objs.push(Shape::Box { x, y, ha: 2.5, hb: 1.0, c, s, z0: g + 0.2, z1: g + 2.1 }, Mat::Vehicle, colour, seed, 0.0);
+            let (px, py) = (x + c * 2.45, y + s * 2.45);
+            ctx.objs.push(Shape::Frustum { x: px, y: py, ha: 0.25, hb: 0.95, c, s, z0: g + 1.0, z1: g + 1.95, inset: 0.2 }, Mat::VehicleGlass, colour, seed, 0.0);
         }
         Vehicle::Truck => {
             let l = 4.0 + 4.0 * h1(seed, 3);
@@ -189,6 +219,9 @@ pub fn vehicle(ctx: &mut Ctx, x: f64, y: f64, (c, s): (f64, f64), kind: Vehicle,
 
 /// A street lamp at (x, y), its arm reaching towards (dx, dy).
 pub fn lamp(ctx: &mut Ctx, x: f64, y: f64, (dx, dy): (f64, f64), height: f64, seed: u32) {
+    if ctx.wet(x, y) {
+        return;
+    }
     let g = ctx.z(x, y);
     let metal = mix(ctx.pal.metal, [0.15, 0.16, 0.17], 0.5);
     ctx.objs.begin();
@@ -200,6 +233,9 @@ pub fn lamp(ctx: &mut Ctx, x: f64, y: f64, (dx, dy): (f64, f64), height: f64, se
 
 /// A pole (utility pole, sign post, mast).
 pub fn pole(ctx: &mut Ctx, x: f64, y: f64, height: f64, r: f64, tint: V3, seed: u32) {
+    if ctx.wet(x, y) {
+        return;
+    }
     let g = ctx.z(x, y);
     ctx.objs.single(Shape::Capsule { a: [x, y, g - 0.2], b: [x, y, g + height], r }, Mat::Other, tint, seed, 0.0);
 }
@@ -208,7 +244,7 @@ pub fn pole(ctx: &mut Ctx, x: f64, y: f64, height: f64, r: f64, tint: V3, seed: 
 pub fn fence(ctx: &mut Ctx, (x0, y0): (f64, f64), (x1, y1): (f64, f64), height: f64, seed: u32) {
     let (dx, dy) = (x1 - x0, y1 - y0);
     let len = (dx * dx + dy * dy).sqrt();
-    if len < 0.5 {
+    if len < 0.5 || ctx.wet(x0, y0) || ctx.wet(x1, y1) {
         return;
     }
     let (c, s) = (dx / len, dy / len);
@@ -220,6 +256,9 @@ pub fn fence(ctx: &mut Ctx, (x0, y0): (f64, f64), (x1, y1): (f64, f64), height: 
 
 /// A camera tripod (three legs, a head) at (x, y).
 pub fn tripod(ctx: &mut Ctx, x: f64, y: f64, seed: u32) {
+    if ctx.wet(x, y) {
+        return;
+    }
     let g = ctx.z(x, y);
     let top = [x, y, g + 1.45];
     let tint = [0.05, 0.05, 0.05];

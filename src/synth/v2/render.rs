@@ -70,6 +70,28 @@ pub fn render_camera(scene: &mut Scene, camera: &Camera, (h, w): (usize, usize),
     SynthFrame { height: h, width: w, rgb, depth, hvo, semantic: semantic_map, camera: *camera }
 }
 
+/// The camera of a drawn view: as [`place`], then raised where needed so it flies at least
+/// [`CLEARANCE`] metres above every object within 30 m (or a third of its altitude) around it.
+pub fn place_clear(scene: &mut Scene, view: &View, at: (f64, f64), size: (usize, usize)) -> Camera {
+    let cam = place(scene, view, at, size);
+    let p = cam.position;
+    let r = (view.altitude / 3.0).max(30.0);
+    match scene.objects.top_near(p[0], p[1], r) {
+        Some(top) if p[2] < top + CLEARANCE => {
+            let ground = scene.terrain.height(p[0], p[1]);
+            let mut v = *view;
+            v.altitude = top + CLEARANCE - ground;
+            let cam = posed([p[0], p[1], top + CLEARANCE], size, &v);
+            scene.populate(&cam, size);
+            cam
+        }
+        _ => cam,
+    }
+}
+
+/// Least height of a drawn view's camera above the objects around it, metres.
+pub const CLEARANCE: f64 = 12.0;
+
 /// The camera of `view` over ground point (x, y) of `scene`, moved to the nearest free spot (a
 /// spiral search, then upwards) if it would sit inside or within half a metre of an object;
 /// builds the scene's objects for it.

@@ -143,6 +143,11 @@ impl Ctx<'_> {
         })
     }
 
+    /// Whether (x, y) is in (or within a metre of) open water.
+    pub fn wet(&self, x: f64, y: f64) -> bool {
+        self.layout.water(x, y).0 < 1.0
+    }
+
     /// Ground height at a point.
     pub fn z(&self, x: f64, y: f64) -> f64 {
         self.terrain.height(x, y)

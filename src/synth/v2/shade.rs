@@ -83,10 +83,19 @@ pub fn label_normal(scene: &Scene, hit: &Hit) -> V3 {
     hit.n
 }
 
+fn bend(seed: u32, p: V3, size: f64) -> V3 {
+    let q = scale(p, 1.0 / size);
+    [value(seed ^ 1, q[0], q[2]) - 0.5, value(seed ^ 2, q[1], q[2]) - 0.5, value(seed ^ 3, q[0], q[1]) - 0.5]
+}
+
 fn foliage_normal(seed: u32, p: V3, n: V3) -> V3 {
-    let q = scale(p, 1.0 / 0.3);
-    let bend = [value(seed ^ 1, q[0], q[2]) - 0.5, value(seed ^ 2, q[1], q[2]) - 0.5, value(seed ^ 3, q[0], q[1]) - 0.5];
-    norm(add(n, scale(bend, 2.6)))
+    norm(add(n, scale(bend(seed, p, 0.3), 2.6)))
+}
+
+/// The normal foliage is lit with: clumps about a metre across and leaves a few decimetres.
+fn foliage_shading_normal(seed: u32, p: V3, n: V3, fp: f64) -> V3 {
+    let fine = super::noise::vis(0.3, fp);
+    norm(add(n, add(scale(bend(seed ^ 0x55, p, 1.1), 2.2), scale(bend(seed, p, 0.3), 1.4 * fine))))
 }
 
 /// Radiance seen along unit `dir` from `eye` at `hit`; `px` seeds the per-pixel jitter, `pix`
@@ -108,7 +117,7 @@ pub fn shade(scene: &Scene, eye: V3, dir: V3, hit: &Hit, px: u32, pix: f64) -> V
         What::Part(i) => {
             let part = &scene.objects.parts[i as usize];
             let (c, _, f) = materials::part(&scene.pal, part, p, hit.n, fp);
-            let ns = if part.mat == super::objects::Mat::Foliage { foliage_normal(part.seed, p, hit.n) } else { hit.n };
+            let ns = if part.mat == super::objects::Mat::Foliage { foliage_shading_normal(part.seed, p, hit.n, fp) } else { hit.n };
             (c, ns, f, None)
         }
         What::Sky => unreachable!(),
@@ -124,8 +133,10 @@ pub fn shade(scene: &Scene, eye: V3, dir: V3, hit: &Hit, px: u32, pix: f64) -> V
         let mut c = mul(albedo, add(sun, sky));
         if fin.gloss > 0.0 {
             let r = sub(dir, scale(ns, 2.0 * dot(dir, ns)));
-            let f = fin.gloss * (0.04 + 0.96 * (1.0 - dot(scale(dir, -1.0), ns).max(0.0)).powi(5)).max(0.25);
-            let env = if r[2] > 0.0 { light.sky(p, r) } else { scale(light.horizon, 0.3) };
+            let f = fin.gloss * (0.04 + 0.96 * (1.0 - dot(scale(dir, -1.0), ns).max(0.0)).powi(5)).max(0.45);
+            // Upward reflections show the sky, downward ones the street and buildings (a dim,
+            // sunlit grey-green).
+            let env = if r[2] > 0.0 { light.sky(p, r) } else { mul([0.22, 0.22, 0.2], add(scale(light.sun_rgb, light.sun[2].max(0.0)), light.sky_rgb)) };
             c = mix(c, env, f.min(0.9));
         }
         c

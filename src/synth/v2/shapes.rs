@@ -18,6 +18,9 @@ pub enum Shape {
     Hip { x: f64, y: f64, ha: f64, hb: f64, c: f64, s: f64, z0: f64, rise: f64 },
     /// A shed (mono-pitch) roof rising `rise` from the -b side to the +b side.
     Shed { x: f64, y: f64, ha: f64, hb: f64, c: f64, s: f64, z0: f64, rise: f64 },
+    /// A truncated pyramid over a yawed rectangle (frame as [`Shape::Box`]): its top face is the
+    /// base inset by `inset` on every side (a car's cabin).
+    Frustum { x: f64, y: f64, ha: f64, hb: f64, c: f64, s: f64, z0: f64, z1: f64, inset: f64 },
     /// An axis-aligned spheroid: centre, horizontal and vertical semi-axes.
     Ellipsoid { c: V3, r: f64, rz: f64 },
     /// An upright cone: base centre (x, y, z0), base radius, height (apex at z0 + h).
@@ -38,6 +41,10 @@ impl Shape {
         };
         match *self {
             Shape::Box { x, y, ha, hb, c, s, z0, z1 } => {
+                let (x0, x1, y0, y1) = yawed(x, y, ha, hb, c, s);
+                ([x0, y0, z0], [x1, y1, z1])
+            }
+            Shape::Frustum { x, y, ha, hb, c, s, z0, z1, .. } => {
                 let (x0, x1, y0, y1) = yawed(x, y, ha, hb, c, s);
                 ([x0, y0, z0], [x1, y1, z1])
             }
@@ -106,6 +113,16 @@ impl Shape {
                     ([0.0, -1.0, 0.0], hb),
                     ([0.0, 0.0, -1.0], -z0),
                 ];
+                convex(&planes, lo, ld).map(|(t, n)| (t, world_normal(n, c, s)))
+            }
+            Shape::Frustum { x, y, ha, hb, c, s, z0, z1, inset } => {
+                let (lo, ld) = local(o, d, x, y, c, s);
+                let k = inset / (z1 - z0);
+                let side = |a: f64, b: f64, half: f64| {
+                    let n = norm([a, b, k]);
+                    (n, n[0].abs().max(n[1].abs()) * (half + k * z0) / (a.abs() + b.abs()))
+                };
+                let planes = [side(1.0, 0.0, ha), side(-1.0, 0.0, ha), side(0.0, 1.0, hb), side(0.0, -1.0, hb), ([0.0, 0.0, 1.0], z1), ([0.0, 0.0, -1.0], -z0)];
                 convex(&planes, lo, ld).map(|(t, n)| (t, world_normal(n, c, s)))
             }
             Shape::Ellipsoid { c, r, rz } => {
