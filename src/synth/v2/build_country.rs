@@ -88,8 +88,10 @@ pub fn build(ctx: &mut Ctx) {
                     }
                     if h1(id, 7) < 0.5 {
                         let (x, y) = at(ctx, ca + 25.0, cb - 12.0);
-                        let z = ctx.z(x, y);
-                        ctx.objs.single(super::shapes::Shape::Cylinder { x, y, r: 3.0, z0: z - 0.5, z1: z + 14.0 }, super::objects::Mat::Other, [0.5, 0.5, 0.5], id, 0.0);
+                        if !ctx.wet(x, y) {
+                            let z = ctx.z(x, y);
+                            ctx.objs.single(super::shapes::Shape::Cylinder { x, y, r: 3.0, z0: z - 0.5, z1: z + 14.0 }, super::objects::Mat::Other, [0.5, 0.5, 0.5], id, 0.0);
+                        }
                     }
                     let (x, y) = at(ctx, ca - 10.0, cb + 14.0);
                     vehicle(ctx, x, y, (c, s), Vehicle::Van, id ^ 3);

@@ -366,6 +366,9 @@ fn industrial(ctx: &mut Ctx, b: &BlockCtx) {
         let s = hash(id, k as i32, 63);
         let a = lerp(f.a0 + 5.0, f.a1 - 5.0, h1(s, 1));
         let (x, y) = b.p(ctx, a, yard_b + 3.0 * (h1(s, 2) - 0.5));
+        if ctx.wet(x, y) {
+            continue;
+        }
         match (h1(s, 3) * 4.0) as u32 {
             0 => {
                 let r = 3.0 + 5.0 * h1(s, 4);
@@ -443,6 +446,9 @@ fn construction(ctx: &mut Ctx, b: &BlockCtx) {
     let id = b.id;
     // A crane: mast and jib.
     let (x, y) = b.p(ctx, lerp(f.a0, f.a1, 0.3 + 0.4 * h1(id, 100)), lerp(f.b0, f.b1, 0.3 + 0.4 * h1(id, 101)));
+    if ctx.wet(x, y) {
+        return;
+    }
     let g = ctx.z(x, y);
     let mast = 25.0 + 15.0 * h1(id, 102);
     let yellow = [0.55, 0.4, 0.03];
@@ -530,7 +536,8 @@ fn streets(ctx: &mut Ctx, b: &BlockCtx, block: Block) {
             if street_trees && h1(s, 1) < 0.85 {
                 let (x, y) = pt(ctx, t, w / 2.0 + side * 0.6);
                 let tint = leaf(ctx, s, false);
-                tree(ctx, x, y, 1.8 + 2.2 * h1(s, 2), 6.0 + 7.0 * h1(s, 3), false, tint, s, true);
+                let top = 6.0 + 8.0 * h1(s, 3);
+                tree(ctx, x, y, top * (0.24 + 0.14 * h1(s, 2)), top, false, tint, s, true);
             }
             if k % 3 == 0 {
                 let (x, y) = pt(ctx, t + spacing / 2.0, w / 2.0 + 0.5);

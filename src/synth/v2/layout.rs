@@ -287,6 +287,8 @@ pub struct Layout {
     pub snow: f64,
     /// Town blocks threshold on urbanity.
     pub town_threshold: f64,
+    /// Zebra crossings at the junctions.
+    pub zebras: bool,
     /// Per town cell (row-major over the town grid): its block kind.
     blocks: Vec<Option<Block>>,
 }
@@ -409,6 +411,7 @@ impl Layout {
             industry: if biome == Biome::Industrial { 0.75 } else { rng.range(0.0, 0.3) },
             snow,
             town_threshold: 0.14,
+            zebras: rng.chance(0.6),
             blocks: Vec::new(),
         };
         let (nu, nv) = (layout.town.us.len() - 1, layout.town.vs.len() - 1);
@@ -561,6 +564,9 @@ impl Layout {
                 return if b.abs() < half { At { g: Ground::Rail, a, b, e: half, id: 0, kind: 0 } } else { plain(Ground::Gravel, 3) };
             }
         }
+        if x.abs() > FAR_LAYOUT || y.abs() > FAR_LAYOUT {
+            return self.far_ground(x, y);
+        }
         // Town.
         let (u, v) = self.town.local(x, y);
         let cell = self.town.cell(u, v);
@@ -587,14 +593,37 @@ impl Layout {
                 if pick_u { (du, ku, su.unwrap_or((9.0, 2.5)), v, if du0 < du1 { cell.u0 } else { cell.u1 }) } else { (dv, kv, sv.unwrap_or((9.0, 2.5)), u, if dv0 < dv1 { cell.v0 } else { cell.v1 }) };
             let signed = if pick_u { u - line } else { v - line };
             let crossing = su.is_some_and(|(wu, _)| du < wu / 2.0) && sv.is_some_and(|(wv, _)| dv < wv / 2.0);
+            // A zebra crossing where a street's asphalt meets the pavement band of the street across.
+            let zebra = match (pick_u, su, sv) {
+                (true, Some(_), Some((wv, side))) => dv >= wv / 2.0 + 0.3 && dv < wv / 2.0 + side.min(3.5),
+                (false, Some((wu, side)), Some(_)) => du >= wu / 2.0 + 0.3 && du < wu / 2.0 + side.min(3.5),
+                _ => false,
+            };
             let g = if d < w / 2.0 || crossing { Ground::Road } else { Ground::Sidewalk };
             let id = if pick_u { cell.i as u32 * 2 } else { cell.j as u32 * 2 + 1 };
-            return At { g, a: along, b: signed, e: w / 2.0, id, kind: k + if crossing { 10 } else { 0 } };
+            let kind = k + if crossing { 10 } else if zebra && g == Ground::Road && self.zebras { 20 } else { 0 };
+            return At { g, a: along, b: signed, e: w / 2.0, id, kind };
         }
         if let Some(block) = here {
             return self.block_ground(block, &cell, u, v, x, y);
         }
         self.country_ground(x, y)
+    }
+
+    /// Beyond the grids: a patchwork of fields and meadows, and forests by the forest mask.
+    fn far_ground(&self, x: f64, y: f64) -> At {
+        if self.forest_at(x, y, false) > 0.0 {
+            return At { g: Ground::ForestFloor, a: x, b: y, e: 0.0, id: 1, kind: 0 };
+        }
+        let (u, v) = self.country.local(x, y);
+        let (i, j) = ((u / 190.0).floor() as i32, (v / 150.0).floor() as i32);
+        let id = hash(self.seed ^ 0xFA2, i, j);
+        let g = match h1(id, 1) {
+            r if r < 0.55 => Ground::Crop,
+            r if r < 0.85 => Ground::Meadow,
+            _ => Ground::Soil,
+        };
+        At { g, a: u, b: v, e: 0.0, id, kind: (id % 7) as u8 }
     }
 
     fn block_ground(&self, block: Block, cell: &Cell, u: f64, v: f64, x: f64, y: f64) -> At {
@@ -671,6 +700,9 @@ impl Layout {
         }
     }
 }
+
+/// Beyond this (|x| or |y|, metres) the ground is a generic far patchwork.
+pub const FAR_LAYOUT: f64 = 2900.0;
 
 /// Urbanity below which terrain keeps all its relief.
 pub fn flatten(u: f64) -> f64 {

@@ -72,6 +72,12 @@ pub fn ground(pal: &Palette, tex: u32, at: &At, x: f64, y: f64, fp: f64) -> (V3,
             let speck = if vis(0.08, fp) > 0.0 { (h01(id, 1, 2) - 0.5) * 0.4 * vis(0.08, fp) + 0.1 * (d1 - 0.5) } else { 0.0 };
             vary(pal.gravel, 1.0 + k * (0.3 * n(14, 20.0, 3) + speck))
         }
+        Ground::ForestFloor if at.kind == super::shade::FAR_CANOPY => {
+            // A distant canopy: crowns a few metres across, their shade varying over tens of metres.
+            let crowns = fbm_lod(s ^ 23, x, y, 5.0, 3, fp);
+            let base = mix(pal.foliage[0], pal.conifer, fbm_lod(s ^ 24, x, y, 150.0, 2, fp));
+            vary(base, 1.0 + k * (0.7 * (crowns - 0.5) + 0.3 * n(25, 60.0, 3)))
+        }
         Ground::ForestFloor => vary(pal.forest_floor, 1.0 + k * (0.6 * n(15, 6.0, 4))),
         Ground::Road => road(pal, s, at, x, y, fp),
         Ground::Sidewalk => {
@@ -124,10 +130,16 @@ fn road(pal: &Palette, s: u32, at: &At, x: f64, y: f64, fp: f64) -> V3 {
     let crack = (1.0 - super::math::smooth(0.0, 0.04, d2 - d1)) * vis(0.3, fp) * 0.3;
     c = scale(c, 1.0 - crack + 0.1 * (fbm_lod(s ^ 32, x, y, 1.0, 3, fp) - 0.5));
     let e = at.e;
-    let crossing = at.kind >= 10;
+    let crossing = (10..20).contains(&at.kind);
     let kind = at.kind % 10;
     if crossing {
         return c;
+    }
+    if at.kind >= 20 {
+        // Zebra bars, parallel to the traffic, half a metre wide.
+        let bars = stripes(at.b, 1.0, 0.5, fp);
+        let worn = 0.7 + 0.3 * fbm_lod(s ^ 34, x, y, 2.0, 2, fp);
+        return mix(c, pal.marking, bars * worn);
     }
     // Tyre tracks: slightly darker bands in each lane.
     let lane = e / 2.0;
@@ -145,11 +157,6 @@ fn road(pal: &Palette, s: u32, at: &At, x: f64, y: f64, fp: f64) -> V3 {
             let dash = stripes(at.a, 6.0, 0.5, fp);
             paint += band(at.b, 0.07, fp) * dash;
         }
-    }
-    // Zebra crossings just outside the junctions (town streets).
-    if kind <= 1 && h1(at.id, 9) < 0.5 {
-        let from_end = at.a.rem_euclid(1000.0);
-        let _ = from_end;
     }
     let worn = 0.6 + 0.4 * fbm_lod(s ^ 33, x, y, 3.0, 2, fp);
     mix(c, pal.marking, (paint * worn).min(1.0))

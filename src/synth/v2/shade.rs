@@ -33,6 +33,9 @@ pub struct Hit {
     pub what: What,
 }
 
+/// `At::kind` of forest floor standing in for a distant canopy.
+pub const FAR_CANOPY: u8 = 99;
+
 /// Farthest a ray looks.
 pub const FAR: f64 = 60_000.0;
 
@@ -47,9 +50,14 @@ pub fn cast(scene: &Scene, o: V3, d: V3) -> Hit {
     match tg {
         Some(t) => {
             let p = add(o, scale(d, t));
-            let at = scene.layout.ground(p[0], p[1]);
+            let mut at = scene.layout.ground(p[0], p[1]);
             // Water lies level (the paper's rule: water is H).
             let n = if at.g == Ground::Water { [0.0, 0.0, 1.0] } else { scene.terrain.normal(p[0], p[1]) };
+            // Forest beyond the objects' range is drawn as canopy texture on the ground: it is
+            // vegetation, and (so it never reads as landable) its label normal is a canopy's.
+            if at.g == Ground::ForestFloor && (p[0] - o[0]).hypot(p[1] - o[1]) > super::scene::OBJECT_RANGE - 60.0 {
+                at.kind = FAR_CANOPY;
+            }
             Hit { t, p, n, what: What::Ground(at) }
         }
         None => Hit { t: f64::INFINITY, p: o, n: [0.0; 3], what: What::Sky },
@@ -60,6 +68,7 @@ pub fn cast(scene: &Scene, o: V3, d: V3) -> Hit {
 pub fn semantic(scene: &Scene, hit: &Hit) -> u8 {
     match hit.what {
         What::Sky => sem::SKY,
+        What::Ground(at) if at.kind == FAR_CANOPY => sem::VEGETATION,
         What::Ground(at) => at.g.semantic(),
         What::Part(i) => {
             let part = &scene.objects.parts[i as usize];
@@ -71,6 +80,11 @@ pub fn semantic(scene: &Scene, hit: &Hit) -> u8 {
 /// The normal the labels use: a crown's is its surface bent by foliage clumps a few tens of
 /// centimetres across (so by the labelling rule a tree is O, irregular, not H at its top).
 pub fn label_normal(scene: &Scene, hit: &Hit) -> V3 {
+    if let What::Ground(at) = hit.what {
+        if at.kind == FAR_CANOPY {
+            return foliage_normal(0xCA40, hit.p, hit.n);
+        }
+    }
     if let What::Part(i) = hit.what {
         let part = &scene.objects.parts[i as usize];
         if part.mat == super::objects::Mat::Foliage {

@@ -25,6 +25,8 @@ pub struct Terrain {
     pub far: f64,
     /// Water surface height.
     pub level: f64,
+    /// Distant hills beyond the grid: height scale (0 = a level far plane), feature size, seed.
+    hills: (f64, f64, u32),
 }
 
 impl Terrain {
@@ -67,26 +69,48 @@ impl Terrain {
                 slope = slope.max(((h[j * n + i + 1] - z).abs().max((h[(j + 1) * n + i] - z).abs())) as f64 / STEP);
             }
         }
-        Terrain { n, h, range: (lo, hi), slope: slope * 1.5 + 0.01, far, level }
+        // Distant hills or mountains on the horizon in 60 % of scenes.
+        let far_hills = if rng.chance(0.6) { ((rng.range(20f64.ln(), 600f64.ln())).exp(), rng.range(2500.0, 7000.0), rng.bits() as u32) } else { (0.0, 1.0, 0) };
+        Terrain { n, h, range: (lo, hi), slope: slope * 1.5 + 0.01, far, level, hills: far_hills }
     }
 
     /// Level terrain at height 0 everywhere (tests).
     pub fn flat() -> Terrain {
         let n = 2;
-        Terrain { n, h: vec![0.0; 4], range: (0.0, 0.0), slope: 0.0, far: 0.0, level: -100.0 }
+        Terrain { n, h: vec![0.0; 4], range: (0.0, 0.0), slope: 0.0, far: 0.0, level: -100.0, hills: (0.0, 1.0, 0) }
+    }
+
+    /// Height of the far terrain (beyond the grid) at (x, y).
+    pub fn far_height(&self, x: f64, y: f64) -> f64 {
+        let (a, size, seed) = self.hills;
+        if a == 0.0 {
+            return self.far;
+        }
+        let r = (x * x + y * y).sqrt();
+        let ramp = smooth(2500.0, 9000.0, r);
+        if ramp == 0.0 {
+            return self.far;
+        }
+        self.far + a * ramp * ((fbm(seed, x, y, size, 4) - 0.38) * 2.5).max(0.0)
+    }
+
+    /// A bound on the far terrain's slope.
+    fn far_slope(&self) -> f64 {
+        let (a, size, _) = self.hills;
+        a * 2.5 * 4.0 / size + a / 4000.0 + 1e-3
     }
 
     /// Height at (x, y).
     #[inline]
     pub fn height(&self, x: f64, y: f64) -> f64 {
         if self.n == 2 {
-            return self.far;
+            return self.far_height(x, y);
         }
         let gx = (x + TERRAIN_HALF) / STEP;
         let gy = (y + TERRAIN_HALF) / STEP;
         let m = (self.n - 1) as f64;
         if !(0.0..m).contains(&gx) || !(0.0..m).contains(&gy) {
-            return self.far;
+            return self.far_height(x, y);
         }
         let (i, j) = (gx as usize, gy as usize);
         let (fx, fy) = (gx - i as f64, gy - j as f64);
@@ -108,9 +132,9 @@ impl Terrain {
         norm([-dx, -dy, 1.0])
     }
 
-    /// The first crossing of the ground along `o + t d`, t < t_max: its parameter.
+    /// The first crossing of the ground along `o + t d`, t < t_max (the far terrain is met at
+    /// any distance): its parameter.
     pub fn trace(&self, o: V3, d: V3, t_max: f64) -> Option<f64> {
-        let horiz = (d[0] * d[0] + d[1] * d[1]).sqrt();
         // Leaving the grid's square.
         let exit = {
             let mut e = f64::INFINITY;
@@ -122,15 +146,22 @@ impl Terrain {
             }
             e.max(0.0)
         };
+        if let Some(t) = self.trace_grid(o, d, exit.min(t_max)) {
+            return Some(t);
+        }
+        self.trace_far(o, d, exit)
+    }
+
+    fn trace_grid(&self, o: V3, d: V3, limit: f64) -> Option<f64> {
+        let horiz = (d[0] * d[0] + d[1] * d[1]).sqrt();
         let (lo, hi) = self.range;
         let mut t = 0.0;
         if o[2] > hi {
             if d[2] >= 0.0 {
-                return self.far_plane(o, d, t_max, exit);
+                return None;
             }
             t = (o[2] - hi) / -d[2];
         }
-        let limit = exit.min(t_max);
         let rate = self.slope * horiz - d[2];
         let mut iterations = 0;
         while t < limit {
@@ -141,25 +172,45 @@ impl Terrain {
                 return Some(t);
             }
             if rate <= 1e-9 || (p[2] > hi && d[2] >= 0.0) || (p[2] < lo - 1.0) {
-                break;
+                return None;
             }
             t += (gap / rate).max(0.01 + 2e-4 * t);
             iterations += 1;
             if iterations > 2000 {
-                break;
+                return None;
             }
         }
-        self.far_plane(o, d, t_max, exit)
+        None
     }
 
-    fn far_plane(&self, o: V3, d: V3, t_max: f64, exit: f64) -> Option<f64> {
-        if d[2] >= 0.0 {
-            // Below the far plane past the grid's edge (a valley looking up at the far ground).
-            return (o[2] + d[2] * exit < self.far && exit < t_max).then_some(exit);
+    /// Beyond the grid: the level far plane, or the distant hills marched with slope-bounded steps.
+    fn trace_far(&self, o: V3, d: V3, exit: f64) -> Option<f64> {
+        let p = [o[0] + d[0] * exit, o[1] + d[1] * exit, o[2] + d[2] * exit];
+        if p[2] < self.far_height(p[0], p[1]) {
+            // Below the far ground past the grid's edge (a valley looking up at it).
+            return Some(exit);
         }
-        // The far plane runs to the horizon: every ray below it meets the ground, however far.
-        let _ = t_max;
-        let t = (self.far - o[2]) / d[2];
-        Some(t.max(exit))
+        let plane = || if d[2] < 0.0 { Some(((self.far - o[2]) / d[2]).max(exit)) } else { None };
+        let (a, _, _) = self.hills;
+        if a == 0.0 {
+            return plane();
+        }
+        let top = self.far + a * 1.6;
+        let horiz = (d[0] * d[0] + d[1] * d[1]).sqrt();
+        let rate = self.far_slope() * horiz - d[2];
+        let mut t = exit;
+        for _ in 0..400 {
+            let p = [o[0] + d[0] * t, o[1] + d[1] * t, o[2] + d[2] * t];
+            let gap = p[2] - self.far_height(p[0], p[1]);
+            if gap <= 0.05 + 1e-4 * t {
+                return Some(t);
+            }
+            if rate <= 1e-9 || (p[2] > top && d[2] >= 0.0) || t > 300_000.0 {
+                return plane();
+            }
+            t += (gap / rate).max(0.5 + 1e-3 * t);
+        }
+        plane().or(Some(t))
     }
+
 }
