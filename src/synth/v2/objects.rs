@@ -197,6 +197,11 @@ impl Objects {
 
     /// The nearest part along `o + t d` with `t` in (t_min, t_max).
     pub fn trace(&self, o: V3, d: V3, t_min: f64, t_max: f64) -> Option<ObjHit> {
+        self.walk(o, d, t_min, t_max, false)
+    }
+
+    /// Walks the grid along the ray; `any`: stop at the first hit found, nearest or not.
+    fn walk(&self, o: V3, d: V3, t_min: f64, t_max: f64, any: bool) -> Option<ObjHit> {
         if self.nx == 0 {
             return None;
         }
@@ -244,6 +249,9 @@ impl Objects {
                             if th > t_min && th < best_t {
                                 best_t = th;
                                 best = Some(ObjHit { t: th, normal: n, part: pi });
+                                if any {
+                                    return best;
+                                }
                             }
                         }
                     }
@@ -312,6 +320,6 @@ impl Objects {
 
     /// True when anything blocks `o + t d` for t in (t_min, t_max) (shadow rays).
     pub fn occluded(&self, o: V3, d: V3, t_min: f64, t_max: f64) -> bool {
-        self.trace(o, d, t_min, t_max).is_some()
+        self.walk(o, d, t_min, t_max, true).is_some()
     }
 }

@@ -143,7 +143,8 @@ pub fn shade(scene: &Scene, eye: V3, dir: V3, hit: &Hit, px: u32, pix: f64) -> V
         water_colour(scene, eye, dir, p, &at, fp, px)
     } else {
         let sun = sun_light(scene, p, hit.n, ns, px);
-        let sky = scale(light.sky_rgb, (0.55 + 0.45 * ns[2]) * fin.ao);
+        let open = occlusion(scene, p, hit.n, px);
+        let sky = scale(light.sky_rgb, (0.55 + 0.45 * ns[2]) * fin.ao * open);
         let mut c = mul(albedo, add(sun, sky));
         if fin.gloss > 0.0 {
             let r = sub(dir, scale(ns, 2.0 * dot(dir, ns)));
@@ -157,6 +158,25 @@ pub fn shade(scene: &Scene, eye: V3, dir: V3, hit: &Hit, px: u32, pix: f64) -> V
     };
     let (air, keep) = light.haze(dir, dist);
     mix(air, colour, keep)
+}
+
+/// How open the sky is above a point (ambient occlusion): a short ray into the hemisphere around
+/// the normal, jittered per pixel; blocked within 6 m, it halves the sky light.
+fn occlusion(scene: &Scene, p: V3, n: V3, px: u32) -> f64 {
+    let o = add(p, scale(n, 0.03));
+    let t1 = super::shapes::tangent(n);
+    let t2 = super::math::cross(n, t1);
+    let mut open = 1.0;
+    for k in 0..1u32 {
+        // A cosine-weighted direction.
+        let (u1, u2) = (h01(px, 5 + k as i32, 6), h01(px, 7, 8 + k as i32));
+        let (r, a) = (u1.sqrt(), u2 * std::f64::consts::TAU);
+        let d = add(scale(n, (1.0 - u1).sqrt()), add(scale(t1, r * a.cos()), scale(t2, r * a.sin())));
+        if scene.objects.occluded(o, d, 1e-4, 6.0) {
+            open -= 0.5;
+        }
+    }
+    open
 }
 
 /// Direct sun at a point: the cosine term, soft shadows from the objects (the sun direction
