@@ -45,9 +45,13 @@ fn flat_depth(altitude: f64, tilt: f64, roll: f64, u: f64, v: f64) -> f64 {
 #[test]
 fn depth_on_level_ground_is_the_pinhole_geometry_with_roll_and_nadir() {
     let (h, w) = (40, 56);
-    for (altitude, tilt, heading, roll, hfov) in
-        [(30.0, 0.0, 0.0, 0.0, 60.0), (120.0, 0.0, 77.0, 9.0, 85.0), (60.0, 45.0, 123.0, -10.0, 62.0), (15.0, 70.0, 300.0, 6.0, 90.0), (250.0, 80.0, 10.0, -4.0, 50.0)]
-    {
+    for (altitude, tilt, heading, roll, hfov) in [
+        (30.0, 0.0, 0.0, 0.0, 60.0),
+        (120.0, 0.0, 77.0, 9.0, 85.0),
+        (60.0, 45.0, 123.0, -10.0, 62.0),
+        (15.0, 70.0, 300.0, 6.0, 90.0),
+        (250.0, 80.0, 10.0, -4.0, 50.0),
+    ] {
         let mut scene = Scene::flat(11);
         let view = View { altitude, tilt_deg: tilt, heading_deg: heading, hfov_deg: hfov, roll_deg: roll };
         let cam = posed([5.0, -3.0, altitude], (h, w), &view);
@@ -64,7 +68,10 @@ fn depth_on_level_ground_is_the_pinhole_geometry_with_roll_and_nadir() {
                     assert!((got - want).abs() <= 1e-4 * want, "({y}, {x}) tilt {tilt} roll {roll}: depth {got}, geometry {want}");
                     assert_ne!(f.semantic[i], sem::SKY);
                 } else if want.is_finite() {
-                    assert!(got <= DEPTH_CAP as f64 && (got - want.min(DEPTH_CAP as f64)).abs() <= 1e-3 * want.min(1e5), "({y}, {x}): {got} vs {want}");
+                    assert!(
+                        got <= DEPTH_CAP as f64 && (got - want.min(DEPTH_CAP as f64)).abs() <= 1e-3 * want.min(1e5),
+                        "({y}, {x}): {got} vs {want}"
+                    );
                 } else {
                     // Above the horizon: sky.
                     assert_eq!((f.semantic[i], f.hvo[i], f.depth[i]), (sem::SKY, O, DEPTH_CAP), "({y}, {x}) tilt {tilt}");
@@ -104,7 +111,13 @@ fn sky_is_o_at_the_depth_cap_and_only_above_the_horizon() {
 fn labels_of_a_known_building_walls_v_roof_h_ground_h() {
     let mut scene = Scene::flat(5);
     // 40 x 30 m, 24 m tall, centred 60 m ahead along x.
-    scene.objects.single(Shape::Box { x: 60.0, y: 0.0, ha: 20.0, hb: 15.0, c: 1.0, s: 0.0, z0: -1.0, z1: 24.0 }, Mat::Building, [0.5; 3], 7, 3.0);
+    scene.objects.single(
+        Shape::Box { x: 60.0, y: 0.0, ha: 20.0, hb: 15.0, c: 1.0, s: 0.0, z0: -1.0, z1: 24.0 },
+        Mat::Building,
+        [0.5; 3],
+        7,
+        3.0,
+    );
     let (h, w) = (96, 128);
     let view = View { altitude: 40.0, tilt_deg: 60.0, heading_deg: 0.0, hfov_deg: 70.0, roll_deg: 0.0 };
     let cam = posed([0.0, 0.0, 40.0], (h, w), &view);
@@ -245,10 +258,13 @@ fn the_cli_writes_v2_sets_in_ranges() {
         let bytes = std::fs::read(dir.join("depth").join(format!("{name}.npy"))).unwrap();
         let depth: Vec<f32> = npyz::NpyFile::new(&bytes[..]).unwrap().into_vec().unwrap();
         assert!(depth.iter().all(|d| d.is_finite() && *d > 0.0 && *d <= DEPTH_CAP));
-        let cam: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("camera").join(format!("{name}.json"))).unwrap()).unwrap();
+        let cam: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(dir.join("camera").join(format!("{name}.json"))).unwrap()).unwrap();
         assert!(cam["roll_deg"].as_f64().is_some());
     }
-    for (args, message) in [(vec!["--range", "2..9"], "must be a non-empty part of 0..3"), (vec!["--generator", "v3"], "generator must be v1 or v2")] {
+    for (args, message) in
+        [(vec!["--range", "2..9"], "must be a non-empty part of 0..3"), (vec!["--generator", "v3"], "generator must be v1 or v2")]
+    {
         let o = run(&args);
         assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains(message), "{}", String::from_utf8_lossy(&o.stderr));
     }
@@ -260,7 +276,21 @@ fn the_cli_writes_v2_sets_in_ranges() {
 fn the_cli_v1_generator_is_the_old_world() {
     let dir = std::env::temp_dir().join(format!("safeuav-synth-v1-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let o = safeuav(&["synth", "--out", dir.to_str().unwrap(), "--count", "1", "--size", "48x64", "--seed", "9", "--split", "val", "--generator", "v1"]);
+    let o = safeuav(&[
+        "synth",
+        "--out",
+        dir.to_str().unwrap(),
+        "--count",
+        "1",
+        "--size",
+        "48x64",
+        "--seed",
+        "9",
+        "--split",
+        "val",
+        "--generator",
+        "v1",
+    ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let f = safeuav::synth::render(safeuav::synth::frame_seed(9, safeuav::synth::Split::Val, 0), 48, 64);
     let rgb = image::open(dir.join("rgb/val_000000.png")).unwrap().into_rgb8().into_raw();

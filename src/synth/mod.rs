@@ -128,4 +128,3 @@ pub fn render_with(world: &World, camera: &Camera, height: usize, width: usize, 
     let hvo = labels::hvo(&theta, height, width);
     SynthFrame { height, width, rgb, depth, hvo, semantic: Vec::new(), camera: *camera }
 }
-

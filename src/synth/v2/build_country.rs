@@ -23,8 +23,10 @@ pub fn build(ctx: &mut Ctx) {
         for i in i0..i1 {
             let cell = g.cell_at(i, j);
             let corners = [(cell.u0, cell.v0), (cell.u1, cell.v0), (cell.u0, cell.v1), (cell.u1, cell.v1)].map(|(u, v)| g.world(u, v));
-            let lo = [corners.iter().map(|p| p.0).fold(f64::MAX, f64::min) - 5.0, corners.iter().map(|p| p.1).fold(f64::MAX, f64::min) - 5.0];
-            let hi = [corners.iter().map(|p| p.0).fold(f64::MIN, f64::max) + 5.0, corners.iter().map(|p| p.1).fold(f64::MIN, f64::max) + 5.0];
+            let lo =
+                [corners.iter().map(|p| p.0).fold(f64::MAX, f64::min) - 5.0, corners.iter().map(|p| p.1).fold(f64::MAX, f64::min) - 5.0];
+            let hi =
+                [corners.iter().map(|p| p.0).fold(f64::MIN, f64::max) + 5.0, corners.iter().map(|p| p.1).fold(f64::MIN, f64::max) + 5.0];
             if !ctx.needed(lo, hi, 25.0) {
                 continue;
             }
@@ -81,7 +83,11 @@ pub fn build(ctx: &mut Ctx) {
                             continue;
                         }
                         let barn = h1(sd, 3) < 0.6;
-                        let (ha, hb) = if barn { (8.0 + 10.0 * h1(sd, 4), 6.0 + 5.0 * h1(sd, 5)) } else { (5.0 + 2.0 * h1(sd, 4), 4.0 + 1.5 * h1(sd, 5)) };
+                        let (ha, hb) = if barn {
+                            (8.0 + 10.0 * h1(sd, 4), 6.0 + 5.0 * h1(sd, 5))
+                        } else {
+                            (5.0 + 2.0 * h1(sd, 4), 4.0 + 1.5 * h1(sd, 5))
+                        };
                         let height = if barn { 5.0 + 3.0 * h1(sd, 6) } else { 5.8 };
                         let rise = hb * (0.4 + 0.4 * h1(sd, 7));
                         building(ctx, (x, y), (ha, hb), (c, s), height, if barn { height } else { 2.9 }, Roof::Gable(rise), sd, false);
@@ -90,7 +96,13 @@ pub fn build(ctx: &mut Ctx) {
                         let (x, y) = at(ctx, ca + 25.0, cb - 12.0);
                         if !ctx.wet(x, y) {
                             let z = ctx.z(x, y);
-                            ctx.objs.single(super::shapes::Shape::Cylinder { x, y, r: 3.0, z0: z - 0.5, z1: z + 14.0 }, super::objects::Mat::Other, [0.5, 0.5, 0.5], id, 0.0);
+                            ctx.objs.single(
+                                super::shapes::Shape::Cylinder { x, y, r: 3.0, z0: z - 0.5, z1: z + 14.0 },
+                                super::objects::Mat::Other,
+                                [0.5, 0.5, 0.5],
+                                id,
+                                0.0,
+                            );
                         }
                     }
                     let (x, y) = at(ctx, ca - 10.0, cb + 14.0);
@@ -165,7 +177,12 @@ fn edge(ctx: &mut Ctx, id: u32, kind: u8, const_u: bool, pos: f64, t0: f64, t1: 
                 if h1(s, 2) < 0.15 {
                     let (x, y) = at(t + 10.0, if h1(s, 3) < 0.5 { 1.6 } else { -1.6 });
                     if ctx.layout.ground(x, y).g == Ground::Road {
-                        let (dx, dy) = if const_u { let (c, sn) = g.axis(); (-sn, c) } else { g.axis() };
+                        let (dx, dy) = if const_u {
+                            let (c, sn) = g.axis();
+                            (-sn, c)
+                        } else {
+                            g.axis()
+                        };
                         vehicle(ctx, x, y, (dx, dy), if h1(s, 4) < 0.2 { Vehicle::Truck } else { Vehicle::Car }, s);
                     }
                 }

@@ -248,11 +248,25 @@ fn city(ctx: &mut Ctx, b: &BlockCtx, top: f64) {
         for k in 0..parts {
             let s = hash(id, n as i32, k as i32);
             let (t0, t1) = (k as f64 / parts as f64, (k + 1) as f64 / parts as f64);
-            let q = if along_a { [lerp(r[0], r[1], t0), lerp(r[0], r[1], t1), r[2], r[3]] } else { [r[0], r[1], lerp(r[2], r[3], t0), lerp(r[2], r[3], t1)] };
+            let q = if along_a {
+                [lerp(r[0], r[1], t0), lerp(r[0], r[1], t1), r[2], r[3]]
+            } else {
+                [r[0], r[1], lerp(r[2], r[3], t0), lerp(r[2], r[3], t1)]
+            };
             let (x, y) = b.p(ctx, 0.5 * (q[0] + q[1]), 0.5 * (q[2] + q[3]));
             let storeys = (top / storey * (0.6 + 0.4 * h1(s, 1))).round().max(3.0);
             let roof = if h1(s, 3) < 0.12 { Roof::Hip(3.0 + 2.0 * h1(s, 4)) } else { flat(s) };
-            building(ctx, (x, y), (0.5 * (q[1] - q[0]) - 0.05, 0.5 * (q[3] - q[2]) - 0.05), b.axis, storeys * storey, storey, roof, s, h1(s, 2) < 0.35);
+            building(
+                ctx,
+                (x, y),
+                (0.5 * (q[1] - q[0]) - 0.05, 0.5 * (q[3] - q[2]) - 0.05),
+                b.axis,
+                storeys * storey,
+                storey,
+                roof,
+                s,
+                h1(s, 2) < 0.35,
+            );
         }
     }
     if courtyard && h1(id, 50) < 0.7 {
@@ -320,7 +334,10 @@ fn suburb(ctx: &mut Ctx, b: &BlockCtx) {
         let rect = lot.rect;
         for k in 0..(h1(s, 10) * 4.0) as u32 {
             let t = hash(s, k as i32, 11);
-            let (ta, tb) = (lerp(rect[0] + 1.5, rect[1] - 1.5, h1(t, 1)), if lot.front_high { lerp(rect[2] + 1.5, rect[2] + 6.0, h1(t, 2)) } else { lerp(rect[3] - 6.0, rect[3] - 1.5, h1(t, 2)) });
+            let (ta, tb) = (
+                lerp(rect[0] + 1.5, rect[1] - 1.5, h1(t, 1)),
+                if lot.front_high { lerp(rect[2] + 1.5, rect[2] + 6.0, h1(t, 2)) } else { lerp(rect[3] - 6.0, rect[3] - 1.5, h1(t, 2)) },
+            );
             let (ta, tb) = if lot.swap { (tb, ta) } else { (ta, tb) };
             let (x, y) = b.p(ctx, ta, tb);
             let conifer = h1(t, 3) < 0.25;
@@ -337,7 +354,8 @@ fn suburb(ctx: &mut Ctx, b: &BlockCtx) {
             fence(ctx, p0, p1, 1.0 + 0.8 * h1(s, 13), s);
         }
         if h1(s, 14) < 0.05 {
-            let (x, y) = b.p(ctx, if lot.swap { rect[2] + 3.0 } else { rect[0] + 3.0 }, if lot.swap { rect[0] + 3.0 } else { rect[2] + 3.0 });
+            let (x, y) =
+                b.p(ctx, if lot.swap { rect[2] + 3.0 } else { rect[0] + 3.0 }, if lot.swap { rect[0] + 3.0 } else { rect[2] + 3.0 });
             person(ctx, x, y, s ^ 9);
         }
     }
@@ -357,7 +375,13 @@ fn industrial(ctx: &mut Ctx, b: &BlockCtx) {
         }
         let (x, y) = b.p(ctx, 0.5 * (a0 + a1), 0.5 * (b0 + b1));
         let height = 7.0 + 9.0 * h1(s, 2);
-        let roof = if h1(s, 3) < 0.3 { Roof::Shed(2.0) } else if h1(s, 3) < 0.45 { Roof::Gable(2.5) } else { Roof::Flat { parapet: 0.4, boxes: (h1(s, 4) * 6.0) as u32 } };
+        let roof = if h1(s, 3) < 0.3 {
+            Roof::Shed(2.0)
+        } else if h1(s, 3) < 0.45 {
+            Roof::Gable(2.5)
+        } else {
+            Roof::Flat { parapet: 0.4, boxes: (h1(s, 4) * 6.0) as u32 }
+        };
         building(ctx, (x, y), (0.5 * (a1 - a0), 0.5 * (b1 - b0)), b.axis, height, height, roof, s | 1, false);
     }
     // Tanks, containers, trucks in the yard (the strip left along b1).
@@ -374,13 +398,25 @@ fn industrial(ctx: &mut Ctx, b: &BlockCtx) {
                 let r = 3.0 + 5.0 * h1(s, 4);
                 let g = ctx.z(x, y);
                 let tint = mix(ctx.pal.metal, [0.7, 0.7, 0.68], 0.5);
-                ctx.objs.single(super::shapes::Shape::Cylinder { x, y, r, z0: g - 0.5, z1: g + 6.0 + 10.0 * h1(s, 5) }, super::objects::Mat::Other, tint, s, 0.0);
+                ctx.objs.single(
+                    super::shapes::Shape::Cylinder { x, y, r, z0: g - 0.5, z1: g + 6.0 + 10.0 * h1(s, 5) },
+                    super::objects::Mat::Other,
+                    tint,
+                    s,
+                    0.0,
+                );
             }
             1 => {
                 let g = ctx.z(x, y);
                 let tint = super::palette::pick(&ctx.pal.container, s);
                 let (c, sn) = b.axis;
-                ctx.objs.single(super::shapes::Shape::Box { x, y, ha: 6.1, hb: 1.22, c, s: sn, z0: g, z1: g + 2.6 }, super::objects::Mat::Other, tint, s, 2.0);
+                ctx.objs.single(
+                    super::shapes::Shape::Box { x, y, ha: 6.1, hb: 1.22, c, s: sn, z0: g, z1: g + 2.6 },
+                    super::objects::Mat::Other,
+                    tint,
+                    s,
+                    2.0,
+                );
             }
             _ => vehicle(ctx, x, y, b.axis, if h1(s, 6) < 0.6 { Vehicle::Truck } else { Vehicle::Van }, s),
         }
@@ -454,13 +490,35 @@ fn construction(ctx: &mut Ctx, b: &BlockCtx) {
     let yellow = [0.55, 0.4, 0.03];
     let a = h1(id, 103) * 6.28;
     ctx.objs.begin();
-    ctx.objs.push(super::shapes::Shape::Box { x, y, ha: 0.8, hb: 0.8, c: 1.0, s: 0.0, z0: g, z1: g + mast }, super::objects::Mat::Other, yellow, id, 3.0);
+    ctx.objs.push(
+        super::shapes::Shape::Box { x, y, ha: 0.8, hb: 0.8, c: 1.0, s: 0.0, z0: g, z1: g + mast },
+        super::objects::Mat::Other,
+        yellow,
+        id,
+        3.0,
+    );
     let (ex, ey) = (x + 35.0 * a.cos(), y + 35.0 * a.sin());
     let (bx, by) = (x - 10.0 * a.cos(), y - 10.0 * a.sin());
-    ctx.objs.push(super::shapes::Shape::Capsule { a: [bx, by, g + mast], b: [ex, ey, g + mast], r: 0.6 }, super::objects::Mat::Other, yellow, id, 3.0);
+    ctx.objs.push(
+        super::shapes::Shape::Capsule { a: [bx, by, g + mast], b: [ex, ey, g + mast], r: 0.6 },
+        super::objects::Mat::Other,
+        yellow,
+        id,
+        3.0,
+    );
     // A half-built shell and machines.
     let (sx, sy) = b.p(ctx, lerp(f.a0, f.a1, 0.7), lerp(f.b0, f.b1, 0.6));
-    building(ctx, (sx, sy), ((f.a1 - f.a0) * 0.18, (f.b1 - f.b0) * 0.18), b.axis, 3.0 + 9.0 * h1(id, 104), 3.0, Roof::Flat { parapet: 0.0, boxes: 0 }, id ^ 77, false);
+    building(
+        ctx,
+        (sx, sy),
+        ((f.a1 - f.a0) * 0.18, (f.b1 - f.b0) * 0.18),
+        b.axis,
+        3.0 + 9.0 * h1(id, 104),
+        3.0,
+        Roof::Flat { parapet: 0.0, boxes: 0 },
+        id ^ 77,
+        false,
+    );
     for k in 0..(2 + (h1(id, 105) * 4.0) as u32) {
         let s = hash(id, k as i32, 106);
         let (x, y) = b.p(ctx, lerp(f.a0 + 5.0, f.a1 - 5.0, h1(s, 1)), lerp(f.b0 + 5.0, f.b1 - 5.0, h1(s, 2)));
@@ -510,7 +568,12 @@ fn streets(ctx: &mut Ctx, b: &BlockCtx, block: Block) {
     let id = b.id;
     let busy = b.urban;
     // (kind of line, along-axis is a, position of the line in block coords, inward sign)
-    let sides = [(g.kv[cell.j], true, 0.0, 1.0), (g.kv[cell.j + 1], true, f.h, -1.0), (g.ku[cell.i], false, 0.0, 1.0), (g.ku[cell.i + 1], false, f.w, -1.0)];
+    let sides = [
+        (g.kv[cell.j], true, 0.0, 1.0),
+        (g.kv[cell.j + 1], true, f.h, -1.0),
+        (g.ku[cell.i], false, 0.0, 1.0),
+        (g.ku[cell.i + 1], false, f.w, -1.0),
+    ];
     for (n, &(kind, along_a, line, inward)) in sides.iter().enumerate() {
         let (w, side) = street_width(kind);
         let len = if along_a { f.w } else { f.h };
@@ -562,7 +625,15 @@ fn streets(ctx: &mut Ctx, b: &BlockCtx, block: Block) {
             if h1(s, 3) < 0.05 + 0.12 * busy {
                 let (x, y) = pt(ctx, t, w / 2.0 - lane - 1.1 - if kind == 1 { 1.8 } else { 1.4 });
                 let r = h1(s, 4);
-                let kind = if r < 0.05 { Vehicle::Bus } else if r < 0.12 { Vehicle::Truck } else if r < 0.2 { Vehicle::Van } else { Vehicle::Car };
+                let kind = if r < 0.05 {
+                    Vehicle::Bus
+                } else if r < 0.12 {
+                    Vehicle::Truck
+                } else if r < 0.2 {
+                    Vehicle::Van
+                } else {
+                    Vehicle::Car
+                };
                 vehicle(ctx, x, y, (-dir.0 * inward, -dir.1 * inward), kind, s);
             }
             t += 5.5 + 1.5 * h1(s, 5);

@@ -23,7 +23,11 @@ pub fn facade(pal: &Palette, part: &Part, p: V3, n: V3, fp: f64, wall: V3) -> (V
     let mut wall_c = scale(wall, 1.0 + 0.18 * (fbm_lod(seed ^ 50, along, z * 0.4, 5.0, 4, fp) - 0.5));
     if brick && vis(0.3, fp) > 0.0 {
         let course = 1.0 - stripes(z, 0.075, 0.85, fp) * 0.0 - (1.0 - stripes(z, 0.075, 0.85, fp)) * 0.25;
-        wall_c = scale(wall_c, course * (1.0 + 0.15 * (h01(hash(seed, (along / 0.24).floor() as i32, (z / 0.075).floor() as i32), 2, 2) - 0.5) * vis(0.25, fp)));
+        wall_c = scale(
+            wall_c,
+            course
+                * (1.0 + 0.15 * (h01(hash(seed, (along / 0.24).floor() as i32, (z / 0.075).floor() as i32), 2, 2) - 0.5) * vis(0.25, fp)),
+        );
     }
     let streaks = fbm_lod(seed ^ 51, along * 3.0, z * 0.08, 2.0, 2, fp);
     wall_c = scale(wall_c, 1.0 - 0.12 * smooth(0.55, 0.8, streaks) - 0.15 * (1.0 - (z / 4.0).clamp(0.0, 1.0)));

@@ -539,7 +539,12 @@ impl Layout {
     /// What the ground is at (x, y).
     pub fn ground(&self, x: f64, y: f64) -> At {
         let at = self.ground_base(x, y);
-        if self.snow > 0.0 && matches!(at.g, Ground::Grass | Ground::Meadow | Ground::Crop | Ground::Soil | Ground::ForestFloor | Ground::Gravel | Ground::Track) {
+        if self.snow > 0.0
+            && matches!(
+                at.g,
+                Ground::Grass | Ground::Meadow | Ground::Crop | Ground::Soil | Ground::ForestFloor | Ground::Gravel | Ground::Track
+            )
+        {
             let n = fbm(self.seed ^ 11, x, y, 40.0, 4);
             if n > 1.0 - self.snow * 0.75 {
                 return At { g: Ground::Snow, ..at };
@@ -573,8 +578,10 @@ impl Layout {
         let here = self.block(cell.i, cell.j);
         // The nearest line of each direction and the block across it.
         let (du0, du1, dv0, dv1) = (u - cell.u0, cell.u1 - u, v - cell.v0, cell.v1 - v);
-        let (du, ku, ni) = if du0 < du1 { (du0, self.town.ku[cell.i], cell.i.wrapping_sub(1)) } else { (du1, self.town.ku[cell.i + 1], cell.i + 1) };
-        let (dv, kv, nj) = if dv0 < dv1 { (dv0, self.town.kv[cell.j], cell.j.wrapping_sub(1)) } else { (dv1, self.town.kv[cell.j + 1], cell.j + 1) };
+        let (du, ku, ni) =
+            if du0 < du1 { (du0, self.town.ku[cell.i], cell.i.wrapping_sub(1)) } else { (du1, self.town.ku[cell.i + 1], cell.i + 1) };
+        let (dv, kv, nj) =
+            if dv0 < dv1 { (dv0, self.town.kv[cell.j], cell.j.wrapping_sub(1)) } else { (dv1, self.town.kv[cell.j + 1], cell.j + 1) };
         let street = |d: f64, k: u8, other: Option<Block>| -> Option<(f64, f64)> {
             let (w, side) = street_width(k);
             (d < w / 2.0 + side && (here.is_some() || other.is_some())).then_some((w, side))
@@ -589,8 +596,11 @@ impl Layout {
                 (Some(_), None) => true,
                 _ => false,
             };
-            let (d, k, (w, _), along, line) =
-                if pick_u { (du, ku, su.unwrap_or((9.0, 2.5)), v, if du0 < du1 { cell.u0 } else { cell.u1 }) } else { (dv, kv, sv.unwrap_or((9.0, 2.5)), u, if dv0 < dv1 { cell.v0 } else { cell.v1 }) };
+            let (d, k, (w, _), along, line) = if pick_u {
+                (du, ku, su.unwrap_or((9.0, 2.5)), v, if du0 < du1 { cell.u0 } else { cell.u1 })
+            } else {
+                (dv, kv, sv.unwrap_or((9.0, 2.5)), u, if dv0 < dv1 { cell.v0 } else { cell.v1 })
+            };
             let signed = if pick_u { u - line } else { v - line };
             let crossing = su.is_some_and(|(wu, _)| du < wu / 2.0) && sv.is_some_and(|(wv, _)| dv < wv / 2.0);
             // A zebra crossing where a street's asphalt meets the pavement band of the street across.
@@ -601,7 +611,13 @@ impl Layout {
             };
             let g = if d < w / 2.0 || crossing { Ground::Road } else { Ground::Sidewalk };
             let id = if pick_u { cell.i as u32 * 2 } else { cell.j as u32 * 2 + 1 };
-            let kind = k + if crossing { 10 } else if zebra && g == Ground::Road && self.zebras { 20 } else { 0 };
+            let kind = k + if crossing {
+                10
+            } else if zebra && g == Ground::Road && self.zebras {
+                20
+            } else {
+                0
+            };
             return At { g, a: along, b: signed, e: w / 2.0, id, kind };
         }
         if let Some(block) = here {
@@ -632,7 +648,11 @@ impl Layout {
         let at = |g: Ground| At { g, a, b, e: 0.0, id, kind: block as u8 };
         let (w, h) = (cell.u1 - cell.u0, cell.v1 - cell.v0);
         match block {
-            Block::City => at(if h1(id, 5) < 0.4 && (a - w / 2.0).abs() < w * 0.22 && (b - h / 2.0).abs() < h * 0.22 { Ground::Grass } else { Ground::Plaza }),
+            Block::City => at(if h1(id, 5) < 0.4 && (a - w / 2.0).abs() < w * 0.22 && (b - h / 2.0).abs() < h * 0.22 {
+                Ground::Grass
+            } else {
+                Ground::Plaza
+            }),
             Block::Apartments => at(if value(id, a / 9.0, b / 9.0) < 0.25 { Ground::Sidewalk } else { Ground::Grass }),
             Block::Suburb => {
                 let f = super::build_town::frame(self, cell);
@@ -689,7 +709,14 @@ impl Layout {
                 let (along, across, len) = if w > h { (b, a, w) } else { (a, b, h) };
                 let k = ((across / len) * strips as f64).floor().clamp(0.0, strips as f64 - 1.0) as u32;
                 let sid = hash(id, k as i32, 1);
-                At { g: if h1(sid, 8) < 0.12 { Ground::Soil } else { Ground::Crop }, a: along, b: across, e: 0.0, id: sid, kind: (sid % 7) as u8 }
+                At {
+                    g: if h1(sid, 8) < 0.12 { Ground::Soil } else { Ground::Crop },
+                    a: along,
+                    b: across,
+                    e: 0.0,
+                    id: sid,
+                    kind: (sid % 7) as u8,
+                }
             }
             Rural::Meadow | Rural::Orchard => At { g: Ground::Meadow, a, b, e: 0.0, id, kind: 0 },
             Rural::Soil => At { g: Ground::Soil, a: if w > h { b } else { a }, b: 0.0, e: 0.0, id, kind: 1 },

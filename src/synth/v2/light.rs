@@ -128,7 +128,11 @@ impl Light {
                 // Thicker cloud is darker underneath; sunward edges glow.
                 let thick = fbm(self.seed ^ 9, x, y, self.cloud_size * 0.4, 3);
                 let lit = if self.overcast { 1.0 } else { 0.75 + 0.4 * cs.max(0.0) - 0.3 * thick * dens };
-                let base = if self.overcast { scale(self.horizon, 0.95 + 0.1 * thick) } else { scale(add(scale(self.sun_rgb, 0.6), scale(self.sky_rgb, 0.6)), lit) };
+                let base = if self.overcast {
+                    scale(self.horizon, 0.95 + 0.1 * thick)
+                } else {
+                    scale(add(scale(self.sun_rgb, 0.6), scale(self.sky_rgb, 0.6)), lit)
+                };
                 c = mix(c, base, dens.min(1.0));
             }
         }

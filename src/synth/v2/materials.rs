@@ -242,7 +242,11 @@ pub fn part(pal: &Palette, part: &Part, p: V3, n: V3, fp: f64) -> (V3, u8, Finis
             let rel = crown_height(part, p);
             fin.ao = 0.4 + 0.6 * rel;
             // Conifers: branch whorls, darker towards the trunk side of each.
-            let whorls = if matches!(part.shape, Shape::Cone { .. }) { 0.75 + 0.25 * stripes(p[2] + 0.3 * value(seed, q0, q1), 0.7, 0.6, fp) } else { 1.0 };
+            let whorls = if matches!(part.shape, Shape::Cone { .. }) {
+                0.75 + 0.25 * stripes(p[2] + 0.3 * value(seed, q0, q1), 0.7, 0.6, fp)
+            } else {
+                1.0
+            };
             (vary(tint, whorls * cluster * (1.0 + pal.contrast * 0.8 * clump)), sem::VEGETATION, fin)
         }
         Mat::Trunk => (vary(tint, 1.0 + 0.3 * nz(9, 0.3, 2)), sem::VEGETATION, fin),
@@ -278,4 +282,3 @@ fn crown_height(part: &Part, p: V3) -> f64 {
         _ => 1.0,
     }
 }
-

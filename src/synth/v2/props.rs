@@ -24,7 +24,17 @@ pub enum Roof {
 /// A building on a yawed footprint: centre, half sizes along (c, s) and across, height of the
 /// walls above the highest ground under it, storey height.
 #[allow(clippy::too_many_arguments)]
-pub fn building(ctx: &mut Ctx, (x, y): (f64, f64), (ha, hb): (f64, f64), (c, s): (f64, f64), height: f64, storey: f64, roof: Roof, seed: u32, balconies: bool) {
+pub fn building(
+    ctx: &mut Ctx,
+    (x, y): (f64, f64),
+    (ha, hb): (f64, f64),
+    (c, s): (f64, f64),
+    height: f64,
+    storey: f64,
+    roof: Roof,
+    seed: u32,
+    balconies: bool,
+) {
     let corner = |sa: f64, sb: f64| (x + c * ha * sa - s * hb * sb, y + s * ha * sa + c * hb * sb);
     let pts = [corner(-1.0, -1.0), corner(1.0, -1.0), corner(-1.0, 1.0), corner(1.0, 1.0), (x, y)];
     if pts.iter().any(|&(px, py)| ctx.layout.water(px, py).0 < 1.0) {
@@ -59,9 +69,21 @@ pub fn building(ctx: &mut Ctx, (x, y): (f64, f64), (ha, hb): (f64, f64), (c, s):
                 let tall = 0.6 + 2.2 * h1(hk, 5);
                 let metal = ctx.pal.metal;
                 if h1(hk, 6) < 0.15 {
-                    ctx.objs.push(Shape::Cylinder { x: px, y: py, r: bw.min(bd) * 0.6, z0: eave, z1: eave + tall * 1.5 }, Mat::RoofBox, metal, hk, 0.0);
+                    ctx.objs.push(
+                        Shape::Cylinder { x: px, y: py, r: bw.min(bd) * 0.6, z0: eave, z1: eave + tall * 1.5 },
+                        Mat::RoofBox,
+                        metal,
+                        hk,
+                        0.0,
+                    );
                 } else {
-                    ctx.objs.push(Shape::Box { x: px, y: py, ha: bw * 0.5, hb: bd * 0.5, c, s, z0: eave, z1: eave + tall }, Mat::RoofBox, metal, hk, 0.0);
+                    ctx.objs.push(
+                        Shape::Box { x: px, y: py, ha: bw * 0.5, hb: bd * 0.5, c, s, z0: eave, z1: eave + tall },
+                        Mat::RoofBox,
+                        metal,
+                        hk,
+                        0.0,
+                    );
                 }
             }
         }
@@ -79,7 +101,13 @@ pub fn building(ctx: &mut Ctx, (x, y): (f64, f64), (ha, hb): (f64, f64), (c, s):
                 // A chimney.
                 let (da, db) = ((h1(seed, 13) - 0.5) * a, (h1(seed, 14) - 0.5) * b * 0.5);
                 let (px, py) = (x + cc * da - ss * db, y + ss * da + cc * db);
-                ctx.objs.push(Shape::Box { x: px, y: py, ha: 0.35, hb: 0.35, c, s, z0: eave, z1: eave + rise + 0.8 }, Mat::Building, wall, seed, storey);
+                ctx.objs.push(
+                    Shape::Box { x: px, y: py, ha: 0.35, hb: 0.35, c, s, z0: eave, z1: eave + rise + 0.8 },
+                    Mat::Building,
+                    wall,
+                    seed,
+                    storey,
+                );
             }
         }
     }
@@ -98,7 +126,13 @@ pub fn building(ctx: &mut Ctx, (x, y): (f64, f64), (ha, hb): (f64, f64), (c, s):
                 }
                 let off = side * (across + depth * 0.5);
                 let (px, py) = (x - ls * off, y + lc * off);
-                ctx.objs.push(Shape::Box { x: px, y: py, ha: w, hb: depth * 0.5, c: lc, s: ls, z0, z1: z0 + 1.05 }, Mat::Balcony, wall, seed ^ 7, 0.0);
+                ctx.objs.push(
+                    Shape::Box { x: px, y: py, ha: w, hb: depth * 0.5, c: lc, s: ls, z0, z1: z0 + 1.05 },
+                    Mat::Balcony,
+                    wall,
+                    seed ^ 7,
+                    0.0,
+                );
             }
         }
     }
@@ -121,7 +155,13 @@ pub fn tree(ctx: &mut Ctx, x: f64, y: f64, r: f64, top: f64, conifer: bool, tint
         let (ox, oy) = (0.15 * r * (h1(seed, 8) - 0.5), 0.15 * r * (h1(seed, 9) - 0.5));
         ctx.objs.push(Shape::Cone { x: x + ox, y: y + oy, z0: z0 + h * 0.42, r: r * 0.68, h: h * 0.58 }, Mat::Foliage, tint, seed ^ 1, 1.0);
         if trunk {
-            ctx.objs.push(Shape::Cylinder { x, y, r: 0.15 + 0.04 * r, z0: g - 0.3, z1: g + top - h + 0.2 }, Mat::Trunk, ctx.pal.trunk, seed, 0.0);
+            ctx.objs.push(
+                Shape::Cylinder { x, y, r: 0.15 + 0.04 * r, z0: g - 0.3, z1: g + top - h + 0.2 },
+                Mat::Trunk,
+                ctx.pal.trunk,
+                seed,
+                0.0,
+            );
         }
     } else {
         let rz = r * (0.75 + 0.35 * h1(seed, 3));
@@ -135,7 +175,13 @@ pub fn tree(ctx: &mut Ctx, x: f64, y: f64, r: f64, top: f64, conifer: bool, tint
                 let a = h1(seed, 31 + k) * std::f64::consts::TAU;
                 let (d, lr) = (r * (0.5 + 0.2 * h1(seed, 41 + k)), r * (0.4 + 0.2 * h1(seed, 51 + k)));
                 let lz = cz + rz * (h1(seed, 61 + k) * 0.6 - 0.2);
-                ctx.objs.push(Shape::Ellipsoid { c: [x + d * a.cos(), y + d * a.sin(), lz], r: lr, rz: lr * 0.85 }, Mat::Foliage, tint, seed ^ (k + 1), 0.0);
+                ctx.objs.push(
+                    Shape::Ellipsoid { c: [x + d * a.cos(), y + d * a.sin(), lz], r: lr, rz: lr * 0.85 },
+                    Mat::Foliage,
+                    tint,
+                    seed ^ (k + 1),
+                    0.0,
+                );
             }
         }
         if trunk {
@@ -187,7 +233,11 @@ pub fn vehicle(ctx: &mut Ctx, x: f64, y: f64, (c, s): (f64, f64), kind: Vehicle,
         return;
     }
     let g = ctx.z(x, y);
-    let colour = if kind == Vehicle::Bus { [[0.6, 0.55, 0.1], [0.5, 0.05, 0.04], [0.6, 0.6, 0.6]][(seed % 3) as usize] } else { pick(&ctx.pal.cars, seed) };
+    let colour = if kind == Vehicle::Bus {
+        [[0.6, 0.55, 0.1], [0.5, 0.05, 0.04], [0.6, 0.6, 0.6]][(seed % 3) as usize]
+    } else {
+        pick(&ctx.pal.cars, seed)
+    };
     let glass = ctx.pal.glass;
     ctx.objs.begin();
     match kind {
@@ -196,17 +246,35 @@ pub fn vehicle(ctx: &mut Ctx, x: f64, y: f64, (c, s): (f64, f64), kind: Vehicle,
             ctx.objs.push(Shape::Box { x, y, ha: l, hb: w, c, s, z0: g + 0.18, z1: g + 0.85 }, Mat::Vehicle, colour, seed, 0.0);
             let back = -0.2 * l;
             let (px, py) = (x + c * back, y + s * back);
-            ctx.objs.push(Shape::Frustum { x: px, y: py, ha: l * 0.55, hb: w - 0.05, c, s, z0: g + 0.85, z1: g + 1.45, inset: 0.32 }, Mat::VehicleGlass, colour, seed, 0.0);
+            ctx.objs.push(
+                Shape::Frustum { x: px, y: py, ha: l * 0.55, hb: w - 0.05, c, s, z0: g + 0.85, z1: g + 1.45, inset: 0.32 },
+                Mat::VehicleGlass,
+                colour,
+                seed,
+                0.0,
+            );
         }
         Vehicle::Van => {
             ctx.objs.push(Shape::Box { x, y, ha: 2.5, hb: 1.0, c, s, z0: g + 0.2, z1: g + 2.1 }, Mat::Vehicle, colour, seed, 0.0);
             let (px, py) = (x + c * 2.45, y + s * 2.45);
-            ctx.objs.push(Shape::Frustum { x: px, y: py, ha: 0.25, hb: 0.95, c, s, z0: g + 1.0, z1: g + 1.95, inset: 0.2 }, Mat::VehicleGlass, colour, seed, 0.0);
+            ctx.objs.push(
+                Shape::Frustum { x: px, y: py, ha: 0.25, hb: 0.95, c, s, z0: g + 1.0, z1: g + 1.95, inset: 0.2 },
+                Mat::VehicleGlass,
+                colour,
+                seed,
+                0.0,
+            );
         }
         Vehicle::Truck => {
             let l = 4.0 + 4.0 * h1(seed, 3);
             let (px, py) = (x - c * 1.3, y - s * 1.3);
-            ctx.objs.push(Shape::Box { x: px, y: py, ha: l, hb: 1.25, c, s, z0: g + 0.9, z1: g + 3.8 }, Mat::Vehicle, mix(colour, [0.8, 0.8, 0.8], 0.5), seed, 0.0);
+            ctx.objs.push(
+                Shape::Box { x: px, y: py, ha: l, hb: 1.25, c, s, z0: g + 0.9, z1: g + 3.8 },
+                Mat::Vehicle,
+                mix(colour, [0.8, 0.8, 0.8], 0.5),
+                seed,
+                0.0,
+            );
             let (qx, qy) = (x + c * (l - 0.2), y + s * (l - 0.2));
             ctx.objs.push(Shape::Box { x: qx, y: qy, ha: 1.1, hb: 1.2, c, s, z0: g + 0.5, z1: g + 3.0 }, Mat::Vehicle, colour, seed, 0.0);
         }
@@ -251,7 +319,13 @@ pub fn fence(ctx: &mut Ctx, (x0, y0): (f64, f64), (x1, y1): (f64, f64), height: 
     let (mx, my) = (0.5 * (x0 + x1), 0.5 * (y0 + y1));
     let (glo, ghi) = ctx.ground_range(&[(x0, y0), (x1, y1), (mx, my)]);
     let tint = [[0.3, 0.3, 0.3], [0.25, 0.18, 0.1], [0.45, 0.45, 0.43]][(seed % 3) as usize];
-    ctx.objs.single(Shape::Box { x: mx, y: my, ha: len / 2.0, hb: 0.04, c, s, z0: glo - 0.2, z1: ghi + height }, Mat::Other, tint, seed, 1.0);
+    ctx.objs.single(
+        Shape::Box { x: mx, y: my, ha: len / 2.0, hb: 0.04, c, s, z0: glo - 0.2, z1: ghi + height },
+        Mat::Other,
+        tint,
+        seed,
+        1.0,
+    );
 }
 
 /// A camera tripod (three legs, a head) at (x, y).

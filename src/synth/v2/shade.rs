@@ -151,7 +151,11 @@ pub fn shade(scene: &Scene, eye: V3, dir: V3, hit: &Hit, px: u32, pix: f64) -> V
             let f = fin.gloss * (0.04 + 0.96 * (1.0 - dot(scale(dir, -1.0), ns).max(0.0)).powi(5)).max(0.45);
             // Upward reflections show the sky, downward ones the street and buildings (a dim,
             // sunlit grey-green).
-            let env = if r[2] > 0.0 { light.sky(p, r) } else { mul([0.22, 0.22, 0.2], add(scale(light.sun_rgb, light.sun[2].max(0.0)), light.sky_rgb)) };
+            let env = if r[2] > 0.0 {
+                light.sky(p, r)
+            } else {
+                mul([0.22, 0.22, 0.2], add(scale(light.sun_rgb, light.sun[2].max(0.0)), light.sky_rgb))
+            };
             c = mix(c, env, f.min(0.9));
         }
         c

@@ -56,10 +56,9 @@ impl Shape {
             }
             Shape::Ellipsoid { c, r, rz } => ([c[0] - r, c[1] - r, c[2] - rz], [c[0] + r, c[1] + r, c[2] + rz]),
             Shape::Cone { x, y, z0, r, h } => ([x - r, y - r, z0], [x + r, y + r, z0 + h]),
-            Shape::Capsule { a, b, r } => (
-                [a[0].min(b[0]) - r, a[1].min(b[1]) - r, a[2].min(b[2]) - r],
-                [a[0].max(b[0]) + r, a[1].max(b[1]) + r, a[2].max(b[2]) + r],
-            ),
+            Shape::Capsule { a, b, r } => {
+                ([a[0].min(b[0]) - r, a[1].min(b[1]) - r, a[2].min(b[2]) - r], [a[0].max(b[0]) + r, a[1].max(b[1]) + r, a[2].max(b[2]) + r])
+            }
             Shape::Cylinder { x, y, r, z0, z1 } => ([x - r, y - r, z0], [x + r, y + r, z1]),
         }
     }
@@ -122,7 +121,14 @@ impl Shape {
                     let n = norm([a, b, k]);
                     (n, n[0].abs().max(n[1].abs()) * (half + k * z0) / (a.abs() + b.abs()))
                 };
-                let planes = [side(1.0, 0.0, ha), side(-1.0, 0.0, ha), side(0.0, 1.0, hb), side(0.0, -1.0, hb), ([0.0, 0.0, 1.0], z1), ([0.0, 0.0, -1.0], -z0)];
+                let planes = [
+                    side(1.0, 0.0, ha),
+                    side(-1.0, 0.0, ha),
+                    side(0.0, 1.0, hb),
+                    side(0.0, -1.0, hb),
+                    ([0.0, 0.0, 1.0], z1),
+                    ([0.0, 0.0, -1.0], -z0),
+                ];
                 convex(&planes, lo, ld).map(|(t, n)| (t, world_normal(n, c, s)))
             }
             Shape::Ellipsoid { c, r, rz } => {

@@ -70,7 +70,11 @@ impl Terrain {
             }
         }
         // Distant hills or mountains on the horizon in 60 % of scenes.
-        let far_hills = if rng.chance(0.6) { ((rng.range(20f64.ln(), 600f64.ln())).exp(), rng.range(2500.0, 7000.0), rng.bits() as u32) } else { (0.0, 1.0, 0) };
+        let far_hills = if rng.chance(0.6) {
+            ((rng.range(20f64.ln(), 600f64.ln())).exp(), rng.range(2500.0, 7000.0), rng.bits() as u32)
+        } else {
+            (0.0, 1.0, 0)
+        };
         Terrain { n, h, range: (lo, hi), slope: slope * 1.5 + 0.01, far, level, hills: far_hills }
     }
 
@@ -212,5 +216,4 @@ impl Terrain {
         }
         plane().or(Some(t))
     }
-
 }
