@@ -90,6 +90,7 @@ struct DatasetInfoV2<'a> {
     sky: String,
     semantic: &'a str,
     semantic_classes: [&'a str; 11],
+    views: &'a str,
 }
 
 /// One set of frames.
@@ -138,6 +139,12 @@ fn frame_names(spec: &SetSpec) -> Vec<String> {
 }
 
 const MANIFEST: &str = "synth-set.json";
+
+/// How world v2 draws its views (`dataset.json`'s `views`; [`super::v2::View::draw`]).
+const VIEWS: &str = "altitude above ground: 65 % log-uniform 20-120 m, 20 % log-uniform 15-300 m, 15 % log-uniform 100-300 m \
+(raised to fly 12 m above objects within 30 m); tilt from nadir: 12 % 0-10, 58 % 15-60, 20 % 55-80, 10 % 0-80 degrees; \
+heading uniform; hfov uniform 50-90 degrees; roll triangular +-10 degrees about the optical axis \
+(right' = cos r right + sin r down, down' = -sin r right + cos r down)";
 
 /// Writes frames `range` (all when None) of the set `spec` into `dir`, then `dataset.json` if
 /// every frame of the set is there. The folder keeps the set's description in `synth-set.json`;
@@ -227,6 +234,7 @@ pub fn write_set(dir: &Path, spec: &SetSpec, range: Option<Range<usize>>, progre
             sky: format!("O (not a landable surface), semantic code {}, depth = depth_cap", super::semantic::SKY),
             semantic: "semantic/NAME.png, 8-bit gray: the class code per pixel, exact (no majority filter)",
             semantic_classes: super::semantic::NAMES,
+            views: VIEWS,
         })
     } else {
         serde_json::to_vec_pretty(&DatasetInfo {

@@ -488,7 +488,7 @@ fn construction(ctx: &mut Ctx, b: &BlockCtx) {
     let g = ctx.z(x, y);
     let mast = 25.0 + 15.0 * h1(id, 102);
     let yellow = [0.55, 0.4, 0.03];
-    let a = h1(id, 103) * 6.28;
+    let a = h1(id, 103) * std::f64::consts::TAU;
     ctx.objs.begin();
     ctx.objs.push(
         super::shapes::Shape::Box { x, y, ha: 0.8, hb: 0.8, c: 1.0, s: 0.0, z0: g, z1: g + mast },

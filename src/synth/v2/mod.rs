@@ -1,14 +1,29 @@
 //! World v2: a synthetic aerial world meant to transfer to real drone footage. Every frame is one
 //! scene from one seed: a biome mix (rural, suburban, urban, forest, coast, industrial) with terrain
-//! to the horizon, forests as continuous canopies, water with waves and glint, dense cities,
-//! suburbs, industry, roads, rail, fields, people, vehicles, poles and fences at real size; sky
-//! with clouds; per-scene palettes (some deliberately unrealistic); sun and soft shadows or an
-//! overcast day; haze; and camera effects per frame. Labels stay exact: depth along the optical
-//! axis (capped at [`DEPTH_CAP`], the sky's depth), HVO from exact normals by the v1 rule
-//! ([`crate::synth::labels`]), and a semantic class per pixel ([`semantic`]).
+//! to the horizon (distant hills in most scenes), forests as continuous canopies, water with waves
+//! and glint, dense cities, suburbs, industry, roads, rail, fields, people, vehicles, poles and
+//! fences at real size; sky with clouds; per-scene palettes (12 % deliberately unrealistic); sun
+//! with soft shadows or an overcast day; ambient occlusion; haze; and camera effects per frame
+//! ([`Effects`]).
 //!
-//! [`render`] draws a frame's view and effects from its seed; [`render_view`] renders any scene
-//! through any pose (a ground-level view included).
+//! Labels stay exact, per pixel centre:
+//! - depth along the optical axis, capped at [`DEPTH_CAP`]; the sky's depth is the cap;
+//! - HVO from exact normals by the v1 rule ([`crate::synth::labels`], its 5x5 majority included);
+//!   water is H (level); crowns are O (their normals are bent by foliage clumps, as in v1; a cone's
+//!   first tilted halfway up); forest beyond the objects' range, drawn as canopy texture, has
+//!   canopy normals (O); the sky is O whatever its neighbours;
+//! - a semantic class ([`semantic`]), with no majority filter.
+//!
+//! Thin hazards and the HVO majority: a person is about 0.5 x 1.7 m, 2-4 pixels across at
+//! 240x320 from 20-60 m, so the 5x5 majority mostly folds people into the ground around them —
+//! over 200 frames about 72 % of person pixels are H below 40 m altitude and 89 % above (poles and
+//! lamp posts: about half). The semantic map keeps every one of them exactly (classes 8 and 10).
+//!
+//! Views: [`View::draw`] (altitude 15-300 m, tilt 0-80°, hfov 50-90°, roll ±10°); [`render`]
+//! raises a drawn camera that would fly less than [`render::CLEARANCE`] metres above nearby
+//! objects. Objects are built per view, only those in (or shading) the view frustum, each town
+//! block, countryside cell and forest tile from its own seed, so a scene is the same through any
+//! camera. [`render_view`] renders any scene through any pose (a ground-level view included).
 
 mod build_country;
 mod build_forest;

@@ -338,7 +338,7 @@ pub fn tripod(ctx: &mut Ctx, x: f64, y: f64, seed: u32) {
     let tint = [0.05, 0.05, 0.05];
     ctx.objs.begin();
     for k in 0..3 {
-        let a = k as f64 * 2.094 + h1(seed, 1) * 6.28;
+        let a = (k as f64 / 3.0 + h1(seed, 1)) * std::f64::consts::TAU;
         ctx.objs.push(Shape::Capsule { a: [x + 0.55 * a.cos(), y + 0.55 * a.sin(), g], b: top, r: 0.025 }, Mat::Other, tint, seed, 0.0);
     }
     ctx.objs.push(Shape::Box { x, y, ha: 0.12, hb: 0.08, c: 1.0, s: 0.0, z0: g + 1.45, z1: g + 1.62 }, Mat::Other, tint, seed, 0.0);
