@@ -262,10 +262,17 @@ pub fn landing(data: &[u8]) {
         let mut sites = vec![suav_site::default(); cap];
         let (mut count, mut status) = (usize::MAX, suav_frame_status::SUAV_CONFIRMED);
         let (dp, dl) = depth.as_ref().map_or((std::ptr::null(), 0), |d| (d.as_ptr(), d.len()));
+        // A no-land map sometimes: in range, out of range, wrong length, or NaN pixels.
+        let no_land: Option<Vec<f32>> = match b.u8() % 4 {
+            0 => Some((0..n).map(|_| float(&mut b)).collect()),
+            1 => Some((0..b.usize() % (2 * n + 1)).map(|_| float(&mut b) * 2.0 - 0.5).collect()),
+            _ => None,
+        };
+        let (np, nlen) = no_land.as_ref().map_or((std::ptr::null(), 0), |d| (d.as_ptr(), d.len()));
         let cam = camera.as_ref().map_or(std::ptr::null(), |c| c as *const suav_camera);
         let sp = if cap == 0 { std::ptr::null_mut() } else { sites.as_mut_ptr() };
         let s = match b.u8() % 4 {
-            0 => unsafe { suav_lander_extract(l, probs.as_ptr(), probs.len(), dp, dl, cam, sp, cap, &mut count, &mut status) },
+            0 => unsafe { suav_lander_extract(l, probs.as_ptr(), probs.len(), dp, dl, np, nlen, cam, sp, cap, &mut count, &mut status) },
             k => {
                 // Mostly the three motions, sometimes any integer (refused, never undefined).
                 let motion = if b.u8() % 8 == 0 { b.u32() } else { k as u32 - 1 };
@@ -276,6 +283,8 @@ pub fn landing(data: &[u8]) {
                         probs.len(),
                         dp,
                         dl,
+                        np,
+                        nlen,
                         cam,
                         motion,
                         homography.as_ptr(),
@@ -305,7 +314,8 @@ pub fn landing(data: &[u8]) {
                 for x in 0..w as usize {
                     if (x as f32 + 0.5 - s.x).hypot(y as f32 + 0.5 - s.y) < r {
                         let p = &probs[(y * w as usize + x) * 3..][..3];
-                        let ok = p[0] >= min_p && p[0] > p[1] && p[0] > p[2];
+                        let nl_ok = no_land.as_ref().filter(|m| m.len() == n).is_none_or(|m| m[y * w as usize + x] <= 0.5);
+                        let ok = p[0] >= min_p && p[0] > p[1] && p[0] > p[2] && nl_ok;
                         assert!(ok, "site {s:?} holds pixel ({x}, {y}) = {p:?} of this frame");
                     }
                 }

@@ -115,6 +115,11 @@ suav_status suav_engine_run_rgb8_classes(suav_engine *e, const uint8_t *rgb, siz
 /* Normalised input [batch, H, W, Cin] float32 (in_len elements, all finite) to [batch, H, W, Cout] (out_len). */
 suav_status suav_engine_run_f32(suav_engine *e, const float *nhwc, size_t in_len, float *out, size_t out_len);
 
+/* The out-of-domain guard's verdict on image `image` of the last run: score (a Mahalanobis distance
+ * of pooled activations), the threshold, and in_domain 1 / 0. SUAV_ERR_INVALID_ARGUMENT when the
+ * model has no calibrated guard (`safeuav calibrate`), the last run failed, or image is beyond the batch. */
+suav_status suav_engine_domain(suav_engine *e, uint32_t image, float *score, float *threshold, int32_t *in_domain);
+
 /* The message of the last failed call on this thread ("" after a success). */
 const char *suav_last_error(void);
 
@@ -141,6 +146,7 @@ typedef struct suav_landing_params {
                               evidence, however many metres they span, [0, 64] [3] */
     float max_pixel_slope_deg; /* steepest local slope of a safe pixel, depth only; the site's plane over
                                   its disc is held to max_slope_deg [30] */
+    float max_no_land;     /* largest P(no-land) of a safe pixel, when a no-land map is given [0.5] */
 } suav_landing_params;
 
 /* fx, fy, cx, cy all NaN: no intrinsics (no bearings, no metres). altitude NaN: no pose (metres then
@@ -163,7 +169,7 @@ typedef struct suav_site {
     uint32_t frames;        /* consecutive frames its track was seen */
     float x, y;             /* centre, pixels */
     float radius_px, radius_m; /* clearance to the nearest unsafe pixel (and the frame's edge) */
-    float confidence;       /* [0, 1]: mean P(H) over the disc, scaled by the clearance margin */
+    float confidence;       /* the estimated probability that the site is truly safe (see the README) */
     float mean_p_h, min_p_h;
     float dist_v_px, dist_v_m; /* to the nearest V pixel */
     float slope_deg, roughness_m; /* of the plane fitted to the disc (depth only) */
@@ -212,18 +218,23 @@ suav_status suav_lander_create(uint32_t height, uint32_t width, const suav_landi
  * each pixel's three summing to 1 within 0.01 (logits are refused: use suav_softmax, or
  * suav_lander_run_rgb8); a pixel whose values are not finite is unknown, never safe. A pixel is safe
  * only when its class is H and its P(H) >= min_p_h. depth: NULL or [H, W] metres along the optical
- * axis (needs intrinsics). camera: NULL or the frame's. Up to sites_cap (>= 1) sites, best first. */
+ * axis (needs intrinsics). no_land: NULL or [H, W] P(no-land) in [0, 1] (a hazard model's 1 - P(other),
+ * or the caller's own semantic net or mask): a pixel above max_no_land is unsafe as a V pixel is.
+ * camera: NULL or the frame's. Up to sites_cap (>= 1) sites, best first. */
 suav_status suav_lander_extract(suav_lander *l, const float *probs, size_t probs_len, const float *depth, size_t depth_len,
-                                const suav_camera *camera, suav_site *sites, size_t sites_cap, size_t *n_sites,
-                                suav_frame_status *status);
+                                const float *no_land, size_t no_land_len, const suav_camera *camera, suav_site *sites,
+                                size_t sites_cap, size_t *n_sites, suav_frame_status *status);
 /* One frame of a sequence, fused with the previous ones (per-pixel log-odds, site tracks); the
  * frame's own map rules pixels out at once, whatever the fusion says. motion: a suav_motion value. */
 suav_status suav_lander_update(suav_lander *l, const float *probs, size_t probs_len, const float *depth, size_t depth_len,
-                               const suav_camera *camera, uint32_t motion, const double *homography, suav_site *sites,
-                               size_t sites_cap, size_t *n_sites, suav_frame_status *status);
+                               const float *no_land, size_t no_land_len, const suav_camera *camera, uint32_t motion,
+                               const double *homography, suav_site *sites, size_t sites_cap, size_t *n_sites,
+                               suav_frame_status *status);
 /* The whole per-frame job: runs the HVO engine e (built at the lander's size, batch 1) on one RGB8
- * frame (height rows of row_stride_bytes), turns its output into probabilities and updates the
- * lander's sequence with them, as suav_lander_update. */
+ * frame (height rows of row_stride_bytes), turns its output into probabilities (at the model's
+ * calibrated temperature) and updates the lander's sequence with them, as suav_lander_update. A
+ * frame the model's out-of-domain guard refuses gives SUAV_OUT_OF_DOMAIN, no site, and ends the
+ * tracks. */
 suav_status suav_lander_run_rgb8(suav_lander *l, suav_engine *e, const uint8_t *rgb, size_t row_stride_bytes, const float *depth,
                                  size_t depth_len, const suav_camera *camera, uint32_t motion, const double *homography,
                                  suav_site *sites, size_t sites_cap, size_t *n_sites, suav_frame_status *status);

@@ -190,6 +190,14 @@ pub fn classes(logits: &[f32], channels: usize) -> impl Iterator<Item = u8> + '_
     logits.chunks_exact(channels).map(|px| if px.iter().all(|v| v.is_finite()) { crate::compare::argmax(px) as u8 } else { CLASS_UNKNOWN })
 }
 
+/// Colours of a hazard model's classes: other (dark grey), water (blue), avoid (magenta).
+pub const HAZARD_COLORS: [[u8; 3]; 3] = [[60, 60, 60], [30, 110, 255], [255, 0, 200]];
+
+/// Class logits `[H*W, 3]` as RGB8 in `colors` (unknown pixels black).
+pub fn class_picture(logits: &[f32], colors: &[[u8; 3]; 3]) -> Vec<u8> {
+    classes(logits, 3).flat_map(|c| colors.get(c as usize).copied().unwrap_or(UNKNOWN_COLOR)).collect()
+}
+
 /// HVO logits `[H*W, 3]` as RGB8 in the paper's colours (unknown pixels black).
 pub fn hvo_picture(logits: &[f32]) -> Vec<u8> {
     classes(logits, 3).flat_map(|c| HVO_COLORS.get(c as usize).copied().unwrap_or(UNKNOWN_COLOR)).collect()

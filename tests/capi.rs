@@ -325,7 +325,7 @@ fn landing_misuse_is_refused() {
     let mut sites = [suav_site::default(); 4];
     let (mut count, mut status) = (9usize, suav_frame_status::SUAV_CONFIRMED);
     let update = |motion: u32, cam: &suav_camera, cap: usize, count: &mut usize, status: &mut suav_frame_status, sites: &mut [suav_site]| unsafe {
-        suav_lander_update(l, probs.as_ptr(), probs.len(), std::ptr::null(), 0, cam, motion, std::ptr::null(), sites.as_mut_ptr(), cap, count, status)
+        suav_lander_update(l, probs.as_ptr(), probs.len(), std::ptr::null(), 0, std::ptr::null(), 0, cam, motion, std::ptr::null(), sites.as_mut_ptr(), cap, count, status)
     };
     assert_eq!(update(0, &cam, 4, &mut count, &mut status, &mut sites), suav_status::SUAV_OK);
     assert!(count > 0);
@@ -361,7 +361,7 @@ fn landing_misuse_is_refused() {
     // Logits: refused with the call to make.
     let logits: Vec<f32> = (0..n).flat_map(|_| [5.0, 9.0, 9.0]).collect();
     let s = unsafe {
-        suav_lander_extract(l, logits.as_ptr(), logits.len(), std::ptr::null(), 0, &cam, sites.as_mut_ptr(), 4, &mut count, &mut status)
+        suav_lander_extract(l, logits.as_ptr(), logits.len(), std::ptr::null(), 0, std::ptr::null(), 0, &cam, sites.as_mut_ptr(), 4, &mut count, &mut status)
     };
     assert_eq!(s, suav_status::SUAV_ERR_INVALID_ARGUMENT);
     assert!(last_error().contains("suav_lander_run_rgb8"), "{}", last_error());
@@ -392,6 +392,8 @@ fn a_lander_used_from_two_threads_refuses_instead_of_racing() {
                             l,
                             probs.as_ptr(),
                             probs.len(),
+                            std::ptr::null(),
+                            0,
                             std::ptr::null(),
                             0,
                             std::ptr::null(),

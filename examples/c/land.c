@@ -33,26 +33,26 @@ int main(int argc, char **argv) {
     suav_site sites[8];
     size_t n = 0;
     suav_frame_status st;
-    if (suav_lander_extract(l, probs, H * W * 3, NULL, 0, &cam, sites, 8, &n, &st) != SUAV_OK) { fprintf(stderr, "%s\n", suav_last_error()); return 1; }
+    if (suav_lander_extract(l, probs, H * W * 3, NULL, 0, NULL, 0, &cam, sites, 8, &n, &st) != SUAV_OK) { fprintf(stderr, "%s\n", suav_last_error()); return 1; }
     print_site("painted", sites, n, st);
     for (int f = 0; f < 3; f++) {
-        if (suav_lander_update(l, probs, H * W * 3, NULL, 0, &cam, SUAV_MOTION_UNKNOWN, NULL, sites, 8, &n, &st) != SUAV_OK) return 1;
+        if (suav_lander_update(l, probs, H * W * 3, NULL, 0, NULL, 0, &cam, SUAV_MOTION_UNKNOWN, NULL, sites, 8, &n, &st) != SUAV_OK) return 1;
     }
     print_site("after 3 frames", sites, n, st);
     /* An all-O map: no site, and the lander says why. */
     static float none[H * W * 3];
     for (int i = 0; i < H * W; i++) { none[i * 3] = 0.1f; none[i * 3 + 1] = 0.1f; none[i * 3 + 2] = 0.8f; }
-    if (suav_lander_extract(l, none, H * W * 3, NULL, 0, &cam, sites, 8, &n, &st) != SUAV_OK) return 1;
+    if (suav_lander_extract(l, none, H * W * 3, NULL, 0, NULL, 0, &cam, sites, 8, &n, &st) != SUAV_OK) return 1;
     char why[256];
     suav_lander_reason(l, why, sizeof why);
     printf("all O: status %d, %zu site(s), reason %d: %s\n", (int)st, n, (int)suav_lander_reason_code(l), why);
     /* Logits are not probabilities: refused, with the call to make instead. */
     static float logits[H * W * 3];
     for (int i = 0; i < H * W * 3; i++) logits[i] = (float)(i % 3) * 4.0f;
-    suav_status refused = suav_lander_extract(l, logits, H * W * 3, NULL, 0, &cam, sites, 8, &n, &st);
+    suav_status refused = suav_lander_extract(l, logits, H * W * 3, NULL, 0, NULL, 0, &cam, sites, 8, &n, &st);
     printf("logits -> status %d, %zu site(s)\n", (int)refused, n);
     /* Misuse is an error value, and reports no site. */
-    suav_status bad = suav_lander_extract(l, probs, 5, NULL, 0, NULL, sites, 8, &n, &st);
+    suav_status bad = suav_lander_extract(l, probs, 5, NULL, 0, NULL, 0, NULL, sites, 8, &n, &st);
     printf("wrong length -> status %d, %zu site(s), status %d\n", (int)bad, n, (int)st);
     if (argc > 2) {
         suav_config cfg = {H, W, 1, SUAV_BACKEND_CPU, SUAV_PRECISION_F32};

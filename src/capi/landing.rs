@@ -79,6 +79,8 @@ pub struct suav_landing_params {
     pub min_radius_px: f32,
     /// Steepest local slope of a safe pixel, degrees (depth only).
     pub max_pixel_slope_deg: f32,
+    /// Largest P(no-land) of a safe pixel.
+    pub max_no_land: f32,
 }
 
 /// The camera of a frame (`suav_camera`): all four intrinsics NaN = unknown; NaN altitude = no
@@ -191,6 +193,7 @@ fn defaults() -> suav_landing_params {
         flat_ground_margin: l.flat_ground_margin,
         min_radius_px: l.min_radius_px,
         max_pixel_slope_deg: l.max_pixel_slope_deg,
+        max_no_land: l.max_no_land,
     }
 }
 
@@ -233,6 +236,7 @@ pub unsafe extern "C" fn suav_lander_create(
             flat_ground_margin: p.flat_ground_margin,
             min_radius_px: p.min_radius_px,
             max_pixel_slope_deg: p.max_pixel_slope_deg,
+            max_no_land: p.max_no_land,
             ..Default::default()
         };
         let tracking = TrackerParams { confirm_frames: p.confirm_frames, decay: p.decay, ..Default::default() };
@@ -397,6 +401,7 @@ unsafe fn run(
     l: *mut suav_lander,
     probs: (*const f32, usize),
     depth: (*const f32, usize),
+    no_land: (*const f32, usize),
     camera: *const suav_camera,
     motion: Option<(u32, *const f64)>,
     out: Outputs,
@@ -408,13 +413,20 @@ unsafe fn run(
     let n = l.height * l.width;
     // SAFETY: the caller's lengths, checked against the map's before the slices are made.
     let probs = unsafe { caller_slice(probs.0.cast_mut(), probs.1, n * 3, "probs", "f32 elements")? };
-    let depth =
-        if depth.0.is_null() { None } else { Some(&*unsafe { caller_slice(depth.0.cast_mut(), depth.1, n, "depth", "f32 elements")? }) };
+    // SAFETY: as above; null is None.
+    let optional = |(p, len): (*const f32, usize), what: &str| -> Result<Option<&[f32]>, Error> {
+        if p.is_null() {
+            Ok(None)
+        } else {
+            Ok(Some(&*unsafe { caller_slice(p.cast_mut(), len, n, what, "f32 elements")? }))
+        }
+    };
+    let maps = crate::landing::Maps { probs, depth: optional(depth, "depth")?, no_land: optional(no_land, "no_land")? };
     // SAFETY: null or valid by the caller's contract.
     let camera = camera_of(unsafe { camera.as_ref() })?;
     let result = match motion {
-        None => l.lander.extract(probs, depth, &camera)?,
-        Some((kind, h)) => l.tracker.update(probs, depth, &camera, motion_of(kind, h)?, None)?,
+        None => l.lander.extract_with(&maps, &camera)?,
+        Some((kind, h)) => l.tracker.update_with(&maps, &camera, motion_of(kind, h)?, None)?,
     };
     l.last.clone_from(result);
     write(&out, result);
@@ -435,6 +447,8 @@ pub unsafe extern "C" fn suav_lander_extract(
     probs_len: usize,
     depth: *const f32,
     depth_len: usize,
+    no_land: *const f32,
+    no_land_len: usize,
     camera: *const suav_camera,
     sites: *mut suav_site,
     sites_cap: usize,
@@ -443,7 +457,7 @@ pub unsafe extern "C" fn suav_lander_extract(
 ) -> suav_status {
     let out = Outputs { sites, cap: sites_cap, count: n_sites, status };
     // SAFETY: forwarded from this function's contract.
-    guard(|| unsafe { run(l, (probs, probs_len), (depth, depth_len), camera, None, out) })
+    guard(|| unsafe { run(l, (probs, probs_len), (depth, depth_len), (no_land, no_land_len), camera, None, out) })
 }
 
 /// One frame of a sequence: as `suav_lander_extract`, fused with the previous frames; `motion`
@@ -460,6 +474,8 @@ pub unsafe extern "C" fn suav_lander_update(
     probs_len: usize,
     depth: *const f32,
     depth_len: usize,
+    no_land: *const f32,
+    no_land_len: usize,
     camera: *const suav_camera,
     motion: u32,
     homography: *const f64,
@@ -470,7 +486,7 @@ pub unsafe extern "C" fn suav_lander_update(
 ) -> suav_status {
     let out = Outputs { sites, cap: sites_cap, count: n_sites, status };
     // SAFETY: forwarded from this function's contract.
-    guard(|| unsafe { run(l, (probs, probs_len), (depth, depth_len), camera, Some((motion, homography)), out) })
+    guard(|| unsafe { run(l, (probs, probs_len), (depth, depth_len), (no_land, no_land_len), camera, Some((motion, homography)), out) })
 }
 
 /// Runs `engine` on one RGB8 frame and the frame's probabilities through the lander's tracker:
@@ -514,7 +530,15 @@ pub unsafe extern "C" fn suav_lander_run_rgb8(
         let frames = rgb_frames(engine, rgb, row_stride_bytes)?;
         engine.infer(crate::Input::Rgb8 { data: frames, row_stride: row_stride_bytes }, crate::Output::F32(&mut l.probs))?;
         if !engine.softmax() {
-            l.probs.chunks_exact_mut(3).for_each(crate::engine::softmax);
+            let inv = 1.0 / crate::model::temperature(engine.meta());
+            l.probs.chunks_exact_mut(3).for_each(|p| crate::engine::softmax_at(p, inv));
+        }
+        // A frame the model's guard refuses has no site, and ends the tracks.
+        if engine.domain().is_some_and(|d| !d[0].in_domain) {
+            let result = l.tracker.out_of_domain();
+            l.last.clone_from(result);
+            write(&out, result);
+            return Ok(());
         }
         let n = l.height * l.width;
         let depth = if depth.is_null() {

@@ -421,6 +421,33 @@ pub unsafe extern "C" fn suav_engine_run_f32(
     })
 }
 
+/// The out-of-domain verdict on image `image` of the engine's last run: its score, the threshold,
+/// and 1 / 0 for in / out of the model's domain. SUAV_ERR_INVALID_ARGUMENT when the model has no
+/// calibrated guard (`safeuav calibrate`), the last run failed, or `image` is out of the batch.
+///
+/// # Safety
+/// `e` is null or an engine; the three outputs are valid for writing.
+#[no_mangle]
+pub unsafe extern "C" fn suav_engine_domain(e: *mut suav_engine, image: u32, score: *mut f32, threshold: *mut f32, in_domain: *mut i32) -> suav_status {
+    guard(|| {
+        let e = engine_mut(e)?;
+        if score.is_null() || threshold.is_null() || in_domain.is_null() {
+            return Err(null("score, threshold or in_domain"));
+        }
+        let d = e
+            .domain()
+            .ok_or_else(|| Error::InvalidArgument("the model has no out-of-domain guard (safeuav calibrate fits one), or the last run failed".into()))?;
+        let d = d.get(image as usize).ok_or_else(|| Error::InvalidArgument(format!("image {image} is beyond the batch of {}", d.len())))?;
+        // SAFETY: checked non-null.
+        unsafe {
+            *score = d.score;
+            *threshold = d.threshold;
+            *in_domain = i32::from(d.in_domain);
+        }
+        Ok(())
+    })
+}
+
 /// The message of the last failed call on this thread ("" after a success); valid until the next
 /// call on this thread.
 #[no_mangle]

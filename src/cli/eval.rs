@@ -41,6 +41,17 @@ pub struct Args {
     /// per pixel) [default: 30].
     #[arg(long)]
     max_pixel_slope: Option<f32>,
+    /// For --landing: a hazard model whose no-land map (water, roads, vehicles, people) rules
+    /// pixels out, as in `land --hazard-model`.
+    #[arg(long)]
+    hazard_model: Option<PathBuf>,
+    /// For --landing on world v2 data: count a site unsafe when its disc reaches water (with
+    /// --unsafe-classes, any of those semantic classes), although HVO calls water H.
+    #[arg(long)]
+    semantic: bool,
+    /// For --landing --semantic: the semantic classes counted unsafe, comma-separated (default water).
+    #[arg(long)]
+    unsafe_classes: Option<String>,
     /// Corrupt every frame first (robustness): NAME:1 or NAME:2 with NAME blur, noise, jpeg,
     /// brightness, contrast or fog; `all` runs the clean frames and every corruption at both
     /// strengths and prints the table.
@@ -65,6 +76,8 @@ pub fn run(a: Args) -> Result<()> {
             ("--flat-ground-margin", a.flat_ground_margin.is_some()),
             ("--min-radius-px", a.min_radius_px.is_some()),
             ("--max-pixel-slope", a.max_pixel_slope.is_some()),
+            ("--hazard-model", a.hazard_model.is_some()),
+            ("--semantic", a.semantic),
         ];
         if let Some((flag, _)) = given.iter().find(|(_, g)| *g) {
             return Err(Error::InvalidArgument(format!("{flag} is for --landing; without it eval reports the HVO/depth metrics")));
@@ -83,7 +96,7 @@ pub fn run(a: Args) -> Result<()> {
     // The report's file is checked first (not after minutes of work), against every file read.
     if a.json.is_some() || a.reliability.is_some() {
         let mut io = safeuav::files::Io::default();
-        io.read(&a.model).read_all(&a.stage2).read_all(&a.depth_model);
+        io.read(&a.model).read_all(&a.stage2).read_all(&a.depth_model).read_all(&a.hazard_model);
         io.read_all(safeuav::eval::dataset_files(&a.data, &frames, &["rgb", "hvo", "depth", "camera", "semantic"]));
         if let Some(json) = &a.json {
             io.write(json, "the --json file");
@@ -117,9 +130,35 @@ pub fn run(a: Args) -> Result<()> {
             ..d
         };
         let depth_model = a.depth_model.as_deref().map(Model::load).transpose()?;
-        let r = safeuav::landing::eval::evaluate(&model, depth_model.as_ref(), &a.data, &a.device.config(size, 1), params, &|| bar.inc(1))?;
+        let hazard_model = a.hazard_model.as_deref().map(Model::load).transpose()?;
+        let unsafe_classes = unsafe_codes(a.semantic, a.unsafe_classes.as_deref())?;
+        let models = safeuav::landing::Models { hvo: &model, depth: depth_model.as_ref(), hazard: hazard_model.as_ref() };
+        let r = safeuav::landing::eval::evaluate(models, &a.data, &a.device.config(size, 1), params, &unsafe_classes, &|| bar.inc(1))?;
         bar.finish_and_clear();
         r.warnings.iter().for_each(|w| note!("warning: {w}"));
+        if r.out_of_domain > 0 {
+            out!("  {} frame(s) refused as out of the HVO model's domain (no site)", r.out_of_domain)?;
+        }
+        if !r.unsafe_classes.is_empty() {
+            let names: Vec<&str> = r.unsafe_classes.iter().map(|&c| safeuav::synth::semantic::NAMES[c as usize]).collect();
+            out!(
+                "  unsafe classes {} count as not H; first site's disc reaches one in {} frame(s){}",
+                names.join(","),
+                r.top_reaches_unsafe_class,
+                if r.hazard_model { " (with the hazard model)" } else { " (without a hazard model)" }
+            )?;
+        }
+        out!("  confidence by decile (mean confidence -> share truly safe, sites):")?;
+        for (c, safe, n) in &r.confidence_deciles {
+            let verdict = if *safe >= c - 0.05 { "ok" } else { "OVERCONFIDENT" };
+            out!("    {c:.3} -> {safe:.3} ({n}) {verdict}")?;
+        }
+        if let Some(png) = &a.reliability {
+            let bins: Vec<(f64, f64, u64)> = r.confidence_deciles.iter().map(|&(c, s, n)| (c, s, n as u64)).collect();
+            let img = safeuav::eval::reliability::diagram(&bins, 10, 0.0, "site confidence", (240, 320));
+            super::infer::write_png(png, &img, 240, 320)?;
+            note!("wrote {}", png.display());
+        }
         let pct = |a: usize, b: usize| if b == 0 { "n/a".to_string() } else { format!("{:.1} %", 100.0 * a as f64 / b as f64) };
         out!("{} frames, clearance radius {} m", r.frames, r.radius_m)?;
         out!(
@@ -147,7 +186,7 @@ pub fn run(a: Args) -> Result<()> {
         bar.finish_and_clear();
         if let (Some(png), Some(r)) = (&a.reliability, reports[0].reliability.as_ref()) {
             let label = format!("t {:.2}", r.temperature);
-            let img = safeuav::eval::reliability::diagram(&r.bins, r.ece, &label, (240, 320));
+            let img = safeuav::eval::reliability::diagram(&r.bins, safeuav::eval::reliability::BINS, r.ece, &label, (240, 320));
             super::infer::write_png(png, &img, 240, 320)?;
             note!("wrote {}", png.display());
         }
@@ -164,6 +203,26 @@ pub fn run(a: Args) -> Result<()> {
         note!("wrote {}", path.display());
     }
     Ok(())
+}
+
+/// The semantic codes of `--semantic [--unsafe-classes a,b]`.
+fn unsafe_codes(semantic: bool, names: Option<&str>) -> Result<Vec<u8>> {
+    if !semantic {
+        if names.is_some() {
+            return Err(Error::InvalidArgument("--unsafe-classes is for --semantic".into()));
+        }
+        return Ok(Vec::new());
+    }
+    names
+        .unwrap_or("water")
+        .split(',')
+        .map(|n| {
+            let n = n.trim();
+            safeuav::synth::semantic::NAMES.iter().position(|&k| k == n).map(|c| c as u8).ok_or_else(|| {
+                Error::InvalidArgument(format!("--unsafe-classes: '{n}' is not a semantic class ({})", safeuav::synth::semantic::NAMES.join(", ")))
+            })
+        })
+        .collect()
 }
 
 /// mIoU per corruption against the clean frames', as the robustness table.

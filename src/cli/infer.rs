@@ -32,6 +32,14 @@ pub struct Args {
     /// depth); with --stage2 the first model's as <stem>.stage1.*.
     #[arg(long)]
     raw: bool,
+    /// Also write <stem>.probs.npy for a class model: its probabilities, float32 [H, W, 3], each
+    /// pixel's row summing to 1 (softmax at the model's calibrated temperature).
+    #[arg(long)]
+    probs: bool,
+    /// JSON lines, one object per frame: frame, whether it is in the model's domain (its score and
+    /// the threshold; null without a calibrated guard), output files.
+    #[arg(long)]
+    json: Option<PathBuf>,
     /// A second model fed with the frame and the first model's output (e.g. HVO from RGB + depth),
     /// run with it on the GPU without the intermediate leaving the device.
     #[arg(long)]
@@ -102,6 +110,8 @@ pub fn run(a: Args) -> Result<()> {
     };
     let mut output = vec![0.0f32; height * width * final_channels];
     let mut times = Vec::new();
+    let mut json = a.json.as_deref().map(safeuav::files::LineFile::create).transpose()?;
+    let (mut judged, mut outside) = (0usize, Vec::new());
     for ((path, outputs), kept) in a.images.iter().zip(&plans).zip(frames) {
         let frame = match kept {
             Some(f) => f,
@@ -114,6 +124,29 @@ pub fn run(a: Args) -> Result<()> {
             Runner::Two { stages, first_out, .. } => stages.run_rgb8(rgb, width * 3, first_out, Output::F32(&mut output))?,
         }
         times.push(start.elapsed().as_secs_f64());
+        // The out-of-domain verdict of the (first) model, when it carries a calibrated guard.
+        let domain = match &runner {
+            Runner::One(e) => e.domain().map(|d| d[0]),
+            Runner::Two { .. } => None,
+        };
+        if let Some(d) = domain {
+            judged += 1;
+            if !d.in_domain {
+                outside.push(path.display().to_string());
+            }
+        }
+        if let Some(json) = &mut json {
+            let files: Vec<String> = outputs.iter().flat_map(Outputs::paths).map(|p| p.display().to_string()).collect();
+            let line = serde_json::json!({
+                "frame": path.display().to_string(),
+                "in_domain": domain.map(|d| d.in_domain),
+                "domain_score": domain.map(|d| d.score),
+                "domain_threshold": domain.map(|d| d.threshold),
+                "ms": (times[times.len() - 1] * 1e6).round() / 1e3,
+                "outputs": files,
+            });
+            json.line(&line.to_string())?;
+        }
         let bad = match &runner {
             Runner::One(_) => write_outputs(&outputs[0], &model, rgb, &output, (height, width))?,
             Runner::Two { second, first_out, .. } => {
@@ -129,6 +162,15 @@ pub fn run(a: Args) -> Result<()> {
         bar.inc(1);
     }
     bar.finish_and_clear();
+    if let Some(json) = json {
+        json.finish()?;
+    }
+    let guarded = matches!(&runner, Runner::One(e) if e.has_guard());
+    if guarded {
+        note!("out of the model's domain: {} of {judged} frame(s){}", outside.len(), if outside.is_empty() { String::new() } else { format!(": {}", outside.join(", ")) });
+    } else {
+        note!("the model has no out-of-domain guard (safeuav calibrate fits one): frames are not checked against its domain");
+    }
     let mean = times.iter().sum::<f64>() / times.len() as f64;
     let min = times.iter().cloned().fold(f64::INFINITY, f64::min);
     note!("{} frame(s), {:.1} ms/frame (min {:.1} ms) on {device}; outputs in {}", times.len(), mean * 1e3, min * 1e3, a.out.display());
@@ -149,28 +191,31 @@ fn stems(images: &[PathBuf]) -> Result<Vec<String>> {
 
 /// The files one model's output for one frame becomes.
 struct Outputs {
-    /// `<stem>.depth.png`, or `<stem>.hvo.png` and `<stem>.overlay.png`.
+    /// `<stem>.depth.png`, or `<stem>.hvo.png` (`.hazard.png`) and `<stem>.overlay.png`.
     pictures: Vec<PathBuf>,
-    /// `<stem>.npy` with `--raw`.
+    /// `<stem>.npy` (`.depth_m.npy` for depth) with `--raw`.
     raw: Option<PathBuf>,
+    /// `<stem>.probs.npy` with `--probs` (class models).
+    probs: Option<PathBuf>,
 }
 
 impl Outputs {
-    fn new(dir: &Path, stem: &str, task: Task, raw: bool) -> Self {
+    fn new(dir: &Path, stem: &str, task: Task, raw: bool, probs: bool) -> Self {
         let pictures = match task {
             Task::Depth => vec![dir.join(format!("{stem}.depth.png"))],
-            Task::Hvo => vec![dir.join(format!("{stem}.hvo.png")), dir.join(format!("{stem}.overlay.png"))],
+            Task::Hvo | Task::Hazard => vec![dir.join(format!("{stem}.{}.png", task.name())), dir.join(format!("{stem}.overlay.png"))],
         };
         // A depth model's raw output is written in metres, and named so.
         let raw_name = match task {
             Task::Depth => format!("{stem}.depth_m.npy"),
-            Task::Hvo => format!("{stem}.npy"),
+            Task::Hvo | Task::Hazard => format!("{stem}.npy"),
         };
-        Outputs { pictures, raw: raw.then(|| dir.join(raw_name)) }
+        let probs = (probs && task.is_classes()).then(|| dir.join(format!("{stem}.probs.npy")));
+        Outputs { pictures, raw: raw.then(|| dir.join(raw_name)), probs }
     }
 
     fn paths(&self) -> impl Iterator<Item = &PathBuf> {
-        self.pictures.iter().chain(&self.raw)
+        self.pictures.iter().chain(&self.raw).chain(&self.probs)
     }
 }
 
@@ -180,10 +225,10 @@ fn plan_outputs(a: &Args, model: &Model, runner: &Runner, stems: &[String]) -> R
     let plans: Vec<Vec<Outputs>> = stems
         .iter()
         .map(|stem| match runner {
-            Runner::One(_) => vec![Outputs::new(&a.out, stem, model.meta.task, a.raw)],
+            Runner::One(_) => vec![Outputs::new(&a.out, stem, model.meta.task, a.raw, a.probs)],
             Runner::Two { second, .. } => vec![
-                Outputs::new(&a.out, &format!("{stem}.stage1"), model.meta.task, a.raw),
-                Outputs::new(&a.out, stem, second.meta.task, a.raw),
+                Outputs::new(&a.out, &format!("{stem}.stage1"), model.meta.task, a.raw, false),
+                Outputs::new(&a.out, stem, second.meta.task, a.raw, a.probs),
             ],
         })
         .collect();
@@ -193,6 +238,9 @@ fn plan_outputs(a: &Args, model: &Model, runner: &Runner, stems: &[String]) -> R
         for path in outputs.iter().flat_map(Outputs::paths) {
             io.write(path, format!("an output of {}", image.display()));
         }
+    }
+    if let Some(json) = &a.json {
+        io.write(json, "the --json file");
     }
     io.check()?;
     Ok(plans)
@@ -230,23 +278,35 @@ fn write_outputs(outputs: &Outputs, model: &Model, rgb: &[u8], output: &[f32], (
             write_png(&outputs.pictures[0], &picture, h, w)?;
             &metres
         }
-        Task::Hvo => {
-            let classes = frame::hvo_picture(output);
+        Task::Hvo | Task::Hazard => {
+            let colors = if model.meta.task == Task::Hvo { frame::HVO_COLORS } else { frame::HAZARD_COLORS };
+            let classes = frame::class_picture(output, &colors);
             write_png(&outputs.pictures[0], &classes, h, w)?;
             write_png(&outputs.pictures[1], &frame::blend(rgb, &classes, 0.45), h, w)?;
             output
         }
     };
+    if let Some(path) = &outputs.probs {
+        // softmax(logits / T) at the model's calibrated temperature: each pixel's row sums to 1.
+        let inv = 1.0 / safeuav::model::temperature(&model.meta);
+        let mut probs = output.to_vec();
+        probs.chunks_exact_mut(model.meta.out_channels).for_each(|p| safeuav::engine::softmax_at(p, inv));
+        write_npy(path, &probs, [h as u64, w as u64, model.meta.out_channels as u64])?;
+    }
     if let Some(path) = &outputs.raw {
-        let mut bytes = Vec::new();
-        let shape = [h as u64, w as u64, model.meta.out_channels as u64];
-        let mut writer = npyz::WriteOptions::<f32>::new().default_dtype().shape(&shape).writer(&mut bytes).begin_nd().map_err(npy_err)?;
-        writer.extend(raw.iter().copied()).map_err(npy_err)?;
-        writer.finish().map_err(npy_err)?;
-        write_atomic(path, &bytes)?;
+        write_npy(path, raw, [h as u64, w as u64, model.meta.out_channels as u64])?;
     }
     drop(metres);
     Ok(not_depth)
+}
+
+/// float32 values of `shape` as a .npy, written atomically.
+fn write_npy(path: &Path, values: &[f32], shape: [u64; 3]) -> Result<()> {
+    let mut bytes = Vec::new();
+    let mut writer = npyz::WriteOptions::<f32>::new().default_dtype().shape(&shape).writer(&mut bytes).begin_nd().map_err(npy_err)?;
+    writer.extend(values.iter().copied()).map_err(npy_err)?;
+    writer.finish().map_err(npy_err)?;
+    write_atomic(path, &bytes)
 }
 
 fn npy_err(e: std::io::Error) -> Error {

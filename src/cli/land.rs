@@ -9,11 +9,9 @@
 use super::infer::write_png;
 use super::{note, out};
 use safeuav::files::{Io, LineFile};
-use safeuav::landing::{self, Camera, LandingParams, LandingTracker, Motion, TrackerParams};
-use safeuav::model::Task;
-use safeuav::{images, Engine, EngineConfig, Error, Model, Output, Result};
+use safeuav::landing::{self, Camera, FrameStatus, LandingParams, Motion, TrackerParams};
+use safeuav::{images, Error, Model, Result};
 use std::path::{Path, PathBuf};
-use std::time::Instant;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
@@ -70,6 +68,18 @@ pub struct Args {
     /// written as each frame is done.
     #[arg(long)]
     json: Option<PathBuf>,
+    /// A hazard model run beside the HVO model: pixels it gives P(no-land) above --max-no-land
+    /// (water, roads, rail, vehicles, people) are unsafe as V pixels are.
+    #[arg(long)]
+    hazard_model: Option<PathBuf>,
+    /// Largest P(no-land) of a safe pixel (hazard model and mask).
+    #[arg(long, default_value_t = 0.5)]
+    max_no_land: f32,
+    /// Areas where no site may be, whatever the nets say: an 8-bit single-channel PNG, 0 allowed,
+    /// anything else forbidden, in the frames' pixels (their own size, or --size), fixed in the
+    /// image (it does not follow the ground as the camera moves).
+    #[arg(long)]
+    no_land_mask: Option<PathBuf>,
     /// Folder for <stem>.land.png (sites drawn on the frame) and summary.png.
     #[arg(long)]
     out: Option<PathBuf>,
@@ -86,23 +96,8 @@ pub fn run(mut a: Args) -> Result<()> {
     let (h, w) = a.size;
     a.device.check()?;
     let model = Model::load(&a.model)?;
-    if model.meta.task != Task::Hvo || !safeuav::frame::takes_rgb8(&model.meta) {
-        return Err(Error::InvalidArgument(format!(
-            "--model {}: expected an HVO model on RGB frames, found a {} model on '{}'",
-            a.model.display(),
-            model.meta.task.name(),
-            model.meta.inputs_string()
-        )));
-    }
     let depth_model = a.depth_model.as_ref().map(Model::load).transpose()?;
-    if let Some(d) = &depth_model {
-        if d.meta.task != Task::Depth || !safeuav::frame::takes_rgb8(&d.meta) {
-            return Err(Error::InvalidArgument(format!(
-                "--depth-model: expected a depth model on RGB frames, found a {} model",
-                d.meta.task.name()
-            )));
-        }
-    }
+    let hazard_model = a.hazard_model.as_ref().map(Model::load).transpose()?;
     let params = LandingParams {
         radius_m: a.radius_m,
         radius_px: a.radius_px,
@@ -111,28 +106,34 @@ pub fn run(mut a: Args) -> Result<()> {
         flat_ground_margin: a.flat_ground_margin,
         min_radius_px: a.min_radius_px,
         max_pixel_slope_deg: a.max_pixel_slope,
+        max_no_land: a.max_no_land,
         ..Default::default()
     };
-    let tparams = TrackerParams { confirm_frames: a.confirm, ..Default::default() };
-    let mut tracker = LandingTracker::new(h, w, params, tparams)?;
+    let config = landing::PipelineConfig {
+        engine: a.device.config(a.size, 1),
+        landing: params,
+        tracker: TrackerParams { confirm_frames: a.confirm, ..Default::default() },
+    };
     let cameras = Cameras::new(&a.camera)?;
     let stems = check_outputs(&a, &cameras)?;
-    let config = EngineConfig { softmax: true, ..a.device.config(a.size, 1) };
-    let mut engine = Engine::new(&model, &config)?;
-    let mut depth_engine = depth_model.as_ref().map(|m| Engine::new(m, &a.device.config(a.size, 1))).transpose()?;
-    super::show_warnings(&engine);
-    depth_engine.iter().for_each(super::show_warnings);
-    let depth_scale = depth_model.as_ref().and_then(|m| m.meta.depth_scale).unwrap_or(1.0);
+    let models = landing::Models { hvo: &model, depth: depth_model.as_ref(), hazard: hazard_model.as_ref() };
+    let mut pipeline = landing::Pipeline::new(models, &config)?;
+    pipeline.warnings().iter().for_each(|w| note!("warning: {w}"));
+    if let Some(mask) = &a.no_land_mask {
+        pipeline.set_no_land_mask(Some(read_mask(mask, a.size, &a.images)?))?;
+    }
+    if !pipeline.guarded() {
+        note!("warning: {} has no out-of-domain guard (safeuav calibrate fits one): frames outside its world are not refused", a.model.display());
+    }
     // Every frame and its camera before the first output: a bad third frame fails the run here,
     // not after two frames' pictures exist.
     let frames = check_frames(&a, &stems, &cameras)?;
-    note!("landing on {} frame(s) at {h}x{w} on {}", a.images.len(), engine.device());
+    note!("landing on {} frame(s) at {h}x{w} on {}", a.images.len(), pipeline.device());
     let motion = if a.motion == "poses" { Motion::Poses } else { Motion::Unknown };
-    let mut probs = vec![0.0f32; h * w * 3];
-    let mut depth = vec![0.0f32; h * w];
     let mut times = Vec::with_capacity(a.images.len());
     let mut path = Vec::with_capacity(a.images.len());
     let mut last: Option<(Vec<u8>, landing::Sites)> = None;
+    let mut refused = 0;
     if let Some(dir) = &a.out {
         std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     }
@@ -146,20 +147,17 @@ pub fn run(mut a: Args) -> Result<()> {
         // smaller than what the frame can show.
         let (fh, fw) = frame.resized_from.unwrap_or((h, w));
         let upscale = (h as f32 / fh as f32).max(w as f32 / fw as f32).max(1.0);
-        tracker.set_landing_params(LandingParams { min_radius_px: (a.min_radius_px * upscale).min(64.0), ..params })?;
-        engine.infer(safeuav::Input::Rgb8 { data: &frame.rgb, row_stride: w * 3 }, Output::F32(&mut probs))?;
-        if let Some(e) = &mut depth_engine {
-            e.infer(safeuav::Input::Rgb8 { data: &frame.rgb, row_stride: w * 3 }, Output::F32(&mut depth))?;
-            depth.iter_mut().for_each(|d| *d *= depth_scale);
-        }
-        let start = Instant::now();
-        let sites = tracker.update(&probs, depth_engine.as_ref().map(|_| &depth[..]), &camera, motion, Some(&frame.rgb))?;
-        let ms = start.elapsed().as_secs_f64() * 1e3;
-        times.push(ms);
+        pipeline.set_landing_params(LandingParams { min_radius_px: (a.min_radius_px * upscale).min(64.0), ..params })?;
+        let step = pipeline.run(&frame.rgb, &camera, motion)?;
+        let sites = step.sites;
+        times.push(step.extract_ms);
+        refused += usize::from(sites.status == FrameStatus::OutOfDomain);
         if let Some(json) = &mut json {
             let mut line = sites.to_json();
             line["frame"] = serde_json::json!(image.display().to_string());
-            line["extract_ms"] = serde_json::json!((ms * 1000.0).round() / 1000.0);
+            line["domain"] = step.domain.map_or(serde_json::Value::Null, |d| serde_json::json!(d));
+            line["infer_ms"] = serde_json::json!((step.infer_ms * 1000.0).round() / 1000.0);
+            line["extract_ms"] = serde_json::json!((step.extract_ms * 1000.0).round() / 1000.0);
             json.line(&line.to_string())?;
         }
         out!("{stem}: {}", describe(sites))?;
@@ -178,13 +176,49 @@ pub fn run(mut a: Args) -> Result<()> {
         json.finish()?;
     }
     times.sort_by(f64::total_cmp);
-    let (frames, resets) = tracker.counts();
+    let (frames, resets) = pipeline.tracker().counts();
+    let ood = if pipeline.guarded() { format!(", {refused} out of the model's domain") } else { String::new() };
     note!(
-        "{frames} frame(s), {resets} view reset(s); site extraction and tracking {:.2} ms/frame median (max {:.2} ms)",
+        "{frames} frame(s){ood}, {resets} view reset(s); site extraction and tracking {:.2} ms/frame median (max {:.2} ms)",
         times[times.len() / 2],
         times[times.len() - 1]
     );
     Ok(())
+}
+
+/// A user's no-land mask: an 8-bit single-channel PNG, 0 = allowed and anything else forbidden,
+/// in the frames' pixels (of the frames' own size, which every frame must then have, or of the
+/// nets' --size), fixed in the image; nearest-resized to the nets' size.
+fn read_mask(path: &Path, (h, w): (usize, usize), images: &[PathBuf]) -> Result<Vec<f32>> {
+    let bytes = safeuav::files::read_limited(path, safeuav::images::MAX_IMAGE_FILE)?;
+    let bad = |m: String| Error::Image { path: path.into(), message: m };
+    if !bytes.starts_with(b"\x89PNG\r\n\x1a\n") {
+        return Err(bad("--no-land-mask: expected an 8-bit single-channel PNG (0 allowed, other values forbidden), found another format".into()));
+    }
+    let img = image::load_from_memory_with_format(&bytes, image::ImageFormat::Png).map_err(|e| bad(e.to_string()))?;
+    if img.color() != image::ColorType::L8 {
+        return Err(bad(format!("--no-land-mask: expected an 8-bit single-channel (L8) PNG, found {:?}", img.color())));
+    }
+    let (mh, mw) = (img.height() as usize, img.width() as usize);
+    if (mh, mw) != (h, w) {
+        for image in images {
+            let f = safeuav::images::load(image, h, w)?;
+            let (fh, fw) = f.resized_from.unwrap_or((h, w));
+            if (fh, fw) != (mh, mw) {
+                return Err(bad(format!(
+                    "--no-land-mask: {mh}x{mw}, but frame {} is {fh}x{fw}: a mask is of the frames' size or of --size ({h}x{w})",
+                    image.display()
+                )));
+            }
+        }
+    }
+    let gray = img.into_luma8();
+    Ok((0..h * w)
+        .map(|i| {
+            let (y, x) = (i / w * mh / h, i % w * mw / w);
+            if gray.get_pixel(x as u32, y as u32)[0] != 0 { 1.0 } else { 0.0 }
+        })
+        .collect())
 }
 
 /// Decoded frames kept between the check and the run, up to this many bytes; beyond, they are
@@ -303,7 +337,7 @@ fn check_outputs(a: &Args, cameras: &Cameras) -> Result<Vec<String>> {
         })
         .collect::<Result<_>>()?;
     let mut io = Io::default();
-    io.read_all(&a.images).read(&a.model).read_all(&a.depth_model).read_all(&a.camera);
+    io.read_all(&a.images).read(&a.model).read_all(&a.depth_model).read_all(&a.hazard_model).read_all(&a.no_land_mask).read_all(&a.camera);
     io.read_all(stems.iter().filter_map(|s| cameras.file(s)));
     if let Some(json) = &a.json {
         io.write(json, "the --json file");

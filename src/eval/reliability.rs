@@ -51,9 +51,9 @@ impl Reliability {
     }
 }
 
-/// A reliability diagram, `h x w` RGB8: per bin a bar of its accuracy (blue) beside the diagonal
+/// A reliability diagram, `h x w` RGB8, of `nbins` equal bins: per bin a bar of its accuracy (blue) beside the diagonal
 /// of perfect calibration (grey), the bin's mean confidence a tick; the title says `label` and ECE.
-pub fn diagram(bins: &[(f64, f64, u64)], ece: f64, label: &str, (h, w): (usize, usize)) -> Vec<u8> {
+pub fn diagram(bins: &[(f64, f64, u64)], nbins: usize, ece: f64, label: &str, (h, w): (usize, usize)) -> Vec<u8> {
     use crate::picture::{fill, put, text};
     let mut img = vec![255u8; h * w * 3];
     let (x0, y0, x1, y1) = (40i64, 24i64, w as i64 - 10, h as i64 - 30);
@@ -61,8 +61,8 @@ pub fn diagram(bins: &[(f64, f64, u64)], ece: f64, label: &str, (h, w): (usize, 
     let px = |v: f64| x0 + (v * pw) as i64;
     let py = |v: f64| y1 - (v * ph) as i64;
     for (conf, acc, _) in bins {
-        let b = ((conf * BINS as f64) as usize).min(BINS - 1) as f64;
-        let (a, z) = (b / BINS as f64, (b + 1.0) / BINS as f64);
+        let b = ((conf * nbins as f64) as usize).min(nbins - 1) as f64;
+        let (a, z) = (b / nbins as f64, (b + 1.0) / nbins as f64);
         fill(&mut img, h, w, (px(a) + 1, py(*acc), px(z) - 1, y1), [70, 110, 200]);
         fill(&mut img, h, w, (px(a) + 1, py(*conf) - 1, px(z) - 1, py(*conf) + 1), [230, 120, 30]);
     }

@@ -8,10 +8,17 @@
 //! metres per pixel across the image (a lower bound of its metric clearance), covers the radius;
 //! failing that, when the lander run on the true classes and true depth finds a site that passes
 //! the brute-force check, or when the model's own first site passes it (a witness).
+//!
+//! With `unsafe_classes` (semantic codes of world v2's `semantic/`, e.g. water), a pixel of those
+//! classes counts as not H in all of the above, although HVO calls it H (water is level), and the
+//! report says how often the first site's disc reached one.
+//!
+//! Confidence: every site's confidence against whether it was truly safe, in deciles (the share
+//! truly safe should be at least the decile's mean confidence).
 
-use super::{Camera, Lander, LandingParams, Site};
-use crate::eval::{dataset, read_depth, read_labels, read_rgb};
-use crate::{Engine, EngineConfig, Error, Model, Output, Result};
+use super::{Camera, Lander, LandingParams, Models, Pipeline, PipelineConfig, Site};
+use crate::eval::{dataset, read_class_png, read_depth, read_labels, read_rgb};
+use crate::{EngineConfig, Error, Result};
 use serde::Serialize;
 use std::path::Path;
 
@@ -44,6 +51,16 @@ pub struct LandingReport {
     pub extract_ms_median: f64,
     /// Largest.
     pub extract_ms_max: f64,
+    /// Semantic codes counted unsafe (empty: HVO alone decides).
+    pub unsafe_classes: Vec<u8>,
+    /// Frames whose first site's disc reaches a pixel of those classes (water...).
+    pub top_reaches_unsafe_class: usize,
+    /// Whether a hazard model's no-land map was used.
+    pub hazard_model: bool,
+    /// Frames the HVO model's guard refused (no site: out of its domain).
+    pub out_of_domain: usize,
+    /// Every site's confidence against the truth, by decile: `(mean confidence, share truly safe, sites)`.
+    pub confidence_deciles: Vec<(f64, f64, usize)>,
     /// Per frame: what was found and what was true.
     pub per_frame: Vec<FrameResult>,
     /// The engines' build warnings (a corrupt or stale tuning cache, ...).
@@ -143,50 +160,34 @@ fn check(s: &Site, hvo: &[u8], depth: &[f32], k: &super::Intrinsics, hw: (usize,
     }
 }
 
-/// Evaluates the sites of HVO `model` on the dataset in `dir`, with the depth of `depth_model`
-/// when given; `progress` after each frame.
+/// Evaluates the sites of the HVO model (with the depth and hazard models when given) on the
+/// dataset in `dir`; `unsafe_classes` are semantic codes counted unsafe; `progress` after each frame.
 pub fn evaluate(
-    model: &Model,
-    depth_model: Option<&Model>,
+    models: Models<'_>,
     dir: &Path,
     config: &EngineConfig,
     params: LandingParams,
+    unsafe_classes: &[u8],
     progress: &dyn Fn(),
 ) -> Result<LandingReport> {
     let (frames, (h, w)) = dataset(dir)?;
-    let config = EngineConfig { height: h, width: w, batch: 1, ..config.clone() };
-    if model.meta.task != crate::model::Task::Hvo || !crate::frame::takes_rgb8(&model.meta) {
-        return Err(Error::InvalidArgument(format!(
-            "landing eval: expected an HVO model on RGB frames, found a {} model on '{}'",
-            model.meta.task.name(),
-            model.meta.inputs_string()
-        )));
+    let semantic = crate::eval::has_semantic(dir)?;
+    if !unsafe_classes.is_empty() && !semantic {
+        return Err(Error::InvalidArgument(format!("{}: unsafe classes need semantic labels (world v2's semantic/)", dir.display())));
     }
-    if let Some(d) = depth_model {
-        if d.meta.task != crate::model::Task::Depth || !crate::frame::takes_rgb8(&d.meta) {
-            return Err(Error::InvalidArgument(format!(
-                "landing eval: expected a depth model on RGB frames, found a {} model on '{}'",
-                d.meta.task.name(),
-                d.meta.inputs_string()
-            )));
-        }
-    }
-    let mut engine = Engine::new(model, &EngineConfig { softmax: true, ..config.clone() })?;
-    let mut depth_engine = depth_model.map(|m| Engine::new(m, &config)).transpose()?;
-    let depth_scale = depth_model.and_then(|m| m.meta.depth_scale).unwrap_or(1.0);
-    let mut predicted = vec![0.0f32; h * w];
-    let mut lander = Lander::new(h, w, params)?;
+    let config = PipelineConfig { engine: EngineConfig { height: h, width: w, batch: 1, ..config.clone() }, landing: params, ..Default::default() };
+    let mut pipeline = Pipeline::new(models, &config)?;
     // On the true classes every pixel is evidence: no least pixel clearance for the witness.
     let mut truth_lander = Lander::new(h, w, LandingParams { min_radius_px: 0.0, ..params })?;
     let mut edt = super::edt::Edt::new(h, w)?;
     let mut clear = vec![0.0f32; h * w];
-    let mut probs = vec![0.0f32; h * w * 3];
     let mut truth_probs = vec![0.0f32; h * w * 3];
     let mut times = Vec::with_capacity(frames.len());
+    let mut confidences = Vec::new();
     let mut r = LandingReport {
         radius_m: params.radius_m,
         flat_ground_margin: params.flat_ground_margin,
-        depth_model: depth_model.is_some(),
+        depth_model: models.depth.is_some(),
         frames: frames.len(),
         with_area: 0,
         top_safe: 0,
@@ -197,28 +198,42 @@ pub fn evaluate(
         all_sites: 0,
         extract_ms_median: 0.0,
         extract_ms_max: 0.0,
+        unsafe_classes: unsafe_classes.to_vec(),
+        top_reaches_unsafe_class: 0,
+        hazard_model: models.hazard.is_some(),
+        out_of_domain: 0,
+        confidence_deciles: Vec::new(),
         per_frame: Vec::with_capacity(frames.len()),
-        warnings: engine.warnings().iter().chain(depth_engine.iter().flat_map(|e| e.warnings())).cloned().collect(),
+        warnings: pipeline.warnings(),
     };
     for name in &frames {
         let rgb = read_rgb(&dir.join("rgb").join(format!("{name}.png")), (h, w))?;
-        let hvo = read_labels(&dir.join("hvo").join(format!("{name}.png")), (h, w))?;
+        let mut hvo = read_labels(&dir.join("hvo").join(format!("{name}.png")), (h, w))?;
         let depth = read_depth(&dir.join("depth").join(format!("{name}.npy")), (h, w))?;
         let cam_path = dir.join("camera").join(format!("{name}.json"));
         let camera = Camera::read(&cam_path)?;
         let Some(k) = camera.intrinsics else {
             return Err(Error::InvalidArgument(format!("{}: expected intrinsics fx, fy, cx, cy", cam_path.display())));
         };
-        let input = || crate::Input::Rgb8 { data: &rgb, row_stride: w * 3 };
-        engine.infer(input(), Output::F32(&mut probs))?;
-        if let Some(e) = &mut depth_engine {
-            e.infer(input(), Output::F32(&mut predicted))?;
-            predicted.iter_mut().for_each(|d| *d *= depth_scale);
+        // The unsafe classes, alone (for how often a site reaches them) and folded into the truth.
+        let forbidden: Option<Vec<u8>> = if unsafe_classes.is_empty() {
+            None
+        } else {
+            let sem = read_class_png(&dir.join("semantic").join(format!("{name}.png")), (h, w), 254)?;
+            Some(sem.iter().map(|c| u8::from(unsafe_classes.contains(c))).collect())
+        };
+        if let Some(f) = &forbidden {
+            hvo.iter_mut().zip(f).filter(|(_, &f)| f == 1).for_each(|(c, _)| *c = crate::synth::V);
         }
-        let start = std::time::Instant::now();
-        let sites = lander.extract(&probs, depth_engine.as_ref().map(|_| &predicted[..]), &camera)?;
-        times.push(start.elapsed().as_secs_f64() * 1e3);
-        let checked: Vec<SiteCheck> = sites.sites.iter().map(|s| check(s, &hvo, &depth, &k, (h, w), params.radius_m)).collect();
+        let step = pipeline.extract(&rgb, &camera)?;
+        times.push(step.extract_ms);
+        r.out_of_domain += usize::from(step.sites.status == super::FrameStatus::OutOfDomain);
+        let checked: Vec<SiteCheck> = step.sites.sites.iter().map(|s| check(s, &hvo, &depth, &k, (h, w), params.radius_m)).collect();
+        if let (Some(f), Some(first)) = (&forbidden, step.sites.sites.first()) {
+            let reaches = true_clearance(first, f, &depth, &k, (h, w)).is_some_and(|c| c < params.radius_m as f64);
+            r.top_reaches_unsafe_class += usize::from(reaches);
+        }
+        confidences.extend(step.sites.sites.iter().zip(&checked).map(|(s, c)| (s.confidence, c.truly_safe)));
         let top = checked.first().map(|c| c.truly_safe);
         r.all_sites += checked.len();
         r.all_sites_safe += checked.iter().filter(|c| c.truly_safe).count();
@@ -257,7 +272,20 @@ pub fn evaluate(
     times.sort_by(f64::total_cmp);
     r.extract_ms_median = times.get(times.len() / 2).copied().unwrap_or(0.0);
     r.extract_ms_max = times.last().copied().unwrap_or(0.0);
+    r.confidence_deciles = deciles(&confidences);
     Ok(r)
+}
+
+/// `(mean confidence, share truly safe, sites)` per confidence decile that holds a site.
+pub fn deciles(sites: &[(f32, bool)]) -> Vec<(f64, f64, usize)> {
+    let mut bins = [(0f64, 0usize, 0usize); 10];
+    for &(c, safe) in sites {
+        let b = ((c.clamp(0.0, 1.0) * 10.0) as usize).min(9);
+        bins[b].0 += c as f64;
+        bins[b].1 += usize::from(safe);
+        bins[b].2 += 1;
+    }
+    bins.iter().filter(|b| b.2 > 0).map(|&(sum, safe, n)| (sum / n as f64, safe as f64 / n as f64, n)).collect()
 }
 
 #[cfg(test)]

@@ -84,6 +84,8 @@ pub(crate) mod cause {
     /// Its class in this frame (argmax) is not H: a pixel the net calls V or O is never safe,
     /// whatever the threshold (a `min_p_h` below 0.5 must not make a V pixel landable).
     pub const NOT_H: u8 = 3;
+    /// A no-land map rules it out (this frame's, or the fusion of the frames before).
+    pub const NO_LAND: u8 = 4;
 }
 
 /// Largest distance of a pixel's three probabilities' sum from 1 (f16 storage of a softmax, and
@@ -114,6 +116,55 @@ pub(crate) fn check_probabilities(probs: &[f32], width: usize) -> Result<()> {
         i % width.max(1),
         i / width.max(1)
     )))
+}
+
+/// What one frame gives the lander.
+#[derive(Clone, Copy, Debug)]
+pub struct Maps<'a> {
+    /// Softmax probabilities `[H, W, 3]` (H, V, O).
+    pub probs: &'a [f32],
+    /// Depth along the optical axis `[H, W]`, metres.
+    pub depth: Option<&'a [f32]>,
+    /// P(no-land) `[H, W]` in \[0, 1\] (water, a road, a user's forbidden area...).
+    pub no_land: Option<&'a [f32]>,
+}
+
+impl Maps<'_> {
+    /// Lengths and probability rules (depth is checked with the camera).
+    pub(crate) fn check(&self, h: usize, w: usize) -> Result<()> {
+        let n = h * w;
+        if self.probs.len() != n * 3 {
+            return Err(Error::InvalidArgument(format!("landing: expected {} probabilities ({h}x{w}x3), found {}", n * 3, self.probs.len())));
+        }
+        check_probabilities(self.probs, w)?;
+        if let Some(nl) = self.no_land {
+            if nl.len() != n {
+                return Err(Error::InvalidArgument(format!("landing: expected a {h}x{w} no-land map ({n} values), found {}", nl.len())));
+            }
+            if let Some(i) = nl.iter().position(|v| v.is_finite() && !(0.0..=1.0).contains(v)) {
+                return Err(Error::InvalidArgument(format!(
+                    "landing: expected no-land probabilities in [0, 1], found {} at pixel ({}, {})",
+                    nl[i],
+                    i % w,
+                    i / w
+                )));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// This frame's evidence with its no-land value: a pixel over the threshold is ruled out and
+/// counts as an obstacle (distance to V); a non-finite value is unknown.
+#[inline]
+pub(crate) fn with_no_land(ev: u8, is_v: bool, nl: f32, max: f32) -> (u8, bool) {
+    if !nl.is_finite() {
+        return (if ev == cause::OK { cause::UNKNOWN } else { ev }, is_v);
+    }
+    if nl > max {
+        return (if ev == cause::OK { cause::NO_LAND } else { ev }, true);
+    }
+    (ev, is_v)
 }
 
 /// This frame's evidence at one pixel of probabilities `p` (H, V, O): `(cause, is V)`.
@@ -234,24 +285,28 @@ impl Lander {
     /// (logits: outside \[0, 1\], or not summing to 1) are an error. A pixel is safe only when its
     /// class is H and its P(H) is at least `min_p_h`.
     pub fn extract(&mut self, probs: &[f32], depth: Option<&[f32]>, camera: &Camera) -> Result<&Sites> {
+        self.extract_with(&Maps { probs, depth, no_land: None }, camera)
+    }
+
+    /// [`Lander::extract`] with every map a frame may have: also a no-land probability per pixel
+    /// (from a hazard model, or a caller's own semantic net or mask): a pixel whose P(no-land)
+    /// exceeds [`LandingParams::max_no_land`] is unsafe exactly as a V pixel is (clearance is
+    /// measured to it and a site never holds it); a non-finite one is unknown, never safe.
+    pub fn extract_with(&mut self, maps: &Maps<'_>, camera: &Camera) -> Result<&Sites> {
+        maps.check(self.height, self.width)?;
+        let (min_p, max_nl) = (self.params.min_p_h, self.params.max_no_land);
         let n = self.height * self.width;
-        if probs.len() != n * 3 {
-            return Err(Error::InvalidArgument(format!(
-                "landing: expected {} probabilities ({}x{}x3), found {}",
-                n * 3,
-                self.height,
-                self.width,
-                probs.len()
-            )));
-        }
-        check_probabilities(probs, self.width)?;
-        let min_p = self.params.min_p_h;
-        for (((ph, ev), v), p) in self.p_h.iter_mut().zip(self.evidence.iter_mut()).zip(self.is_v.iter_mut()).zip(probs.chunks_exact(3)) {
-            (*ev, *v) = evidence_of(p, min_p);
-            *ph = if *ev == cause::UNKNOWN { 0.0 } else { p[0] };
+        for i in 0..n {
+            let p = &maps.probs[i * 3..i * 3 + 3];
+            let (mut ev, mut v) = evidence_of(p, min_p);
+            if let Some(nl) = maps.no_land {
+                (ev, v) = with_no_land(ev, v, nl[i], max_nl);
+            }
+            (self.evidence[i], self.is_v[i]) = (ev, v);
+            self.p_h[i] = if ev == cause::UNKNOWN { 0.0 } else { p[0] };
         }
         self.p_now.copy_from_slice(&self.p_h);
-        self.run(depth, camera)
+        self.run(maps.depth, camera)
     }
 
     /// A frame outside the model's domain (the engine's guard refused it): no site, status
@@ -452,16 +507,17 @@ impl Lander {
     /// with depth, also not too steep. Counts what ruled each pixel out into the diagnosis.
     fn mask(&mut self, frame: &Frame) {
         let min_p = self.params.min_p_h;
-        let mut counts = [0u32; 4];
+        let mut counts = [0u32; 5];
         let mut low_fused = 0u32;
         for ((safe, &p), &ev) in self.safe.iter_mut().zip(&self.p_h).zip(&self.evidence) {
             let fused_ok = p >= min_p;
             *safe = (ev == cause::OK) & fused_ok;
-            counts[(ev as usize).min(3)] += 1;
+            counts[(ev as usize).min(4)] += 1;
             low_fused += u32::from((ev == cause::OK) & !fused_ok);
         }
         let d = &mut self.out.diagnosis;
-        (d.unknown, d.low_p_h, d.not_h) = (counts[cause::UNKNOWN as usize], counts[cause::LOW_P_H as usize] + low_fused, counts[cause::NOT_H as usize]);
+        (d.unknown, d.low_p_h, d.not_h, d.no_land) =
+            (counts[cause::UNKNOWN as usize], counts[cause::LOW_P_H as usize] + low_fused, counts[cause::NOT_H as usize], counts[cause::NO_LAND as usize]);
         d.safe = counts[cause::OK as usize] - low_fused;
         // With a pose: the horizon. A pixel whose ray does not meet the ground below the camera,
         // or meets it beyond MAX_GROUND_RANGE_M, is never safe (the sky, or ground too far to

@@ -31,11 +31,13 @@ mod edt;
 pub mod eval;
 pub mod extract;
 pub mod geometry;
+pub mod pipeline;
 mod track;
 
 pub use diagnosis::{Diagnosis, Reason};
 pub use draw::{overlay, summary};
-pub use extract::{Lander, CONFIDENCE_CELL_PX, DEFAULT_MAX_THREADS, MAX_GROUND_RANGE_M, PROB_SUM_TOLERANCE};
+pub use extract::{Lander, Maps, CONFIDENCE_CELL_PX, DEFAULT_MAX_THREADS, MAX_GROUND_RANGE_M, PROB_SUM_TOLERANCE};
+pub use pipeline::{Models, Pipeline, PipelineConfig, Step};
 pub use track::{LandingTracker, Motion, TrackerParams};
 
 use crate::{Error, Result};
@@ -248,6 +250,9 @@ pub struct LandingParams {
     /// pixels across is no evidence of clearance however many metres its pixels span: far from
     /// the camera, 1.5 pixels can measure 2 m. 0 trusts the metres alone; at most 64.
     pub min_radius_px: f32,
+    /// Largest P(no-land) of a safe pixel, when a no-land map is given (default 0.5): above it a
+    /// pixel is unsafe as a V pixel is.
+    pub max_no_land: f32,
 }
 
 impl Default for LandingParams {
@@ -263,6 +268,7 @@ impl Default for LandingParams {
             weights: [0.4, 0.3, 0.2, 0.1],
             flat_ground_margin: 0.1,
             min_radius_px: 3.0,
+            max_no_land: 0.5,
         }
     }
 }
@@ -283,13 +289,14 @@ impl LandingParams {
             && self.weights.iter().all(|w| w.is_finite() && *w >= 0.0)
             && self.weights.iter().sum::<f32>() > 0.0
             && (0.0..=1.0).contains(&self.flat_ground_margin)
-            && (0.0..=64.0).contains(&self.min_radius_px);
+            && (0.0..=64.0).contains(&self.min_radius_px)
+            && (0.0..=1.0).contains(&self.max_no_land);
         if ok {
             Ok(())
         } else {
             Err(Error::InvalidArgument(format!(
                 "landing parameters: expected radius_m, radius_px > 0, top in 1..={MAX_TOP}, min_p_h in [0, 1], max_slope_deg and max_pixel_slope_deg in [0, 90], \
-                 max_roughness_m >= 0, non-negative weights not all zero, flat_ground_margin in [0, 1] and min_radius_px in [0, 64], found {self:?}"
+                 max_roughness_m >= 0, non-negative weights not all zero, flat_ground_margin in [0, 1], min_radius_px in [0, 64] and max_no_land in [0, 1], found {self:?}"
             )))
         }
     }

@@ -2,7 +2,7 @@
 //! ego-motion, reset when the view changes), and site tracks with a confirmation count and
 //! hysteresis. All buffers are made by [`LandingTracker::new`].
 
-use super::extract::{cause, check_probabilities, evidence_of, Lander};
+use super::extract::{cause, evidence_of, with_no_land, Lander, Maps};
 use super::geometry::{apply, ground_homography, inverse, M3};
 use super::{Camera, FrameStatus, LandingParams, Sites};
 use crate::cpu::threads::RowSlice;
@@ -107,6 +107,9 @@ pub struct LandingTracker {
     lander: Lander,
     params: TrackerParams,
     log_odds: Vec<f32>,
+    /// Fused log-odds of no-land, and whether a no-land map has come since the last reset.
+    no_land_odds: Vec<f32>,
+    no_land_seen: bool,
     warped: Vec<f32>,
     sig: Vec<f32>,
     prev_sig: Vec<f32>,
@@ -129,6 +132,8 @@ impl LandingTracker {
             lander,
             params,
             log_odds: crate::alloc::filled(n, 0.0, "landing tracker log-odds")?,
+            no_land_odds: crate::alloc::filled(n, 0.0, "landing tracker no-land log-odds")?,
+            no_land_seen: false,
             warped: crate::alloc::filled(n, 0.0, "landing tracker warped map")?,
             sig: vec![0.0; SIG_H * SIG_W],
             prev_sig: vec![0.0; SIG_H * SIG_W],
@@ -179,6 +184,8 @@ impl LandingTracker {
     /// Forgets everything (a new sequence).
     pub fn reset(&mut self) {
         self.log_odds.fill(0.0);
+        self.no_land_odds.fill(0.0);
+        self.no_land_seen = false;
         self.tracks.clear();
         self.chosen = None;
         self.prev_camera = None;
@@ -187,11 +194,17 @@ impl LandingTracker {
     /// One frame: softmax probabilities `[H, W, 3]`, optional depth (metres), the camera, how it
     /// moved, and optionally the RGB8 frame `[H, W, 3]` (for detecting a change of view).
     pub fn update(&mut self, probs: &[f32], depth: Option<&[f32]>, camera: &Camera, motion: Motion, rgb: Option<&[u8]>) -> Result<&Sites> {
+        self.update_with(&Maps { probs, depth, no_land: None }, camera, motion, rgb)
+    }
+
+    /// [`LandingTracker::update`] with every map a frame may have ([`Maps`]): a no-land map is
+    /// fused over frames as P(H) is (a pixel is unsafe when this frame's or the fused P(no-land)
+    /// exceeds the threshold: the current frame rules out at once, and a frame that misses the
+    /// water does not make it landable).
+    pub fn update_with(&mut self, maps: &Maps<'_>, camera: &Camera, motion: Motion, rgb: Option<&[u8]>) -> Result<&Sites> {
         let (h, w) = self.lander.size();
         let n = h * w;
-        if probs.len() != n * 3 {
-            return Err(Error::InvalidArgument(format!("landing: expected {} probabilities ({h}x{w}x3), found {}", n * 3, probs.len())));
-        }
+        let (probs, depth) = (maps.probs, maps.depth);
         if let Some(rgb) = rgb {
             if rgb.len() != n * 3 {
                 return Err(Error::InvalidArgument(format!(
@@ -203,7 +216,7 @@ impl LandingTracker {
         }
         camera.check()?;
         // Refused before anything changes: a bad frame leaves the fusion as it was.
-        check_probabilities(probs, w)?;
+        maps.check(h, w)?;
         self.signature(probs, rgb, h, w);
         let homography = match motion {
             Motion::Unknown => None,
@@ -222,6 +235,8 @@ impl LandingTracker {
         };
         if reset {
             self.log_odds.fill(0.0);
+            self.no_land_odds.fill(0.0);
+            self.no_land_seen = false;
             self.tracks.clear();
             self.chosen = None;
             self.resets += 1;
@@ -233,25 +248,46 @@ impl LandingTracker {
         // fusion vouches for a pixel only where this frame does too, so an obstacle that appears
         // rules its pixels out at once, however long they were H before.
         let (decay, max) = (self.params.decay, self.params.max_log_odds);
-        let min_p = self.lander.params().min_p_h;
-        let mut log_odds = std::mem::take(&mut self.log_odds);
+        let (min_p, max_nl) = (self.lander.params().min_p_h, self.lander.params().max_no_land);
+        let (mut log_odds, mut nl_odds) = (std::mem::take(&mut self.log_odds), std::mem::take(&mut self.no_land_odds));
         {
-            let rows = RowSlice::new(&mut log_odds);
+            let (rows, nl_rows) = (RowSlice::new(&mut log_odds), RowSlice::new(&mut nl_odds));
+            let no_land = maps.no_land;
+            self.no_land_seen |= no_land.is_some();
+            let seen = self.no_land_seen;
             self.lander.fill_maps(&|y, p_h, now, ev, is_v| {
                 // SAFETY: row y's job alone touches row y.
-                let l_row = unsafe { rows.range(y * w, w) };
+                let (l_row, nl_row) = unsafe { (rows.range(y * w, w), nl_rows.range(y * w, w)) };
                 let pixels = probs[y * w * 3..(y + 1) * w * 3].chunks_exact(3).zip(l_row).zip(p_h).zip(now).zip(ev).zip(is_v);
-                for (((((p, l), ph), n), e), v) in pixels {
+                for (x, (((((p, l), ph), n), e), v)) in pixels.enumerate() {
                     (*e, *v) = evidence_of(p, min_p);
                     *n = if *e != cause::UNKNOWN { p[0] } else { 0.0 };
                     // A non-finite frame pixel is evidence of nothing safe: it pulls towards unsafe.
                     let q = if *e != cause::UNKNOWN { p[0].clamp(0.02, 0.98) } else { 0.02 };
                     *l = (decay * *l + (q / (1.0 - q)).ln()).clamp(-max, max);
                     *ph = 1.0 / (1.0 + (-*l).exp());
+                    // No-land: this frame's value, and the fusion of the frames so far.
+                    let nl = &mut nl_row[x];
+                    let now_nl = no_land.map(|m| m[y * w + x]);
+                    *nl = match now_nl {
+                        Some(v) if v.is_finite() => (decay * *nl + (v.clamp(0.02, 0.98) / (1.0 - v.clamp(0.02, 0.98))).ln()).clamp(-max, max),
+                        // Unknown pulls towards no-land; no map this frame leaves only the decay.
+                        Some(_) => (decay * *nl + (0.98f32 / 0.02).ln()).clamp(-max, max),
+                        None => decay * *nl,
+                    };
+                    // Ruled out by this frame's value or by the fusion's (once any no-land map
+                    // has come since the last reset: before, its even odds are no evidence).
+                    let fused_nl = if seen { 1.0 / (1.0 + (-*nl).exp()) } else { 0.0 };
+                    let value = match now_nl {
+                        Some(c) if !c.is_finite() => f32::NAN,
+                        Some(c) => c.max(fused_nl),
+                        None => fused_nl,
+                    };
+                    (*e, *v) = with_no_land(*e, *v, value, max_nl);
                 }
             });
         }
-        self.log_odds = log_odds;
+        (self.log_odds, self.no_land_odds) = (log_odds, nl_odds);
         let sites = self.lander.run(depth, camera)?;
         self.out.sites.clear();
         self.out.sites.extend_from_slice(&sites.sites);
@@ -308,19 +344,21 @@ impl LandingTracker {
         if m.iter().flatten().any(|v| !v.is_finite()) {
             return false;
         }
-        for y in 0..h {
-            for x in 0..w {
-                let s = apply(&inv, [x as f64 + 0.5, y as f64 + 0.5, 1.0]);
-                let (sx, sy) = (s[0] / s[2], s[1] / s[2]);
-                // Nearest sample; what came into view is unknown (log-odds 0).
-                self.warped[y * w + x] = if s[2] > 0.0 && sx >= 0.0 && sy >= 0.0 && sx < w as f64 && sy < h as f64 {
-                    self.log_odds[sy as usize * w + sx as usize]
-                } else {
-                    0.0
-                };
+        for map in [&mut self.log_odds, &mut self.no_land_odds] {
+            for y in 0..h {
+                for x in 0..w {
+                    let s = apply(&inv, [x as f64 + 0.5, y as f64 + 0.5, 1.0]);
+                    let (sx, sy) = (s[0] / s[2], s[1] / s[2]);
+                    // Nearest sample; what came into view is unknown (log-odds 0).
+                    self.warped[y * w + x] = if s[2] > 0.0 && sx >= 0.0 && sy >= 0.0 && sx < w as f64 && sy < h as f64 {
+                        map[sy as usize * w + sx as usize]
+                    } else {
+                        0.0
+                    };
+                }
             }
+            std::mem::swap(map, &mut self.warped);
         }
-        std::mem::swap(&mut self.log_odds, &mut self.warped);
         self.tracks.retain_mut(|t| {
             let p = apply(m, [t.x as f64, t.y as f64, 1.0]);
             if p[2] <= 0.0 {

@@ -1,0 +1,266 @@
+//! The landing pipeline: one frame in, a landing decision out. The HVO model (with its calibrated
+//! softmax and out-of-domain guard), optionally a depth model (metres, slope, roughness) and a
+//! hazard model (no-land areas: water, roads, people), a user's no-land mask, and the lander or
+//! the tracker over them. `safeuav land`, `eval --landing` and the C ABI's one-call path run it;
+//! video and MAVLink outputs take its steps.
+//!
+//! Every buffer is made by [`Pipeline::new`]; a frame allocates nothing of ours.
+
+use super::{Camera, Lander, LandingParams, LandingTracker, Maps, Motion, Sites, TrackerParams};
+use crate::guard::Domain;
+use crate::model::{Model, Task};
+use crate::{Engine, EngineConfig, Error, Input, Output, Result};
+
+/// How to build a [`Pipeline`].
+#[derive(Clone, Debug, Default)]
+pub struct PipelineConfig {
+    /// Size, backend, precision of the engines (softmax is set per model).
+    pub engine: EngineConfig,
+    /// How sites are found.
+    pub landing: LandingParams,
+    /// How they are fused over frames.
+    pub tracker: TrackerParams,
+}
+
+/// The models a pipeline runs.
+#[derive(Clone, Copy)]
+pub struct Models<'a> {
+    /// RGB -> HVO.
+    pub hvo: &'a Model,
+    /// RGB -> depth.
+    pub depth: Option<&'a Model>,
+    /// RGB -> hazard classes (other, water, avoid).
+    pub hazard: Option<&'a Model>,
+}
+
+/// What one frame gave.
+#[derive(Clone, Copy, Debug)]
+pub struct Step<'a> {
+    /// The sites and the frame's status (out-of-domain frames have none).
+    pub sites: &'a Sites,
+    /// The HVO model's out-of-domain verdict (None when it has no calibrated guard).
+    pub domain: Option<Domain>,
+    /// Milliseconds in the nets (all of them).
+    pub infer_ms: f64,
+    /// Milliseconds finding and tracking sites.
+    pub extract_ms: f64,
+}
+
+/// The landing pipeline (see the module docs).
+pub struct Pipeline {
+    hvo: Engine,
+    depth: Option<(Engine, f32)>,
+    hazard: Option<Engine>,
+    lander: Lander,
+    tracker: LandingTracker,
+    size: (usize, usize),
+    probs: Vec<f32>,
+    depth_m: Vec<f32>,
+    hazard_probs: Vec<f32>,
+    /// P(no-land): the hazard model's (1 - P(other)) and the user's mask, whichever is higher.
+    no_land: Vec<f32>,
+    mask: Option<Vec<f32>>,
+}
+
+fn expect(m: &Model, task: Task, what: &str) -> Result<()> {
+    if m.meta.task != task || !crate::frame::takes_rgb8(&m.meta) {
+        return Err(Error::InvalidArgument(format!(
+            "{what}: expected a {} model on RGB frames, found a {} model on '{}'",
+            task.name(),
+            m.meta.task.name(),
+            m.meta.inputs_string()
+        )));
+    }
+    Ok(())
+}
+
+impl Pipeline {
+    /// Builds the engines (on one backend) and the lander and tracker at the engines' size.
+    pub fn new(models: Models<'_>, config: &PipelineConfig) -> Result<Pipeline> {
+        expect(models.hvo, Task::Hvo, "the HVO model")?;
+        if let Some(d) = models.depth {
+            expect(d, Task::Depth, "the depth model")?;
+        }
+        if let Some(z) = models.hazard {
+            expect(z, Task::Hazard, "the hazard model")?;
+        }
+        let c = &config.engine;
+        let (h, w) = (c.height, c.width);
+        let one = EngineConfig { batch: 1, ..c.clone() };
+        let hvo = Engine::new(models.hvo, &EngineConfig { softmax: true, ..one.clone() })?;
+        let depth = models
+            .depth
+            .map(|m| -> Result<(Engine, f32)> { Ok((Engine::new(m, &EngineConfig { softmax: false, ..one.clone() })?, m.meta.depth_scale.unwrap_or(1.0))) })
+            .transpose()?;
+        let hazard = models.hazard.map(|m| Engine::new(m, &EngineConfig { softmax: true, ..one.clone() })).transpose()?;
+        let n = h * w;
+        let buf = |len: usize, what: &str| crate::alloc::zeroed(len, what);
+        Ok(Pipeline {
+            lander: Lander::new(h, w, config.landing)?,
+            tracker: LandingTracker::new(h, w, config.landing, config.tracker)?,
+            size: (h, w),
+            probs: buf(n * 3, "the pipeline's probabilities")?,
+            depth_m: buf(if depth.is_some() { n } else { 0 }, "the pipeline's depth")?,
+            hazard_probs: buf(if hazard.is_some() { n * 3 } else { 0 }, "the pipeline's hazard probabilities")?,
+            no_land: buf(if hazard.is_some() { n } else { 0 }, "the pipeline's no-land map")?,
+            mask: None,
+            hvo,
+            depth,
+            hazard,
+        })
+    }
+
+    /// A no-land mask in map pixels (`[H, W]`, values in \[0, 1\]: 1 forbidden), or None. It
+    /// joins the hazard model's map (the higher wins) every frame from now on.
+    pub fn set_no_land_mask(&mut self, mask: Option<Vec<f32>>) -> Result<()> {
+        let (h, w) = self.size;
+        if let Some(m) = &mask {
+            if m.len() != h * w || m.iter().any(|v| !(0.0..=1.0).contains(v)) {
+                return Err(Error::InvalidArgument(format!("no-land mask: expected {h}x{w} values in [0, 1], found {} values", m.len())));
+            }
+            if self.no_land.is_empty() {
+                self.no_land = crate::alloc::zeroed(h * w, "the pipeline's no-land map")?;
+            }
+        }
+        self.mask = mask;
+        Ok(())
+    }
+
+    /// New landing parameters for the next frames (`top` cannot change).
+    pub fn set_landing_params(&mut self, params: LandingParams) -> Result<()> {
+        self.lander.set_params(params)?;
+        self.tracker.set_landing_params(params)
+    }
+
+    /// The parameters sites are found with.
+    pub fn landing_params(&self) -> &LandingParams {
+        self.lander.params()
+    }
+
+    /// `(height, width)` of the maps.
+    pub fn size(&self) -> (usize, usize) {
+        self.size
+    }
+
+    /// What the HVO engine runs on.
+    pub fn device(&self) -> &str {
+        self.hvo.device()
+    }
+
+    /// The engines' build warnings.
+    pub fn warnings(&self) -> Vec<String> {
+        let mut w = self.hvo.warnings().to_vec();
+        w.extend(self.depth.iter().flat_map(|(e, _)| e.warnings().iter().cloned()));
+        w.extend(self.hazard.iter().flat_map(|e| e.warnings().iter().cloned()));
+        w
+    }
+
+    /// Whether the HVO model carries a calibrated out-of-domain guard.
+    pub fn guarded(&self) -> bool {
+        self.hvo.has_guard()
+    }
+
+    /// The last frame's HVO probabilities `[H, W, 3]`.
+    pub fn probs(&self) -> &[f32] {
+        &self.probs
+    }
+
+    /// The last frame's depth in metres (with a depth model).
+    pub fn depth_m(&self) -> Option<&[f32]> {
+        self.depth.as_ref().map(|_| &self.depth_m[..])
+    }
+
+    /// The last frame's P(no-land) (with a hazard model or a mask).
+    pub fn no_land(&self) -> Option<&[f32]> {
+        (self.hazard.is_some() || self.mask.is_some()).then_some(&self.no_land[..])
+    }
+
+    /// The tracker (counts, fused map).
+    pub fn tracker(&self) -> &LandingTracker {
+        &self.tracker
+    }
+
+    /// Runs the nets on one RGB8 frame (`H` rows of `W * 3` bytes); the domain verdict.
+    fn infer(&mut self, rgb: &[u8]) -> Result<Option<Domain>> {
+        let w = self.size.1;
+        let input = || Input::Rgb8 { data: rgb, row_stride: w * 3 };
+        self.hvo.infer(input(), Output::F32(&mut self.probs))?;
+        let mut domain = self.hvo.domain().map(|d| d[0]);
+        if let Some((e, scale)) = &mut self.depth {
+            e.infer(input(), Output::F32(&mut self.depth_m))?;
+            let s = *scale;
+            self.depth_m.iter_mut().for_each(|d| *d *= s);
+            domain = worse(domain, e.domain().map(|d| d[0]));
+        }
+        if let Some(e) = &mut self.hazard {
+            e.infer(input(), Output::F32(&mut self.hazard_probs))?;
+            for (nl, p) in self.no_land.iter_mut().zip(self.hazard_probs.chunks_exact(3)) {
+                // Not finite stays NaN: unknown, never safe.
+                *nl = (1.0 - p[0]).clamp(0.0, 1.0);
+                if !p[0].is_finite() {
+                    *nl = f32::NAN;
+                }
+            }
+            domain = worse(domain, e.domain().map(|d| d[0]));
+        } else if self.mask.is_some() {
+            self.no_land.fill(0.0);
+        }
+        if let Some(m) = &self.mask {
+            for (nl, &v) in self.no_land.iter_mut().zip(m) {
+                *nl = if nl.is_nan() { f32::NAN } else { nl.max(v) };
+            }
+        }
+        Ok(domain)
+    }
+
+    fn maps(&self) -> Maps<'_> {
+        Maps { probs: &self.probs, depth: self.depth_m(), no_land: self.no_land() }
+    }
+
+    /// One frame of a sequence: the nets, then the tracker (or, out of the domain, no site and
+    /// the tracks ended).
+    pub fn run(&mut self, rgb: &[u8], camera: &Camera, motion: Motion) -> Result<Step<'_>> {
+        let start = std::time::Instant::now();
+        let domain = self.infer(rgb)?;
+        let infer_ms = start.elapsed().as_secs_f64() * 1e3;
+        let start = std::time::Instant::now();
+        let sites = if domain.is_some_and(|d| !d.in_domain) {
+            self.tracker.out_of_domain()
+        } else {
+            let maps = Maps { probs: &self.probs, depth: self.depth.as_ref().map(|_| &self.depth_m[..]), no_land: (self.hazard.is_some() || self.mask.is_some()).then_some(&self.no_land[..]) };
+            self.tracker.update_with(&maps, camera, motion, Some(rgb))?
+        };
+        Ok(Step { sites, domain, infer_ms, extract_ms: start.elapsed().as_secs_f64() * 1e3 })
+    }
+
+    /// One frame alone (no fusion): the nets, then the lander.
+    pub fn extract(&mut self, rgb: &[u8], camera: &Camera) -> Result<Step<'_>> {
+        let start = std::time::Instant::now();
+        let domain = self.infer(rgb)?;
+        let infer_ms = start.elapsed().as_secs_f64() * 1e3;
+        let start = std::time::Instant::now();
+        let sites = if domain.is_some_and(|d| !d.in_domain) {
+            self.lander.out_of_domain()
+        } else {
+            let maps = Maps { probs: &self.probs, depth: self.depth.as_ref().map(|_| &self.depth_m[..]), no_land: (self.hazard.is_some() || self.mask.is_some()).then_some(&self.no_land[..]) };
+            self.lander.extract_with(&maps, camera)?
+        };
+        Ok(Step { sites, domain, infer_ms, extract_ms: start.elapsed().as_secs_f64() * 1e3 })
+    }
+}
+
+/// The verdict that refuses, of two.
+fn worse(a: Option<Domain>, b: Option<Domain>) -> Option<Domain> {
+    match (a, b) {
+        (Some(a), Some(b)) if !b.in_domain && a.in_domain => Some(b),
+        (None, b) => b,
+        (a, _) => a,
+    }
+}
+
+impl Pipeline {
+    /// The maps of the last frame, as the lander took them.
+    pub fn last_maps(&self) -> Maps<'_> {
+        self.maps()
+    }
+}
