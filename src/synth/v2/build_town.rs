@@ -7,7 +7,7 @@
 use super::layout::{street_width, Block, Cell, Layout};
 use super::math::{lerp, mix};
 use super::noise::{h1, hash};
-use super::props::{building, fence, lamp, leaf, person, pole, tree, tripod, vehicle, Roof, Vehicle};
+use super::props::{bench, bin, building, fence, lamp, leaf, person, pole, tree, tripod, vehicle, Roof, Vehicle};
 use super::scene::Ctx;
 
 /// A block's interior in block coordinates (a from u0, b from v0): where the pavements end.
@@ -322,6 +322,27 @@ fn suburb(ctx: &mut Ctx, b: &BlockCtx) {
             _ => Roof::Flat { parapet: 0.3, boxes: 1 },
         };
         building(ctx, (x, y), (ha, hb), b.axis, storeys * 2.9 + 0.3, 2.9, roof, s, false);
+        // An L-shaped house: a lower wing off one end, towards the back garden.
+        if h1(s, 15) < 0.35 {
+            let (wa, wb) = (ha.min(hb) * 0.5, ha.max(hb) * 0.45);
+            let back = if lot.front_high { -1.0 } else { 1.0 };
+            let (la, lb) = (
+                lot.house[0] + (lot.house[2] - wa) * if h1(s, 16) < 0.5 { 1.0 } else { -1.0 },
+                lot.house[1] + back * (lot.house[3] + wb - 0.5),
+            );
+            let (la, lb, wa, wb) = if lot.swap { (lb, la, wb, wa) } else { (la, lb, wa, wb) };
+            let (wx, wy) = b.p(ctx, la, lb);
+            let pitch = (30.0f64).to_radians().tan();
+            building(ctx, (wx, wy), (wa, wb), b.axis, 2.9 + 0.3, 2.9, Roof::Gable(wa.min(wb) * pitch), s ^ 0x1f, false);
+        }
+        // A garden shed.
+        if h1(s, 17) < 0.3 {
+            let r = lot.rect;
+            let (sa, sb) = (lerp(r[0] + 2.0, r[1] - 2.0, h1(s, 18)), if lot.front_high { r[2] + 2.0 } else { r[3] - 2.0 });
+            let (sa, sb) = if lot.swap { (sb, sa) } else { (sa, sb) };
+            let (sx, sy) = b.p(ctx, sa, sb);
+            building(ctx, (sx, sy), (1.3, 1.0), b.axis, 2.1, 2.1, Roof::Shed(0.3), s ^ 0x2f, false);
+        }
         // A car on the driveway, sometimes.
         if h1(s, 9) < 0.6 {
             let d = lot.drive;
@@ -426,6 +447,7 @@ fn industrial(ctx: &mut Ctx, b: &BlockCtx) {
 
 fn park(ctx: &mut Ctx, b: &BlockCtx) {
     scatter_green(ctx, b, 15 + (h1(b.id, 70) * 30.0) as u32, 0);
+    furniture(ctx, b, 4 + (h1(b.id, 74) * 8.0) as u32);
     people(ctx, b, (3.0 + 15.0 * b.urban) as u32);
     if h1(b.id, 71) < 0.15 {
         let (x, y) = b.p(ctx, lerp(b.f.a0, b.f.a1, h1(b.id, 72)), lerp(b.f.b0, b.f.b1, h1(b.id, 73)));
@@ -467,7 +489,21 @@ fn parking(ctx: &mut Ctx, b: &BlockCtx) {
     people(ctx, b, 3);
 }
 
+/// Benches and bins scattered over the block.
+fn furniture(ctx: &mut Ctx, b: &BlockCtx, n: u32) {
+    for k in 0..n {
+        let s = hash(b.id, k as i32, 310);
+        let (x, y) = b.p(ctx, lerp(b.f.a0 + 1.0, b.f.a1 - 1.0, h1(s, 1)), lerp(b.f.b0 + 1.0, b.f.b1 - 1.0, h1(s, 2)));
+        if h1(s, 3) < 0.6 {
+            bench(ctx, x, y, b.dir(h1(s, 4) < 0.5), s);
+        } else {
+            bin(ctx, x, y, s);
+        }
+    }
+}
+
 fn plaza(ctx: &mut Ctx, b: &BlockCtx) {
+    furniture(ctx, b, 6 + (h1(b.id, 92) * 10.0) as u32);
     people(ctx, b, (15.0 + 40.0 * b.urban) as u32);
     scatter_green(ctx, b, 4 + (h1(b.id, 90) * 8.0) as u32, 0);
     for n in 0..6 {

@@ -119,6 +119,21 @@ pub fn ground(pal: &Palette, tex: u32, at: &At, x: f64, y: f64, fp: f64) -> (V3,
             vary(c, 1.0 + k * 0.3 * n(22, 10.0, 4))
         }
     };
+    // Micro detail (blades, grains, pebbles) where a pixel is small enough to show it.
+    let micro = match at.g {
+        Ground::Grass | Ground::Meadow => 0.3,
+        Ground::Crop | Ground::Soil | Ground::Track | Ground::ForestFloor => 0.25,
+        Ground::Sand | Ground::Snow => 0.08,
+        Ground::Road | Ground::Parking | Ground::Sidewalk | Ground::Plaza | Ground::Gravel | Ground::Rail => 0.12,
+        Ground::Water => 0.0,
+    };
+    let v = vis(0.12, fp);
+    let c = if v > 0.0 && micro > 0.0 {
+        let m = value(s ^ 98, x / 0.12, y / 0.12) + value(s ^ 97, x / 0.05, y / 0.05) * vis(0.05, fp) * 0.6;
+        vary(c, 1.0 + micro * v * k * (m - 0.5 - 0.3 * vis(0.05, fp)))
+    } else {
+        c
+    };
     (c, at.g.semantic(), fin)
 }
 

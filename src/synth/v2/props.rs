@@ -48,6 +48,43 @@ pub fn building(
     ctx.objs.begin();
     ctx.objs.push(Shape::Box { x, y, ha, hb, c, s, z0: base, z1: eave }, Mat::Building, wall, seed, storey);
     match roof {
+        Roof::Flat { parapet, boxes } if height > 12.0 && ha > 8.0 && hb > 8.0 && h1(seed, 70) < 0.3 => {
+            // A set-back top storey (penthouse, plant room) with its own parapet and boxes.
+            let inset = 2.0 + 2.5 * h1(seed, 71);
+            let top = 3.0 + 3.0 * h1(seed, 72);
+            ctx.objs.push(
+                Shape::Box { x, y, ha: ha - inset, hb: hb - inset, c, s, z0: eave - 0.5, z1: eave + top },
+                Mat::Building,
+                wall,
+                seed ^ 0x70,
+                storey,
+            );
+            let t = 0.3;
+            for (dx, dy, a, b) in [(0.0, hb - t, ha, t), (0.0, -hb + t, ha, t), (ha - t, 0.0, t, hb), (-ha + t, 0.0, t, hb)] {
+                let (px, py) = (x + c * dx - s * dy, y + s * dx + c * dy);
+                ctx.objs.push(
+                    Shape::Box { x: px, y: py, ha: a, hb: b, c, s, z0: eave - 0.5, z1: eave + parapet },
+                    Mat::Building,
+                    wall,
+                    seed,
+                    storey,
+                );
+            }
+            for k in 0..boxes.div_ceil(2) {
+                let hk = hash(seed, k as i32, 43);
+                let (bw, bd) = (0.8 + 1.5 * h1(hk, 1), 0.8 + 1.5 * h1(hk, 2));
+                let da = (h1(hk, 3) - 0.5) * 2.0 * (ha - inset - bw - 0.5).max(0.0);
+                let db = (h1(hk, 4) - 0.5) * 2.0 * (hb - inset - bd - 0.5).max(0.0);
+                let (px, py) = (x + c * da - s * db, y + s * da + c * db);
+                ctx.objs.push(
+                    Shape::Box { x: px, y: py, ha: bw * 0.5, hb: bd * 0.5, c, s, z0: eave + top, z1: eave + top + 0.8 + 1.5 * h1(hk, 5) },
+                    Mat::RoofBox,
+                    ctx.pal.metal,
+                    hk,
+                    0.0,
+                );
+            }
+        }
         Roof::Flat { parapet, boxes } => {
             if parapet > 0.0 {
                 let t = 0.3;
@@ -326,6 +363,26 @@ pub fn fence(ctx: &mut Ctx, (x0, y0): (f64, f64), (x1, y1): (f64, f64), height: 
         seed,
         1.0,
     );
+}
+
+/// A bench (seat and back as one block) at (x, y) along (c, s).
+pub fn bench(ctx: &mut Ctx, x: f64, y: f64, (c, s): (f64, f64), seed: u32) {
+    if ctx.wet(x, y) {
+        return;
+    }
+    let g = ctx.z(x, y);
+    let tint = [[0.25, 0.16, 0.09], [0.2, 0.2, 0.21], [0.1, 0.18, 0.1]][(seed % 3) as usize];
+    ctx.objs.single(Shape::Box { x, y, ha: 0.9, hb: 0.28, c, s, z0: g, z1: g + 0.85 }, Mat::Other, tint, seed, 0.0);
+}
+
+/// A litter bin or bollard at (x, y).
+pub fn bin(ctx: &mut Ctx, x: f64, y: f64, seed: u32) {
+    if ctx.wet(x, y) {
+        return;
+    }
+    let g = ctx.z(x, y);
+    let tint = [[0.1, 0.2, 0.12], [0.15, 0.15, 0.16], [0.4, 0.35, 0.1]][(seed % 3) as usize];
+    ctx.objs.single(Shape::Cylinder { x, y, r: 0.28, z0: g, z1: g + 1.0 }, Mat::Other, tint, seed, 0.0);
 }
 
 /// A camera tripod (three legs, a head) at (x, y).
