@@ -18,7 +18,7 @@ pub fn build(ctx: &mut Ctx) {
     let seed = ctx.tex ^ 0xF0_4E57;
     let spacing = 3.6 + 2.2 * h1(seed, 1);
     let conifer_share = h1(seed, 2);
-    let canopy = 14.0 + 14.0 * h1(seed, 3);
+    let canopy = 12.0 + 12.0 * h1(seed, 3);
     let (i0, i1) = (((cx - r) / TILE).floor() as i64, ((cx + r) / TILE).ceil() as i64);
     let (j0, j1) = (((cy - r) / TILE).floor() as i64, ((cy + r) / TILE).ceil() as i64);
     let per = (TILE / spacing).ceil() as i64;

@@ -128,7 +128,7 @@ impl Palette {
                 j(rng, foliage_base),
                 j(rng, [0.045, 0.09, 0.025]),
                 j(rng, [0.09, 0.14, 0.04]),
-                j(rng, mix(foliage_base, [0.2, 0.12, 0.03], season)),
+                j(rng, mix(foliage_base, [0.2, 0.12, 0.03], season * season * 0.8)),
                 j(rng, [0.07, 0.1, 0.05]),
             ],
             conifer: j(rng, [0.03, 0.06, 0.03]),
