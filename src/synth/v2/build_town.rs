@@ -372,7 +372,30 @@ fn suburb(ctx: &mut Ctx, b: &BlockCtx) {
             let (fa, fb0, fb1) = (rect[1], rect[2], rect[3]);
             let (p0, p1) = if lot.swap { ((fb0, fa), (fb1, fa)) } else { ((fa, fb0), (fa, fb1)) };
             let (p0, p1) = (b.p(ctx, p0.0, p0.1), b.p(ctx, p1.0, p1.1));
-            fence(ctx, p0, p1, 1.0 + 0.8 * h1(s, 13), s);
+            if h1(s, 19) < 0.5 {
+                fence(ctx, p0, p1, 1.0 + 0.8 * h1(s, 13), s);
+            } else {
+                // A clipped hedge: bushes every 0.9 m.
+                let len = (p1.0 - p0.0).hypot(p1.1 - p0.1);
+                let n = (len / 0.9) as u32;
+                let height = 1.2 + 0.8 * h1(s, 13);
+                let tint = leaf(ctx, s ^ 0x3e, false);
+                for k in 0..n {
+                    let t = (k as f64 + 0.5) / n as f64;
+                    let (x, y) = (lerp(p0.0, p1.0, t), lerp(p0.1, p1.1, t));
+                    tree(ctx, x, y, 0.6, height, false, tint, hash(s, k as i32, 20), false);
+                }
+            }
+        }
+        // Bushes along the house front.
+        for k in 0..(h1(s, 21) * 4.0) as u32 {
+            let t = hash(s, k as i32, 22);
+            let along = (h1(t, 1) - 0.5) * 2.0 * lot.house[2];
+            let front = lot.house[1] + if lot.front_high { lot.house[3] + 0.9 } else { -lot.house[3] - 0.9 };
+            let (ba, bb) = if lot.swap { (front, lot.house[0] + along) } else { (lot.house[0] + along, front) };
+            let (x, y) = b.p(ctx, ba, bb);
+            let tint = leaf(ctx, t, h1(t, 2) < 0.3);
+            tree(ctx, x, y, 0.5 + 0.4 * h1(t, 3), 0.8 + 0.9 * h1(t, 4), h1(t, 2) < 0.3, tint, t, false);
         }
         if h1(s, 14) < 0.05 {
             let (x, y) =
