@@ -433,6 +433,50 @@ impl Layout {
         u
     }
 
+    /// Signed distance to the river's banks (negative in it; +inf without a river).
+    fn river_sd(&self, x: f64, y: f64) -> f64 {
+        let Some(r) = self.river else { return f64::MAX };
+        let a = r.c * x + r.s * y;
+        let b = -r.s * x + r.c * y - r.off;
+        let w = std::f64::consts::TAU / r.wave;
+        let centre = r.amp * (a * w + r.phase).sin() + 0.35 * r.amp * (2.3 * a * w + 1.7 * r.phase).sin();
+        let slope = r.amp * w * (a * w + r.phase).cos() + 0.8 * r.amp * w * (2.3 * a * w + 1.7 * r.phase).cos();
+        (b - centre).abs() / (1.0 + slope * slope).sqrt() - r.half * (0.85 + 0.3 * value(self.seed ^ 6, a / 200.0, 0.5))
+    }
+
+    /// A bridge deck where a country road or a town's main street crosses the river.
+    fn bridge(&self, x: f64, y: f64) -> Option<At> {
+        let (u, v) = self.country.local(x, y);
+        let cell = self.country.cell(u, v);
+        for (d, k, along, signed) in [
+            ((u - cell.u0).abs(), self.country.ku[cell.i], v, u - cell.u0),
+            ((cell.u1 - u).abs(), self.country.ku[cell.i + 1], v, u - cell.u1),
+            ((v - cell.v0).abs(), self.country.kv[cell.j], u, v - cell.v0),
+            ((cell.v1 - v).abs(), self.country.kv[cell.j + 1], u, v - cell.v1),
+        ] {
+            if k == 3 && d < country_width(3) / 2.0 && self.urban(x, y) < self.town_threshold {
+                return Some(At { g: Ground::Road, a: along, b: signed, e: country_width(3) / 2.0, id: 0, kind: 2 });
+            }
+        }
+        if self.urban(x, y) < self.town_threshold {
+            return None;
+        }
+        let (u, v) = self.town.local(x, y);
+        let cell = self.town.cell(u, v);
+        for (d, k, along, signed) in [
+            ((u - cell.u0).abs(), self.town.ku[cell.i], v, u - cell.u0),
+            ((cell.u1 - u).abs(), self.town.ku[cell.i + 1], v, u - cell.u1),
+            ((v - cell.v0).abs(), self.town.kv[cell.j], u, v - cell.v0),
+            ((cell.v1 - v).abs(), self.town.kv[cell.j + 1], u, v - cell.v1),
+        ] {
+            let (w, _) = street_width(k);
+            if k == 1 && d < w / 2.0 {
+                return Some(At { g: Ground::Road, a: along, b: signed, e: w / 2.0, id: 0, kind: 1 });
+            }
+        }
+        None
+    }
+
     /// Signed distance to the nearest shore (negative in water), metres, and whether it is the sea.
     pub fn water(&self, x: f64, y: f64) -> (f64, bool) {
         let mut sd = f64::MAX;
@@ -443,17 +487,10 @@ impl Layout {
             sd = -s;
             sea = true;
         }
-        if let Some(r) = self.river {
-            let a = r.c * x + r.s * y;
-            let b = -r.s * x + r.c * y - r.off;
-            let w = std::f64::consts::TAU / r.wave;
-            let centre = r.amp * (a * w + r.phase).sin() + 0.35 * r.amp * (2.3 * a * w + 1.7 * r.phase).sin();
-            let slope = r.amp * w * (a * w + r.phase).cos() + 0.8 * r.amp * w * (2.3 * a * w + 1.7 * r.phase).cos();
-            let d = (b - centre).abs() / (1.0 + slope * slope).sqrt() - r.half * (0.85 + 0.3 * value(self.seed ^ 6, a / 200.0, 0.5));
-            if d < sd {
-                sd = d;
-                sea = false;
-            }
+        let d = self.river_sd(x, y);
+        if d < sd {
+            sd = d;
+            sea = false;
         }
         if let Some((cx, cy, rad)) = self.lake {
             let d = ((x - cx).powi(2) + (y - cy).powi(2)).sqrt();
@@ -557,6 +594,11 @@ impl Layout {
         let plain = |g: Ground, id: u32| At { g, a: x, b: y, e: 0.0, id, kind: 0 };
         let (sd, sea) = self.water(x, y);
         if sd < 0.0 {
+            if !sea && self.river_sd(x, y) < 0.0 {
+                if let Some(at) = self.bridge(x, y) {
+                    return at;
+                }
+            }
             return At { g: Ground::Water, a: x, b: y, e: -sd, id: u32::from(sea), kind: u8::from(sea) };
         }
         if sea && sd < self.beach {
