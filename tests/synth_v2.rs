@@ -108,7 +108,7 @@ fn sky_is_o_at_the_depth_cap_and_only_above_the_horizon() {
 
 /// A hand-built building on level ground: the pixels whose rays meet its wall or roof say so.
 #[test]
-fn labels_of_a_known_building_walls_v_roof_h_ground_h() {
+fn labels_of_known_objects_walls_v_roof_h_person_and_pole_where_they_stand() {
     let mut scene = Scene::flat(5);
     // 40 x 30 m, 24 m tall, centred 60 m ahead along x.
     scene.objects.single(
@@ -118,10 +118,23 @@ fn labels_of_a_known_building_walls_v_roof_h_ground_h() {
         7,
         3.0,
     );
+    // A person (0.5 x 1.7 m) and a pole standing in front of it.
+    scene.objects.single(Shape::Capsule { a: [35.0, -8.0, 0.22], b: [35.0, -8.0, 1.48], r: 0.22 }, Mat::Person, [0.3; 3], 8, 0.0);
+    scene.objects.single(Shape::Capsule { a: [33.0, 9.0, 0.0], b: [33.0, 9.0, 6.0], r: 0.15 }, Mat::Other, [0.3; 3], 9, 0.0);
     let (h, w) = (96, 128);
     let view = View { altitude: 40.0, tilt_deg: 60.0, heading_deg: 0.0, hfov_deg: 70.0, roll_deg: 0.0 };
     let cam = posed([0.0, 0.0, 40.0], (h, w), &view);
     let f = render_camera(&mut scene, &cam, (h, w), &Effects::none());
+    // The pixels through the person's waist and the pole's middle see them, at their distance.
+    for (p, class) in [([35.0, -8.0, 0.9], sem::PERSON), ([33.0, 9.0, 3.0], sem::OTHER)] {
+        let rel = [p[0] - cam.position[0], p[1] - cam.position[1], p[2] - cam.position[2]];
+        let dot = |a: [f64; 3]| a[0] * rel[0] + a[1] * rel[1] + a[2] * rel[2];
+        let z = dot(cam.forward);
+        let (x, y) = ((cam.cx + cam.fx * dot(cam.right) / z) as usize, (cam.cy + cam.fy * dot(cam.down) / z) as usize);
+        let i = y * w + x;
+        assert_eq!(f.semantic[i], class, "pixel ({y}, {x})");
+        assert!((f.depth[i] as f64 - z).abs() < 0.5, "depth {} vs {z}", f.depth[i]);
+    }
     let (mut wall, mut roof, mut wall_v, mut roof_h) = (0, 0, 0, 0);
     for y in 0..h {
         for x in 0..w {
