@@ -7,7 +7,7 @@
 use super::layout::{street_width, Block, Cell, Layout};
 use super::math::{lerp, mix};
 use super::noise::{h1, hash};
-use super::props::{building, fence, lamp, leaf, person, pole, tree, tripod, vehicle, Roof, Vehicle};
+use super::props::{bench, bin, building, fence, lamp, leaf, person, pole, tree, tripod, vehicle, Roof, Vehicle};
 use super::scene::Ctx;
 
 /// A block's interior in block coordinates (a from u0, b from v0): where the pavements end.
@@ -322,6 +322,27 @@ fn suburb(ctx: &mut Ctx, b: &BlockCtx) {
             _ => Roof::Flat { parapet: 0.3, boxes: 1 },
         };
         building(ctx, (x, y), (ha, hb), b.axis, storeys * 2.9 + 0.3, 2.9, roof, s, false);
+        // An L-shaped house: a lower wing off one end, towards the back garden.
+        if h1(s, 15) < 0.35 {
+            let (wa, wb) = (ha.min(hb) * 0.5, ha.max(hb) * 0.45);
+            let back = if lot.front_high { -1.0 } else { 1.0 };
+            let (la, lb) = (
+                lot.house[0] + (lot.house[2] - wa) * if h1(s, 16) < 0.5 { 1.0 } else { -1.0 },
+                lot.house[1] + back * (lot.house[3] + wb - 0.5),
+            );
+            let (la, lb, wa, wb) = if lot.swap { (lb, la, wb, wa) } else { (la, lb, wa, wb) };
+            let (wx, wy) = b.p(ctx, la, lb);
+            let pitch = (30.0f64).to_radians().tan();
+            building(ctx, (wx, wy), (wa, wb), b.axis, 2.9 + 0.3, 2.9, Roof::Gable(wa.min(wb) * pitch), s ^ 0x1f, false);
+        }
+        // A garden shed.
+        if h1(s, 17) < 0.3 {
+            let r = lot.rect;
+            let (sa, sb) = (lerp(r[0] + 2.0, r[1] - 2.0, h1(s, 18)), if lot.front_high { r[2] + 2.0 } else { r[3] - 2.0 });
+            let (sa, sb) = if lot.swap { (sb, sa) } else { (sa, sb) };
+            let (sx, sy) = b.p(ctx, sa, sb);
+            building(ctx, (sx, sy), (1.3, 1.0), b.axis, 2.1, 2.1, Roof::Shed(0.3), s ^ 0x2f, false);
+        }
         // A car on the driveway, sometimes.
         if h1(s, 9) < 0.6 {
             let d = lot.drive;
@@ -351,7 +372,30 @@ fn suburb(ctx: &mut Ctx, b: &BlockCtx) {
             let (fa, fb0, fb1) = (rect[1], rect[2], rect[3]);
             let (p0, p1) = if lot.swap { ((fb0, fa), (fb1, fa)) } else { ((fa, fb0), (fa, fb1)) };
             let (p0, p1) = (b.p(ctx, p0.0, p0.1), b.p(ctx, p1.0, p1.1));
-            fence(ctx, p0, p1, 1.0 + 0.8 * h1(s, 13), s);
+            if h1(s, 19) < 0.5 {
+                fence(ctx, p0, p1, 1.0 + 0.8 * h1(s, 13), s);
+            } else {
+                // A clipped hedge: bushes every 0.9 m.
+                let len = (p1.0 - p0.0).hypot(p1.1 - p0.1);
+                let n = (len / 0.9) as u32;
+                let height = 1.2 + 0.8 * h1(s, 13);
+                let tint = leaf(ctx, s ^ 0x3e, false);
+                for k in 0..n {
+                    let t = (k as f64 + 0.5) / n as f64;
+                    let (x, y) = (lerp(p0.0, p1.0, t), lerp(p0.1, p1.1, t));
+                    tree(ctx, x, y, 0.6, height, false, tint, hash(s, k as i32, 20), false);
+                }
+            }
+        }
+        // Bushes along the house front.
+        for k in 0..(h1(s, 21) * 4.0) as u32 {
+            let t = hash(s, k as i32, 22);
+            let along = (h1(t, 1) - 0.5) * 2.0 * lot.house[2];
+            let front = lot.house[1] + if lot.front_high { lot.house[3] + 0.9 } else { -lot.house[3] - 0.9 };
+            let (ba, bb) = if lot.swap { (front, lot.house[0] + along) } else { (lot.house[0] + along, front) };
+            let (x, y) = b.p(ctx, ba, bb);
+            let tint = leaf(ctx, t, h1(t, 2) < 0.3);
+            tree(ctx, x, y, 0.5 + 0.4 * h1(t, 3), 0.8 + 0.9 * h1(t, 4), h1(t, 2) < 0.3, tint, t, false);
         }
         if h1(s, 14) < 0.05 {
             let (x, y) =
@@ -426,6 +470,7 @@ fn industrial(ctx: &mut Ctx, b: &BlockCtx) {
 
 fn park(ctx: &mut Ctx, b: &BlockCtx) {
     scatter_green(ctx, b, 15 + (h1(b.id, 70) * 30.0) as u32, 0);
+    furniture(ctx, b, 4 + (h1(b.id, 74) * 8.0) as u32);
     people(ctx, b, (3.0 + 15.0 * b.urban) as u32);
     if h1(b.id, 71) < 0.15 {
         let (x, y) = b.p(ctx, lerp(b.f.a0, b.f.a1, h1(b.id, 72)), lerp(b.f.b0, b.f.b1, h1(b.id, 73)));
@@ -467,7 +512,21 @@ fn parking(ctx: &mut Ctx, b: &BlockCtx) {
     people(ctx, b, 3);
 }
 
+/// Benches and bins scattered over the block.
+fn furniture(ctx: &mut Ctx, b: &BlockCtx, n: u32) {
+    for k in 0..n {
+        let s = hash(b.id, k as i32, 310);
+        let (x, y) = b.p(ctx, lerp(b.f.a0 + 1.0, b.f.a1 - 1.0, h1(s, 1)), lerp(b.f.b0 + 1.0, b.f.b1 - 1.0, h1(s, 2)));
+        if h1(s, 3) < 0.6 {
+            bench(ctx, x, y, b.dir(h1(s, 4) < 0.5), s);
+        } else {
+            bin(ctx, x, y, s);
+        }
+    }
+}
+
 fn plaza(ctx: &mut Ctx, b: &BlockCtx) {
+    furniture(ctx, b, 6 + (h1(b.id, 92) * 10.0) as u32);
     people(ctx, b, (15.0 + 40.0 * b.urban) as u32);
     scatter_green(ctx, b, 4 + (h1(b.id, 90) * 8.0) as u32, 0);
     for n in 0..6 {
