@@ -139,7 +139,12 @@ pub fn calibrate(model: &Model, fit: &Pass, val: &Pass, refuse: f64, provenance:
     if !(0.0..0.5).contains(&refuse) {
         return Err(Error::InvalidArgument(format!("calibration: the share refused must be in [0, 0.5), found {refuse}")));
     }
-    let mut guard = Guard::fit(&fit.features, &val.features, 0.1, refuse, String::new())?;
+    // Shrinkage of the covariance towards its diagonal, by how few frames there are for the
+    // dimensions (d / (d + n): about 0.13 for 288 features over 2,000 frames, nearly diagonal
+    // for a few dozen), as a covariance estimated from fewer frames than dimensions is singular.
+    let d = fit.features.first().map_or(1, Vec::len) as f64;
+    let shrink = (d / (d + fit.features.len() as f64)).clamp(0.05, 1.0);
+    let mut guard = Guard::fit(&fit.features, &val.features, shrink, refuse, String::new())?;
     let refused = val.features.iter().filter(|f| !guard.judge(f).in_domain).count() as f64 / val.features.len() as f64;
     let mut out = model.clone();
     let (temperature, nll) = if model.meta.task.is_classes() {
@@ -150,6 +155,7 @@ pub fn calibrate(model: &Model, fit: &Pass, val: &Pass, refuse: f64, provenance:
     };
     let mut prov = provenance;
     prov["fit_frames"] = serde_json::json!(fit.features.len());
+    prov["shrinkage"] = serde_json::json!(shrink);
     prov["val_frames"] = serde_json::json!(val.features.len());
     prov["val_refused"] = serde_json::json!(refused);
     if let (Some(t), Some((a, b))) = (temperature, nll) {

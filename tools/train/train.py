@@ -75,7 +75,7 @@ def load(folders, task, factor):
                 ys.append(np.asarray(Image.open(os.path.join(folder, "hvo", name + ".png")), dtype=np.int64))
                 if task == "rgbd-hvo":
                     # As a second-stage input, no depth reads as far: F metres (1.0).
-                    extras.append(np.nan_to_num(np.minimum(depth / factor, 1.0), nan=1.0, posinf=1.0, neginf=1.0)[..., None].astype(np.float16))
+                    extras.append(np.nan_to_num(depth / factor, nan=1.0, posinf=1.0, neginf=1.0)[..., None].astype(np.float16))
     extra = torch.from_numpy(np.stack(extras)) if extras else None
     return torch.from_numpy(np.stack(rgbs)), extra, torch.from_numpy(np.stack(ys))
 

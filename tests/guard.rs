@@ -1,0 +1,260 @@
+//! Knowing when it does not know (issue 25): the out-of-domain guard fitted by calibration refuses
+//! pictures that are not aerial views and accepts synth frames (its threshold from the model's
+//! metadata, not from the test); a model without a guard runs unguarded and says so; guard
+//! metadata that is wrong is refused on load with the key named; probabilities are calibrated
+//! and the same on every backend; the landing layer gives no site out of the domain, none above
+//! the horizon, and a confidence that one bad cell lowers.
+
+use safeuav::landing::{Camera, FrameStatus, Intrinsics, Lander, LandingParams, LandingTracker, Motion, Pose, Reason, TrackerParams};
+use safeuav::model::{DType, ModelMeta, Task};
+use safeuav::{Arch, Backend, Engine, EngineConfig, Input, Model, Output};
+use std::path::PathBuf;
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn seeded() -> Model {
+    Model::seeded(ModelMeta::new(Arch::Small, Task::Hvo, 3), 5, DType::F32).unwrap()
+}
+
+/// Pictures that are not aerial views, made here: noise, a checkerboard, flat grey, stripes.
+fn not_aerial((h, w): (usize, usize)) -> Vec<Vec<u8>> {
+    let mut s = 12345u64;
+    let mut rnd = move || {
+        s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        (s >> 56) as u8
+    };
+    let noise: Vec<u8> = (0..h * w * 3).map(|_| rnd()).collect();
+    let checker: Vec<u8> = (0..h * w).flat_map(|i| if ((i % w) / 16 + (i / w) / 16) % 2 == 0 { [230, 30, 30] } else { [40, 220, 90] }).collect();
+    let grey = vec![128u8; h * w * 3];
+    let stripes: Vec<u8> = (0..h * w).flat_map(|i| if (i % w) / 6 % 2 == 0 { [20, 20, 200] } else { [250, 250, 250] }).collect();
+    vec![noise, checker, grey, stripes]
+}
+
+#[test]
+fn a_model_without_a_guard_runs_unguarded_and_says_so() {
+    let config = EngineConfig { height: 48, width: 64, backend: Backend::Cpu, ..Default::default() };
+    let mut e = Engine::new(&seeded(), &config).unwrap();
+    let mut out = vec![0.0; 48 * 64 * 3];
+    e.run_rgb8(&vec![100; 48 * 64 * 3], 64 * 3, &mut out).unwrap();
+    assert!(!e.has_guard() && e.domain().is_none() && e.features().is_none());
+    let dir = std::env::temp_dir().join(format!("safeuav-guard-none-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("m.safetensors");
+    seeded().save(&path, DType::F32).unwrap();
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_safeuav"))
+        .args(["infer", "--model", path.to_str().unwrap(), "--backend", "cpu", "--size", "48x64", "--out"])
+        .arg(dir.join("out"))
+        .arg(root().join("examples/frames/aerial_0.png"))
+        .output()
+        .unwrap();
+    assert!(o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("has no out-of-domain guard"), "{}", String::from_utf8_lossy(&o.stderr));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Rewrites metadata keys of a model file (the header is JSON: safetensors' own layout).
+fn with_metadata(bytes: &[u8], set: &[(&str, Option<&str>)]) -> Vec<u8> {
+    let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    let mut header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + n]).unwrap();
+    for (k, v) in set {
+        match v {
+            Some(v) => header["__metadata__"][*k] = serde_json::json!(v),
+            None => {
+                header["__metadata__"].as_object_mut().unwrap().remove(*k);
+            }
+        }
+    }
+    let mut h = serde_json::to_vec(&header).unwrap();
+    h.resize(h.len().div_ceil(8) * 8, b' ');
+    let mut out = (h.len() as u64).to_le_bytes().to_vec();
+    out.extend(h);
+    out.extend(&bytes[8 + n..]);
+    out
+}
+
+#[test]
+fn guard_metadata_that_is_wrong_is_refused_on_load_naming_the_key() {
+    // A guard fitted on made-up features of the right dimension.
+    let dim = safeuav::guard::arch_dim(Arch::Small);
+    let fit: Vec<Vec<f32>> = (0..40).map(|i| (0..dim).map(|j| ((i * 7 + j * 3) % 11) as f32 * 0.1 + j as f32 * 0.01).collect()).collect();
+    let g = safeuav::guard::Guard::fit(&fit, &fit[..10], 0.5, 0.01, "{}".into()).unwrap();
+    let mut m = seeded();
+    m.meta.guard = Some(g);
+    m.meta.temperature = Some(1.3);
+    let bytes = m.to_bytes(DType::F32).unwrap();
+    let back = Model::from_bytes(&bytes, "m").unwrap();
+    assert_eq!(back.meta.guard, m.meta.guard);
+    assert_eq!(back.meta.temperature, Some(1.3));
+    let nan = safeuav::guard::encode(&vec![f32::NAN; dim]);
+    let short = safeuav::guard::encode(&[1.0; 3]);
+    for (set, key) in [
+        (vec![("safeuav.guard.mean", Some(nan.as_str()))], "safeuav.guard.mean"),
+        (vec![("safeuav.guard.mean", Some(short.as_str()))], "safeuav.guard.mean"),
+        (vec![("safeuav.guard.dim", Some("7"))], "safeuav.guard.dim"),
+        (vec![("safeuav.guard.threshold", Some("-1"))], "safeuav.guard.threshold"),
+        (vec![("safeuav.guard.threshold", None)], "safeuav.guard.threshold"),
+        (vec![("safeuav.guard.precision", Some("not base64!"))], "safeuav.guard.precision"),
+        (vec![("safeuav.guard.version", Some("other-2"))], "safeuav.guard.version"),
+        (vec![("safeuav.temperature", Some("0"))], "safeuav.temperature"),
+        (vec![("safeuav.temperature", Some("NaN"))], "safeuav.temperature"),
+    ] {
+        let e = Model::from_bytes(&with_metadata(&bytes, &set), "m").unwrap_err().to_string();
+        assert!(e.contains(key), "{set:?}: {e}");
+    }
+}
+
+/// Calibration on synth frames (of a seeded net: whether its activations separate aerial views
+/// from other pictures is the trained model's business, tested below on the shipped one): the
+/// share refused on validation is what was asked, the temperature lowers the NLL, and the model it
+/// writes carries the guard and gives calibrated probabilities.
+#[test]
+fn calibration_fits_a_temperature_and_a_guard_on_synth_splits() {
+    let dir = std::env::temp_dir().join(format!("safeuav-guard-cal-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let (h, w) = (96, 128);
+    for (name, split, count) in [("fit", "train", 48), ("val", "val", 24), ("test", "test", 12)] {
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_safeuav"))
+            .args(["synth", "--count", &count.to_string(), "--size", "96x128", "--split", split, "--seed", "3", "--out"])
+            .arg(dir.join(name))
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    let model = seeded();
+    let config = EngineConfig { height: h, width: w, backend: Backend::Cpu, ..Default::default() };
+    let fit = safeuav::calibrate::gather(&model, &dir.join("fit"), &config, usize::MAX, false, &|| {}).unwrap();
+    let val = safeuav::calibrate::gather(&model, &dir.join("val"), &config, usize::MAX, true, &|| {}).unwrap();
+    let c = safeuav::calibrate::calibrate(&model, &fit, &val, 0.05, serde_json::json!({})).unwrap();
+    assert!(c.refused <= 0.05 + 1e-9, "refused {} of the validation frames", c.refused);
+    let t = c.temperature.unwrap();
+    assert!((0.05..=20.0).contains(&t));
+    let (before, after) = c.nll.unwrap();
+    assert!(after <= before + 1e-9, "the fitted temperature made the NLL worse: {before} -> {after}");
+    let path = dir.join("calibrated.safetensors");
+    c.model.save(&path, DType::F32).unwrap();
+    let calibrated = Model::load(&path).unwrap();
+    let mut e = Engine::new(&calibrated, &EngineConfig { softmax: true, ..config }).unwrap();
+    assert!(e.has_guard());
+    let mut out = vec![0.0; h * w * 3];
+    let (frames, _) = safeuav::eval::dataset(&dir.join("test")).unwrap();
+    let mut accepted = 0;
+    for name in &frames {
+        let rgb = safeuav::eval::read_rgb(&dir.join("test/rgb").join(format!("{name}.png")), (h, w)).unwrap();
+        e.run_rgb8(&rgb, w * 3, &mut out).unwrap();
+        accepted += usize::from(e.domain().unwrap()[0].in_domain);
+        // Calibrated probabilities: each pixel's row sums to 1.
+        assert!(out.chunks_exact(3).all(|p| (p.iter().sum::<f32>() - 1.0).abs() < 1e-5));
+    }
+    assert!(accepted + 2 >= frames.len(), "only {accepted} of {} synth test frames accepted", frames.len());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// The shipped HVO model is calibrated: its guard refuses pictures that are not aerial views and
+/// accepts synth test frames it never saw.
+#[test]
+fn the_shipped_hvo_model_refuses_pictures_that_are_not_aerial() {
+    let model = Model::load(root().join("weights/small-hvo.safetensors")).unwrap();
+    assert!(model.meta.guard.is_some() && model.meta.temperature.is_some(), "weights/small-hvo.safetensors is not calibrated");
+    let (h, w) = (240, 320);
+    let mut e = Engine::new(&model, &EngineConfig { height: h, width: w, backend: Backend::Cpu, ..Default::default() }).unwrap();
+    let mut out = vec![0.0; h * w * 3];
+    let mut accepted = 0;
+    let n = 8;
+    for i in 0..n {
+        let f = safeuav::synth::render(safeuav::synth::frame_seed(77, safeuav::synth::Split::Test, i), h, w);
+        e.run_rgb8(&f.rgb, w * 3, &mut out).unwrap();
+        accepted += usize::from(e.domain().unwrap()[0].in_domain);
+    }
+    assert!(accepted + 1 >= n as usize, "{accepted} of {n} synth frames accepted");
+    for (k, rgb) in not_aerial((h, w)).iter().enumerate() {
+        e.run_rgb8(rgb, w * 3, &mut out).unwrap();
+        assert!(!e.domain().unwrap()[0].in_domain, "non-aerial picture {k} accepted");
+    }
+}
+
+/// The GPU's pooled sums and softmax against the CPU's: the same features (f32 sums against f64)
+/// and the same calibrated probabilities, within rounding.
+#[test]
+fn gpu_and_cpu_agree_on_probabilities_and_features() {
+    let mut model = seeded();
+    model.meta.temperature = Some(1.7);
+    let (h, w) = (48, 64);
+    let cfg = |backend| EngineConfig { height: h, width: w, backend, softmax: true, features: true, ..Default::default() };
+    let mut cpu = Engine::new(&model, &cfg(Backend::Reference)).unwrap();
+    let mut gpu = match Engine::new(&model, &cfg(Backend::Gpu)) {
+        Ok(e) => e,
+        Err(e) if std::env::var_os("SAFEUAV_REQUIRE_GPU").is_none() => {
+            eprintln!("skipped: no GPU adapter ({e})");
+            return;
+        }
+        Err(e) => panic!("SAFEUAV_REQUIRE_GPU is set and no GPU engine: {e}"),
+    };
+    let rgb: Vec<u8> = (0..h * w * 3).map(|i| (i * 37 % 251) as u8).collect();
+    let (mut a, mut b) = (vec![0.0; h * w * 3], vec![0.0; h * w * 3]);
+    cpu.infer(Input::Rgb8 { data: &rgb, row_stride: w * 3 }, Output::F32(&mut a)).unwrap();
+    gpu.infer(Input::Rgb8 { data: &rgb, row_stride: w * 3 }, Output::F32(&mut b)).unwrap();
+    for (p, q) in a.chunks_exact(3).zip(b.chunks_exact(3)) {
+        assert!((p.iter().sum::<f32>() - 1.0).abs() < 1e-5 && (q.iter().sum::<f32>() - 1.0).abs() < 1e-5);
+        assert!(p.iter().zip(q).all(|(x, y)| (x - y).abs() < 1e-4), "{p:?} {q:?}");
+    }
+    let (fa, fb) = (cpu.features().unwrap(), gpu.features().unwrap());
+    assert_eq!(fa.len(), safeuav::guard::arch_dim(Arch::Small));
+    for (i, (x, y)) in fa.iter().zip(fb).enumerate() {
+        assert!((x - y).abs() <= 1e-3 * x.abs().max(y.abs()).max(1e-3), "feature {i}: cpu {x}, gpu {y}");
+    }
+}
+
+#[test]
+fn an_out_of_domain_frame_ends_a_confirmed_site() {
+    let (h, w) = (48, 64);
+    let mut t = LandingTracker::new(h, w, LandingParams { radius_px: 5.0, ..Default::default() }, TrackerParams::default()).unwrap();
+    let probs: Vec<f32> = (0..h * w).flat_map(|_| [0.9, 0.05, 0.05]).collect();
+    for _ in 0..4 {
+        t.update(&probs, None, &Camera::default(), Motion::Unknown, None).unwrap();
+    }
+    assert_eq!(t.update(&probs, None, &Camera::default(), Motion::Unknown, None).unwrap().status, FrameStatus::Confirmed);
+    let s = t.out_of_domain();
+    assert_eq!((s.status, s.sites.len(), s.reason()), (FrameStatus::OutOfDomain, 0, Some(Reason::OutOfDomain)));
+    // The next in-domain frame starts a new streak: nothing was kept through the refused frame.
+    let s = t.update(&probs, None, &Camera::default(), Motion::Unknown, None).unwrap();
+    assert_eq!(s.status, FrameStatus::Candidate);
+    assert_eq!(s.sites[0].frames, 1);
+}
+
+#[test]
+fn above_the_horizon_nothing_is_safe() {
+    // A camera tilted 80 degrees from nadir: the top of the frame is sky (or ground beyond range),
+    // and the net calling every pixel H does not make it so.
+    let (h, w) = (120, 160);
+    let k = Intrinsics { fx: 120.0, fy: 120.0, cx: 80.0, cy: 60.0 };
+    let pose = Pose { altitude_m: 30.0, tilt_deg: 80.0, heading_deg: 0.0, roll_deg: 0.0, position_m: None };
+    let probs: Vec<f32> = (0..h * w).flat_map(|_| [0.95, 0.03, 0.02]).collect();
+    let mut lander = Lander::new(h, w, LandingParams { top: 10, ..Default::default() }).unwrap();
+    let s = lander.extract(&probs, None, &Camera { intrinsics: Some(k), pose: Some(pose) }).unwrap();
+    assert!(s.diagnosis.horizon > 0, "{:?}", s.diagnosis);
+    for site in &s.sites {
+        // Its whole clearance is below the horizon, within range.
+        let top = (site.y - site.radius_px).max(0.0);
+        let (u, v) = (((site.x - k.cx) / k.fx) as f64, ((top - k.cy) / k.fy) as f64);
+        let up = pose.up();
+        let d = -(up[0] * u + up[1] * v + up[2]);
+        assert!(d > 0.0 && 30.0 / d * (1.0 + u * u + v * v).sqrt() <= 2000.0 * 1.01, "site {site:?} reaches above the horizon");
+    }
+}
+
+#[test]
+fn one_bad_cell_lowers_the_confidence_which_is_not_the_mean() {
+    let (h, w) = (64, 64);
+    let mut probs: Vec<f32> = (0..h * w).flat_map(|_| [0.99, 0.005, 0.005]).collect();
+    let mut lander = Lander::new(h, w, LandingParams { radius_px: 12.0, ..Default::default() }).unwrap();
+    let clean = lander.extract(&probs, None, &Camera::default()).unwrap().sites[0];
+    // One pixel near the centre at P(H) 0.6 (still H): the mean barely moves, the confidence does.
+    let (x, y) = (clean.x as usize + 2, clean.y as usize);
+    probs[(y * w + x) * 3..][..3].copy_from_slice(&[0.6, 0.3, 0.1]);
+    let dented = lander.extract(&probs, None, &Camera::default()).unwrap().sites[0];
+    assert!(clean.confidence > 0.5 && clean.confidence <= 1.0, "{clean:?}");
+    assert!(dented.confidence < 0.65 * clean.confidence, "one bad pixel: {} -> {}", clean.confidence, dented.confidence);
+    assert!(dented.mean_p_h > 0.98, "{dented:?}");
+}
