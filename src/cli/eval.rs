@@ -52,6 +52,11 @@ pub struct Args {
     /// For --landing --semantic: the semantic classes counted unsafe, comma-separated (default water).
     #[arg(long)]
     unsafe_classes: Option<String>,
+    /// Measure the out-of-domain guard instead: the model's domain scores on --data (in the
+    /// domain) against the pictures of these folders (each with an ood.json: make_ood.py,
+    /// the ood_views example): shares refused and AUROC. Repeatable.
+    #[arg(long)]
+    ood: Vec<PathBuf>,
     /// Corrupt every frame first (robustness): NAME:1 or NAME:2 with NAME blur, noise, jpeg,
     /// brightness, contrast or fog; `all` runs the clean frames and every corruption at both
     /// strengths and prints the table.
@@ -120,7 +125,16 @@ pub fn run(a: Args) -> Result<()> {
     if frames.len() < 2 {
         bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
     }
-    let value = if a.landing {
+    let value = if !a.ood.is_empty() {
+        let r = safeuav::eval::domain::evaluate(&model, &a.data, &a.ood, &a.device.config(size, 1), &|| bar.inc(1))?;
+        bar.finish_and_clear();
+        out!("guard threshold {:.3}: {} in-domain frames, {:.1} % refused", r.threshold, r.frames, 100.0 * r.refused)?;
+        for (kind, n, refused, auroc) in &r.kinds {
+            out!("  {kind:<10} {n:>5} pictures, {:>5.1} % refused, AUROC {auroc:.4}", 100.0 * refused)?;
+        }
+        out!("  all        AUROC {:.4}", r.auroc)?;
+        serde_json::to_value(&r)
+    } else if a.landing {
         let d = safeuav::landing::LandingParams::default();
         let params = safeuav::landing::LandingParams {
             radius_m: a.radius_m.unwrap_or(d.radius_m),
@@ -263,17 +277,6 @@ fn print(r: &Report) -> Result<()> {
         let n = safeuav::model::HAZARD_CLASSES;
         out!("hazard mIoU {:.4}  pixel accuracy {:.4}  IoU {} {:.4}  {} {:.4}  {} {:.4}", m.miou, m.pixel_accuracy, n[0], m.iou[0], n[1], m.iou[1], n[2], m.iou[2])?;
     }
-    if let Some(rel) = &r.reliability {
-        out!("      calibration: ECE {:.4} (15 bins, top label) at temperature {:.3}", rel.ece, rel.temperature)?;
-    }
-    if let Some(shares) = &r.read_h_by_semantic {
-        let parts: Vec<String> =
-            shares.iter().filter(|s| s.pixels > 0).map(|s| format!("{} {:.2} %", s.class, 100.0 * s.read_h)).collect();
-        out!("      read as H, by true semantic class: {}", parts.join(", "))?;
-    }
-    if r.sky_pixels > 0 {
-        out!("      sky: {} pixels, left out of the depth metrics", r.sky_pixels)?;
-    }
     if let Some(m) = &r.hvo {
         out!(
             "HVO   accuracy {:.4}  precision {:.4}  recall {:.4}  mIoU {:.4}  (means over H, V, O, as the paper)",
@@ -287,6 +290,17 @@ fn print(r: &Report) -> Result<()> {
         for (name, row) in ["H", "V", "O"].iter().zip(&m.confusion) {
             out!("        {name} {:>12} {:>12} {:>12} {:>8}", row[0], row[1], row[2], row[3])?;
         }
+    }
+    if let Some(rel) = &r.reliability {
+        out!("      calibration: ECE {:.4} (15 bins, top label) at temperature {:.3}", rel.ece, rel.temperature)?;
+    }
+    if let Some(shares) = &r.read_h_by_semantic {
+        let parts: Vec<String> =
+            shares.iter().filter(|s| s.pixels > 0).map(|s| format!("{} {:.2} %", s.class, 100.0 * s.read_h)).collect();
+        out!("      read as H, by true semantic class: {}", parts.join(", "))?;
+    }
+    if r.sky_pixels > 0 {
+        out!("      sky: {} pixels, left out of the depth metrics", r.sky_pixels)?;
     }
     if let Some(d) = &r.depth {
         out!(

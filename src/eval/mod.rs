@@ -11,6 +11,7 @@
 //! of pixels with max(y/t, t/y) < 1.25.
 
 pub mod corrupt;
+pub mod domain;
 pub mod reliability;
 
 use crate::engine::{Engine, EngineConfig, Output};
