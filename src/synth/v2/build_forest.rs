@@ -52,7 +52,7 @@ pub fn build(ctx: &mut Ctx) {
                     let local_conifer = fbm(seed ^ 4, x, y, 180.0, 2) < conifer_share;
                     let conifer = local_conifer != (h01(s, 7, 7) < 0.12);
                     let height = canopy * (0.75 + 0.5 * value(seed ^ 5, x / 60.0, y / 60.0)) * (0.8 + 0.35 * h1(s, 4));
-                    let r = if conifer { spacing * (0.45 + 0.3 * h1(s, 5)) } else { spacing * (0.55 + 0.55 * h1(s, 5)) };
+                    let r = if conifer { spacing * (0.55 + 0.3 * h1(s, 5)) } else { spacing * (0.55 + 0.55 * h1(s, 5)) };
                     let tint = leaf(ctx, s, conifer);
                     tree(ctx, x, y, r, height, conifer, tint, s, false);
                 }

@@ -16,8 +16,9 @@
 //!
 //! Thin hazards and the HVO majority: a person is about 0.5 x 1.7 m, 2-4 pixels across at
 //! 240x320 from 20-60 m, so the 5x5 majority mostly folds people into the ground around them —
-//! over 200 frames about 72 % of person pixels are H below 40 m altitude and 89 % above (poles and
-//! lamp posts: about half). The semantic map keeps every one of them exactly (classes 8 and 10).
+//! over 200-frame sets, 60-72 % of person pixels are H below 40 m altitude and about 89 % above
+//! (poles, lamp posts and other small objects: about half). The semantic map keeps every one of
+//! them exactly (classes 8 and 10).
 //!
 //! Views: [`View::draw`] (altitude 15-300 m, tilt 0-80°, hfov 50-90°, roll ±10°); [`render`]
 //! raises a drawn camera that would fly less than [`render::CLEARANCE`] metres above nearby

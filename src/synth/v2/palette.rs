@@ -114,7 +114,7 @@ impl Palette {
             sand: j(rng, [0.5, 0.43, 0.3]),
             snow: j(rng, [0.82, 0.84, 0.88]),
             gravel: j(rng, [0.3, 0.28, 0.25]),
-            forest_floor: j(rng, [0.06, 0.07, 0.03]),
+            forest_floor: j(rng, [0.045, 0.05, 0.025]),
             asphalt: j(rng, [0.09, 0.09, 0.095]),
             asphalt_old: j(rng, [0.19, 0.18, 0.17]),
             marking: j(rng, [0.7, 0.7, 0.66]),
