@@ -1,13 +1,13 @@
-//! Town blocks: dense city blocks (perimeter blocks and towers with parapets, roof boxes, roof
-//! gardens), apartment slabs with balconies, suburban lots (houses with pitched roofs, gardens,
-//! drives, pools, fences), industrial halls and tanks, parks, parking lots, plazas, building sites;
-//! and on every block's side of its streets: pavement trees, lamp posts, parked and moving
-//! vehicles, people.
+//! Town blocks: which are built for a view, and dense city blocks (perimeter blocks and towers
+//! with parapets, roof boxes, roof gardens), apartment slabs with balconies, industrial halls and
+//! tanks, parks, parking lots, plazas, building sites. Suburbs are in `build_suburb`, what lines
+//! the streets in `build_street`.
 
+use super::build_street::{furniture, people, scatter_green, streets};
 use super::layout::{street_width, Block, Cell, Layout};
 use super::math::{lerp, mix};
 use super::noise::{h1, hash};
-use super::props::{bench, bin, building, fence, lamp, leaf, person, pole, tree, tripod, vehicle, Roof, Vehicle};
+use super::props::{building, fence, lamp, leaf, tree, tripod, vehicle, Roof, Vehicle};
 use super::scene::Ctx;
 
 /// A block's interior in block coordinates (a from u0, b from v0): where the pavements end.
@@ -33,90 +33,6 @@ pub fn frame(layout: &Layout, cell: &Cell) -> Frame {
     };
     let (w, h) = (cell.u1 - cell.u0, cell.v1 - cell.v0);
     Frame { w, h, a0: ins(g.ku[cell.i]), a1: w - ins(g.ku[cell.i + 1]), b0: ins(g.kv[cell.j]), b1: h - ins(g.kv[cell.j + 1]) }
-}
-
-/// One suburban lot.
-#[derive(Clone, Copy, Debug)]
-pub struct Lot {
-    /// Lot rectangle (block coordinates).
-    pub rect: [f64; 4],
-    /// House centre and half sizes (block coordinates, axis-aligned in the block).
-    pub house: [f64; 4],
-    /// Driveway rectangle.
-    pub drive: [f64; 4],
-    /// Pool rectangle, if any.
-    pub pool: Option<[f64; 4]>,
-    /// Lot hash.
-    pub seed: u32,
-    /// The lot's street side is towards -b (false) or +b (true) (swapped axes when `swap`).
-    pub front_high: bool,
-    /// Rows run along b instead of a.
-    pub swap: bool,
-}
-
-/// What a point of a suburban block is: driveway or pool.
-pub struct LotGround {
-    /// On the driveway.
-    pub driveway: bool,
-    /// In the pool.
-    pub pool: bool,
-}
-
-/// Lot count along the block and lot width.
-fn lot_plan(id: u32, f: &Frame) -> (bool, f64, f64, usize, f64) {
-    let swap = f.h - (f.b0 + f.h - f.b1) > f.w - (f.a0 + f.w - f.a1);
-    let (len0, len1) = if swap { (f.b0, f.b1) } else { (f.a0, f.a1) };
-    let lw = 14.0 + 10.0 * h1(id, 30);
-    let n = ((len1 - len0) / lw).floor().max(1.0) as usize;
-    (swap, len0, len1, n, (len1 - len0) / n as f64)
-}
-
-/// The lots of a suburban block.
-pub fn lots(id: u32, f: &Frame) -> Vec<Lot> {
-    let (swap, l0, _, n, lw) = lot_plan(id, f);
-    let (d0, d1) = if swap { (f.a0, f.a1) } else { (f.b0, f.b1) };
-    let mid = 0.5 * (d0 + d1);
-    let mut out = Vec::with_capacity(2 * n);
-    for row in 0..2 {
-        for k in 0..n {
-            let seed = hash(id, k as i32, row);
-            let (x0, x1) = (l0 + k as f64 * lw, l0 + (k + 1) as f64 * lw);
-            let (y0, y1) = if row == 0 { (d0, mid) } else { (mid, d1) };
-            let depth = y1 - y0;
-            let hw = (lw * (0.28 + 0.12 * h1(seed, 1))).min(7.0);
-            let hd = (depth * (0.22 + 0.1 * h1(seed, 2))).min(6.5);
-            let setback = 4.0 + 4.0 * h1(seed, 3);
-            // Row 0 faces the low side, row 1 the high side.
-            let (cy, front_high) = if row == 0 { (y0 + setback + hd, false) } else { (y1 - setback - hd, true) };
-            let drive_left = h1(seed, 4) < 0.5;
-            let cx = 0.5 * (x0 + x1) + if drive_left { 1.8 } else { -1.8 };
-            let (dx0, dx1) = if drive_left { (cx - hw - 3.2, cx - hw - 0.2) } else { (cx + hw + 0.2, cx + hw + 3.2) };
-            let (dy0, dy1) = if row == 0 { (y0, cy + hd) } else { (cy - hd, y1) };
-            let pool = (h1(seed, 5) < 0.15 && depth > 2.0 * hd + setback + 8.0).then(|| {
-                let py = if row == 0 { y1 - 5.0 } else { y0 + 5.0 };
-                [cx - 3.0, cx + 3.0, py - 2.0, py + 2.0]
-            });
-            out.push(Lot { rect: [x0, x1, y0, y1], house: [cx, cy, hw, hd], drive: [dx0, dx1, dy0, dy1], pool, seed, front_high, swap });
-        }
-    }
-    out
-}
-
-/// Whether block point (a, b) of a suburban block lies on a driveway or in a pool.
-pub fn suburb_lot(id: u32, f: &Frame, a: f64, b: f64) -> Option<LotGround> {
-    let (swap, l0, _, n, lw) = lot_plan(id, f);
-    let (x, y) = if swap { (b, a) } else { (a, b) };
-    let (d0, d1) = if swap { (f.a0, f.a1) } else { (f.b0, f.b1) };
-    let k = ((x - l0) / lw).floor();
-    if k < 0.0 || k >= n as f64 || y < d0 || y > d1 {
-        return None;
-    }
-    let row = i32::from(y >= 0.5 * (d0 + d1));
-    let seed = hash(id, k as i32, row);
-    let lots = lots(id, f);
-    let lot = lots.iter().find(|l| l.seed == seed)?;
-    let inside = |r: [f64; 4]| x >= r[0] && x <= r[1] && y >= r[2] && y <= r[3];
-    Some(LotGround { driveway: inside(lot.drive), pool: lot.pool.is_some_and(inside) })
 }
 
 /// Builds every visible town block.
@@ -147,7 +63,7 @@ pub fn build(ctx: &mut Ctx) {
             match block {
                 Block::City => city(ctx, &b, top),
                 Block::Apartments => apartments(ctx, &b),
-                Block::Suburb => suburb(ctx, &b),
+                Block::Suburb => super::build_suburb::suburb(ctx, &b),
                 Block::Industrial => industrial(ctx, &b),
                 Block::Park => park(ctx, &b),
                 Block::Parking => parking(ctx, &b),
@@ -184,21 +100,22 @@ fn block_top(block: Block, id: u32, layout: &Layout, cell: &Cell) -> f64 {
     }
 }
 
-struct BlockCtx {
-    cell: Cell,
-    f: Frame,
-    id: u32,
-    axis: (f64, f64),
-    urban: f64,
+/// A block being built: its cell, interior, hash, grid axis and urbanity.
+pub(super) struct BlockCtx {
+    pub(super) cell: Cell,
+    pub(super) f: Frame,
+    pub(super) id: u32,
+    pub(super) axis: (f64, f64),
+    pub(super) urban: f64,
 }
 
 impl BlockCtx {
     /// World point of block point (a, b).
-    fn p(&self, ctx: &Ctx, a: f64, b: f64) -> (f64, f64) {
+    pub(super) fn p(&self, ctx: &Ctx, a: f64, b: f64) -> (f64, f64) {
         ctx.layout.town.world(self.cell.u0 + a, self.cell.v0 + b)
     }
     /// The block's u axis turned by 90° when `swap`.
-    fn dir(&self, swap: bool) -> (f64, f64) {
+    pub(super) fn dir(&self, swap: bool) -> (f64, f64) {
         if swap {
             (-self.axis.1, self.axis.0)
         } else {
@@ -303,106 +220,6 @@ fn apartments(ctx: &mut Ctx, b: &BlockCtx) {
     }
     scatter_green(ctx, b, 6 + (h1(id, 57) * 10.0) as u32, 3);
     people(ctx, b, (2.0 + 8.0 * b.urban) as u32);
-}
-
-fn suburb(ctx: &mut Ctx, b: &BlockCtx) {
-    let id = b.id;
-    for lot in lots(id, &b.f) {
-        let s = lot.seed;
-        let (hx, hy) = if lot.swap { (lot.house[1], lot.house[0]) } else { (lot.house[0], lot.house[1]) };
-        let (ha, hb) = if lot.swap { (lot.house[3], lot.house[2]) } else { (lot.house[2], lot.house[3]) };
-        let (x, y) = b.p(ctx, hx, hy);
-        let storeys = 1.0 + (h1(s, 6) * 2.0).floor();
-        let pitch = (25.0 + 20.0 * h1(s, 7)).to_radians().tan();
-        let r = h1(s, 8);
-        let roof = match r {
-            _ if r < 0.5 => Roof::Gable(ha.min(hb) * pitch),
-            _ if r < 0.82 => Roof::Hip(ha.min(hb) * pitch),
-            _ if r < 0.9 => Roof::Shed(1.5),
-            _ => Roof::Flat { parapet: 0.3, boxes: 1 },
-        };
-        building(ctx, (x, y), (ha, hb), b.axis, storeys * 2.9 + 0.3, 2.9, roof, s, false);
-        // An L-shaped house: a lower wing off one end, towards the back garden.
-        if h1(s, 15) < 0.35 {
-            let (wa, wb) = (ha.min(hb) * 0.5, ha.max(hb) * 0.45);
-            let back = if lot.front_high { -1.0 } else { 1.0 };
-            let (la, lb) = (
-                lot.house[0] + (lot.house[2] - wa) * if h1(s, 16) < 0.5 { 1.0 } else { -1.0 },
-                lot.house[1] + back * (lot.house[3] + wb - 0.5),
-            );
-            let (la, lb, wa, wb) = if lot.swap { (lb, la, wb, wa) } else { (la, lb, wa, wb) };
-            let (wx, wy) = b.p(ctx, la, lb);
-            let pitch = (30.0f64).to_radians().tan();
-            building(ctx, (wx, wy), (wa, wb), b.axis, 2.9 + 0.3, 2.9, Roof::Gable(wa.min(wb) * pitch), s ^ 0x1f, false);
-        }
-        // A garden shed.
-        if h1(s, 17) < 0.3 {
-            let r = lot.rect;
-            let (sa, sb) = (lerp(r[0] + 2.0, r[1] - 2.0, h1(s, 18)), if lot.front_high { r[2] + 2.0 } else { r[3] - 2.0 });
-            let (sa, sb) = if lot.swap { (sb, sa) } else { (sa, sb) };
-            let (sx, sy) = b.p(ctx, sa, sb);
-            building(ctx, (sx, sy), (1.3, 1.0), b.axis, 2.1, 2.1, Roof::Shed(0.3), s ^ 0x2f, false);
-        }
-        // A car on the driveway, sometimes.
-        if h1(s, 9) < 0.6 {
-            let d = lot.drive;
-            let (ca, cb) = (0.5 * (d[0] + d[1]), if lot.front_high { d[3] - 3.5 } else { d[2] + 3.5 });
-            let (ca, cb) = if lot.swap { (cb, ca) } else { (ca, cb) };
-            let (x, y) = b.p(ctx, ca, cb);
-            vehicle(ctx, x, y, b.dir(!lot.swap), Vehicle::Car, s ^ 3);
-        }
-        // Garden trees and bushes in the back.
-        let rect = lot.rect;
-        for k in 0..(h1(s, 10) * 4.0) as u32 {
-            let t = hash(s, k as i32, 11);
-            let (ta, tb) = (
-                lerp(rect[0] + 1.5, rect[1] - 1.5, h1(t, 1)),
-                if lot.front_high { lerp(rect[2] + 1.5, rect[2] + 6.0, h1(t, 2)) } else { lerp(rect[3] - 6.0, rect[3] - 1.5, h1(t, 2)) },
-            );
-            let (ta, tb) = if lot.swap { (tb, ta) } else { (ta, tb) };
-            let (x, y) = b.p(ctx, ta, tb);
-            let conifer = h1(t, 3) < 0.25;
-            let small = h1(t, 4) < 0.5;
-            let (rr, top) = if small { (0.8 + 0.8 * h1(t, 5), 1.2 + 1.5 * h1(t, 6)) } else { (2.0 + 2.5 * h1(t, 5), 6.0 + 8.0 * h1(t, 6)) };
-            let tint = leaf(ctx, t, conifer);
-            tree(ctx, x, y, rr, top, conifer, tint, t, !small);
-        }
-        // Fences or hedges along the side boundaries.
-        if h1(s, 12) < 0.55 {
-            let (fa, fb0, fb1) = (rect[1], rect[2], rect[3]);
-            let (p0, p1) = if lot.swap { ((fb0, fa), (fb1, fa)) } else { ((fa, fb0), (fa, fb1)) };
-            let (p0, p1) = (b.p(ctx, p0.0, p0.1), b.p(ctx, p1.0, p1.1));
-            if h1(s, 19) < 0.5 {
-                fence(ctx, p0, p1, 1.0 + 0.8 * h1(s, 13), s);
-            } else {
-                // A clipped hedge: bushes every 0.9 m.
-                let len = (p1.0 - p0.0).hypot(p1.1 - p0.1);
-                let n = (len / 0.9) as u32;
-                let height = 1.2 + 0.8 * h1(s, 13);
-                let tint = leaf(ctx, s ^ 0x3e, false);
-                for k in 0..n {
-                    let t = (k as f64 + 0.5) / n as f64;
-                    let (x, y) = (lerp(p0.0, p1.0, t), lerp(p0.1, p1.1, t));
-                    tree(ctx, x, y, 0.6, height, false, tint, hash(s, k as i32, 20), false);
-                }
-            }
-        }
-        // Bushes along the house front.
-        for k in 0..(h1(s, 21) * 4.0) as u32 {
-            let t = hash(s, k as i32, 22);
-            let along = (h1(t, 1) - 0.5) * 2.0 * lot.house[2];
-            let front = lot.house[1] + if lot.front_high { lot.house[3] + 0.9 } else { -lot.house[3] - 0.9 };
-            let (ba, bb) = if lot.swap { (front, lot.house[0] + along) } else { (lot.house[0] + along, front) };
-            let (x, y) = b.p(ctx, ba, bb);
-            let tint = leaf(ctx, t, h1(t, 2) < 0.3);
-            tree(ctx, x, y, 0.5 + 0.4 * h1(t, 3), 0.8 + 0.9 * h1(t, 4), h1(t, 2) < 0.3, tint, t, false);
-        }
-        if h1(s, 14) < 0.05 {
-            let (x, y) =
-                b.p(ctx, if lot.swap { rect[2] + 3.0 } else { rect[0] + 3.0 }, if lot.swap { rect[0] + 3.0 } else { rect[2] + 3.0 });
-            person(ctx, x, y, s ^ 9);
-        }
-    }
 }
 
 fn industrial(ctx: &mut Ctx, b: &BlockCtx) {
@@ -512,19 +329,6 @@ fn parking(ctx: &mut Ctx, b: &BlockCtx) {
     people(ctx, b, 3);
 }
 
-/// Benches and bins scattered over the block.
-fn furniture(ctx: &mut Ctx, b: &BlockCtx, n: u32) {
-    for k in 0..n {
-        let s = hash(b.id, k as i32, 310);
-        let (x, y) = b.p(ctx, lerp(b.f.a0 + 1.0, b.f.a1 - 1.0, h1(s, 1)), lerp(b.f.b0 + 1.0, b.f.b1 - 1.0, h1(s, 2)));
-        if h1(s, 3) < 0.6 {
-            bench(ctx, x, y, b.dir(h1(s, 4) < 0.5), s);
-        } else {
-            bin(ctx, x, y, s);
-        }
-    }
-}
-
 fn plaza(ctx: &mut Ctx, b: &BlockCtx) {
     furniture(ctx, b, 6 + (h1(b.id, 92) * 10.0) as u32);
     people(ctx, b, (15.0 + 40.0 * b.urban) as u32);
@@ -587,127 +391,4 @@ fn construction(ctx: &mut Ctx, b: &BlockCtx) {
     // A site fence along the a0 side.
     let (p0, p1) = (b.p(ctx, f.a0 + 0.5, f.b0 + 0.5), b.p(ctx, f.a0 + 0.5, f.b1 - 0.5));
     fence(ctx, p0, p1, 2.0, id);
-}
-
-/// Trees and bushes scattered over the block interior; `margin` keeps them off buildings.
-fn scatter_green(ctx: &mut Ctx, b: &BlockCtx, n: u32, salt: u32) {
-    for k in 0..n {
-        let s = hash(b.id, k as i32, 200 + salt as i32);
-        let (a, bb) = (lerp(b.f.a0 + 2.0, b.f.a1 - 2.0, h1(s, 1)), lerp(b.f.b0 + 2.0, b.f.b1 - 2.0, h1(s, 2)));
-        let (x, y) = b.p(ctx, a, bb);
-        if ctx.layout.ground(x, y).g != super::layout::Ground::Grass && salt != 0 {
-            continue;
-        }
-        if ctx.layout.ground(x, y).g == super::layout::Ground::Water {
-            continue;
-        }
-        let conifer = h1(s, 3) < 0.2;
-        let tint = leaf(ctx, s, conifer);
-        tree(ctx, x, y, 1.5 + 3.5 * h1(s, 4), 4.0 + 14.0 * h1(s, 5), conifer, tint, s, true);
-    }
-}
-
-/// People scattered over the block interior.
-fn people(ctx: &mut Ctx, b: &BlockCtx, n: u32) {
-    for k in 0..n {
-        let s = hash(b.id, k as i32, 300);
-        let (x, y) = b.p(ctx, lerp(b.f.a0, b.f.a1, h1(s, 1)), lerp(b.f.b0, b.f.b1, h1(s, 2)));
-        if ctx.layout.ground(x, y).g == super::layout::Ground::Water {
-            continue;
-        }
-        person(ctx, x, y, s);
-    }
-}
-
-/// Along the block's four edges: pavement trees, lamp posts, parked and moving vehicles, people.
-fn streets(ctx: &mut Ctx, b: &BlockCtx, block: Block) {
-    let g = &ctx.layout.town;
-    let cell = b.cell;
-    let f = b.f;
-    let id = b.id;
-    let busy = b.urban;
-    // (kind of line, along-axis is a, position of the line in block coords, inward sign)
-    let sides = [
-        (g.kv[cell.j], true, 0.0, 1.0),
-        (g.kv[cell.j + 1], true, f.h, -1.0),
-        (g.ku[cell.i], false, 0.0, 1.0),
-        (g.ku[cell.i + 1], false, f.w, -1.0),
-    ];
-    for (n, &(kind, along_a, line, inward)) in sides.iter().enumerate() {
-        let (w, side) = street_width(kind);
-        let len = if along_a { f.w } else { f.h };
-        let s0 = hash(id, n as i32, 400);
-        let pt = |ctx: &Ctx, t: f64, off: f64| {
-            let o = line + inward * off;
-            if along_a {
-                b.p(ctx, t, o)
-            } else {
-                b.p(ctx, o, t)
-            }
-        };
-        let dir = b.dir(!along_a);
-        let dir_in = if along_a { b.dir(true) } else { b.dir(false) };
-        let dir_in = (dir_in.0 * inward, dir_in.1 * inward);
-        let street_trees = block != Block::Industrial && h1(s0, 1) < 0.5 + 0.3 * (1.0 - busy);
-        let spacing = 8.0 + 6.0 * h1(s0, 2);
-        let mut t = w / 2.0 + side + spacing / 2.0;
-        let mut k = 0;
-        while t < len - w / 2.0 - side {
-            k += 1;
-            let s = hash(s0, k, 1);
-            if street_trees && h1(s, 1) < 0.85 {
-                let (x, y) = pt(ctx, t, w / 2.0 + side * 0.6);
-                let tint = leaf(ctx, s, false);
-                let top = 6.0 + 8.0 * h1(s, 3);
-                tree(ctx, x, y, top * (0.24 + 0.14 * h1(s, 2)), top, false, tint, s, true);
-            }
-            if k % 3 == 0 {
-                let (x, y) = pt(ctx, t + spacing / 2.0, w / 2.0 + 0.5);
-                lamp(ctx, x, y, (-dir_in.0, -dir_in.1), if kind == 1 { 9.0 } else { 7.0 }, s);
-            } else if h1(s, 8) < 0.06 {
-                let (x, y) = pt(ctx, t + spacing / 2.0, w / 2.0 + 0.35);
-                pole(ctx, x, y, 2.6, 0.04, [0.4, 0.4, 0.42], s);
-            }
-            t += spacing;
-        }
-        // Parked cars by the kerb and moving traffic on this side's lane.
-        let mut t = w / 2.0 + side + 2.0 + 6.0 * h1(s0, 3);
-        let parked = h1(s0, 4) < 0.75;
-        let (mut k, lane) = (0, if kind == 1 { w / 2.0 - 5.0 } else { w / 4.0 });
-        while t < len - w / 2.0 - side - 3.0 {
-            k += 1;
-            let s = hash(s0, k, 2);
-            if parked && h1(s, 1) < 0.3 + 0.5 * busy {
-                let (x, y) = pt(ctx, t, w / 2.0 - 1.1);
-                vehicle(ctx, x, y, dir, if h1(s, 2) < 0.08 { Vehicle::Van } else { Vehicle::Car }, s);
-            }
-            if h1(s, 3) < 0.05 + 0.12 * busy {
-                let (x, y) = pt(ctx, t, w / 2.0 - lane - 1.1 - if kind == 1 { 1.8 } else { 1.4 });
-                let r = h1(s, 4);
-                let kind = if r < 0.05 {
-                    Vehicle::Bus
-                } else if r < 0.12 {
-                    Vehicle::Truck
-                } else if r < 0.2 {
-                    Vehicle::Van
-                } else {
-                    Vehicle::Car
-                };
-                vehicle(ctx, x, y, (-dir.0 * inward, -dir.1 * inward), kind, s);
-            }
-            t += 5.5 + 1.5 * h1(s, 5);
-        }
-        // People on the pavement.
-        let walkers = (len / 100.0 * (1.0 + 12.0 * busy * busy) * h1(s0, 5)) as u32;
-        for k in 0..walkers {
-            let s = hash(s0, k as i32, 3);
-            let (x, y) = pt(ctx, lerp(w / 2.0 + side, len - w / 2.0 - side, h1(s, 1)), w / 2.0 + side * lerp(0.2, 0.9, h1(s, 2)));
-            person(ctx, x, y, s);
-        }
-        // A zebra crossing's waiting pedestrians at the first corner now and then.
-        if h1(s0, 6) < 0.2 * busy {
-            let (x, y) = pt(ctx, w / 2.0 + side + 1.0, w / 2.0 + 0.6);
-            person(ctx, x, y, s0 ^ 5);
-        }
-    }
 }

@@ -28,10 +28,13 @@
 
 mod build_country;
 mod build_forest;
+mod build_street;
+mod build_suburb;
 mod build_town;
 pub mod camera;
 pub mod effects;
 mod facades;
+mod ground;
 pub mod layout;
 mod light;
 mod materials;
