@@ -271,3 +271,20 @@ fn depth_outputs_are_metres_and_say_so() {
     assert!(out.join("test_000000.depth.png").exists());
     let _ = std::fs::remove_dir_all(&d);
 }
+
+/// A low finding: `synth` into a folder of another dataset left its stale frames beside the new
+/// ones; such a folder is refused, and the same set's own command may be rerun.
+#[test]
+fn synth_refuses_a_folder_of_another_set() {
+    let d = scratch("synth");
+    let data = dataset(&d);
+    let o = run(&["synth", "--out", s(&data), "--count", "1", "--size", "48x64", "--split", "test", "--seed", "6"]);
+    refused(&o, "does not hold this set");
+    let other = d.join("other");
+    std::fs::create_dir_all(&other).unwrap();
+    std::fs::write(other.join("notes.txt"), b"mine").unwrap();
+    refused(&run(&["synth", "--out", s(&other), "--count", "1", "--size", "48x64"]), "is not empty");
+    // The same set again: allowed (after a crash, or to check it).
+    ok(&run(&["synth", "--out", s(&data), "--count", "2", "--size", "48x64", "--split", "test", "--seed", "5"]));
+    let _ = std::fs::remove_dir_all(&d);
+}

@@ -167,13 +167,26 @@ pub fn write_set(dir: &Path, spec: &SetSpec, range: Option<Range<usize>>, progre
     if dir.exists() && !dir.is_dir() {
         return Err(Error::InvalidArgument(format!("{} exists and is not a folder", dir.display())));
     }
+    let manifest = serde_json::to_vec_pretty(spec).map_err(|e| Error::InvalidArgument(e.to_string()))?;
+    let manifest_path = dir.join(MANIFEST);
+    // A folder that already holds anything but this set's own frames is refused: frames of
+    // another set left beside this one's would be read as part of it by anything that lists
+    // the folder (a larger old set's extra frames, another generator's files).
+    if dir.is_dir() && std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?.next().is_some() {
+        let same = std::fs::read(&manifest_path).is_ok_and(|old| old == manifest);
+        if !same {
+            return Err(Error::InvalidArgument(format!(
+                "{} is not empty and does not hold this set ({} missing or of another set): write a set into a new or empty folder, or rerun its own command",
+                dir.display(),
+                manifest_path.display()
+            )));
+        }
+    }
     let v2 = spec.generator == Generator::V2;
     let subs: &[&str] = if v2 { &["rgb", "depth", "hvo", "semantic", "camera"] } else { &["rgb", "depth", "hvo", "camera"] };
     for sub in subs {
         std::fs::create_dir_all(dir.join(sub)).map_err(|e| Error::io(dir.join(sub), e))?;
     }
-    let manifest = serde_json::to_vec_pretty(spec).map_err(|e| Error::InvalidArgument(e.to_string()))?;
-    let manifest_path = dir.join(MANIFEST);
     if !whole {
         if let Ok(old) = std::fs::read(&manifest_path) {
             if old != manifest {

@@ -11,7 +11,7 @@ divided by F as its fourth channel: what a first-stage depth model outputs in it
         --epochs 10 --out target/small-hvo.pth --log target/small-hvo.log.json
     cargo run --release -- convert target/small-hvo.pth -o weights/small-hvo.safetensors --arch small --task hvo --dtype f16
 
-Tasks: depth (RGB -> depth), hvo (RGB -> HVO), rgbd-hvo (RGB + depth/F -> HVO), noland (RGB -> other /
+Tasks: depth (RGB -> depth), hvo (RGB -> HVO), rgbd-hvo (RGB + depth/F -> HVO), hazard (RGB -> other /
 water / avoid, from world v2's semantic labels: NOLAND_CLASSES). Prints one line per epoch (train loss,
 validation loss and metric) and writes them to --log as JSON.
 """
@@ -33,7 +33,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from augment import augment  # noqa: E402
 
 
-# The no-land model's classes (task "noland"), from the semantic codes of `safeuav synth`
+# The hazard (no-land) model's classes (task "hazard"), from the semantic codes of `safeuav synth`
 # (dataset.json "semantic_classes"): 0 other (nothing against landing on it), 1 water, 2 avoid
 # (roads, rail, vehicles, people: surfaces where a landing endangers someone or the vehicle).
 NOLAND_CLASSES = ["other", "water", "avoid"]
@@ -44,7 +44,7 @@ def noland_map(info):
     """A lookup table semantic code -> no-land class for a dataset's `semantic_classes`."""
     names = info.get("semantic_classes")
     if not names:
-        raise SystemExit("task noland needs semantic labels: a world v2 dataset (dataset.json 'semantic_classes')")
+        raise SystemExit("task hazard needs semantic labels: a world v2 dataset (dataset.json 'semantic_classes')")
     lut = np.zeros(256, dtype=np.int64)
     lut[:] = 255  # unknown codes are left out of the loss
     for code, name in enumerate(names):
@@ -60,7 +60,7 @@ def load(folders, task, factor):
     for folder in folders:
         with open(os.path.join(folder, "dataset.json")) as f:
             info = json.load(f)
-        lut = noland_map(info) if task == "noland" else None
+        lut = noland_map(info) if task == "hazard" else None
         for name in info["frames"]:
             rgbs.append(np.asarray(Image.open(os.path.join(folder, "rgb", name + ".png")).convert("RGB"), dtype=np.uint8))
             if task in ("depth", "rgbd-hvo"):
@@ -69,7 +69,7 @@ def load(folders, task, factor):
                 # Rays that meet nothing (NaN, world v1) stay NaN: the loss and metrics leave them
                 # out. World v2 caps every depth (the sky's too) at its depth_cap.
                 ys.append(depth[..., None] / factor)
-            elif task == "noland":
+            elif task == "hazard":
                 ys.append(lut[np.asarray(Image.open(os.path.join(folder, "semantic", name + ".png")), dtype=np.uint8)])
             else:
                 ys.append(np.asarray(Image.open(os.path.join(folder, "hvo", name + ".png")), dtype=np.int64))
@@ -137,7 +137,7 @@ def main():
     ap.add_argument("--data", required=True, nargs="+", help="one or more training dataset folders")
     ap.add_argument("--val", required=True)
     ap.add_argument("--arch", choices=["small", "large"], default="small")
-    ap.add_argument("--task", choices=["depth", "hvo", "rgbd-hvo", "noland"], required=True)
+    ap.add_argument("--task", choices=["depth", "hvo", "rgbd-hvo", "hazard"], required=True)
     ap.add_argument("--epochs", type=int, default=10)
     ap.add_argument("--batch", type=int, default=8)
     ap.add_argument("--lr", type=float, default=1e-3)
@@ -167,7 +167,13 @@ def main():
     cin, cout = 3 + (0 if extra is None else extra.shape[-1]), (1 if a.task == "depth" else 3)
     model = (Large if a.arch == "large" else Small)(cin, cout).to(a.device)
     if a.init:
-        model.load_state_dict(torch.load(a.init, map_location=a.device))
+        # A state_dict (.pth), or a model file of the engine's (.safetensors: f16 widened).
+        if a.init.endswith(".safetensors"):
+            from safetensors.torch import load_file
+            state = {k: v.float() for k, v in load_file(a.init).items()}
+        else:
+            state = torch.load(a.init, map_location=a.device)
+        model.load_state_dict(state)
     amp_device = "cuda" if a.device.startswith("cuda") else "cpu"
     opt = torch.optim.Adam(model.parameters(), lr=a.lr)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(1, a.epochs))

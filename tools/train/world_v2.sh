@@ -1,0 +1,76 @@
+#!/usr/bin/env bash
+# The shipped models of world v2, end to end, as they were made (run by hand: hours on 2 cores;
+# CI never runs it). Each step writes into $OUT; the last ones replace weights/ and its logs.
+#
+#   bash tools/train/world_v2.sh [STEP...]      steps: data hvo hazard depth rgbd convert calibrate eval
+#
+# Environment: OUT (default target/v2), PY (default V/bin/python), HOURS (per training run's
+# limit, default 2). Datasets: world v2 train 6,000 (seed 1), val 300 (seed 1), test 300 (seed 2,
+# held out), and world v1 train 2,000 (seed 1, mixed in: the old world is part of the task).
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+OUT=${OUT:-target/v2}
+DATA=${DATA:-$OUT/data}
+PY=${PY:-V/bin/python}
+HOURS=${HOURS:-2}
+BIN=target/release/safeuav
+mkdir -p "$OUT" "$DATA"
+steps=("$@")
+[ ${#steps[@]} -gt 0 ] || steps=(data hvo hazard depth rgbd convert calibrate eval)
+has() { local s; for s in "${steps[@]}"; do [ "$s" = "$1" ] && return 0; done; return 1; }
+train() { nice -n 5 "$PY" tools/train/train.py --arch small --threads 2 --max-hours "$HOURS" "$@"; }
+
+if has data; then
+    cargo build --release --locked
+    $BIN synth --out "$DATA/v2-val" --count 300 --split val --seed 1
+    $BIN synth --out "$DATA/v2-test" --count 300 --split test --seed 2
+    $BIN synth --out "$DATA/v2-train" --count 6000 --split train --seed 1
+    $BIN synth --generator v1 --out "$DATA/v1-train" --count 2000 --split train --seed 1
+    $BIN synth --generator v1 --out "$DATA/v1-test" --count 200 --split test --seed 2
+fi
+TRAIN=("$DATA/v2-train" "$DATA/v1-train")
+if has hvo; then
+    train --data "${TRAIN[@]}" --val "$DATA/v2-val" --task hvo --init weights/small-hvo.safetensors --epochs 6 --lr 5e-4 \
+        --out "$OUT/small-hvo.pth" --log "$OUT/small-hvo.log.json" --meta "$OUT/small-hvo.meta.json"
+fi
+if has hazard; then
+    # Semantic labels exist in world v2 only; initialised from the HVO net (features transfer).
+    train --data "$DATA/v2-train" --val "$DATA/v2-val" --task hazard --init "$OUT/small-hvo.pth" --epochs 5 --lr 5e-4 \
+        --out "$OUT/small-hazard.pth" --log "$OUT/small-hazard.log.json" --meta "$OUT/small-hazard.meta.json"
+fi
+if has depth; then
+    train --data "${TRAIN[@]}" --val "$DATA/v2-val" --task depth --depth-factor 500 --init weights/small-depth.safetensors --epochs 5 --lr 3e-4 \
+        --out "$OUT/small-depth.pth" --log "$OUT/small-depth.log.json" --meta "$OUT/small-depth.meta.json"
+fi
+if has rgbd; then
+    train --data "${TRAIN[@]}" --val "$DATA/v2-val" --task rgbd-hvo --depth-factor 500 --init weights/small-rgbd-hvo.safetensors --epochs 4 --lr 5e-4 \
+        --out "$OUT/small-rgbd-hvo.pth" --log "$OUT/small-rgbd-hvo.log.json" --meta "$OUT/small-rgbd-hvo.meta.json"
+fi
+if has convert; then
+    $BIN convert "$OUT/small-hvo.pth" -o "$OUT/small-hvo.safetensors" --arch small --task hvo --dtype f16 --meta-json "$OUT/small-hvo.meta.json"
+    $BIN convert "$OUT/small-hazard.pth" -o "$OUT/small-hazard.safetensors" --arch small --task hazard --dtype f16 --meta-json "$OUT/small-hazard.meta.json"
+    $BIN convert "$OUT/small-depth.pth" -o "$OUT/small-depth.safetensors" --arch small --task depth --depth-scale 500 --dtype f16 --meta-json "$OUT/small-depth.meta.json"
+    $BIN convert "$OUT/small-rgbd-hvo.pth" -o "$OUT/small-rgbd-hvo.safetensors" --arch small --task hvo --in-channels 4 --inputs rgb,depth --dtype f16 \
+        --meta-json "$OUT/small-rgbd-hvo.meta.json"
+fi
+if has calibrate; then
+    # Temperature and guard on the validation split; the guard's Gaussian on 2,000 training frames.
+    for m in small-hvo small-hazard small-depth; do
+        $BIN calibrate --model "$OUT/$m.safetensors" --data "$DATA/v2-val" --fit "$DATA/v2-train" --max-fit 2000 --backend cpu -o "$OUT/$m.cal.safetensors"
+    done
+fi
+if has eval; then
+    L=$OUT/logs
+    mkdir -p "$L"
+    $BIN eval --model "$OUT/small-hvo.cal.safetensors" --data "$DATA/v2-test" --backend cpu --reliability "$L/reliability-hvo.png" --json "$L/eval-hvo-v2.json"
+    $BIN eval --model "$OUT/small-hvo.cal.safetensors" --data "$DATA/v1-test" --backend cpu --json "$L/eval-hvo-v1.json"
+    $BIN eval --model "$OUT/small-hvo.cal.safetensors" --data "$DATA/v2-test" --backend cpu --corrupt all --json "$L/eval-hvo-corrupt.json"
+    $BIN eval --model "$OUT/small-hazard.cal.safetensors" --data "$DATA/v2-test" --backend cpu --json "$L/eval-hazard-v2.json"
+    $BIN eval --model "$OUT/small-hazard.cal.safetensors" --data "$DATA/v2-test" --backend cpu --corrupt all --json "$L/eval-hazard-corrupt.json"
+    $BIN eval --model "$OUT/small-depth.cal.safetensors" --data "$DATA/v2-test" --backend cpu --json "$L/eval-depth-v2.json"
+    $BIN eval --model "$OUT/small-depth.cal.safetensors" --stage2 "$OUT/small-rgbd-hvo.safetensors" --data "$DATA/v2-test" --backend cpu --json "$L/eval-two-stage-v2.json"
+    $BIN eval --landing --model "$OUT/small-hvo.cal.safetensors" --data "$DATA/v2-test" --backend cpu --semantic --reliability "$L/site-confidence.png" --json "$L/eval-landing-v2.json"
+    $BIN eval --landing --model "$OUT/small-hvo.cal.safetensors" --hazard-model "$OUT/small-hazard.cal.safetensors" --data "$DATA/v2-test" --backend cpu --semantic \
+        --json "$L/eval-landing-v2-hazard.json"
+    $BIN eval --model "$OUT/small-hvo.cal.safetensors" --data "$DATA/v2-test" --ood "$DATA/ood" --ood "$DATA/ood-street" --backend cpu --json "$L/eval-guard.json"
+fi
