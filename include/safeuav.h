@@ -72,7 +72,7 @@ suav_status suav_engine_create(const char *model_path, const suav_config *config
 /* The same from a model file held in memory (len bytes). */
 suav_status suav_engine_create_from_memory(const uint8_t *data, size_t len, const suav_config *config, suav_engine **out);
 
-/* ---- GPU kernel tuning (see README "Kernel choice and tuning"); the CPU backends ignore it ---- */
+/* ---- GPU kernel tuning (see docs/DESIGN.md, "Kernel choice and tuning"); the CPU backends ignore it ---- */
 typedef enum suav_tuning_mode {
     SUAV_TUNING_CACHED = 0, /* cached per-layer choices where the cache has them, defaults elsewhere; never written (flight builds) */
     SUAV_TUNING_OFF = 1,    /* no cache: each layer runs the adapter kind's default kernel (cache_path must be NULL) */
@@ -169,7 +169,7 @@ typedef struct suav_site {
     uint32_t frames;        /* consecutive frames its track was seen */
     float x, y;             /* centre, pixels */
     float radius_px, radius_m; /* clearance to the nearest unsafe pixel (and the frame's edge) */
-    float confidence;       /* the estimated probability that the site is truly safe (see the README) */
+    float confidence;       /* the estimated probability that the site is truly safe (docs/DESIGN.md, "Landing") */
     float mean_p_h, min_p_h;
     float dist_v_px, dist_v_m; /* to the nearest V pixel */
     float slope_deg, roughness_m; /* of the plane fitted to the disc (depth only) */

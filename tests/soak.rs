@@ -1,7 +1,7 @@
 //! Soak: many frames in a row on the CPU and on the GPU (lavapipe in CI) with memory that stays
 //! flat: the heap (counted by a global allocator) and the resident set measured after a warm-up
 //! and at the end. CI runs 1,000 frames per backend; `SAFEUAV_SOAK_FRAMES=10000 cargo test --release
-//! --test soak -- --nocapture` is the long run whose figures the README quotes.
+//! --test soak -- --nocapture` is the long run whose figures docs/BENCHMARKS.md quotes.
 
 mod common;
 

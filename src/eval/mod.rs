@@ -1,4 +1,4 @@
-//! The SafeUAV paper's metrics on a dataset in the `safeuav synth` layout (README: "Datasets").
+//! The SafeUAV paper's metrics on a dataset in the `safeuav synth` layout (docs/CLI.md: "Datasets").
 //!
 //! HVO, as the reference code computes them: per class, one-vs-rest TP / FP / FN / TN over all
 //! pixels; Accuracy = (TP + TN) / all, Precision = TP / (TP + FP), Recall = TP / (TP + FN),

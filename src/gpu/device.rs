@@ -21,7 +21,7 @@ pub struct Tiles {
 
 impl Tiles {
     /// The default on software adapters (lavapipe runs a workgroup on one CPU thread: wide register
-    /// tiles pay there, lavapipe.md §5).
+    /// tiles pay there, docs/DESIGN.md §8).
     pub const SOFTWARE: Tiles = Tiles { px: 8, cov: 2, window_px: 16, narrow_cov: 4 };
     /// The default on every other adapter: smaller tiles keep more invocations in flight. No real
     /// GPU has tuned it yet; the tests run it on lavapipe against the CPU reference.
@@ -241,7 +241,7 @@ impl Gpu {
             let mut slot = sink.lock().unwrap_or_else(|p| p.into_inner());
             slot.get_or_insert_with(|| e.to_string());
         }));
-        // lavapipe runs a workgroup on one CPU thread: wide register tiles pay there (lavapipe.md §5),
+        // lavapipe runs a workgroup on one CPU thread: wide register tiles pay there (docs/DESIGN.md §8),
         // and the sliding window gains from 16 pixels (Large: 281 -> 220 ms a 64->64 conv at 240x320)
         // while the other kernels lose from it; Small's 16-channel layers at full size gain from
         // 16 channels per invocation (up1_tr 25 -> 15 ms), the rest lose. On GPUs smaller tiles keep more invocations in flight.

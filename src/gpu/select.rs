@@ -351,7 +351,7 @@ pub fn candidates(layer: &Layer, tiles: Tiles, matrix: Option<MatrixUnit>) -> Ve
 
 /// The kernel a layer runs when nothing chose one: on a software adapter the register tiles
 /// (lavapipe runs a workgroup on one CPU thread, and workgroup memory only adds copies there,
-/// lavapipe.md §5); on others the workgroup-tiled GEMM for layers of 16+ channels (the head and
+/// docs/DESIGN.md §8); on others the workgroup-tiled GEMM for layers of 16+ channels (the head and
 /// other narrow outputs keep register tiles: a 64-channel-wide tile would be mostly padding).
 /// Unmeasured on a real GPU yet: `safeuav tune` measures instead of trusting this.
 pub fn default_kernel(layer: &Layer, tiles: Tiles, software: bool) -> ConvKernel {

@@ -130,15 +130,26 @@ pub fn convert(ck: &Checkpoint, source: &str, opts: &ConvertOptions) -> Result<M
     extra.insert("safeuav.source_format".into(), format!("{}, {layout}", ck.format));
     extra.insert("safeuav.converter".into(), format!("safeuav convert {}", env!("CARGO_PKG_VERSION")));
     for (k, v) in &opts.metadata {
-        if super::meta::KEYS.contains(&k.as_str()) || CONVERTER_KEYS.contains(&k.as_str()) || k.is_empty() {
+        let reserved = super::meta::KEYS.contains(&k.as_str()) || crate::guard::KEYS.contains(&k.as_str()) || k.starts_with("safeuav.guard.");
+        if reserved || CONVERTER_KEYS.contains(&k.as_str()) || k.is_empty() {
             return Err(e(bad(
                 k,
-                "a provenance key other than the engine's own (safeuav.arch, ...) and the converter's (safeuav.source, ...), which convert sets".into(),
+                "a provenance key other than the engine's own (safeuav.arch, the calibration's safeuav.temperature and \
+                 safeuav.guard.*, ...) and the converter's (safeuav.source, ...), which convert and calibrate set"
+                    .into(),
                 format!("--meta {k}"),
             )));
         }
         extra.insert(k.clone(), v.clone());
     }
     meta.extra = extra;
+    // A calibrated model file re-converted (another dtype, colour order...) keeps its calibration
+    // when its net is the same; a checkpoint has none.
+    if let Ok(prior_meta) = super::meta::ModelMeta::from_map(prior) {
+        if (prior_meta.arch, prior_meta.in_channels, prior_meta.out_channels, prior_meta.task) == (meta.arch, meta.in_channels, meta.out_channels, meta.task) {
+            meta.temperature = prior_meta.temperature;
+            meta.guard = prior_meta.guard;
+        }
+    }
     Model::new(meta, found.tensors).map_err(e)
 }

@@ -1,4 +1,4 @@
-//! The two SafeUAV nets as data (`shared/reference/nets.md` is the contract).
+//! The two SafeUAV nets as data (`docs/NETS.md` is the contract).
 //!
 //! A [`Plan`] is the ordered list of layers for one (arch, Cin, Cout, H, W, batch): what each layer
 //! reads and writes, its weights' state_dict names and shapes, and its work. It is the one source of

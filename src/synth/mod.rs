@@ -5,7 +5,7 @@
 //! slopes and hills, parcels of lawn, crops, soil, parking and water between roads, buildings with
 //! flat (H) or pitched (O) roofs and vertical walls (V), trees (O), a sun with cast shadows and sky
 //! light, mild sensor noise. [`render`] makes one frame; [`write_dataset`] a folder in the layout
-//! `safeuav eval` and the training tools read (README: "Datasets").
+//! `safeuav eval` and the training tools read (docs/CLI.md: "Datasets").
 
 mod dataset;
 mod labels;
