@@ -5,7 +5,7 @@
 # libc). SAFEUAV_REQUIRE_MATRIX makes a test that finds no matrix units fail instead of skipping,
 # and each test must report exactly one test passed, so a renamed test cannot pass by matching none.
 # Needs root and Debian's package mirror; the chroot (~1.5 GB) is kept under target/ for reruns.
-#   bash tools/lavapipe-next/run.sh      # builds the test binaries (debug, as `cargo test`), runs them
+#   bash tools/lavapipe-next/run.sh      # builds the test binaries (release, as the README's `cargo test --release`), runs them
 set -euo pipefail
 cd -P "$(dirname "$0")/../.."    # the physical path: the binaries find their fixtures by it
 root=${LAVAPIPE_NEXT_ROOT:-$PWD/target/lavapipe-next}
@@ -31,11 +31,11 @@ fi
 trap - ERR
 chroot "$root" dpkg-query -W -f='lavapipe-next: ${Package} ${Version}\n' mesa-vulkan-drivers
 
-# The test binaries that run the matrix kernel, built as `cargo test` builds them (test harnesses
+# The test binaries that run the matrix kernel, built as `cargo test --release` builds them (test harnesses
 # live in deps/; the JSON also lists the safeuav binary); the fixtures at the path they were
 # compiled with (CARGO_MANIFEST_DIR).
 tests=(tuning ops gpu_golden)
-json=$(cargo test --locked --no-run "${tests[@]/#/--test=}" --message-format=json)
+json=$(cargo test --locked --release --no-run "${tests[@]/#/--test=}" --message-format=json)
 bins=$(echo "$json" | sed -n 's/.*"executable":"\([^"]*\)".*/\1/p' | grep '/deps/')
 rm -rf "$root/opt/safeuav" && mkdir -p "$root/opt/safeuav" "$root$PWD/tests"
 for b in $bins; do cp "$b" "$root/opt/safeuav/$(basename "$b" | sed 's/-[0-9a-f]*$//')"; done
