@@ -142,3 +142,41 @@ fn landing_allocates_nothing_per_frame() {
     assert!(sites > 0, "no site found: the test would prove nothing");
     assert_eq!(allocations, 0, "{allocations} allocations in 100 landing calls");
 }
+
+/// The whole landing pipeline on the CPU, with a guard (features pooled and judged every frame), a
+/// hazard model and a mask: after the first frames, a frame allocates nothing of ours.
+#[test]
+fn the_landing_pipeline_allocates_nothing_per_frame() {
+    use safeuav::landing::{Camera, Intrinsics, LandingParams, Models, Motion, Pipeline, PipelineConfig, Pose, TrackerParams};
+    let _serial = SERIAL.lock().unwrap_or_else(|p| p.into_inner());
+    let (h, w) = (48, 64);
+    let mut hvo = Model::seeded(ModelMeta::new(Arch::Small, Task::Hvo, 3), 4, DType::F32).unwrap();
+    let dim = safeuav::guard::arch_dim(Arch::Small);
+    let fit: Vec<Vec<f32>> = (0..30).map(|i| (0..dim).map(|j| ((i * 5 + j) % 13) as f32 * 0.1).collect()).collect();
+    hvo.meta.guard = Some(safeuav::guard::Guard::fit(&fit, &fit[..5], 0.5, 0.0, "{}".into()).unwrap());
+    hvo.meta.temperature = Some(1.2);
+    let hazard = Model::seeded(ModelMeta::new(Arch::Small, Task::Hazard, 3), 6, DType::F32).unwrap();
+    let config = PipelineConfig {
+        engine: EngineConfig { height: h, width: w, backend: Backend::Cpu, ..Default::default() },
+        landing: LandingParams::default(),
+        tracker: TrackerParams::default(),
+    };
+    let mut p = Pipeline::new(Models { hvo: &hvo, depth: None, hazard: Some(&hazard) }, &config).unwrap();
+    p.set_no_land_mask(Some((0..h * w).map(|i| if i % w < 8 { 1.0 } else { 0.0 }).collect())).unwrap();
+    let camera = Camera {
+        intrinsics: Some(Intrinsics { fx: 50.0, fy: 50.0, cx: 32.0, cy: 24.0 }),
+        pose: Some(Pose { altitude_m: 40.0, tilt_deg: 30.0, heading_deg: 0.0, roll_deg: 2.0, position_m: Some([0.0, 0.0, 40.0]) }),
+    };
+    let rgb: Vec<u8> = (0..h * w * 3).map(|i| (i * 13 % 200) as u8).collect();
+    for _ in 0..3 {
+        p.run(&rgb, &camera, Motion::Poses).unwrap();
+        p.extract(&rgb, &camera).unwrap();
+    }
+    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    for _ in 0..10 {
+        p.run(&rgb, &camera, Motion::Poses).unwrap();
+        p.extract(&rgb, &camera).unwrap();
+    }
+    let n = ALLOCATIONS.load(Ordering::Relaxed) - before;
+    assert_eq!(n, 0, "{n} allocations in 20 pipeline frames");
+}
