@@ -52,6 +52,24 @@ def noland_map(info):
     return lut
 
 
+# What a hazard's pixels become in an HVO training target where the label says H (task hvo and
+# rgbd-hvo, world v2 frames): people, vehicles and poles (semantic "other") and facades V, trees
+# and bushes O. Set by --hazard-labels.
+HAZARD_TARGETS = {"person": 1, "vehicle": 1, "other": 1, "facade": 1, "vegetation": 2}
+HAZARD_LABELS = [True]
+
+
+def hazard_targets(info):
+    """semantic code -> HVO class for a hazard's pixels (-1: keep the label), or None without semantics."""
+    names = info.get("semantic_classes")
+    if not names:
+        return None
+    lut = np.full(256, -1, dtype=np.int64)
+    for code, name in enumerate(names):
+        lut[code] = HAZARD_TARGETS.get(name, -1)
+    return lut
+
+
 def load(folders, task, factor):
     """(RGB uint8 [N, H, W, 3], extra input float16 [N, H, W, 1] or None, targets) of one or more
     dataset folders in the synth layout. RGB stays uint8 (10,000 frames of 240x320 fit in 2.3 GB)
@@ -61,6 +79,7 @@ def load(folders, task, factor):
         with open(os.path.join(folder, "dataset.json")) as f:
             info = json.load(f)
         lut = noland_map(info) if task == "hazard" else None
+        hazards = hazard_targets(info) if task in ("hvo", "rgbd-hvo") and HAZARD_LABELS[0] else None
         for name in info["frames"]:
             rgbs.append(np.asarray(Image.open(os.path.join(folder, "rgb", name + ".png")).convert("RGB"), dtype=np.uint8))
             if task in ("depth", "rgbd-hvo"):
@@ -72,7 +91,13 @@ def load(folders, task, factor):
             elif task == "hazard":
                 ys.append(lut[np.asarray(Image.open(os.path.join(folder, "semantic", name + ".png")), dtype=np.uint8)])
             else:
-                ys.append(np.asarray(Image.open(os.path.join(folder, "hvo", name + ".png")), dtype=np.int64))
+                hvo = np.asarray(Image.open(os.path.join(folder, "hvo", name + ".png")), dtype=np.int64)
+                if hazards is not None:
+                    # HVO is geometry and its 5x5 majority erases small things (most of a person's
+                    # pixels come out H): a pixel of a hazard is never H in the training target.
+                    sem = np.asarray(Image.open(os.path.join(folder, "semantic", name + ".png")), dtype=np.uint8)
+                    hvo = np.where((hvo == 0) & (hazards[sem] >= 0), hazards[sem], hvo)
+                ys.append(hvo)
                 if task == "rgbd-hvo":
                     # As a second-stage input, no depth reads as far: F metres (1.0).
                     extras.append(np.nan_to_num(depth / factor, nan=1.0, posinf=1.0, neginf=1.0)[..., None].astype(np.float16))
@@ -156,11 +181,14 @@ def main():
     ap.add_argument("--augment", choices=["on", "off"], default="on",
                     help="photometric and geometric augmentation (tools/train/augment.py; includes the flips)")
     ap.add_argument("--max-hours", type=float, default=0.0, help="stop after this many hours (0: no limit), keeping the best epoch")
+    ap.add_argument("--hazard-labels", choices=["on", "off"], default="on",
+                    help="HVO targets of world v2 frames: a hazard's pixels (people, vehicles, poles, facades, trees) never H")
     ap.add_argument("--device", default="cpu", help="torch device, e.g. cuda for a GPU")
     ap.add_argument("--init", help="start from this state_dict (.pth) instead of random weights (to train on)")
     a = ap.parse_args()
     command = "python3 tools/train/train.py " + " ".join(sys.argv[1:])
     torch.set_num_threads(a.threads)
+    HAZARD_LABELS[0] = a.hazard_labels == "on"
     torch.manual_seed(a.seed)
     x, extra, y = load(a.data, a.task, a.depth_factor)
     val = load([a.val], a.task, a.depth_factor)
