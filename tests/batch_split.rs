@@ -56,7 +56,7 @@ fn run(case: &Case, limit: Option<u64>, precision: Precision) -> Option<(Vec<f32
     let model = &case.model;
     let plan = model.plan(case.height, case.width, case.batch).unwrap();
     let weights = plan.layers.iter().map(|l| layer_weights(model, l)).collect();
-    let mut engine = GpuEngine::on_device(Arc::new(gpu), plan, weights, &model.meta, (precision, false), None).unwrap();
+    let mut engine = GpuEngine::on_device(Arc::new(gpu), plan, weights, &model.meta, (precision, &safeuav::gpu::Post::default()), None).unwrap();
     let mut got = vec![0.0; case.batch * case.height * case.width * case.cout];
     engine.run(GpuInput::F32(&case.input), Output::F32(&mut got)).unwrap();
     Some((got, engine.batch_slices()))
@@ -123,7 +123,7 @@ fn a_binding_smaller_than_one_image_is_refused() {
     assert!(binding_for(model, &plan, 4) == image, "the weights would fail first");
     gpu.limits.max_storage_buffer_binding_size = image - 4;
     let weights = plan.layers.iter().map(|l| layer_weights(model, l)).collect();
-    match GpuEngine::on_device(Arc::new(gpu), plan, weights, &model.meta, (Precision::F32, false), None) {
+    match GpuEngine::on_device(Arc::new(gpu), plan, weights, &model.meta, (Precision::F32, &safeuav::gpu::Post::default()), None) {
         Err(e @ Error::TooLarge { .. }) => assert!(e.to_string().contains("one image of tensor"), "{e}"),
         Err(e) => panic!("expected TooLarge, found {e}"),
         Ok(_) => panic!("an engine was built with a binding smaller than one image"),

@@ -54,12 +54,12 @@ fn eval_end_to_end() {
         engine.infer(safeuav::Input::Rgb8 { data: &rgb, row_stride: 48 * 3 }, safeuav::Output::Classes(&mut classes)).unwrap();
         image::GrayImage::from_raw(48, 32, classes).unwrap().save(dir.join("hvo").join(format!("{name}.png"))).unwrap();
     }
-    let r = safeuav::eval::evaluate(&model, None, &dir, &config, &|| ()).unwrap();
+    let r = safeuav::eval::evaluate(&model, None, &dir, &config, &Default::default(), &|| ()).unwrap();
     let m = r.hvo.unwrap();
     assert_eq!((r.frames, m.pixel_accuracy), (2, 1.0));
     assert!((m.accuracy - 1.0).abs() < 1e-12 && m.confusion.iter().enumerate().all(|(t, row)| (0..4).all(|p| p == t || row[p] == 0)));
     std::fs::write(dir.join("hvo").join("test_000001.png"), b"not a png").unwrap();
-    let e = safeuav::eval::evaluate(&model, None, &dir, &config, &|| ()).unwrap_err().to_string();
+    let e = safeuav::eval::evaluate(&model, None, &dir, &config, &Default::default(), &|| ()).unwrap_err().to_string();
     assert!(e.contains("test_000001.png"), "{e}");
     std::fs::remove_dir_all(&dir).unwrap();
 }

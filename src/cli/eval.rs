@@ -291,6 +291,16 @@ fn print(r: &Report) -> Result<()> {
             out!("        {name} {:>12} {:>12} {:>12} {:>8}", row[0], row[1], row[2], row[3])?;
         }
     }
+    if let Some(m) = &r.hvo_hazards_not_h {
+        out!(
+            "      against the trained target (a hazard's pixels never H): mIoU {:.4}  pixel accuracy {:.4}  IoU H {:.4}  V {:.4}  O {:.4}",
+            m.miou,
+            m.pixel_accuracy,
+            m.iou[0],
+            m.iou[1],
+            m.iou[2]
+        )?;
+    }
     if let Some(rel) = &r.reliability {
         out!("      calibration: ECE {:.4} (15 bins, top label) at temperature {:.3}", rel.ece, rel.temperature)?;
     }

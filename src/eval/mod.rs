@@ -179,6 +179,10 @@ pub struct Report {
     pub corruption: Option<String>,
     /// HVO metrics of the (last) HVO model, if any.
     pub hvo: Option<HvoMetrics>,
+    /// With semantic labels, the HVO metrics against the target the shipped models are trained
+    /// for: a hazard's pixels never H (people, vehicles, poles and facades V; trees O), where the
+    /// geometric labels' 5x5 majority often says H ([`hazard_target`]).
+    pub hvo_hazards_not_h: Option<HvoMetrics>,
     /// A hazard model's metrics over its classes (other, water, avoid: the IoU per class).
     pub hazard: Option<HvoMetrics>,
     /// The calibration of the class probabilities (single class models): ECE over 15 bins of the
@@ -322,6 +326,21 @@ pub fn hazard_class(code: u8) -> u8 {
     }
 }
 
+/// The HVO training target of a pixel of class `hvo` and semantic code `code` (world v2): a
+/// hazard's pixel the label calls H becomes V (people, vehicles, poles and the like, facades) or
+/// O (trees, hedges); every other label stays. `tools/train/train.py` trains on the same rule.
+pub fn hazard_target(hvo: u8, code: u8) -> u8 {
+    use crate::synth::semantic::*;
+    if hvo != crate::synth::H {
+        return hvo;
+    }
+    match code {
+        PERSON | VEHICLE | OTHER | FACADE => crate::synth::V,
+        VEGETATION => crate::synth::O,
+        _ => hvo,
+    }
+}
+
 /// Class of a label pixel that is not labelled (left out of every count).
 pub const UNLABELLED: u8 = 255;
 
@@ -403,6 +422,7 @@ pub fn evaluate(
     let depth_factor = |m: &Model| m.meta.depth_scale.map(f64::from).unwrap_or(1.0);
     let (mut confusion, mut depth, mut truth_sum, mut truth_n) = (Confusion::default(), DepthSums::default(), 0.0, 0u64);
     let mut reliability = reliability::Reliability::default();
+    let mut hazard_confusion = Confusion::default();
     let mut by_semantic = [[0u64; 2]; semantic::NAMES.len()];
     let mut sky_pixels = 0u64;
     let mut classes = vec![0u8; h * w];
@@ -447,6 +467,10 @@ pub fn evaluate(
                 _ => read_labels(&dir.join("hvo").join(format!("{name}.png")), (h, w))?,
             };
             confusion.add(&truth, &classes)?;
+            if let (Task::Hvo, Some(sem)) = (last_task, &sem) {
+                let target: Vec<u8> = truth.iter().zip(sem).map(|(&t, &c)| hazard_target(t, c)).collect();
+                hazard_confusion.add(&target, &classes)?;
+            }
             if probabilities {
                 for (p, &t) in first_out.chunks_exact(3).zip(&truth) {
                     reliability.add(p, t);
@@ -495,6 +519,7 @@ pub fn evaluate(
         device,
         corruption: options.corruption.map(|c| c.to_string()),
         hvo: metrics.clone().filter(|_| last_task == Task::Hvo),
+        hvo_hazards_not_h: (semantic_labels && last_task == Task::Hvo).then(|| hazard_confusion.metrics()),
         hazard: metrics.filter(|_| last_task == Task::Hazard),
         reliability: probabilities.then(|| ReliabilityReport {
             ece: reliability.ece(),

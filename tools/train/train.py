@@ -231,6 +231,10 @@ def main():
             loss.backward()
             opt.step()
             total += loss.item() * len(idx)
+            if step % 100 == 0:
+                done = i + len(idx)
+                rate = done / (time.time() - start)
+                print(f"  epoch {epoch + 1}: {done}/{len(x)} frames, {rate:.2f} frames/s, loss {total / done:.4f}", flush=True)
         sched.step()
         entry = {"epoch": epoch + 1, "train_loss": total / len(x), **evaluate(model, a.task, val, a.depth_factor, a.batch),
                  "seconds": round(time.time() - start, 1)}
