@@ -155,7 +155,7 @@ typedef struct suav_landing_params {
  * (right' = cos r right + sin r down; NaN reads as 0). Refused (SUAV_ERR_INVALID_ARGUMENT), never
  * silently dropped: intrinsics or a position only partly given or not finite, fx or fy outside
  * [0.01, 1e7] pixels, |cx| or |cy| above 1e7, altitude outside (0, 1e5] m, tilt outside [0, 90)
- * degrees, |roll| above 45 degrees. */
+ * degrees, |roll| above 180 degrees. */
 typedef struct suav_camera {
     float fx, fy, cx, cy;
     float altitude_m, tilt_deg, heading_deg;

@@ -156,7 +156,7 @@ fn camera_files_say_what_they_mean() {
         (r#"{"FX": 300}"#, "unknown key 'FX'"),
         (r#"{"fx": 300, "fy": 300, "cx": 160}"#, "found no cy"),
         (r#"{"fx": 300, "fy": 300, "cx": 160, "cy": 120, "heading_deg": 3}"#, "without a pose"),
-        (r#"{"fx": 300, "fy": 300, "cx": 160, "cy": 120, "altitude": 50, "tilt_deg": 40, "roll_deg": 60}"#, "|roll| <= 45"),
+        (r#"{"fx": 300, "fy": 300, "cx": 160, "cy": 120, "altitude": 50, "tilt_deg": 40, "roll_deg": 190}"#, "|roll| <= 180"),
         (r#"{"fx": 300, "fy": 300, "cx": 160, "cy": 120, "altitude": 50, "tilt_deg": 40, "position": [1, 2, 1e39]}"#, "'position'"),
     ] {
         let e = Camera::from_json(text).unwrap_err().to_string();

@@ -71,8 +71,11 @@ pub struct Pose {
     pub position_m: Option<[f32; 3]>,
 }
 
-/// Largest |roll| a pose may declare, degrees.
-pub const MAX_ROLL_DEG: f32 = 45.0;
+/// Largest |roll| a pose may declare, degrees: any turn of the image about the optical axis. A
+/// camera tilted towards its image's bottom or side has |roll| above 90 in this convention (tilt
+/// is towards the heading): a nadir camera on a vehicle pitched nose-up, or rolled
+/// (`landing::mavlink::camera_pose`).
+pub const MAX_ROLL_DEG: f32 = 180.0;
 
 /// Smallest and largest focal length a camera may declare, pixels.
 pub const MIN_FOCAL_PX: f32 = 0.01;
