@@ -31,6 +31,7 @@ mod edt;
 pub mod eval;
 pub mod extract;
 pub mod geometry;
+pub mod mavlink;
 pub mod pipeline;
 mod track;
 
