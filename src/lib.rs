@@ -49,6 +49,8 @@ pub mod frame;
 pub mod guard;
 pub mod images;
 pub mod landing;
+#[cfg(feature = "mavlink")]
+pub mod mavlink;
 pub mod model;
 pub mod net;
 pub mod numeric;
