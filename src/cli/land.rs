@@ -23,6 +23,8 @@ pub struct Args {
     depth_model: Option<PathBuf>,
     #[command(flatten)]
     device: super::DeviceArgs,
+    #[command(flatten)]
+    mavlink: super::mavlink::MavlinkArgs,
     /// Size HxW the nets run at; frames of another size are resized (and the intrinsics with them),
     /// and the command says so. A frame smaller than half this size either way is refused: a map
     /// upscaled further shows what the frame does not have.
@@ -128,6 +130,7 @@ pub fn run(mut a: Args) -> Result<()> {
     // Every frame and its camera before the first output: a bad third frame fails the run here,
     // not after two frames' pictures exist.
     let frames = check_frames(&a, &stems, &cameras)?;
+    let mut mav = super::mavlink::Session::open(&a.mavlink, a.camera.is_some())?;
     note!("landing on {} frame(s) at {h}x{w} on {}", a.images.len(), pipeline.device());
     let motion = if a.motion == "poses" { Motion::Poses } else { Motion::Unknown };
     let mut times = Vec::with_capacity(a.images.len());
@@ -139,7 +142,7 @@ pub fn run(mut a: Args) -> Result<()> {
     }
     let mut json = a.json.as_deref().map(LineFile::create).transpose()?;
     for ((image, stem), kept) in a.images.iter().zip(&stems).zip(frames) {
-        let (frame, camera) = match kept {
+        let (frame, mut camera) = match kept {
             Some(k) => k,
             None => load_frame(image, stem, &cameras, a.size)?,
         };
@@ -148,8 +151,10 @@ pub fn run(mut a: Args) -> Result<()> {
         let (fh, fw) = frame.resized_from.unwrap_or((h, w));
         let upscale = (h as f32 / fh as f32).max(w as f32 / fw as f32).max(1.0);
         pipeline.set_landing_params(LandingParams { min_radius_px: (a.min_radius_px * upscale).min(64.0), ..params })?;
+        let mav_frame = mav.as_mut().map(|m| m.begin(&mut camera));
         let step = pipeline.run(&frame.rgb, &camera, motion)?;
         let sites = step.sites;
+        let mav_line = mav.as_mut().zip(mav_frame).map(|(m, f)| m.end(f, sites));
         times.push(step.extract_ms);
         refused += usize::from(sites.status == FrameStatus::OutOfDomain);
         if let Some(json) = &mut json {
@@ -158,6 +163,9 @@ pub fn run(mut a: Args) -> Result<()> {
             line["domain"] = step.domain.map_or(serde_json::Value::Null, |d| serde_json::json!(d));
             line["infer_ms"] = serde_json::json!((step.infer_ms * 1000.0).round() / 1000.0);
             line["extract_ms"] = serde_json::json!((step.extract_ms * 1000.0).round() / 1000.0);
+            if let Some(m) = mav_line {
+                line["mavlink"] = m;
+            }
             json.line(&line.to_string())?;
         }
         out!("{stem}: {}", describe(sites))?;
@@ -174,6 +182,9 @@ pub fn run(mut a: Args) -> Result<()> {
     }
     if let Some(json) = json {
         json.finish()?;
+    }
+    if let Some(m) = mav {
+        m.finish();
     }
     times.sort_by(f64::total_cmp);
     let (frames, resets) = pipeline.tracker().counts();

@@ -7,6 +7,7 @@ mod eval;
 mod infer;
 mod inspect;
 mod land;
+mod mavlink;
 mod plan;
 mod seeded;
 mod synth;
