@@ -250,6 +250,66 @@ suav_status suav_softmax(float *values, size_t len, size_t channels);
 /* NULL and pointers that are not live landers are ignored. */
 void suav_lander_destroy(suav_lander *l);
 
+/* MAVLink LANDING_TARGET (docs/MAVLINK.md): the fields of the message for a site, for PX4
+ * (MAV_FRAME_LOCAL_NED, position_valid 1, x/y/z the target's absolute local-NED position from the
+ * vehicle's LOCAL_POSITION_NED and ATTITUDE and the camera's mount) or ArduPilot (MAV_FRAME_BODY_FRD:
+ * angle_x = atan2(y, z), angle_y = atan2(-x, z) of the body-FRD direction from the camera, and x/y/z
+ * with distance = their length when the site is metric). The geometry of `safeuav land --mavlink`,
+ * for a caller with its own MAVLink stack. */
+typedef enum suav_autopilot {
+    SUAV_AUTOPILOT_PX4 = 0,
+    SUAV_AUTOPILOT_ARDUPILOT = 1
+} suav_autopilot;
+
+/* Why no fields were made. */
+typedef enum suav_target_refusal {
+    SUAV_TARGET_OK = 0,
+    SUAV_TARGET_NO_BEARING = 1,    /* the site has no angle_x / angle_y (no intrinsics) */
+    SUAV_TARGET_NO_DISTANCE = 2,   /* PX4: the site has no metric position */
+    SUAV_TARGET_NO_ATTITUDE = 3,   /* PX4: roll, pitch, yaw unknown */
+    SUAV_TARGET_NO_POSITION = 4,   /* PX4: position_ned_m unknown */
+    SUAV_TARGET_NO_HEIGHT = 5,
+    SUAV_TARGET_NOT_BELOW = 6,     /* the target is not below the camera */
+    SUAV_TARGET_ABOVE_HORIZON = 7,
+    SUAV_TARGET_ABSURD = 8         /* non-finite results, or an attitude no vehicle has */
+} suav_target_refusal;
+
+/* The vehicle at the frame's capture time. NaN = unknown; a triple is all known or all NaN. */
+typedef struct suav_vehicle_state {
+    uint64_t time_usec;      /* copied to the fields' time_usec (the sender's clock, see the docs) */
+    float roll, pitch, yaw;  /* ATTITUDE, radians: body FRD to local NED */
+    float position_ned_m[3]; /* LOCAL_POSITION_NED x, y, z */
+    float height_m;          /* above the ground */
+} suav_vehicle_state;
+
+/* The camera in body FRD: roll, pitch, yaw degrees (z-y-x, from looking forward with image right
+ * along body y); {0, -90, 0} looks straight down with the image top to the nose. offset_m: the
+ * camera from the vehicle's origin (x forward, y right, z down), metres. */
+typedef struct suav_mount {
+    float roll_deg, pitch_deg, yaw_deg;
+    float offset_m[3];
+} suav_mount;
+
+/* The message's fields (LANDING_TARGET, id 149, with its MAVLink 2 extensions). */
+typedef struct suav_landing_target_fields {
+    uint64_t time_usec;
+    float angle_x, angle_y; /* radians */
+    float distance;         /* metres from the camera; 0: unknown */
+    float size_x, size_y;   /* the clearance disc's angular diameter, radians; 0: unknown */
+    float x, y, z;          /* metres; NaN with position_valid 0 */
+    float q[4];             /* w, x, y, z: identity */
+    uint8_t target_num;     /* the site's track id modulo 256 */
+    uint8_t frame;          /* MAV_FRAME: 1 LOCAL_NED (PX4), 12 BODY_FRD (ArduPilot) */
+    uint8_t type;           /* LANDING_TARGET_TYPE: 3 VISION_OTHER */
+    uint8_t position_valid;
+} suav_landing_target_fields;
+
+/* Fills *out for site (a suav_site from the lander) given state and mount (NULL: straight down) for
+ * autopilot (a suav_autopilot). When no true fields can be made: SUAV_ERR_INVALID_ARGUMENT with a
+ * message, *refusal (when not NULL) a suav_target_refusal, *out zeroed. Send nothing then. */
+suav_status suav_landing_target(const suav_site *site, const suav_vehicle_state *state, const suav_mount *mount,
+                                uint32_t autopilot, suav_landing_target_fields *out, int32_t *refusal);
+
 #ifdef __cplusplus
 }
 #endif

@@ -20,7 +20,7 @@ fn last_error() -> String {
 #[test]
 fn header_declares_exactly_the_exported_functions_and_values() {
     let header = std::fs::read_to_string(root().join("include/safeuav.h")).unwrap();
-    let source = ["src/capi/mod.rs", "src/capi/landing.rs", "src/capi/tuning.rs"]
+    let source = ["src/capi/mod.rs", "src/capi/landing.rs", "src/capi/tuning.rs", "src/capi/mavlink.rs"]
         .map(|f| std::fs::read_to_string(root().join(f)).unwrap())
         .join("\n");
     let exported: Vec<&str> =
@@ -70,6 +70,10 @@ fn header_declares_exactly_the_exported_functions_and_values() {
         ("SUAV_TUNING_CACHED", tuning::suav_tuning_mode::SUAV_TUNING_CACHED as i32),
         ("SUAV_TUNING_OFF", tuning::suav_tuning_mode::SUAV_TUNING_OFF as i32),
         ("SUAV_TUNING_TUNE", tuning::suav_tuning_mode::SUAV_TUNING_TUNE as i32),
+        ("SUAV_AUTOPILOT_PX4", mavlink::suav_autopilot::SUAV_AUTOPILOT_PX4 as i32),
+        ("SUAV_AUTOPILOT_ARDUPILOT", mavlink::suav_autopilot::SUAV_AUTOPILOT_ARDUPILOT as i32),
+        ("SUAV_TARGET_NOT_BELOW", mavlink::suav_target_refusal::SUAV_TARGET_NOT_BELOW as i32),
+        ("SUAV_TARGET_ABSURD", mavlink::suav_target_refusal::SUAV_TARGET_ABSURD as i32),
     ];
     for (name, v) in values {
         assert!(header.contains(&format!("{name} = {v}")), "header: {name} should be {v}");
@@ -299,6 +303,25 @@ fn the_c_landing_example_prints_what_the_rust_api_computes() {
     let why = lander.extract(&all_o, None, &cam).unwrap().diagnosis.describe();
     assert!(text.contains(&format!("all O: status 0, 0 site(s), reason 4: {why}")), "C printed:\n{text}\nRust: {why}");
     assert!(text.contains("logits -> status 1, 0 site(s)"), "{text}");
+    // suav_landing_target against landing::mavlink::landing_target on the same confirmed site.
+    use safeuav::landing::mavlink::{landing_target, Autopilot, Mount, VehicleState};
+    use safeuav::landing::Pose;
+    let posed = Camera { pose: Some(Pose { altitude_m: 30.0, tilt_deg: 0.0, heading_deg: 0.0, roll_deg: 0.0, position_m: None }), ..cam };
+    let mut t = LandingTracker::new(h, w, LandingParams::default(), TrackerParams::default()).unwrap();
+    for _ in 0..2 {
+        t.update(&probs, None, &posed, Motion::Unknown, None).unwrap();
+    }
+    let s = t.update(&probs, None, &posed, Motion::Unknown, None).unwrap().sites[0];
+    let state = VehicleState { time_usec: 123456789, attitude_rad: Some([0.0, 0.0, 1.5707963]), position_ned_m: Some([10.0, -5.0, -30.0]), height_m: Some(30.0) };
+    for (ap, name) in [(Autopilot::Px4, "px4"), (Autopilot::ArduPilot, "ardupilot")] {
+        let f = landing_target(&s, &state, &Mount::NADIR, ap).unwrap();
+        let line = format!(
+            "landing target {name}: time {} frame {} valid {} type {} num {} x {:.4} y {:.4} z {:.4} angle_x {:.6} angle_y {:.6} distance {:.4} size {:.6}",
+            f.time_usec, f.frame, f.position_valid, f.target_type, f.target_num, f.x, f.y, f.z, f.angle_x, f.angle_y, f.distance, f.size_x
+        );
+        assert!(text.contains(&line), "C printed:\n{text}\nRust: {line}");
+    }
+    assert!(text.contains("no local position -> status 1, refusal 4, frame 0: invalid argument: no landing target for px4: no local position"), "{text}");
 }
 
 /// The landing calls' misuse found by the adversarial pass: each is a status with a message, and
@@ -344,7 +367,7 @@ fn landing_misuse_is_refused() {
         suav_camera { fy: -1.0, ..cam },
         suav_camera { cx: f32::NAN, ..cam },
         suav_camera { altitude_m: 30.0, tilt_deg: 20.0, position_m: [0.0, f32::INFINITY, 3.0], ..cam },
-        suav_camera { altitude_m: 30.0, tilt_deg: 20.0, roll_deg: 90.0, ..cam },
+        suav_camera { altitude_m: 30.0, tilt_deg: 20.0, roll_deg: 190.0, ..cam },
     ] {
         assert_eq!(update(0, &bad, 4, &mut count, &mut status, &mut sites), suav_status::SUAV_ERR_INVALID_ARGUMENT, "{bad:?}");
         assert!(last_error().contains("camera"), "{}", last_error());

@@ -73,6 +73,33 @@ int main(int argc, char **argv) {
         }
         suav_engine_destroy(e);
     }
+    /* MAVLink LANDING_TARGET fields for a confirmed site (suav_landing_target), for a caller with its
+     * own MAVLink stack: the camera 30 m above flat ground, straight down (the nadir mount, image top
+     * to the nose), on a level vehicle heading east (yaw 90 degrees) at local NED (10, -5, -30). */
+    suav_camera posed = {200.0f, 200.0f, W / 2.0f, H / 2.0f, 30.0f, 0, 0, {NAN, NAN, NAN}, 0};
+    suav_lander *t = NULL;
+    if (suav_lander_create(H, W, &params, &t) != SUAV_OK) return 1;
+    for (int f = 0; f < 3; f++)
+        if (suav_lander_update(t, probs, H * W * 3, NULL, 0, NULL, 0, &posed, SUAV_MOTION_UNKNOWN, NULL, sites, 8, &n, &st) != SUAV_OK) return 1;
+    print_site("metric, after 3 frames", sites, n, st);
+    suav_vehicle_state vs = {123456789ULL, 0.0f, 0.0f, 1.5707963f, {10.0f, -5.0f, -30.0f}, 30.0f};
+    suav_mount nadir = {0.0f, -90.0f, 0.0f, {0.0f, 0.0f, 0.0f}};
+    suav_landing_target_fields lt;
+    int32_t refusal = -1;
+    for (uint32_t ap = SUAV_AUTOPILOT_PX4; ap <= SUAV_AUTOPILOT_ARDUPILOT; ap++) {
+        if (n == 0 || suav_landing_target(&sites[0], &vs, &nadir, ap, &lt, &refusal) != SUAV_OK) {
+            fprintf(stderr, "landing target: %s\n", suav_last_error());
+            return 1;
+        }
+        printf("landing target %s: time %llu frame %u valid %u type %u num %u x %.4f y %.4f z %.4f angle_x %.6f angle_y %.6f distance %.4f size %.6f\n",
+               ap == SUAV_AUTOPILOT_PX4 ? "px4" : "ardupilot", (unsigned long long)lt.time_usec, lt.frame, lt.position_valid, lt.type, lt.target_num,
+               lt.x, lt.y, lt.z, lt.angle_x, lt.angle_y, lt.distance, lt.size_x);
+    }
+    /* Without a local position PX4 gets nothing true: a status, the reason, zeroed fields. */
+    vs.position_ned_m[0] = vs.position_ned_m[1] = vs.position_ned_m[2] = NAN;
+    suav_status none_sent = suav_landing_target(&sites[0], &vs, &nadir, SUAV_AUTOPILOT_PX4, &lt, &refusal);
+    printf("no local position -> status %d, refusal %d, frame %u: %s\n", (int)none_sent, (int)refusal, lt.frame, suav_last_error());
+    suav_lander_destroy(t);
     suav_lander_destroy(l);
     suav_lander_destroy(l); /* harmless */
     return 0;

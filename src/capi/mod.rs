@@ -13,6 +13,7 @@
 #![allow(non_camel_case_types)]
 
 pub mod landing;
+pub mod mavlink;
 pub mod tuning;
 
 use crate::engine::{Backend, Engine, EngineConfig, Input, Output, Precision};
