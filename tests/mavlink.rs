@@ -68,6 +68,8 @@ fn run_peer(autopilot: &str, transport: &str) {
         .arg(&work)
         .arg("--model")
         .arg(root().join("weights/small-hvo.safetensors"))
+        // An unoptimised build takes longer from capture to send (the checks use the same figure).
+        .args(["--max-age-ms", if cfg!(debug_assertions) { "3000" } else { "500" }])
         .output()
         .unwrap();
     let text = String::from_utf8_lossy(&out.stdout);

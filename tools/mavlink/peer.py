@@ -46,7 +46,7 @@ import scene as sc  # noqa: E402
 
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
 STATE_HZ = 50.0
-MAX_AGE_MS = 500
+MAX_AGE_MS = 500  # land's --max-age-ms (--max-age-ms here: a slow, unoptimised build needs more)
 STATE_MAX_AGE_MS = 250
 OFFSET = [0.1, 0.0, 0.05]  # the camera's lever arm in body FRD, metres
 
@@ -174,6 +174,7 @@ def main():
     ap.add_argument("--scenes", type=int, default=12)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--frames", type=int, default=48)
+    ap.add_argument("--max-age-ms", type=int, default=MAX_AGE_MS, help="land's --max-age-ms")
     args = ap.parse_args()
     os.makedirs(args.work, exist_ok=True)
     scene_root = os.path.join(args.work, f"scene-{args.seed}")
@@ -207,7 +208,7 @@ def main():
     out_json = os.path.join(run_dir, "land.jsonl")
     cmd = [args.safeuav, "land", "--model", args.model, "--backend", "cpu", "--camera", intrinsics, "--mavlink", f"{args.transport}:127.0.0.1:{port}",
            "--autopilot", args.autopilot, "--mount", mount_file, "--json", out_json, "--wait-state", "10",
-           "--max-age-ms", str(MAX_AGE_MS), "--state-max-age-ms", str(STATE_MAX_AGE_MS)] + frames
+           "--max-age-ms", str(args.max_age_ms), "--state-max-age-ms", str(STATE_MAX_AGE_MS)] + frames
     print("$ " + " ".join(cmd[:20]) + f" ... ({len(frames)} frames)")
     err_path = os.path.join(run_dir, "land.stderr")
     land = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=open(err_path, "w"))
@@ -371,7 +372,7 @@ def check(args, peer, s, lines, windows, rc, stderr, rss):
         if offset is not None:
             capture = f["time_usec"] * 1000 + offset
             lat_err.append((arrival - capture) / 1e6 - ln["mavlink"]["latency_ms"])
-            fields_ok &= capture <= arrival + 2_000_000 and arrival - capture <= (MAX_AGE_MS + 50) * 1_000_000
+            fields_ok &= capture <= arrival + 2_000_000 and arrival - capture <= (args.max_age_ms + 50) * 1_000_000
     c(matched, "each LANDING_TARGET is one frame of land's JSON (by time_usec)")
     frame_name = "MAV_FRAME_LOCAL_NED" if args.autopilot == "px4" else "MAV_FRAME_BODY_FRD"
     c(fields_ok, f"fields: {frame_name}, position_valid 1, VISION_OTHER, target_num = track, size = 2 atan(radius / distance), distance = |x, y, z|" +
