@@ -213,8 +213,8 @@ impl Refusal {
             Refusal::NoPosition => "no local position",
             Refusal::NoHeight => "no height above ground",
             Refusal::NotBelow => "target not below the camera",
-            Refusal::AboveHorizon => "camera above the horizon",
-            Refusal::Absurd => "absurd vehicle state",
+            Refusal::AboveHorizon => "camera above horizon",
+            Refusal::Absurd => "absurd values",
         }
     }
 }

@@ -303,3 +303,21 @@ impl Output {
         text
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every reason fits a STATUSTEXT (50 bytes) with its prefix.
+    #[test]
+    fn status_texts_fit_statustext() {
+        let from_pose = [Refusal::NoAttitude, Refusal::NoHeight, Refusal::AboveHorizon, Refusal::Absurd].map(|r| Why::NoVehicleState(r.name().into()));
+        let missing = ["no autopilot HEARTBEAT", "local position missing", "attitude stale", "height bad"].map(|s| Why::NoVehicleState(s.into()));
+        let refused = [Refusal::NoBearing, Refusal::NoDistance, Refusal::NoPosition, Refusal::NotBelow, Refusal::Absurd].map(Why::Refused);
+        let others = [Why::OutOfDomain, Why::NoSite, Why::NotConfirmed, Why::Stale(99_999), Why::SendFailed];
+        for w in from_pose.iter().chain(&missing).chain(&refused).chain(&others) {
+            let text = format!("safeuav: {}", w.text());
+            assert!(text.len() <= 50, "{text} ({} bytes)", text.len());
+        }
+    }
+}

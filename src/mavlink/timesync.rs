@@ -17,7 +17,7 @@ use std::collections::VecDeque;
 use std::time::Instant;
 
 /// Microseconds before the link opened that the clock starts at.
-const CLOCK_START_US: u64 = 1_000_000;
+pub const CLOCK_START_US: u64 = 1_000_000;
 
 /// safeuav's monotonic clock.
 #[derive(Clone, Copy, Debug)]
@@ -56,9 +56,9 @@ impl Default for Clock {
 /// Round trips longer than this are not used (their midpoint says little).
 pub const MAX_RTT_NS: i64 = 100_000_000;
 /// Samples kept.
-const SAMPLES: usize = 16;
+pub const SAMPLES: usize = 16;
 /// Our requests remembered (answers to others are not ours).
-const PENDING: usize = 16;
+pub const PENDING: usize = 16;
 
 /// The autopilot's clock minus ours, from TIMESYNC round trips: the offset of the round trip with
 /// the least delay among the last [`SAMPLES`] (robust to one slow answer).

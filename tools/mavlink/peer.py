@@ -171,7 +171,7 @@ def main():
     ap.add_argument("--safeuav", default=os.path.join(ROOT, "target", "release", "safeuav"))
     ap.add_argument("--model", default=os.path.join(ROOT, "weights", "small-hvo.safetensors"))
     ap.add_argument("--work", default=os.path.join(ROOT, "target", "mavlink-peer"))
-    ap.add_argument("--scenes", type=int, default=12)
+    ap.add_argument("--scenes", type=int, default=6)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--frames", type=int, default=48)
     ap.add_argument("--max-age-ms", type=int, default=MAX_AGE_MS, help="land's --max-age-ms")
