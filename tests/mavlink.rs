@@ -134,6 +134,82 @@ fn a_closed_udp_port_is_a_status_not_a_target() {
     let _ = std::fs::remove_dir_all(dir);
 }
 
+/// One MAVLink 2 frame each of HEARTBEAT (PX4), ATTITUDE, LOCAL_POSITION_NED and a downward
+/// DISTANCE_SENSOR (40.02 m), as an autopilot (system 1, component 1) sends them.
+#[cfg(feature = "mavlink")]
+fn vehicle_frames(time_boot_ms: u32, yaw: f32) -> Vec<Vec<u8>> {
+    use mavlink::dialects::common::{self as mav, MavMessage};
+    let hdr = mavlink::MavHeader { system_id: 1, component_id: 1, sequence: 0 };
+    let msgs = [
+        MavMessage::HEARTBEAT(mav::HEARTBEAT_DATA { autopilot: mav::MavAutopilot::MAV_AUTOPILOT_PX4, ..Default::default() }),
+        MavMessage::ATTITUDE(mav::ATTITUDE_DATA { time_boot_ms, roll: 0.02, pitch: -0.03, yaw, ..Default::default() }),
+        MavMessage::LOCAL_POSITION_NED(mav::LOCAL_POSITION_NED_DATA { time_boot_ms, x: 3.0, y: 4.0, z: -40.0, ..Default::default() }),
+        MavMessage::DISTANCE_SENSOR(mav::DISTANCE_SENSOR_DATA {
+            time_boot_ms,
+            min_distance: 20,
+            max_distance: 10000,
+            current_distance: 4002,
+            orientation: mav::MavSensorOrientation::MAV_SENSOR_ROTATION_PITCH_270,
+            ..Default::default()
+        }),
+    ];
+    msgs.iter()
+        .map(|m| {
+            let mut buf = Vec::new();
+            mavlink::write_v2_msg(&mut buf, hdr, m).unwrap();
+            buf
+        })
+        .collect()
+}
+
+/// The link over a serial line (a pseudo-terminal pair; the autopilot on the master side): the
+/// vehicle's state in, a pose out, safeuav's HEARTBEAT on the wire.
+#[cfg(all(feature = "mavlink", unix))]
+#[test]
+fn the_link_over_a_serial_line() {
+    use mavlink::dialects::common::{self as mav, MavMessage};
+    use safeuav::landing::mavlink::{Autopilot, Mount};
+    use safeuav::mavlink::{HeightSource, LinkConfig, Output, OutputConfig};
+    use serialport::SerialPort;
+    use std::io::{Read, Write};
+    use std::time::{Duration, Instant};
+    let (mut master, slave) = serialport::TTYPort::pair().expect("a pseudo-terminal pair");
+    let name = slave.name().expect("the pty's name");
+    master.set_timeout(Duration::from_millis(20)).unwrap();
+    let config = OutputConfig {
+        link: LinkConfig { address: format!("serial:{name}:115200"), system_id: 1, component_id: 191 },
+        autopilot: Autopilot::Px4,
+        mount: Mount::NADIR,
+        max_age: Duration::from_millis(500),
+        state_max_age: Duration::from_millis(200),
+        height_source: HeightSource::Sensor,
+    };
+    let out = Output::open(&config).unwrap();
+    let t0 = Instant::now();
+    let mut heard = Vec::new();
+    let mut buf = [0u8; 4096];
+    while t0.elapsed() < Duration::from_millis(1500) {
+        for f in vehicle_frames(t0.elapsed().as_millis() as u32, 0.5) {
+            master.write_all(&f).unwrap();
+        }
+        if let Ok(n) = master.read(&mut buf) {
+            heard.extend_from_slice(&buf[..n]);
+        }
+        if out.wait_for_state(Duration::ZERO).is_ok() && heard.len() > 20 {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    out.wait_for_state(Duration::from_millis(100)).expect("the state over serial");
+    let mut r = mavlink::MavlinkReader::new(&heard[..]);
+    let mut beat = false;
+    while let Ok((h, m)) = r.read_any_message::<MavMessage>() {
+        beat |= matches!(m, MavMessage::HEARTBEAT(b) if b.mavtype == mav::MavType::MAV_TYPE_ONBOARD_CONTROLLER) && h.component_id == 191;
+    }
+    assert!(beat, "no HEARTBEAT from safeuav in {} byte(s)", heard.len());
+    drop(slave);
+}
+
 /// The library's link against a Rust peer (the mavlink crate as the autopilot): state in, the
 /// pose and one LANDING_TARGET out with the fields landing_target computes, garbage ignored, and
 /// nothing once the state is stale.
