@@ -20,7 +20,7 @@ pub const MAX_SIDE: usize = 4096;
 const DISC_SAMPLES: usize = 1024;
 /// Pixels either side used for a depth normal.
 const NORMAL_STEP: usize = 2;
-/// Side of the cells a site's confidence multiplies over, pixels (see [`Lander::disc`]).
+/// Side of the cells a site's confidence multiplies over, pixels (see `Lander::disc`).
 pub const CONFIDENCE_CELL_PX: usize = 4;
 /// Most cells a disc is cut into: a disc sampled at most DISC_SAMPLES times has fewer.
 const MAX_CELLS: usize = 2048;

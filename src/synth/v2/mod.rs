@@ -8,7 +8,7 @@
 //!
 //! Labels stay exact, per pixel centre:
 //! - depth along the optical axis, capped at [`DEPTH_CAP`]; the sky's depth is the cap;
-//! - HVO from exact normals by the v1 rule ([`crate::synth::labels`], its 5x5 majority included);
+//! - HVO from exact normals by the v1 rule (`synth::labels`, its 5x5 majority included);
 //!   water is H (level); crowns are O (their normals are bent by foliage clumps, as in v1; a cone's
 //!   first tilted halfway up); forest beyond the objects' range, drawn as canopy texture, has
 //!   canopy normals (O); the sky is O whatever its neighbours;
@@ -21,7 +21,7 @@
 //! them exactly (classes 8 and 10).
 //!
 //! Views: [`View::draw`] (altitude 15-300 m, tilt 0-80°, hfov 50-90°, roll ±10°); [`render`]
-//! raises a drawn camera that would fly less than [`render::CLEARANCE`] metres above nearby
+//! raises a drawn camera that would fly less than `render::CLEARANCE` metres above nearby
 //! objects. Objects are built per view, only those in (or shading) the view frustum, each town
 //! block, countryside cell and forest tile from its own seed, so a scene is the same through any
 //! camera. [`render_view`] renders any scene through any pose (a ground-level view included).
@@ -101,7 +101,7 @@ pub fn draw_view(scene_seed: u64) -> (View, u64) {
 }
 
 /// The v2 frame of `scene_seed`: its own view ([`View::draw`], above the scene's origin, raised
-/// where needed to fly [`render::CLEARANCE`] metres above the objects around it) and camera
+/// where needed to fly `render::CLEARANCE` metres above the objects around it) and camera
 /// effects.
 pub fn render(scene_seed: u64, height: usize, width: usize) -> SynthFrame {
     let (view, effects_seed) = draw_view(scene_seed);
