@@ -181,6 +181,8 @@ def main():
     ap.add_argument("--augment", choices=["on", "off"], default="on",
                     help="photometric and geometric augmentation (tools/train/augment.py; includes the flips)")
     ap.add_argument("--max-hours", type=float, default=0.0, help="stop after this many hours (0: no limit), keeping the best epoch")
+    ap.add_argument("--crop", help="train on random HxW windows of each batch (e.g. 176x240: about half the pixels a step); "
+                    "validation runs on whole frames")
     ap.add_argument("--hazard-labels", choices=["on", "off"], default="on",
                     help="HVO targets of world v2 frames: a hazard's pixels (people, vehicles, poles, facades, trees) never H")
     ap.add_argument("--device", default="cpu", help="torch device, e.g. cuda for a GPU")
@@ -212,6 +214,9 @@ def main():
     print(f"{a.arch} {a.task}: {len(x)} training / {len(val[0])} validation frames of {tuple(x.shape[1:3])}, Cin {cin}, "
           f"F {a.depth_factor}, augment {a.augment}", flush=True)
     step = 0
+    crop = tuple(int(v) for v in a.crop.split("x")) if a.crop else None
+    if crop and (crop[0] % 8 or crop[1] % 8 or crop[0] > x.shape[1] or crop[1] > x.shape[2]):
+        raise SystemExit(f"--crop {a.crop}: expected HxW, multiples of 8 within the frames' {tuple(x.shape[1:3])}")
     for epoch in range(a.epochs):
         start, total = time.time(), 0.0
         order = torch.randperm(len(x))
@@ -222,6 +227,13 @@ def main():
                 xb, yb = augment(xb, yb, a.seed * 1_000_003 + step)
             elif a.flip == "on" and torch.rand(()) < 0.5:
                 xb, yb = xb.flip(2), yb.flip(2)
+            if crop:
+                # One random window of the batch: fewer pixels a step (the nets are fully
+                # convolutional; they run on whole frames).
+                ch, cw = crop
+                top = int(torch.randint(0, xb.shape[1] - ch + 1, ()))
+                left = int(torch.randint(0, xb.shape[2] - cw + 1, ()))
+                xb, yb = xb[:, top:top + ch, left:left + cw], yb[:, top:top + ch, left:left + cw]
             step += 1
             xb, yb = xb.to(a.device), yb.to(a.device)
             with torch.autocast(amp_device, dtype=torch.bfloat16, enabled=a.amp == "bf16"):

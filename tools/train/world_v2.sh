@@ -12,7 +12,7 @@ cd "$(dirname "$0")/../.."
 OUT=${OUT:-target/v2}
 DATA=${DATA:-$OUT/data}
 PY=${PY:-V/bin/python}
-HOURS=${HOURS:-2}
+HOURS=${HOURS:-2.5}
 BIN=target/release/safeuav
 mkdir -p "$OUT" "$DATA"
 steps=("$@")
@@ -30,20 +30,20 @@ if has data; then
 fi
 TRAIN=("$DATA/v2-train" "$DATA/v1-train")
 if has hvo; then
-    train --data "${TRAIN[@]}" --val "$DATA/v2-val" --task hvo --init weights/small-hvo.safetensors --epochs 6 --lr 5e-4 \
+    train --data "${TRAIN[@]}" --val "$DATA/v2-val" --task hvo --init weights/small-hvo.safetensors --epochs 5 --lr 5e-4 \
         --out "$OUT/small-hvo.pth" --log "$OUT/small-hvo.log.json" --meta "$OUT/small-hvo.meta.json"
 fi
 if has hazard; then
     # Semantic labels exist in world v2 only; initialised from the HVO net (features transfer).
-    train --data "$DATA/v2-train" --val "$DATA/v2-val" --task hazard --init "$OUT/small-hvo.pth" --epochs 5 --lr 5e-4 \
+    train --data "$DATA/v2-train" --val "$DATA/v2-val" --task hazard --init "$OUT/small-hvo.pth" --epochs 3 --lr 5e-4 --crop 176x240 \
         --out "$OUT/small-hazard.pth" --log "$OUT/small-hazard.log.json" --meta "$OUT/small-hazard.meta.json"
 fi
 if has depth; then
-    train --data "${TRAIN[@]}" --val "$DATA/v2-val" --task depth --depth-factor 500 --init weights/small-depth.safetensors --epochs 5 --lr 3e-4 \
+    train --data "${TRAIN[@]}" --val "$DATA/v2-val" --task depth --depth-factor 500 --init weights/small-depth.safetensors --epochs 3 --lr 3e-4 --crop 176x240 \
         --out "$OUT/small-depth.pth" --log "$OUT/small-depth.log.json" --meta "$OUT/small-depth.meta.json"
 fi
 if has rgbd; then
-    train --data "${TRAIN[@]}" --val "$DATA/v2-val" --task rgbd-hvo --depth-factor 500 --init weights/small-rgbd-hvo.safetensors --epochs 4 --lr 5e-4 \
+    train --data "${TRAIN[@]}" --val "$DATA/v2-val" --task rgbd-hvo --depth-factor 500 --init weights/small-rgbd-hvo.safetensors --epochs 2 --lr 5e-4 --crop 176x240 \
         --out "$OUT/small-rgbd-hvo.pth" --log "$OUT/small-rgbd-hvo.log.json" --meta "$OUT/small-rgbd-hvo.meta.json"
 fi
 if has convert; then
