@@ -385,18 +385,23 @@ impl Engine {
                 Runner::Cpu { engine, .. } => {
                     for tap in &g.taps {
                         let len = plan.tensors[tap.tensor].image_len();
-                        crate::guard::pool(&engine.tensor(tap.tensor)[image * len..(image + 1) * len], tap, &mut out[at..at + 2 * tap.groups]);
-                        at += 2 * tap.groups;
+                        let n = crate::guard::PER_GROUP * tap.groups;
+                        crate::guard::pool(&engine.tensor(tap.tensor)[image * len..(image + 1) * len], tap, &mut out[at..at + n]);
+                        at += n;
                     }
                 }
                 Runner::Gpu { engine, .. } => {
                     let Some((pooled, stride)) = engine.pooled() else { return };
+                    // The pooled buffer holds (sums, squares) per group; the features three values.
                     let sums = &pooled[image * stride..];
+                    let mut pooled_at = 0;
                     for tap in &g.taps {
                         let t = &plan.tensors[tap.tensor];
-                        let (s, q) = (&sums[at..at + tap.groups], &sums[at + tap.groups..at + 2 * tap.groups]);
-                        crate::guard::from_sums(s, q, t.height * t.width * tap.per_group(), &mut out[at..at + 2 * tap.groups]);
-                        at += 2 * tap.groups;
+                        let (s, q) = (&sums[pooled_at..pooled_at + tap.groups], &sums[pooled_at + tap.groups..pooled_at + 2 * tap.groups]);
+                        let n = crate::guard::PER_GROUP * tap.groups;
+                        crate::guard::from_sums(s, q, t.height * t.width * tap.per_group(), &mut out[at..at + n]);
+                        at += n;
+                        pooled_at += 2 * tap.groups;
                     }
                 }
             }

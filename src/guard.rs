@@ -1,8 +1,8 @@
 //! The out-of-domain guard: does a frame look like what the model was trained on?
 //!
-//! Per image, the per-channel (or channel-group) mean and standard deviation of two internal
-//! tensors — the bottleneck (input of the first transposed conv) and the last decoder block (input
-//! of the final 1x1 conv) — make a feature vector; its Mahalanobis distance to a Gaussian fitted on
+//! Per image, the per-channel (or channel-group) mean and standard deviation of three internal
+//! tensors — the first conv's output, the bottleneck (input of the first transposed conv) and the
+//! last decoder block (input of the final 1x1 conv) — make a feature vector; its Mahalanobis distance to a Gaussian fitted on
 //! training frames is the domain score. A frame scoring above the threshold (set by `safeuav
 //! calibrate` so that 1 % of validation frames are refused) is out of the model's domain: the
 //! engine says so and the landing layer offers no site on it.
@@ -10,8 +10,11 @@
 //! Why these features: measured on synth test frames against pictures that are not aerial views
 //! (`tools/guard/measure.py`, `docs/GUARD.md`), output scores (max softmax, entropy, energy) do not
 //! separate them (AUROC 0.46-0.56: the net is as sure of a checkerboard as of a lawn), while the
-//! pooled activations do (0.99). Cost: one pass over the two tensors per image (a few hundred
-//! thousand additions at 240x320) and a d x d quadratic form (d = 288 for Small).
+//! pooled activations do (0.99). The first conv's tap was added when a model trained on world v2
+//! (noise, haze and unrealistic-colour augmentation) let uniform noise and a flat grey card through
+//! on the two deep taps alone. Cost: one pass over the three tensors per image (about 1.5 million
+//! additions at 240x320 for Small, most of them the first conv's 16 channels at full resolution)
+//! and a d x d quadratic form (d = 320 for Small).
 
 use crate::error::{Error, ModelError, Result};
 use crate::net::{Arch, Op, Plan};
@@ -21,7 +24,11 @@ use std::collections::BTreeMap;
 /// Most channel groups pooled per tap (wider tensors pool neighbouring channels together).
 pub const MAX_GROUPS: usize = 128;
 /// What `safeuav.guard.version` says: the features and the distance.
-pub const VERSION: &str = "pooled-mahalanobis-1";
+pub const VERSION: &str = "pooled-mahalanobis-2";
+/// Feature values per channel group: the mean, the standard deviation and its logarithm.
+pub const PER_GROUP: usize = 3;
+/// Most feature values (three taps of at most [`MAX_GROUPS`] groups).
+pub const MAX_DIM: usize = 3 * PER_GROUP * MAX_GROUPS;
 
 /// One tensor the guard pools.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -46,14 +53,18 @@ fn groups_of(channels: usize) -> usize {
     (1..=channels.min(MAX_GROUPS)).rev().find(|g| channels % g == 0).unwrap_or(1)
 }
 
-/// The guard's taps in a plan: the bottleneck and the last decoder block.
+/// The guard's taps in a plan: the first conv's output, the bottleneck and the last decoder block.
+/// The first is low-level texture and contrast (what tells sensor noise or a flat grey card from a
+/// scene, which the deep taps of a net trained with noise and haze augmentation map close to its
+/// training frames); the deep two are what the net makes of the scene.
 pub fn taps(plan: &Plan) -> Result<Vec<Tap>> {
+    let first = plan.layers.first();
     let first_tr = plan.layers.iter().find(|l| matches!(l.op, Op::ConvTranspose3x3 { .. }));
     let last = plan.layers.last();
-    let (Some(a), Some(b)) = (first_tr, last) else {
+    let (Some(f), Some(a), Some(b)) = (first, first_tr, last) else {
         return Err(Error::InvalidArgument("guard: the plan has no transposed conv or no final layer".into()));
     };
-    Ok([a.input.tensor, b.input.tensor]
+    Ok([f.output.tensor, a.input.tensor, b.input.tensor]
         .iter()
         .map(|&t| {
             let channels = plan.tensors[t].channels;
@@ -64,20 +75,21 @@ pub fn taps(plan: &Plan) -> Result<Vec<Tap>> {
 
 /// Feature values per image: a mean and a standard deviation per channel group of each tap.
 pub fn dim(taps: &[Tap]) -> usize {
-    taps.iter().map(|t| 2 * t.groups).sum()
+    taps.iter().map(|t| PER_GROUP * t.groups).sum()
 }
 
 /// The feature dimension of an arch (its taps' channels do not depend on size or channels in/out).
 pub fn arch_dim(arch: Arch) -> usize {
-    let tap = |c: usize| 2 * groups_of(c);
+    let tap = |c: usize| PER_GROUP * groups_of(c);
     match arch {
-        Arch::Small => tap(128) + tap(16),
-        Arch::Large => tap(3072) + tap(64),
+        Arch::Small => tap(16) + tap(128) + tap(16),
+        Arch::Large => tap(64) + tap(3072) + tap(64),
     }
 }
 
 /// Pools one image of a tap: `data` is the image's `[pixels, channels]` values (NHWC, no other
-/// channels); writes `2 * groups` values (the means, then the standard deviations) into `out`.
+/// channels); writes `3 * groups` values (the means, the standard deviations, then their
+/// logarithms: [`spread`]) into `out`.
 /// Sums in f64, so the result does not depend on the order of a backend's partial sums beyond
 /// rounding.
 pub fn pool(data: &[f32], tap: &Tap, out: &mut [f32]) {
@@ -97,19 +109,34 @@ pub fn pool(data: &[f32], tap: &Tap, out: &mut [f32]) {
     for k in 0..g {
         let mean = sums[k] / n;
         out[k] = mean as f32;
-        out[g + k] = (squares[k] / n - mean * mean).max(0.0).sqrt() as f32;
+        let std = (squares[k] / n - mean * mean).max(0.0).sqrt();
+        (out[g + k], out[2 * g + k]) = (std as f32, spread(std));
     }
 }
 
+/// A group's standard deviation on a log axis (floored at [`SPREAD_FLOOR`]), beside the linear one.
+/// Deviations are scales spread over orders of magnitude: on the linear axis a flat grey card's
+/// near-zero deviation sits a few training deviations from the mean (accepted, measured), on the
+/// log axis it is far; uniform noise is far on the linear axis and near on the log one. Both are
+/// kept.
+fn spread(std: f64) -> f32 {
+    (std + SPREAD_FLOOR).ln() as f32
+}
+
+/// Added to a deviation before its logarithm: below activation rounding (f16 steps near 1 are
+/// 1e-3), so a flat picture's deviation reads as this floor on every backend.
+pub const SPREAD_FLOOR: f64 = 1e-3;
+
 /// Features from pooled sums (the GPU's reduction): per group `(sum, sum of squares)` over
-/// `count` values, into means then standard deviations.
+/// `count` values, into means, standard deviations and their logarithms ([`spread`]).
 pub fn from_sums(sums: &[f32], squares: &[f32], count: usize, out: &mut [f32]) {
     let g = sums.len();
     let n = count.max(1) as f64;
     for k in 0..g {
         let mean = sums[k] as f64 / n;
         out[k] = mean as f32;
-        out[g + k] = (squares[k] as f64 / n - mean * mean).max(0.0).sqrt() as f32;
+        let std = (squares[k] as f64 / n - mean * mean).max(0.0).sqrt();
+        (out[g + k], out[2 * g + k]) = (std as f32, spread(std));
     }
 }
 
@@ -220,11 +247,16 @@ impl Guard {
         map.insert("safeuav.guard.fit".into(), self.fit.clone());
     }
 
-    /// The Mahalanobis distance of `features` (`dim` values); NaN if any is not finite.
+    /// The Mahalanobis distance of `features` (`dim` values); infinite if any is missing or not finite.
     pub fn distance(&self, features: &[f32]) -> f32 {
         let d = self.dim;
+        // A missing or non-finite feature is as far as can be: out of domain, never in. (NaN would
+        // also pass through `max(0.0)` below as 0, the nearest possible score.)
+        if features.len() != d || features.iter().any(|f| !f.is_finite()) {
+            return f32::INFINITY;
+        }
         let mut total = 0f64;
-        let mut diff = [0f64; 2 * MAX_GROUPS * 2];
+        let mut diff = [0f64; MAX_DIM];
         for (k, (f, m)) in features.iter().zip(&self.mean).enumerate() {
             diff[k] = *f as f64 - *m as f64;
         }
@@ -235,6 +267,9 @@ impl Guard {
                 s += row[j] as f64 * diff[j];
             }
             total += diff[i] * s;
+        }
+        if total.is_nan() {
+            return f32::INFINITY;
         }
         total.max(0.0).sqrt() as f32
     }
@@ -250,10 +285,10 @@ impl Guard {
     /// share `refuse` of the `val` frames score above it.
     pub fn fit(fit: &[Vec<f32>], val: &[Vec<f32>], shrink: f64, refuse: f64, provenance: String) -> Result<Guard> {
         let dim = fit.first().map_or(0, Vec::len);
-        if dim == 0 || dim > 2 * MAX_GROUPS * 2 || fit.len() < 2 || val.is_empty() || fit.iter().chain(val).any(|f| f.len() != dim) {
+        if dim == 0 || dim > MAX_DIM || fit.len() < 2 || val.is_empty() || fit.iter().chain(val).any(|f| f.len() != dim) {
             return Err(Error::InvalidArgument(format!(
                 "guard fit: expected at least 2 fitting and 1 validation feature vectors of one dimension (1..={}), found {} and {}",
-                4 * MAX_GROUPS,
+                MAX_DIM,
                 fit.len(),
                 val.len()
             )));
@@ -349,16 +384,18 @@ mod tests {
     fn pooled_features_are_means_and_deviations() {
         let tap = Tap { tensor: 0, channels: 4, groups: 2 };
         // Two pixels: channels (1, 3 | 5, 7) and (3, 5 | 7, 9): group 0 holds 1, 3, 3, 5.
-        let mut out = [0f32; 4];
+        let mut out = [0f32; 6];
         pool(&[1.0, 3.0, 5.0, 7.0, 3.0, 5.0, 7.0, 9.0], &tap, &mut out);
         assert_eq!(&out[..2], &[3.0, 7.0]);
         assert!((out[2] - 2f32.sqrt()).abs() < 1e-6 && (out[3] - 2f32.sqrt()).abs() < 1e-6, "{out:?}");
-        let mut again = [0f32; 4];
+        let log_std = (2f64.sqrt() + SPREAD_FLOOR).ln() as f32;
+        assert!((out[4] - log_std).abs() < 1e-6 && (out[5] - log_std).abs() < 1e-6, "{out:?}");
+        let mut again = [0f32; 6];
         from_sums(&[12.0, 28.0], &[44.0, 204.0], 4, &mut again);
         assert!(out.iter().zip(&again).all(|(a, b)| (a - b).abs() < 1e-6), "{again:?}");
         assert_eq!(groups_of(3072), 128);
         assert_eq!(groups_of(16), 16);
-        assert_eq!((arch_dim(Arch::Small), arch_dim(Arch::Large)), (288, 384));
+        assert_eq!((arch_dim(Arch::Small), arch_dim(Arch::Large)), (480, 768));
     }
 
     #[test]
@@ -379,17 +416,18 @@ mod tests {
         assert!(!g.judge(&[f32::NAN, 0.0]).in_domain);
         // Through metadata and back, exactly.
         let mut map = BTreeMap::new();
-        let g2 = Guard { dim: arch_dim(Arch::Small), mean: vec![0.5; 288], precision: (0..288 * 288).map(|i| if i % 289 == 0 { 2.0 } else { 0.0 }).collect(), ..g };
+        let d = arch_dim(Arch::Small);
+        let g2 = Guard { dim: d, mean: vec![0.5; d], precision: (0..d * d).map(|i| if i % (d + 1) == 0 { 2.0 } else { 0.0 }).collect(), ..g };
         g2.to_map(&mut map);
         assert_eq!(Guard::from_map(&map, Arch::Small).unwrap(), Some(g2.clone()));
         let e = Guard::from_map(&map, Arch::Large).unwrap_err().to_string();
-        assert!(e.contains("safeuav.guard.dim") && e.contains("384"), "{e}");
+        assert!(e.contains("safeuav.guard.dim") && e.contains("768"), "{e}");
         let mut broken = map.clone();
-        broken.insert("safeuav.guard.mean".into(), encode(&[f32::NAN; 288]));
+        broken.insert("safeuav.guard.mean".into(), encode(&vec![f32::NAN; d]));
         assert!(Guard::from_map(&broken, Arch::Small).unwrap_err().to_string().contains("safeuav.guard.mean"));
         let mut broken = map.clone();
         broken.insert("safeuav.guard.mean".into(), encode(&[0.0; 7]));
-        assert!(Guard::from_map(&broken, Arch::Small).unwrap_err().to_string().contains("288 f32 values"));
+        assert!(Guard::from_map(&broken, Arch::Small).unwrap_err().to_string().contains("480 f32 values"));
         let mut broken = map.clone();
         broken.remove("safeuav.guard.threshold");
         assert!(Guard::from_map(&broken, Arch::Small).unwrap_err().to_string().contains("safeuav.guard.threshold"));
