@@ -67,11 +67,22 @@ impl Samples {
 }
 
 /// What one pass over a dataset gathers: each frame's guard features, and sampled logits.
+#[derive(Default)]
 pub struct Pass {
     /// One feature vector per frame.
     pub features: Vec<Vec<f32>>,
     /// Sampled pixels (class models).
     pub samples: Samples,
+}
+
+impl Pass {
+    /// Adds another folder's frames and pixels (the same model, so the same classes).
+    pub fn append(&mut self, mut other: Pass) {
+        self.features.append(&mut other.features);
+        self.samples.logits.append(&mut other.samples.logits);
+        self.samples.truth.append(&mut other.samples.truth);
+        self.samples.classes = self.samples.classes.max(other.samples.classes);
+    }
 }
 
 /// The true classes of a frame for a class model: HVO labels, or the semantic map's codes turned
@@ -140,7 +151,7 @@ pub fn calibrate(model: &Model, fit: &Pass, val: &Pass, refuse: f64, provenance:
         return Err(Error::InvalidArgument(format!("calibration: the share refused must be in [0, 0.5), found {refuse}")));
     }
     // Shrinkage of the covariance towards its diagonal, by how few frames there are for the
-    // dimensions (d / (d + n): about 0.13 for 288 features over 2,000 frames, nearly diagonal
+    // dimensions (d / (d + n): about 0.14 for 320 features over 2,000 frames, nearly diagonal
     // for a few dozen), as a covariance estimated from fewer frames than dimensions is singular.
     let d = fit.features.first().map_or(1, Vec::len) as f64;
     let shrink = (d / (d + fit.features.len() as f64)).clamp(0.05, 1.0);

@@ -10,15 +10,16 @@ pub struct Args {
     /// The model file to calibrate (HVO, hazard or depth).
     #[arg(long)]
     model: PathBuf,
-    /// The validation split: the temperature is fitted on it, and the guard's threshold set so
-    /// that --refuse of its frames are refused.
-    #[arg(long)]
-    data: PathBuf,
-    /// Frames the guard's Gaussian is fitted on (a training split; default: the first half of
-    /// --data, the threshold then set on the second half).
-    #[arg(long)]
-    fit: Option<PathBuf>,
-    /// Most frames read from --fit.
+    /// The validation splits (one or more folders): the temperature is fitted on them, and the
+    /// guard's threshold set so that --refuse of their frames are refused. Give every world the
+    /// model was trained on: a guard fitted on one refuses the others.
+    #[arg(long, num_args = 1.., required = true)]
+    data: Vec<PathBuf>,
+    /// Frames the guard's Gaussian is fitted on (training splits, one or more folders; default:
+    /// the first half of each --data folder, the threshold then set on the second halves).
+    #[arg(long, num_args = 1..)]
+    fit: Vec<PathBuf>,
+    /// Most frames read from each --fit folder.
     #[arg(long, default_value_t = 2000)]
     max_fit: usize,
     /// Share of validation frames the guard may refuse.
@@ -34,39 +35,45 @@ pub struct Args {
 pub fn run(a: Args) -> Result<()> {
     a.device.check()?;
     let model = Model::load(&a.model)?;
-    let (frames, size) = safeuav::eval::dataset(&a.data)?;
     let mut io = safeuav::files::Io::default();
-    io.read(&a.model).read_all(safeuav::eval::dataset_files(&a.data, &frames, &["rgb", "hvo", "semantic"]));
-    if let Some(fit) = &a.fit {
-        io.read(fit.join("dataset.json"));
+    io.read(&a.model);
+    let mut total = 0;
+    for dir in &a.data {
+        let (frames, _) = safeuav::eval::dataset(dir)?;
+        total += frames.len();
+        io.read_all(safeuav::eval::dataset_files(dir, &frames, &["rgb", "hvo", "semantic"]));
+    }
+    for dir in &a.fit {
+        total += safeuav::eval::dataset(dir)?.0.len().min(a.max_fit);
+        io.read(dir.join("dataset.json"));
     }
     io.write(&a.out, "the calibrated model (-o)").check()?;
-    let config = a.device.config(size, 1);
-    let bar = indicatif::ProgressBar::new(0);
-    let (fit, val) = match &a.fit {
-        Some(dir) => {
-            let n = safeuav::eval::dataset(dir)?.0.len().min(a.max_fit);
-            bar.set_length((n + frames.len()) as u64);
-            let fit = safeuav::calibrate::gather(&model, dir, &config, a.max_fit, false, &|| bar.inc(1))?;
-            (fit, safeuav::calibrate::gather(&model, &a.data, &config, usize::MAX, true, &|| bar.inc(1))?)
-        }
-        None => {
-            bar.set_length(frames.len() as u64);
-            let mut all = safeuav::calibrate::gather(&model, &a.data, &config, usize::MAX, true, &|| bar.inc(1))?;
-            if all.features.len() < 4 {
-                return Err(Error::InvalidArgument(format!("{}: at least 4 frames are needed to fit on half and check on the other", a.data.display())));
+    // The engine is built per folder at its frame size (gather does), so folders may differ in size.
+    let config = a.device.config(safeuav::eval::dataset(&a.data[0])?.1, 1);
+    let bar = indicatif::ProgressBar::new(total as u64);
+    let mut fit = safeuav::calibrate::Pass::default();
+    let mut val = safeuav::calibrate::Pass::default();
+    for dir in &a.data {
+        let mut pass = safeuav::calibrate::gather(&model, dir, &config, usize::MAX, true, &|| bar.inc(1))?;
+        if a.fit.is_empty() {
+            if pass.features.len() < 4 {
+                return Err(Error::InvalidArgument(format!("{}: at least 4 frames are needed to fit on half and check on the other", dir.display())));
             }
-            let half = all.features.len() / 2;
-            let second = all.features.split_off(half);
-            let fit = safeuav::calibrate::Pass { features: all.features, samples: Default::default() };
-            (fit, safeuav::calibrate::Pass { features: second, samples: all.samples })
+            let second = pass.features.split_off(pass.features.len() / 2);
+            fit.features.append(&mut pass.features);
+            pass.features = second;
         }
-    };
+        val.append(pass);
+    }
+    for dir in &a.fit {
+        fit.append(safeuav::calibrate::gather(&model, dir, &config, a.max_fit, false, &|| bar.inc(1))?);
+    }
     bar.finish_and_clear();
+    let shown = |dirs: &[PathBuf]| dirs.iter().map(|p| p.display().to_string()).collect::<Vec<_>>();
     let provenance = serde_json::json!({
         "command": format!("safeuav calibrate {}", std::env::args().skip(2).collect::<Vec<_>>().join(" ")),
-        "data": a.data.display().to_string(),
-        "fit": a.fit.as_ref().map(|p| p.display().to_string()),
+        "data": shown(&a.data),
+        "fit": if a.fit.is_empty() { serde_json::Value::Null } else { shown(&a.fit).into() },
         "refuse": a.refuse,
     });
     let c = safeuav::calibrate::calibrate(&model, &fit, &val, a.refuse, provenance)?;
