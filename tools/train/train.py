@@ -181,6 +181,9 @@ def main():
     ap.add_argument("--augment", choices=["on", "off"], default="on",
                     help="photometric and geometric augmentation (tools/train/augment.py; includes the flips)")
     ap.add_argument("--max-hours", type=float, default=0.0, help="stop after this many hours (0: no limit), keeping the best epoch")
+    ap.add_argument("--epoch-frames", type=int, default=0,
+                    help="frames per epoch, drawn afresh each epoch (0: all): shorter epochs, so --max-hours and the "
+                         "best-epoch choice act more often on long sets")
     ap.add_argument("--crop", help="train on random HxW windows of each batch (e.g. 176x240: about half the pixels a step); "
                     "validation runs on whole frames")
     ap.add_argument("--hazard-labels", choices=["on", "off"], default="on",
@@ -220,7 +223,9 @@ def main():
     for epoch in range(a.epochs):
         start, total = time.time(), 0.0
         order = torch.randperm(len(x))
-        for i in range(0, len(x), a.batch):
+        if a.epoch_frames:
+            order = order[:a.epoch_frames]
+        for i in range(0, len(order), a.batch):
             idx = order[i:i + a.batch]
             xb, yb = as_input(x[idx], None if extra is None else extra[idx]), y[idx]
             if a.augment == "on":
@@ -246,9 +251,9 @@ def main():
             if step % 100 == 0:
                 done = i + len(idx)
                 rate = done / (time.time() - start)
-                print(f"  epoch {epoch + 1}: {done}/{len(x)} frames, {rate:.2f} frames/s, loss {total / done:.4f}", flush=True)
+                print(f"  epoch {epoch + 1}: {done}/{len(order)} frames, {rate:.2f} frames/s, loss {total / done:.4f}", flush=True)
         sched.step()
-        entry = {"epoch": epoch + 1, "train_loss": total / len(x), **evaluate(model, a.task, val, a.depth_factor, a.batch),
+        entry = {"epoch": epoch + 1, "train_loss": total / len(order), **evaluate(model, a.task, val, a.depth_factor, a.batch),
                  "seconds": round(time.time() - start, 1)}
         log.append(entry)
         print(json.dumps(entry), flush=True)
