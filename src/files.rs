@@ -150,6 +150,13 @@ fn temp_path(dir: &Path) -> PathBuf {
     dir.join(format!("{TEMP_PREFIX}{}-{n}{TEMP_SUFFIX}", std::process::id()))
 }
 
+/// A temporary name in `dir` for an output written by something else (a GStreamer encoder), to be
+/// renamed into place when complete; a killed run's is swept as [`write_atomic`]'s are.
+pub fn temp_path_in(dir: &Path) -> PathBuf {
+    sweep_once(dir);
+    temp_path(dir)
+}
+
 /// Removes the temporary files in `dir` that were left by processes no longer running (a killed
 /// run's). Files of running processes, and anything not named like ours, are left alone.
 pub fn sweep_stale_temps(dir: &Path) {

@@ -57,6 +57,8 @@ pub mod numeric;
 pub mod picture;
 pub mod pipeline;
 pub mod synth;
+#[cfg(feature = "video")]
+pub mod video;
 
 pub use engine::{Backend, Engine, EngineConfig, Input, Output, Precision};
 pub use error::{ConfigError, Error, ModelError, Result};

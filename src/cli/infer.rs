@@ -14,6 +14,9 @@ use safeuav::{frame, Engine, Error, Model, Output, Result, TwoStage};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+/// `--video SRC`: the same run on a video source's frames (infer/video.rs).
+mod video;
+
 #[derive(clap::Args, Debug)]
 pub struct Args {
     /// The model file (safetensors, see weights/README.md).
@@ -44,8 +47,10 @@ pub struct Args {
     /// run with it on the GPU without the intermediate leaving the device.
     #[arg(long)]
     stage2: Option<PathBuf>,
-    /// PNG or JPEG frames.
-    #[arg(required = true)]
+    #[command(flatten)]
+    video: super::video::VideoArgs,
+    /// PNG or JPEG frames (or --video SRC).
+    #[arg(required_unless_present = "video", conflicts_with = "video")]
     images: Vec<PathBuf>,
 }
 
@@ -87,6 +92,9 @@ pub fn run(a: Args) -> Result<()> {
             (Runner::Two { stages, second, first_out }, d)
         }
     };
+    if a.video.video.is_some() {
+        return video::run(&a, runner, &model, &device);
+    }
     let stems = stems(&a.images)?;
     let plans = plan_outputs(&a, &model, &runner, &stems)?;
     let frames = decode_all(&a.images, (height, width))?;

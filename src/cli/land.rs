@@ -13,6 +13,9 @@ use safeuav::landing::{self, Camera, FrameStatus, LandingParams, Motion, Tracker
 use safeuav::{images, Error, Model, Result};
 use std::path::{Path, PathBuf};
 
+/// `--video SRC`: the same pipeline on a video source's frames (land/video.rs).
+mod video;
+
 #[derive(clap::Args, Debug)]
 pub struct Args {
     /// The HVO model file.
@@ -85,8 +88,10 @@ pub struct Args {
     /// Folder for <stem>.land.png (sites drawn on the frame) and summary.png.
     #[arg(long)]
     out: Option<PathBuf>,
-    /// PNG or JPEG frames, run in the order of their file names.
-    #[arg(required = true)]
+    #[command(flatten)]
+    video: super::video::VideoArgs,
+    /// PNG or JPEG frames, run in the order of their file names (or --video SRC).
+    #[arg(required_unless_present = "video", conflicts_with = "video")]
     images: Vec<PathBuf>,
 }
 
@@ -126,6 +131,9 @@ pub fn run(mut a: Args) -> Result<()> {
     }
     if !pipeline.guarded() {
         note!("warning: {} has no out-of-domain guard (safeuav calibrate fits one): frames outside its world are not refused", a.model.display());
+    }
+    if a.video.video.is_some() {
+        return video::run(&a, pipeline, params, &cameras);
     }
     // Every frame and its camera before the first output: a bad third frame fails the run here,
     // not after two frames' pictures exist.

@@ -12,6 +12,7 @@ mod plan;
 mod seeded;
 mod synth;
 mod tune;
+mod video;
 
 use clap::{Parser, Subcommand};
 use safeuav::{Error, Result};

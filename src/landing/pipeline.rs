@@ -180,6 +180,12 @@ impl Pipeline {
         &self.tracker
     }
 
+    /// Forgets the tracks and the fused maps: the frames that come next do not continue the ones
+    /// before (a video stream that stalled and came back).
+    pub fn reset(&mut self) {
+        self.tracker.reset();
+    }
+
     /// Runs the nets on one RGB8 frame (`H` rows of `W * 3` bytes); the domain verdict.
     fn infer(&mut self, rgb: &[u8]) -> Result<Option<Domain>> {
         let w = self.size.1;
