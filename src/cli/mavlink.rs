@@ -86,18 +86,24 @@ impl Session {
     /// Before a frame runs: replaces the camera's pose with the vehicle's at this instant (or none:
     /// the frame then sends nothing, and its metres are not measured).
     pub fn begin(&mut self, camera: &mut Camera) -> Frame {
+        self.begin_at(camera, std::time::Instant::now())
+    }
+
+    /// As [`Session::begin`], for a frame captured at `captured` (a video frame).
+    pub fn begin_at(&mut self, camera: &mut Camera, captured: std::time::Instant) -> Frame {
         if camera.pose.is_some() && !self.pose_noted {
             note!("--mavlink: the camera file's pose is not used: the vehicle's state gives the pose");
             self.pose_noted = true;
         }
         #[cfg(feature = "mavlink")]
         {
-            let (time, pose) = self.output.begin();
+            let (time, pose) = self.output.begin_at(captured);
             camera.pose = pose;
             Frame { time }
         }
         #[cfg(not(feature = "mavlink"))]
         {
+            let _ = captured;
             camera.pose = None;
             Frame {}
         }

@@ -199,7 +199,13 @@ impl Output {
     /// A frame is captured now: its time, and the camera's pose from the vehicle's state then
     /// (None, and the frame will send nothing, when the state is missing, stale or absurd).
     pub fn begin(&mut self) -> (FrameTime, Option<Pose>) {
-        let captured = Instant::now();
+        self.begin_at(Instant::now())
+    }
+
+    /// As [`Output::begin`], for a frame captured at `captured` (a video frame's capture time):
+    /// the state, the pose and the message's `time_usec` are the capture's, and the age that
+    /// `max_age` limits counts from it.
+    pub fn begin_at(&mut self, captured: Instant) -> (FrameTime, Option<Pose>) {
         let time_usec = self.link.clock.us_at(captured);
         let state = self.state_at(time_usec);
         let pose = state.as_ref().ok().map(|s| camera_pose(s, &self.config.mount));

@@ -44,6 +44,9 @@ pub(super) fn run(a: &Args, mut pipeline: landing::Pipeline, params: LandingPara
     };
     let mask_size = a.no_land_mask.as_deref().map(|m| image::image_dimensions(m).map(|(mw, mh)| (mh as usize, mw as usize))).transpose().ok().flatten();
 
+    // MAVLink first (it may wait for the vehicle's state): a live source's frames meanwhile are
+    // dropped in GStreamer, never queued.
+    let mut mav = crate::cli::mavlink::Session::open(&a.mavlink, a.camera.is_some())?;
     let mut lp = Loop::open(&a.video, a.size)?;
     if folder.is_some() && lp.input.is_live() {
         return Err(Error::InvalidArgument(
@@ -90,7 +93,7 @@ pub(super) fn run(a: &Args, mut pipeline: landing::Pipeline, params: LandingPara
             checked_native = Some(native);
         }
         let (fh, fw) = native;
-        let camera = match &folder {
+        let mut camera = match &folder {
             Some(stems) => {
                 let s = stems.get(f.index as usize).ok_or_else(|| {
                     Error::InvalidArgument(format!(
@@ -111,9 +114,13 @@ pub(super) fn run(a: &Args, mut pipeline: landing::Pipeline, params: LandingPara
             pipeline.set_landing_params(LandingParams { min_radius_px: wanted, ..params })?;
             min_radius = wanted;
         }
+        // The vehicle's pose at the frame's capture time (not at its decision): --motion poses and
+        // LANDING_TARGET's time_usec follow the capture.
+        let mav_frame = mav.as_mut().map(|m| m.begin_at(&mut camera, f.capture_instant));
         let step = pipeline.run(&rgb, &camera, motion)?;
-        let latency_ms = f.capture_instant.elapsed().as_secs_f64() * 1e3;
         let sites = step.sites;
+        let mav_line = mav.as_mut().zip(mav_frame).map(|(m, mf)| m.end(mf, sites));
+        let latency_ms = f.capture_instant.elapsed().as_secs_f64() * 1e3;
         times.push(step.extract_ms);
         refused += u64::from(sites.status == FrameStatus::OutOfDomain);
         if let Some(json) = &mut json {
@@ -122,6 +129,9 @@ pub(super) fn run(a: &Args, mut pipeline: landing::Pipeline, params: LandingPara
             line["domain"] = step.domain.map_or(serde_json::Value::Null, |d| serde_json::json!(d));
             line["infer_ms"] = serde_json::json!((step.infer_ms * 1000.0).round() / 1000.0);
             line["extract_ms"] = serde_json::json!((step.extract_ms * 1000.0).round() / 1000.0);
+            if let Some(m) = mav_line {
+                line["mavlink"] = m;
+            }
             json.line(&line.to_string())?;
         }
         out!("frame {} ({latency_ms:.0} ms): {}", f.index, describe(sites))?;
@@ -154,6 +164,9 @@ pub(super) fn run(a: &Args, mut pipeline: landing::Pipeline, params: LandingPara
     // Every file closed before the summary: the JSON lines, the annotated stream, summary.png.
     if let Some(json) = json {
         json.finish()?;
+    }
+    if let Some(m) = mav {
+        m.finish();
     }
     if let Some(writer) = writer {
         let frames = writer.frames();
