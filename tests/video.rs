@@ -132,23 +132,38 @@ fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
-/// Frame lines against frame lines: same statuses, same site counts, centres within 2 px.
-fn same_sites(video: &[Value], pngs: &[Value], what: &str) {
+/// Frame lines against frame lines: same statuses, same site counts, frame numbers in order, and
+/// (with `within_px`) every site's centre within that of the PNG run's site of the same rank.
+/// Without it the displacements are printed, not asserted: after a lossy codec the lander's
+/// lower-ranked sites reorder where their scores are near-tied (measured on these clips: x264 at
+/// quantizer 0 in 4:4:4, mean |error| 0.6 levels, still moves a best site 15 px on 1 frame of 12,
+/// where the PNG's two best scores differ by 0.007), so a pixel tolerance there would test the
+/// lander's sensitivity, not the video path; the lossless gst: form holds the video path exactly.
+fn same_sites(video: &[Value], pngs: &[Value], within_px: Option<f64>, what: &str) {
     assert_eq!(video.len(), pngs.len(), "{what}: frame lines");
-    let mut worst = 0.0f64;
+    let (mut worst, mut worst_first, mut moved) = (0.0f64, 0.0f64, 0usize);
     for (i, (v, p)) in video.iter().zip(pngs).enumerate() {
         assert_eq!(v["frame"], i, "{what}: frame numbers in order");
         assert_eq!(v["status"], p["status"], "{what}: frame {i}'s status");
         let (vs, ps) = (v["sites"].as_array().unwrap(), p["sites"].as_array().unwrap());
         assert_eq!(vs.len(), ps.len(), "{what}: frame {i}'s site count");
-        for (a, b) in vs.iter().zip(ps) {
+        for (rank, (a, b)) in vs.iter().zip(ps).enumerate() {
             let d = (a["x"].as_f64().unwrap() - b["x"].as_f64().unwrap()).hypot(a["y"].as_f64().unwrap() - b["y"].as_f64().unwrap());
             worst = worst.max(d);
-            assert!(d <= 2.0, "{what}: frame {i}: site at ({}, {}) from the video, ({}, {}) from the PNG", a["x"], a["y"], b["x"], b["y"]);
+            moved += usize::from(d > 2.0);
+            if rank == 0 {
+                worst_first = worst_first.max(d);
+            }
+            if let Some(px) = within_px {
+                assert!(d <= px, "{what}: frame {i}: site at ({}, {}) from the video, ({}, {}) from the PNG", a["x"], a["y"], b["x"], b["y"]);
+            }
         }
     }
     let sites: usize = video.iter().map(|v| v["sites"].as_array().unwrap().len()).sum();
-    eprintln!("{what}: {} frames, {sites} sites, same statuses and counts, centres within {worst:.2} px", video.len());
+    eprintln!(
+        "{what}: {} frames, {sites} sites, same statuses and counts; best sites within {worst_first:.2} px, all within {worst:.2} px, {moved} of {sites} moved more than 2 px",
+        video.len()
+    );
 }
 
 #[test]
@@ -169,6 +184,20 @@ fn a_file_gives_the_sites_its_pngs_give() {
     let o = safeuav(&args.iter().map(String::as_str).collect::<Vec<_>>(), Duration::from_secs(120));
     assert!(o.status.success(), "land on the PNGs: {}", stderr(&o));
     let pngs = lines(&pngs_json);
+    // The PNGs themselves through a gst: pipeline: the whole video path (appsink, scaling and RGB
+    // tail, frame order, the CLI loop) with nothing lossy in it gives exactly the same sites.
+    let json = c.dir.join("lossless.jsonl");
+    let frames = format!(
+        "gst:multifilesrc location={}/rgb/train_%06d.png index=0 stop-index={} caps=image/png,framerate=10/1 ! pngdec ! videoconvert ! videoscale ! appsink",
+        c.dir.join("synth").display(),
+        FRAMES - 1
+    );
+    let o = safeuav(
+        &["land", "--backend", "cpu", "--model", m.to_str().unwrap(), "--camera", cameras.to_str().unwrap(), "--json", json.to_str().unwrap(), "--stats-s", "0", "--video", &frames],
+        Duration::from_secs(120),
+    );
+    assert!(o.status.success(), "land --video gst:...pngdec: {}", stderr(&o));
+    same_sites(&lines(&json), &pngs, Some(0.0), "PNGs through gst:");
     for (clip, what) in [(&c.mp4, "H.264 mp4"), (&c.avi, "MJPEG avi")] {
         let json = c.dir.join(format!("{}.jsonl", clip.extension().unwrap().to_str().unwrap()));
         let annotated = c.dir.join(format!("annotated-{}.mkv", clip.extension().unwrap().to_str().unwrap()));
@@ -185,7 +214,7 @@ fn a_file_gives_the_sites_its_pngs_give() {
         eprintln!("{what}: {}", err.lines().filter(|l| l.starts_with("video summary")).collect::<Vec<_>>().join(""));
         assert!(err.contains(&format!("video summary: {FRAMES} frame(s)")) && err.contains("ended: the end of the file"), "{err}");
         let video = lines(&json);
-        same_sites(&video, &pngs, what);
+        same_sites(&video, &pngs, None, what);
         for v in &video {
             assert!(v["latency_ms"].as_f64().unwrap() >= 0.0 && v["capture_unix_s"].as_f64().unwrap() > 1.6e9, "{v}");
             assert_eq!(v["dropped"], 0, "a file drops nothing");
@@ -271,7 +300,10 @@ fn the_api_gives_frames_in_order_at_the_nets_size_without_allocating() {
                 assert!(f.capture_instant.elapsed() < Duration::from_secs(5));
                 let png = image::open(c.dir.join(format!("synth/rgb/train_{:06}.png", f.index))).unwrap().into_rgb8();
                 let mean_abs = png.as_raw().iter().zip(&rgb).map(|(&a, &b)| (i32::from(a) - i32::from(b)).abs() as f64).sum::<f64>() / rgb.len() as f64;
-                assert!(mean_abs < 6.0, "frame {}: mean |PNG - decoded| = {mean_abs:.2}", f.index);
+                let mse = png.as_raw().iter().zip(&rgb).map(|(&a, &b)| (f64::from(a) - f64::from(b)).powi(2)).sum::<f64>() / rgb.len() as f64;
+                let psnr = 10.0 * (255.0f64 * 255.0 / mse.max(1e-9)).log10();
+                // x264 at quantizer 12 (4:2:0) measured 43-45 dB, mean |error| 1.0-1.4 levels.
+                assert!(mean_abs < 2.0 && psnr >= 40.0, "frame {}: mean |PNG - decoded| = {mean_abs:.2}, PSNR {psnr:.1} dB", f.index);
                 if !seen.is_empty() {
                     *counted.get_or_insert(0) += allocated;
                 }
