@@ -217,3 +217,16 @@ fn infer_runs_two_stages() {
     assert!(files(&dir.join("bad")).is_empty());
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// A binary built without the `video` feature refuses `--video` saying so, before loading anything
+/// (exit status 2, no panic); with the feature, tests/video.rs runs it.
+#[cfg(not(feature = "video"))]
+#[test]
+fn video_without_the_feature_is_a_clear_error() {
+    for cmd in ["land", "infer"] {
+        let o = safeuav(&[cmd, "--model", "weights/small-hvo.safetensors", "--video", "udp://127.0.0.1:5600"]);
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{cmd}: {err}");
+        assert!(err.contains("built without video support") && err.contains("--features video") && !err.contains("panicked"), "{cmd}: {err}");
+    }
+}
