@@ -189,7 +189,7 @@ mod with {
         /// Whether a frame's pictures go to --out: every frame of a file that ran (a file's
         /// --every already chose them), every Nth frame of a live source.
         pub fn keep_picture(&self, f: &FrameInfo) -> bool {
-            !f.live || self.frames % self.every == 0
+            !f.live || self.frames.is_multiple_of(self.every)
         }
 
         /// A frame's decision is out: its latency and the nets' time.

@@ -151,7 +151,7 @@ impl Ring {
     /// The arrival of a buffer of `pts`, the newest such one.
     fn find(&self, pts: Option<gst::ClockTime>) -> Option<Arrival> {
         let n = self.slots.len() as u64;
-        (0..n.min(self.next)).map(|k| self.slots[((self.next - 1 - k) % n) as usize]).flatten().find(|a| pts.is_none() || a.pts == pts)
+        (0..n.min(self.next)).filter_map(|k| self.slots[((self.next - 1 - k) % n) as usize]).find(|a| pts.is_none() || a.pts == pts)
     }
 }
 
@@ -477,7 +477,7 @@ impl VideoInput {
         let arrival = self.ring.lock().unwrap_or_else(|p| p.into_inner()).find(pts);
         let index = arrival.map_or(self.last_index.map_or(0, |i| i + 1), |a| a.index);
         self.last_pts = pts.map(|p| Duration::from_nanos(p.nseconds())).or(self.last_pts);
-        if !self.live && index % self.config.every != 0 {
+        if !self.live && !index.is_multiple_of(self.config.every) {
             self.skipped += 1;
             self.last_index = Some(index);
             return Ok(None);
