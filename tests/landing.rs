@@ -32,7 +32,7 @@ fn painted(p: &Pose, discs: &[([f64; 2], f64)]) -> (Vec<f32>, Vec<f32>) {
             let i = y * W + x;
             let g = ground(p, x, y);
             let inside = g.is_some_and(|g| discs.iter().any(|(c, r)| (g[0] - c[0]).hypot(g[1] - c[1]) <= *r));
-            probs[i * 3..i * 3 + 3].copy_from_slice(if inside { &[0.95, 0.02, 0.03] } else { &[0.1, 0.1, 0.8] });
+            probs[i * 3..i * 3 + 3].copy_from_slice(if inside { &[0.999, 0.0005, 0.0005] } else { &[0.1, 0.1, 0.8] });
             depth[i] = plane_depth(&K, p.up(), p.altitude_m as f64, x as f64, y as f64).map_or(f32::NAN, |z| z as f32);
         }
     }
