@@ -24,7 +24,7 @@ fn config() -> EngineConfig {
 
 #[test]
 fn shipped_models_carry_provenance() {
-    for name in ["small-hvo.safetensors", "small-depth.safetensors", "small-rgbd-hvo.safetensors"] {
+    for name in ["small-hvo.safetensors", "small-hazard.safetensors", "small-depth.safetensors", "small-rgbd-hvo.safetensors"] {
         let m = weights(name);
         for key in ["train.command", "train.dataset", "train.validation", "safeuav.source_sha256"] {
             assert!(m.meta.extra.contains_key(key), "{name}: no {key}");
