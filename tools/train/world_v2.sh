@@ -26,6 +26,7 @@ if has data; then
     $BIN synth --out "$DATA/v2-test" --count 300 --split test --seed 2
     $BIN synth --out "$DATA/v2-train" --count 6000 --split train --seed 1
     $BIN synth --generator v1 --out "$DATA/v1-train" --count 2000 --split train --seed 1
+    $BIN synth --generator v1 --out "$DATA/v1-val" --count 100 --split val --seed 1
     $BIN synth --generator v1 --out "$DATA/v1-test" --count 200 --split test --seed 2
 fi
 TRAIN=("$DATA/v2-train" "$DATA/v1-train")
@@ -54,10 +55,15 @@ if has convert; then
         --meta-json "$OUT/small-rgbd-hvo.meta.json"
 fi
 if has calibrate; then
-    # Temperature and guard on the validation split; the guard's Gaussian on 2,000 training frames.
-    for m in small-hvo small-hazard small-depth; do
-        $BIN calibrate --model "$OUT/$m.safetensors" --data "$DATA/v2-val" --fit "$DATA/v2-train" --max-fit 2000 --backend cpu -o "$OUT/$m.cal.safetensors"
+    # Temperature and guard on the validation splits of every world a model was trained on (a
+    # guard fitted on v2 alone refuses v1 frames); the guard's Gaussian on 1,200 training frames each.
+    for m in small-hvo small-depth; do
+        $BIN calibrate --model "$OUT/$m.safetensors" --data "$DATA/v2-val" "$DATA/v1-val" --fit "$DATA/v2-train" "$DATA/v1-train" \
+            --max-fit 1200 --backend cpu -o "$OUT/$m.cal.safetensors"
     done
+    # The hazard net: world v2 only (world v1 has no semantic labels).
+    $BIN calibrate --model "$OUT/small-hazard.safetensors" --data "$DATA/v2-val" --fit "$DATA/v2-train" --max-fit 1200 --backend cpu \
+        -o "$OUT/small-hazard.cal.safetensors"
 fi
 if has eval; then
     L=$OUT/logs
