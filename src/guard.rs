@@ -89,7 +89,7 @@ pub fn arch_dim(arch: Arch) -> usize {
 
 /// Pools one image of a tap: `data` is the image's `[pixels, channels]` values (NHWC, no other
 /// channels); writes `3 * groups` values (the means, the standard deviations, then their
-/// logarithms: [`spread`]) into `out`.
+/// logarithms: `spread`) into `out`.
 /// Sums in f64, so the result does not depend on the order of a backend's partial sums beyond
 /// rounding.
 pub fn pool(data: &[f32], tap: &Tap, out: &mut [f32]) {
@@ -128,7 +128,7 @@ fn spread(std: f64) -> f32 {
 pub const SPREAD_FLOOR: f64 = 1e-3;
 
 /// Features from pooled sums (the GPU's reduction): per group `(sum, sum of squares)` over
-/// `count` values, into means, standard deviations and their logarithms ([`spread`]).
+/// `count` values, into means, standard deviations and their logarithms (`spread`).
 pub fn from_sums(sums: &[f32], squares: &[f32], count: usize, out: &mut [f32]) {
     let g = sums.len();
     let n = count.max(1) as f64;

@@ -20,7 +20,7 @@
 //! (poles, lamp posts and other small objects: about half). The semantic map keeps every one of
 //! them exactly (classes 8 and 10).
 //!
-//! Views: [`View::draw`] (altitude 15-300 m, tilt 0-80°, hfov 50-90°, roll ±10°); [`render`]
+//! Views: [`View::draw`] (altitude 15-300 m, tilt 0-80°, hfov 50-90°, roll ±10°); [`render()`]
 //! raises a drawn camera that would fly less than `render::CLEARANCE` metres above nearby
 //! objects. Objects are built per view, only those in (or shading) the view frustum, each town
 //! block, countryside cell and forest tile from its own seed, so a scene is the same through any
