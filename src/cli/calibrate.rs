@@ -57,7 +57,10 @@ pub fn run(a: Args) -> Result<()> {
         let mut pass = safeuav::calibrate::gather(&model, dir, &config, usize::MAX, true, &|| bar.inc(1))?;
         if a.fit.is_empty() {
             if pass.features.len() < 4 {
-                return Err(Error::InvalidArgument(format!("{}: at least 4 frames are needed to fit on half and check on the other", dir.display())));
+                return Err(Error::InvalidArgument(format!(
+                    "{}: at least 4 frames are needed to fit on half and check on the other",
+                    dir.display()
+                )));
             }
             let second = pass.features.split_off(pass.features.len() / 2);
             fit.features.append(&mut pass.features);
@@ -82,7 +85,7 @@ pub fn run(a: Args) -> Result<()> {
     if let (Some(t), Some((before, after))) = (c.temperature, c.nll) {
         out!("temperature {t:.4} (validation NLL {before:.4} -> {after:.4} over {} pixels)", val.samples.truth.len())?;
     }
-    let g = c.model.meta.guard.as_ref().expect("calibrate sets a guard");
+    let g = c.model.meta.guard.as_ref().ok_or_else(|| Error::InvalidArgument("calibrate: no guard was fitted".into()))?;
     out!(
         "guard: {} features, fitted on {} frames, threshold {:.3} refusing {:.1} % of {} validation frames",
         g.dim,

@@ -59,7 +59,11 @@ impl InputConfig {
         if self.every == 0 {
             return Err(Error::InvalidArgument("video: every must be at least 1".into()));
         }
-        if self.stall < Duration::from_millis(50) || self.file_timeout.is_zero() || self.backoff.is_zero() || self.max_backoff < self.backoff {
+        if self.stall < Duration::from_millis(50)
+            || self.file_timeout.is_zero()
+            || self.backoff.is_zero()
+            || self.max_backoff < self.backoff
+        {
             return Err(Error::InvalidArgument(format!(
                 "video: stall {:?} (at least 50 ms), file timeout {:?}, backoff {:?}..{:?} (positive, the first no longer than the last)",
                 self.stall, self.file_timeout, self.backoff, self.max_backoff
@@ -274,7 +278,13 @@ impl VideoInput {
 
     /// Counts so far.
     pub fn counts(&self) -> InputCounts {
-        InputCounts { delivered: self.delivered, dropped: self.dropped, skipped: self.skipped, reconnects: self.reconnects, warnings: self.warnings }
+        InputCounts {
+            delivered: self.delivered,
+            dropped: self.dropped,
+            skipped: self.skipped,
+            reconnects: self.reconnects,
+            warnings: self.warnings,
+        }
     }
 
     /// The last warning GStreamer gave (a concealed decode error, ...).
@@ -349,7 +359,11 @@ impl VideoInput {
     pub fn next(&mut self, rgb: &mut [u8], stop: &AtomicBool) -> Result<Event> {
         let (h, w) = self.config.size;
         if rgb.len() != h * w * 3 {
-            return Err(Error::InvalidArgument(format!("video: a frame buffer of {} bytes, expected {h}x{w}x3 = {}", rgb.len(), h * w * 3)));
+            return Err(Error::InvalidArgument(format!(
+                "video: a frame buffer of {} bytes, expected {h}x{w}x3 = {}",
+                rgb.len(),
+                h * w * 3
+            )));
         }
         loop {
             if stop.load(Ordering::Relaxed) {
@@ -482,12 +496,17 @@ impl VideoInput {
             self.last_index = Some(index);
             return Ok(None);
         }
-        let run = self.run.as_mut().expect("a running pipeline");
+        let Some(run) = self.run.as_mut() else {
+            return Err(error(&self.what, "a frame without a running pipeline"));
+        };
         if run.caps.as_ref().map(|c| c.as_ptr()) != sample.caps().map(|c| c.as_ptr()) {
             let caps = sample.caps().ok_or_else(|| error(&self.what, "a sample without caps"))?;
             let info = gstreamer_video::VideoInfo::from_caps(caps).map_err(|e| error(&self.what, format!("frames of caps {caps}: {e}")))?;
             if info.format() != gstreamer_video::VideoFormat::Rgb || (info.height() as usize, info.width() as usize) != (h, w) {
-                return Err(error(&self.what, format!("frames of {}x{} {:?}, expected RGB {h}x{w}", info.height(), info.width(), info.format())));
+                return Err(error(
+                    &self.what,
+                    format!("frames of {}x{} {:?}, expected RGB {h}x{w}", info.height(), info.width(), info.format()),
+                ));
             }
             run.stride = info.stride()[0] as usize;
             if info.fps().numer() > 0 && info.fps().denom() > 0 {
@@ -498,7 +517,10 @@ impl VideoInput {
         if let Some(pad) = &run.native {
             let caps = pad.current_caps();
             if caps.as_ref().map(|c| c.as_ptr()) != run.native_caps.as_ref().map(|c| c.as_ptr()) {
-                run.native_size = caps.as_ref().and_then(|c| c.structure(0)).and_then(|s| Some((s.get::<i32>("height").ok()? as usize, s.get::<i32>("width").ok()? as usize)));
+                run.native_size = caps
+                    .as_ref()
+                    .and_then(|c| c.structure(0))
+                    .and_then(|s| Some((s.get::<i32>("height").ok()? as usize, s.get::<i32>("width").ok()? as usize)));
                 if let Some(fps) = caps.as_ref().and_then(|c| c.structure(0)).and_then(|s| s.get::<gst::Fraction>("framerate").ok()) {
                     if fps.numer() > 0 && fps.denom() > 0 {
                         run.framerate = Some(f64::from(fps.numer()) / f64::from(fps.denom()));
@@ -558,7 +580,8 @@ impl VideoInput {
         if self.delivered + self.skipped == 0 {
             return Err(error(&self.what, "no video frame decoded: the file has no video stream GStreamer can decode, or is damaged"));
         }
-        let frame = self.run.as_ref().and_then(|r| r.framerate).map_or(Duration::from_millis(100), |f| Duration::from_secs_f64(1.0 / f.max(1.0)));
+        let frame =
+            self.run.as_ref().and_then(|r| r.framerate).map_or(Duration::from_millis(100), |f| Duration::from_secs_f64(1.0 / f.max(1.0)));
         let decoded = self.delivered + self.skipped;
         if let Some(declared) = self.declared_frames.filter(|&n| n > decoded) {
             return Err(error(&self.what, format!("truncated: {decoded} frame(s) decoded, but the file's header declares {declared}")));
@@ -586,7 +609,11 @@ fn avi_declared_frames(path: &std::path::Path) -> Option<u64> {
     use std::io::Read;
     let mut head = [0u8; 64];
     std::fs::File::open(path).ok()?.read_exact(&mut head).ok()?;
-    let ok = &head[0..4] == b"RIFF" && &head[8..12] == b"AVI " && &head[12..16] == b"LIST" && &head[20..24] == b"hdrl" && &head[24..28] == b"avih";
+    let ok = &head[0..4] == b"RIFF"
+        && &head[8..12] == b"AVI "
+        && &head[12..16] == b"LIST"
+        && &head[20..24] == b"hdrl"
+        && &head[24..28] == b"avih";
     // avih's body starts at 32: dwMicroSecPerFrame, dwMaxBytesPerSec, dwPaddingGranularity, dwFlags, dwTotalFrames.
     ok.then(|| u64::from(u32::from_le_bytes([head[48], head[49], head[50], head[51]]))).filter(|&n| n > 0)
 }

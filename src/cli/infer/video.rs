@@ -14,8 +14,8 @@ pub(super) fn run(_: &Args, _: Runner, _: &Model, _: &str) -> Result<()> {
 #[cfg(feature = "video")]
 pub(super) fn run(a: &Args, mut runner: Runner, model: &Model, device: &str) -> Result<()> {
     use super::{write_outputs, Outputs};
-    use crate::cli::{note, out};
     use crate::cli::video::{describe_no_frames, frame_fields, no_frames_line, stem, Loop, Next};
+    use crate::cli::{note, out};
     use safeuav::files::{Io, LineFile};
     use safeuav::model::Task;
     use safeuav::video::VideoWriter;
@@ -114,12 +114,15 @@ pub(super) fn run(a: &Args, mut runner: Runner, model: &Model, device: &str) -> 
             _ => {}
         }
         if let Some(file) = &a.video.out_video {
-            if writer.is_none() {
-                writer = Some(VideoWriter::create(file, a.size, f.framerate)?);
-            }
+            // Made at the first frame (its frame rate is known then).
+            let out = match &mut writer {
+                Some(w) => w,
+                None => writer.insert(VideoWriter::create(file, a.size, f.framerate)?),
+            };
             let picture = match last_task {
                 Task::Depth => {
-                    let metres: Vec<f32> = output.iter().map(|&v| if v.is_finite() && v > 0.0 { v * depth_scale } else { f32::NAN }).collect();
+                    let metres: Vec<f32> =
+                        output.iter().map(|&v| if v.is_finite() && v > 0.0 { v * depth_scale } else { f32::NAN }).collect();
                     frame::depth_picture_m(&metres, h, w).0
                 }
                 Task::Hvo | Task::Hazard => {
@@ -128,7 +131,7 @@ pub(super) fn run(a: &Args, mut runner: Runner, model: &Model, device: &str) -> 
                 }
             };
             let at = if f.live { f.capture_instant.saturating_duration_since(lp.started()) } else { f.pts.unwrap_or_default() };
-            writer.as_mut().expect("made above").push(picture, at)?;
+            out.push(picture, at)?;
         }
         lp.done(latency_ms, ms);
     };

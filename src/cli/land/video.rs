@@ -42,7 +42,8 @@ pub(super) fn run(a: &Args, mut pipeline: landing::Pipeline, params: LandingPara
         Cameras::PerFrame(dir) => Some(camera_stems(dir)?),
         _ => None,
     };
-    let mask_size = a.no_land_mask.as_deref().map(|m| image::image_dimensions(m).map(|(mw, mh)| (mh as usize, mw as usize))).transpose().ok().flatten();
+    let mask_size =
+        a.no_land_mask.as_deref().map(|m| image::image_dimensions(m).map(|(mw, mh)| (mh as usize, mw as usize))).transpose().ok().flatten();
 
     // MAVLink first (it may wait for the vehicle's state): a live source's frames meanwhile are
     // dropped in GStreamer, never queued.
@@ -153,11 +154,13 @@ pub(super) fn run(a: &Args, mut pipeline: landing::Pipeline, params: LandingPara
             }
         }
         if let Some(file) = &a.video.out_video {
-            if writer.is_none() {
-                writer = Some(VideoWriter::create(file, a.size, f.framerate)?);
-            }
+            // Made at the first frame (its frame rate is known then).
+            let out = match &mut writer {
+                Some(w) => w,
+                None => writer.insert(VideoWriter::create(file, a.size, f.framerate)?),
+            };
             let at = if f.live { f.capture_instant.saturating_duration_since(lp.started()) } else { f.pts.unwrap_or_default() };
-            writer.as_mut().expect("made above").push(landing::overlay(&rgb, h, w, sites), at)?;
+            out.push(landing::overlay(&rgb, h, w, sites), at)?;
         }
         lp.done(latency_ms, step.infer_ms);
     };
