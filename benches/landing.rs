@@ -11,7 +11,13 @@ fn landing(c: &mut Criterion) {
     let probs: Vec<f32> = f.hvo.iter().flat_map(|&k| [0, 1, 2].map(|j| if j == k { 0.8 } else { 0.1 })).collect();
     let camera = Camera {
         intrinsics: Some(Intrinsics { fx: f.camera.fx as f32, fy: f.camera.fy as f32, cx: f.camera.cx as f32, cy: f.camera.cy as f32 }),
-        pose: Some(Pose { altitude_m: f.camera.altitude as f32, tilt_deg: f.camera.tilt_deg as f32, heading_deg: 0.0, roll_deg: 0.0, position_m: None }),
+        pose: Some(Pose {
+            altitude_m: f.camera.altitude as f32,
+            tilt_deg: f.camera.tilt_deg as f32,
+            heading_deg: 0.0,
+            roll_deg: 0.0,
+            position_m: None,
+        }),
     };
     let mut group = c.benchmark_group("landing/240x320");
     for threads in [Lander::new(h, w, LandingParams::default()).unwrap().threads(), 1] {

@@ -33,6 +33,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         v[v.len() / 2]
     };
     let (g, p) = (median(&mut a), median(&mut b));
-    println!("{} at 240x320: with the guard {g:.2} ms, without {p:.2} ms median over {runs} alternating runs: +{:.2} ms ({:+.1} %)", guarded.device(), g - p, 100.0 * (g - p) / p);
+    println!(
+        "{} at 240x320: with the guard {g:.2} ms, without {p:.2} ms median over {runs} alternating runs: +{:.2} ms ({:+.1} %)",
+        guarded.device(),
+        g - p,
+        100.0 * (g - p) / p
+    );
     Ok(())
 }

@@ -318,11 +318,8 @@ impl Engine {
         } else {
             None
         };
-        let post = crate::gpu::Post {
-            softmax: config.softmax,
-            temperature,
-            taps: guard.as_ref().map_or_else(Vec::new, |g| g.taps.clone()),
-        };
+        let post =
+            crate::gpu::Post { softmax: config.softmax, temperature, taps: guard.as_ref().map_or_else(Vec::new, |g| g.taps.clone()) };
         let gpu = || -> Result<(Runner, String)> {
             let engine = GpuEngine::new(
                 model,

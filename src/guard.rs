@@ -167,8 +167,14 @@ pub struct Guard {
 }
 
 /// Metadata keys of the guard.
-pub const KEYS: [&str; 6] =
-    ["safeuav.guard.version", "safeuav.guard.dim", "safeuav.guard.mean", "safeuav.guard.precision", "safeuav.guard.threshold", "safeuav.guard.fit"];
+pub const KEYS: [&str; 6] = [
+    "safeuav.guard.version",
+    "safeuav.guard.dim",
+    "safeuav.guard.mean",
+    "safeuav.guard.precision",
+    "safeuav.guard.threshold",
+    "safeuav.guard.fit",
+];
 
 fn bad(key: &str, expected: impl Into<String>, found: impl Into<String>) -> ModelError {
     ModelError::BadMetadata { key: key.into(), expected: expected.into(), found: found.into() }
@@ -204,7 +210,9 @@ impl Guard {
         if !KEYS.iter().any(|k| map.contains_key(*k)) {
             return Ok(None);
         }
-        let get = |key: &'static str, expected: &'static str| map.get(key).map(String::as_str).ok_or(ModelError::MissingMetadata { key, expected });
+        let get = |key: &'static str, expected: &'static str| {
+            map.get(key).map(String::as_str).ok_or(ModelError::MissingMetadata { key, expected })
+        };
         let version = get("safeuav.guard.version", VERSION)?;
         if version != VERSION {
             return Err(bad("safeuav.guard.version", VERSION, version));
@@ -219,7 +227,11 @@ impl Guard {
         let precision = decode("safeuav.guard.precision", get("safeuav.guard.precision", "base64 f32 values")?, dim * dim)?;
         for i in 0..dim {
             if precision[i * dim + i] <= 0.0 {
-                return Err(bad("safeuav.guard.precision", "a positive definite matrix (positive diagonal)", format!("{} at ({i}, {i})", precision[i * dim + i])));
+                return Err(bad(
+                    "safeuav.guard.precision",
+                    "a positive definite matrix (positive diagonal)",
+                    format!("{} at ({i}, {i})", precision[i * dim + i]),
+                ));
             }
             for j in 0..i {
                 let (a, b) = (precision[i * dim + j], precision[j * dim + i]);
@@ -406,8 +418,18 @@ mod tests {
             state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
             (state >> 40) as f32 / (1u64 << 24) as f32 - 0.5
         };
-        let fit: Vec<Vec<f32>> = (0..500).map(|_| { let t = rnd(); vec![t, t + 0.05 * rnd()] }).collect();
-        let val: Vec<Vec<f32>> = (0..200).map(|_| { let t = rnd(); vec![t, t + 0.05 * rnd()] }).collect();
+        let fit: Vec<Vec<f32>> = (0..500)
+            .map(|_| {
+                let t = rnd();
+                vec![t, t + 0.05 * rnd()]
+            })
+            .collect();
+        let val: Vec<Vec<f32>> = (0..200)
+            .map(|_| {
+                let t = rnd();
+                vec![t, t + 0.05 * rnd()]
+            })
+            .collect();
         let g = Guard::fit(&fit, &val, 0.0, 0.01, "{}".into()).unwrap();
         let refused = val.iter().filter(|f| !g.judge(f).in_domain).count();
         assert!(refused <= 2, "{refused} of 200 validation frames refused at 1 %");
@@ -417,7 +439,8 @@ mod tests {
         // Through metadata and back, exactly.
         let mut map = BTreeMap::new();
         let d = arch_dim(Arch::Small);
-        let g2 = Guard { dim: d, mean: vec![0.5; d], precision: (0..d * d).map(|i| if i % (d + 1) == 0 { 2.0 } else { 0.0 }).collect(), ..g };
+        let g2 =
+            Guard { dim: d, mean: vec![0.5; d], precision: (0..d * d).map(|i| if i % (d + 1) == 0 { 2.0 } else { 0.0 }).collect(), ..g };
         g2.to_map(&mut map);
         assert_eq!(Guard::from_map(&map, Arch::Small).unwrap(), Some(g2.clone()));
         let e = Guard::from_map(&map, Arch::Large).unwrap_err().to_string();

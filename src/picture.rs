@@ -130,7 +130,14 @@ impl Labels {
     pub fn place(&mut self, (h, w): (usize, usize), x: i64, y: i64, gap: i64, s: &str) -> Option<(i64, i64)> {
         let (tw, th) = (text_width(s), TEXT_HEIGHT);
         let g = gap.max(2);
-        let tries = [(x + g, y - g - th), (x + g, y + g), (x - g - tw, y - g - th), (x - g - tw, y + g), (x - tw / 2, y + g + 2), (x - tw / 2, y - g - th - 2)];
+        let tries = [
+            (x + g, y - g - th),
+            (x + g, y + g),
+            (x - g - tw, y - g - th),
+            (x - g - tw, y + g),
+            (x - tw / 2, y + g + 2),
+            (x - tw / 2, y - g - th - 2),
+        ];
         for (lx, ly) in tries {
             let rect = (lx - 1, ly - 1, lx + tw + 1, ly + th + 1);
             let inside = rect.0 >= 0 && rect.1 >= 0 && rect.2 <= w as i64 && rect.3 <= h as i64;

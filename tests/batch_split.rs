@@ -56,7 +56,8 @@ fn run(case: &Case, limit: Option<u64>, precision: Precision) -> Option<(Vec<f32
     let model = &case.model;
     let plan = model.plan(case.height, case.width, case.batch).unwrap();
     let weights = plan.layers.iter().map(|l| layer_weights(model, l)).collect();
-    let mut engine = GpuEngine::on_device(Arc::new(gpu), plan, weights, &model.meta, (precision, &safeuav::gpu::Post::default()), None).unwrap();
+    let mut engine =
+        GpuEngine::on_device(Arc::new(gpu), plan, weights, &model.meta, (precision, &safeuav::gpu::Post::default()), None).unwrap();
     let mut got = vec![0.0; case.batch * case.height * case.width * case.cout];
     engine.run(GpuInput::F32(&case.input), Output::F32(&mut got)).unwrap();
     Some((got, engine.batch_slices()))

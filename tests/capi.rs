@@ -312,7 +312,12 @@ fn the_c_landing_example_prints_what_the_rust_api_computes() {
         t.update(&probs, None, &posed, Motion::Unknown, None).unwrap();
     }
     let s = t.update(&probs, None, &posed, Motion::Unknown, None).unwrap().sites[0];
-    let state = VehicleState { time_usec: 123456789, attitude_rad: Some([0.0, 0.0, 1.5707963]), position_ned_m: Some([10.0, -5.0, -30.0]), height_m: Some(30.0) };
+    let state = VehicleState {
+        time_usec: 123456789,
+        attitude_rad: Some([0.0, 0.0, 1.5707963]),
+        position_ned_m: Some([10.0, -5.0, -30.0]),
+        height_m: Some(30.0),
+    };
     for (ap, name) in [(Autopilot::Px4, "px4"), (Autopilot::ArduPilot, "ardupilot")] {
         let f = landing_target(&s, &state, &Mount::NADIR, ap).unwrap();
         let line = format!(
@@ -321,7 +326,10 @@ fn the_c_landing_example_prints_what_the_rust_api_computes() {
         );
         assert!(text.contains(&line), "C printed:\n{text}\nRust: {line}");
     }
-    assert!(text.contains("no local position -> status 1, refusal 4, frame 0: invalid argument: no landing target for px4: no local position"), "{text}");
+    assert!(
+        text.contains("no local position -> status 1, refusal 4, frame 0: invalid argument: no landing target for px4: no local position"),
+        "{text}"
+    );
 }
 
 /// The landing calls' misuse found by the adversarial pass: each is a status with a message, and
@@ -347,9 +355,25 @@ fn landing_misuse_is_refused() {
     };
     let mut sites = [suav_site::default(); 4];
     let (mut count, mut status) = (9usize, suav_frame_status::SUAV_CONFIRMED);
-    let update = |motion: u32, cam: &suav_camera, cap: usize, count: &mut usize, status: &mut suav_frame_status, sites: &mut [suav_site]| unsafe {
-        suav_lander_update(l, probs.as_ptr(), probs.len(), std::ptr::null(), 0, std::ptr::null(), 0, cam, motion, std::ptr::null(), sites.as_mut_ptr(), cap, count, status)
-    };
+    let update =
+        |motion: u32, cam: &suav_camera, cap: usize, count: &mut usize, status: &mut suav_frame_status, sites: &mut [suav_site]| unsafe {
+            suav_lander_update(
+                l,
+                probs.as_ptr(),
+                probs.len(),
+                std::ptr::null(),
+                0,
+                std::ptr::null(),
+                0,
+                cam,
+                motion,
+                std::ptr::null(),
+                sites.as_mut_ptr(),
+                cap,
+                count,
+                status,
+            )
+        };
     assert_eq!(update(0, &cam, 4, &mut count, &mut status, &mut sites), suav_status::SUAV_OK);
     assert!(count > 0);
     for motion in [3u32, 7, u32::MAX, 255] {
@@ -384,7 +408,20 @@ fn landing_misuse_is_refused() {
     // Logits: refused with the call to make.
     let logits: Vec<f32> = (0..n).flat_map(|_| [5.0, 9.0, 9.0]).collect();
     let s = unsafe {
-        suav_lander_extract(l, logits.as_ptr(), logits.len(), std::ptr::null(), 0, std::ptr::null(), 0, &cam, sites.as_mut_ptr(), 4, &mut count, &mut status)
+        suav_lander_extract(
+            l,
+            logits.as_ptr(),
+            logits.len(),
+            std::ptr::null(),
+            0,
+            std::ptr::null(),
+            0,
+            &cam,
+            sites.as_mut_ptr(),
+            4,
+            &mut count,
+            &mut status,
+        )
     };
     assert_eq!(s, suav_status::SUAV_ERR_INVALID_ARGUMENT);
     assert!(last_error().contains("suav_lander_run_rgb8"), "{}", last_error());

@@ -209,7 +209,10 @@ fn infer_runs_two_stages() {
         &frame("village.png"),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
-    assert_eq!(files(&out), ["village.hvo.png", "village.npy", "village.overlay.png", "village.stage1.depth.png", "village.stage1.depth_m.npy"]);
+    assert_eq!(
+        files(&out),
+        ["village.hvo.png", "village.npy", "village.overlay.png", "village.stage1.depth.png", "village.stage1.depth_m.npy"]
+    );
     // An RGB-only second stage cannot take the depth.
     let hvo = seeded(&dir, "small", "hvo");
     let o = safeuav(&["infer", "--model", &depth, "--stage2", &hvo, "--out", dir.join("bad").to_str().unwrap(), &frame("village.png")]);
@@ -227,6 +230,9 @@ fn video_without_the_feature_is_a_clear_error() {
         let o = safeuav(&[cmd, "--model", "weights/small-hvo.safetensors", "--video", "udp://127.0.0.1:5600"]);
         let err = stderr(&o);
         assert_eq!(o.status.code(), Some(2), "{cmd}: {err}");
-        assert!(err.contains("built without video support") && err.contains("--features video") && !err.contains("panicked"), "{cmd}: {err}");
+        assert!(
+            err.contains("built without video support") && err.contains("--features video") && !err.contains("panicked"),
+            "{cmd}: {err}"
+        );
     }
 }

@@ -6,7 +6,11 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 fn run(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_safeuav")).args(args).env("SAFEUAV_TUNING_CACHE", "/nonexistent/tuning.json").output().expect("run safeuav")
+    Command::new(env!("CARGO_BIN_EXE_safeuav"))
+        .args(args)
+        .env("SAFEUAV_TUNING_CACHE", "/nonexistent/tuning.json")
+        .output()
+        .expect("run safeuav")
 }
 
 fn err(o: &Output) -> String {
@@ -65,12 +69,30 @@ fn no_command_overwrites_its_inputs() {
     let rgb = data.join("rgb/test_000000.png");
     let cam = data.join("camera/test_000000.json");
     let before = bytes_of(&[&hvo, &rgb, &cam, &data.join("dataset.json")]);
-    for target in [data.join("dataset.json"), rgb.clone(), data.join("hvo/test_000001.png"), data.join("depth/test_000000.npy"), hvo.clone()] {
+    for target in
+        [data.join("dataset.json"), rgb.clone(), data.join("hvo/test_000001.png"), data.join("depth/test_000000.npy"), hvo.clone()]
+    {
         let o = run(&["eval", "--model", s(&hvo), "--data", s(&data), "--backend", "cpu", "--json", s(&target)]);
         refused(&o, "would overwrite the input");
     }
-    refused(&run(&["bench", "--model", s(&hvo), "--backend", "cpu", "--iters", "1", "--size", "16x16", "--json", s(&hvo)]), "would overwrite the input");
-    let o = run(&["land", "--model", s(&hvo), "--camera", s(&data.join("camera")), "--backend", "cpu", "--size", "48x64", "--json", s(&cam), s(&rgb)]);
+    refused(
+        &run(&["bench", "--model", s(&hvo), "--backend", "cpu", "--iters", "1", "--size", "16x16", "--json", s(&hvo)]),
+        "would overwrite the input",
+    );
+    let o = run(&[
+        "land",
+        "--model",
+        s(&hvo),
+        "--camera",
+        s(&data.join("camera")),
+        "--backend",
+        "cpu",
+        "--size",
+        "48x64",
+        "--json",
+        s(&cam),
+        s(&rgb),
+    ]);
     refused(&o, "would overwrite the input");
     refused(&run(&["tune", "--model", s(&hvo), "--cache", s(&hvo), "--size", "16x16"]), "would overwrite the input");
     assert_eq!(before, bytes_of(&[&hvo, &rgb, &cam, &data.join("dataset.json")]), "an input changed");
@@ -85,7 +107,10 @@ fn outputs_are_checked_first() {
     let hvo = seeded(&d, "hvo");
     let data = dataset(&d);
     let rgb = data.join("rgb/test_000000.png");
-    refused(&run(&["land", "--model", s(&hvo), "--backend", "cpu", "--size", "48x64", "--json", "/dev/full", s(&rgb)]), "a character device");
+    refused(
+        &run(&["land", "--model", s(&hvo), "--backend", "cpu", "--size", "48x64", "--json", "/dev/full", s(&rgb)]),
+        "a character device",
+    );
     let missing = d.join("no/such/folder/eval.json");
     refused(&run(&["eval", "--model", s(&hvo), "--data", s(&data), "--backend", "cpu", "--json", s(&missing)]), "cannot be used");
     #[cfg(unix)]
@@ -103,7 +128,20 @@ fn outputs_are_checked_first() {
     refused(&run(&["land", "--model", s(&hvo), "--backend", "cpu", "--size", "48x64", "--out", s(&file), s(&rgb)]), "expected a folder");
     // A --json colliding with an overlay is named as such.
     let out = d.join("out");
-    let o = run(&["land", "--model", s(&hvo), "--backend", "cpu", "--size", "48x64", "--out", s(&out), "--json", s(&out.join("test_000000.land.png")), s(&rgb)]);
+    let o = run(&[
+        "land",
+        "--model",
+        s(&hvo),
+        "--backend",
+        "cpu",
+        "--size",
+        "48x64",
+        "--out",
+        s(&out),
+        "--json",
+        s(&out.join("test_000000.land.png")),
+        s(&rgb),
+    ]);
     refused(&o, "the --json file and the overlay of");
     let _ = std::fs::remove_dir_all(&d);
 }
@@ -119,14 +157,30 @@ fn land_checks_every_frame_before_writing_and_streams_json() {
     let bad = d.join("zz_bad.png");
     std::fs::write(&bad, &std::fs::read(&a).unwrap()[..200]).unwrap();
     let (out, json) = (d.join("out"), d.join("land.jsonl"));
-    let o = run(&["land", "--model", s(&hvo), "--backend", "cpu", "--size", "48x64", "--out", s(&out), "--json", s(&json), s(&a), s(&b), s(&bad)]);
+    let o = run(&[
+        "land",
+        "--model",
+        s(&hvo),
+        "--backend",
+        "cpu",
+        "--size",
+        "48x64",
+        "--out",
+        s(&out),
+        "--json",
+        s(&json),
+        s(&a),
+        s(&b),
+        s(&bad),
+    ]);
     refused(&o, "zz_bad.png");
     assert!(!out.exists() && !json.exists(), "outputs written before the bad frame was found");
     // A camera folder missing the third frame's camera: the same.
     let cams = d.join("cams");
     std::fs::create_dir_all(&cams).unwrap();
     std::fs::copy(data.join("camera/test_000000.json"), cams.join("test_000000.json")).unwrap();
-    let o = run(&["land", "--model", s(&hvo), "--backend", "cpu", "--size", "48x64", "--camera", s(&cams), "--json", s(&json), s(&a), s(&b)]);
+    let o =
+        run(&["land", "--model", s(&hvo), "--backend", "cpu", "--size", "48x64", "--camera", s(&cams), "--json", s(&json), s(&a), s(&b)]);
     refused(&o, "test_000001.json");
     assert!(!json.exists());
     // Good frames: one JSON line each, with the reason of a frame without a site.
@@ -166,7 +220,13 @@ fn land_refuses_cameras_that_are_not_cameras() {
     let hvo = seeded(&d, "hvo");
     let data = dataset(&d);
     let rgb = data.join("rgb/test_000000.png");
-    for (text, want) in [("[1, 2, 3]", "found an array"), ("42", "found a number"), ("null", "found null"), ("{}", "found no fx"), (r#"{"fx": 1, "fy": 1, "cx": 1, "cy": 1, "roll": 3}"#, "unknown key 'roll'")] {
+    for (text, want) in [
+        ("[1, 2, 3]", "found an array"),
+        ("42", "found a number"),
+        ("null", "found null"),
+        ("{}", "found no fx"),
+        (r#"{"fx": 1, "fy": 1, "cx": 1, "cy": 1, "roll": 3}"#, "unknown key 'roll'"),
+    ] {
         let cam = d.join("cam.json");
         std::fs::write(&cam, text).unwrap();
         refused(&run(&["land", "--model", s(&hvo), "--backend", "cpu", "--size", "48x64", "--camera", s(&cam), s(&rgb)]), want);
@@ -188,7 +248,9 @@ fn eval_refuses_data_it_cannot_measure_against() {
     ok(&eval(&hvo));
     // 16-bit labels (read as gray they were all H), colour-coded labels, JPEG bytes named .png.
     let img = image::load_from_memory(&good).unwrap().into_luma8();
-    let wide = image::ImageBuffer::<image::Luma<u16>, _>::from_fn(img.width(), img.height(), |x, y| image::Luma([img.get_pixel(x, y)[0] as u16 * 257]));
+    let wide = image::ImageBuffer::<image::Luma<u16>, _>::from_fn(img.width(), img.height(), |x, y| {
+        image::Luma([img.get_pixel(x, y)[0] as u16 * 257])
+    });
     wide.save(&label).unwrap();
     refused(&eval(&hvo), "expected an 8-bit single-channel");
     image::RgbImage::from_pixel(img.width(), img.height(), image::Rgb([255, 0, 0])).save(&label).unwrap();
@@ -208,7 +270,13 @@ fn eval_refuses_data_it_cannot_measure_against() {
         let mut bytes = Vec::new();
         {
             use npyz::WriterBuilder;
-            let mut w = npyz::WriteOptions::<f32>::new().default_dtype().shape(&[48, 64]).order(if fortran { npyz::Order::Fortran } else { npyz::Order::C }).writer(&mut bytes).begin_nd().unwrap();
+            let mut w = npyz::WriteOptions::<f32>::new()
+                .default_dtype()
+                .shape(&[48, 64])
+                .order(if fortran { npyz::Order::Fortran } else { npyz::Order::C })
+                .writer(&mut bytes)
+                .begin_nd()
+                .unwrap();
             w.extend(std::iter::repeat_n(v, 48 * 64)).unwrap();
             w.finish().unwrap();
         }
@@ -245,8 +313,14 @@ fn options_that_cannot_apply_are_refused() {
     let data = dataset(&d);
     refused(&run(&["tune", "--arch", "small", "--budget", "1e300", "--cache", s(&d.join("t.json"))]), "--budget: expected seconds in");
     refused(&run(&["eval", "--model", s(&hvo), "--data", s(&data), "--radius-m", "3"]), "--radius-m is for --landing");
-    refused(&run(&["eval", "--model", s(&hvo), "--data", s(&data), "--backend", "cpu", "--adapter", "0"]), "--adapter is for the GPU backend");
-    refused(&run(&["bench", "--arch", "small", "--backend", "reference", "--kernel", "register-px8co8-w16n16"]), "--kernel is for the GPU backend");
+    refused(
+        &run(&["eval", "--model", s(&hvo), "--data", s(&data), "--backend", "cpu", "--adapter", "0"]),
+        "--adapter is for the GPU backend",
+    );
+    refused(
+        &run(&["bench", "--arch", "small", "--backend", "reference", "--kernel", "register-px8co8-w16n16"]),
+        "--kernel is for the GPU backend",
+    );
     let _ = std::fs::remove_dir_all(&d);
 }
 
@@ -257,7 +331,19 @@ fn depth_outputs_are_metres_and_say_so() {
     let model = seeded(&d, "depth");
     let data = dataset(&d);
     let out = d.join("out");
-    let o = run(&["infer", "--model", s(&model), "--backend", "cpu", "--size", "48x64", "--raw", "--out", s(&out), s(&data.join("rgb/test_000000.png"))]);
+    let o = run(&[
+        "infer",
+        "--model",
+        s(&model),
+        "--backend",
+        "cpu",
+        "--size",
+        "48x64",
+        "--raw",
+        "--out",
+        s(&out),
+        s(&data.join("rgb/test_000000.png")),
+    ]);
     ok(&o);
     let npy = std::fs::read(out.join("test_000000.depth_m.npy")).unwrap();
     let f = npyz::NpyFile::new(&npy[..]).unwrap();

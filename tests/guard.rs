@@ -26,7 +26,8 @@ fn not_aerial((h, w): (usize, usize)) -> Vec<Vec<u8>> {
         (s >> 56) as u8
     };
     let noise: Vec<u8> = (0..h * w * 3).map(|_| rnd()).collect();
-    let checker: Vec<u8> = (0..h * w).flat_map(|i| if ((i % w) / 16 + (i / w) / 16) % 2 == 0 { [230, 30, 30] } else { [40, 220, 90] }).collect();
+    let checker: Vec<u8> =
+        (0..h * w).flat_map(|i| if ((i % w) / 16 + (i / w) / 16) % 2 == 0 { [230, 30, 30] } else { [40, 220, 90] }).collect();
     let grey = vec![128u8; h * w * 3];
     let stripes: Vec<u8> = (0..h * w).flat_map(|i| if (i % w) / 6 % 2 == 0 { [20, 20, 200] } else { [250, 250, 250] }).collect();
     vec![noise, checker, grey, stripes]

@@ -286,7 +286,13 @@ fn random_maps_never_panic_and_stay_bounded() {
                 1 => Camera { intrinsics: Some(Intrinsics { fx: 50.0, fy: 50.0, cx: w as f32 / 2.0, cy: h as f32 / 2.0 }), pose: None },
                 _ => Camera {
                     intrinsics: Some(Intrinsics { fx: 50.0, fy: 60.0, cx: 3.0, cy: 4.0 }),
-                    pose: Some(Pose { altitude_m: 5.0 + rnd() * 50.0, tilt_deg: rnd() * 89.0, heading_deg: 0.0, roll_deg: 0.0, position_m: None }),
+                    pose: Some(Pose {
+                        altitude_m: 5.0 + rnd() * 50.0,
+                        tilt_deg: rnd() * 89.0,
+                        heading_deg: 0.0,
+                        roll_deg: 0.0,
+                        position_m: None,
+                    }),
                 },
             };
             let depth = (case % 3 != 0 && case % 2 == 0).then_some(&depth[..]);
@@ -321,7 +327,10 @@ fn bad_inputs_are_errors() {
         let e = lander.extract(&probs, None, &Camera { intrinsics: Some(k), pose: None }).unwrap_err().to_string();
         assert!(e.contains("expected fx, fy in"), "{e}");
     }
-    let high = Camera { intrinsics: Some(K), pose: Some(Pose { altitude_m: 1e30, tilt_deg: 10.0, heading_deg: 0.0, roll_deg: 0.0, position_m: None }) };
+    let high = Camera {
+        intrinsics: Some(K),
+        pose: Some(Pose { altitude_m: 1e30, tilt_deg: 10.0, heading_deg: 0.0, roll_deg: 0.0, position_m: None }),
+    };
     assert!(lander.extract(&probs, None, &high).unwrap_err().to_string().contains("altitude in"));
     // Depths near f32::MAX: whatever is found, no metre is infinite.
     let huge = vec![3e38f32; 20];
@@ -356,7 +365,13 @@ fn the_sites_do_not_depend_on_the_thread_count() {
             })
             .collect();
         let k = Intrinsics { fx: f.camera.fx as f32, fy: f.camera.fy as f32, cx: f.camera.cx as f32, cy: f.camera.cy as f32 };
-        let pose = Pose { altitude_m: f.camera.altitude as f32, tilt_deg: f.camera.tilt_deg as f32, heading_deg: 0.0, roll_deg: 0.0, position_m: None };
+        let pose = Pose {
+            altitude_m: f.camera.altitude as f32,
+            tilt_deg: f.camera.tilt_deg as f32,
+            heading_deg: 0.0,
+            roll_deg: 0.0,
+            position_m: None,
+        };
         for (camera, depth) in [
             (Camera { intrinsics: Some(k), pose: Some(pose) }, None),
             (Camera { intrinsics: Some(k), pose: None }, Some(&f.depth[..])),

@@ -247,7 +247,16 @@ fn the_link_against_a_rust_peer() {
     let state = |to, yaw: f32| {
         send(to, &MavMessage::HEARTBEAT(mav::HEARTBEAT_DATA { autopilot: mav::MavAutopilot::MAV_AUTOPILOT_PX4, ..Default::default() }));
         send(to, &MavMessage::ATTITUDE(mav::ATTITUDE_DATA { time_boot_ms: ms(), roll: 0.02, pitch: -0.03, yaw, ..Default::default() }));
-        send(to, &MavMessage::LOCAL_POSITION_NED(mav::LOCAL_POSITION_NED_DATA { time_boot_ms: ms(), x: 3.0, y: 4.0, z: -40.0, ..Default::default() }));
+        send(
+            to,
+            &MavMessage::LOCAL_POSITION_NED(mav::LOCAL_POSITION_NED_DATA {
+                time_boot_ms: ms(),
+                x: 3.0,
+                y: 4.0,
+                z: -40.0,
+                ..Default::default()
+            }),
+        );
         send(
             to,
             &MavMessage::DISTANCE_SENSOR(mav::DISTANCE_SENSOR_DATA {
@@ -292,7 +301,17 @@ fn the_link_against_a_rust_peer() {
     let (frame, pose) = out.begin();
     let pose = pose.expect("a pose from the state");
     assert!((pose.altitude_m - 40.02 * 0.02f32.cos() * 0.03f32.cos()).abs() < 0.05, "{pose:?}");
-    let site = Site { x: 100.0, y: 80.0, radius_m: Some(3.0), angle_x: Some(-0.1), angle_y: Some(0.05), distance_m: Some(40.3), position_m: Some([-4.0, 2.0, 40.0]), track: Some(7), ..Default::default() };
+    let site = Site {
+        x: 100.0,
+        y: 80.0,
+        radius_m: Some(3.0),
+        angle_x: Some(-0.1),
+        angle_y: Some(0.05),
+        distance_m: Some(40.3),
+        position_m: Some([-4.0, 2.0, 40.0]),
+        track: Some(7),
+        ..Default::default()
+    };
     let sites = Sites { sites: vec![site], status: FrameStatus::Confirmed, diagnosis: Diagnosis::default() };
     let o = out.end(frame.clone(), &sites);
     let sent = o.sent.expect("a target");
@@ -302,14 +321,22 @@ fn the_link_against_a_rust_peer() {
     while Instant::now() < until && !got.iter().any(|m| matches!(m, MavMessage::LANDING_TARGET(_))) {
         pump(&mut land_at, &mut got);
     }
-    let lt = got.iter().find_map(|m| if let MavMessage::LANDING_TARGET(t) = m { Some(t.clone()) } else { None }).expect("LANDING_TARGET on the wire");
+    let lt = got
+        .iter()
+        .find_map(|m| if let MavMessage::LANDING_TARGET(t) = m { Some(t.clone()) } else { None })
+        .expect("LANDING_TARGET on the wire");
     assert_eq!((lt.time_usec, lt.x, lt.y, lt.z, lt.target_num), (sent.time_usec, sent.x, sent.y, sent.z, 7));
     assert_eq!((lt.frame, lt.position_valid.as_bool()), (mav::MavFrame::MAV_FRAME_LOCAL_NED, true));
     // Not confirmed, out of domain: nothing.
     let (f2, _) = out.begin();
     assert!(out.end(f2, &Sites { status: FrameStatus::Candidate, ..sites.clone() }).sent.is_none());
     let (f3, _) = out.begin();
-    assert!(out.end(f3, &Sites { sites: vec![], status: FrameStatus::OutOfDomain, ..sites.clone() }).why.unwrap().text().contains("out of domain"));
+    assert!(out
+        .end(f3, &Sites { sites: vec![], status: FrameStatus::OutOfDomain, ..sites.clone() })
+        .why
+        .unwrap()
+        .text()
+        .contains("out of domain"));
     // The state stops: stale after state_max_age, and the frame says so.
     std::thread::sleep(Duration::from_millis(300));
     let (f4, pose) = out.begin();
@@ -334,23 +361,42 @@ fn the_c_entry_point_refuses_misuse() {
     use safeuav::capi::mavlink::*;
     use safeuav::capi::{suav_last_error, suav_status};
     let err = || unsafe { std::ffi::CStr::from_ptr(suav_last_error()) }.to_string_lossy().into_owned();
-    let site = suav_site { x: 10.0, y: 10.0, radius_m: 2.0, angle_x: 0.1, angle_y: -0.1, distance_m: 30.3, position_m: [3.0, -3.0, 30.0], track: 5, ..Default::default() };
+    let site = suav_site {
+        x: 10.0,
+        y: 10.0,
+        radius_m: 2.0,
+        angle_x: 0.1,
+        angle_y: -0.1,
+        distance_m: 30.3,
+        position_m: [3.0, -3.0, 30.0],
+        track: 5,
+        ..Default::default()
+    };
     let state = suav_vehicle_state { time_usec: 9, roll: 0.0, pitch: 0.0, yaw: 0.0, position_ned_m: [0.0, 0.0, -30.0], height_m: 30.0 };
     let mut out = suav_landing_target_fields::default();
     let mut why = -1;
     unsafe {
         assert_eq!(suav_landing_target(&site, &state, std::ptr::null(), 0, &mut out, &mut why), suav_status::SUAV_OK);
         assert_eq!((out.frame, out.position_valid, out.target_num, why), (1, 1, 5, 0));
-        assert_eq!(suav_landing_target(std::ptr::null(), &state, std::ptr::null(), 0, &mut out, &mut why), suav_status::SUAV_ERR_INVALID_ARGUMENT);
+        assert_eq!(
+            suav_landing_target(std::ptr::null(), &state, std::ptr::null(), 0, &mut out, &mut why),
+            suav_status::SUAV_ERR_INVALID_ARGUMENT
+        );
         assert!(err().contains("site is null") && out.frame == 0);
-        assert_eq!(suav_landing_target(&site, &state, std::ptr::null(), 0, std::ptr::null_mut(), std::ptr::null_mut()), suav_status::SUAV_ERR_INVALID_ARGUMENT);
+        assert_eq!(
+            suav_landing_target(&site, &state, std::ptr::null(), 0, std::ptr::null_mut(), std::ptr::null_mut()),
+            suav_status::SUAV_ERR_INVALID_ARGUMENT
+        );
         assert_eq!(suav_landing_target(&site, &state, std::ptr::null(), 2, &mut out, &mut why), suav_status::SUAV_ERR_INVALID_ARGUMENT);
         assert!(err().contains("autopilot must be 0 (px4) or 1 (ardupilot), found 2"), "{}", err());
         let half = suav_vehicle_state { position_ned_m: [0.0, f32::NAN, 1.0], ..state };
         assert_eq!(suav_landing_target(&site, &half, std::ptr::null(), 0, &mut out, &mut why), suav_status::SUAV_ERR_INVALID_ARGUMENT);
         assert!(err().contains("all finite or all NaN"), "{}", err());
         let upside_down = suav_vehicle_state { roll: 3.14159, ..state };
-        assert_eq!(suav_landing_target(&site, &upside_down, std::ptr::null(), 0, &mut out, &mut why), suav_status::SUAV_ERR_INVALID_ARGUMENT);
+        assert_eq!(
+            suav_landing_target(&site, &upside_down, std::ptr::null(), 0, &mut out, &mut why),
+            suav_status::SUAV_ERR_INVALID_ARGUMENT
+        );
         assert_eq!(why, suav_target_refusal::SUAV_TARGET_NOT_BELOW as i32);
         let absurd = suav_vehicle_state { pitch: 2.0, ..state };
         assert_eq!(suav_landing_target(&site, &absurd, std::ptr::null(), 0, &mut out, &mut why), suav_status::SUAV_ERR_INVALID_ARGUMENT);
@@ -359,7 +405,14 @@ fn the_c_entry_point_refuses_misuse() {
         assert_eq!(suav_landing_target(&site, &state, &bad_mount, 1, &mut out, &mut why), suav_status::SUAV_ERR_INVALID_ARGUMENT);
         assert!(err().contains("mount"), "{}", err());
         // ArduPilot needs no vehicle state: the body-FRD bearing.
-        let nothing = suav_vehicle_state { roll: f32::NAN, pitch: f32::NAN, yaw: f32::NAN, position_ned_m: [f32::NAN; 3], height_m: f32::NAN, ..state };
+        let nothing = suav_vehicle_state {
+            roll: f32::NAN,
+            pitch: f32::NAN,
+            yaw: f32::NAN,
+            position_ned_m: [f32::NAN; 3],
+            height_m: f32::NAN,
+            ..state
+        };
         assert_eq!(suav_landing_target(&site, &nothing, std::ptr::null(), 1, &mut out, &mut why), suav_status::SUAV_OK);
         assert_eq!((out.frame, out.position_valid), (12, 1));
     }

@@ -113,7 +113,9 @@ fn a_user_mask_over_the_best_site_moves_it_off() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let (x, y, r) = first_site(&json).expect("a site on the example frame");
     // Forbid a disc of the site's clearance around it, in the frame's pixels (the frame is 240x320).
-    let mask = image::GrayImage::from_fn(320, 240, |px, py| image::Luma([u8::from((px as f64 + 0.5 - x).hypot(py as f64 + 0.5 - y) <= r + 1.0) * 255]));
+    let mask = image::GrayImage::from_fn(320, 240, |px, py| {
+        image::Luma([u8::from((px as f64 + 0.5 - x).hypot(py as f64 + 0.5 - y) <= r + 1.0) * 255])
+    });
     let mask_path = d.join("mask.png");
     mask.save(&mask_path).unwrap();
     let o = run(&["land", "--model", s(&model), "--backend", "cpu", "--no-land-mask", s(&mask_path), "--json", s(&json), s(&frame)]);
@@ -129,7 +131,9 @@ fn a_user_mask_over_the_best_site_moves_it_off() {
     image::GrayImage::new(100, 50).save(&small).unwrap();
     let junk = d.join("junk.png");
     std::fs::write(&junk, b"not a png at all").unwrap();
-    for (mask, want) in [(&rgb, "8-bit single-channel"), (&small, "50x100"), (&junk, "another format"), (&d.join("missing.png"), "No such file")] {
+    for (mask, want) in
+        [(&rgb, "8-bit single-channel"), (&small, "50x100"), (&junk, "another format"), (&d.join("missing.png"), "No such file")]
+    {
         let o = run(&["land", "--model", s(&model), "--backend", "cpu", "--no-land-mask", s(mask), s(&frame)]);
         let err = String::from_utf8_lossy(&o.stderr);
         assert!(!o.status.success() && err.contains(want) && !err.contains("panicked"), "{}: {err}", mask.display());

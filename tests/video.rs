@@ -54,8 +54,26 @@ fn model() -> PathBuf {
 /// saying why, or fails where `SAFEUAV_REQUIRE_VIDEO=1`.
 fn gstreamer_or_skip() -> bool {
     let need = [
-        "multifilesrc", "pngdec", "videoconvert", "videoscale", "x264enc", "h264parse", "mp4mux", "matroskamux", "jpegenc", "avimux",
-        "rtph264pay", "udpsink", "udpsrc", "rtpjitterbuffer", "rtph264depay", "avdec_h264", "decodebin", "appsink", "appsrc", "videotestsrc",
+        "multifilesrc",
+        "pngdec",
+        "videoconvert",
+        "videoscale",
+        "x264enc",
+        "h264parse",
+        "mp4mux",
+        "matroskamux",
+        "jpegenc",
+        "avimux",
+        "rtph264pay",
+        "udpsink",
+        "udpsrc",
+        "rtpjitterbuffer",
+        "rtph264depay",
+        "avdec_h264",
+        "decodebin",
+        "appsink",
+        "appsrc",
+        "videotestsrc",
     ];
     let why = match safeuav::video::missing_elements(&need) {
         Ok(missing) if missing.is_empty() => match Command::new("gst-launch-1.0").arg("--version").output() {
@@ -85,14 +103,22 @@ fn clips() -> &'static Clips {
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
         let data = dir.join("synth");
-        let out = Command::new(BIN).args(["synth", "--count", &FRAMES.to_string(), "--size", "240x320", "--out"]).arg(&data).output().unwrap();
+        let out =
+            Command::new(BIN).args(["synth", "--count", &FRAMES.to_string(), "--size", "240x320", "--out"]).arg(&data).output().unwrap();
         assert!(out.status.success(), "synth: {}", String::from_utf8_lossy(&out.stderr));
-        let frames = format!("multifilesrc location={}/rgb/train_%06d.png index=0 stop-index={} caps=image/png,framerate=10/1 ! pngdec ! videoconvert", data.display(), FRAMES - 1);
+        let frames = format!(
+            "multifilesrc location={}/rgb/train_%06d.png index=0 stop-index={} caps=image/png,framerate=10/1 ! pngdec ! videoconvert",
+            data.display(),
+            FRAMES - 1
+        );
         let mp4 = dir.join("clip.mp4");
         let avi = dir.join("clip.avi");
         // Broadcast quality (x264's quantizer 12, JPEG quality 95): "within decode error" is what a
         // good recording loses, not a starved one.
-        gst(&format!("{frames} ! x264enc pass=quant quantizer=12 key-int-max=10 ! h264parse ! mp4mux ! filesink location={}", mp4.display()));
+        gst(&format!(
+            "{frames} ! x264enc pass=quant quantizer=12 key-int-max=10 ! h264parse ! mp4mux ! filesink location={}",
+            mp4.display()
+        ));
         gst(&format!("{frames} ! jpegenc quality=95 ! avimux ! filesink location={}", avi.display()));
         Clips { dir, mp4, avi }
     })
@@ -125,7 +151,11 @@ fn wait_for(mut child: Child, limit: Duration, what: &str) -> Output {
 }
 
 fn lines(path: &Path) -> Vec<Value> {
-    std::fs::read_to_string(path).unwrap().lines().map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("{}: {e}: {l}", path.display()))).collect()
+    std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("{}: {e}: {l}", path.display())))
+        .collect()
 }
 
 fn stderr(o: &Output) -> String {
@@ -155,7 +185,14 @@ fn same_sites(video: &[Value], pngs: &[Value], within_px: Option<f64>, what: &st
                 worst_first = worst_first.max(d);
             }
             if let Some(px) = within_px {
-                assert!(d <= px, "{what}: frame {i}: site at ({}, {}) from the video, ({}, {}) from the PNG", a["x"], a["y"], b["x"], b["y"]);
+                assert!(
+                    d <= px,
+                    "{what}: frame {i}: site at ({}, {}) from the video, ({}, {}) from the PNG",
+                    a["x"],
+                    a["y"],
+                    b["x"],
+                    b["y"]
+                );
             }
         }
     }
@@ -177,7 +214,13 @@ fn a_file_gives_the_sites_its_pngs_give() {
     let cameras = c.dir.join("synth/camera");
     let pngs_json = c.dir.join("pngs.jsonl");
     let mut args: Vec<String> = ["land", "--backend", "cpu", "--model"].iter().map(|s| s.to_string()).collect();
-    args.extend([m.display().to_string(), "--camera".into(), cameras.display().to_string(), "--json".into(), pngs_json.display().to_string()]);
+    args.extend([
+        m.display().to_string(),
+        "--camera".into(),
+        cameras.display().to_string(),
+        "--json".into(),
+        pngs_json.display().to_string(),
+    ]);
     for i in 0..FRAMES {
         args.push(c.dir.join(format!("synth/rgb/train_{i:06}.png")).display().to_string());
     }
@@ -193,7 +236,21 @@ fn a_file_gives_the_sites_its_pngs_give() {
         FRAMES - 1
     );
     let o = safeuav(
-        &["land", "--backend", "cpu", "--model", m.to_str().unwrap(), "--camera", cameras.to_str().unwrap(), "--json", json.to_str().unwrap(), "--stats-s", "0", "--video", &frames],
+        &[
+            "land",
+            "--backend",
+            "cpu",
+            "--model",
+            m.to_str().unwrap(),
+            "--camera",
+            cameras.to_str().unwrap(),
+            "--json",
+            json.to_str().unwrap(),
+            "--stats-s",
+            "0",
+            "--video",
+            &frames,
+        ],
         Duration::from_secs(120),
     );
     assert!(o.status.success(), "land --video gst:...pngdec: {}", stderr(&o));
@@ -204,8 +261,23 @@ fn a_file_gives_the_sites_its_pngs_give() {
         let out_dir = c.dir.join(format!("out-{}", clip.extension().unwrap().to_str().unwrap()));
         let o = safeuav(
             &[
-                "land", "--backend", "cpu", "--model", m.to_str().unwrap(), "--camera", cameras.to_str().unwrap(), "--json", json.to_str().unwrap(),
-                "--video", clip.to_str().unwrap(), "--out-video", annotated.to_str().unwrap(), "--out", out_dir.to_str().unwrap(), "--stats-s", "0",
+                "land",
+                "--backend",
+                "cpu",
+                "--model",
+                m.to_str().unwrap(),
+                "--camera",
+                cameras.to_str().unwrap(),
+                "--json",
+                json.to_str().unwrap(),
+                "--video",
+                clip.to_str().unwrap(),
+                "--out-video",
+                annotated.to_str().unwrap(),
+                "--out",
+                out_dir.to_str().unwrap(),
+                "--stats-s",
+                "0",
             ],
             Duration::from_secs(120),
         );
@@ -227,7 +299,21 @@ fn a_file_gives_the_sites_its_pngs_give() {
     // --every 4: frames 0, 4, 8, with their own cameras (the folder's i-th file for frame i).
     let json = c.dir.join("every.jsonl");
     let o = safeuav(
-        &["land", "--backend", "cpu", "--model", m.to_str().unwrap(), "--camera", cameras.to_str().unwrap(), "--json", json.to_str().unwrap(), "--video", c.mp4.to_str().unwrap(), "--every", "4"],
+        &[
+            "land",
+            "--backend",
+            "cpu",
+            "--model",
+            m.to_str().unwrap(),
+            "--camera",
+            cameras.to_str().unwrap(),
+            "--json",
+            json.to_str().unwrap(),
+            "--video",
+            c.mp4.to_str().unwrap(),
+            "--every",
+            "4",
+        ],
         Duration::from_secs(60),
     );
     assert!(o.status.success(), "{}", stderr(&o));
@@ -242,7 +328,19 @@ fn a_file_gives_the_sites_its_pngs_give() {
     let out_dir = c.dir.join("infer");
     let json = c.dir.join("infer.jsonl");
     let o = safeuav(
-        &["infer", "--backend", "cpu", "--model", m.to_str().unwrap(), "--video", c.avi.to_str().unwrap(), "--out", out_dir.to_str().unwrap(), "--json", json.to_str().unwrap()],
+        &[
+            "infer",
+            "--backend",
+            "cpu",
+            "--model",
+            m.to_str().unwrap(),
+            "--video",
+            c.avi.to_str().unwrap(),
+            "--out",
+            out_dir.to_str().unwrap(),
+            "--json",
+            json.to_str().unwrap(),
+        ],
         Duration::from_secs(60),
     );
     assert!(o.status.success(), "{}", stderr(&o));
@@ -299,8 +397,10 @@ fn the_api_gives_frames_in_order_at_the_nets_size_without_allocating() {
                 assert_eq!((f.native, f.live, f.dropped), (Some((h, w)), false, 0));
                 assert!(f.capture_instant.elapsed() < Duration::from_secs(5));
                 let png = image::open(c.dir.join(format!("synth/rgb/train_{:06}.png", f.index))).unwrap().into_rgb8();
-                let mean_abs = png.as_raw().iter().zip(&rgb).map(|(&a, &b)| (i32::from(a) - i32::from(b)).abs() as f64).sum::<f64>() / rgb.len() as f64;
-                let mse = png.as_raw().iter().zip(&rgb).map(|(&a, &b)| (f64::from(a) - f64::from(b)).powi(2)).sum::<f64>() / rgb.len() as f64;
+                let mean_abs = png.as_raw().iter().zip(&rgb).map(|(&a, &b)| (i32::from(a) - i32::from(b)).abs() as f64).sum::<f64>()
+                    / rgb.len() as f64;
+                let mse =
+                    png.as_raw().iter().zip(&rgb).map(|(&a, &b)| (f64::from(a) - f64::from(b)).powi(2)).sum::<f64>() / rgb.len() as f64;
                 let psnr = 10.0 * (255.0f64 * 255.0 / mse.max(1e-9)).log10();
                 // x264 at quantizer 12 (4:2:0) measured 43-45 dB, mean |error| 1.0-1.4 levels.
                 assert!(mean_abs < 2.0 && psnr >= 40.0, "frame {}: mean |PNG - decoded| = {mean_abs:.2}, PSNR {psnr:.1} dB", f.index);
@@ -473,7 +573,12 @@ fn a_stream_killed_midway_gives_no_frames_then_a_clean_exit() {
     assert!((3..=8).contains(&gaps.len()), "{} no-frames lines in 3 s at 500 ms", gaps.len());
     assert!(gaps.last().unwrap()["reconnects"].as_u64().unwrap() >= 1, "never reconnected");
     assert!(err.contains("gave up (--give-up-s)") && err.contains("video summary:"), "{err}");
-    eprintln!("killed: {} frame lines, then {} no-frames lines; {}", first_gap, gaps.len(), err.lines().find(|l| l.starts_with("video summary")).unwrap_or(""));
+    eprintln!(
+        "killed: {} frame lines, then {} no-frames lines; {}",
+        first_gap,
+        gaps.len(),
+        err.lines().find(|l| l.starts_with("video summary")).unwrap_or("")
+    );
 }
 
 #[test]
@@ -534,7 +639,10 @@ fn damaged_files_are_clear_errors_never_hangs() {
     cases.push((damaged.join("missing.mp4"), "No such file"));
     for (file, says) in &cases {
         let start = Instant::now();
-        let o = safeuav(&["land", "--backend", "cpu", "--model", m.to_str().unwrap(), "--video", file.to_str().unwrap(), "--stats-s", "0"], Duration::from_secs(30));
+        let o = safeuav(
+            &["land", "--backend", "cpu", "--model", m.to_str().unwrap(), "--video", file.to_str().unwrap(), "--stats-s", "0"],
+            Duration::from_secs(30),
+        );
         let err = stderr(&o);
         let last = err.lines().last().unwrap_or("");
         eprintln!("{} ({:.1} s): {last}", file.file_name().unwrap().to_str().unwrap(), start.elapsed().as_secs_f64());
@@ -573,9 +681,15 @@ fn pipeline_and_camera_forms() {
     assert!(o.status.success(), "{}", stderr(&o));
     assert_eq!(lines(&json).len(), 6);
     // A pipeline without an appsink, and a camera that is not there: errors that say so, at once.
-    let o = safeuav(&["land", "--backend", "cpu", "--model", m.to_str().unwrap(), "--video", "gst:videotestsrc ! fakesink"], Duration::from_secs(30));
+    let o = safeuav(
+        &["land", "--backend", "cpu", "--model", m.to_str().unwrap(), "--video", "gst:videotestsrc ! fakesink"],
+        Duration::from_secs(30),
+    );
     assert!(!o.status.success() && stderr(&o).contains("no appsink"), "{}", stderr(&o));
-    let o = safeuav(&["land", "--backend", "cpu", "--model", m.to_str().unwrap(), "--video", "v4l2:///dev/video-none"], Duration::from_secs(30));
+    let o = safeuav(
+        &["land", "--backend", "cpu", "--model", m.to_str().unwrap(), "--video", "v4l2:///dev/video-none"],
+        Duration::from_secs(30),
+    );
     let err = stderr(&o);
     assert!(!o.status.success() && err.contains("v4l2:///dev/video-none") && err.contains("cannot start"), "{err}");
     eprintln!("v4l2 without the device: {}", err.lines().last().unwrap_or(""));

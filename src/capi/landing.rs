@@ -521,7 +521,11 @@ pub unsafe extern "C" fn suav_lander_run_rgb8(
         let l = lander_mut(l)?;
         let _claim = Claim::take(lp)?;
         let c = engine.plan().config;
-        if engine.meta().task != crate::model::Task::Hvo || c.out_channels != 3 || c.batch != 1 || (c.height, c.width) != (l.height, l.width) {
+        if engine.meta().task != crate::model::Task::Hvo
+            || c.out_channels != 3
+            || c.batch != 1
+            || (c.height, c.width) != (l.height, l.width)
+        {
             return Err(Error::InvalidArgument(format!(
                 "engine: expected an HVO model (3 output channels) at the lander's {}x{} with batch 1, found {} channels at {}x{} batch {}",
                 l.height, l.width, c.out_channels, c.height, c.width, c.batch

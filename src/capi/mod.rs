@@ -429,15 +429,21 @@ pub unsafe extern "C" fn suav_engine_run_f32(
 /// # Safety
 /// `e` is null or an engine; the three outputs are valid for writing.
 #[no_mangle]
-pub unsafe extern "C" fn suav_engine_domain(e: *mut suav_engine, image: u32, score: *mut f32, threshold: *mut f32, in_domain: *mut i32) -> suav_status {
+pub unsafe extern "C" fn suav_engine_domain(
+    e: *mut suav_engine,
+    image: u32,
+    score: *mut f32,
+    threshold: *mut f32,
+    in_domain: *mut i32,
+) -> suav_status {
     guard(|| {
         let e = engine_mut(e)?;
         if score.is_null() || threshold.is_null() || in_domain.is_null() {
             return Err(null("score, threshold or in_domain"));
         }
-        let d = e
-            .domain()
-            .ok_or_else(|| Error::InvalidArgument("the model has no out-of-domain guard (safeuav calibrate fits one), or the last run failed".into()))?;
+        let d = e.domain().ok_or_else(|| {
+            Error::InvalidArgument("the model has no out-of-domain guard (safeuav calibrate fits one), or the last run failed".into())
+        })?;
         let d = d.get(image as usize).ok_or_else(|| Error::InvalidArgument(format!("image {image} is beyond the batch of {}", d.len())))?;
         // SAFETY: checked non-null.
         unsafe {

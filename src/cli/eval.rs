@@ -190,7 +190,8 @@ pub fn run(a: Args) -> Result<()> {
         bar.set_length((frames.len() * corruptions.len()) as u64);
         let mut reports = Vec::new();
         for c in &corruptions {
-            let report = evaluate(&model, second.as_ref(), &a.data, &a.device.config(size, 1), &EvalOptions { corruption: *c }, &|| bar.inc(1))?;
+            let report =
+                evaluate(&model, second.as_ref(), &a.data, &a.device.config(size, 1), &EvalOptions { corruption: *c }, &|| bar.inc(1))?;
             bar.suspend(|| {
                 report.warnings.iter().for_each(|w| note!("warning: {w}"));
                 print(&report)
@@ -233,7 +234,10 @@ fn unsafe_codes(semantic: bool, names: Option<&str>) -> Result<Vec<u8>> {
         .map(|n| {
             let n = n.trim();
             safeuav::synth::semantic::NAMES.iter().position(|&k| k == n).map(|c| c as u8).ok_or_else(|| {
-                Error::InvalidArgument(format!("--unsafe-classes: '{n}' is not a semantic class ({})", safeuav::synth::semantic::NAMES.join(", ")))
+                Error::InvalidArgument(format!(
+                    "--unsafe-classes: '{n}' is not a semantic class ({})",
+                    safeuav::synth::semantic::NAMES.join(", ")
+                ))
             })
         })
         .collect()
@@ -275,7 +279,17 @@ fn print(r: &Report) -> Result<()> {
     out!("{} frames of {}x{} on {} in {:.1} s{corrupt}", r.frames, r.size.0, r.size.1, r.device, r.seconds)?;
     if let Some(m) = &r.hazard {
         let n = safeuav::model::HAZARD_CLASSES;
-        out!("hazard mIoU {:.4}  pixel accuracy {:.4}  IoU {} {:.4}  {} {:.4}  {} {:.4}", m.miou, m.pixel_accuracy, n[0], m.iou[0], n[1], m.iou[1], n[2], m.iou[2])?;
+        out!(
+            "hazard mIoU {:.4}  pixel accuracy {:.4}  IoU {} {:.4}  {} {:.4}  {} {:.4}",
+            m.miou,
+            m.pixel_accuracy,
+            n[0],
+            m.iou[0],
+            n[1],
+            m.iou[1],
+            n[2],
+            m.iou[2]
+        )?;
     }
     if let Some(m) = &r.hvo {
         out!(
@@ -305,8 +319,7 @@ fn print(r: &Report) -> Result<()> {
         out!("      calibration: ECE {:.4} (15 bins, top label) at temperature {:.3}", rel.ece, rel.temperature)?;
     }
     if let Some(shares) = &r.read_h_by_semantic {
-        let parts: Vec<String> =
-            shares.iter().filter(|s| s.pixels > 0).map(|s| format!("{} {:.2} %", s.class, 100.0 * s.read_h)).collect();
+        let parts: Vec<String> = shares.iter().filter(|s| s.pixels > 0).map(|s| format!("{} {:.2} %", s.class, 100.0 * s.read_h)).collect();
         out!("      read as H, by true semantic class: {}", parts.join(", "))?;
     }
     if r.sky_pixels > 0 {

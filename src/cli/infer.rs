@@ -158,7 +158,8 @@ pub fn run(a: Args) -> Result<()> {
         let bad = match &runner {
             Runner::One(_) => write_outputs(&outputs[0], &model, rgb, &output, (height, width))?,
             Runner::Two { second, first_out, .. } => {
-                write_outputs(&outputs[0], &model, rgb, first_out, (height, width))? + write_outputs(&outputs[1], second, rgb, &output, (height, width))?
+                write_outputs(&outputs[0], &model, rgb, first_out, (height, width))?
+                    + write_outputs(&outputs[1], second, rgb, &output, (height, width))?
             }
         };
         if bad > 0 {
@@ -175,7 +176,11 @@ pub fn run(a: Args) -> Result<()> {
     }
     let guarded = matches!(&runner, Runner::One(e) if e.has_guard());
     if guarded {
-        note!("out of the model's domain: {} of {judged} frame(s){}", outside.len(), if outside.is_empty() { String::new() } else { format!(": {}", outside.join(", ")) });
+        note!(
+            "out of the model's domain: {} of {judged} frame(s){}",
+            outside.len(),
+            if outside.is_empty() { String::new() } else { format!(": {}", outside.join(", ")) }
+        );
     } else {
         note!("the model has no out-of-domain guard (safeuav calibrate fits one): frames are not checked against its domain");
     }

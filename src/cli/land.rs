@@ -130,7 +130,10 @@ pub fn run(mut a: Args) -> Result<()> {
         pipeline.set_no_land_mask(Some(read_mask(mask, a.size, &a.images)?))?;
     }
     if !pipeline.guarded() {
-        note!("warning: {} has no out-of-domain guard (safeuav calibrate fits one): frames outside its world are not refused", a.model.display());
+        note!(
+            "warning: {} has no out-of-domain guard (safeuav calibrate fits one): frames outside its world are not refused",
+            a.model.display()
+        );
     }
     if a.video.video.is_some() {
         return video::run(&a, pipeline, params, &cameras);
@@ -212,7 +215,9 @@ fn read_mask(path: &Path, (h, w): (usize, usize), images: &[PathBuf]) -> Result<
     let bytes = safeuav::files::read_limited(path, safeuav::images::MAX_IMAGE_FILE)?;
     let bad = |m: String| Error::Image { path: path.into(), message: m };
     if !bytes.starts_with(b"\x89PNG\r\n\x1a\n") {
-        return Err(bad("--no-land-mask: expected an 8-bit single-channel PNG (0 allowed, other values forbidden), found another format".into()));
+        return Err(bad(
+            "--no-land-mask: expected an 8-bit single-channel PNG (0 allowed, other values forbidden), found another format".into()
+        ));
     }
     let img = image::load_from_memory_with_format(&bytes, image::ImageFormat::Png).map_err(|e| bad(e.to_string()))?;
     if img.color() != image::ColorType::L8 {
@@ -235,7 +240,11 @@ fn read_mask(path: &Path, (h, w): (usize, usize), images: &[PathBuf]) -> Result<
     Ok((0..h * w)
         .map(|i| {
             let (y, x) = (i / w * mh / h, i % w * mw / w);
-            if gray.get_pixel(x as u32, y as u32)[0] != 0 { 1.0 } else { 0.0 }
+            if gray.get_pixel(x as u32, y as u32)[0] != 0 {
+                1.0
+            } else {
+                0.0
+            }
         })
         .collect())
 }

@@ -65,7 +65,9 @@ impl Session {
             return Ok(None);
         };
         let Some(autopilot) = &a.autopilot else {
-            return Err(Error::InvalidArgument("--mavlink needs --autopilot px4 or --autopilot ardupilot (their LANDING_TARGET conventions differ)".into()));
+            return Err(Error::InvalidArgument(
+                "--mavlink needs --autopilot px4 or --autopilot ardupilot (their LANDING_TARGET conventions differ)".into(),
+            ));
         };
         if !camera_given {
             return Err(Error::InvalidArgument(

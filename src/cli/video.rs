@@ -125,7 +125,9 @@ mod with {
                 return Err(bad(format!("--stats-s {}: expected 0 or more seconds", args.stats_s)));
             }
             let give_up = match args.give_up_s {
-                Some(s) if !(s.is_finite() && s > 0.0) => return Err(bad(format!("--give-up-s {s}: expected a positive number of seconds"))),
+                Some(s) if !(s.is_finite() && s > 0.0) => {
+                    return Err(bad(format!("--give-up-s {s}: expected a positive number of seconds")))
+                }
                 s => s.map(Duration::from_secs_f64),
             };
             if args.no_frames_ms < 50 {
@@ -215,7 +217,10 @@ mod with {
                 (self.line_at, self.frames - self.line_frames, self.line_latency, counts.dropped - self.line_dropped, self.line_cpu)
             };
             let secs = (now - since).as_secs_f64().max(1e-9);
-            let lat = self.latency.percentiles(from, [50.0, 99.0]).map_or("latency -".into(), |[p50, p99]| format!("latency p50 {p50:.1} ms p99 {p99:.1} ms"));
+            let lat = self
+                .latency
+                .percentiles(from, [50.0, 99.0])
+                .map_or("latency -".into(), |[p50, p99]| format!("latency p50 {p50:.1} ms p99 {p99:.1} ms"));
             let share = match (cpu, cpu_from) {
                 (Some(c), Some(f)) => c.since(&f).others_share().map_or(String::new(), |s| format!(", decode {:.0}% of CPU", s * 100.0)),
                 _ => String::new(),

@@ -50,7 +50,11 @@ impl Kind {
 impl std::str::FromStr for Corruption {
     type Err = Error;
     fn from_str(s: &str) -> Result<Corruption> {
-        let bad = || Error::InvalidArgument(format!("--corrupt: expected NAME:1 or NAME:2 with NAME one of blur, noise, jpeg, brightness, contrast, fog, found '{s}'"));
+        let bad = || {
+            Error::InvalidArgument(format!(
+                "--corrupt: expected NAME:1 or NAME:2 with NAME one of blur, noise, jpeg, brightness, contrast, fog, found '{s}'"
+            ))
+        };
         let (name, strength) = s.split_once(':').ok_or_else(bad)?;
         let kind = KINDS.iter().copied().find(|k| k.name() == name).ok_or_else(bad)?;
         let strength = match strength {
@@ -95,7 +99,8 @@ impl Corruption {
                 image::codecs::jpeg::JpegEncoder::new_with_quality(&mut bytes, if strong { 10 } else { 30 })
                     .write_image(rgb, w as u32, h as u32, image::ExtendedColorType::Rgb8)
                     .map_err(|e| Error::InvalidArgument(format!("corrupt: JPEG encode: {e}")))?;
-                let (back, bh, bw) = crate::images::decode(&bytes).map_err(|e| Error::InvalidArgument(format!("corrupt: JPEG decode: {e}")))?;
+                let (back, bh, bw) =
+                    crate::images::decode(&bytes).map_err(|e| Error::InvalidArgument(format!("corrupt: JPEG decode: {e}")))?;
                 if (bh, bw) != (h, w) {
                     return Err(Error::InvalidArgument("corrupt: JPEG changed the size".into()));
                 }

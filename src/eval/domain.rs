@@ -50,7 +50,9 @@ pub fn ood_pictures(dir: &Path) -> Result<Vec<(String, Vec<std::path::PathBuf>)>
                 .as_array()
                 .ok_or_else(|| Error::InvalidArgument(format!("{}: '{k}': expected a list of files", path.display())))?
                 .iter()
-                .map(|f| f.as_str().map(|s| dir.join(s)).ok_or_else(|| Error::InvalidArgument(format!("{}: '{k}': file names", path.display()))))
+                .map(|f| {
+                    f.as_str().map(|s| dir.join(s)).ok_or_else(|| Error::InvalidArgument(format!("{}: '{k}': file names", path.display())))
+                })
                 .collect::<Result<Vec<_>>>()?;
             Ok((k.clone(), files))
         })
@@ -58,9 +60,17 @@ pub fn ood_pictures(dir: &Path) -> Result<Vec<(String, Vec<std::path::PathBuf>)>
 }
 
 /// Scores the dataset in `data` and every folder of `ood`; `progress` per picture.
-pub fn evaluate(model: &Model, data: &Path, ood: &[std::path::PathBuf], config: &EngineConfig, progress: &dyn Fn()) -> Result<DomainReport> {
+pub fn evaluate(
+    model: &Model,
+    data: &Path,
+    ood: &[std::path::PathBuf],
+    config: &EngineConfig,
+    progress: &dyn Fn(),
+) -> Result<DomainReport> {
     if model.meta.guard.is_none() {
-        return Err(Error::InvalidArgument("--ood measures the out-of-domain guard: the model has none (safeuav calibrate fits one)".into()));
+        return Err(Error::InvalidArgument(
+            "--ood measures the out-of-domain guard: the model has none (safeuav calibrate fits one)".into(),
+        ));
     }
     let (frames, (h, w)) = super::dataset(data)?;
     let mut engine = Engine::new(model, &EngineConfig { height: h, width: w, batch: 1, softmax: false, ..config.clone() })?;
@@ -95,7 +105,13 @@ pub fn evaluate(model: &Model, data: &Path, ood: &[std::path::PathBuf], config: 
             every.extend(scores);
         }
     }
-    Ok(DomainReport { threshold, frames: frames.len(), refused: refused as f64 / frames.len() as f64, kinds, auroc: auroc(&inside, &every) })
+    Ok(DomainReport {
+        threshold,
+        frames: frames.len(),
+        refused: refused as f64 / frames.len() as f64,
+        kinds,
+        auroc: auroc(&inside, &every),
+    })
 }
 
 #[cfg(test)]

@@ -413,7 +413,10 @@ pub fn evaluate(
     let last = second.unwrap_or(model);
     let (first_task, last_task) = (model.meta.task, last.meta.task);
     if last_task == Task::Hazard && !semantic_labels {
-        return Err(Error::InvalidArgument(format!("{}: a hazard model is measured on semantic labels (world v2's semantic/)", dir.display())));
+        return Err(Error::InvalidArgument(format!(
+            "{}: a hazard model is measured on semantic labels (world v2's semantic/)",
+            dir.display()
+        )));
     }
     // A single class model runs with its (calibrated) softmax: the class is the argmax either way,
     // and the probabilities give the reliability.

@@ -42,9 +42,7 @@ impl GpuEngine {
         let done = self.map_state.clone();
         let pooled_bytes = self.guard.as_ref().map_or(0, |g| g.bytes());
         let mapped = bytes + FAULT_BYTES + pooled_bytes;
-        staging
-            .slice(..mapped)
-            .map_async(wgpu::MapMode::Read, move |r| done.store(if r.is_ok() { 1 } else { 2 }, Ordering::Release));
+        staging.slice(..mapped).map_async(wgpu::MapMode::Read, move |r| done.store(if r.is_ok() { 1 } else { 2 }, Ordering::Release));
         self.wait(index)?;
         if self.map_state.load(Ordering::Acquire) != 1 {
             return Err(Error::Gpu("reading the output back failed (device lost?)".into()));

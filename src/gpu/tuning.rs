@@ -259,7 +259,9 @@ mod tests {
         let d = std::env::temp_dir().join(format!("safeuav-tuning-foreign-{}", std::process::id()));
         std::fs::create_dir_all(&d).unwrap();
         let kernel: ConvKernel = "register-px8co8-w16n16".parse().unwrap();
-        for (name, bytes) in [("model.safetensors", &b"\x08\x00\x00\x00\x00\x00\x00\x00{}      "[..]), ("frame.png", &b"\x89PNG\r\n\x1a\nrest"[..])] {
+        for (name, bytes) in
+            [("model.safetensors", &b"\x08\x00\x00\x00\x00\x00\x00\x00{}      "[..]), ("frame.png", &b"\x89PNG\r\n\x1a\nrest"[..])]
+        {
             let path = d.join(name);
             std::fs::write(&path, bytes).unwrap();
             let mut warnings = vec![];

@@ -175,7 +175,8 @@ pub fn evaluate(
     if !unsafe_classes.is_empty() && !semantic {
         return Err(Error::InvalidArgument(format!("{}: unsafe classes need semantic labels (world v2's semantic/)", dir.display())));
     }
-    let config = PipelineConfig { engine: EngineConfig { height: h, width: w, batch: 1, ..config.clone() }, landing: params, ..Default::default() };
+    let config =
+        PipelineConfig { engine: EngineConfig { height: h, width: w, batch: 1, ..config.clone() }, landing: params, ..Default::default() };
     let mut pipeline = Pipeline::new(models, &config)?;
     // On the true classes every pixel is evidence: no least pixel clearance for the witness.
     let mut truth_lander = Lander::new(h, w, LandingParams { min_radius_px: 0.0, ..params })?;

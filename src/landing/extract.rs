@@ -134,7 +134,11 @@ impl Maps<'_> {
     pub(crate) fn check(&self, h: usize, w: usize) -> Result<()> {
         let n = h * w;
         if self.probs.len() != n * 3 {
-            return Err(Error::InvalidArgument(format!("landing: expected {} probabilities ({h}x{w}x3), found {}", n * 3, self.probs.len())));
+            return Err(Error::InvalidArgument(format!(
+                "landing: expected {} probabilities ({h}x{w}x3), found {}",
+                n * 3,
+                self.probs.len()
+            )));
         }
         check_probabilities(self.probs, w)?;
         if let Some(nl) = self.no_land {
@@ -268,7 +272,10 @@ impl Lander {
     pub fn set_params(&mut self, params: LandingParams) -> Result<()> {
         params.check()?;
         if params.top != self.params.top {
-            return Err(Error::InvalidArgument(format!("landing: top cannot change after the lander is made ({} -> {})", self.params.top, params.top)));
+            return Err(Error::InvalidArgument(format!(
+                "landing: top cannot change after the lander is made ({} -> {})",
+                self.params.top, params.top
+            )));
         }
         self.params = params;
         Ok(())
@@ -335,8 +342,12 @@ impl Lander {
     /// [`Lander::run`]).
     pub(crate) fn fill_maps(&mut self, fill: &RowFill<'_>) {
         let w = self.width;
-        let (mut p_h, mut now, mut ev, mut is_v) =
-            (std::mem::take(&mut self.p_h), std::mem::take(&mut self.p_now), std::mem::take(&mut self.evidence), std::mem::take(&mut self.is_v));
+        let (mut p_h, mut now, mut ev, mut is_v) = (
+            std::mem::take(&mut self.p_h),
+            std::mem::take(&mut self.p_now),
+            std::mem::take(&mut self.evidence),
+            std::mem::take(&mut self.is_v),
+        );
         {
             let rows = (RowSlice::new(&mut p_h), RowSlice::new(&mut now), RowSlice::new(&mut ev), RowSlice::new(&mut is_v));
             // SAFETY: row y's job alone touches row y.
@@ -516,8 +527,12 @@ impl Lander {
             low_fused += u32::from((ev == cause::OK) & !fused_ok);
         }
         let d = &mut self.out.diagnosis;
-        (d.unknown, d.low_p_h, d.not_h, d.no_land) =
-            (counts[cause::UNKNOWN as usize], counts[cause::LOW_P_H as usize] + low_fused, counts[cause::NOT_H as usize], counts[cause::NO_LAND as usize]);
+        (d.unknown, d.low_p_h, d.not_h, d.no_land) = (
+            counts[cause::UNKNOWN as usize],
+            counts[cause::LOW_P_H as usize] + low_fused,
+            counts[cause::NOT_H as usize],
+            counts[cause::NO_LAND as usize],
+        );
         d.safe = counts[cause::OK as usize] - low_fused;
         // With a pose: the horizon. A pixel whose ray does not meet the ground below the camera,
         // or meets it beyond MAX_GROUND_RANGE_M, is never safe (the sky, or ground too far to

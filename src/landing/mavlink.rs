@@ -136,7 +136,9 @@ impl Mount {
         }
         let bytes = crate::files::read_limited(path, 1 << 16)?;
         let text = String::from_utf8_lossy(&bytes);
-        Mount::from_json(&text).map_err(|e| Error::InvalidArgument(format!("mount {}: {}", path.display(), e.to_string().trim_start_matches("invalid argument: "))))
+        Mount::from_json(&text).map_err(|e| {
+            Error::InvalidArgument(format!("mount {}: {}", path.display(), e.to_string().trim_start_matches("invalid argument: ")))
+        })
     }
 
     /// From a JSON object of [`MOUNT_KEYS`]; the angles are required, the offset defaults to 0.
@@ -298,7 +300,12 @@ fn add(a: V3, b: V3) -> V3 {
 /// PX4 needs the site's metric position, the attitude and the local position; ArduPilot needs the
 /// site's bearing only (its metric position adds x/y/z and `distance`), and no vehicle state: it
 /// applies its own attitude. A target that is not below the camera is refused.
-pub fn landing_target(site: &Site, state: &VehicleState, mount: &Mount, autopilot: Autopilot) -> std::result::Result<LandingTargetFields, Refusal> {
+pub fn landing_target(
+    site: &Site,
+    state: &VehicleState,
+    mount: &Mount,
+    autopilot: Autopilot,
+) -> std::result::Result<LandingTargetFields, Refusal> {
     let (Some(ax), Some(ay)) = (site.angle_x, site.angle_y) else { return Err(Refusal::NoBearing) };
     mount.check().map_err(|_| Refusal::Absurd)?;
     let metric = site.position_m.filter(|p| p.iter().all(|c| c.is_finite()) && norm(v64(*p)) > 1e-6).map(v64);
@@ -443,7 +450,12 @@ mod tests {
     }
 
     fn state(att_deg: [f32; 3], height: f32) -> VehicleState {
-        VehicleState { time_usec: 42, attitude_rad: Some(att_deg.map(f32::to_radians)), position_ned_m: Some([10.0, -5.0, -height]), height_m: Some(height) }
+        VehicleState {
+            time_usec: 42,
+            attitude_rad: Some(att_deg.map(f32::to_radians)),
+            position_ned_m: Some([10.0, -5.0, -height]),
+            height_m: Some(height),
+        }
     }
 
     fn close(a: f32, b: f32, tol: f32) -> bool {
@@ -567,7 +579,10 @@ mod tests {
         let s = site_at(160.0, 120.0, 30.0);
         let st = state([0.0; 3], 30.0);
         assert_eq!(landing_target(&s, &VehicleState { attitude_rad: None, ..st }, &Mount::NADIR, Autopilot::Px4), Err(Refusal::NoAttitude));
-        assert_eq!(landing_target(&s, &VehicleState { position_ned_m: None, ..st }, &Mount::NADIR, Autopilot::Px4), Err(Refusal::NoPosition));
+        assert_eq!(
+            landing_target(&s, &VehicleState { position_ned_m: None, ..st }, &Mount::NADIR, Autopilot::Px4),
+            Err(Refusal::NoPosition)
+        );
         for bad in [[f32::NAN, 0.0, 0.0], [0.0, 2.0, 0.0], [7.0, 0.0, 0.0], [0.0, 0.0, f32::INFINITY]] {
             let st = VehicleState { attitude_rad: Some(bad), ..st };
             assert_eq!(landing_target(&s, &st, &Mount::NADIR, Autopilot::Px4), Err(Refusal::Absurd));

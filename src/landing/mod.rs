@@ -133,7 +133,8 @@ impl Camera {
         let intrinsics = match intr {
             [Some(fx), Some(fy), Some(cx), Some(cy)] => Some(Intrinsics { fx, fy, cx, cy }),
             _ => {
-                let missing: Vec<&str> = ["fx", "fy", "cx", "cy"].into_iter().zip(intr).filter(|(_, v)| v.is_none()).map(|(k, _)| k).collect();
+                let missing: Vec<&str> =
+                    ["fx", "fy", "cx", "cy"].into_iter().zip(intr).filter(|(_, v)| v.is_none()).map(|(k, _)| k).collect();
                 return Err(Error::InvalidArgument(format!(
                     "camera JSON: expected fx, fy, cx, cy (pixels of the frame), found no {}",
                     missing.join(", ")
@@ -161,7 +162,9 @@ impl Camera {
             }),
             (None, None) => {
                 if let Some(k) = ["heading_deg", "roll_deg", "position"].iter().find(|k| obj.get(**k).is_some_and(|v| !v.is_null())) {
-                    return Err(Error::InvalidArgument(format!("camera JSON: '{k}' without a pose: expected altitude and tilt_deg with it")));
+                    return Err(Error::InvalidArgument(format!(
+                        "camera JSON: '{k}' without a pose: expected altitude and tilt_deg with it"
+                    )));
                 }
                 None
             }

@@ -90,7 +90,9 @@ impl Pipeline {
         let hvo = Engine::new(models.hvo, &EngineConfig { softmax: true, ..one.clone() })?;
         let depth = models
             .depth
-            .map(|m| -> Result<(Engine, f32)> { Ok((Engine::new(m, &EngineConfig { softmax: false, ..one.clone() })?, m.meta.depth_scale.unwrap_or(1.0))) })
+            .map(|m| -> Result<(Engine, f32)> {
+                Ok((Engine::new(m, &EngineConfig { softmax: false, ..one.clone() })?, m.meta.depth_scale.unwrap_or(1.0)))
+            })
             .transpose()?;
         let hazard = models.hazard.map(|m| Engine::new(m, &EngineConfig { softmax: true, ..one.clone() })).transpose()?;
         let n = h * w;
@@ -233,7 +235,11 @@ impl Pipeline {
         let sites = if domain.is_some_and(|d| !d.in_domain) {
             self.tracker.out_of_domain()
         } else {
-            let maps = Maps { probs: &self.probs, depth: self.depth.as_ref().map(|_| &self.depth_m[..]), no_land: (self.hazard.is_some() || self.mask.is_some()).then_some(&self.no_land[..]) };
+            let maps = Maps {
+                probs: &self.probs,
+                depth: self.depth.as_ref().map(|_| &self.depth_m[..]),
+                no_land: (self.hazard.is_some() || self.mask.is_some()).then_some(&self.no_land[..]),
+            };
             self.tracker.update_with(&maps, camera, motion, Some(rgb))?
         };
         Ok(Step { sites, domain, infer_ms, extract_ms: start.elapsed().as_secs_f64() * 1e3 })
@@ -248,7 +254,11 @@ impl Pipeline {
         let sites = if domain.is_some_and(|d| !d.in_domain) {
             self.lander.out_of_domain()
         } else {
-            let maps = Maps { probs: &self.probs, depth: self.depth.as_ref().map(|_| &self.depth_m[..]), no_land: (self.hazard.is_some() || self.mask.is_some()).then_some(&self.no_land[..]) };
+            let maps = Maps {
+                probs: &self.probs,
+                depth: self.depth.as_ref().map(|_| &self.depth_m[..]),
+                no_land: (self.hazard.is_some() || self.mask.is_some()).then_some(&self.no_land[..]),
+            };
             self.lander.extract_with(&maps, camera)?
         };
         Ok(Step { sites, domain, infer_ms, extract_ms: start.elapsed().as_secs_f64() * 1e3 })

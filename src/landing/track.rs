@@ -270,7 +270,9 @@ impl LandingTracker {
                     let nl = &mut nl_row[x];
                     let now_nl = no_land.map(|m| m[y * w + x]);
                     *nl = match now_nl {
-                        Some(v) if v.is_finite() => (decay * *nl + (v.clamp(0.02, 0.98) / (1.0 - v.clamp(0.02, 0.98))).ln()).clamp(-max, max),
+                        Some(v) if v.is_finite() => {
+                            (decay * *nl + (v.clamp(0.02, 0.98) / (1.0 - v.clamp(0.02, 0.98))).ln()).clamp(-max, max)
+                        }
                         // Unknown pulls towards no-land; no map this frame leaves only the decay.
                         Some(_) => (decay * *nl + (0.98f32 / 0.02).ln()).clamp(-max, max),
                         None => decay * *nl,

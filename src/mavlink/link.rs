@@ -129,7 +129,9 @@ impl Link {
         let heard = Arc::new(Mutex::new(Heard::default()));
         let stop = Arc::new(AtomicBool::new(false));
         let clock = Clock::new();
-        let spawn = |name: &str, f: Box<dyn FnOnce() + Send>| std::thread::Builder::new().name(name.into()).spawn(f).map_err(|e| Error::io(format!("mavlink {name} thread"), e));
+        let spawn = |name: &str, f: Box<dyn FnOnce() + Send>| {
+            std::thread::Builder::new().name(name.into()).spawn(f).map_err(|e| Error::io(format!("mavlink {name} thread"), e))
+        };
         let reader = {
             let (sender, heard, stop) = (sender.clone(), heard.clone(), stop.clone());
             spawn("mavlink-rx", Box::new(move || read_loop(rx, &sender, &heard, &stop, clock)))?
@@ -155,7 +157,11 @@ impl Link {
 
     /// Sends a `LANDING_TARGET`.
     pub fn landing_target(&self, f: &LandingTargetFields) -> bool {
-        let frame = if f.frame == crate::landing::mavlink::MAV_FRAME_BODY_FRD { mav::MavFrame::MAV_FRAME_BODY_FRD } else { mav::MavFrame::MAV_FRAME_LOCAL_NED };
+        let frame = if f.frame == crate::landing::mavlink::MAV_FRAME_BODY_FRD {
+            mav::MavFrame::MAV_FRAME_BODY_FRD
+        } else {
+            mav::MavFrame::MAV_FRAME_LOCAL_NED
+        };
         let msg = MavMessage::LANDING_TARGET(mav::LANDING_TARGET_DATA {
             time_usec: f.time_usec,
             angle_x: f.angle_x,
@@ -310,7 +316,12 @@ fn handle(sender: &Sender, heard: &Mutex<Heard>, clock: Clock, from: MavHeader, 
         if t.tc1 == 0 {
             h.stats.timesync_answered += 1;
             drop(h);
-            let answer = MavMessage::TIMESYNC(mav::TIMESYNC_DATA { tc1: now_ns, ts1: t.ts1, target_system: sys, target_component: from.component_id });
+            let answer = MavMessage::TIMESYNC(mav::TIMESYNC_DATA {
+                tc1: now_ns,
+                ts1: t.ts1,
+                target_system: sys,
+                target_component: from.component_id,
+            });
             send(sender, heard, &answer);
         } else {
             h.offset.answer(t.tc1, t.ts1, now_ns);

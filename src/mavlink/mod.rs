@@ -188,7 +188,9 @@ impl Output {
     pub fn wait_for_state(&self, timeout: Duration) -> std::result::Result<(), String> {
         let until = Instant::now() + timeout;
         loop {
-            let r = self.state_at(self.link.clock.now_us()).and_then(|s| camera_pose(&s, &self.config.mount).map(|_| ()).map_err(|r| r.name().to_string()));
+            let r = self
+                .state_at(self.link.clock.now_us())
+                .and_then(|s| camera_pose(&s, &self.config.mount).map(|_| ()).map_err(|r| r.name().to_string()));
             if r.is_ok() || Instant::now() >= until {
                 return r;
             }
@@ -228,7 +230,8 @@ impl Output {
             (_, FrameStatus::OutOfDomain, _) => Some(Why::OutOfDomain),
             (_, FrameStatus::NoSite, _) | (_, _, None) => Some(Why::NoSite),
             (_, FrameStatus::Candidate, _) => Some(Why::NotConfirmed),
-            (Ok(state), FrameStatus::Confirmed, Some(site)) => match landing_target(site, state, &self.config.mount, self.config.autopilot) {
+            (Ok(state), FrameStatus::Confirmed, Some(site)) => match landing_target(site, state, &self.config.mount, self.config.autopilot)
+            {
                 Err(r) => Some(Why::Refused(r)),
                 Ok(fields) => {
                     let age = frame.captured.elapsed();
@@ -283,10 +286,16 @@ impl Output {
         let why: Vec<String> = self.not_sent.iter().map(|(k, n)| format!("{k} {n}")).collect();
         let mut lat = self.latencies.clone();
         lat.sort_by(f64::total_cmp);
-        let latency =
-            if lat.is_empty() { String::new() } else { format!("; capture to send {:.1} ms median (max {:.1} ms)", lat[lat.len() / 2], lat[lat.len() - 1]) };
-        let peer = h.peer.map_or("no autopilot HEARTBEAT heard".to_string(), |p| format!("autopilot {}/{} (MAV_AUTOPILOT {})", p.system_id, p.component_id, p.autopilot));
-        let sync = h.offset.rtt_ns().map_or("our TIMESYNC unanswered".to_string(), |r| format!("TIMESYNC round trip {:.2} ms", r as f64 / 1e6));
+        let latency = if lat.is_empty() {
+            String::new()
+        } else {
+            format!("; capture to send {:.1} ms median (max {:.1} ms)", lat[lat.len() / 2], lat[lat.len() - 1])
+        };
+        let peer = h.peer.map_or("no autopilot HEARTBEAT heard".to_string(), |p| {
+            format!("autopilot {}/{} (MAV_AUTOPILOT {})", p.system_id, p.component_id, p.autopilot)
+        });
+        let sync =
+            h.offset.rtt_ns().map_or("our TIMESYNC unanswered".to_string(), |r| format!("TIMESYNC round trip {:.2} ms", r as f64 / 1e6));
         let s = h.stats;
         let mut text = format!(
             "mavlink {} ({}): {} LANDING_TARGET sent for {} frame(s){}{latency}; {peer}; received {} message(s), ignored {}, malformed {} byte(s) of {}; {sync}, {} TIMESYNC answered; {} state stamps on the autopilot's clock, {} on arrival",
@@ -317,8 +326,10 @@ mod tests {
     /// Every reason fits a STATUSTEXT (50 bytes) with its prefix.
     #[test]
     fn status_texts_fit_statustext() {
-        let from_pose = [Refusal::NoAttitude, Refusal::NoHeight, Refusal::AboveHorizon, Refusal::Absurd].map(|r| Why::NoVehicleState(r.name().into()));
-        let missing = ["no autopilot HEARTBEAT", "local position missing", "attitude stale", "height bad"].map(|s| Why::NoVehicleState(s.into()));
+        let from_pose =
+            [Refusal::NoAttitude, Refusal::NoHeight, Refusal::AboveHorizon, Refusal::Absurd].map(|r| Why::NoVehicleState(r.name().into()));
+        let missing =
+            ["no autopilot HEARTBEAT", "local position missing", "attitude stale", "height bad"].map(|s| Why::NoVehicleState(s.into()));
         let refused = [Refusal::NoBearing, Refusal::NoDistance, Refusal::NoPosition, Refusal::NotBelow, Refusal::Absurd].map(Why::Refused);
         let others = [Why::OutOfDomain, Why::NoSite, Why::NotConfirmed, Why::Stale(99_999), Why::SendFailed];
         for w in from_pose.iter().chain(&missing).chain(&refused).chain(&others) {

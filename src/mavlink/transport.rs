@@ -119,7 +119,8 @@ pub fn open(address: &str) -> Result<(Rx, Tx)> {
         }
         "tcpout" => {
             let dest = resolve(address, rest)?;
-            let s = TcpStream::connect_timeout(&dest, CONNECT_TIMEOUT).map_err(|e| link_error(address, &format!("cannot connect to {dest}"), e))?;
+            let s = TcpStream::connect_timeout(&dest, CONNECT_TIMEOUT)
+                .map_err(|e| link_error(address, &format!("cannot connect to {dest}"), e))?;
             s.set_read_timeout(Some(READ_TIMEOUT)).map_err(sock)?;
             s.set_write_timeout(Some(WRITE_TIMEOUT)).map_err(sock)?;
             let _ = s.set_nodelay(true);
@@ -127,7 +128,8 @@ pub fn open(address: &str) -> Result<(Rx, Tx)> {
         }
         "serial" => {
             let (device, baud) = rest.rsplit_once(':').ok_or_else(|| bad_address(address, "expected serial:DEVICE:BAUD"))?;
-            let baud: u32 = baud.parse().ok().filter(|b| *b > 0).ok_or_else(|| bad_address(address, &format!("baud rate '{baud}' is not a number")))?;
+            let baud: u32 =
+                baud.parse().ok().filter(|b| *b > 0).ok_or_else(|| bad_address(address, &format!("baud rate '{baud}' is not a number")))?;
             let port = serialport::new(device, baud)
                 .timeout(READ_TIMEOUT)
                 .open()

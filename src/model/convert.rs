@@ -63,7 +63,11 @@ pub fn convert(ck: &Checkpoint, source: &str, opts: &ConvertOptions) -> Result<M
             1 => Task::Depth,
             3 => Task::Hvo,
             n => {
-                return Err(e(bad("safeuav.task", "--task depth (1 output channel), hvo or hazard (3)".into(), format!("{n} output channels"))))
+                return Err(e(bad(
+                    "safeuav.task",
+                    "--task depth (1 output channel), hvo or hazard (3)".into(),
+                    format!("{n} output channels"),
+                )))
             }
         },
     };
@@ -130,7 +134,8 @@ pub fn convert(ck: &Checkpoint, source: &str, opts: &ConvertOptions) -> Result<M
     extra.insert("safeuav.source_format".into(), format!("{}, {layout}", ck.format));
     extra.insert("safeuav.converter".into(), format!("safeuav convert {}", env!("CARGO_PKG_VERSION")));
     for (k, v) in &opts.metadata {
-        let reserved = super::meta::KEYS.contains(&k.as_str()) || crate::guard::KEYS.contains(&k.as_str()) || k.starts_with("safeuav.guard.");
+        let reserved =
+            super::meta::KEYS.contains(&k.as_str()) || crate::guard::KEYS.contains(&k.as_str()) || k.starts_with("safeuav.guard.");
         if reserved || CONVERTER_KEYS.contains(&k.as_str()) || k.is_empty() {
             return Err(e(bad(
                 k,
@@ -146,7 +151,9 @@ pub fn convert(ck: &Checkpoint, source: &str, opts: &ConvertOptions) -> Result<M
     // A calibrated model file re-converted (another dtype, colour order...) keeps its calibration
     // when its net is the same; a checkpoint has none.
     if let Ok(prior_meta) = super::meta::ModelMeta::from_map(prior) {
-        if (prior_meta.arch, prior_meta.in_channels, prior_meta.out_channels, prior_meta.task) == (meta.arch, meta.in_channels, meta.out_channels, meta.task) {
+        if (prior_meta.arch, prior_meta.in_channels, prior_meta.out_channels, prior_meta.task)
+            == (meta.arch, meta.in_channels, meta.out_channels, meta.task)
+        {
             meta.temperature = prior_meta.temperature;
             meta.guard = prior_meta.guard;
         }

@@ -15,7 +15,9 @@ mod weights;
 pub use crate::numeric::DType;
 pub use convert::{convert, ConvertOptions};
 pub use import::{find_net, read_checkpoint, read_checkpoint_bytes, Checkpoint, Found, Layout, RawTensor, MAX_CHECKPOINT_FILE};
-pub use meta::{temperature, ColorOrder, InputMap, ModelMeta, Normalize, Task, FORMAT_VERSION, HAZARD_CLASSES, MAX_TEMPERATURE, MIN_TEMPERATURE};
+pub use meta::{
+    temperature, ColorOrder, InputMap, ModelMeta, Normalize, Task, FORMAT_VERSION, HAZARD_CLASSES, MAX_TEMPERATURE, MIN_TEMPERATURE,
+};
 pub use weights::{layer_weights, ConvWeights};
 
 use crate::error::{Error, ModelError, Result};

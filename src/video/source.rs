@@ -150,7 +150,9 @@ impl Source {
         };
         let by_name = |name: &str| pipeline.by_name(name);
         match self {
-            Source::File(path) => by_name("suav_src").ok_or_else(|| error(&what, "no filesrc"))?.set_property("location", path.to_string_lossy().as_ref()),
+            Source::File(path) => {
+                by_name("suav_src").ok_or_else(|| error(&what, "no filesrc"))?.set_property("location", path.to_string_lossy().as_ref())
+            }
             Source::Rtsp(url) => {
                 let src = by_name("suav_src").ok_or_else(|| error(&what, "no rtspsrc"))?;
                 src.set_property("location", url.as_str());
@@ -162,7 +164,9 @@ impl Source {
                 src.set_property("port", i32::from(*port));
                 by_name("suav_jitter").ok_or_else(|| error(&what, "no rtpjitterbuffer"))?.set_property("latency", jitter_ms);
             }
-            Source::V4l2(dev) => by_name("suav_src").ok_or_else(|| error(&what, "no v4l2src"))?.set_property("device", dev.to_string_lossy().as_ref()),
+            Source::V4l2(dev) => {
+                by_name("suav_src").ok_or_else(|| error(&what, "no v4l2src"))?.set_property("device", dev.to_string_lossy().as_ref())
+            }
             Source::Pipeline(_) => {}
         }
         let caps = gst::Caps::builder("video/x-raw").field("format", "RGB").field("width", w as i32).field("height", h as i32).build();

@@ -74,7 +74,9 @@ impl CpuSplit {
                 let comm = &stat[open + 1..close];
                 let fields: Vec<&str> = stat[close + 1..].split_whitespace().collect();
                 // After the name: state is field 3 of stat(5), utime 14 and stime 15.
-                let (Some(u), Some(s)) = (fields.get(11).and_then(|v| v.parse::<u64>().ok()), fields.get(12).and_then(|v| v.parse::<u64>().ok())) else {
+                let (Some(u), Some(s)) =
+                    (fields.get(11).and_then(|v| v.parse::<u64>().ok()), fields.get(12).and_then(|v| v.parse::<u64>().ok()))
+                else {
                     continue;
                 };
                 let t = Duration::from_secs_f64((u + s) as f64 / tick);

@@ -49,10 +49,8 @@ impl VideoWriter {
             .map_err(|e| error(&what, format!("cannot build the encoder: {e} (install gstreamer1.0-plugins-good and -ugly)")))?
             .downcast::<gst::Pipeline>()
             .map_err(|_| error(&what, "not a pipeline"))?;
-        let src = pipeline
-            .by_name("suav_src")
-            .and_then(|e| e.downcast::<gst_app::AppSrc>().ok())
-            .ok_or_else(|| error(&what, "no appsrc"))?;
+        let src =
+            pipeline.by_name("suav_src").and_then(|e| e.downcast::<gst_app::AppSrc>().ok()).ok_or_else(|| error(&what, "no appsrc"))?;
         let (num, den) = fps.filter(|f| f.is_finite() && *f > 0.0).map_or((0, 1), |f| ((f * 1000.0).round() as i32, 1000));
         let caps = gst::Caps::builder("video/x-raw")
             .field("format", "RGB")
@@ -64,7 +62,18 @@ impl VideoWriter {
         src.set_max_bytes((h * w * 3 * 4) as u64);
         pipeline.by_name("suav_sink").ok_or_else(|| error(&what, "no filesink"))?.set_property("location", tmp.to_string_lossy().as_ref());
         let bus = pipeline.bus().ok_or_else(|| error(&what, "no bus"))?;
-        let writer = VideoWriter { pipeline, src, bus, path: path.to_path_buf(), tmp, size: (h, w), first: None, last: None, frames: 0, done: false };
+        let writer = VideoWriter {
+            pipeline,
+            src,
+            bus,
+            path: path.to_path_buf(),
+            tmp,
+            size: (h, w),
+            first: None,
+            last: None,
+            frames: 0,
+            done: false,
+        };
         if writer.pipeline.set_state(gst::State::Playing).is_err() {
             return Err(writer.bus_error().unwrap_or_else(|| error(&what, "the encoder did not start")));
         }
@@ -100,7 +109,9 @@ impl VideoWriter {
         self.last = Some(t);
         let mut buffer = gst::Buffer::from_mut_slice(rgb);
         buffer.get_mut().expect("a new buffer").set_pts(gst::ClockTime::from_nseconds(t.as_nanos() as u64));
-        self.src.push_buffer(buffer).map_err(|e| self.bus_error().unwrap_or_else(|| error(&self.path.display().to_string(), format!("cannot encode: {e}"))))?;
+        self.src
+            .push_buffer(buffer)
+            .map_err(|e| self.bus_error().unwrap_or_else(|| error(&self.path.display().to_string(), format!("cannot encode: {e}"))))?;
         self.frames += 1;
         Ok(())
     }
@@ -126,7 +137,9 @@ impl VideoWriter {
     fn bus_error(&self) -> Option<Error> {
         let msg = self.bus.pop_filtered(&[gst::MessageType::Error])?;
         match msg.view() {
-            gst::MessageView::Error(e) => Some(error(&self.path.display().to_string(), format!("cannot encode: {} ({})", e.error(), e.debug().unwrap_or_default()))),
+            gst::MessageView::Error(e) => {
+                Some(error(&self.path.display().to_string(), format!("cannot encode: {} ({})", e.error(), e.debug().unwrap_or_default())))
+            }
             _ => None,
         }
     }
