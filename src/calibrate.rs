@@ -71,6 +71,9 @@ impl Samples {
 pub struct Pass {
     /// One feature vector per frame.
     pub features: Vec<Vec<f32>>,
+    /// Where each folder's frames end in `features` (a folder is a world or split: the guard's
+    /// threshold holds each to the refusal share, so a small world is not hidden by a big one).
+    pub folders: Vec<usize>,
     /// Sampled pixels (class models).
     pub samples: Samples,
 }
@@ -78,6 +81,9 @@ pub struct Pass {
 impl Pass {
     /// Adds another folder's frames and pixels (the same model, so the same classes).
     pub fn append(&mut self, mut other: Pass) {
+        let start = self.features.len();
+        let ends = if other.folders.is_empty() { vec![other.features.len()] } else { other.folders.clone() };
+        self.folders.extend(ends.iter().map(|e| start + e));
         self.features.append(&mut other.features);
         self.samples.logits.append(&mut other.samples.logits);
         self.samples.truth.append(&mut other.samples.truth);
@@ -110,7 +116,7 @@ pub fn gather(model: &Model, dir: &Path, config: &EngineConfig, limit: usize, sa
     let mut engine = Engine::new(&bare, &config)?;
     let c = engine.output_shape().2;
     let mut out = vec![0f32; h * w * c];
-    let mut pass = Pass { features: Vec::new(), samples: Samples { classes: c, ..Default::default() } };
+    let mut pass = Pass { features: Vec::new(), folders: Vec::new(), samples: Samples { classes: c, ..Default::default() } };
     let task = model.meta.task;
     for name in frames.iter().take(limit) {
         let rgb = crate::eval::read_rgb(&dir.join("rgb").join(format!("{name}.png")), (h, w))?;
@@ -130,7 +136,35 @@ pub fn gather(model: &Model, dir: &Path, config: &EngineConfig, limit: usize, sa
         }
         progress();
     }
+    pass.folders.push(pass.features.len());
     Ok(pass)
+}
+
+/// Each validation folder refuses at most `refuse` of its frames: the largest of the folders' own
+/// thresholds (pooled, the refusals allowed could all fall on one world, and the other would be
+/// refused more often than asked).
+fn folder_threshold(guard: &Guard, val: &Pass, refuse: f64) -> f32 {
+    let mut start = 0;
+    let mut t = f32::MIN_POSITIVE;
+    for &end in &val.folders {
+        if end > start && end <= val.features.len() {
+            t = t.max(guard.threshold_refusing(&val.features[start..end], refuse));
+        }
+        start = end;
+    }
+    t
+}
+
+/// The share of each validation folder's frames the guard refuses.
+fn refused_per_folder(guard: &Guard, val: &Pass) -> Vec<f64> {
+    let mut start = 0;
+    let mut shares = Vec::new();
+    for &end in &val.folders {
+        let part = &val.features[start.min(end)..end.min(val.features.len())];
+        shares.push(part.iter().filter(|f| !guard.judge(f).in_domain).count() as f64 / part.len().max(1) as f64);
+        start = end;
+    }
+    shares
 }
 
 /// The calibrated copy of `model`: temperature (class models) and guard, with provenance.
@@ -143,6 +177,8 @@ pub struct Calibrated {
     pub nll: Option<(f64, f64)>,
     /// Share of validation frames the guard refuses.
     pub refused: f64,
+    /// The same per validation folder (each at most the share asked).
+    pub refused_per_folder: Vec<f64>,
 }
 
 /// Fits the guard on `fit` and its threshold (and the temperature) on `val`.
@@ -156,6 +192,8 @@ pub fn calibrate(model: &Model, fit: &Pass, val: &Pass, refuse: f64, provenance:
     let d = fit.features.first().map_or(1, Vec::len) as f64;
     let shrink = (d / (d + fit.features.len() as f64)).clamp(0.05, 1.0);
     let mut guard = Guard::fit(&fit.features, &val.features, shrink, refuse, String::new())?;
+    guard.threshold = guard.threshold.max(folder_threshold(&guard, val, refuse));
+    let per_folder = refused_per_folder(&guard, val);
     let refused = val.features.iter().filter(|f| !guard.judge(f).in_domain).count() as f64 / val.features.len() as f64;
     let mut out = model.clone();
     let (temperature, nll) = if model.meta.task.is_classes() {
@@ -169,6 +207,7 @@ pub fn calibrate(model: &Model, fit: &Pass, val: &Pass, refuse: f64, provenance:
     prov["shrinkage"] = serde_json::json!(shrink);
     prov["val_frames"] = serde_json::json!(val.features.len());
     prov["val_refused"] = serde_json::json!(refused);
+    prov["val_refused_per_folder"] = serde_json::json!(per_folder);
     if let (Some(t), Some((a, b))) = (temperature, nll) {
         prov["temperature"] = serde_json::json!(t);
         prov["val_nll_before"] = serde_json::json!(a);
@@ -177,5 +216,30 @@ pub fn calibrate(model: &Model, fit: &Pass, val: &Pass, refuse: f64, provenance:
     guard.fit = prov.to_string();
     out.meta.temperature = temperature;
     out.meta.guard = Some(guard);
-    Ok(Calibrated { model: out, temperature, nll, refused })
+    Ok(Calibrated { model: out, temperature, nll, refused, refused_per_folder: per_folder })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A small world among a big one: pooled, the 1 % of refusals allowed all fall on the small
+    /// world's frames (here a tenth of it); per folder, neither refuses more than asked.
+    #[test]
+    fn each_validation_folder_refuses_at_most_the_share_asked() {
+        let frame = |x: f32, y: f32| vec![x, y];
+        let fit: Vec<Vec<f32>> = (0..400).map(|i| frame((i % 20) as f32 / 10.0 - 1.0, (i / 20) as f32 / 10.0 - 1.0)).collect();
+        let mut val = Pass::default();
+        let big: Vec<Vec<f32>> = (0..1000).map(|i| frame(((i % 7) as f32 - 3.0) * 0.1, ((i % 5) as f32 - 2.0) * 0.1)).collect();
+        let small: Vec<Vec<f32>> = (0..50).map(|i| frame(1.5 + (i % 5) as f32 * 0.1, 1.5)).collect();
+        val.append(Pass { features: big, ..Default::default() });
+        val.append(Pass { features: small, ..Default::default() });
+        assert_eq!(val.folders, vec![1000, 1050]);
+        let mut guard = Guard::fit(&fit, &val.features, 0.0, 0.01, "{}".into()).unwrap();
+        let pooled = refused_per_folder(&guard, &val);
+        assert!(pooled[1] > 0.1, "pooled threshold: {pooled:?}");
+        guard.threshold = guard.threshold.max(folder_threshold(&guard, &val, 0.01));
+        let shares = refused_per_folder(&guard, &val);
+        assert!(shares.iter().all(|&s| s <= 0.01), "{shares:?}");
+    }
 }

@@ -239,6 +239,7 @@ impl HostNet {
 }
 
 /// What one run reads.
+#[derive(Clone, Copy)]
 pub enum Input<'a> {
     /// `[batch, H, W, Cin]` f32, already normalised.
     F32(&'a [f32]),
@@ -275,6 +276,8 @@ struct GuardState {
     /// `[batch, dim]`.
     features: Vec<f32>,
     domain: Vec<crate::guard::Domain>,
+    /// Each image's grey-level spread ([`crate::guard::contrast_rgb8`]), measured on the input.
+    contrast: Vec<f32>,
     /// Whether `features` hold the last run's (false after a failed run).
     fresh: bool,
 }
@@ -311,6 +314,7 @@ impl Engine {
             Some(GuardState {
                 features: crate::alloc::zeroed(c.batch * dim, "the guard's features")?,
                 domain: vec![crate::guard::Domain::default(); c.batch],
+                contrast: vec![0.0; c.batch],
                 taps,
                 guard: model.meta.guard.clone(),
                 fresh: false,
@@ -403,7 +407,7 @@ impl Engine {
                 }
             }
             if let Some(fitted) = &g.guard {
-                g.domain[image] = fitted.judge(out);
+                g.domain[image] = fitted.judge_frame(out, g.contrast[image]);
             }
         }
         g.fresh = true;
@@ -548,6 +552,9 @@ impl Engine {
             g.fresh = false;
         }
         let result = self.infer_unpoisoned(input, &mut output);
+        if result.is_ok() {
+            self.measure_contrast(input);
+        }
         if matches!(&result, Err(e) if e.poisons()) {
             output.poison();
         }
@@ -555,6 +562,25 @@ impl Engine {
             self.judge();
         }
         result
+    }
+
+    /// Each image's grey-level spread, for the guard's featureless test (a pass over the input,
+    /// about 0.1 ms at 240x320; only with a fitted guard).
+    fn measure_contrast(&mut self, input: Input<'_>) {
+        let Some(g) = self.guard.as_mut().filter(|g| g.guard.is_some()) else { return };
+        let c = self.plan.config;
+        let colour = if self.meta.inputs.first() == Some(&crate::model::InputMap::Gray) { 1 } else { 3 };
+        for (image, v) in g.contrast.iter_mut().enumerate() {
+            *v = match input {
+                Input::Rgb8 { data, row_stride } => {
+                    crate::guard::contrast_rgb8(&data[image * c.height * row_stride..], c.height, c.width, row_stride)
+                }
+                Input::F32(x) => {
+                    let len = c.height * c.width * c.in_channels;
+                    crate::guard::contrast_f32(&x[image * len..(image + 1) * len], c.in_channels, colour)
+                }
+            };
+        }
     }
 
     fn infer_unpoisoned(&mut self, input: Input<'_>, output: &mut Output<'_>) -> Result<()> {

@@ -147,8 +147,52 @@ pub struct Domain {
     pub score: f32,
     /// Above this the frame is out of the domain.
     pub threshold: f32,
-    /// `score <= threshold` (false when the score is not finite).
+    /// `score <= threshold` (false when the score is not finite) and the frame not featureless.
     pub in_domain: bool,
+    /// The frame's grey levels vary by less than [`MIN_CONTRAST`]: a lens cap, a dead sensor, a
+    /// flat card, fog or glare that hides the scene. Nothing in it can be judged, whatever the score.
+    pub featureless: bool,
+}
+
+/// Least standard deviation of a frame's grey level (0-255, the mean of its colour channels over
+/// its pixels) for the frame to show a scene. Measured: no frame of world v1 or v2's validation and
+/// test splits (1,000) is below 3.1; a flat grey card, a black or white frame are at 0, and the
+/// Mahalanobis score alone let a grey card through (21.5 against 21.97; `docs/BENCHMARKS.md`).
+pub const MIN_CONTRAST: f32 = 1.0;
+
+/// The standard deviation of one RGB8 frame's grey level (mean of R, G, B), 0-255.
+pub fn contrast_rgb8(rgb: &[u8], height: usize, width: usize, row_stride: usize) -> f32 {
+    let (mut sum, mut squares) = (0f64, 0f64);
+    for y in 0..height {
+        for px in rgb[y * row_stride..][..width * 3].chunks_exact(3) {
+            let v = (px[0] as u32 + px[1] as u32 + px[2] as u32) as f64 / 3.0;
+            sum += v;
+            squares += v * v;
+        }
+    }
+    std_of(sum, squares, (height * width) as f64) as f32
+}
+
+/// The same for one normalised f32 image `[H, W, channels]` whose first `colour` channels are
+/// the frame's colours in \[0, 1\] (both normalisations of a model's input), 0-255.
+pub fn contrast_f32(x: &[f32], channels: usize, colour: usize) -> f32 {
+    let (mut sum, mut squares) = (0f64, 0f64);
+    let n = x.len() / channels.max(1);
+    for px in x.chunks_exact(channels.max(1)) {
+        let v = px[..colour.min(channels)].iter().map(|&c| c as f64).sum::<f64>() / colour.max(1) as f64 * 255.0;
+        sum += v;
+        squares += v * v;
+    }
+    // NaN (a non-finite input) stays NaN: not featureless by this test; the score says infinite.
+    std_of(sum, squares, n as f64) as f32
+}
+
+fn std_of(sum: f64, squares: f64, n: f64) -> f64 {
+    if n <= 0.0 {
+        return 0.0;
+    }
+    let mean = sum / n;
+    (squares / n - mean * mean).max(0.0).sqrt()
 }
 
 /// The fitted guard: a Gaussian over the features, and the threshold.
@@ -289,7 +333,27 @@ impl Guard {
     /// The verdict on one image's features.
     pub fn judge(&self, features: &[f32]) -> Domain {
         let score = self.distance(features);
-        Domain { score, threshold: self.threshold, in_domain: score.is_finite() && score <= self.threshold }
+        Domain { score, threshold: self.threshold, in_domain: score.is_finite() && score <= self.threshold, featureless: false }
+    }
+
+    /// The verdict on one image's features and its contrast ([`contrast_rgb8`]).
+    pub fn judge_frame(&self, features: &[f32], contrast: f32) -> Domain {
+        let mut d = self.judge(features);
+        d.featureless = contrast < MIN_CONTRAST;
+        d.in_domain &= !d.featureless;
+        d
+    }
+
+    /// The smallest threshold refusing at most a share `refuse` of `val` (infinite when a frame
+    /// there has non-finite features and would have to be kept).
+    pub fn threshold_refusing(&self, val: &[Vec<f32>], refuse: f64) -> f32 {
+        let mut scores: Vec<f32> = val.iter().map(|f| self.distance(f)).collect();
+        if scores.is_empty() {
+            return f32::MIN_POSITIVE;
+        }
+        scores.sort_by(f32::total_cmp);
+        let keep = ((1.0 - refuse) * scores.len() as f64).ceil() as usize;
+        scores[keep.clamp(1, scores.len()) - 1].max(f32::MIN_POSITIVE)
     }
 
     /// Fits the Gaussian on `fit` (one feature vector per frame), shrinking the covariance towards
@@ -340,11 +404,7 @@ impl Guard {
             threshold: 1.0,
             fit: provenance,
         };
-        let mut scores: Vec<f32> = val.iter().map(|f| guard.distance(f)).collect();
-        scores.sort_by(f32::total_cmp);
-        // The smallest threshold refusing at most `refuse` of them.
-        let keep = ((1.0 - refuse) * scores.len() as f64).ceil() as usize;
-        guard.threshold = scores[keep.clamp(1, scores.len()) - 1].max(f32::MIN_POSITIVE);
+        guard.threshold = guard.threshold_refusing(val, refuse);
         if !guard.threshold.is_finite() {
             return Err(Error::InvalidArgument("guard fit: a validation frame's features are not finite".into()));
         }

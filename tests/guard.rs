@@ -186,20 +186,46 @@ fn the_shipped_hvo_model_refuses_pictures_that_are_not_aerial() {
 /// Index of the flat grey card in [`not_aerial`].
 const GREY: usize = 2;
 
-/// The flat grey card: the world-v2 model's guard accepts it (score 21.5 against 22.0; its
-/// training frames include haze, fog and overcast scenes of little texture) and `land` then offers
-/// sites on it. Kept as a failing case, visible in every run's summary, until a guard or a world
-/// that refuses it exists (issue 25 stays open on it).
+/// The flat grey card: the world-v2 model's Mahalanobis score accepts it (21.5 against 22.0: its
+/// training frames include haze, fog and overcast scenes of little texture), so the guard also
+/// refuses a frame whose grey level barely varies (`guard::MIN_CONTRAST`): grey, black, white, a
+/// card with sensor noise of +-1 grey level. A frame of faint but real texture is not featureless.
 #[test]
-#[ignore = "open finding (issue 25): the shipped world-v2 HVO guard accepts a flat grey card (score 21.5, threshold 22.0)"]
 fn the_shipped_hvo_model_refuses_a_flat_grey_card() {
     let model = Model::load(root().join("weights/small-hvo.safetensors")).unwrap();
     let (h, w) = (240, 320);
     let mut e = Engine::new(&model, &EngineConfig { height: h, width: w, backend: Backend::Cpu, ..Default::default() }).unwrap();
     let mut out = vec![0.0; h * w * 3];
-    e.run_rgb8(&not_aerial((h, w))[GREY], w * 3, &mut out).unwrap();
-    let d = e.domain().unwrap()[0];
-    assert!(!d.in_domain, "a flat grey card accepted: score {} threshold {}", d.score, d.threshold);
+    let noisy: Vec<u8> = (0..h * w * 3).map(|i| 128 + (i * 7 % 3) as u8).collect();
+    let cards = [not_aerial((h, w))[GREY].clone(), vec![0; h * w * 3], vec![255; h * w * 3], noisy];
+    for (k, card) in cards.iter().enumerate() {
+        e.run_rgb8(card, w * 3, &mut out).unwrap();
+        let d = e.domain().unwrap()[0];
+        assert!(!d.in_domain && d.featureless, "flat card {k} accepted: {d:?}");
+    }
+    // Faint texture (a soft gradient of 8 grey levels and fine stripes of 4): judged by its score.
+    let faint: Vec<u8> = (0..h * w).flat_map(|i| [120 + (i % w * 8 / w) as u8 + (i / w % 2 * 4) as u8; 3]).collect();
+    e.run_rgb8(&faint, w * 3, &mut out).unwrap();
+    assert!(!e.domain().unwrap()[0].featureless, "{:?}", safeuav::guard::contrast_rgb8(&faint, h, w, w * 3));
+}
+
+/// The contrast measure itself: 0 for a flat frame, the grey level's standard deviation otherwise,
+/// over the frame's own rows (a row stride with padding bytes that differ changes nothing).
+#[test]
+fn contrast_is_the_grey_levels_spread() {
+    use safeuav::guard::{contrast_f32, contrast_rgb8};
+    let (h, w, stride) = (4, 4, 16);
+    let mut rgb = vec![200u8; h * stride];
+    for y in 0..h {
+        for x in 0..w {
+            let v = if (x + y) % 2 == 0 { 100 } else { 110 };
+            rgb[y * stride + x * 3..][..3].copy_from_slice(&[v; 3]);
+        }
+    }
+    assert!((contrast_rgb8(&rgb, h, w, stride) - 5.0).abs() < 1e-4);
+    assert_eq!(contrast_rgb8(&vec![77; h * w * 3], h, w, w * 3), 0.0);
+    let x: Vec<f32> = (0..h * w).flat_map(|i| if i % 2 == 0 { [0.0, 0.0, 0.0, 9.0] } else { [1.0, 1.0, 1.0, -9.0] }).collect();
+    assert!((contrast_f32(&x, 4, 3) - 127.5).abs() < 1e-3, "depth channel left out");
 }
 
 /// The GPU's pooled sums and softmax against the CPU's: the same features (f32 sums against f64)

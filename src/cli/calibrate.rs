@@ -11,7 +11,7 @@ pub struct Args {
     #[arg(long)]
     model: PathBuf,
     /// The validation splits (one or more folders): the temperature is fitted on them, and the
-    /// guard's threshold set so that --refuse of their frames are refused. Give every world the
+    /// guard's threshold set so that at most --refuse of each folder's frames are refused. Give every world the
     /// model was trained on: a guard fitted on one refuses the others.
     #[arg(long, num_args = 1.., required = true)]
     data: Vec<PathBuf>,
@@ -22,7 +22,7 @@ pub struct Args {
     /// Most frames read from each --fit folder.
     #[arg(long, default_value_t = 2000)]
     max_fit: usize,
-    /// Share of validation frames the guard may refuse.
+    /// Share of each validation folder's frames the guard may refuse.
     #[arg(long, default_value_t = 0.01)]
     refuse: f64,
     /// The calibrated model file to write (never the input).
@@ -65,6 +65,7 @@ pub fn run(a: Args) -> Result<()> {
             let second = pass.features.split_off(pass.features.len() / 2);
             fit.features.append(&mut pass.features);
             pass.features = second;
+            pass.folders = vec![pass.features.len()];
         }
         val.append(pass);
     }
@@ -94,6 +95,9 @@ pub fn run(a: Args) -> Result<()> {
         100.0 * c.refused,
         val.features.len()
     )?;
+    for (dir, r) in a.data.iter().zip(&c.refused_per_folder) {
+        out!("  {:.1} % of {}", 100.0 * r, dir.display())?;
+    }
     note!("wrote {}", a.out.display());
     Ok(())
 }

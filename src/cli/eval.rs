@@ -45,6 +45,10 @@ pub struct Args {
     /// pixels out, as in `land --hazard-model`.
     #[arg(long)]
     hazard_model: Option<PathBuf>,
+    /// For --landing with --hazard-model: the largest P(no-land) of a safe pixel, as in
+    /// `land --max-no-land` [default: the lander's, 0.5].
+    #[arg(long)]
+    max_no_land: Option<f32>,
     /// For --landing on world v2 data: count a site unsafe when its disc reaches water (with
     /// --unsafe-classes, any of those semantic classes), although HVO calls water H.
     #[arg(long)]
@@ -82,6 +86,7 @@ pub fn run(a: Args) -> Result<()> {
             ("--min-radius-px", a.min_radius_px.is_some()),
             ("--max-pixel-slope", a.max_pixel_slope.is_some()),
             ("--hazard-model", a.hazard_model.is_some()),
+            ("--max-no-land", a.max_no_land.is_some()),
             ("--semantic", a.semantic),
         ];
         if let Some((flag, _)) = given.iter().find(|(_, g)| *g) {
@@ -135,12 +140,16 @@ pub fn run(a: Args) -> Result<()> {
         out!("  all        AUROC {:.4}", r.auroc)?;
         serde_json::to_value(&r)
     } else if a.landing {
+        if a.max_no_land.is_some() && a.hazard_model.is_none() {
+            return Err(Error::InvalidArgument("--max-no-land thresholds a hazard model's map: give --hazard-model too".into()));
+        }
         let d = safeuav::landing::LandingParams::default();
         let params = safeuav::landing::LandingParams {
             radius_m: a.radius_m.unwrap_or(d.radius_m),
             flat_ground_margin: a.flat_ground_margin.unwrap_or(d.flat_ground_margin),
             min_radius_px: a.min_radius_px.unwrap_or(d.min_radius_px),
             max_pixel_slope_deg: a.max_pixel_slope.unwrap_or(d.max_pixel_slope_deg),
+            max_no_land: a.max_no_land.unwrap_or(d.max_no_land),
             ..d
         };
         let depth_model = a.depth_model.as_deref().map(Model::load).transpose()?;

@@ -150,6 +150,7 @@ pub fn run(a: Args) -> Result<()> {
                 "in_domain": domain.map(|d| d.in_domain),
                 "domain_score": domain.map(|d| d.score),
                 "domain_threshold": domain.map(|d| d.threshold),
+                "featureless": domain.map(|d| d.featureless),
                 "ms": (times[times.len() - 1] * 1e6).round() / 1e3,
                 "outputs": files,
             });

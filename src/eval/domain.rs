@@ -83,7 +83,7 @@ pub fn evaluate(
     let mut refused = 0;
     for name in &frames {
         let d = score(&super::read_rgb(&data.join("rgb").join(format!("{name}.png")), (h, w))?)?;
-        inside.push(d.score);
+        inside.push(effective(&d));
         refused += usize::from(!d.in_domain);
         progress();
     }
@@ -97,7 +97,7 @@ pub fn evaluate(
             for f in &files {
                 // Pictures of any size are resized to the net's, as `infer` and `land` do.
                 let d = score(&crate::images::load(f, h, w)?.rgb)?;
-                scores.push(d.score);
+                scores.push(effective(&d));
                 out_refused += usize::from(!d.in_domain);
                 progress();
             }
@@ -121,5 +121,14 @@ mod tests {
         assert_eq!(super::auroc(&[1.0, 2.0], &[3.0, 4.0]), 1.0);
         assert_eq!(super::auroc(&[3.0, 4.0], &[1.0, 2.0]), 0.0);
         assert_eq!(super::auroc(&[1.0, 3.0], &[2.0, 3.0]), (1.0 + 1.5) / 4.0);
+    }
+}
+
+/// The score a frame ranks by: a featureless frame is refused whatever its distance, as far as can be.
+fn effective(d: &crate::guard::Domain) -> f32 {
+    if d.featureless {
+        f32::INFINITY
+    } else {
+        d.score
     }
 }

@@ -97,6 +97,7 @@ pub(super) fn run(a: &Args, mut runner: Runner, model: &Model, device: &str) -> 
                 "in_domain": domain.map(|d| d.in_domain),
                 "domain_score": domain.map(|d| d.score),
                 "domain_threshold": domain.map(|d| d.threshold),
+                "featureless": domain.map(|d| d.featureless),
                 "ms": (ms * 1e3).round() / 1e3,
                 "outputs": files,
             });
