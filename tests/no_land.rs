@@ -53,6 +53,31 @@ fn a_pond_in_a_lawn_holds_no_site() {
     assert!(s.sites.is_empty());
 }
 
+/// A site's confidence is P(every pixel of its disc is H and landable): a no-land map under the
+/// threshold everywhere (0.3: "maybe water") lowers it, one frame or fused, never raises it; a map
+/// of 0 leaves it as without a map.
+#[test]
+fn doubt_about_no_land_lowers_a_sites_confidence() {
+    let params = LandingParams { radius_px: 6.0, top: 1, ..Default::default() };
+    let probs = lawn();
+    let mut lander = Lander::new(H, W, params.clone()).unwrap();
+    let first = |s: &safeuav::landing::Sites| s.sites.first().map(|s| (s.x, s.y, s.confidence)).unwrap();
+    let plain = first(lander.extract(&probs, None, &Camera::default()).unwrap());
+    let zero = vec![0.0; H * W];
+    let none = first(lander.extract_with(&Maps { probs: &probs, depth: None, no_land: Some(&zero) }, &Camera::default()).unwrap());
+    assert_eq!(plain, none);
+    let doubt = vec![0.3; H * W];
+    let low = first(lander.extract_with(&Maps { probs: &probs, depth: None, no_land: Some(&doubt) }, &Camera::default()).unwrap());
+    assert!(low.2 < plain.2 * 0.7 + 1e-6, "confidence {} with P(no-land) 0.3 against {} without", low.2, plain.2);
+    let mut t = LandingTracker::new(H, W, params, TrackerParams::default()).unwrap();
+    let mut last = 1.0;
+    for _ in 0..4 {
+        let s = t.update_with(&Maps { probs: &probs, depth: None, no_land: Some(&doubt) }, &Camera::default(), Motion::Unknown, None).unwrap();
+        last = s.sites[0].confidence;
+    }
+    assert!(last < plain.2 * 0.7 + 1e-6, "fused confidence {last} against {} without doubt", plain.2);
+}
+
 #[test]
 fn fused_no_land_holds_when_one_frame_misses_the_water() {
     let params = LandingParams { radius_px: 6.0, top: 8, ..Default::default() };

@@ -171,6 +171,16 @@ pub(crate) fn with_no_land(ev: u8, is_v: bool, nl: f32, max: f32) -> (u8, bool) 
     (ev, is_v)
 }
 
+/// P(landable) of a no-land value: `1 - P(no-land)`, 0 when it is not finite (nothing known).
+#[inline]
+pub(crate) fn landable(nl: f32) -> f32 {
+    if nl.is_finite() {
+        1.0 - nl.clamp(0.0, 1.0)
+    } else {
+        0.0
+    }
+}
+
 /// This frame's evidence at one pixel of probabilities `p` (H, V, O): `(cause, is V)`.
 #[inline]
 pub(crate) fn evidence_of(p: &[f32], min_p_h: f32) -> (u8, bool) {
@@ -311,8 +321,9 @@ impl Lander {
             }
             (self.evidence[i], self.is_v[i]) = (ev, v);
             self.p_h[i] = if ev == cause::UNKNOWN { 0.0 } else { p[0] };
+            // What the confidence multiplies: P(H and landable) = P(H) (1 - P(no-land)).
+            self.p_now[i] = self.p_h[i] * maps.no_land.map_or(1.0, |nl| landable(nl[i]));
         }
-        self.p_now.copy_from_slice(&self.p_h);
         self.run(maps.depth, camera)
     }
 
@@ -1006,7 +1017,8 @@ impl Lander {
         }
         site.mean_p_h = if count > 0 { (sum / count as f64) as f32 } else { self.p_h[y * w + x] };
         site.min_p_h = if count > 0 { least } else { self.p_h[y * w + x] };
-        // P(every pixel of the disc is truly H), from this frame's calibrated probabilities: the
+        // P(every pixel of the disc is truly H, and landable where a no-land map is given), from
+        // this frame's calibrated probabilities: the
         // cells are taken as independent and each as safe as its least pixel (pixels closer than
         // a cell are too correlated for a product over pixels, which would be far too low).
         let product = cells.iter().filter(|c| c.is_finite()).fold(1.0f64, |p, &c| p * c.clamp(0.0, 1.0) as f64);

@@ -2,7 +2,7 @@
 //! ego-motion, reset when the view changes), and site tracks with a confirmation count and
 //! hysteresis. All buffers are made by [`LandingTracker::new`].
 
-use super::extract::{cause, evidence_of, with_no_land, Lander, Maps};
+use super::extract::{cause, evidence_of, landable, with_no_land, Lander, Maps};
 use super::geometry::{apply, ground_homography, inverse, M3};
 use super::{Camera, FrameStatus, LandingParams, Sites};
 use crate::cpu::threads::RowSlice;
@@ -286,6 +286,11 @@ impl LandingTracker {
                         None => fused_nl,
                     };
                     (*e, *v) = with_no_land(*e, *v, value, max_nl);
+                    // The confidence's P(H and landable): this frame's no-land value, as the
+                    // single-frame lander takes it (the fusion rules out; it does not vouch).
+                    if let Some(c) = now_nl {
+                        *n *= landable(c);
+                    }
                 }
             });
         }
