@@ -1,10 +1,13 @@
 //! Calibration of a model on a validation split (`safeuav calibrate`): the softmax temperature
 //! that makes its class probabilities honest, and the out-of-domain guard's statistics.
 //!
-//! Temperature: the T minimising the mean negative log-likelihood of the true class over the
-//! labelled pixels of the validation frames (a sample of them: every `PIXEL_STEP`-th row and
-//! column), found by golden-section search over log T in [`MIN_TEMPERATURE`, `MAX_TEMPERATURE`]
-//! (the NLL is convex in 1/T). Guard: a Gaussian over the pooled features of the fitting frames
+//! Temperature: by default the T minimising the expected calibration error (15 bins, top label:
+//! the figure `eval` reports and the target) over the labelled pixels of the validation
+//! frames (a sample of them: every `PIXEL_STEP`-th row and column), found on a log grid over
+//! [`MIN_TEMPERATURE`, `MAX_TEMPERATURE`] then refined (the ECE is not smooth in T); or the T
+//! minimising their mean negative log-likelihood, by golden-section search over log T (the NLL is
+//! convex in 1/T). Measured on the shipped world-v2 HVO model: the NLL's T (0.769) left ECE 0.019
+//! on v2-val and 0.018 on v1-val, the ECE's (0.72) 0.014 and 0.011. Guard: a Gaussian over the pooled features of the fitting frames
 //! and a threshold refusing the asked share of the validation frames ([`crate::guard::Guard::fit`]).
 
 use crate::engine::{softmax_at, Engine, EngineConfig, Output};
@@ -15,6 +18,27 @@ use std::path::Path;
 
 /// Every this many rows and columns a pixel enters the temperature fit.
 pub const PIXEL_STEP: usize = 4;
+
+/// What the temperature minimises.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Objective {
+    /// The expected calibration error (15 bins, top label).
+    #[default]
+    Ece,
+    /// The mean negative log-likelihood of the true class.
+    Nll,
+}
+
+impl std::str::FromStr for Objective {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Objective> {
+        match s {
+            "ece" => Ok(Objective::Ece),
+            "nll" => Ok(Objective::Nll),
+            _ => Err(Error::InvalidArgument(format!("the temperature's objective must be ece or nll, found '{s}'"))),
+        }
+    }
+}
 
 /// Logits of sampled pixels and their true classes, for the temperature.
 #[derive(Default)]
@@ -39,6 +63,44 @@ impl Samples {
             total -= (p[t as usize].max(1e-12) as f64).ln();
         }
         total / self.truth.len().max(1) as f64
+    }
+
+    /// Expected calibration error (15 bins, top label) at `1 / T = inv`, as `eval` measures it.
+    pub fn ece(&self, inv: f32) -> f64 {
+        let c = self.classes;
+        let mut p = [0f32; 8];
+        let mut r = crate::eval::reliability::Reliability::default();
+        for (l, &t) in self.logits.chunks_exact(c).zip(&self.truth) {
+            p[..c].copy_from_slice(l);
+            softmax_at(&mut p[..c], inv);
+            r.add(&p[..c], t);
+        }
+        r.ece()
+    }
+
+    /// The temperature minimising `objective`.
+    pub fn fit(&self, objective: Objective) -> Result<f32> {
+        match objective {
+            Objective::Nll => self.temperature(),
+            Objective::Ece => self.temperature_by_ece(),
+        }
+    }
+
+    /// The T of least ECE: a grid of 1.5 % steps over log T, then steps of 0.1 % around the best.
+    pub fn temperature_by_ece(&self) -> Result<f32> {
+        if self.truth.is_empty() {
+            return Err(Error::InvalidArgument("calibration: no labelled pixel to fit a temperature on".into()));
+        }
+        let (a, b) = ((MIN_TEMPERATURE as f64).ln(), (MAX_TEMPERATURE as f64).ln());
+        let ece = |lt: f64| self.ece((-lt).exp() as f32);
+        let best = |candidates: &mut dyn Iterator<Item = f64>, start: (f64, f64)| {
+            candidates.map(|lt| (lt, ece(lt))).fold(start, |m, v| if v.1 < m.1 { v } else { m })
+        };
+        // T = 1 (the model as it is) is a candidate: calibration never makes the ECE worse.
+        let n = ((b - a) / 0.015).ceil() as usize;
+        let coarse = best(&mut (0..=n).map(|i| a + (b - a) * i as f64 / n as f64), (0.0, ece(0.0)));
+        let (fine, _) = best(&mut (0..=30).map(|i| (coarse.0 - 0.015 + 0.001 * i as f64).clamp(a, b)), coarse);
+        Ok(fine.exp() as f32)
     }
 
     /// The fitted temperature: golden-section search of the NLL over log T.
@@ -175,6 +237,8 @@ pub struct Calibrated {
     pub temperature: Option<f32>,
     /// NLL of the validation sample before and after.
     pub nll: Option<(f64, f64)>,
+    /// ECE of the validation sample before and after.
+    pub ece: Option<(f64, f64)>,
     /// Share of validation frames the guard refuses.
     pub refused: f64,
     /// The same per validation folder (each at most the share asked).
@@ -182,7 +246,7 @@ pub struct Calibrated {
 }
 
 /// Fits the guard on `fit` and its threshold (and the temperature) on `val`.
-pub fn calibrate(model: &Model, fit: &Pass, val: &Pass, refuse: f64, provenance: serde_json::Value) -> Result<Calibrated> {
+pub fn calibrate(model: &Model, fit: &Pass, val: &Pass, refuse: f64, objective: Objective, provenance: serde_json::Value) -> Result<Calibrated> {
     if !(0.0..0.5).contains(&refuse) {
         return Err(Error::InvalidArgument(format!("calibration: the share refused must be in [0, 0.5), found {refuse}")));
     }
@@ -196,11 +260,12 @@ pub fn calibrate(model: &Model, fit: &Pass, val: &Pass, refuse: f64, provenance:
     let per_folder = refused_per_folder(&guard, val);
     let refused = val.features.iter().filter(|f| !guard.judge(f).in_domain).count() as f64 / val.features.len() as f64;
     let mut out = model.clone();
-    let (temperature, nll) = if model.meta.task.is_classes() {
-        let t = val.samples.temperature()?;
-        (Some(t), Some((val.samples.nll(1.0), val.samples.nll(1.0 / t))))
+    let (temperature, nll, ece) = if model.meta.task.is_classes() {
+        let t = val.samples.fit(objective)?;
+        let s = &val.samples;
+        (Some(t), Some((s.nll(1.0), s.nll(1.0 / t))), Some((s.ece(1.0), s.ece(1.0 / t))))
     } else {
-        (None, None)
+        (None, None, None)
     };
     let mut prov = provenance;
     prov["fit_frames"] = serde_json::json!(fit.features.len());
@@ -208,15 +273,18 @@ pub fn calibrate(model: &Model, fit: &Pass, val: &Pass, refuse: f64, provenance:
     prov["val_frames"] = serde_json::json!(val.features.len());
     prov["val_refused"] = serde_json::json!(refused);
     prov["val_refused_per_folder"] = serde_json::json!(per_folder);
-    if let (Some(t), Some((a, b))) = (temperature, nll) {
+    if let (Some(t), Some((a, b)), Some((c, d))) = (temperature, nll, ece) {
         prov["temperature"] = serde_json::json!(t);
+        prov["temperature_objective"] = serde_json::json!(if objective == Objective::Ece { "ece" } else { "nll" });
         prov["val_nll_before"] = serde_json::json!(a);
         prov["val_nll_after"] = serde_json::json!(b);
+        prov["val_ece_before"] = serde_json::json!(c);
+        prov["val_ece_after"] = serde_json::json!(d);
     }
     guard.fit = prov.to_string();
     out.meta.temperature = temperature;
     out.meta.guard = Some(guard);
-    Ok(Calibrated { model: out, temperature, nll, refused, refused_per_folder: per_folder })
+    Ok(Calibrated { model: out, temperature, nll, ece, refused, refused_per_folder: per_folder })
 }
 
 #[cfg(test)]

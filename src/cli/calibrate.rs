@@ -25,6 +25,10 @@ pub struct Args {
     /// Share of each validation folder's frames the guard may refuse.
     #[arg(long, default_value_t = 0.01)]
     refuse: f64,
+    /// What the temperature minimises over the validation pixels: ece (the expected calibration
+    /// error eval reports) or nll (the mean negative log-likelihood).
+    #[arg(long, default_value = "ece")]
+    temperature_by: safeuav::calibrate::Objective,
     /// The calibrated model file to write (never the input).
     #[arg(short, long)]
     out: PathBuf,
@@ -80,11 +84,14 @@ pub fn run(a: Args) -> Result<()> {
         "fit": if a.fit.is_empty() { serde_json::Value::Null } else { shown(&a.fit).into() },
         "refuse": a.refuse,
     });
-    let c = safeuav::calibrate::calibrate(&model, &fit, &val, a.refuse, provenance)?;
+    let c = safeuav::calibrate::calibrate(&model, &fit, &val, a.refuse, a.temperature_by, provenance)?;
     let dtype = model.dtype();
     c.model.save(&a.out, dtype)?;
-    if let (Some(t), Some((before, after))) = (c.temperature, c.nll) {
-        out!("temperature {t:.4} (validation NLL {before:.4} -> {after:.4} over {} pixels)", val.samples.truth.len())?;
+    if let (Some(t), Some((before, after)), Some((e0, e1))) = (c.temperature, c.nll, c.ece) {
+        out!(
+            "temperature {t:.4} (validation NLL {before:.4} -> {after:.4}, ECE {e0:.4} -> {e1:.4} over {} pixels)",
+            val.samples.truth.len()
+        )?;
     }
     let g = c.model.meta.guard.as_ref().ok_or_else(|| Error::InvalidArgument("calibrate: no guard was fitted".into()))?;
     out!(
