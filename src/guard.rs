@@ -14,7 +14,7 @@
 //! (noise, haze and unrealistic-colour augmentation) let uniform noise and a flat grey card through
 //! on the two deep taps alone. Cost: one pass over the three tensors per image (about 1.5 million
 //! additions at 240x320 for Small, most of them the first conv's 16 channels at full resolution)
-//! and a d x d quadratic form (d = 320 for Small).
+//! and a d x d quadratic form (d = 480 for Small; and the featureless test, one pass over the input).
 
 use crate::error::{Error, ModelError, Result};
 use crate::net::{Arch, Op, Plan};
