@@ -90,18 +90,30 @@ pub fn arch_dim(arch: Arch) -> usize {
 /// Pools one image of a tap: `data` is the image's `[pixels, channels]` values (NHWC, no other
 /// channels); writes `3 * groups` values (the means, the standard deviations, then their
 /// logarithms: `spread`) into `out`.
-/// Sums in f64, so the result does not depend on the order of a backend's partial sums beyond
-/// rounding.
+/// Sums each block of [`POOL_BLOCK`] pixels in f32 per channel (contiguous, so the compiler keeps
+/// them in SIMD registers), then the blocks in f64 per group: within rounding of an f64 sum in any
+/// order, at a fraction of its cost (a serial f64 sum took 9 ms of a 85 ms Small frame on 2 busy
+/// cores, measured by `examples/guard_cost.rs`).
 pub fn pool(data: &[f32], tap: &Tap, out: &mut [f32]) {
-    let (g, per) = (tap.groups, tap.per_group());
-    let pixels = data.len() / tap.channels;
+    let (g, per, c) = (tap.groups, tap.per_group(), tap.channels);
+    let pixels = data.len() / c;
     let mut sums = [0f64; MAX_GROUPS];
     let mut squares = [0f64; MAX_GROUPS];
-    for px in data.chunks_exact(tap.channels) {
-        for (k, chunk) in px.chunks_exact(per).enumerate() {
-            for &v in chunk {
-                sums[k] += v as f64;
-                squares[k] += v as f64 * v as f64;
+    // Channels in slabs of POOL_LANES, pixels in blocks of POOL_BLOCK.
+    for c0 in (0..c).step_by(POOL_LANES) {
+        let lanes = POOL_LANES.min(c - c0);
+        for p0 in (0..pixels).step_by(POOL_BLOCK) {
+            let (mut s, mut q) = ([0f32; POOL_LANES], [0f32; POOL_LANES]);
+            for px in data[p0 * c..(p0 + POOL_BLOCK).min(pixels) * c].chunks_exact(c) {
+                for ((a, b), &v) in s[..lanes].iter_mut().zip(&mut q[..lanes]).zip(&px[c0..c0 + lanes]) {
+                    *a += v;
+                    *b += v * v;
+                }
+            }
+            for l in 0..lanes {
+                let k = (c0 + l) / per;
+                sums[k] += s[l] as f64;
+                squares[k] += q[l] as f64;
             }
         }
     }
@@ -113,6 +125,11 @@ pub fn pool(data: &[f32], tap: &Tap, out: &mut [f32]) {
         (out[g + k], out[2 * g + k]) = (std as f32, spread(std));
     }
 }
+
+/// Pixels summed in f32 before their sum enters the f64 total ([`pool`]).
+const POOL_BLOCK: usize = 64;
+/// Channels summed side by side ([`pool`]).
+const POOL_LANES: usize = 16;
 
 /// A group's standard deviation on a log axis (floored at [`SPREAD_FLOOR`]), beside the linear one.
 /// Deviations are scales spread over orders of magnitude: on the linear axis a flat grey card's
@@ -468,6 +485,31 @@ mod tests {
         assert_eq!(groups_of(3072), 128);
         assert_eq!(groups_of(16), 16);
         assert_eq!((arch_dim(Arch::Small), arch_dim(Arch::Large)), (480, 768));
+    }
+
+    /// The blocked f32 sums agree with a plain f64 sum, for a narrow tap (one channel a group)
+    /// and a wide one (24 channels a group, 3072 channels: Large's bottleneck), pixel counts that
+    /// are and are not a multiple of the block.
+    #[test]
+    fn blocked_pooling_matches_an_f64_sum() {
+        let mut state = 11u64;
+        let mut rnd = move || {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((state >> 40) as f32 / (1u64 << 24) as f32) * 6.0 - 1.0
+        };
+        for (channels, groups, pixels) in [(16, 16, 1000), (3072, 128, 70), (48, 16, 64)] {
+            let tap = Tap { tensor: 0, channels, groups };
+            let data: Vec<f32> = (0..channels * pixels).map(|_| rnd()).collect();
+            let mut out = vec![0f32; 3 * groups];
+            pool(&data, &tap, &mut out);
+            let per = channels / groups;
+            for k in 0..groups {
+                let vals = data.chunks_exact(channels).flat_map(|px| px[k * per..(k + 1) * per].iter().map(|&v| v as f64));
+                let (n, sum, sq) = vals.fold((0.0, 0.0, 0.0), |(n, s, q), v| (n + 1.0, s + v, q + v * v));
+                let (mean, std) = (sum / n, (sq / n - (sum / n).powi(2)).sqrt());
+                assert!((out[k] as f64 - mean).abs() < 1e-5 && (out[groups + k] as f64 - std).abs() < 1e-5, "{channels} ch, group {k}");
+            }
+        }
     }
 
     #[test]
