@@ -1,8 +1,9 @@
 //! Memory the engines may take, and allocation that fails with an error instead of aborting.
 //!
 //! Engines compute what they need from the plan before they allocate anything and compare it with
-//! a limit: [`crate::EngineConfig::memory_limit`], else `SAFEUAV_MEMORY_LIMIT` (bytes, or with a
-//! `K`/`M`/`G` suffix), else the memory the system says is available (`MemAvailable` on Linux).
+//! a limit: [`crate::EngineConfig::memory_limit`] (`SAFEUAV_MEMORY_LIMIT`, bytes or with a
+//! `K`/`M`/`G` suffix, through `EngineConfig::from_env`), else the memory the system says is
+//! available (`MemAvailable` on Linux).
 //! Their buffers are then reserved with `try_reserve`, so an allocation the system refuses is
 //! [`Error::TooLarge`] too, never an abort.
 
@@ -38,22 +39,37 @@ pub fn available() -> Option<u64> {
     kb.checked_mul(1024)
 }
 
-/// The limit an engine is held to: `explicit`, else `SAFEUAV_MEMORY_LIMIT`, else (with
-/// `available_too`, for host memory) what is available; `None` where nothing says (then only the
-/// allocator can refuse).
-pub fn limit(explicit: Option<u64>, available_too: bool) -> Result<Option<Limit>> {
-    if let Some(bytes) = explicit {
-        return Ok(Some(Limit { bytes, source: "the engine's memory limit".into() }));
+/// The limit an engine is held to: `explicit` (with what set it, e.g. `SAFEUAV_MEMORY_LIMIT`
+/// through [`crate::EngineConfig::from_env`]), else (with `available_too`, for host memory) what is
+/// available; `None` where nothing says (then only the allocator can refuse).
+pub fn limit(explicit: Option<MemoryLimit>, available_too: bool) -> Result<Option<Limit>> {
+    if let Some(m) = explicit {
+        let source = if m.from_env { "SAFEUAV_MEMORY_LIMIT" } else { "the engine's memory limit" };
+        return Ok(Some(Limit { bytes: m.bytes, source: source.into() }));
     }
-    match std::env::var("SAFEUAV_MEMORY_LIMIT") {
-        Ok(v) if !v.trim().is_empty() => {
-            let bytes = parse_bytes(&v).ok_or_else(|| {
-                Error::InvalidArgument(format!("SAFEUAV_MEMORY_LIMIT must be a byte count such as 536870912, 512M or 2G; found '{v}'"))
-            })?;
-            Ok(Some(Limit { bytes, source: "SAFEUAV_MEMORY_LIMIT".into() }))
-        }
-        _ => Ok(available().filter(|_| available_too).map(|bytes| Limit { bytes, source: "the memory available (MemAvailable)".into() })),
+    Ok(available().filter(|_| available_too).map(|bytes| Limit { bytes, source: "the memory available (MemAvailable)".into() }))
+}
+
+/// A memory limit given to an engine ([`crate::EngineConfig::memory_limit`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct MemoryLimit {
+    /// Bytes.
+    pub bytes: u64,
+    /// Set from `SAFEUAV_MEMORY_LIMIT` ([`crate::EngineConfig::from_env`]): errors name it.
+    pub from_env: bool,
+}
+
+impl MemoryLimit {
+    /// A limit set by the caller.
+    pub fn bytes(bytes: u64) -> MemoryLimit {
+        MemoryLimit { bytes, from_env: false }
     }
+}
+
+/// `SAFEUAV_MEMORY_LIMIT`'s value as bytes (an error naming the variable when it is not one).
+pub fn limit_from_text(v: &str) -> Result<u64> {
+    parse_bytes(v)
+        .ok_or_else(|| Error::InvalidArgument(format!("SAFEUAV_MEMORY_LIMIT must be a byte count such as 536870912, 512M or 2G; found '{v}'")))
 }
 
 /// `Ok` when `needed` bytes fit `limit`; else [`Error::TooLarge`] naming both.

@@ -8,7 +8,8 @@
 
 use crate::cpu::CpuEngine;
 use crate::error::{Error, Result};
-use crate::fast::{FastEngine, Isa};
+use crate::alloc::MemoryLimit;
+use crate::fast::{FastEngine, Isa, Winograd};
 use crate::frame;
 pub use crate::frame::Output;
 use crate::gpu::{describe, DeviceMemory, GpuEngine, GpuInput};
@@ -17,6 +18,8 @@ use crate::net::Plan;
 use crate::numeric::check_len;
 pub use crate::numeric::Precision;
 use std::str::FromStr;
+
+pub mod env;
 
 /// Where the net runs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
@@ -71,15 +74,23 @@ pub struct EngineConfig {
     pub backend: Backend,
     /// Kernel precision.
     pub precision: Precision,
-    /// GPU adapter by index, name fragment or `cpu` (default: `SAFEUAV_ADAPTER`, else the best).
+    /// GPU adapter by index, name fragment or `cpu` (default: the best;
+    /// [`EngineConfig::from_env`] takes `SAFEUAV_ADAPTER`).
     pub adapter: Option<String>,
     /// Return softmax probabilities instead of logits (HVO models).
     pub softmax: bool,
-    /// Host memory the engine may allocate, in bytes (on a software GPU adapter, its device memory
-    /// too). `None`: `SAFEUAV_MEMORY_LIMIT`, else the memory the system has available.
-    pub memory_limit: Option<u64>,
-    /// GPU conv tile shape (default: `SAFEUAV_TILES`, else [`crate::gpu::Tiles::SOFTWARE`] on a
-    /// software adapter and [`crate::gpu::Tiles::HARDWARE`] on any other).
+    /// Host memory the engine may allocate (on a software GPU adapter, its device memory too).
+    /// `None`: the memory the system has available ([`EngineConfig::from_env`] takes
+    /// `SAFEUAV_MEMORY_LIMIT`).
+    pub memory_limit: Option<MemoryLimit>,
+    /// The fast CPU engine's instruction set (default: the best this CPU runs;
+    /// [`EngineConfig::from_env`] takes `SAFEUAV_CPU_ISA`). One it does not run is an error.
+    pub cpu_isa: Option<Isa>,
+    /// Which 3x3 convs the fast CPU engine runs as Winograd F(2,3) ([`EngineConfig::from_env`]
+    /// takes `SAFEUAV_CPU_WINOGRAD`).
+    pub winograd: Winograd,
+    /// GPU conv tile shape (default: [`crate::gpu::Tiles::SOFTWARE`] on a software adapter and
+    /// [`crate::gpu::Tiles::HARDWARE`] on any other; [`EngineConfig::from_env`] takes `SAFEUAV_TILES`).
     pub tiles: Option<crate::gpu::Tiles>,
     /// Run every GPU conv layer on the workgroup-tiled kernel with this block (exclusive with
     /// `tiles`). Neither: each layer's kernel comes from `tuning`.
@@ -114,6 +125,8 @@ impl Default for EngineConfig {
             softmax: false,
             features: false,
             memory_limit: None,
+            cpu_isa: None,
+            winograd: Winograd::Auto,
             tiles: None,
             block: None,
             matrix: None,
@@ -134,7 +147,7 @@ pub(crate) struct CpuChoice {
 /// takes the fast CPU engine (passing it why) when there is none, or when the best adapter is a
 /// software rasteriser (lavapipe, llvmpipe, SwiftShader: the same CPU cores through a Vulkan
 /// driver, slower than native code on them). An adapter named by the config or by
-/// `SAFEUAV_ADAPTER` is always used, and one that cannot be had is an error, not a silent change
+/// `EngineConfig::from_env` (`SAFEUAV_ADAPTER`) is always used, and one that cannot be had is an error, not a silent change
 /// of device.
 pub(crate) fn on_backend<T>(config: &EngineConfig, gpu: impl FnOnce() -> Result<T>, cpu: impl FnOnce(CpuChoice) -> Result<T>) -> Result<T> {
     let on_cpu = |why: String| CpuChoice { reference: false, why: Some(why) };
@@ -166,17 +179,22 @@ pub(crate) enum HostNet {
 
 impl HostNet {
     /// Checks the memory it needs against the limit, then builds it.
-    pub(crate) fn build(model: &Model, plan: &Plan, reference: bool, extra: u64, memory_limit: Option<u64>) -> Result<HostNet> {
-        let isa = Isa::detect();
-        let needed =
-            extra + if reference { CpuEngine::memory_needed(plan, model.param_count()) } else { FastEngine::memory_needed(plan, isa) };
-        let limit = crate::alloc::limit(memory_limit, true)?;
+    pub(crate) fn build(model: &Model, plan: &Plan, reference: bool, extra: u64, config: &EngineConfig) -> Result<HostNet> {
+        let isa = match config.cpu_isa {
+            None => Isa::detect(),
+            Some(isa) if isa.supported() => isa,
+            Some(isa) => return Err(Error::InvalidArgument(format!("CPU instruction set {}: this CPU does not run it", isa.name()))),
+        };
+        let winograd = config.winograd;
+        let needed = extra
+            + if reference { CpuEngine::memory_needed(plan, model.param_count()) } else { FastEngine::memory_needed(plan, isa, winograd) };
+        let limit = crate::alloc::limit(config.memory_limit, true)?;
         let what = if reference { "the CPU reference engine" } else { "the CPU engine" };
         crate::alloc::check(|| format!("{what} for {}", plan.describe()), needed, &limit)?;
         Ok(if reference {
             HostNet::Reference(CpuEngine::new(model, plan.clone())?)
         } else {
-            HostNet::Fast(FastEngine::from_model(model, plan.clone(), isa)?)
+            HostNet::Fast(FastEngine::from_model(model, plan.clone(), isa, winograd)?)
         })
     }
 
@@ -343,7 +361,7 @@ impl Engine {
             }
             let logits_len = if c.out_channels > 1 { plan.output_len() } else { 0 };
             let extra = 4 * (logits_len + plan.input_len()) as u64;
-            let engine = HostNet::build(model, &plan, choice.reference, extra, config.memory_limit)?;
+            let engine = HostNet::build(model, &plan, choice.reference, extra, config)?;
             let logits = crate::alloc::zeroed(logits_len, "the CPU engine's logits")?;
             let input = crate::alloc::zeroed(plan.input_len(), "the CPU engine's input")?;
             let mut device = engine.describe();

@@ -169,7 +169,8 @@ pub(crate) fn engine_config(config: *const suav_config) -> Result<EngineConfig, 
     // Sizes are checked before any model is read (a bad config fails fast); the channels are the
     // model's and are checked with it.
     crate::net::NetConfig::new(crate::net::Arch::Small, 3, 1).with_size(height, width, batch).validate()?;
-    Ok(EngineConfig { height, width, batch, backend, precision, ..Default::default() })
+    // The environment's settings (SAFEUAV_ADAPTER, SAFEUAV_MEMORY_LIMIT, ...) under the struct's.
+    Ok(EngineConfig { height, width, batch, backend, precision, ..EngineConfig::from_env()? })
 }
 
 /// The shared body of the create entry points: check `out`, load the model, build, hand it over.

@@ -39,7 +39,9 @@ pub struct suav_tuning {
 /// The most a build may spend timing kernels (an hour): a larger budget is a mistake, not a plan.
 const MAX_BUDGET_MS: u32 = 3_600_000;
 
-fn tuning_of(t: *const suav_tuning) -> Result<Tuning, Error> {
+/// The tuning a `suav_tuning` asks for; a null cache_path is `env_cache` (SAFEUAV_TUNING_CACHE),
+/// else the user's cache.
+fn tuning_of(t: *const suav_tuning, env_cache: Option<PathBuf>) -> Result<Tuning, Error> {
     // SAFETY: the caller passes a valid pointer or null (checked).
     let t = unsafe { t.as_ref() }.ok_or_else(|| null("tuning"))?;
     let cache = if t.cache_path.is_null() {
@@ -54,10 +56,12 @@ fn tuning_of(t: *const suav_tuning) -> Result<Tuning, Error> {
         Some(PathBuf::from(s))
     };
     match t.mode {
-        0 => Ok(Tuning::Cached { cache }),
+        0 => Ok(Tuning::Cached { cache: cache.or(env_cache) }),
         1 if cache.is_none() => Ok(Tuning::Off),
         1 => Err(Error::InvalidArgument("tuning: SUAV_TUNING_OFF uses no cache, but a cache_path was given".into())),
-        2 if (1..=MAX_BUDGET_MS).contains(&t.budget_ms) => Ok(Tuning::Tune { cache, budget: Duration::from_millis(t.budget_ms as u64) }),
+        2 if (1..=MAX_BUDGET_MS).contains(&t.budget_ms) => {
+            Ok(Tuning::Tune { cache: cache.or(env_cache), budget: Duration::from_millis(t.budget_ms as u64) })
+        }
         2 => Err(Error::InvalidArgument(format!(
             "tuning budget_ms: expected 1..={MAX_BUDGET_MS} with SUAV_TUNING_TUNE, found {}",
             t.budget_ms
@@ -82,7 +86,11 @@ pub unsafe extern "C" fn suav_engine_create_tuned(
     guard(|| {
         let mut config = engine_config(config)?;
         if !tuning.is_null() {
-            config.tuning = tuning_of(tuning)?;
+            let env_cache = match &config.tuning {
+                Tuning::Cached { cache } | Tuning::Tune { cache, .. } => cache.clone(),
+                Tuning::Off => None,
+            };
+            config.tuning = tuning_of(tuning, env_cache)?;
         }
         create(out, config, || {
             // SAFETY: checked non-null; the caller promises NUL termination.

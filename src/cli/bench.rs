@@ -44,7 +44,7 @@ pub fn run(a: Args) -> Result<()> {
     }
     let mut reports = Vec::new();
     for &batch in &a.batch {
-        let config = a.device.config(a.size, batch);
+        let config = a.device.config(a.size, batch)?;
         let r = safeuav::bench::run(&model, &config, a.warmup, a.iters, a.per_layer)?;
         for w in &r.warnings {
             note!("warning: {w}");

@@ -53,7 +53,7 @@ pub fn run(a: Args) -> Result<()> {
     }
     io.write(&a.out, "the calibrated model (-o)").check()?;
     // The engine is built per folder at its frame size (gather does), so folders may differ in size.
-    let config = a.device.config(safeuav::eval::dataset(&a.data[0])?.1, 1);
+    let config = a.device.config(safeuav::eval::dataset(&a.data[0])?.1, 1)?;
     let bar = indicatif::ProgressBar::new(total as u64);
     let mut fit = safeuav::calibrate::Pass::default();
     let mut val = safeuav::calibrate::Pass::default();

@@ -131,7 +131,7 @@ pub fn run(a: Args) -> Result<()> {
         bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
     }
     let value = if !a.ood.is_empty() {
-        let r = safeuav::eval::domain::evaluate(&model, &a.data, &a.ood, &a.device.config(size, 1), &|| bar.inc(1))?;
+        let r = safeuav::eval::domain::evaluate(&model, &a.data, &a.ood, &a.device.config(size, 1)?, &|| bar.inc(1))?;
         bar.finish_and_clear();
         out!("guard threshold {:.3}: {} in-domain frames, {:.1} % refused", r.threshold, r.frames, 100.0 * r.refused)?;
         for (kind, n, refused, auroc) in &r.kinds {
@@ -156,7 +156,7 @@ pub fn run(a: Args) -> Result<()> {
         let hazard_model = a.hazard_model.as_deref().map(Model::load).transpose()?;
         let unsafe_classes = unsafe_codes(a.semantic, a.unsafe_classes.as_deref())?;
         let models = safeuav::landing::Models { hvo: &model, depth: depth_model.as_ref(), hazard: hazard_model.as_ref() };
-        let r = safeuav::landing::eval::evaluate(models, &a.data, &a.device.config(size, 1), params, &unsafe_classes, &|| bar.inc(1))?;
+        let r = safeuav::landing::eval::evaluate(models, &a.data, &a.device.config(size, 1)?, params, &unsafe_classes, &|| bar.inc(1))?;
         bar.finish_and_clear();
         r.warnings.iter().for_each(|w| note!("warning: {w}"));
         if r.out_of_domain > 0 {
@@ -200,7 +200,7 @@ pub fn run(a: Args) -> Result<()> {
         let mut reports = Vec::new();
         for c in &corruptions {
             let report =
-                evaluate(&model, second.as_ref(), &a.data, &a.device.config(size, 1), &EvalOptions { corruption: *c }, &|| bar.inc(1))?;
+                evaluate(&model, second.as_ref(), &a.data, &a.device.config(size, 1)?, &EvalOptions { corruption: *c }, &|| bar.inc(1))?;
             bar.suspend(|| {
                 report.warnings.iter().for_each(|w| note!("warning: {w}"));
                 print(&report)

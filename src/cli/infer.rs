@@ -68,7 +68,7 @@ pub fn run(a: Args) -> Result<()> {
     a.device.check()?;
     let model = Model::load(&a.model)?;
     let (height, width) = a.size;
-    let config = a.device.config(a.size, 1);
+    let config = a.device.config(a.size, 1)?;
     let second = a.stage2.as_ref().map(Model::load).transpose()?;
     let (mut runner, device) = match second {
         None => {

@@ -117,7 +117,7 @@ pub fn run(mut a: Args) -> Result<()> {
         ..Default::default()
     };
     let config = landing::PipelineConfig {
-        engine: a.device.config(a.size, 1),
+        engine: a.device.config(a.size, 1)?,
         landing: params,
         tracker: TrackerParams { confirm_frames: a.confirm, ..Default::default() },
     };

@@ -141,27 +141,35 @@ impl DeviceArgs {
     }
 
     /// An engine configuration at a size and batch.
-    pub fn config(&self, (height, width): (usize, usize), batch: usize) -> safeuav::EngineConfig {
+    /// The environment's settings (`EngineConfig::from_env`) under the flags: a flag given wins
+    /// over the variable for the same setting (`--kernel` over `SAFEUAV_TILES`, `--adapter` over
+    /// `SAFEUAV_ADAPTER`, `--tuning-cache` over `SAFEUAV_TUNING_CACHE`).
+    pub fn config(&self, (height, width): (usize, usize), batch: usize) -> Result<safeuav::EngineConfig> {
         use safeuav::gpu::{ConvKernel, Tuning};
+        let env = safeuav::EngineConfig::from_env()?;
         let (tiles, block, matrix) = match self.kernel {
             Some(ConvKernel::Register(t)) => (Some(t), None, None),
             Some(ConvKernel::Tiled(b)) => (None, Some(b), None),
             Some(ConvKernel::Matrix(m)) => (None, None, Some(m)),
-            None => (None, None, None),
+            None => (env.tiles, None, None),
         };
-        safeuav::EngineConfig {
+        let cache = self.tuning_cache.clone().or_else(|| match &env.tuning {
+            Tuning::Cached { cache } | Tuning::Tune { cache, .. } => cache.clone(),
+            Tuning::Off => None,
+        });
+        Ok(safeuav::EngineConfig {
             height,
             width,
             batch,
             backend: self.backend,
             precision: self.precision,
-            adapter: self.adapter.clone(),
+            adapter: self.adapter.clone().or(env.adapter.clone()),
             tiles,
             block,
             matrix,
-            tuning: if self.no_tuning { Tuning::Off } else { Tuning::Cached { cache: self.tuning_cache.clone() } },
-            ..Default::default()
-        }
+            tuning: if self.no_tuning { Tuning::Off } else { Tuning::Cached { cache } },
+            ..env
+        })
     }
 }
 

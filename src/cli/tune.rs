@@ -40,7 +40,8 @@ pub fn run(a: Args) -> Result<()> {
     if !(a.budget.is_finite() && a.budget > 0.0 && a.budget <= MAX_BUDGET_S) {
         return Err(Error::InvalidArgument(format!("--budget: expected seconds in (0, {MAX_BUDGET_S}], found {}", a.budget)));
     }
-    let cache = a.cache.clone().or_else(safeuav::gpu::tuning::default_cache_path).ok_or_else(|| {
+    let env = safeuav::EngineConfig::from_env()?;
+    let cache = a.cache.clone().or_else(|| env.tuning_cache()).ok_or_else(|| {
         Error::InvalidArgument("no tuning cache location: give --cache FILE (or set SAFEUAV_TUNING_CACHE or HOME)".into())
     })?;
     let mut io = safeuav::files::Io::default();
@@ -56,9 +57,9 @@ pub fn run(a: Args) -> Result<()> {
             batch,
             backend: Backend::Gpu,
             precision: a.precision,
-            adapter: a.adapter.clone(),
+            adapter: a.adapter.clone().or(env.adapter.clone()),
             tuning: Tuning::Tune { cache: Some(cache.clone()), budget: Duration::from_secs_f64(a.budget) },
-            ..Default::default()
+            ..env.clone()
         };
         let engine = Engine::new(&model, &config)?;
         super::show_warnings(&engine);

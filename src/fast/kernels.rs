@@ -49,13 +49,9 @@ pub enum Isa {
 }
 
 impl Isa {
-    /// The best set this CPU runs (`SAFEUAV_CPU_ISA=avx2|portable|...` picks a lower one, for tests).
+    /// The best set this CPU runs (a lower one: [`crate::EngineConfig::cpu_isa`]).
     pub fn detect() -> Isa {
-        let best = Self::best();
-        match std::env::var("SAFEUAV_CPU_ISA").ok().as_deref().and_then(Isa::from_name) {
-            Some(asked) if asked.supported() => asked,
-            _ => best,
-        }
+        Self::best()
     }
 
     fn best() -> Isa {
@@ -106,7 +102,8 @@ impl Isa {
         }
     }
 
-    fn from_name(s: &str) -> Option<Isa> {
+    /// `avx512`, `avx2`, `neon` or `portable` (`SAFEUAV_CPU_ISA`).
+    pub fn from_name(s: &str) -> Option<Isa> {
         [Isa::Avx512, Isa::Avx2, Isa::Neon, Isa::Portable].into_iter().find(|i| i.name() == s)
     }
 

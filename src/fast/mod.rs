@@ -34,12 +34,13 @@ pub enum Winograd {
 }
 
 impl Winograd {
-    /// `SAFEUAV_CPU_WINOGRAD=all|auto|off`, else `Auto`: for comparing the two paths.
-    pub fn from_env() -> Winograd {
-        match std::env::var("SAFEUAV_CPU_WINOGRAD").ok().as_deref() {
-            Some("all") => Winograd::All,
-            Some("off") => Winograd::Off,
-            _ => Winograd::Auto,
+    /// `all`, `auto` or `off` (`SAFEUAV_CPU_WINOGRAD`, for comparing the two paths).
+    pub fn from_name(s: &str) -> Option<Winograd> {
+        match s {
+            "all" => Some(Winograd::All),
+            "auto" => Some(Winograd::Auto),
+            "off" => Some(Winograd::Off),
+            _ => None,
         }
     }
 
@@ -79,12 +80,12 @@ impl FastEngine {
     /// Packs the model's weights for `plan` and allocates every buffer, on the best instruction
     /// set this CPU has.
     pub fn new(model: &Model, plan: Plan) -> Result<Self> {
-        Self::from_model(model, plan, Isa::detect())
+        Self::from_model(model, plan, Isa::detect(), Winograd::Auto)
     }
 
     /// As [`FastEngine::new`] on a given instruction set. Layers are repacked one at a time, so
     /// the peak is the packed weights plus one layer's unpacked copy ([`FastEngine::memory_needed`]).
-    pub fn from_model(model: &Model, plan: Plan, isa: Isa) -> Result<Self> {
+    pub fn from_model(model: &Model, plan: Plan, isa: Isa, winograd: Winograd) -> Result<Self> {
         check_plan(&plan, isa)?;
         let weights = plan
             .layers
@@ -92,7 +93,7 @@ impl FastEngine {
             .map(|l| {
                 let w = layer_weights(model, l);
                 crate::cpu::check_weights_of(l, w.as_ref())?;
-                w.as_ref().map(|w| pack_layer(l, w, isa, Winograd::from_env())).transpose()
+                w.as_ref().map(|w| pack_layer(l, w, isa, winograd)).transpose()
             })
             .collect::<Result<Vec<_>>>()?;
         Self::build(plan, weights, isa)
@@ -141,9 +142,7 @@ impl FastEngine {
     /// Host bytes an engine for `plan` allocates on `isa` at its peak: every tensor, the packed
     /// weights (output channels padded to whole blocks), and the largest layer's unpacked weights
     /// while it is being packed. Known before anything is allocated.
-    pub fn memory_needed(plan: &Plan, isa: Isa) -> u64 {
-        // The policy `from_model` packs with.
-        let policy = Winograd::from_env();
+    pub fn memory_needed(plan: &Plan, isa: Isa, policy: Winograd) -> u64 {
         let batch = plan.config.batch as u64;
         let activations: u64 = plan.tensors.iter().map(|t| t.image_len() as u64 * batch).sum();
         let lanes = isa.lanes();

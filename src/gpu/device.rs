@@ -1,5 +1,6 @@
 //! Adapter choice and device creation: a real GPU first, else a software adapter (lavapipe);
-//! `SAFEUAV_ADAPTER` or [`crate::EngineConfig::adapter`] picks one by name or index instead.
+//! [`crate::EngineConfig::adapter`] (`SAFEUAV_ADAPTER` through `EngineConfig::from_env`) picks one
+//! by name or index instead.
 
 use super::select::{ConvKernel, KernelConfig, MatrixUnit};
 use super::Tuning;
@@ -55,7 +56,7 @@ pub struct Gpu {
     pub features: wgpu::Features,
     /// Register-tile shape for this adapter (the default of the register kernels).
     pub tiles: Tiles,
-    /// The kernel every conv layer must run, when the caller or `SAFEUAV_TILES` fixed one.
+    /// The kernel every conv layer must run, when the caller fixed one.
     pub forced: Option<ConvKernel>,
     /// Where the cooperative-matrix kernel can run at f16: the adapter offers square f16 x f16 +
     /// f32 matrices of 16 or 8 (`EXPERIMENTAL_COOPERATIVE_MATRIX`, granted) and one fixed subgroup
@@ -134,12 +135,12 @@ pub fn best_adapter() -> Option<wgpu::AdapterInfo> {
     adapters().first().map(|a| a.get_info())
 }
 
-/// The adapter asked for: `choice`, else `SAFEUAV_ADAPTER`; empty counts as not set.
+/// The adapter asked for: `choice`; empty counts as not set.
 pub fn requested_adapter(choice: Option<&str>) -> Option<String> {
-    choice.map(str::to_string).or_else(|| std::env::var("SAFEUAV_ADAPTER").ok()).filter(|c| !c.trim().is_empty())
+    choice.map(str::to_string).filter(|c| !c.trim().is_empty())
 }
 
-/// Picks an adapter: `choice` (or `SAFEUAV_ADAPTER`) is an index into [`adapters`], `cpu` for a
+/// Picks an adapter: `choice` is an index into [`adapters`], `cpu` for a
 /// software adapter, or part of an adapter's name; without one, the best-ranked adapter.
 fn pick(choice: Option<&str>) -> Result<wgpu::Adapter> {
     let mut list = adapters();
@@ -169,12 +170,9 @@ fn pick(choice: Option<&str>) -> Result<wgpu::Adapter> {
 }
 
 /// `SAFEUAV_TILES=PXxCO[xWPX]` (e.g. `8x8x16`: 8 pixels by 8 output channels per invocation, 16
-/// pixels in the sliding-window kernel) overrides the tile shape, for tuning on a new adapter.
-fn tiles_from_env() -> Result<Option<Tiles>> {
-    // Empty counts as not set, as for SAFEUAV_ADAPTER.
-    let Some(v) = std::env::var("SAFEUAV_TILES").ok().filter(|v| !v.trim().is_empty()) else {
-        return Ok(None);
-    };
+/// pixels in the sliding-window kernel) overrides the tile shape, for tuning on a new adapter
+/// ([`crate::EngineConfig::from_env`]).
+pub fn tiles_from_text(v: &str) -> Result<Tiles> {
     let bad = || {
         Error::InvalidArgument(format!("SAFEUAV_TILES must be PXxCO or PXxCOxWPX, PX and WPX in 1..=16, CO in 4, 8, 12, 16; found '{v}'"))
     };
@@ -189,13 +187,13 @@ fn tiles_from_env() -> Result<Option<Tiles>> {
     }
     let t = Tiles { px, cov: co / 4, window_px: window, narrow_cov: co / 4 };
     t.check().map_err(|_| bad())?;
-    Ok(Some(t))
+    Ok(t)
 }
 
 impl Gpu {
     /// Opens the chosen adapter with every feature the engine can use that it has, and its own
     /// limits; `kernels` says how conv kernels are chosen (register tiles: `kernels.tiles`, else
-    /// `SAFEUAV_TILES`, else the adapter kind's default).
+    /// the adapter kind's default).
     pub fn open(choice: Option<&str>, kernels: &KernelConfig) -> Result<Gpu> {
         let tiles = kernels.tiles;
         if let Some(t) = tiles {
@@ -250,9 +248,8 @@ impl Gpu {
         device.set_device_lost_callback(move |reason, message| {
             *lost_sink.lock().unwrap_or_else(|p| p.into_inner()) = Some(format!("{reason:?}: {message}"));
         });
-        let env = tiles_from_env()?;
         let given: Vec<ConvKernel> =
-            [tiles.or(env).map(ConvKernel::Register), kernels.block.map(ConvKernel::Tiled), kernels.matrix.map(ConvKernel::Matrix)]
+            [tiles.map(ConvKernel::Register), kernels.block.map(ConvKernel::Tiled), kernels.matrix.map(ConvKernel::Matrix)]
                 .into_iter()
                 .flatten()
                 .collect();
@@ -280,7 +277,7 @@ impl Gpu {
                 )));
             }
         }
-        let tiles = tiles.or(env).unwrap_or(match info.device_type {
+        let tiles = tiles.unwrap_or(match info.device_type {
             wgpu::DeviceType::Cpu => Tiles::SOFTWARE,
             _ => Tiles::HARDWARE,
         });

@@ -20,7 +20,7 @@ pub mod tuning;
 mod two_stage;
 mod verify;
 
-pub use device::{adapters, best_adapter, describe, requested_adapter, Gpu, Tiles};
+pub use device::{adapters, best_adapter, describe, requested_adapter, tiles_from_text, Gpu, Tiles};
 pub use profile::ProfileMethod;
 pub use select::{Block, ConvKernel, KernelConfig, Matrix, MatrixUnit};
 pub use tuning::{LayerChoice, Source, Tuning, TuningReport};
@@ -164,7 +164,7 @@ impl GpuEngine {
         precision: Precision,
         (adapter, kernels): (Option<&str>, &KernelConfig),
         post: &Post,
-        memory_limit: Option<u64>,
+        memory_limit: Option<crate::alloc::MemoryLimit>,
     ) -> Result<Self> {
         let weights = plan.layers.iter().map(|l| layer_weights(model, l)).collect();
         Self::on_device(Arc::new(Gpu::open(adapter, kernels)?), plan, weights, &model.meta, (precision, post), memory_limit)
@@ -195,7 +195,7 @@ impl GpuEngine {
         conv_weights: Vec<Option<ConvWeights>>,
         meta: &ModelMeta,
         (precision, post): (Precision, &Post),
-        memory_limit: Option<u64>,
+        memory_limit: Option<crate::alloc::MemoryLimit>,
     ) -> Result<Self> {
         let softmax = post.softmax;
         let weight_type = precision.storage();

@@ -304,7 +304,7 @@ impl FromStr for ConvKernel {
 /// How an engine picks its conv kernels.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub struct KernelConfig {
-    /// Register tiles for every conv layer (else `SAFEUAV_TILES`).
+    /// Register tiles for every conv layer.
     pub tiles: Option<Tiles>,
     /// The workgroup-tiled kernel with this block for every conv layer.
     pub block: Option<Block>,

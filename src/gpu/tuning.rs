@@ -50,12 +50,12 @@ impl Tuning {
     }
 }
 
-/// `SAFEUAV_TUNING_CACHE`, else `$XDG_CACHE_HOME/safeuav/tuning.json`, else
-/// `$HOME/.cache/safeuav/tuning.json` (`None` without any of them).
+/// The user's cache: `$XDG_CACHE_HOME/safeuav/tuning.json`, else `$HOME/.cache/safeuav/tuning.json`
+/// (`None` without either; `SAFEUAV_TUNING_CACHE` is read by [`crate::EngineConfig::from_env`]).
 pub fn default_cache_path() -> Option<PathBuf> {
     let env = |k: &str| std::env::var_os(k).filter(|v| !v.is_empty()).map(PathBuf::from);
-    env("SAFEUAV_TUNING_CACHE")
-        .or_else(|| env("XDG_CACHE_HOME").map(|d| d.join("safeuav/tuning.json")))
+    env("XDG_CACHE_HOME")
+        .map(|d| d.join("safeuav/tuning.json"))
         .or_else(|| env("HOME").map(|d| d.join(".cache/safeuav/tuning.json")))
 }
 

@@ -25,7 +25,7 @@ impl GpuTwoStage {
         second: (&Model, Plan),
         precision: Precision,
         (adapter, kernels): (Option<&str>, &super::KernelConfig),
-        memory_limit: Option<u64>,
+        memory_limit: Option<crate::alloc::MemoryLimit>,
     ) -> Result<Self> {
         let gpu = Arc::new(Gpu::open(adapter, kernels)?);
         let weights = |m: &Model, p: &Plan| p.layers.iter().map(|l| layer_weights(m, l)).collect();
