@@ -6,7 +6,7 @@
 //! output poisoned (every value NaN, every class [`frame::CLASS_UNKNOWN`]): a caller that drops
 //! the error still cannot read it as a result.
 
-use crate::cpu::CpuEngine;
+use crate::reference::CpuEngine;
 use crate::error::{Error, Result};
 use crate::alloc::MemoryLimit;
 use crate::fast::{FastEngine, Isa, Winograd};
@@ -32,7 +32,7 @@ pub enum Backend {
     Gpu,
     /// The fast CPU engine ([`crate::fast`]).
     Cpu,
-    /// The plain CPU reference that the tests hold every backend to ([`crate::cpu`]).
+    /// The plain CPU reference that the tests hold every backend to ([`crate::reference`]).
     Reference,
 }
 

@@ -27,8 +27,8 @@
 //! # }
 //! ```
 //!
-//! Modules: [`net`] (the two nets as a plan of layers), [`model`] (model files), [`cpu`] (the
-//! reference), [`fast`] (the fast CPU engine), [`gpu`] (the wgpu engine), [`engine`] (one API over
+//! Modules: [`net`] (the two nets as a plan of layers), [`model`] (model files), [`reference`] (the CPU
+//! reference), [`threads`] (the worker rows every CPU path shares), [`fast`] (the fast CPU engine), [`gpu`] (the wgpu engine), [`engine`] (one API over
 //! all three), [`pipeline`] (two models
 //! in one run), [`bench`](mod@bench), [`capi`] (the C ABI of `include/safeuav.h`), [`frame`] (pre- and
 //! post-processing), [`compare`] (agreement measures).
@@ -39,7 +39,6 @@ pub mod calibrate;
 pub mod capi;
 pub mod compare;
 mod contain;
-pub mod cpu;
 pub mod engine;
 pub mod error;
 pub mod eval;
@@ -56,7 +55,9 @@ pub mod net;
 pub mod numeric;
 pub mod picture;
 pub mod pipeline;
+pub mod reference;
 pub mod synth;
+pub mod threads;
 #[cfg(feature = "video")]
 pub mod video;
 

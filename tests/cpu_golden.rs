@@ -4,7 +4,7 @@ mod common;
 
 use common::{net_cases, Fixtures};
 use safeuav::compare::Agreement;
-use safeuav::cpu::CpuEngine;
+use safeuav::reference::CpuEngine;
 use safeuav::fast::{FastEngine, Isa, Winograd};
 
 fn check(name: &str, got: &[f32], want: &[f32], channels: usize) {

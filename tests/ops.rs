@@ -4,7 +4,7 @@ mod common;
 
 use common::op_cases;
 use safeuav::compare::Agreement;
-use safeuav::cpu::CpuEngine;
+use safeuav::reference::CpuEngine;
 use safeuav::fast::{FastEngine, Isa, Winograd};
 use safeuav::gpu::{GpuEngine, KernelConfig};
 use safeuav::model::{ModelMeta, Task};

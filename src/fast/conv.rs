@@ -18,7 +18,7 @@
 
 use super::kernels::{Tap, MAX_MR};
 use super::pack::Packed;
-use crate::cpu::threads::RowPool;
+use crate::threads::RowPool;
 use crate::net::Op;
 use std::sync::atomic::{AtomicUsize, Ordering};
 

@@ -2,7 +2,7 @@
 //! register-blocked micro-kernels (AVX-512, AVX2+FMA, NEON, or portable Rust, picked at run time),
 //! with the store of each layer fused into its kernel's epilogue and no scratch pass.
 //!
-//! The CPU reference ([`crate::cpu::CpuEngine`]) stays the oracle: the tests hold this engine to
+//! The CPU reference ([`crate::reference::CpuEngine`]) stays the oracle: the tests hold this engine to
 //! it and to PyTorch. Like it, everything is allocated at build (packed weights, every tensor,
 //! the worker threads); [`FastEngine::run`] allocates nothing.
 
@@ -12,7 +12,7 @@ pub(crate) mod pack;
 pub(crate) mod pool;
 pub(crate) mod winograd;
 
-use crate::cpu::threads::RowPool;
+use crate::threads::RowPool;
 use crate::error::{Error, Result};
 use crate::model::{layer_weights, ConvWeights, Model};
 use crate::net::{Op, Plan, Slice};
@@ -92,7 +92,7 @@ impl FastEngine {
             .iter()
             .map(|l| {
                 let w = layer_weights(model, l);
-                crate::cpu::check_weights_of(l, w.as_ref())?;
+                crate::reference::check_weights_of(l, w.as_ref())?;
                 w.as_ref().map(|w| pack_layer(l, w, isa, winograd)).transpose()
             })
             .collect::<Result<Vec<_>>>()?;
@@ -113,7 +113,7 @@ impl FastEngine {
     /// As [`FastEngine::with_isa`] with a Winograd policy (tests run `All` and `Off`).
     pub fn with_options(plan: Plan, weights: Vec<Option<ConvWeights>>, isa: Isa, winograd: Winograd) -> Result<Self> {
         check_plan(&plan, isa)?;
-        crate::cpu::check_weights(&plan, &weights)?;
+        crate::reference::check_weights(&plan, &weights)?;
         let weights = plan
             .layers
             .iter()

@@ -1,7 +1,7 @@
 //! 2x2 max pool, stride 2, straight into the output slice, rows spread over the threads.
 
 use super::conv::Io;
-use crate::cpu::threads::RowPool;
+use crate::threads::RowPool;
 
 /// Max of each 2x2 window of the input slice into the output slice.
 pub fn max_pool_2x2(pool: &RowPool, io: &Io, channels: usize) {

@@ -66,7 +66,7 @@ pub fn scratch_len(cin: usize) -> (usize, usize, usize) {
 }
 
 /// Runs the conv over the whole batch; returns how many values were not finite before the ReLU.
-pub fn run(pool: &crate::cpu::threads::RowPool, scratch: &super::conv::Scratches, w: &Packed, io: &Io) -> usize {
+pub fn run(pool: &crate::threads::RowPool, scratch: &super::conv::Scratches, w: &Packed, io: &Io) -> usize {
     let (oh, ow) = io.out_size;
     let (tile_rows, tile_cols) = (oh.div_ceil(2), ow.div_ceil(2));
     let per_item = tiles_per_item(w.cin);

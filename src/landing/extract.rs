@@ -6,7 +6,7 @@ use super::diagnosis::Diagnosis;
 use super::edt::{Edt, Envelope};
 use super::geometry::{cross, dot, inverse, norm, sub, V3};
 use super::{Camera, FrameStatus, LandingParams, Site, Sites};
-use crate::cpu::threads::{RowPool, RowSlice};
+use crate::threads::{RowPool, RowSlice};
 use crate::{Error, Result};
 use std::sync::{Mutex, MutexGuard};
 

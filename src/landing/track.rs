@@ -5,7 +5,7 @@
 use super::extract::{cause, evidence_of, landable, with_no_land, Lander, Maps};
 use super::geometry::{apply, ground_homography, inverse, M3};
 use super::{Camera, FrameStatus, LandingParams, Sites};
-use crate::cpu::threads::RowSlice;
+use crate::threads::RowSlice;
 use crate::{Error, Result};
 
 /// Signature grid for detecting a change of view.

@@ -23,6 +23,9 @@ train() { nice -n 5 "$PY" tools/train/train.py --arch small --threads 2 --max-ho
 if has data; then
     cargo build --release --locked
     $BIN synth --out "$DATA/v2-val" --count 300 --split val --seed 1
+    # More validation frames for the guard's threshold and the temperature (a 1 % quantile of 300
+    # frames is their third-highest score).
+    $BIN synth --out "$DATA/v2-val3" --count 700 --split val --seed 3
     $BIN synth --out "$DATA/v2-test" --count 300 --split test --seed 2
     $BIN synth --out "$DATA/v2-train" --count 6000 --split train --seed 1
     $BIN synth --generator v1 --out "$DATA/v1-train" --count 2000 --split train --seed 1
@@ -55,15 +58,17 @@ if has convert; then
         --meta-json "$OUT/small-rgbd-hvo.meta.json"
 fi
 if has calibrate; then
-    # Temperature and guard on the validation splits of every world a model was trained on (a
-    # guard fitted on v2 alone refuses v1 frames); the guard's Gaussian on 1,200 training frames each.
+    # Temperature (least ECE) and guard on the validation splits of every world a model was
+    # trained on (a guard fitted on v2 alone refuses v1 frames), each folder refusing at most
+    # 0.5 % (at 1 % per folder, 2.3 % of world v2 test frames were refused: docs/BENCHMARKS.md);
+    # the guard's Gaussian on 1,200 training frames each.
     for m in small-hvo small-depth; do
-        $BIN calibrate --model "$OUT/$m.safetensors" --data "$DATA/v2-val" "$DATA/v1-val" --fit "$DATA/v2-train" "$DATA/v1-train" \
-            --max-fit 1200 --backend cpu -o "$OUT/$m.cal.safetensors"
+        $BIN calibrate --model "$OUT/$m.safetensors" --data "$DATA/v2-val" "$DATA/v2-val3" "$DATA/v1-val" --fit "$DATA/v2-train" "$DATA/v1-train" \
+            --max-fit 1200 --refuse 0.005 --backend cpu -o "$OUT/$m.cal.safetensors"
     done
     # The hazard net: world v2 only (world v1 has no semantic labels).
-    $BIN calibrate --model "$OUT/small-hazard.safetensors" --data "$DATA/v2-val" --fit "$DATA/v2-train" --max-fit 1200 --backend cpu \
-        -o "$OUT/small-hazard.cal.safetensors"
+    $BIN calibrate --model "$OUT/small-hazard.safetensors" --data "$DATA/v2-val" "$DATA/v2-val3" --fit "$DATA/v2-train" --max-fit 1200 \
+        --refuse 0.005 --backend cpu -o "$OUT/small-hazard.cal.safetensors"
 fi
 if has eval; then
     L=$OUT/logs

@@ -6,7 +6,7 @@
 
 pub mod conv;
 pub mod pool;
-pub mod threads;
+
 
 use crate::error::{Error, Result};
 use crate::model::Model;
@@ -26,7 +26,7 @@ pub struct CpuEngine {
     /// Dense output of the layer being run, sized for the largest layer.
     scratch: Vec<f32>,
     /// Worker threads for the row loops.
-    pool: threads::RowPool,
+    pool: crate::threads::RowPool,
     /// Values that were not finite before a ReLU, since the start of the run.
     faults: AtomicUsize,
 }
@@ -50,7 +50,7 @@ impl CpuEngine {
             .collect::<Result<_>>()?;
         let scratch = crate::alloc::zeroed(scratch_len(&plan), "the CPU engine's scratch")?;
         let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
-        let pool = threads::RowPool::new(threads);
+        let pool = crate::threads::RowPool::new(threads);
         Ok(CpuEngine { plan, weights, tensors, scratch, pool, faults: AtomicUsize::new(0) })
     }
 

@@ -5,7 +5,7 @@
 //! which, per axis. Weights are repacked once to `[tap][ci][co]` so the inner loop is a contiguous
 //! axpy over output channels that the compiler vectorises.
 
-use super::threads::{RowPool, RowSlice};
+use crate::threads::{RowPool, RowSlice};
 use crate::model::ConvWeights;
 use std::sync::atomic::{AtomicUsize, Ordering};
 

@@ -1,4 +1,4 @@
-//! A fixed set of worker threads for the CPU reference's row loops, made once with the engine.
+//! A fixed set of worker threads for the CPU row loops (the reference, the fast engine, the lander), made once with the engine.
 //!
 //! Why not rayon: a parallel loop started from outside rayon's pool pushes into its global
 //! injector, which allocates a block every 63 pushes, and the frame loop must allocate nothing.
