@@ -251,6 +251,30 @@ suav_status suav_softmax(float *values, size_t len, size_t channels);
 /* NULL and pointers that are not live landers are ignored. */
 void suav_lander_destroy(suav_lander *l);
 
+/* The landing pipeline, as `safeuav land` runs it: the HVO model (its calibrated softmax and
+ * out-of-domain guard), optionally a depth model (sites measured on its metres) and a hazard model
+ * (its P(no-land) = 1 - P(other) rules out water, roads, vehicles, people above max_no_land), a
+ * user's no-land mask, and the tracker. One RGB8 frame in, sites out; everything is allocated at
+ * create. A pipeline must be used from one thread at a time (a second call is refused, never raced). */
+typedef struct suav_pipeline suav_pipeline;
+/* hvo_path required; depth_path and hazard_path NULL for none. config: size and backend (batch 1);
+ * params NULL for the defaults. */
+suav_status suav_pipeline_create(const char *hvo_path, const char *depth_path, const char *hazard_path, const suav_config *config,
+                                 const suav_landing_params *params, suav_pipeline **out);
+/* One frame: rgb holds height rows of row_stride_bytes (>= width * 3). A frame a model's guard
+ * refuses gives SUAV_OUT_OF_DOMAIN, no site, and ends the tracks. Outputs as suav_lander_update. */
+suav_status suav_pipeline_run_rgb8(suav_pipeline *p, const uint8_t *rgb, size_t row_stride_bytes, const suav_camera *camera,
+                                   uint32_t motion, const double *homography, suav_site *sites, size_t sites_cap, size_t *n_sites,
+                                   suav_frame_status *status);
+/* Areas where no site may be: height * width values in [0, 1] (1 forbidden) in the frame's pixels,
+ * fixed in the image; NULL clears it. */
+suav_status suav_pipeline_set_no_land_mask(suav_pipeline *p, const float *mask, size_t len);
+/* The last frame's out-of-domain verdict (the worst of its models' guards); SUAV_ERR_INVALID_ARGUMENT
+ * when no model carries a guard or no frame has run. */
+suav_status suav_pipeline_domain(suav_pipeline *p, float *score, float *threshold, int32_t *in_domain);
+/* NULL and pointers that are not live pipelines are ignored. */
+void suav_pipeline_destroy(suav_pipeline *p);
+
 /* MAVLink LANDING_TARGET (docs/MAVLINK.md): the fields of the message for a site, for PX4
  * (MAV_FRAME_LOCAL_NED, position_valid 1, x/y/z the target's absolute local-NED position from the
  * vehicle's LOCAL_POSITION_NED and ATTITUDE and the camera's mount) or ArduPilot (MAV_FRAME_BODY_FRD:

@@ -20,7 +20,7 @@ fn last_error() -> String {
 #[test]
 fn header_declares_exactly_the_exported_functions_and_values() {
     let header = std::fs::read_to_string(root().join("include/safeuav.h")).unwrap();
-    let source = ["src/capi/mod.rs", "src/capi/landing.rs", "src/capi/tuning.rs", "src/capi/mavlink.rs"]
+    let source = ["src/capi/mod.rs", "src/capi/landing.rs", "src/capi/tuning.rs", "src/capi/mavlink.rs", "src/capi/pipeline.rs"]
         .map(|f| std::fs::read_to_string(root().join(f)).unwrap())
         .join("\n");
     let exported: Vec<&str> =
@@ -476,4 +476,73 @@ fn a_lander_used_from_two_threads_refuses_instead_of_racing() {
     });
     eprintln!("{} of 80 calls refused as concurrent", refused.load(std::sync::atomic::Ordering::Relaxed));
     unsafe { suav_lander_destroy(l) };
+}
+
+/// The C pipeline is the Rust `landing::Pipeline`: the shipped HVO and hazard models on a synth
+/// frame give the same sites in C as in Rust (a row stride with padding changes nothing); a flat
+/// grey frame is SUAV_OUT_OF_DOMAIN with no site; a mask over the whole frame leaves none; misuse
+/// is a status with a message.
+#[test]
+fn the_c_pipeline_is_the_rust_pipeline() {
+    use safeuav::capi::landing::suav_site;
+    use safeuav::capi::pipeline::*;
+    use safeuav::landing::{Camera, Models, Motion, Pipeline, PipelineConfig};
+    let (h, w) = (240, 320);
+    let hvo = root().join("weights/small-hvo.safetensors");
+    let hazard = root().join("weights/small-hazard.safetensors");
+    let frame = safeuav::synth::Generator::V2.render(safeuav::synth::frame_seed(5, safeuav::synth::Split::Test, 3), (h, w));
+    let models = (Model::load(&hvo).unwrap(), Model::load(&hazard).unwrap());
+    let config = PipelineConfig { engine: EngineConfig { height: h, width: w, backend: Backend::Cpu, ..Default::default() }, ..Default::default() };
+    let mut rust = Pipeline::new(Models { hvo: &models.0, depth: None, hazard: Some(&models.1) }, &config).unwrap();
+    let c_config = suav_config { height: h as u32, width: w as u32, batch: 1, backend: 2, precision: 0 };
+    let (hp, zp) = (CString::new(hvo.to_str().unwrap()).unwrap(), CString::new(hazard.to_str().unwrap()).unwrap());
+    let mut p = std::ptr::null_mut();
+    assert_eq!(unsafe { suav_pipeline_create(hp.as_ptr(), std::ptr::null(), zp.as_ptr(), &c_config, std::ptr::null(), &mut p) }, suav_status::SUAV_OK, "{}", last_error());
+    // The frame with 8 padding bytes a row.
+    let stride = w * 3 + 8;
+    let mut padded = vec![7u8; h * stride];
+    for y in 0..h {
+        padded[y * stride..y * stride + w * 3].copy_from_slice(&frame.rgb[y * w * 3..(y + 1) * w * 3]);
+    }
+    let mut sites = vec![unsafe { std::mem::zeroed::<suav_site>() }; 8];
+    let (mut n, mut status) = (0usize, suav_frame_status::SUAV_NO_SITE);
+    for _ in 0..3 {
+        let r = unsafe { suav_pipeline_run_rgb8(p, padded.as_ptr(), stride, std::ptr::null(), 0, std::ptr::null(), sites.as_mut_ptr(), 8, &mut n, &mut status) };
+        assert_eq!(r, suav_status::SUAV_OK, "{}", last_error());
+        let step = rust.run(&frame.rgb, &Camera::default(), Motion::Unknown).unwrap();
+        assert_eq!(n, step.sites.sites.len().min(8));
+        for (c, s) in sites[..n].iter().zip(&step.sites.sites) {
+            assert!(c.x == s.x && c.y == s.y && c.confidence == s.confidence, "C ({}, {}) {} against Rust ({}, {}) {}", c.x, c.y, c.confidence, s.x, s.y, s.confidence);
+        }
+    }
+    assert!(n > 0 && status != suav_frame_status::SUAV_OUT_OF_DOMAIN, "the frame should hold sites: {n}, {status:?}");
+    let (mut score, mut threshold, mut inside) = (0f32, 0f32, 0i32);
+    assert_eq!(unsafe { suav_pipeline_domain(p, &mut score, &mut threshold, &mut inside) }, suav_status::SUAV_OK);
+    assert!(score.is_finite() && threshold > 0.0);
+    // A flat grey frame: out of the domain, no site.
+    let grey = vec![128u8; h * w * 3];
+    let r = unsafe { suav_pipeline_run_rgb8(p, grey.as_ptr(), w * 3, std::ptr::null(), 0, std::ptr::null(), sites.as_mut_ptr(), 8, &mut n, &mut status) };
+    assert_eq!((r, status, n), (suav_status::SUAV_OK, suav_frame_status::SUAV_OUT_OF_DOMAIN, 0));
+    assert_eq!(unsafe { suav_pipeline_domain(p, &mut score, &mut threshold, &mut inside) }, suav_status::SUAV_OK);
+    assert_eq!(inside, 0);
+    // Everything forbidden: no site; a mask of the wrong size is refused; NULL clears it.
+    let all = vec![1.0f32; h * w];
+    assert_eq!(unsafe { suav_pipeline_set_no_land_mask(p, all.as_ptr(), all.len()) }, suav_status::SUAV_OK);
+    let r = unsafe { suav_pipeline_run_rgb8(p, frame.rgb.as_ptr(), w * 3, std::ptr::null(), 0, std::ptr::null(), sites.as_mut_ptr(), 8, &mut n, &mut status) };
+    assert_eq!((r, n), (suav_status::SUAV_OK, 0));
+    assert_eq!(unsafe { suav_pipeline_set_no_land_mask(p, all.as_ptr(), 5) }, suav_status::SUAV_ERR_INVALID_ARGUMENT);
+    assert_eq!(unsafe { suav_pipeline_set_no_land_mask(p, std::ptr::null(), 0) }, suav_status::SUAV_OK);
+    // Misuse.
+    let r = unsafe { suav_pipeline_run_rgb8(p, frame.rgb.as_ptr(), w * 3 - 1, std::ptr::null(), 0, std::ptr::null(), sites.as_mut_ptr(), 8, &mut n, &mut status) };
+    assert_eq!(r, suav_status::SUAV_ERR_INVALID_ARGUMENT);
+    assert!(last_error().contains("row_stride_bytes"), "{}", last_error());
+    unsafe { suav_pipeline_destroy(p) };
+    let r = unsafe { suav_pipeline_run_rgb8(p, frame.rgb.as_ptr(), w * 3, std::ptr::null(), 0, std::ptr::null(), sites.as_mut_ptr(), 8, &mut n, &mut status) };
+    assert_eq!(r, suav_status::SUAV_ERR_INVALID_ARGUMENT);
+    assert!(last_error().contains("not a live pipeline"), "{}", last_error());
+    let mut q = std::ptr::null_mut();
+    assert_eq!(unsafe { suav_pipeline_create(std::ptr::null(), std::ptr::null(), std::ptr::null(), &c_config, std::ptr::null(), &mut q) }, suav_status::SUAV_ERR_INVALID_ARGUMENT);
+    let two = suav_config { batch: 2, ..c_config };
+    assert_eq!(unsafe { suav_pipeline_create(hp.as_ptr(), std::ptr::null(), std::ptr::null(), &two, std::ptr::null(), &mut q) }, suav_status::SUAV_ERR_INVALID_ARGUMENT);
+    assert!(last_error().contains("batch 1") && q.is_null(), "{}", last_error());
 }

@@ -225,21 +225,7 @@ pub unsafe extern "C" fn suav_lander_create(
             return Err(null("out"));
         }
         // SAFETY: null or valid by the caller's contract.
-        let p = unsafe { params.as_ref() }.copied().unwrap_or_else(defaults);
-        let landing = LandingParams {
-            radius_m: p.radius_m,
-            radius_px: p.radius_px,
-            top: p.top as usize,
-            min_p_h: p.min_p_h,
-            max_slope_deg: p.max_slope_deg,
-            max_roughness_m: p.max_roughness_m,
-            flat_ground_margin: p.flat_ground_margin,
-            min_radius_px: p.min_radius_px,
-            max_pixel_slope_deg: p.max_pixel_slope_deg,
-            max_no_land: p.max_no_land,
-            ..Default::default()
-        };
-        let tracking = TrackerParams { confirm_frames: p.confirm_frames, decay: p.decay, ..Default::default() };
+        let (landing, tracking) = params_of(unsafe { params.as_ref() });
         let (h, w) = (height as usize, width as usize);
         let lander = Lander::new(h, w, landing)?;
         let tracker = LandingTracker::new(h, w, landing, tracking)?;
@@ -253,6 +239,26 @@ pub unsafe extern "C" fn suav_lander_create(
     })
 }
 
+/// The landing and tracking parameters a `suav_landing_params` (NULL: the defaults) says.
+pub(super) fn params_of(params: Option<&suav_landing_params>) -> (LandingParams, TrackerParams) {
+    let p = params.copied().unwrap_or_else(defaults);
+    let landing = LandingParams {
+        radius_m: p.radius_m,
+        radius_px: p.radius_px,
+        top: p.top as usize,
+        min_p_h: p.min_p_h,
+        max_slope_deg: p.max_slope_deg,
+        max_roughness_m: p.max_roughness_m,
+        flat_ground_margin: p.flat_ground_margin,
+        min_radius_px: p.min_radius_px,
+        max_pixel_slope_deg: p.max_pixel_slope_deg,
+        max_no_land: p.max_no_land,
+        ..Default::default()
+    };
+    let tracking = TrackerParams { confirm_frames: p.confirm_frames, decay: p.decay, ..Default::default() };
+    (landing, tracking)
+}
+
 fn lander_mut<'a>(l: *mut suav_lander) -> Result<&'a mut suav_lander, Error> {
     if l.is_null() {
         return Err(null("lander"));
@@ -264,7 +270,7 @@ fn lander_mut<'a>(l: *mut suav_lander) -> Result<&'a mut suav_lander, Error> {
     Ok(unsafe { &mut *l })
 }
 
-fn camera_of(c: Option<&suav_camera>) -> Result<Camera, Error> {
+pub(super) fn camera_of(c: Option<&suav_camera>) -> Result<Camera, Error> {
     let Some(c) = c else { return Ok(Camera::default()) };
     let bad = |what: &str| Error::InvalidArgument(format!("camera: {what}, found {c:?}"));
     let k = [c.fx, c.fy, c.cx, c.cy];
@@ -322,14 +328,14 @@ fn site_of(s: &Site) -> suav_site {
 }
 
 /// The caller's output: `cap` sites at `sites`, the count and the status.
-struct Outputs {
-    sites: *mut suav_site,
-    cap: usize,
-    count: *mut usize,
-    status: *mut suav_frame_status,
+pub(super) struct Outputs {
+    pub(super) sites: *mut suav_site,
+    pub(super) cap: usize,
+    pub(super) count: *mut usize,
+    pub(super) status: *mut suav_frame_status,
 }
 
-fn write(out: &Outputs, result: &Sites) {
+pub(super) fn write(out: &Outputs, result: &Sites) {
     let n = result.sites.len().min(out.cap);
     for (i, s) in result.sites.iter().take(n).enumerate() {
         // SAFETY: `sites` holds `cap` elements (checked non-null when cap > 0) and i < cap.
@@ -350,7 +356,7 @@ fn write(out: &Outputs, result: &Sites) {
 
 /// `suav_motion` as the integer C passes: anything but the three values is refused (a C enum
 /// holds any int, and a Rust enum holding another value is undefined behaviour).
-fn motion_of(kind: u32, h: *const f64) -> Result<Motion, Error> {
+pub(super) fn motion_of(kind: u32, h: *const f64) -> Result<Motion, Error> {
     Ok(match kind {
         0 => Motion::Unknown,
         2 => Motion::Poses,
@@ -371,7 +377,7 @@ fn motion_of(kind: u32, h: *const f64) -> Result<Motion, Error> {
 }
 
 /// The caller's output pointers, checked; the outputs say "no site" until the run says otherwise.
-fn begin(out: &Outputs) -> Result<(), Error> {
+pub(super) fn begin(out: &Outputs) -> Result<(), Error> {
     if out.count.is_null() || out.status.is_null() {
         return Err(null("n_sites or status"));
     }
@@ -537,13 +543,6 @@ pub unsafe extern "C" fn suav_lander_run_rgb8(
             let inv = 1.0 / crate::model::temperature(engine.meta());
             l.probs.chunks_exact_mut(3).for_each(|p| crate::engine::softmax_at(p, inv));
         }
-        // A frame the model's guard refuses has no site, and ends the tracks.
-        if engine.domain().is_some_and(|d| !d[0].in_domain) {
-            let result = l.tracker.out_of_domain();
-            l.last.clone_from(result);
-            write(&out, result);
-            return Ok(());
-        }
         let n = l.height * l.width;
         let depth = if depth.is_null() {
             None
@@ -553,7 +552,10 @@ pub unsafe extern "C" fn suav_lander_run_rgb8(
         };
         // SAFETY: null or valid by the caller's contract.
         let camera = camera_of(unsafe { camera.as_ref() })?;
-        let result = l.tracker.update(&l.probs, depth, &camera, motion_of(motion, homography)?, Some(frames))?;
+        // A frame the model's guard refuses has no site, and ends the tracks (as the pipeline's).
+        let domain = engine.domain().map(|d| d[0]);
+        let maps = crate::landing::Maps { probs: &l.probs, depth, no_land: None };
+        let result = l.tracker.step(domain, &maps, &camera, motion_of(motion, homography)?, Some(frames))?;
         l.last.clone_from(result);
         write(&out, result);
         Ok(())

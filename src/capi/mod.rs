@@ -14,6 +14,7 @@
 
 pub mod landing;
 pub mod mavlink;
+pub mod pipeline;
 pub mod tuning;
 
 use crate::engine::{Backend, Engine, EngineConfig, Input, Output, Precision};

@@ -232,16 +232,12 @@ impl Pipeline {
         let domain = self.infer(rgb)?;
         let infer_ms = start.elapsed().as_secs_f64() * 1e3;
         let start = std::time::Instant::now();
-        let sites = if domain.is_some_and(|d| !d.in_domain) {
-            self.tracker.out_of_domain()
-        } else {
-            let maps = Maps {
-                probs: &self.probs,
-                depth: self.depth.as_ref().map(|_| &self.depth_m[..]),
-                no_land: (self.hazard.is_some() || self.mask.is_some()).then_some(&self.no_land[..]),
-            };
-            self.tracker.update_with(&maps, camera, motion, Some(rgb))?
+        let maps = Maps {
+            probs: &self.probs,
+            depth: self.depth.as_ref().map(|_| &self.depth_m[..]),
+            no_land: (self.hazard.is_some() || self.mask.is_some()).then_some(&self.no_land[..]),
         };
+        let sites = self.tracker.step(domain, &maps, camera, motion, Some(rgb))?;
         Ok(Step { sites, domain, infer_ms, extract_ms: start.elapsed().as_secs_f64() * 1e3 })
     }
 

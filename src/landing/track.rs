@@ -197,6 +197,23 @@ impl LandingTracker {
         self.update_with(&Maps { probs, depth, no_land: None }, camera, motion, rgb)
     }
 
+    /// One frame with its out-of-domain verdict: refused (`in_domain` false), no site and every
+    /// track ended ([`LandingTracker::out_of_domain`]); else [`LandingTracker::update_with`]. What
+    /// the landing pipeline and C's `suav_lander_run_rgb8` do with a frame.
+    pub fn step(
+        &mut self,
+        domain: Option<crate::guard::Domain>,
+        maps: &Maps<'_>,
+        camera: &Camera,
+        motion: Motion,
+        rgb: Option<&[u8]>,
+    ) -> Result<&Sites> {
+        if domain.is_some_and(|d| !d.in_domain) {
+            return Ok(self.out_of_domain());
+        }
+        self.update_with(maps, camera, motion, rgb)
+    }
+
     /// [`LandingTracker::update`] with every map a frame may have ([`Maps`]): a no-land map is
     /// fused over frames as P(H) is (a pixel is unsafe when this frame's or the fused P(no-land)
     /// exceeds the threshold: the current frame rules out at once, and a frame that misses the
