@@ -68,8 +68,9 @@ impl MemoryLimit {
 
 /// `SAFEUAV_MEMORY_LIMIT`'s value as bytes (an error naming the variable when it is not one).
 pub fn limit_from_text(v: &str) -> Result<u64> {
-    parse_bytes(v)
-        .ok_or_else(|| Error::InvalidArgument(format!("SAFEUAV_MEMORY_LIMIT must be a byte count such as 536870912, 512M or 2G; found '{v}'")))
+    parse_bytes(v).ok_or_else(|| {
+        Error::InvalidArgument(format!("SAFEUAV_MEMORY_LIMIT must be a byte count such as 536870912, 512M or 2G; found '{v}'"))
+    })
 }
 
 /// `Ok` when `needed` bytes fit `limit`; else [`Error::TooLarge`] naming both.

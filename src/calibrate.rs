@@ -246,7 +246,14 @@ pub struct Calibrated {
 }
 
 /// Fits the guard on `fit` and its threshold (and the temperature) on `val`.
-pub fn calibrate(model: &Model, fit: &Pass, val: &Pass, refuse: f64, objective: Objective, provenance: serde_json::Value) -> Result<Calibrated> {
+pub fn calibrate(
+    model: &Model,
+    fit: &Pass,
+    val: &Pass,
+    refuse: f64,
+    objective: Objective,
+    provenance: serde_json::Value,
+) -> Result<Calibrated> {
     if !(0.0..0.5).contains(&refuse) {
         return Err(Error::InvalidArgument(format!("calibration: the share refused must be in [0, 0.5), found {refuse}")));
     }

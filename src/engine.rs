@@ -6,9 +6,8 @@
 //! output poisoned (every value NaN, every class [`frame::CLASS_UNKNOWN`]): a caller that drops
 //! the error still cannot read it as a result.
 
-use crate::reference::CpuEngine;
-use crate::error::{Error, Result};
 use crate::alloc::MemoryLimit;
+use crate::error::{Error, Result};
 use crate::fast::{FastEngine, Isa, Winograd};
 use crate::frame;
 pub use crate::frame::Output;
@@ -17,6 +16,7 @@ use crate::model::{Model, ModelMeta};
 use crate::net::Plan;
 use crate::numeric::check_len;
 pub use crate::numeric::Precision;
+use crate::reference::CpuEngine;
 use std::str::FromStr;
 
 pub mod env;

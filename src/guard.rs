@@ -90,7 +90,7 @@ pub fn arch_dim(arch: Arch) -> usize {
 /// Pools one image of a tap: `data` is the image's `[pixels, channels]` values (NHWC, no other
 /// channels); writes `3 * groups` values (the means, the standard deviations, then their
 /// logarithms: `spread`) into `out`.
-/// Sums each block of [`POOL_BLOCK`] pixels in f32 per channel (contiguous, so the compiler keeps
+/// Sums each block of 64 pixels in f32 per channel (contiguous, so the compiler keeps
 /// them in SIMD registers), then the blocks in f64 per group: within rounding of an f64 sum in any
 /// order, at a fraction of its cost (a serial f64 sum took 9 ms of a 85 ms Small frame on 2 busy
 /// cores, measured by `examples/guard_cost.rs`).

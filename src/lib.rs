@@ -27,7 +27,7 @@
 //! # }
 //! ```
 //!
-//! Modules: [`net`] (the two nets as a plan of layers), [`model`] (model files), [`reference`] (the CPU
+//! Modules: [`net`] (the two nets as a plan of layers), [`model`] (model files), [`reference`](mod@reference) (the CPU
 //! reference), [`threads`] (the worker rows every CPU path shares), [`fast`] (the fast CPU engine), [`gpu`] (the wgpu engine), [`engine`] (one API over
 //! all three), [`pipeline`] (two models
 //! in one run), [`bench`](mod@bench), [`capi`] (the C ABI of `include/safeuav.h`), [`frame`] (pre- and

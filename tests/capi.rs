@@ -492,12 +492,18 @@ fn the_c_pipeline_is_the_rust_pipeline() {
     let hazard = root().join("weights/small-hazard.safetensors");
     let frame = safeuav::synth::Generator::V2.render(safeuav::synth::frame_seed(5, safeuav::synth::Split::Test, 3), (h, w));
     let models = (Model::load(&hvo).unwrap(), Model::load(&hazard).unwrap());
-    let config = PipelineConfig { engine: EngineConfig { height: h, width: w, backend: Backend::Cpu, ..Default::default() }, ..Default::default() };
+    let config =
+        PipelineConfig { engine: EngineConfig { height: h, width: w, backend: Backend::Cpu, ..Default::default() }, ..Default::default() };
     let mut rust = Pipeline::new(Models { hvo: &models.0, depth: None, hazard: Some(&models.1) }, &config).unwrap();
     let c_config = suav_config { height: h as u32, width: w as u32, batch: 1, backend: 2, precision: 0 };
     let (hp, zp) = (CString::new(hvo.to_str().unwrap()).unwrap(), CString::new(hazard.to_str().unwrap()).unwrap());
     let mut p = std::ptr::null_mut();
-    assert_eq!(unsafe { suav_pipeline_create(hp.as_ptr(), std::ptr::null(), zp.as_ptr(), &c_config, std::ptr::null(), &mut p) }, suav_status::SUAV_OK, "{}", last_error());
+    assert_eq!(
+        unsafe { suav_pipeline_create(hp.as_ptr(), std::ptr::null(), zp.as_ptr(), &c_config, std::ptr::null(), &mut p) },
+        suav_status::SUAV_OK,
+        "{}",
+        last_error()
+    );
     // The frame with 8 padding bytes a row.
     let stride = w * 3 + 8;
     let mut padded = vec![7u8; h * stride];
@@ -507,12 +513,34 @@ fn the_c_pipeline_is_the_rust_pipeline() {
     let mut sites = vec![unsafe { std::mem::zeroed::<suav_site>() }; 8];
     let (mut n, mut status) = (0usize, suav_frame_status::SUAV_NO_SITE);
     for _ in 0..3 {
-        let r = unsafe { suav_pipeline_run_rgb8(p, padded.as_ptr(), stride, std::ptr::null(), 0, std::ptr::null(), sites.as_mut_ptr(), 8, &mut n, &mut status) };
+        let r = unsafe {
+            suav_pipeline_run_rgb8(
+                p,
+                padded.as_ptr(),
+                stride,
+                std::ptr::null(),
+                0,
+                std::ptr::null(),
+                sites.as_mut_ptr(),
+                8,
+                &mut n,
+                &mut status,
+            )
+        };
         assert_eq!(r, suav_status::SUAV_OK, "{}", last_error());
         let step = rust.run(&frame.rgb, &Camera::default(), Motion::Unknown).unwrap();
         assert_eq!(n, step.sites.sites.len().min(8));
         for (c, s) in sites[..n].iter().zip(&step.sites.sites) {
-            assert!(c.x == s.x && c.y == s.y && c.confidence == s.confidence, "C ({}, {}) {} against Rust ({}, {}) {}", c.x, c.y, c.confidence, s.x, s.y, s.confidence);
+            assert!(
+                c.x == s.x && c.y == s.y && c.confidence == s.confidence,
+                "C ({}, {}) {} against Rust ({}, {}) {}",
+                c.x,
+                c.y,
+                c.confidence,
+                s.x,
+                s.y,
+                s.confidence
+            );
         }
     }
     assert!(n > 0 && status != suav_frame_status::SUAV_OUT_OF_DOMAIN, "the frame should hold sites: {n}, {status:?}");
@@ -521,28 +549,75 @@ fn the_c_pipeline_is_the_rust_pipeline() {
     assert!(score.is_finite() && threshold > 0.0);
     // A flat grey frame: out of the domain, no site.
     let grey = vec![128u8; h * w * 3];
-    let r = unsafe { suav_pipeline_run_rgb8(p, grey.as_ptr(), w * 3, std::ptr::null(), 0, std::ptr::null(), sites.as_mut_ptr(), 8, &mut n, &mut status) };
+    let r = unsafe {
+        suav_pipeline_run_rgb8(p, grey.as_ptr(), w * 3, std::ptr::null(), 0, std::ptr::null(), sites.as_mut_ptr(), 8, &mut n, &mut status)
+    };
     assert_eq!((r, status, n), (suav_status::SUAV_OK, suav_frame_status::SUAV_OUT_OF_DOMAIN, 0));
     assert_eq!(unsafe { suav_pipeline_domain(p, &mut score, &mut threshold, &mut inside) }, suav_status::SUAV_OK);
     assert_eq!(inside, 0);
     // Everything forbidden: no site; a mask of the wrong size is refused; NULL clears it.
     let all = vec![1.0f32; h * w];
     assert_eq!(unsafe { suav_pipeline_set_no_land_mask(p, all.as_ptr(), all.len()) }, suav_status::SUAV_OK);
-    let r = unsafe { suav_pipeline_run_rgb8(p, frame.rgb.as_ptr(), w * 3, std::ptr::null(), 0, std::ptr::null(), sites.as_mut_ptr(), 8, &mut n, &mut status) };
+    let r = unsafe {
+        suav_pipeline_run_rgb8(
+            p,
+            frame.rgb.as_ptr(),
+            w * 3,
+            std::ptr::null(),
+            0,
+            std::ptr::null(),
+            sites.as_mut_ptr(),
+            8,
+            &mut n,
+            &mut status,
+        )
+    };
     assert_eq!((r, n), (suav_status::SUAV_OK, 0));
     assert_eq!(unsafe { suav_pipeline_set_no_land_mask(p, all.as_ptr(), 5) }, suav_status::SUAV_ERR_INVALID_ARGUMENT);
     assert_eq!(unsafe { suav_pipeline_set_no_land_mask(p, std::ptr::null(), 0) }, suav_status::SUAV_OK);
     // Misuse.
-    let r = unsafe { suav_pipeline_run_rgb8(p, frame.rgb.as_ptr(), w * 3 - 1, std::ptr::null(), 0, std::ptr::null(), sites.as_mut_ptr(), 8, &mut n, &mut status) };
+    let r = unsafe {
+        suav_pipeline_run_rgb8(
+            p,
+            frame.rgb.as_ptr(),
+            w * 3 - 1,
+            std::ptr::null(),
+            0,
+            std::ptr::null(),
+            sites.as_mut_ptr(),
+            8,
+            &mut n,
+            &mut status,
+        )
+    };
     assert_eq!(r, suav_status::SUAV_ERR_INVALID_ARGUMENT);
     assert!(last_error().contains("row_stride_bytes"), "{}", last_error());
     unsafe { suav_pipeline_destroy(p) };
-    let r = unsafe { suav_pipeline_run_rgb8(p, frame.rgb.as_ptr(), w * 3, std::ptr::null(), 0, std::ptr::null(), sites.as_mut_ptr(), 8, &mut n, &mut status) };
+    let r = unsafe {
+        suav_pipeline_run_rgb8(
+            p,
+            frame.rgb.as_ptr(),
+            w * 3,
+            std::ptr::null(),
+            0,
+            std::ptr::null(),
+            sites.as_mut_ptr(),
+            8,
+            &mut n,
+            &mut status,
+        )
+    };
     assert_eq!(r, suav_status::SUAV_ERR_INVALID_ARGUMENT);
     assert!(last_error().contains("not a live pipeline"), "{}", last_error());
     let mut q = std::ptr::null_mut();
-    assert_eq!(unsafe { suav_pipeline_create(std::ptr::null(), std::ptr::null(), std::ptr::null(), &c_config, std::ptr::null(), &mut q) }, suav_status::SUAV_ERR_INVALID_ARGUMENT);
+    assert_eq!(
+        unsafe { suav_pipeline_create(std::ptr::null(), std::ptr::null(), std::ptr::null(), &c_config, std::ptr::null(), &mut q) },
+        suav_status::SUAV_ERR_INVALID_ARGUMENT
+    );
     let two = suav_config { batch: 2, ..c_config };
-    assert_eq!(unsafe { suav_pipeline_create(hp.as_ptr(), std::ptr::null(), std::ptr::null(), &two, std::ptr::null(), &mut q) }, suav_status::SUAV_ERR_INVALID_ARGUMENT);
+    assert_eq!(
+        unsafe { suav_pipeline_create(hp.as_ptr(), std::ptr::null(), std::ptr::null(), &two, std::ptr::null(), &mut q) },
+        suav_status::SUAV_ERR_INVALID_ARGUMENT
+    );
     assert!(last_error().contains("batch 1") && q.is_null(), "{}", last_error());
 }

@@ -4,8 +4,8 @@ mod common;
 
 use common::{net_cases, Fixtures};
 use safeuav::compare::Agreement;
-use safeuav::reference::CpuEngine;
 use safeuav::fast::{FastEngine, Isa, Winograd};
+use safeuav::reference::CpuEngine;
 
 fn check(name: &str, got: &[f32], want: &[f32], channels: usize) {
     let a = Agreement::of(got, want, channels);

@@ -72,7 +72,8 @@ fn doubt_about_no_land_lowers_a_sites_confidence() {
     let mut t = LandingTracker::new(H, W, params, TrackerParams::default()).unwrap();
     let mut last = 1.0;
     for _ in 0..4 {
-        let s = t.update_with(&Maps { probs: &probs, depth: None, no_land: Some(&doubt) }, &Camera::default(), Motion::Unknown, None).unwrap();
+        let s =
+            t.update_with(&Maps { probs: &probs, depth: None, no_land: Some(&doubt) }, &Camera::default(), Motion::Unknown, None).unwrap();
         last = s.sites[0].confidence;
     }
     assert!(last < plain.2 * 0.7 + 1e-6, "fused confidence {last} against {} without doubt", plain.2);

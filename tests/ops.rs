@@ -4,10 +4,10 @@ mod common;
 
 use common::op_cases;
 use safeuav::compare::Agreement;
-use safeuav::reference::CpuEngine;
 use safeuav::fast::{FastEngine, Isa, Winograd};
 use safeuav::gpu::{GpuEngine, KernelConfig};
 use safeuav::model::{ModelMeta, Task};
+use safeuav::reference::CpuEngine;
 use safeuav::{Arch, Error, Precision};
 
 #[test]

@@ -4,7 +4,9 @@
 //! checked like the others. What a C integrator needs who has no semantic net of their own: the
 //! hazard model's no-land map is made and applied inside.
 
-use super::landing::{begin, camera_of, motion_of, params_of, suav_camera, suav_frame_status, suav_landing_params, suav_site, write, Outputs};
+use super::landing::{
+    begin, camera_of, motion_of, params_of, suav_camera, suav_frame_status, suav_landing_params, suav_site, write, Outputs,
+};
 use super::{engine_config, guard, null, suav_config, suav_status};
 use crate::error::Error;
 use crate::landing::{Models, Pipeline, PipelineConfig};
@@ -136,7 +138,10 @@ pub unsafe extern "C" fn suav_pipeline_run_rgb8(
         p.domain = None;
         let (h, w) = (p.height, p.width);
         if row_stride_bytes < w * 3 {
-            return Err(Error::InvalidArgument(format!("row_stride_bytes: expected at least {} (width x 3), found {row_stride_bytes}", w * 3)));
+            return Err(Error::InvalidArgument(format!(
+                "row_stride_bytes: expected at least {} (width x 3), found {row_stride_bytes}",
+                w * 3
+            )));
         }
         let needed = (h - 1) * row_stride_bytes + w * 3;
         if rgb.is_null() {
@@ -180,7 +185,12 @@ pub unsafe extern "C" fn suav_pipeline_set_no_land_mask(p: *mut suav_pipeline, m
 /// # Safety
 /// `score`, `threshold`, `in_domain` valid pointers.
 #[no_mangle]
-pub unsafe extern "C" fn suav_pipeline_domain(p: *mut suav_pipeline, score: *mut f32, threshold: *mut f32, in_domain: *mut i32) -> suav_status {
+pub unsafe extern "C" fn suav_pipeline_domain(
+    p: *mut suav_pipeline,
+    score: *mut f32,
+    threshold: *mut f32,
+    in_domain: *mut i32,
+) -> suav_status {
     guard(|| {
         if score.is_null() || threshold.is_null() || in_domain.is_null() {
             return Err(null("score, threshold or in_domain"));

@@ -89,12 +89,9 @@ mod tests {
 
     #[test]
     fn a_malformed_variable_is_an_error_naming_it() {
-        for (k, v) in [
-            ("SAFEUAV_MEMORY_LIMIT", "lots"),
-            ("SAFEUAV_TILES", "8x7"),
-            ("SAFEUAV_CPU_ISA", "sse9"),
-            ("SAFEUAV_CPU_WINOGRAD", "sometimes"),
-        ] {
+        for (k, v) in
+            [("SAFEUAV_MEMORY_LIMIT", "lots"), ("SAFEUAV_TILES", "8x7"), ("SAFEUAV_CPU_ISA", "sse9"), ("SAFEUAV_CPU_WINOGRAD", "sometimes")]
+        {
             let e = with(&[(k, v)]).unwrap_err().to_string();
             assert!(e.contains(k) && e.contains(v), "{k}={v}: {e}");
         }

@@ -18,8 +18,8 @@
 
 use super::kernels::{Tap, MAX_MR};
 use super::pack::Packed;
-use crate::threads::RowPool;
 use crate::net::Op;
+use crate::threads::RowPool;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// A channel slice of an NHWC tensor through a raw pointer: `base[pixel * stride + offset + c]`.

@@ -12,11 +12,11 @@ pub(crate) mod pack;
 pub(crate) mod pool;
 pub(crate) mod winograd;
 
-use crate::threads::RowPool;
 use crate::error::{Error, Result};
 use crate::model::{layer_weights, ConvWeights, Model};
 use crate::net::{Op, Plan, Slice};
 use crate::numeric::{check_finite_input, check_len, settle_output};
+use crate::threads::RowPool;
 use conv::{Io, Strided};
 pub use kernels::Isa;
 use pack::Packed;

@@ -54,9 +54,7 @@ impl Tuning {
 /// (`None` without either; `SAFEUAV_TUNING_CACHE` is read by [`crate::EngineConfig::from_env`]).
 pub fn default_cache_path() -> Option<PathBuf> {
     let env = |k: &str| std::env::var_os(k).filter(|v| !v.is_empty()).map(PathBuf::from);
-    env("XDG_CACHE_HOME")
-        .map(|d| d.join("safeuav/tuning.json"))
-        .or_else(|| env("HOME").map(|d| d.join(".cache/safeuav/tuning.json")))
+    env("XDG_CACHE_HOME").map(|d| d.join("safeuav/tuning.json")).or_else(|| env("HOME").map(|d| d.join(".cache/safeuav/tuning.json")))
 }
 
 /// Where a layer's kernel came from.

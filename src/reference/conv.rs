@@ -5,8 +5,8 @@
 //! which, per axis. Weights are repacked once to `[tap][ci][co]` so the inner loop is a contiguous
 //! axpy over output channels that the compiler vectorises.
 
-use crate::threads::{RowPool, RowSlice};
 use crate::model::ConvWeights;
+use crate::threads::{RowPool, RowSlice};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// How an output coordinate and a kernel tap select an input coordinate along one axis.

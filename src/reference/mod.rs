@@ -7,7 +7,6 @@
 pub mod conv;
 pub mod pool;
 
-
 use crate::error::{Error, Result};
 use crate::model::Model;
 use crate::model::{layer_weights, ConvWeights};

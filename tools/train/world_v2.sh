@@ -59,16 +59,16 @@ if has convert; then
 fi
 if has calibrate; then
     # Temperature (least ECE) and guard on the validation splits of every world a model was
-    # trained on (a guard fitted on v2 alone refuses v1 frames), each folder refusing at most
-    # 0.5 % (at 1 % per folder, 2.3 % of world v2 test frames were refused: docs/BENCHMARKS.md);
-    # the guard's Gaussian on 1,200 training frames each.
+    # trained on (a guard fitted on v2 alone refuses v1 frames), each folder refusing at most 1 %
+    # (0.5 % refused 0.7 % of world v2 test but let 88 % of noise pictures through: the 1 % it is,
+    # docs/BENCHMARKS.md); the guard's Gaussian on 1,200 training frames each.
     for m in small-hvo small-depth; do
         $BIN calibrate --model "$OUT/$m.safetensors" --data "$DATA/v2-val" "$DATA/v2-val3" "$DATA/v1-val" --fit "$DATA/v2-train" "$DATA/v1-train" \
-            --max-fit 1200 --refuse 0.005 --backend cpu -o "$OUT/$m.cal.safetensors"
+            --max-fit 1200 --backend cpu -o "$OUT/$m.cal.safetensors"
     done
     # The hazard net: world v2 only (world v1 has no semantic labels).
     $BIN calibrate --model "$OUT/small-hazard.safetensors" --data "$DATA/v2-val" "$DATA/v2-val3" --fit "$DATA/v2-train" --max-fit 1200 \
-        --refuse 0.005 --backend cpu -o "$OUT/small-hazard.cal.safetensors"
+        --backend cpu -o "$OUT/small-hazard.cal.safetensors"
 fi
 if has eval; then
     L=$OUT/logs
