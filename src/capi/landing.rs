@@ -2,44 +2,16 @@
 //! [`Lander`] (single frames) and a [`LandingTracker`] (sequences), checked like engine handles.
 //! Unknown values cross as NaN, so a caller cannot mistake "not known" for a number.
 
+use super::handles::Handles;
 use super::{caller_slice, engine_mut, guard, null, rgb_frames, suav_engine, suav_status};
 use crate::error::Error;
 use crate::landing::{
     Camera, FrameStatus, Intrinsics, Lander, LandingParams, LandingTracker, Motion, Pose, Reason, Site, Sites, TrackerParams,
 };
-use std::collections::BTreeSet;
-use std::sync::Mutex;
 
-/// Addresses of the landers `create` returned and `destroy` has not freed.
-static LIVE: Mutex<BTreeSet<usize>> = Mutex::new(BTreeSet::new());
-/// Addresses of the landers a call is running on now: a second call on one of them (from another
-/// thread) is refused instead of racing the first inside the lander's buffers and thread pool.
-static BUSY: Mutex<BTreeSet<usize>> = Mutex::new(BTreeSet::new());
-
-fn live() -> std::sync::MutexGuard<'static, BTreeSet<usize>> {
-    LIVE.lock().unwrap_or_else(|p| p.into_inner())
-}
-
-/// A lander claimed by one call until it is dropped.
-struct Claim(usize);
-
-impl Claim {
-    fn take(l: *mut suav_lander) -> Result<Claim, Error> {
-        let mut busy = BUSY.lock().unwrap_or_else(|p| p.into_inner());
-        if !busy.insert(l as usize) {
-            return Err(Error::InvalidArgument(
-                "lander is in use by another call (a lander must be used from one thread at a time; make one per thread)".into(),
-            ));
-        }
-        Ok(Claim(l as usize))
-    }
-}
-
-impl Drop for Claim {
-    fn drop(&mut self) {
-        BUSY.lock().unwrap_or_else(|p| p.into_inner()).remove(&self.0);
-    }
-}
+/// The landers `create` returned and `destroy` has not freed, and those a call is using (a second
+/// call from another thread is refused instead of racing the first in the lander's buffers).
+static LANDERS: Handles = Handles::new("lander");
 
 /// A lander handle.
 pub struct suav_lander {
@@ -232,7 +204,7 @@ pub unsafe extern "C" fn suav_lander_create(
         let probs = crate::alloc::filled(h * w * 3, 0.0f32, "lander probabilities")?;
         let last = Sites::with_capacity(landing.top);
         let handle = Box::into_raw(Box::new(suav_lander { lander, tracker, height: h, width: w, probs, last }));
-        live().insert(handle as usize);
+        LANDERS.insert(handle);
         // SAFETY: checked non-null.
         unsafe { *out = handle };
         Ok(())
@@ -260,12 +232,7 @@ pub(super) fn params_of(params: Option<&suav_landing_params>) -> (LandingParams,
 }
 
 fn lander_mut<'a>(l: *mut suav_lander) -> Result<&'a mut suav_lander, Error> {
-    if l.is_null() {
-        return Err(null("lander"));
-    }
-    if !live().contains(&(l as usize)) {
-        return Err(Error::InvalidArgument("lander is not a live lander (never created, or already destroyed)".into()));
-    }
+    LANDERS.check(l)?;
     // SAFETY: from `create`, not destroyed (checked); one thread at a time (the header's contract).
     Ok(unsafe { &mut *l })
 }
@@ -415,7 +382,7 @@ unsafe fn run(
     begin(&out)?;
     let l_ptr = l;
     let l = lander_mut(l)?;
-    let _claim = Claim::take(l_ptr)?;
+    let _claim = LANDERS.claim(l_ptr)?;
     let n = l.height * l.width;
     // SAFETY: the caller's lengths, checked against the map's before the slices are made.
     let probs = unsafe { caller_slice(probs.0.cast_mut(), probs.1, n * 3, "probs", "f32 elements")? };
@@ -525,7 +492,7 @@ pub unsafe extern "C" fn suav_lander_run_rgb8(
         let engine = engine_mut(e)?;
         let lp = l;
         let l = lander_mut(l)?;
-        let _claim = Claim::take(lp)?;
+        let _claim = LANDERS.claim(lp)?;
         let c = engine.plan().config;
         if engine.meta().task != crate::model::Task::Hvo
             || c.out_channels != 3
@@ -643,7 +610,7 @@ pub unsafe extern "C" fn suav_softmax(values: *mut f32, len: usize, channels: us
 /// `l` is null or from `suav_lander_create`; not used afterwards.
 #[no_mangle]
 pub unsafe extern "C" fn suav_lander_destroy(l: *mut suav_lander) {
-    if l.is_null() || !live().remove(&(l as usize)) {
+    if !LANDERS.remove(l) {
         return;
     }
     // SAFETY: from Box::into_raw in create, still live (just removed).

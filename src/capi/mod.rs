@@ -12,6 +12,7 @@
 
 #![allow(non_camel_case_types)]
 
+mod handles;
 pub mod landing;
 pub mod mavlink;
 pub mod pipeline;
@@ -21,17 +22,11 @@ use crate::engine::{Backend, Engine, EngineConfig, Input, Output, Precision};
 use crate::error::Error;
 use crate::model::Model;
 use std::cell::RefCell;
-use std::collections::BTreeSet;
 use std::ffi::{c_char, CStr, CString};
 use std::panic::{catch_unwind, AssertUnwindSafe};
-use std::sync::Mutex;
 
-/// Addresses of the engines `create` returned and `destroy` has not freed.
-static LIVE: Mutex<BTreeSet<usize>> = Mutex::new(BTreeSet::new());
-
-pub(crate) fn live() -> std::sync::MutexGuard<'static, BTreeSet<usize>> {
-    LIVE.lock().unwrap_or_else(|p| p.into_inner())
-}
+/// The engines `create` returned and `destroy` has not freed.
+pub(crate) static ENGINES: handles::Handles = handles::Handles::new("engine");
 
 /// Status of every call (`suav_status` in C).
 #[repr(C)]
@@ -184,7 +179,7 @@ pub(crate) fn create(out: *mut *mut suav_engine, config: EngineConfig, load: imp
     let device = c_string(engine.device());
     let warnings = engine.warnings().iter().map(|w| c_string(w)).collect();
     let handle = Box::into_raw(Box::new(suav_engine { engine, device, warnings }));
-    live().insert(handle as usize);
+    ENGINES.insert(handle);
     // SAFETY: `out` was checked non-null above.
     unsafe { *out = handle };
     Ok(())
@@ -278,12 +273,7 @@ pub unsafe extern "C" fn suav_engine_device(e: *const suav_engine) -> *const c_c
 }
 
 pub(crate) fn engine_mut<'a>(e: *mut suav_engine) -> Result<&'a mut Engine, Error> {
-    if e.is_null() {
-        return Err(null("engine"));
-    }
-    if !live().contains(&(e as usize)) {
-        return Err(Error::InvalidArgument("engine is not a live engine (never created, or already destroyed)".into()));
-    }
+    ENGINES.check(e)?;
     // SAFETY: `e` came from `create` and was not destroyed (checked above); the caller does not use
     // it on another thread at the same time (the header's contract).
     Ok(unsafe { &mut (*e).engine })
@@ -471,7 +461,7 @@ pub extern "C" fn suav_last_error() -> *const c_char {
 /// `e` is null or came from `suav_engine_create*`; it is not used afterwards.
 #[no_mangle]
 pub unsafe extern "C" fn suav_engine_destroy(e: *mut suav_engine) {
-    if e.is_null() || !live().remove(&(e as usize)) {
+    if !ENGINES.remove(e) {
         return;
     }
     // SAFETY: created by Box::into_raw in `create` and still live (just removed from the set, so

@@ -4,6 +4,7 @@
 //! checked like the others. What a C integrator needs who has no semantic net of their own: the
 //! hazard model's no-land map is made and applied inside.
 
+use super::handles::{Claim, Handles};
 use super::landing::{
     begin, camera_of, motion_of, params_of, suav_camera, suav_frame_status, suav_landing_params, suav_site, write, Outputs,
 };
@@ -11,9 +12,7 @@ use super::{engine_config, guard, null, suav_config, suav_status};
 use crate::error::Error;
 use crate::landing::{Models, Pipeline, PipelineConfig};
 use crate::model::Model;
-use std::collections::BTreeSet;
 use std::ffi::{c_char, CStr};
-use std::sync::Mutex;
 
 /// A pipeline handle.
 pub struct suav_pipeline {
@@ -26,38 +25,14 @@ pub struct suav_pipeline {
     domain: Option<crate::guard::Domain>,
 }
 
-/// Addresses of the pipelines `create` returned and `destroy` has not freed.
-static LIVE: Mutex<BTreeSet<usize>> = Mutex::new(BTreeSet::new());
-/// Those a call runs on now (a second call from another thread is refused, not raced).
-static BUSY: Mutex<BTreeSet<usize>> = Mutex::new(BTreeSet::new());
-
-fn lock(m: &'static Mutex<BTreeSet<usize>>) -> std::sync::MutexGuard<'static, BTreeSet<usize>> {
-    m.lock().unwrap_or_else(|p| p.into_inner())
-}
-
-/// A pipeline claimed by one call until it is dropped.
-struct Claim(usize);
-
-impl Drop for Claim {
-    fn drop(&mut self) {
-        lock(&BUSY).remove(&self.0);
-    }
-}
+/// The pipelines `create` returned and `destroy` has not freed, and those a call is using.
+static PIPELINES: Handles = Handles::new("pipeline");
 
 fn pipeline_mut<'a>(p: *mut suav_pipeline) -> Result<(&'a mut suav_pipeline, Claim), Error> {
-    if p.is_null() {
-        return Err(null("pipeline"));
-    }
-    if !lock(&LIVE).contains(&(p as usize)) {
-        return Err(Error::InvalidArgument("pipeline is not a live pipeline (never created, or already destroyed)".into()));
-    }
-    if !lock(&BUSY).insert(p as usize) {
-        return Err(Error::InvalidArgument(
-            "pipeline is in use by another call (use a pipeline from one thread at a time; make one per thread)".into(),
-        ));
-    }
+    PIPELINES.check(p)?;
+    let claim = PIPELINES.claim(p)?;
     // SAFETY: from `create`, not destroyed (checked), claimed by this call alone.
-    Ok((unsafe { &mut *p }, Claim(p as usize)))
+    Ok((unsafe { &mut *p }, claim))
 }
 
 /// A model path argument: NULL is None where `optional`.
@@ -105,7 +80,7 @@ pub unsafe extern "C" fn suav_pipeline_create(
         let pipeline = Pipeline::new(Models { hvo: &hvo, depth: depth.as_ref(), hazard: hazard.as_ref() }, &config)?;
         let rows = crate::alloc::zeroed(height * width * 3, "the pipeline's frame rows")?;
         let handle = Box::into_raw(Box::new(suav_pipeline { pipeline, height, width, rows, domain: None }));
-        lock(&LIVE).insert(handle as usize);
+        PIPELINES.insert(handle);
         // SAFETY: checked non-null.
         unsafe { *out = handle };
         Ok(())
@@ -215,7 +190,7 @@ pub unsafe extern "C" fn suav_pipeline_domain(
 /// `p` is NULL or a pipeline no other call is using.
 #[no_mangle]
 pub unsafe extern "C" fn suav_pipeline_destroy(p: *mut suav_pipeline) {
-    if !p.is_null() && lock(&LIVE).remove(&(p as usize)) {
+    if PIPELINES.remove(p) {
         // SAFETY: from `create` (it was live), removed so it cannot be freed twice.
         drop(unsafe { Box::from_raw(p) });
     }

@@ -4,7 +4,7 @@
 //! build warned of (a corrupt or stale cache, a candidate the adapter could not run), which the
 //! plain `suav_engine_create` would leave unseen.
 
-use super::{create, engine_config, guard, live, null, suav_config, suav_engine, suav_status};
+use super::{create, engine_config, guard, null, suav_config, suav_engine, suav_status};
 use crate::gpu::Tuning;
 use crate::{Error, Model};
 use std::ffi::{c_char, CStr};
@@ -106,7 +106,7 @@ pub unsafe extern "C" fn suav_engine_create_tuned(
 /// `e` is null or a pointer from `suav_engine_create*`.
 #[no_mangle]
 pub unsafe extern "C" fn suav_engine_warning_count(e: *const suav_engine) -> usize {
-    if e.is_null() || !live().contains(&(e as usize)) {
+    if e.is_null() || !super::ENGINES.contains(e) {
         return 0;
     }
     // SAFETY: live (checked just above).
@@ -125,7 +125,7 @@ pub unsafe extern "C" fn suav_engine_warning(e: *const suav_engine, i: usize) ->
         if e.is_null() {
             return Err(null("engine"));
         }
-        if !live().contains(&(e as usize)) {
+        if !super::ENGINES.contains(e) {
             return Err(Error::InvalidArgument("engine is not a live engine (never created, or already destroyed)".into()));
         }
         // SAFETY: live (checked just above).
