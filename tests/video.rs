@@ -699,3 +699,40 @@ fn pipeline_and_camera_forms() {
     let o = safeuav(&["land", "--model", m.to_str().unwrap(), "--every", "2", "a.png"], Duration::from_secs(30));
     assert!(!o.status.success());
 }
+
+/// MAVLink from a video: `land --video clip.avi --mavlink udpout:...` against the pymavlink peer
+/// (`tools/mavlink/peer.py --video`: the same checks as over PNG frames — confirmed sites only,
+/// PX4's local-NED target against the scene's true ground point, TIMESYNC-mapped capture times,
+/// absurd and stale vehicle state). Needs the MAVLink peer's venv (`.ci/run` makes it).
+#[test]
+fn the_mavlink_link_over_a_video_file() {
+    if !gstreamer_or_skip() {
+        return;
+    }
+    let _one = serial();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let py = root.join("target/pyv/bin/python");
+    let has_peer = Command::new(&py).args(["-c", "import pymavlink"]).output().is_ok_and(|o| o.status.success());
+    if !has_peer {
+        assert!(
+            std::env::var("SAFEUAV_REQUIRE_VIDEO").as_deref() != Ok("1"),
+            "SAFEUAV_REQUIRE_VIDEO=1, but {} has no pymavlink",
+            py.display()
+        );
+        eprintln!("skipped: no pymavlink at {} (python3 -m venv target/pyv && target/pyv/bin/pip install pymavlink)", py.display());
+        return;
+    }
+    let work = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("mavlink-video-{}", std::process::id()));
+    let out = Command::new(&py)
+        .arg(root.join("tools/mavlink/peer.py"))
+        .args(["--autopilot", "px4", "--transport", "udpout", "--video", "--safeuav", BIN, "--work"])
+        .arg(&work)
+        .arg("--model")
+        .arg(model())
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success() && text.contains(" passed, 0 failed"), "the peer's checks failed:\n{text}{}", stderr(&out));
+    assert!(text.contains("as an MJPEG AVI"), "{text}");
+    let _ = std::fs::remove_dir_all(work);
+}

@@ -175,6 +175,8 @@ def main():
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--frames", type=int, default=48)
     ap.add_argument("--max-age-ms", type=int, default=MAX_AGE_MS, help="land's --max-age-ms")
+    ap.add_argument("--video", action="store_true",
+                    help="feed land the frames as an MJPEG AVI through --video (a binary built with the video feature; needs gst-launch-1.0)")
     args = ap.parse_args()
     os.makedirs(args.work, exist_ok=True)
     scene_root = os.path.join(args.work, f"scene-{args.seed}")
@@ -192,6 +194,14 @@ def main():
         p = os.path.join(run_dir, f"f{k:03d}.png")
         shutil.copy(s.rgb, p)
         frames.append(p)
+    source = frames
+    if args.video:
+        # The same frames as a recorded clip: land --video decodes them (every frame of a file).
+        clip = os.path.join(run_dir, "clip.avi")
+        run(["gst-launch-1.0", "-q", "multifilesrc", f"location={run_dir}/f%03d.png", "index=0", f"stop-index={args.frames - 1}",
+             "caps=image/png,framerate=30/1", "!", "pngdec", "!", "videoconvert", "!", "jpegenc", "quality=95", "!", "avimux", "!",
+             "filesink", f"location={clip}"])
+        source = ["--video", clip]
     intrinsics = os.path.join(run_dir, "intrinsics.json")
     json.dump({k: cam[k] for k in ("fx", "fy", "cx", "cy")}, open(intrinsics, "w"))
     mount_file = os.path.join(run_dir, "mount.json")
@@ -208,8 +218,8 @@ def main():
     out_json = os.path.join(run_dir, "land.jsonl")
     cmd = [args.safeuav, "land", "--model", args.model, "--backend", "cpu", "--camera", intrinsics, "--mavlink", f"{args.transport}:127.0.0.1:{port}",
            "--autopilot", args.autopilot, "--mount", mount_file, "--json", out_json, "--wait-state", "10",
-           "--max-age-ms", str(args.max_age_ms), "--state-max-age-ms", str(STATE_MAX_AGE_MS)] + frames
-    print("$ " + " ".join(cmd[:20]) + f" ... ({len(frames)} frames)")
+           "--max-age-ms", str(args.max_age_ms), "--state-max-age-ms", str(STATE_MAX_AGE_MS)] + source
+    print("$ " + " ".join(cmd[:20]) + f" ... ({len(frames)} frames{', as an MJPEG AVI' if args.video else ''})")
     err_path = os.path.join(run_dir, "land.stderr")
     land = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=open(err_path, "w"))
 
