@@ -114,6 +114,15 @@ pub fn evaluate(
     })
 }
 
+/// The score a frame ranks by: a featureless frame is refused whatever its distance, as far as can be.
+fn effective(d: &crate::guard::Domain) -> f32 {
+    if d.featureless {
+        f32::INFINITY
+    } else {
+        d.score
+    }
+}
+
 #[cfg(test)]
 mod tests {
     #[test]
@@ -121,14 +130,5 @@ mod tests {
         assert_eq!(super::auroc(&[1.0, 2.0], &[3.0, 4.0]), 1.0);
         assert_eq!(super::auroc(&[3.0, 4.0], &[1.0, 2.0]), 0.0);
         assert_eq!(super::auroc(&[1.0, 3.0], &[2.0, 3.0]), (1.0 + 1.5) / 4.0);
-    }
-}
-
-/// The score a frame ranks by: a featureless frame is refused whatever its distance, as far as can be.
-fn effective(d: &crate::guard::Domain) -> f32 {
-    if d.featureless {
-        f32::INFINITY
-    } else {
-        d.score
     }
 }
