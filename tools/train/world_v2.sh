@@ -39,8 +39,11 @@ if has hvo; then
 fi
 if has hazard; then
     # Semantic labels exist in world v2 only; initialised from the HVO net (features transfer).
-    train --data "$DATA/v2-train" --val "$DATA/v2-val" --task hazard --init "$OUT/small-hvo.pth" --epochs 3 --lr 5e-4 --crop 176x240 \
-        --out "$OUT/small-hazard.pth" --log "$OUT/small-hazard.log.json" --meta "$OUT/small-hazard.meta.json"
+    # The shipped one: 1 epoch of 3,000 frames at 5e-4, then 6 of 2,000 at 3e-4 (best mIoU: 5).
+    train --data "$DATA/v2-train" --val "$DATA/v2-val" --task hazard --init "$OUT/small-hvo.pth" --epochs 1 --epoch-frames 3000 --lr 5e-4 \
+        --crop 176x240 --out "$OUT/small-hazard1.pth" --log "$OUT/small-hazard1.log.json" --meta "$OUT/small-hazard1.meta.json"
+    train --data "$DATA/v2-train" --val "$DATA/v2-val" --task hazard --init "$OUT/small-hazard1.pth" --epochs 6 --epoch-frames 2000 --lr 3e-4 \
+        --crop 176x240 --out "$OUT/small-hazard.pth" --log "$OUT/small-hazard.log.json" --meta "$OUT/small-hazard.meta.json"
 fi
 if has depth; then
     train --data "${TRAIN[@]}" --val "$DATA/v2-val" --task depth --depth-factor 500 --init weights/small-depth.safetensors --epochs 3 --lr 3e-4 --crop 176x240 \
