@@ -592,6 +592,22 @@ fn the_c_pipeline_is_the_rust_pipeline() {
     };
     assert_eq!(r, suav_status::SUAV_ERR_INVALID_ARGUMENT);
     assert!(last_error().contains("row_stride_bytes"), "{}", last_error());
+    let r = unsafe {
+        suav_pipeline_run_rgb8(
+            p,
+            frame.rgb.as_ptr(),
+            usize::MAX / 3,
+            std::ptr::null(),
+            0,
+            std::ptr::null(),
+            sites.as_mut_ptr(),
+            8,
+            &mut n,
+            &mut status,
+        )
+    };
+    assert_eq!(r, suav_status::SUAV_ERR_INVALID_ARGUMENT);
+    assert!(last_error().contains("overflows"), "{}", last_error());
     unsafe { suav_pipeline_destroy(p) };
     let r = unsafe {
         suav_pipeline_run_rgb8(

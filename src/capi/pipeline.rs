@@ -112,13 +112,10 @@ pub unsafe extern "C" fn suav_pipeline_run_rgb8(
         let (p, _claim) = pipeline_mut(p)?;
         p.domain = None;
         let (h, w) = (p.height, p.width);
-        if row_stride_bytes < w * 3 {
-            return Err(Error::InvalidArgument(format!(
-                "row_stride_bytes: expected at least {} (width x 3), found {row_stride_bytes}",
-                w * 3
-            )));
-        }
-        let needed = (h - 1) * row_stride_bytes + w * 3;
+        // The bytes the rows span, with overflow checks: an absurd stride is an error, never a
+        // wrapped length (which read past the caller's buffer: a test's SIGSEGV).
+        let needed =
+            crate::frame::rgb8_span(h, w, 1, row_stride_bytes).map_err(|e| Error::InvalidArgument(format!("row_stride_bytes: {e}")))?;
         if rgb.is_null() {
             return Err(null("rgb"));
         }
