@@ -173,7 +173,9 @@ def main():
     ap.add_argument("--work", default=os.path.join(ROOT, "target", "mavlink-peer"))
     ap.add_argument("--scenes", type=int, default=6)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--frames", type=int, default=48)
+    # Enough for every phase at land's pace on an idle 2-core CPU (about 40 ms a frame: the
+    # phases take about 3 s); a slower land just takes longer.
+    ap.add_argument("--frames", type=int, default=150)
     ap.add_argument("--max-age-ms", type=int, default=MAX_AGE_MS, help="land's --max-age-ms")
     ap.add_argument("--video", action="store_true",
                     help="feed land the frames as an MJPEG AVI through --video (a binary built with the video feature; needs gst-launch-1.0)")
@@ -241,7 +243,9 @@ def main():
         nxt = None
         if phase == "good1" and got >= 3:
             nxt = "absurd"
-        elif phase == "absurd" and now - phase_start >= 800_000_000:
+        # Longer than land's 1 s between STATUSTEXTs: one can always go out within the window,
+        # however soon after the last one it began (a fast land reaches it within 0.3 s).
+        elif phase == "absurd" and now - phase_start >= 1_300_000_000:
             nxt = "good2"
         elif phase == "good2" and got >= 2:
             nxt = "flood"
