@@ -111,11 +111,11 @@ def as_input(rgb, extra):
     return torch.cat([x, extra.float()], -1) if extra is not None else x
 
 
-def loss_of(task, out, y):
+def loss_of(task, out, y, weights=None):
     if task == "depth":
         known = torch.isfinite(y)
         return F.mse_loss(out[known], y[known])
-    return F.cross_entropy(out.permute(0, 3, 1, 2), y, ignore_index=255)
+    return F.cross_entropy(out.permute(0, 3, 1, 2), y, weight=weights, ignore_index=255)
 
 
 def evaluate(model, task, data, factor, batch):
@@ -181,6 +181,12 @@ def main():
     ap.add_argument("--augment", choices=["on", "off"], default="on",
                     help="photometric and geometric augmentation (tools/train/augment.py; includes the flips)")
     ap.add_argument("--max-hours", type=float, default=0.0, help="stop after this many hours (0: no limit), keeping the best epoch")
+    ap.add_argument("--schedule", choices=["epochs", "time"], default="epochs",
+                    help="the cosine learning-rate decay runs over --epochs, or over --max-hours of wall time (so a run "
+                         "cut by its time limit still ends at a low rate)")
+    ap.add_argument("--select-class", type=int,
+                    help="keep the epoch of the highest validation IoU of this class (e.g. 1: water for task hazard) "
+                         "instead of mIoU")
     ap.add_argument("--epoch-frames", type=int, default=0,
                     help="frames per epoch, drawn afresh each epoch (0: all): shorter epochs, so --max-hours and the "
                          "best-epoch choice act more often on long sets")
@@ -188,6 +194,8 @@ def main():
                     "validation runs on whole frames")
     ap.add_argument("--hazard-labels", choices=["on", "off"], default="on",
                     help="HVO targets of world v2 frames: a hazard's pixels (people, vehicles, poles, facades, trees) never H")
+    ap.add_argument("--class-weights", help="cross-entropy weight per class, e.g. 1,1.5,1 (HVO: V read H is the "
+                    "costly error; validation loss stays unweighted)")
     ap.add_argument("--device", default="cpu", help="torch device, e.g. cuda for a GPU")
     ap.add_argument("--init", help="start from this state_dict (.pth) instead of random weights (to train on)")
     a = ap.parse_args()
@@ -207,12 +215,22 @@ def main():
         else:
             state = torch.load(a.init, map_location=a.device)
         model.load_state_dict(state)
+    weights = None
+    if a.class_weights:
+        weights = torch.tensor([float(v) for v in a.class_weights.split(",")], device=a.device)
+        if a.task == "depth" or len(weights) != cout or not bool((weights > 0).all()):
+            raise SystemExit(f"--class-weights {a.class_weights}: expected {cout} positive numbers for task {a.task}")
     amp_device = "cuda" if a.device.startswith("cuda") else "cpu"
     opt = torch.optim.Adam(model.parameters(), lr=a.lr)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(1, a.epochs))
     # Depth keeps the epoch of least validation loss; classes the epoch of highest validation
     # mIoU (the metric the targets are in: with H at ~80 % of pixels the loss is dominated by H).
     key, sign = ("val_loss", 1.0) if a.task == "depth" else ("val_miou", -1.0)
+    if a.select_class is not None:
+        if a.task == "depth" or not 0 <= a.select_class < cout:
+            raise SystemExit(f"--select-class {a.select_class}: expected a class in 0..{cout - 1} of a class task")
+    if a.schedule == "time" and not a.max_hours:
+        raise SystemExit("--schedule time needs --max-hours")
     log, best, best_entry, began = [], float("inf"), None, time.time()
     print(f"{a.arch} {a.task}: {len(x)} training / {len(val[0])} validation frames of {tuple(x.shape[1:3])}, Cin {cin}, "
           f"F {a.depth_factor}, augment {a.augment}", flush=True)
@@ -240,10 +258,14 @@ def main():
                 left = int(torch.randint(0, xb.shape[2] - cw + 1, ()))
                 xb, yb = xb[:, top:top + ch, left:left + cw], yb[:, top:top + ch, left:left + cw]
             step += 1
+            if a.schedule == "time":
+                done_share = min(1.0, (time.time() - began) / (a.max_hours * 3600))
+                for g in opt.param_groups:
+                    g["lr"] = a.lr * 0.5 * (1.0 + np.cos(np.pi * done_share))
             xb, yb = xb.to(a.device), yb.to(a.device)
             with torch.autocast(amp_device, dtype=torch.bfloat16, enabled=a.amp == "bf16"):
                 out = model(xb)
-            loss = loss_of(a.task, out.float(), yb)
+            loss = loss_of(a.task, out.float(), yb, weights)
             opt.zero_grad()
             loss.backward()
             opt.step()
@@ -252,13 +274,15 @@ def main():
                 done = i + len(idx)
                 rate = done / (time.time() - start)
                 print(f"  epoch {epoch + 1}: {done}/{len(order)} frames, {rate:.2f} frames/s, loss {total / done:.4f}", flush=True)
-        sched.step()
+        if a.schedule == "epochs":
+            sched.step()
         entry = {"epoch": epoch + 1, "train_loss": total / len(order), **evaluate(model, a.task, val, a.depth_factor, a.batch),
                  "seconds": round(time.time() - start, 1)}
         log.append(entry)
         print(json.dumps(entry), flush=True)
-        if sign * entry[key] < best:
-            best, best_entry = sign * entry[key], entry
+        score = -entry["val_iou"][a.select_class] if a.select_class is not None else sign * entry[key]
+        if score < best:
+            best, best_entry = score, entry
             torch.save({k: v.cpu() for k, v in model.state_dict().items()}, a.out + ".tmp")
             os.replace(a.out + ".tmp", a.out)
         # Log and provenance after every epoch, so a run stopped early still says what it made.
