@@ -11,7 +11,7 @@ use crate::error::{Error, Result};
 use crate::fast::{FastEngine, Isa, Winograd};
 use crate::frame;
 pub use crate::frame::Output;
-use crate::gpu::{describe, DeviceMemory, GpuEngine, GpuInput};
+use crate::gpu::{describe, DeviceMemory, GpuEngine};
 use crate::model::{Model, ModelMeta};
 use crate::net::Plan;
 use crate::numeric::check_len;
@@ -19,7 +19,11 @@ pub use crate::numeric::Precision;
 use crate::reference::CpuEngine;
 use std::str::FromStr;
 
+pub mod backend;
 pub mod env;
+
+pub use backend::NetBackend;
+use backend::{GpuRunner, HostPost, HostRunner};
 
 /// Where the net runs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
@@ -171,89 +175,25 @@ pub(crate) fn on_backend<T>(config: &EngineConfig, gpu: impl FnOnce() -> Result<
     }
 }
 
-/// One of the two CPU engines.
-pub(crate) enum HostNet {
-    Fast(FastEngine),
-    Reference(CpuEngine),
-}
-
-impl HostNet {
-    /// Checks the memory it needs against the limit, then builds it.
-    pub(crate) fn build(model: &Model, plan: &Plan, reference: bool, extra: u64, config: &EngineConfig) -> Result<HostNet> {
-        let isa = match config.cpu_isa {
-            None => Isa::detect(),
-            Some(isa) if isa.supported() => isa,
-            Some(isa) => return Err(Error::InvalidArgument(format!("CPU instruction set {}: this CPU does not run it", isa.name()))),
-        };
-        let winograd = config.winograd;
-        let needed = extra
-            + if reference { CpuEngine::memory_needed(plan, model.param_count()) } else { FastEngine::memory_needed(plan, isa, winograd) };
-        let limit = crate::alloc::limit(config.memory_limit, true)?;
-        let what = if reference { "the CPU reference engine" } else { "the CPU engine" };
-        crate::alloc::check(|| format!("{what} for {}", plan.describe()), needed, &limit)?;
-        Ok(if reference {
-            HostNet::Reference(CpuEngine::new(model, plan.clone())?)
-        } else {
-            HostNet::Fast(FastEngine::from_model(model, plan.clone(), isa, winograd)?)
-        })
-    }
-
-    pub(crate) fn run(&mut self, input: &[f32], output: &mut [f32]) -> Result<()> {
-        match self {
-            HostNet::Fast(e) => e.run(input, output),
-            HostNet::Reference(e) => e.run(input, output),
-        }
-    }
-
-    /// A tensor's values after a run, `[batch, H, W, C]`.
-    pub(crate) fn tensor(&self, t: usize) -> &[f32] {
-        match self {
-            HostNet::Fast(e) => e.tensor(t),
-            HostNet::Reference(e) => e.tensor(t),
-        }
-    }
-
-    pub(crate) fn run_layer(&mut self, index: usize) {
-        match self {
-            HostNet::Fast(e) => {
-                e.run_layer(index);
-            }
-            HostNet::Reference(e) => e.run_layer(index),
-        }
-    }
-
-    fn layer_times(&mut self) -> Vec<f64> {
-        match self {
-            HostNet::Fast(e) => e.layer_times(),
-            HostNet::Reference(e) => e.layer_times(),
-        }
-    }
-
-    fn memory(&self) -> (u64, u64) {
-        match self {
-            HostNet::Fast(e) => e.memory(),
-            HostNet::Reference(e) => e.memory(),
-        }
-    }
-
-    /// `cpu fast (avx512 kernels, 2 threads)` or `cpu reference (2 threads)`.
-    pub(crate) fn describe(&self) -> String {
-        match self {
-            HostNet::Fast(e) => format!("cpu fast ({} kernels, {} threads)", e.isa().name(), e.threads()),
-            HostNet::Reference(e) => format!("cpu reference ({} threads)", e.threads()),
-        }
-    }
-
-    fn kernels(&self, plan: &Plan) -> Vec<String> {
-        match self {
-            HostNet::Fast(e) => e.kernels(),
-            HostNet::Reference(_) => plan
-                .layers
-                .iter()
-                .map(|l| if l.op == crate::net::Op::MaxPool2x2 { "cpu-maxpool" } else { "cpu-gather" }.to_string())
-                .collect(),
-        }
-    }
+/// A CPU engine (the fast one, or the reference) for `plan`, after checking the memory it and its
+/// host buffers need against the limit.
+fn host_runner(model: &Model, plan: &Plan, reference: bool, config: &EngineConfig, post: HostPost) -> Result<Box<dyn NetBackend>> {
+    let isa = match config.cpu_isa {
+        None => Isa::detect(),
+        Some(isa) if isa.supported() => isa,
+        Some(isa) => return Err(Error::InvalidArgument(format!("CPU instruction set {}: this CPU does not run it", isa.name()))),
+    };
+    let winograd = config.winograd;
+    let needed = HostRunner::<CpuEngine>::extra_bytes(plan)
+        + if reference { CpuEngine::memory_needed(plan, model.param_count()) } else { FastEngine::memory_needed(plan, isa, winograd) };
+    let limit = crate::alloc::limit(config.memory_limit, true)?;
+    let what = if reference { "the CPU reference engine" } else { "the CPU engine" };
+    crate::alloc::check(|| format!("{what} for {}", plan.describe()), needed, &limit)?;
+    Ok(if reference {
+        Box::new(HostRunner::new(CpuEngine::new(model, plan.clone())?, Backend::Reference, post)?)
+    } else {
+        Box::new(HostRunner::new(FastEngine::from_model(model, plan.clone(), isa, winograd)?, Backend::Cpu, post)?)
+    })
 }
 
 /// What one run reads.
@@ -268,21 +208,6 @@ pub enum Input<'a> {
         data: &'a [u8],
         /// Bytes from one row to the next (at least `W * 3`).
         row_stride: usize,
-    },
-}
-
-enum Runner {
-    Cpu {
-        engine: HostNet,
-        /// Logits when the caller wants classes.
-        logits: Vec<f32>,
-        /// Normalised RGB8 frames.
-        input: Vec<f32>,
-    },
-    Gpu {
-        engine: GpuEngine,
-        /// RGB8 rows compacted to the upload layout.
-        rgb: Vec<u8>,
     },
 }
 
@@ -304,11 +229,10 @@ struct GuardState {
 pub struct Engine {
     meta: ModelMeta,
     plan: Plan,
-    runner: Runner,
+    /// The net on its backend.
+    runner: Box<dyn NetBackend>,
     device: String,
     softmax: bool,
-    /// `1 / T` of the model's calibrated softmax.
-    inv_temperature: f32,
     guard: Option<GuardState>,
 }
 
@@ -342,7 +266,7 @@ impl Engine {
         };
         let post =
             crate::gpu::Post { softmax: config.softmax, temperature, taps: guard.as_ref().map_or_else(Vec::new, |g| g.taps.clone()) };
-        let gpu = || -> Result<(Runner, String)> {
+        let gpu = || -> Result<(Box<dyn NetBackend>, String)> {
             let engine = GpuEngine::new(
                 model,
                 plan.clone(),
@@ -352,26 +276,25 @@ impl Engine {
                 config.memory_limit,
             )?;
             let device = format!("gpu {} [{}]", describe(engine.adapter()), config.precision.name());
-            let rgb = crate::alloc::zeroed(c.batch * c.height * c.width * 3, "the RGB8 upload rows")?;
-            Ok((Runner::Gpu { engine, rgb }, device))
+            Ok((Box::new(GpuRunner::new(engine, device.clone())?), device))
         };
-        let cpu = |choice: CpuChoice| -> Result<(Runner, String)> {
+        let cpu = |choice: CpuChoice| -> Result<(Box<dyn NetBackend>, String)> {
             if config.precision != Precision::F32 {
                 return Err(Error::InvalidArgument("the CPU backends run f32 only; found precision f16".into()));
             }
-            let logits_len = if c.out_channels > 1 { plan.output_len() } else { 0 };
-            let extra = 4 * (logits_len + plan.input_len()) as u64;
-            let engine = HostNet::build(model, &plan, choice.reference, extra, config)?;
-            let logits = crate::alloc::zeroed(logits_len, "the CPU engine's logits")?;
-            let input = crate::alloc::zeroed(plan.input_len(), "the CPU engine's input")?;
-            let mut device = engine.describe();
+            // The host's softmax and RGB8 normalisation need the model's input form, not its
+            // guard's statistics or provenance.
+            let meta = ModelMeta { guard: None, extra: Default::default(), ..model.meta.clone() };
+            let post = HostPost { meta, softmax: config.softmax, inv_temperature: 1.0 / temperature };
+            let runner = host_runner(model, &plan, choice.reference, config, post)?;
+            let mut device = runner.device();
             if let Some(why) = choice.why {
                 device.push_str(&format!("; not a GPU: {why}"));
             }
-            Ok((Runner::Cpu { engine, logits, input }, device))
+            Ok((runner, device))
         };
         let (runner, device) = on_backend(config, gpu, cpu)?;
-        Ok(Engine { meta: model.meta.clone(), plan, runner, device, softmax: config.softmax, inv_temperature: 1.0 / temperature, guard })
+        Ok(Engine { meta: model.meta.clone(), plan, runner, device, softmax: config.softmax, guard })
     }
 
     /// The out-of-domain verdict on each image of the last run (None when the model has no guard,
@@ -399,30 +322,8 @@ impl Engine {
         let plan = &self.plan;
         for image in 0..plan.config.batch {
             let out = &mut g.features[image * dim..(image + 1) * dim];
-            let mut at = 0;
-            match &self.runner {
-                Runner::Cpu { engine, .. } => {
-                    for tap in &g.taps {
-                        let len = plan.tensors[tap.tensor].image_len();
-                        let n = crate::guard::PER_GROUP * tap.groups;
-                        crate::guard::pool(&engine.tensor(tap.tensor)[image * len..(image + 1) * len], tap, &mut out[at..at + n]);
-                        at += n;
-                    }
-                }
-                Runner::Gpu { engine, .. } => {
-                    let Some((pooled, stride)) = engine.pooled() else { return };
-                    // The pooled buffer holds (sums, squares) per group; the features three values.
-                    let sums = &pooled[image * stride..];
-                    let mut pooled_at = 0;
-                    for tap in &g.taps {
-                        let t = &plan.tensors[tap.tensor];
-                        let (s, q) = (&sums[pooled_at..pooled_at + tap.groups], &sums[pooled_at + tap.groups..pooled_at + 2 * tap.groups]);
-                        let n = crate::guard::PER_GROUP * tap.groups;
-                        crate::guard::from_sums(s, q, t.height * t.width * tap.per_group(), &mut out[at..at + n]);
-                        at += n;
-                        pooled_at += 2 * tap.groups;
-                    }
-                }
+            if !self.runner.pool_features(plan, &g.taps, image, out) {
+                return;
             }
             if let Some(fitted) = &g.guard {
                 g.domain[image] = fitted.judge_frame(out, g.contrast[image]);
@@ -433,70 +334,43 @@ impl Engine {
 
     /// Device memory the GPU engine allocated (`None` on the CPU).
     pub fn device_memory(&self) -> Option<DeviceMemory> {
-        match &self.runner {
-            Runner::Gpu { engine, .. } => Some(engine.memory()),
-            Runner::Cpu { .. } => None,
-        }
+        self.runner.gpu().map(GpuEngine::memory)
     }
 
-    /// Kernel variant of each layer (GPU), or the CPU reference's routine.
+    /// Kernel variant of each layer (GPU), or the CPU engine's routine.
     pub fn kernels(&self) -> Vec<String> {
-        match &self.runner {
-            Runner::Gpu { engine, .. } => engine.kernels().map(String::from).collect(),
-            Runner::Cpu { engine, .. } => engine.kernels(&self.plan),
-        }
+        self.runner.kernels()
     }
 
     /// Runs one layer alone on what its inputs hold (after a full run), waiting for it to finish.
     pub fn run_layer(&mut self, index: usize) -> Result<()> {
-        match &mut self.runner {
-            Runner::Gpu { engine, .. } => engine.run_layer(index),
-            Runner::Cpu { engine, .. } => {
-                engine.run_layer(index);
-                Ok(())
-            }
-        }
+        self.runner.run_layer(index)
+    }
+
+    /// Overwrites a whole tensor before a run (e.g. a skip input of a one-op plan; a set-up call
+    /// that may allocate).
+    pub fn write_tensor(&mut self, tensor: usize, data: &[f32]) -> Result<()> {
+        self.runner.write_tensor(tensor, data)
     }
 
     /// Per-layer seconds over `iters` separate profiled runs, and how they were taken.
     pub fn profile_layers(&mut self, iters: usize) -> Result<(String, Vec<Vec<f64>>)> {
-        match &mut self.runner {
-            Runner::Gpu { engine, .. } => engine.profile_layers(iters).map(|(m, t)| (m.describe().to_string(), t)),
-            Runner::Cpu { engine, .. } => {
-                let how = format!("wall clock per layer ({})", engine.describe());
-                Ok((how, (0..iters).map(|_| engine.layer_times()).collect()))
-            }
-        }
+        self.runner.profile(iters)
     }
 
     /// `(weights, activations, staging)` bytes: on the device for the GPU, in host memory for the CPU.
     pub fn memory(&self) -> (u64, u64, u64) {
-        match &self.runner {
-            Runner::Gpu { engine, .. } => {
-                let m = engine.memory();
-                (m.weights, m.activations, m.staging)
-            }
-            Runner::Cpu { engine, logits, input } => {
-                let (w, a) = engine.memory();
-                (w, a, (logits.len() * 4 + input.len() * 4) as u64)
-            }
-        }
+        self.runner.memory()
     }
 
     /// The GPU adapter's details, when on the GPU.
     pub fn adapter(&self) -> Option<&wgpu::AdapterInfo> {
-        match &self.runner {
-            Runner::Gpu { engine, .. } => Some(engine.adapter()),
-            Runner::Cpu { .. } => None,
-        }
+        self.runner.gpu().map(GpuEngine::adapter)
     }
 
     /// The GPU engine, when on the GPU: its kernel choices per layer, tuning report, warnings.
     pub fn gpu_engine(&self) -> Option<&GpuEngine> {
-        match &self.runner {
-            Runner::Gpu { engine, .. } => Some(engine),
-            Runner::Cpu { .. } => None,
-        }
+        self.runner.gpu()
     }
 
     /// What went wrong at build without failing it (e.g. a corrupt tuning cache), for the caller
@@ -507,24 +381,17 @@ impl Engine {
 
     /// The GPU device it runs on, when on the GPU (e.g. to share it, or to test device loss).
     pub fn gpu(&self) -> Option<&std::sync::Arc<crate::gpu::Gpu>> {
-        match &self.runner {
-            Runner::Gpu { engine, .. } => Some(engine.gpu()),
-            Runner::Cpu { .. } => None,
-        }
+        self.runner.gpu().map(GpuEngine::gpu)
     }
 
     /// The backend it runs on (never `Auto`: what `Auto` chose).
     pub fn backend(&self) -> Backend {
-        match &self.runner {
-            Runner::Gpu { .. } => Backend::Gpu,
-            Runner::Cpu { engine: HostNet::Fast(_), .. } => Backend::Cpu,
-            Runner::Cpu { engine: HostNet::Reference(_), .. } => Backend::Reference,
-        }
+        self.runner.backend()
     }
 
     /// True when the net runs on a GPU adapter.
     pub fn is_gpu(&self) -> bool {
-        matches!(self.runner, Runner::Gpu { .. })
+        self.runner.backend() == Backend::Gpu
     }
 
     /// Whether its HVO outputs are softmax probabilities (`EngineConfig::softmax`) rather than logits.
@@ -610,46 +477,7 @@ impl Engine {
             Output::F32(y) => check_len("output", "f32 elements", y.len(), self.plan.output_len())?,
             Output::Classes(y) => check_len("class map", "bytes", y.len(), c.batch * c.height * c.width)?,
         }
-        match &mut self.runner {
-            Runner::Gpu { engine, rgb } => {
-                let gpu_input = match input {
-                    Input::F32(x) => GpuInput::F32(x),
-                    Input::Rgb8 { data, row_stride } => {
-                        frame::compact_rows(data, row_stride, c.width * 3, rgb);
-                        GpuInput::Rgb8(rgb)
-                    }
-                };
-                engine.run(gpu_input, output.reborrow())
-            }
-            Runner::Cpu { engine, logits, input: normalised } => {
-                let x = match input {
-                    Input::F32(x) => x,
-                    Input::Rgb8 { data, row_stride } => {
-                        let frame_len = c.height * c.width * c.in_channels;
-                        for (n, dst) in normalised.chunks_exact_mut(frame_len).enumerate() {
-                            let src = &data[n * row_stride * c.height..];
-                            frame::normalize_rgb8(&self.meta, src, c.height, c.width, row_stride, c.in_channels, dst);
-                        }
-                        &normalised[..]
-                    }
-                };
-                match output {
-                    Output::F32(y) => {
-                        engine.run(x, y)?;
-                        if self.softmax {
-                            let inv = self.inv_temperature;
-                            y.chunks_exact_mut(c.out_channels).for_each(|p| softmax_at(p, inv));
-                        }
-                        Ok(())
-                    }
-                    Output::Classes(y) => {
-                        engine.run(x, logits)?;
-                        y.iter_mut().zip(frame::classes(logits, c.out_channels)).for_each(|(d, k)| *d = k);
-                        Ok(())
-                    }
-                }
-            }
-        }
+        self.runner.run(input, output.reborrow())
     }
 
     fn check_rgb8(&self, rgb: &[u8], row_stride: usize) -> Result<()> {

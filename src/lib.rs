@@ -28,7 +28,7 @@
 //! ```
 //!
 //! Modules: [`net`] (the two nets as a plan of layers), [`model`] (model files), [`reference`](mod@reference) (the CPU
-//! reference), [`threads`] (the worker rows every CPU path shares), [`fast`] (the fast CPU engine), [`gpu`] (the wgpu engine), [`engine`] (one API over
+//! reference), [`threads`] (the worker rows every CPU path shares), [`host`] (the run both CPU engines share), [`fast`] (the fast CPU engine), [`gpu`] (the wgpu engine), [`engine`] (one API over
 //! all three), [`pipeline`] (two models
 //! in one run), [`bench`](mod@bench), [`capi`] (the C ABI of `include/safeuav.h`), [`frame`] (pre- and
 //! post-processing), [`compare`] (agreement measures).
@@ -46,6 +46,7 @@ pub mod fast;
 pub mod files;
 pub mod frame;
 pub mod guard;
+pub mod host;
 pub mod images;
 pub mod landing;
 #[cfg(feature = "mavlink")]

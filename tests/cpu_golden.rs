@@ -5,6 +5,7 @@ mod common;
 use common::{net_cases, Fixtures};
 use safeuav::compare::Agreement;
 use safeuav::fast::{FastEngine, Isa, Winograd};
+use safeuav::host::HostNet;
 use safeuav::reference::CpuEngine;
 
 fn check(name: &str, got: &[f32], want: &[f32], channels: usize) {

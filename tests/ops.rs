@@ -6,6 +6,7 @@ use common::op_cases;
 use safeuav::compare::Agreement;
 use safeuav::fast::{FastEngine, Isa, Winograd};
 use safeuav::gpu::{GpuEngine, KernelConfig};
+use safeuav::host::HostNet;
 use safeuav::model::{ModelMeta, Task};
 use safeuav::reference::CpuEngine;
 use safeuav::{Arch, Error, Precision};

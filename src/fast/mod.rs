@@ -4,7 +4,7 @@
 //!
 //! The CPU reference ([`crate::reference::CpuEngine`]) stays the oracle: the tests hold this engine to
 //! it and to PyTorch. Like it, everything is allocated at build (packed weights, every tensor,
-//! the worker threads); [`FastEngine::run`] allocates nothing.
+//! the worker threads); a run ([`HostNet::run`]) allocates nothing.
 
 pub(crate) mod conv;
 pub mod kernels;
@@ -13,9 +13,9 @@ pub(crate) mod pool;
 pub(crate) mod winograd;
 
 use crate::error::{Error, Result};
+pub use crate::host::HostNet;
 use crate::model::{layer_weights, ConvWeights, Model};
 use crate::net::{Op, Plan, Slice};
-use crate::numeric::{check_finite_input, check_len, settle_output};
 use crate::threads::RowPool;
 use conv::{Io, Strided};
 pub use kernels::Isa;
@@ -124,12 +124,7 @@ impl FastEngine {
     }
 
     fn build(plan: Plan, weights: Vec<Option<Packed>>, isa: Isa) -> Result<Self> {
-        let batch = plan.config.batch;
-        let tensors = plan
-            .tensors
-            .iter()
-            .map(|t| crate::alloc::zeroed(t.image_len() * batch, &format!("CPU tensor '{}'", t.name)))
-            .collect::<Result<_>>()?;
+        let tensors = crate::host::tensors(&plan)?;
         let zeros = crate::alloc::zeroed(zeros_len(&plan), "the fast CPU engine's zero row")?;
         let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
         let pool = RowPool::new(threads);
@@ -143,8 +138,6 @@ impl FastEngine {
     /// weights (output channels padded to whole blocks), and the largest layer's unpacked weights
     /// while it is being packed. Known before anything is allocated.
     pub fn memory_needed(plan: &Plan, isa: Isa, policy: Winograd) -> u64 {
-        let batch = plan.config.batch as u64;
-        let activations: u64 = plan.tensors.iter().map(|t| t.image_len() as u64 * batch).sum();
         let lanes = isa.lanes();
         let weights: u64 = plan
             .layers
@@ -167,7 +160,9 @@ impl FastEngine {
         let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
         // A Winograd layer's transform holds a 16-position copy of its weights while packing.
         let unpacked = unpacked * 16 / 9 + unpacked;
-        4 * (activations + weights + unpacked + zeros_len(plan) as u64) + (threads * conv::Scratches::bytes_per_thread(wino)) as u64
+        crate::host::activation_bytes(plan)
+            + 4 * (weights + unpacked + zeros_len(plan) as u64)
+            + (threads * conv::Scratches::bytes_per_thread(wino)) as u64
     }
 
     /// The instruction set its kernels use.
@@ -179,66 +174,34 @@ impl FastEngine {
     pub fn threads(&self) -> usize {
         self.pool.threads()
     }
+}
 
-    /// The plan it runs.
-    pub fn plan(&self) -> &Plan {
+impl HostNet for FastEngine {
+    fn plan(&self) -> &Plan {
         &self.plan
     }
 
-    /// Runs the net: `input` is `[batch, H, W, Cin]`, `output` receives `[batch, H, W, Cout]`.
-    ///
-    /// A NaN or infinity in the input is refused; one computed inside the net (before a ReLU could
-    /// hide it) or in the output makes the run an [`Error::NonFinite`] with the output all NaN.
-    pub fn run(&mut self, input: &[f32], output: &mut [f32]) -> Result<()> {
-        check_len("input", "f32 elements", input.len(), self.plan.input_len())?;
-        check_len("output", "f32 elements", output.len(), self.plan.output_len())?;
-        check_finite_input("input", input)?;
-        self.tensors[self.plan.input].copy_from_slice(input);
-        let (mut first_fault, mut faults) = (None, 0);
-        for i in 0..self.plan.layers.len() {
-            let bad = self.run_layer(i);
-            if bad > 0 {
-                first_fault.get_or_insert(i);
-                faults += bad;
-            }
-        }
-        output.copy_from_slice(&self.tensors[self.plan.output]);
-        settle_output(output, first_fault.map(|i| (self.plan.layers[i].name.as_str(), faults)))
+    fn tensors(&self) -> &[Vec<f32>] {
+        &self.tensors
     }
 
-    /// A tensor's values after a run, `[batch, H, W, C]` (every tensor has its own buffer).
-    pub fn tensor(&self, t: usize) -> &[f32] {
-        &self.tensors[t]
+    fn tensors_mut(&mut self) -> &mut [Vec<f32>] {
+        &mut self.tensors
     }
 
-    /// Overwrites a whole tensor (e.g. a skip input of a one-op plan) before [`FastEngine::run`].
-    pub fn write_tensor(&mut self, tensor: usize, data: &[f32]) -> Result<()> {
-        check_len("tensor", "f32 elements", data.len(), self.tensors[tensor].len())?;
-        self.tensors[tensor].copy_from_slice(data);
-        Ok(())
-    }
-
-    /// Bytes held: `(packed weights, activations)`.
-    pub fn memory(&self) -> (u64, u64) {
+    fn memory(&self) -> (u64, u64) {
         let weights = self.weights.iter().flatten().map(Packed::bytes).sum::<usize>();
         let activations = self.tensors.iter().map(Vec::len).sum::<usize>() + self.zeros.len();
         (weights as u64, activations as u64 * 4 + self.scratch.bytes() as u64)
     }
 
-    /// Seconds each layer takes, run alone on what the last [`FastEngine::run`] left in its inputs.
-    pub fn layer_times(&mut self) -> Vec<f64> {
-        (0..self.plan.layers.len())
-            .map(|i| {
-                let start = std::time::Instant::now();
-                self.run_layer(i);
-                start.elapsed().as_secs_f64()
-            })
-            .collect()
+    fn describe(&self) -> String {
+        format!("cpu fast ({} kernels, {} threads)", self.isa.name(), self.threads())
     }
 
     /// Runs one layer alone on what its inputs hold; returns how many values it computed that
     /// were not finite before its ReLU.
-    pub fn run_layer(&mut self, index: usize) -> usize {
+    fn run_layer(&mut self, index: usize) -> usize {
         let layer = &self.plan.layers[index];
         let ep = layer.epilogue;
         // Raw pointers from `as_mut_ptr`, which does not assert uniqueness: a layer may read one
@@ -275,7 +238,7 @@ impl FastEngine {
     }
 
     /// The routine each layer runs, e.g. `fast-avx512 conv 12x32`.
-    pub fn kernels(&self) -> Vec<String> {
+    fn kernels(&self) -> Vec<String> {
         self.weights
             .iter()
             .map(|w| match w {

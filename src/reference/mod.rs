@@ -2,16 +2,16 @@
 //!
 //! Clear before fast: each layer computes into a dense scratch buffer, then a store step applies the
 //! epilogue (skip add, running sum) and writes the channel slice the plan names. Everything is
-//! allocated when the engine is built; [`CpuEngine::run`] allocates nothing.
+//! allocated when the engine is built; a run ([`HostNet::run`]) allocates nothing.
 
 pub mod conv;
 pub mod pool;
 
 use crate::error::{Error, Result};
+pub use crate::host::HostNet;
 use crate::model::Model;
 use crate::model::{layer_weights, ConvWeights};
 use crate::net::{Op, Plan, Slice};
-use crate::numeric::{check_finite_input, check_len, settle_output};
 use conv::{ConvOut, TapMap, View};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
@@ -41,12 +41,7 @@ impl CpuEngine {
     /// Every buffer is reserved fallibly: one the allocator refuses is [`Error::TooLarge`].
     pub fn with_weights(plan: Plan, weights: Vec<Option<ConvWeights>>) -> Result<Self> {
         check_weights(&plan, &weights)?;
-        let batch = plan.config.batch;
-        let tensors = plan
-            .tensors
-            .iter()
-            .map(|t| crate::alloc::zeroed(t.image_len() * batch, &format!("CPU tensor '{}'", t.name)))
-            .collect::<Result<_>>()?;
+        let tensors = crate::host::tensors(&plan)?;
         let scratch = crate::alloc::zeroed(scratch_len(&plan), "the CPU engine's scratch")?;
         let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
         let pool = crate::threads::RowPool::new(threads);
@@ -56,9 +51,7 @@ impl CpuEngine {
     /// Host bytes an engine for `plan` allocates: every activation tensor, the scratch, and the
     /// repacked weights of `params` parameters. Known before anything is allocated.
     pub fn memory_needed(plan: &Plan, params: usize) -> u64 {
-        let batch = plan.config.batch as u64;
-        let activations: u64 = plan.tensors.iter().map(|t| t.image_len() as u64 * batch).sum();
-        4 * (activations + scratch_len(plan) as u64 + params as u64)
+        crate::host::activation_bytes(plan) + 4 * (scratch_len(plan) as u64 + params as u64)
     }
 
     /// Threads its row loops use.
@@ -66,88 +59,9 @@ impl CpuEngine {
         self.pool.threads()
     }
 
-    /// The plan it runs.
-    pub fn plan(&self) -> &Plan {
-        &self.plan
-    }
-
-    /// Runs the net: `input` is `[batch, H, W, Cin]`, `output` receives `[batch, H, W, Cout]`.
-    ///
-    /// A NaN or infinity in the input is refused; one computed inside the net (before a ReLU could
-    /// hide it) or in the output makes the run an [`Error::NonFinite`] with the output all NaN.
-    pub fn run(&mut self, input: &[f32], output: &mut [f32]) -> Result<()> {
-        check_len("input", "f32 elements", input.len(), self.plan.input_len())?;
-        check_len("output", "f32 elements", output.len(), self.plan.output_len())?;
-        check_finite_input("input", input)?;
-        self.tensors[self.plan.input].copy_from_slice(input);
-        self.faults.store(0, Ordering::Relaxed);
-        let mut first_fault = None;
-        for i in 0..self.plan.layers.len() {
-            self.run_layer(i);
-            if first_fault.is_none() && self.faults.load(Ordering::Relaxed) > 0 {
-                first_fault = Some(i);
-            }
-        }
-        output.copy_from_slice(&self.tensors[self.plan.output]);
-        let faults = self.faults.load(Ordering::Relaxed);
-        settle_output(output, first_fault.map(|i| (self.plan.layers[i].name.as_str(), faults)))
-    }
-
-    /// A tensor's values after a run, `[batch, H, W, C]` (every tensor has its own buffer).
-    pub fn tensor(&self, t: usize) -> &[f32] {
-        &self.tensors[t]
-    }
-
-    /// Overwrites a whole tensor (e.g. a skip input of a one-op plan) before [`CpuEngine::run`].
-    pub fn write_tensor(&mut self, tensor: usize, data: &[f32]) -> Result<()> {
-        check_len("tensor", "f32 elements", data.len(), self.tensors[tensor].len())?;
-        self.tensors[tensor].copy_from_slice(data);
-        Ok(())
-    }
-
     fn view(&self, s: Slice) -> View<'_> {
         let t = &self.plan.tensors[s.tensor];
         View { data: &self.tensors[s.tensor], stride: t.channels, offset: s.offset, height: t.height, width: t.width }
-    }
-
-    /// Bytes held: `(repacked weights, activations and scratch)`.
-    pub fn memory(&self) -> (u64, u64) {
-        let weights = self.weights.iter().flatten().map(|w| (w.taps.len() + w.bias.len()) * 4).sum::<usize>();
-        let activations = self.tensors.iter().map(Vec::len).sum::<usize>() + self.scratch.len();
-        (weights as u64, activations as u64 * 4)
-    }
-
-    /// Seconds each layer takes, run alone on what the last [`CpuEngine::run`] left in its inputs.
-    pub fn layer_times(&mut self) -> Vec<f64> {
-        (0..self.plan.layers.len())
-            .map(|i| {
-                let start = std::time::Instant::now();
-                self.run_layer(i);
-                start.elapsed().as_secs_f64()
-            })
-            .collect()
-    }
-
-    /// Runs one layer alone on what its inputs hold.
-    pub fn run_layer(&mut self, index: usize) {
-        let layer = &self.plan.layers[index];
-        let batch = self.plan.config.batch;
-        let (oh, ow) = layer.out_size;
-        let cout = layer.output.channels;
-        let mut scratch = std::mem::take(&mut self.scratch);
-        let len = batch * oh * ow * cout;
-        let dst = &mut scratch[..len];
-        let input = self.view(layer.input);
-        match (layer.op, &self.weights[index]) {
-            (Op::MaxPool2x2, _) => pool::max_pool_2x2(input, cout, dst),
-            (op, Some(w)) => {
-                let out = ConvOut { height: oh, width: ow, valid: layer.valid_out(), relu: layer.epilogue.relu };
-                conv::conv(&self.pool, w, tap_map(op), input, out, dst, &self.faults);
-            }
-            (_, None) => unreachable!("with_weights checked that every conv layer has weights"),
-        }
-        self.store(index, &scratch[..len]);
-        self.scratch = scratch;
     }
 
     /// Writes the dense layer result into its slice, adding the skip and feeding the running sum.
@@ -180,6 +94,57 @@ impl CpuEngine {
         if let Some((s, buf)) = sum {
             self.tensors[s.dst.tensor] = buf;
         }
+    }
+}
+
+impl HostNet for CpuEngine {
+    fn plan(&self) -> &Plan {
+        &self.plan
+    }
+
+    fn tensors(&self) -> &[Vec<f32>] {
+        &self.tensors
+    }
+
+    fn tensors_mut(&mut self) -> &mut [Vec<f32>] {
+        &mut self.tensors
+    }
+
+    fn run_layer(&mut self, index: usize) -> usize {
+        self.faults.store(0, Ordering::Relaxed);
+        let layer = &self.plan.layers[index];
+        let batch = self.plan.config.batch;
+        let (oh, ow) = layer.out_size;
+        let cout = layer.output.channels;
+        let mut scratch = std::mem::take(&mut self.scratch);
+        let len = batch * oh * ow * cout;
+        let dst = &mut scratch[..len];
+        let input = self.view(layer.input);
+        match (layer.op, &self.weights[index]) {
+            (Op::MaxPool2x2, _) => pool::max_pool_2x2(input, cout, dst),
+            (op, Some(w)) => {
+                let out = ConvOut { height: oh, width: ow, valid: layer.valid_out(), relu: layer.epilogue.relu };
+                conv::conv(&self.pool, w, tap_map(op), input, out, dst, &self.faults);
+            }
+            (_, None) => unreachable!("with_weights checked that every conv layer has weights"),
+        }
+        self.store(index, &scratch[..len]);
+        self.scratch = scratch;
+        self.faults.load(Ordering::Relaxed)
+    }
+
+    fn memory(&self) -> (u64, u64) {
+        let weights = self.weights.iter().flatten().map(|w| (w.taps.len() + w.bias.len()) * 4).sum::<usize>();
+        let activations = self.tensors.iter().map(Vec::len).sum::<usize>() + self.scratch.len();
+        (weights as u64, activations as u64 * 4)
+    }
+
+    fn kernels(&self) -> Vec<String> {
+        self.plan.layers.iter().map(|l| if l.op == Op::MaxPool2x2 { "cpu-maxpool" } else { "cpu-gather" }.to_string()).collect()
+    }
+
+    fn describe(&self) -> String {
+        format!("cpu reference ({} threads)", self.threads())
     }
 }
 
