@@ -4,11 +4,22 @@
 # subgroup of 8, in a Debian trixie chroot (bookworm's Mesa 22 has none, and Mesa 26 needs trixie's
 # libc). SAFEUAV_REQUIRE_MATRIX makes a test that finds no matrix units fail instead of skipping,
 # and each test must report exactly one test passed, so a renamed test cannot pass by matching none.
-# Needs root and Debian's package mirror; the chroot (~1.5 GB) is kept under target/ for reruns.
+# Needs root and Debian's package mirror. The chroot (~750 MB) is kept for reruns where the machine
+# keeps it: /var/cache/safeuav/lavapipe-next when writable (a fresh clone then reuses it: CI spends
+# minutes on debootstrap otherwise), else target/lavapipe-next; LAVAPIPE_NEXT_ROOT overrides both. One
+# older than 14 days is made afresh, so backports' newer Mesa arrives.
 #   bash tools/lavapipe-next/run.sh      # builds the test binaries (release, as the README's `cargo test --release`), runs them
 set -euo pipefail
 cd -P "$(dirname "$0")/../.."    # the physical path: the binaries find their fixtures by it
-root=${LAVAPIPE_NEXT_ROOT:-$PWD/target/lavapipe-next}
+cache=/var/cache/safeuav
+if [ -z "${LAVAPIPE_NEXT_ROOT:-}" ] && mkdir -p "$cache" 2>/dev/null && [ -w "$cache" ]; then
+    root=$cache/lavapipe-next
+else
+    root=${LAVAPIPE_NEXT_ROOT:-$PWD/target/lavapipe-next}
+fi
+if [ -e "$root/.ready" ] && [ -n "$(find "$root/.ready" -mtime +14)" ]; then
+    rm -f "$root/.ready"
+fi
 mirror=${DEBIAN_MIRROR:-http://deb.debian.org/debian}
 log=$root.log
 mkdir -p "$(dirname "$root")"
