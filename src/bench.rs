@@ -199,9 +199,9 @@ pub fn run(model: &Model, config: &EngineConfig, warmup: usize, iters: usize, pe
     if per_layer {
         let (method, runs) = engine.profile_layers(iters)?;
         let kernels = engine.kernels();
-        let sources: Vec<Option<crate::gpu::Source>> = (0..plan.layers.len())
-            .map(|i| engine.gpu_engine().and_then(|g| g.choices().iter().find(|c| c.layer == i).map(|c| c.source)))
-            .collect();
+        let (choices, _) = gpu_choices(&engine);
+        let sources: Vec<Option<crate::gpu::Source>> =
+            (0..plan.layers.len()).map(|i| choices.iter().find(|c| c.layer == i).map(|c| c.source)).collect();
         let medians: Vec<(f64, f64)> = (0..plan.layers.len())
             .map(|i| {
                 let (min, median, ..) = stats(&runs.iter().map(|r| r[i]).collect::<Vec<_>>());
@@ -237,14 +237,14 @@ pub fn run(model: &Model, config: &EngineConfig, warmup: usize, iters: usize, pe
     }
 
     let (weights_bytes, activations_bytes, staging_bytes) = engine.memory();
-    let info = engine.adapter();
+    let [adapter, driver, api, device_type] = adapter_fields(&engine);
     let device = DeviceReport {
         backend: engine.backend().name().into(),
         description: engine.device().to_string(),
-        adapter: info.map(|i| i.name.clone()),
-        driver: info.map(|i| format!("{} {}", i.driver, i.driver_info).trim().to_string()),
-        api: info.map(|i| format!("{:?}", i.backend)),
-        device_type: info.map(|i| format!("{:?}", i.device_type)),
+        adapter,
+        driver,
+        api,
+        device_type,
         precision: config.precision.name().into(),
         weights_bytes,
         activations_bytes,
@@ -261,19 +261,17 @@ pub fn run(model: &Model, config: &EngineConfig, warmup: usize, iters: usize, pe
         params: plan.param_count(),
         macs: plan.macs(),
     };
-    let kernels = engine.gpu_engine().map_or(Vec::new(), |g| {
-        let slices = g.batch_slices();
-        g.choices()
-            .iter()
-            .map(|c| KernelReport {
-                index: c.layer,
-                name: c.name.clone(),
-                kernel: c.kernel.to_string(),
-                source: c.source,
-                slices: slices[c.layer],
-            })
-            .collect()
-    });
+    let (choices, slices) = gpu_choices(&engine);
+    let kernels: Vec<KernelReport> = choices
+        .iter()
+        .map(|c| KernelReport {
+            index: c.layer,
+            name: c.name.clone(),
+            kernel: c.kernel.to_string(),
+            source: c.source,
+            slices: slices[c.layer],
+        })
+        .collect();
     let warnings = engine.warnings().to_vec();
     Ok(BenchReport { end_to_end, layers, unaccounted_ms, profile_method, device, net, kernels, warnings })
 }
@@ -287,4 +285,30 @@ mod tests {
         let t: Vec<f64> = (1..=20).map(f64::from).collect();
         assert_eq!(super::stats(&t).2, 19.0);
     }
+}
+
+/// The GPU engine's kernel choice per layer and batch slices per layer (none on the CPU, or in a
+/// build without the `gpu` feature).
+fn gpu_choices(engine: &Engine) -> (Vec<crate::gpu::LayerChoice>, Vec<usize>) {
+    #[cfg(feature = "gpu")]
+    if let Some(g) = engine.gpu_engine() {
+        return (g.choices().to_vec(), g.batch_slices());
+    }
+    let _ = engine;
+    (Vec::new(), Vec::new())
+}
+
+/// The adapter's name, driver, API and type, when on a GPU.
+fn adapter_fields(engine: &Engine) -> [Option<String>; 4] {
+    #[cfg(feature = "gpu")]
+    if let Some(i) = engine.adapter() {
+        return [
+            Some(i.name.clone()),
+            Some(format!("{} {}", i.driver, i.driver_info).trim().to_string()),
+            Some(format!("{:?}", i.backend)),
+            Some(format!("{:?}", i.device_type)),
+        ];
+    }
+    let _ = engine;
+    [None, None, None, None]
 }

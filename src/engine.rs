@@ -11,7 +11,9 @@ use crate::error::{Error, Result};
 use crate::fast::{FastEngine, Isa, Winograd};
 use crate::frame;
 pub use crate::frame::Output;
-use crate::gpu::{describe, DeviceMemory, GpuEngine};
+use crate::gpu::DeviceMemory;
+#[cfg(feature = "gpu")]
+use crate::gpu::{describe, GpuEngine};
 use crate::model::{Model, ModelMeta};
 use crate::net::Plan;
 use crate::numeric::check_len;
@@ -22,8 +24,10 @@ use std::str::FromStr;
 pub mod backend;
 pub mod env;
 
+#[cfg(feature = "gpu")]
+use backend::GpuRunner;
 pub use backend::NetBackend;
-use backend::{GpuRunner, HostPost, HostRunner};
+use backend::{HostPost, HostRunner};
 
 /// Where the net runs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
@@ -159,7 +163,13 @@ pub(crate) fn on_backend<T>(config: &EngineConfig, gpu: impl FnOnce() -> Result<
         Backend::Cpu => cpu(CpuChoice { reference: false, why: None }),
         Backend::Reference => cpu(CpuChoice { reference: true, why: None }),
         Backend::Gpu => gpu(),
+        #[cfg(not(feature = "gpu"))]
+        Backend::Auto if config.adapter.is_some() => gpu(),
+        #[cfg(not(feature = "gpu"))]
+        Backend::Auto => cpu(on_cpu(crate::gpu::NOT_BUILT.into())),
+        #[cfg(feature = "gpu")]
         Backend::Auto if crate::gpu::requested_adapter(config.adapter.as_deref()).is_some() => gpu(),
+        #[cfg(feature = "gpu")]
         Backend::Auto => match crate::gpu::best_adapter() {
             None => cpu(on_cpu("wgpu found no GPU adapter".into())),
             // The CPU engines run f32 only: f16 asked for stays on the software adapter.
@@ -264,8 +274,12 @@ impl Engine {
         } else {
             None
         };
+        #[cfg(feature = "gpu")]
         let post =
             crate::gpu::Post { softmax: config.softmax, temperature, taps: guard.as_ref().map_or_else(Vec::new, |g| g.taps.clone()) };
+        #[cfg(not(feature = "gpu"))]
+        let gpu = || -> Result<(Box<dyn NetBackend>, String)> { Err(Error::NoDevice(crate::gpu::NOT_BUILT.into())) };
+        #[cfg(feature = "gpu")]
         let gpu = || -> Result<(Box<dyn NetBackend>, String)> {
             let engine = GpuEngine::new(
                 model,
@@ -334,7 +348,10 @@ impl Engine {
 
     /// Device memory the GPU engine allocated (`None` on the CPU).
     pub fn device_memory(&self) -> Option<DeviceMemory> {
-        self.runner.gpu().map(GpuEngine::memory)
+        #[cfg(feature = "gpu")]
+        return self.runner.gpu().map(GpuEngine::memory);
+        #[cfg(not(feature = "gpu"))]
+        None
     }
 
     /// Kernel variant of each layer (GPU), or the CPU engine's routine.
@@ -364,11 +381,13 @@ impl Engine {
     }
 
     /// The GPU adapter's details, when on the GPU.
+    #[cfg(feature = "gpu")]
     pub fn adapter(&self) -> Option<&wgpu::AdapterInfo> {
         self.runner.gpu().map(GpuEngine::adapter)
     }
 
     /// The GPU engine, when on the GPU: its kernel choices per layer, tuning report, warnings.
+    #[cfg(feature = "gpu")]
     pub fn gpu_engine(&self) -> Option<&GpuEngine> {
         self.runner.gpu()
     }
@@ -376,10 +395,14 @@ impl Engine {
     /// What went wrong at build without failing it (e.g. a corrupt tuning cache), for the caller
     /// to show; empty on the CPU.
     pub fn warnings(&self) -> &[String] {
-        self.gpu_engine().map_or(&[], |g| g.warnings())
+        #[cfg(feature = "gpu")]
+        return self.gpu_engine().map_or(&[], |g| g.warnings());
+        #[cfg(not(feature = "gpu"))]
+        &[]
     }
 
     /// The GPU device it runs on, when on the GPU (e.g. to share it, or to test device loss).
+    #[cfg(feature = "gpu")]
     pub fn gpu(&self) -> Option<&std::sync::Arc<crate::gpu::Gpu>> {
         self.runner.gpu().map(GpuEngine::gpu)
     }

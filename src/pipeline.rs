@@ -5,12 +5,21 @@
 use crate::engine::{on_backend, Backend, CpuChoice, Engine, EngineConfig, Output};
 use crate::error::{Error, Result};
 use crate::frame;
+#[cfg(feature = "gpu")]
 use crate::gpu::{describe, GpuTwoStage};
 use crate::model::{InputMap, Model, ModelMeta};
 
 enum Stages {
-    Gpu { stages: GpuTwoStage, rgb: Vec<u8> },
-    Cpu { first: Engine, second: Engine, input: Vec<f32> },
+    #[cfg(feature = "gpu")]
+    Gpu {
+        stages: GpuTwoStage,
+        rgb: Vec<u8>,
+    },
+    Cpu {
+        first: Engine,
+        second: Engine,
+        input: Vec<f32>,
+    },
 }
 
 /// Two models run as one.
@@ -43,8 +52,11 @@ impl TwoStage {
     /// Builds both stages at `config`'s size and batch (GPU: on one device).
     pub fn new(first: &Model, second: &Model, config: &EngineConfig) -> Result<TwoStage> {
         check_models(first, second)?;
-        let (h, w, b) = (config.height, config.width, config.batch);
+        #[cfg(not(feature = "gpu"))]
+        let gpu = || -> Result<(Stages, String)> { Err(Error::NoDevice(crate::gpu::NOT_BUILT.into())) };
+        #[cfg(feature = "gpu")]
         let gpu = || -> Result<(Stages, String)> {
+            let (h, w, b) = (config.height, config.width, config.batch);
             let stages = GpuTwoStage::new(
                 (first, first.plan(h, w, b)?),
                 (second, second.plan(h, w, b)?),
@@ -79,6 +91,7 @@ impl TwoStage {
     /// Both stages' build warnings (a corrupt or stale tuning cache, ...), the first's first.
     pub fn warnings(&self) -> Vec<String> {
         match &self.stages {
+            #[cfg(feature = "gpu")]
             Stages::Gpu { stages, .. } => [stages.first().warnings(), stages.second().warnings()].concat(),
             Stages::Cpu { first, second, .. } => [first.warnings(), second.warnings()].concat(),
         }
@@ -109,12 +122,12 @@ impl TwoStage {
 
     fn run_unpoisoned(&mut self, rgb: &[u8], row_stride: usize, first_out: &mut [f32], second_out: &mut Output<'_>) -> Result<()> {
         let c = &self.config;
-        let row = c.width * 3;
         frame::check_rgb8(rgb.len(), c.height, c.width, c.batch, row_stride)?;
         let second_out = second_out.reborrow();
         match &mut self.stages {
+            #[cfg(feature = "gpu")]
             Stages::Gpu { stages, rgb: packed } => {
-                frame::compact_rows(rgb, row_stride, row, packed);
+                frame::compact_rows(rgb, row_stride, c.width * 3, packed);
                 stages.run(packed, first_out, second_out)
             }
             Stages::Cpu { first, second, input } => {

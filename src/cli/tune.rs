@@ -1,8 +1,7 @@
 //! `safeuav tune`: times every conv kernel candidate of every layer shape on the adapter, keeps the
 //! fastest in the tuning cache, and prints what each layer will run.
 
-use super::{note, out};
-use safeuav::gpu::{Source, Tuning};
+use safeuav::gpu::Tuning;
 use safeuav::{Backend, Engine, Error, Result};
 use std::path::PathBuf;
 use std::time::Duration;
@@ -63,36 +62,46 @@ pub fn run(a: Args) -> Result<()> {
         };
         let engine = Engine::new(&model, &config)?;
         super::show_warnings(&engine);
-        let gpu = engine.gpu_engine().ok_or_else(|| Error::NoDevice("tuning needs a GPU adapter".into()))?;
-        let report = gpu.tuning();
-        out!("=== tuned {} on {}: {:.1} s timing ===", engine.plan().describe(), engine.device(), report.seconds)?;
-        out!("{:>3}  {:<40} {:<48} {:<30} {:<7} {:>10}  candidates (us)", "#", "layer", "shape", "kernel", "from", "best us")?;
-        for c in gpu.choices() {
-            let best = c.timings.iter().map(|t| t.1).fold(f64::INFINITY, f64::min);
-            let from = match c.source {
-                Source::Tuned => "tuned",
-                Source::Cache => "cache",
-                Source::Default => "default",
-                Source::Forced => "forced",
-            };
-            let others: Vec<String> = c.timings.iter().map(|(k, s)| format!("{k} {:.0}", s * 1e6)).collect();
-            let best = if best.is_finite() { format!("{:.1}", best * 1e6) } else { "-".into() };
-            out!(
-                "{:>3}  {:<40} {:<48} {:<30} {:<7} {:>10}  {}",
-                c.layer,
-                c.name,
-                c.shape,
-                c.kernel.to_string(),
-                from,
-                best,
-                others.join(", ")
-            )?;
-        }
-        match &report.saved {
-            Some(Ok(())) => note!("tuning cache: {}", cache.display()),
-            Some(Err(e)) => return Err(Error::InvalidArgument(format!("the tuning cache {} was not written: {e}", cache.display()))),
-            None => {}
-        }
+        #[cfg(feature = "gpu")]
+        report(&engine, &cache)?;
+    }
+    Ok(())
+}
+
+/// What each layer will run and why, and whether the cache was written.
+#[cfg(feature = "gpu")]
+fn report(engine: &Engine, cache: &std::path::Path) -> Result<()> {
+    use super::{note, out};
+    use safeuav::gpu::Source;
+    let gpu = engine.gpu_engine().ok_or_else(|| Error::NoDevice("tuning needs a GPU adapter".into()))?;
+    let report = gpu.tuning();
+    out!("=== tuned {} on {}: {:.1} s timing ===", engine.plan().describe(), engine.device(), report.seconds)?;
+    out!("{:>3}  {:<40} {:<48} {:<30} {:<7} {:>10}  candidates (us)", "#", "layer", "shape", "kernel", "from", "best us")?;
+    for c in gpu.choices() {
+        let best = c.timings.iter().map(|t| t.1).fold(f64::INFINITY, f64::min);
+        let from = match c.source {
+            Source::Tuned => "tuned",
+            Source::Cache => "cache",
+            Source::Default => "default",
+            Source::Forced => "forced",
+        };
+        let others: Vec<String> = c.timings.iter().map(|(k, s)| format!("{k} {:.0}", s * 1e6)).collect();
+        let best = if best.is_finite() { format!("{:.1}", best * 1e6) } else { "-".into() };
+        out!(
+            "{:>3}  {:<40} {:<48} {:<30} {:<7} {:>10}  {}",
+            c.layer,
+            c.name,
+            c.shape,
+            c.kernel.to_string(),
+            from,
+            best,
+            others.join(", ")
+        )?;
+    }
+    match &report.saved {
+        Some(Ok(())) => note!("tuning cache: {}", cache.display()),
+        Some(Err(e)) => return Err(Error::InvalidArgument(format!("the tuning cache {} was not written: {e}", cache.display()))),
+        None => {}
     }
     Ok(())
 }

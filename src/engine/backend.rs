@@ -8,6 +8,7 @@
 use super::{softmax_at, Backend, Input};
 use crate::error::Result;
 use crate::frame::{self, Output};
+#[cfg(feature = "gpu")]
 use crate::gpu::{GpuEngine, GpuInput};
 use crate::guard::Tap;
 use crate::host::HostNet;
@@ -46,6 +47,7 @@ pub trait NetBackend: Send {
     fn pool_features(&self, plan: &Plan, taps: &[Tap], image: usize, out: &mut [f32]) -> bool;
 
     /// The GPU engine, when it is one (kernel choices, tuning, the device).
+    #[cfg(feature = "gpu")]
     fn gpu(&self) -> Option<&GpuEngine> {
         None
     }
@@ -164,6 +166,7 @@ impl<E: HostNet + Send> NetBackend for HostRunner<E> {
 }
 
 /// The GPU engine with its RGB8 upload rows.
+#[cfg(feature = "gpu")]
 pub(crate) struct GpuRunner {
     pub(crate) engine: GpuEngine,
     /// RGB8 rows compacted to the upload layout.
@@ -171,6 +174,7 @@ pub(crate) struct GpuRunner {
     device: String,
 }
 
+#[cfg(feature = "gpu")]
 impl GpuRunner {
     pub(crate) fn new(engine: GpuEngine, device: String) -> Result<Self> {
         let c = engine.plan().config;
@@ -179,6 +183,7 @@ impl GpuRunner {
     }
 }
 
+#[cfg(feature = "gpu")]
 impl NetBackend for GpuRunner {
     fn run(&mut self, input: Input<'_>, output: Output<'_>) -> Result<()> {
         let c = self.engine.plan().config;

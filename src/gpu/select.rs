@@ -3,7 +3,6 @@
 //! real GPUs favour), with its shape. Chosen per layer: explicitly, from the tuning cache, by timing
 //! (`tune.rs`), or by the adapter kind's default.
 
-use super::Tiles;
 use crate::error::{Error, Result};
 use crate::net::{Layer, Op};
 use std::fmt;
@@ -382,6 +381,62 @@ pub fn shape_key(layer: &Layer, batch: usize) -> String {
         if e.add.is_some() { " add" } else { "" },
         if e.sum_into.is_some() { " sum" } else { "" },
     )
+}
+
+/// Register-tile shape of the conv kernel, chosen per adapter.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct Tiles {
+    /// Output pixels per invocation along a row (generic and transposed-conv kernels).
+    pub px: u32,
+    /// Output pixels per invocation of the sliding-window kernel, whose input reuse grows with it.
+    pub window_px: u32,
+    /// vec4 groups of output channels for layers of 9..=16 output channels (see `layer_cov`).
+    pub narrow_cov: u32,
+    /// vec4 groups of output channels per invocation.
+    pub cov: u32,
+}
+
+impl Tiles {
+    /// The default on software adapters (lavapipe runs a workgroup on one CPU thread: wide register
+    /// tiles pay there, docs/DESIGN.md §8).
+    pub const SOFTWARE: Tiles = Tiles { px: 8, cov: 2, window_px: 16, narrow_cov: 4 };
+    /// The default on every other adapter: smaller tiles keep more invocations in flight. No real
+    /// GPU has tuned it yet; the tests run it on lavapipe against the CPU reference.
+    pub const HARDWARE: Tiles = Tiles { px: 4, cov: 2, window_px: 4, narrow_cov: 2 };
+
+    /// Refuses shapes the kernels are not generated for: pixels in 1..=16, channel groups in 1..=4.
+    pub fn check(&self) -> Result<()> {
+        let ok = [self.px, self.window_px].iter().all(|p| (1..=16).contains(p))
+            && [self.cov, self.narrow_cov].iter().all(|c| (1..=4).contains(c));
+        if ok {
+            Ok(())
+        } else {
+            Err(Error::InvalidArgument(format!(
+                "conv tiles: expected px and window_px in 1..=16, cov and narrow_cov in 1..=4 (vec4 groups), found {self:?}"
+            )))
+        }
+    }
+}
+
+/// `SAFEUAV_TILES=PXxCO[xWPX]` (e.g. `8x8x16`: 8 pixels by 8 output channels per invocation, 16
+/// pixels in the sliding-window kernel) overrides the tile shape, for tuning on a new adapter
+/// ([`crate::EngineConfig::from_env`]).
+pub fn tiles_from_text(v: &str) -> Result<Tiles> {
+    let bad = || {
+        Error::InvalidArgument(format!("SAFEUAV_TILES must be PXxCO or PXxCOxWPX, PX and WPX in 1..=16, CO in 4, 8, 12, 16; found '{v}'"))
+    };
+    let parts = v.split('x').map(|p| p.parse::<u32>().map_err(|_| bad())).collect::<Result<Vec<_>>>()?;
+    let (px, co, window) = match parts[..] {
+        [px, co] => (px, co, px),
+        [px, co, w] => (px, co, w),
+        _ => return Err(bad()),
+    };
+    if co % 4 != 0 {
+        return Err(bad());
+    }
+    let t = Tiles { px, cov: co / 4, window_px: window, narrow_cov: co / 4 };
+    t.check().map_err(|_| bad())?;
+    Ok(t)
 }
 
 #[cfg(test)]

@@ -6,8 +6,8 @@
 //! other kernel sources) is ignored with a warning, never a failure, and a flight build can read it
 //! without ever writing ([`Tuning::Cached`]).
 
-use super::kernels;
 use super::select::ConvKernel;
+use super::sources as kernels;
 use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
