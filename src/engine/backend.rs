@@ -1,7 +1,7 @@
 //! One trait over the three engines a net runs on (the CPU reference, the fast CPU engine, the
 //! GPU): what [`crate::Engine`] holds, so that it and its callers never switch on the backend.
 //!
-//! The two CPU engines share one implementation ([`HostRunner`], generic over
+//! The two CPU engines share one implementation (`HostRunner`, generic over
 //! [`crate::host::HostNet`]): the host-side input normalisation, softmax and class maps that the
 //! GPU does in its own kernels.
 
