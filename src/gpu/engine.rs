@@ -1,5 +1,6 @@
 //! The engine proper (the `gpu` feature): buffers, pipelines, bind groups, one submit a run.
 
+use super::build::{BufferLimits, BuildPlan};
 use super::layers::{self, Dispatch, LayerWeights, Tensors};
 use super::readback::FAULT_BYTES;
 use super::{
@@ -114,6 +115,94 @@ where
     built.into_iter().map(|(_, d)| d).collect()
 }
 
+/// The activation buffers of a memory plan, and the small buffers every dispatch may bind.
+struct Activations {
+    buffers: Vec<wgpu::Buffer>,
+    /// Bound where a kernel has no skip input / no running sum.
+    dummy_read: wgpu::Buffer,
+    dummy_rw: wgpu::Buffer,
+    /// Numerical-fault counters of the run.
+    faults: wgpu::Buffer,
+}
+
+impl Activations {
+    fn new(device: &wgpu::Device, mem: &memory::MemoryPlan) -> Activations {
+        let storage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::COPY_SRC;
+        let buffer = |label: &str, size, usage| {
+            device.create_buffer(&wgpu::BufferDescriptor { label: Some(label), size, usage, mapped_at_creation: false })
+        };
+        Activations {
+            buffers: mem.buffers.iter().enumerate().map(|(i, &size)| buffer(&format!("activations {i}"), size, storage)).collect(),
+            dummy_read: buffer("unused read", 16, wgpu::BufferUsages::STORAGE),
+            dummy_rw: buffer("unused read_write", 16, wgpu::BufferUsages::STORAGE),
+            faults: buffer("numerical faults", FAULT_BYTES, storage),
+        }
+    }
+
+    /// Each tensor's buffer and type, as the dispatches bind them.
+    fn tensors<'a>(&'a self, plan: &'a Plan, build: &BuildPlan, weights: DType) -> Tensors<'a> {
+        Tensors {
+            plan,
+            buffer: build.memory.buffer_of.iter().map(|&b| &self.buffers[b]).collect(),
+            ty: build.tensor_types.clone(),
+            weights,
+            dummy_read: &self.dummy_read,
+            dummy_rw: &self.dummy_rw,
+            faults: &self.faults,
+        }
+    }
+}
+
+/// Times the kernel candidates of every conv layer and keeps the fastest in `choices` and the
+/// cache, when the device's tuning asks for it; the report says what was done.
+fn tune(
+    gpu: &Gpu,
+    factory: &mut kernels::PipelineFactory<'_>,
+    tensors: &Tensors<'_>,
+    (conv_weights, choices): (&[Option<ConvWeights>], &mut Vec<Option<LayerChoice>>),
+    cache: &mut tuning::Cache,
+    weight_type: DType,
+    warnings: &mut Vec<String>,
+) -> Result<TuningReport> {
+    let mut report = TuningReport { cache: cache.path().map(|p| p.to_path_buf()), ..Default::default() };
+    if let Tuning::Tune { budget, .. } = gpu.tuning {
+        let started = std::time::Instant::now();
+        report.untimed = autotune::tune(gpu, factory, tensors, conv_weights, choices, cache, weight_type, budget, warnings)?;
+        report.seconds = started.elapsed().as_secs_f64();
+        if report.untimed > 0 {
+            warnings.push(format!("tuning: the budget of {budget:?} ran out; {} layers keep their default kernel", report.untimed));
+        }
+        let saved = cache.save().map_err(|e| e.to_string());
+        if let Err(e) = &saved {
+            warnings.push(format!("tuning cache not written: {e}"));
+        }
+        report.saved = Some(saved);
+    }
+    Ok(report)
+}
+
+/// Each conv layer's weights packed for its kernel on the device (`None` for pools).
+fn upload_weights(
+    device: &wgpu::Device,
+    limits: &wgpu::Limits,
+    plan: &Plan,
+    conv_weights: &[Option<ConvWeights>],
+    choices: &[Option<LayerChoice>],
+    weight_type: DType,
+) -> Result<Vec<Option<LayerWeights>>> {
+    let mut weights = Vec::new();
+    for ((layer, cw), choice) in plan.layers.iter().zip(conv_weights).zip(choices) {
+        weights.push(match choice {
+            None => None,
+            Some(choice) => {
+                let cw = cw.as_ref().ok_or_else(|| Error::InvalidArgument(format!("layer {} has no weights", layer.name)))?;
+                Some(layers::upload_weights(device, limits, layer, cw, choice.kernel, weight_type)?)
+            }
+        });
+    }
+    Ok(weights)
+}
+
 impl GpuEngine {
     /// Opens the adapter (`adapter` as in [`Gpu::open`]) and builds everything for `plan`;
     /// `memory_limit` as in [`crate::EngineConfig::memory_limit`].
@@ -162,125 +251,33 @@ impl GpuEngine {
             return Err(Error::InvalidArgument(format!("precision f16 needs SHADER_F16, which {} lacks; use f32", describe(&gpu.info))));
         }
         let limits = gpu.limits.clone();
-        let max_binding = limits.max_storage_buffer_binding_size;
-        let max_groups = limits.max_compute_workgroups_per_dimension;
-
-        // f16 keeps f32 where precision or the caller needs it: input, output, Small's running sum.
-        let mut ty = vec![weight_type; plan.tensors.len()];
-        ty[plan.input] = DType::F32;
-        ty[plan.output] = DType::F32;
-        for l in &plan.layers {
-            if let Some(s) = l.epilogue.sum_into {
-                ty[s.dst.tensor] = DType::F32;
-            }
-        }
-        let bytes = |t: usize| (plan.tensors[t].image_len() * plan.config.batch * ty[t].size()) as u64;
-        // Convs and pools bind slices of the batch where a whole tensor exceeds a binding
-        // (`layers::images_per_dispatch`); the input stage and the head bind the input and output
-        // whole.
-        for t in [plan.input, plan.output] {
-            if bytes(t) > max_binding {
-                return Err(Error::TooLarge {
-                    what: format!("tensor '{}' at batch {}", plan.tensors[t].name, plan.config.batch),
-                    needed: bytes(t),
-                    limit: max_binding,
-                    limit_what: "the largest storage binding of the adapter; use a smaller batch or size".into(),
-                });
-            }
-        }
-        let mem = memory::plan_memory(&plan, bytes);
-        if let Some(&size) = mem.buffers.iter().max().filter(|&&b| b > limits.max_buffer_size) {
-            return Err(Error::TooLarge {
-                what: format!("an activation buffer at batch {}", plan.config.batch),
-                needed: size,
-                limit: limits.max_buffer_size,
-                limit_what: "the largest buffer of the adapter; use a smaller batch or size".into(),
-            });
-        }
         let mut warnings = Vec::new();
         let mut cache = tuning::Cache::load(gpu.tuning.cache_path(), &mut warnings);
         let mut choices = autotune::initial(&gpu, &plan, &cache, weight_type, &mut warnings);
-        let c = plan.config;
-        let pixels = (c.batch * c.height * c.width) as u64;
-        let weight_bytes: u64 =
-            plan.layers.iter().zip(&choices).filter_map(|(l, c)| Some(layers::weight_bytes(l, c.as_ref()?.kernel, weight_type))).sum();
-        // Readbacks of the output and class map (each with the guard's pooled sums), the class
-        // map itself, the RGB8 upload, the pooled sums.
-        let pooled_bytes = if post.taps.is_empty() { 0 } else { (c.batch * guard::image_stride(&post.taps) * 4) as u64 };
-        let staging_bytes = 2 * (bytes(plan.output) + pixels.div_ceil(4) * 4 + pooled_bytes) + (pixels * 3).div_ceil(4) * 4 + pooled_bytes;
-        let needed = mem.total() + weight_bytes + staging_bytes;
+
+        // 1. What it will allocate, checked before anything is.
+        let kernels: Vec<_> = choices.iter().map(|c| c.as_ref().map(|c| c.kernel)).collect();
+        let pooled_per_image = if post.taps.is_empty() { 0 } else { guard::image_stride(&post.taps) };
+        let buffer_limits = BufferLimits { max_binding: limits.max_storage_buffer_binding_size, max_buffer: limits.max_buffer_size };
+        let build = BuildPlan::new(&plan, weight_type, &kernels, pooled_per_image, buffer_limits)?;
+        let needed = build.needed();
         let software = gpu.info.device_type == wgpu::DeviceType::Cpu;
         let limit = crate::alloc::limit(memory_limit, software)?;
         crate::alloc::check(|| format!("the GPU engine for {} on {}", plan.describe(), gpu.info.name), needed, &limit)?;
+
+        // 2. Activations; a buffer the device refuses lands in this out-of-memory scope (wgpu's
+        // error scopes are per thread: weights are uploaded on this one too).
         let device = &gpu.device;
         let out_of_memory = device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
-        let storage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::COPY_SRC;
-        let buffers: Vec<wgpu::Buffer> = mem
-            .buffers
-            .iter()
-            .enumerate()
-            .map(|(i, &size)| {
-                device.create_buffer(&wgpu::BufferDescriptor {
-                    label: Some(&format!("activations {i}")),
-                    size,
-                    usage: storage,
-                    mapped_at_creation: false,
-                })
-            })
-            .collect();
-        let dummy = |label| {
-            device.create_buffer(&wgpu::BufferDescriptor {
-                label: Some(label),
-                size: 16,
-                usage: wgpu::BufferUsages::STORAGE,
-                mapped_at_creation: false,
-            })
-        };
-        let (dummy_read, dummy_rw) = (dummy("unused read"), dummy("unused read_write"));
-        let faults = device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("numerical faults"),
-            size: FAULT_BYTES,
-            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
-        let tensors = Tensors {
-            plan: &plan,
-            buffer: mem.buffer_of.iter().map(|&b| &buffers[b]).collect(),
-            ty: ty.clone(),
-            weights: weight_type,
-            dummy_read: &dummy_read,
-            dummy_rw: &dummy_rw,
-            faults: &faults,
-        };
+        let activations = Activations::new(device, &build.memory);
+        let tensors = activations.tensors(&plan, &build, weight_type);
 
+        // 3. Tuning (when asked), which may change the kernels; 4. the weights for them.
         let mut factory = kernels::PipelineFactory::new(device);
-        let mut report = TuningReport { cache: cache.path().map(|p| p.to_path_buf()), ..Default::default() };
-        if let Tuning::Tune { budget, .. } = gpu.tuning {
-            let started = std::time::Instant::now();
-            report.untimed =
-                autotune::tune(&gpu, &mut factory, &tensors, &conv_weights, &mut choices, &mut cache, weight_type, budget, &mut warnings)?;
-            report.seconds = started.elapsed().as_secs_f64();
-            if report.untimed > 0 {
-                warnings.push(format!("tuning: the budget of {budget:?} ran out; {} layers keep their default kernel", report.untimed));
-            }
-            let saved = cache.save().map_err(|e| e.to_string());
-            if let Err(e) = &saved {
-                warnings.push(format!("tuning cache not written: {e}"));
-            }
-            report.saved = Some(saved);
-        }
-        // Weights on this thread: a buffer the device refuses lands in the out-of-memory scope
-        // above (wgpu's error scopes are per thread).
-        let mut weights = Vec::new();
-        for ((layer, cw), choice) in plan.layers.iter().zip(&conv_weights).zip(&choices) {
-            weights.push(match choice {
-                None => None,
-                Some(choice) => {
-                    let cw = cw.as_ref().ok_or_else(|| Error::InvalidArgument(format!("layer {} has no weights", layer.name)))?;
-                    Some(layers::upload_weights(device, &limits, layer, cw, choice.kernel, weight_type)?)
-                }
-            });
-        }
+        let report = tune(&gpu, &mut factory, &tensors, (&conv_weights, &mut choices), &mut cache, weight_type, &mut warnings)?;
+        let weights = upload_weights(device, &limits, &plan, &conv_weights, &choices, weight_type)?;
+
+        // 5. Every layer's pipeline and bind groups.
         let layers = build_layers(device, &plan, |f, index| {
             let layer = &plan.layers[index];
             match (&choices[index], &weights[index]) {
@@ -289,11 +286,21 @@ impl GpuEngine {
             }
         })?;
         let weights: Vec<_> = weights.into_iter().flatten().collect();
-        let input = (mem.buffer_of[plan.input], bytes(plan.input));
-        let output = (mem.buffer_of[plan.output], bytes(plan.output));
+
+        // 6. The I/O stages: RGB8 input, softmax and argmax, the guard's pools, readbacks.
+        let buffers = &activations.buffers;
+        let input = (build.memory.buffer_of[plan.input], build.tensor_bytes[plan.input]);
+        let output = (build.memory.buffer_of[plan.output], build.tensor_bytes[plan.output]);
+        let max_groups = limits.max_compute_workgroups_per_dimension;
         let frame = frame::FrameInput::new(&mut factory, &plan, meta, &buffers[input.0], input.1, max_groups);
-        let head =
-            frame::HeadPost::new(&mut factory, &plan, (&buffers[output.0], output.1), &faults, (softmax, post.temperature), max_groups);
+        let head = frame::HeadPost::new(
+            &mut factory,
+            &plan,
+            (&buffers[output.0], output.1),
+            &activations.faults,
+            (softmax, post.temperature),
+            max_groups,
+        );
         let guard = guard::GuardPool::new(&mut factory, &tensors, &post.taps);
         let pooled_bytes = guard.as_ref().map_or(0, |g| g.bytes());
         let readback = |label, size| {
@@ -308,7 +315,7 @@ impl GpuEngine {
         let class_staging = readback("class readback", head.classes.size() + FAULT_BYTES + pooled_bytes);
         let memory = DeviceMemory {
             weights: weights.iter().map(|w| w.weights.size() + w.bias.size()).sum(),
-            activations: mem.total(),
+            activations: build.memory.total(),
             staging: staging.size()
                 + class_staging.size()
                 + frame.upload.size()
@@ -327,6 +334,8 @@ impl GpuEngine {
                 limit_what: format!("what the device could allocate ({e})"),
             });
         }
+        let Activations { buffers, faults, .. } = activations;
+        let BuildPlan { tensor_types, memory: mem, .. } = build;
         let mut engine = GpuEngine {
             gpu,
             plan,
@@ -347,10 +356,11 @@ impl GpuEngine {
             choices: choices.into_iter().flatten().collect(),
             warnings,
             tuning: report,
-            buffer_of: mem.buffer_of.clone(),
-            tensor_types: ty,
+            buffer_of: mem.buffer_of,
+            tensor_types,
             map_state: Arc::new(AtomicU8::new(0)),
         };
+        // 7. Validation errors of the build, then one workgroup of every pipeline.
         engine.gpu.check()?;
         engine.warm_up()?;
         Ok(engine)

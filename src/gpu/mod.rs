@@ -17,6 +17,8 @@ pub mod tuning;
 #[cfg(feature = "gpu")]
 mod autotune;
 #[cfg(feature = "gpu")]
+pub mod build;
+#[cfg(feature = "gpu")]
 mod conv_build;
 #[cfg(feature = "gpu")]
 mod device;
