@@ -163,8 +163,9 @@ pub(crate) fn on_backend<T>(config: &EngineConfig, gpu: impl FnOnce() -> Result<
         Backend::Cpu => cpu(CpuChoice { reference: false, why: None }),
         Backend::Reference => cpu(CpuChoice { reference: true, why: None }),
         Backend::Gpu => gpu(),
+        // An adapter named is always used: in a build without the GPU engine that is an error.
         #[cfg(not(feature = "gpu"))]
-        Backend::Auto if config.adapter.is_some() => gpu(),
+        Backend::Auto if crate::gpu::requested_adapter(config.adapter.as_deref()).is_some() => gpu(),
         #[cfg(not(feature = "gpu"))]
         Backend::Auto => cpu(on_cpu(crate::gpu::NOT_BUILT.into())),
         #[cfg(feature = "gpu")]

@@ -15,11 +15,11 @@ pub trait HostNet {
     /// The plan it runs.
     fn plan(&self) -> &Plan;
 
-    /// One buffer per plan tensor, `[batch, H, W, C]`.
-    fn tensors(&self) -> &[Vec<f32>];
+    /// A tensor's values after a run, `[batch, H, W, C]` (every tensor has its own buffer).
+    fn tensor(&self, t: usize) -> &[f32];
 
-    /// The same, to write.
-    fn tensors_mut(&mut self) -> &mut [Vec<f32>];
+    /// The same, to write (a slice: its length, which the kernels rely on, cannot change).
+    fn tensor_mut(&mut self, t: usize) -> &mut [f32];
 
     /// Runs one layer alone on what its inputs hold; returns how many values it computed that
     /// were not finite before its ReLU (a ReLU would hide a NaN: max(NaN, 0) is 0 on most paths).
@@ -46,7 +46,7 @@ pub trait HostNet {
         check_len("input", "f32 elements", input.len(), input_len)?;
         check_len("output", "f32 elements", output.len(), output_len)?;
         check_finite_input("input", input)?;
-        self.tensors_mut()[input_tensor].copy_from_slice(input);
+        self.tensor_mut(input_tensor).copy_from_slice(input);
         let (mut first_fault, mut faults) = (None, 0);
         for i in 0..self.plan().layers.len() {
             let bad = self.run_layer(i);
@@ -56,18 +56,13 @@ pub trait HostNet {
             }
         }
         let plan = self.plan();
-        output.copy_from_slice(&self.tensors()[plan.output]);
+        output.copy_from_slice(self.tensor(plan.output));
         settle_output(output, first_fault.map(|i| (plan.layers[i].name.as_str(), faults)))
-    }
-
-    /// A tensor's values after a run, `[batch, H, W, C]` (every tensor has its own buffer).
-    fn tensor(&self, t: usize) -> &[f32] {
-        &self.tensors()[t]
     }
 
     /// Overwrites a whole tensor (e.g. a skip input of a one-op plan) before [`HostNet::run`].
     fn write_tensor(&mut self, tensor: usize, data: &[f32]) -> Result<()> {
-        let t = &mut self.tensors_mut()[tensor];
+        let t = self.tensor_mut(tensor);
         check_len("tensor", "f32 elements", data.len(), t.len())?;
         t.copy_from_slice(data);
         Ok(())

@@ -16,7 +16,7 @@ use crate::model::ModelMeta;
 use crate::net::Plan;
 
 /// A net built for one backend, at one size and batch, with every buffer allocated.
-pub trait NetBackend: Send {
+pub trait NetBackend: Send + Sync {
     /// One run, any input form to any output form, checked and allocating nothing. The caller
     /// ([`crate::Engine::infer`]) checks the sizes first and poisons the output on failure.
     fn run(&mut self, input: Input<'_>, output: Output<'_>) -> Result<()>;
@@ -91,7 +91,7 @@ impl<E: HostNet> HostRunner<E> {
     }
 }
 
-impl<E: HostNet + Send> NetBackend for HostRunner<E> {
+impl<E: HostNet + Send + Sync> NetBackend for HostRunner<E> {
     fn run(&mut self, input: Input<'_>, output: Output<'_>) -> Result<()> {
         let c = self.engine.plan().config;
         let x = match input {

@@ -181,12 +181,12 @@ impl HostNet for FastEngine {
         &self.plan
     }
 
-    fn tensors(&self) -> &[Vec<f32>] {
-        &self.tensors
+    fn tensor(&self, t: usize) -> &[f32] {
+        &self.tensors[t]
     }
 
-    fn tensors_mut(&mut self) -> &mut [Vec<f32>] {
-        &mut self.tensors
+    fn tensor_mut(&mut self, t: usize) -> &mut [f32] {
+        &mut self.tensors[t]
     }
 
     fn memory(&self) -> (u64, u64) {

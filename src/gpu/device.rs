@@ -2,7 +2,7 @@
 //! [`crate::EngineConfig::adapter`] (`SAFEUAV_ADAPTER` through `EngineConfig::from_env`) picks one
 //! by name or index instead.
 
-use super::select::{ConvKernel, KernelConfig, MatrixUnit, Tiles};
+use super::select::{requested_adapter, ConvKernel, KernelConfig, MatrixUnit, Tiles};
 use super::Tuning;
 use crate::error::{Error, Result};
 use std::sync::{Arc, Mutex};
@@ -98,11 +98,6 @@ pub fn adapters() -> Vec<wgpu::Adapter> {
 /// What the best-ranked adapter is, without opening it (`None`: wgpu finds none).
 pub fn best_adapter() -> Option<wgpu::AdapterInfo> {
     adapters().first().map(|a| a.get_info())
-}
-
-/// The adapter asked for: `choice`; empty counts as not set.
-pub fn requested_adapter(choice: Option<&str>) -> Option<String> {
-    choice.map(str::to_string).filter(|c| !c.trim().is_empty())
 }
 
 /// Picks an adapter: `choice` is an index into [`adapters`], `cpu` for a

@@ -42,12 +42,12 @@ mod two_stage;
 mod verify;
 
 #[cfg(feature = "gpu")]
-pub use device::{adapters, best_adapter, describe, requested_adapter, Gpu};
+pub use device::{adapters, best_adapter, describe, Gpu};
 #[cfg(feature = "gpu")]
 pub use engine::{GpuEngine, GpuInput, Post};
 #[cfg(feature = "gpu")]
 pub use profile::ProfileMethod;
-pub use select::{tiles_from_text, Block, ConvKernel, KernelConfig, Matrix, MatrixUnit, Tiles};
+pub use select::{requested_adapter, tiles_from_text, Block, ConvKernel, KernelConfig, Matrix, MatrixUnit, Tiles};
 pub use tuning::{LayerChoice, Source, Tuning, TuningReport};
 
 /// Why a build without the `gpu` feature runs no GPU engine.

@@ -439,6 +439,11 @@ pub fn tiles_from_text(v: &str) -> Result<Tiles> {
     Ok(t)
 }
 
+/// The adapter asked for: `choice`; empty counts as not set.
+pub fn requested_adapter(choice: Option<&str>) -> Option<String> {
+    choice.map(str::to_string).filter(|c| !c.trim().is_empty())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

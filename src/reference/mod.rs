@@ -102,12 +102,12 @@ impl HostNet for CpuEngine {
         &self.plan
     }
 
-    fn tensors(&self) -> &[Vec<f32>] {
-        &self.tensors
+    fn tensor(&self, t: usize) -> &[f32] {
+        &self.tensors[t]
     }
 
-    fn tensors_mut(&mut self) -> &mut [Vec<f32>] {
-        &mut self.tensors
+    fn tensor_mut(&mut self, t: usize) -> &mut [f32] {
+        &mut self.tensors[t]
     }
 
     fn run_layer(&mut self, index: usize) -> usize {

@@ -17,6 +17,10 @@ if [ -z "${LAVAPIPE_NEXT_ROOT:-}" ] && mkdir -p "$cache" 2>/dev/null && [ -w "$c
 else
     root=${LAVAPIPE_NEXT_ROOT:-$PWD/target/lavapipe-next}
 fi
+mkdir -p "$(dirname "$root")"
+# One run at a time in a chroot (two CI runs on one machine share the cache).
+exec 9>"$root.lock"
+flock 9
 if [ -e "$root/.ready" ] && [ -n "$(find "$root/.ready" -mtime +14)" ]; then
     rm -f "$root/.ready"
 fi
