@@ -34,16 +34,26 @@ if has data; then
 fi
 TRAIN=("$DATA/v2-train" "$DATA/v1-train")
 if has hvo; then
-    train --data "${TRAIN[@]}" --val "$DATA/v2-val" --task hvo --init weights/small-hvo.safetensors --epochs 5 --lr 5e-4 \
+    # One epoch of all 8,000 frames from the world v1 net (2026-12-17), then the shipped third run
+    # (2026-12-18): epochs of 2,000 fresh frames on a cosine over 1.45 h of wall time, V weighted
+    # 1.5 (an obstacle read as ground is the costly error), best validation mIoU (epoch 14 of 15).
+    train --data "${TRAIN[@]}" --val "$DATA/v2-val" --task hvo --init weights/small-hvo.safetensors --epochs 1 --lr 5e-4 \
+        --out "$OUT/small-hvo1.pth" --log "$OUT/small-hvo1.log.json" --meta "$OUT/small-hvo1.meta.json"
+    train --data "${TRAIN[@]}" --val "$DATA/v2-val" --task hvo --init "$OUT/small-hvo1.pth" --epochs 100 --epoch-frames 2000 \
+        --max-hours 1.45 --schedule time --lr 3e-4 --crop 176x240 --class-weights 1,1.5,1 \
         --out "$OUT/small-hvo.pth" --log "$OUT/small-hvo.log.json" --meta "$OUT/small-hvo.meta.json"
 fi
 if has hazard; then
     # Semantic labels exist in world v2 only; initialised from the HVO net (features transfer).
-    # The shipped one: 1 epoch of 3,000 frames at 5e-4, then 6 of 2,000 at 3e-4 (best mIoU: 5).
-    train --data "$DATA/v2-train" --val "$DATA/v2-val" --task hazard --init "$OUT/small-hvo.pth" --epochs 1 --epoch-frames 3000 --lr 5e-4 \
+    # The shipped one: 1 epoch of 3,000 frames at 5e-4, then 6 of 2,000 at 3e-4 (best mIoU: 5),
+    # then 1.42 h on a time cosine from 2e-4 with water weighted 1.5, best validation water IoU kept.
+    train --data "$DATA/v2-train" --val "$DATA/v2-val" --task hazard --init "$OUT/small-hvo1.pth" --epochs 1 --epoch-frames 3000 --lr 5e-4 \
         --crop 176x240 --out "$OUT/small-hazard1.pth" --log "$OUT/small-hazard1.log.json" --meta "$OUT/small-hazard1.meta.json"
     train --data "$DATA/v2-train" --val "$DATA/v2-val" --task hazard --init "$OUT/small-hazard1.pth" --epochs 6 --epoch-frames 2000 --lr 3e-4 \
-        --crop 176x240 --out "$OUT/small-hazard.pth" --log "$OUT/small-hazard.log.json" --meta "$OUT/small-hazard.meta.json"
+        --crop 176x240 --out "$OUT/small-hazard2.pth" --log "$OUT/small-hazard2.log.json" --meta "$OUT/small-hazard2.meta.json"
+    train --data "$DATA/v2-train" --val "$DATA/v2-val" --task hazard --init "$OUT/small-hazard2.pth" --epochs 100 --epoch-frames 2000 \
+        --max-hours 1.42 --schedule time --lr 2e-4 --crop 176x240 --class-weights 1,1.5,1 --select-class 1 \
+        --out "$OUT/small-hazard.pth" --log "$OUT/small-hazard.log.json" --meta "$OUT/small-hazard.meta.json"
 fi
 if has depth; then
     train --data "${TRAIN[@]}" --val "$DATA/v2-val" --task depth --depth-factor 500 --init weights/small-depth.safetensors --epochs 3 --lr 3e-4 --crop 176x240 \
