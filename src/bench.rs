@@ -195,11 +195,11 @@ pub fn run(model: &Model, config: &EngineConfig, warmup: usize, iters: usize, pe
         first_frame_ms: ms(first),
     };
 
+    let (choices, slices) = gpu_choices(&engine);
     let (mut layers, mut unaccounted_ms, mut profile_method) = (Vec::new(), None, None);
     if per_layer {
         let (method, runs) = engine.profile_layers(iters)?;
         let kernels = engine.kernels();
-        let (choices, _) = gpu_choices(&engine);
         let sources: Vec<Option<crate::gpu::Source>> =
             (0..plan.layers.len()).map(|i| choices.iter().find(|c| c.layer == i).map(|c| c.source)).collect();
         let medians: Vec<(f64, f64)> = (0..plan.layers.len())
@@ -261,7 +261,6 @@ pub fn run(model: &Model, config: &EngineConfig, warmup: usize, iters: usize, pe
         params: plan.param_count(),
         macs: plan.macs(),
     };
-    let (choices, slices) = gpu_choices(&engine);
     let kernels: Vec<KernelReport> = choices
         .iter()
         .map(|c| KernelReport {

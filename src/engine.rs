@@ -290,8 +290,9 @@ impl Engine {
                 &post,
                 config.memory_limit,
             )?;
-            let device = format!("gpu {} [{}]", describe(engine.adapter()), config.precision.name());
-            Ok((Box::new(GpuRunner::new(engine, device.clone())?), device))
+            let runner = GpuRunner::new(engine, config.precision)?;
+            let device = runner.device();
+            Ok((Box::new(runner), device))
         };
         let cpu = |choice: CpuChoice| -> Result<(Box<dyn NetBackend>, String)> {
             if config.precision != Precision::F32 {

@@ -478,6 +478,33 @@ fn a_lander_used_from_two_threads_refuses_instead_of_racing() {
     unsafe { suav_lander_destroy(l) };
 }
 
+/// `suav_pipeline_run_rgb8` with no camera, motion or homography, into `sites`.
+///
+/// # Safety
+/// As `suav_pipeline_run_rgb8`: `p` a pipeline (or a pointer the call must refuse), `rgb` rows of
+/// `stride` bytes.
+unsafe fn run_plain(
+    p: *mut safeuav::capi::pipeline::suav_pipeline,
+    rgb: *const u8,
+    stride: usize,
+    sites: &mut [safeuav::capi::landing::suav_site],
+    n: &mut usize,
+    status: &mut suav_frame_status,
+) -> suav_status {
+    safeuav::capi::pipeline::suav_pipeline_run_rgb8(
+        p,
+        rgb,
+        stride,
+        std::ptr::null(),
+        0,
+        std::ptr::null(),
+        sites.as_mut_ptr(),
+        sites.len(),
+        n,
+        status,
+    )
+}
+
 /// The C pipeline is the Rust `landing::Pipeline`: the shipped HVO and hazard models on a synth
 /// frame give the same sites in C as in Rust (a row stride with padding changes nothing); a flat
 /// grey frame is SUAV_OUT_OF_DOMAIN with no site; a mask over the whole frame leaves none; misuse
@@ -513,20 +540,7 @@ fn the_c_pipeline_is_the_rust_pipeline() {
     let mut sites = vec![unsafe { std::mem::zeroed::<suav_site>() }; 8];
     let (mut n, mut status) = (0usize, suav_frame_status::SUAV_NO_SITE);
     for _ in 0..3 {
-        let r = unsafe {
-            suav_pipeline_run_rgb8(
-                p,
-                padded.as_ptr(),
-                stride,
-                std::ptr::null(),
-                0,
-                std::ptr::null(),
-                sites.as_mut_ptr(),
-                8,
-                &mut n,
-                &mut status,
-            )
-        };
+        let r = unsafe { run_plain(p, padded.as_ptr(), stride, &mut sites, &mut n, &mut status) };
         assert_eq!(r, suav_status::SUAV_OK, "{}", last_error());
         let step = rust.run(&frame.rgb, &Camera::default(), Motion::Unknown).unwrap();
         assert_eq!(n, step.sites.sites.len().min(8));
@@ -549,80 +563,26 @@ fn the_c_pipeline_is_the_rust_pipeline() {
     assert!(score.is_finite() && threshold > 0.0);
     // A flat grey frame: out of the domain, no site.
     let grey = vec![128u8; h * w * 3];
-    let r = unsafe {
-        suav_pipeline_run_rgb8(p, grey.as_ptr(), w * 3, std::ptr::null(), 0, std::ptr::null(), sites.as_mut_ptr(), 8, &mut n, &mut status)
-    };
+    let r = unsafe { run_plain(p, grey.as_ptr(), w * 3, &mut sites, &mut n, &mut status) };
     assert_eq!((r, status, n), (suav_status::SUAV_OK, suav_frame_status::SUAV_OUT_OF_DOMAIN, 0));
     assert_eq!(unsafe { suav_pipeline_domain(p, &mut score, &mut threshold, &mut inside) }, suav_status::SUAV_OK);
     assert_eq!(inside, 0);
     // Everything forbidden: no site; a mask of the wrong size is refused; NULL clears it.
     let all = vec![1.0f32; h * w];
     assert_eq!(unsafe { suav_pipeline_set_no_land_mask(p, all.as_ptr(), all.len()) }, suav_status::SUAV_OK);
-    let r = unsafe {
-        suav_pipeline_run_rgb8(
-            p,
-            frame.rgb.as_ptr(),
-            w * 3,
-            std::ptr::null(),
-            0,
-            std::ptr::null(),
-            sites.as_mut_ptr(),
-            8,
-            &mut n,
-            &mut status,
-        )
-    };
+    let r = unsafe { run_plain(p, frame.rgb.as_ptr(), w * 3, &mut sites, &mut n, &mut status) };
     assert_eq!((r, n), (suav_status::SUAV_OK, 0));
     assert_eq!(unsafe { suav_pipeline_set_no_land_mask(p, all.as_ptr(), 5) }, suav_status::SUAV_ERR_INVALID_ARGUMENT);
     assert_eq!(unsafe { suav_pipeline_set_no_land_mask(p, std::ptr::null(), 0) }, suav_status::SUAV_OK);
     // Misuse.
-    let r = unsafe {
-        suav_pipeline_run_rgb8(
-            p,
-            frame.rgb.as_ptr(),
-            w * 3 - 1,
-            std::ptr::null(),
-            0,
-            std::ptr::null(),
-            sites.as_mut_ptr(),
-            8,
-            &mut n,
-            &mut status,
-        )
-    };
+    let r = unsafe { run_plain(p, frame.rgb.as_ptr(), w * 3 - 1, &mut sites, &mut n, &mut status) };
     assert_eq!(r, suav_status::SUAV_ERR_INVALID_ARGUMENT);
     assert!(last_error().contains("row_stride_bytes"), "{}", last_error());
-    let r = unsafe {
-        suav_pipeline_run_rgb8(
-            p,
-            frame.rgb.as_ptr(),
-            usize::MAX / 3,
-            std::ptr::null(),
-            0,
-            std::ptr::null(),
-            sites.as_mut_ptr(),
-            8,
-            &mut n,
-            &mut status,
-        )
-    };
+    let r = unsafe { run_plain(p, frame.rgb.as_ptr(), usize::MAX / 3, &mut sites, &mut n, &mut status) };
     assert_eq!(r, suav_status::SUAV_ERR_INVALID_ARGUMENT);
     assert!(last_error().contains("overflows"), "{}", last_error());
     unsafe { suav_pipeline_destroy(p) };
-    let r = unsafe {
-        suav_pipeline_run_rgb8(
-            p,
-            frame.rgb.as_ptr(),
-            w * 3,
-            std::ptr::null(),
-            0,
-            std::ptr::null(),
-            sites.as_mut_ptr(),
-            8,
-            &mut n,
-            &mut status,
-        )
-    };
+    let r = unsafe { run_plain(p, frame.rgb.as_ptr(), w * 3, &mut sites, &mut n, &mut status) };
     assert_eq!(r, suav_status::SUAV_ERR_INVALID_ARGUMENT);
     assert!(last_error().contains("not a live pipeline"), "{}", last_error());
     let mut q = std::ptr::null_mut();

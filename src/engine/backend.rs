@@ -78,16 +78,23 @@ impl<E: HostNet> HostRunner<E> {
     /// `engine` with buffers for the logits (class maps) and normalised RGB8 frames.
     pub(crate) fn new(engine: E, backend: Backend, post: HostPost) -> Result<Self> {
         let plan = engine.plan();
-        let logits_len = if plan.config.out_channels > 1 { plan.output_len() } else { 0 };
-        let logits = crate::alloc::zeroed(logits_len, "the CPU engine's logits")?;
+        let logits = crate::alloc::zeroed(logits_len(plan), "the CPU engine's logits")?;
         let input = crate::alloc::zeroed(plan.input_len(), "the CPU engine's input")?;
         Ok(HostRunner { engine, backend, post, logits, input })
     }
 
     /// Host bytes [`HostRunner::new`] allocates beside the engine.
     pub(crate) fn extra_bytes(plan: &Plan) -> u64 {
-        let logits_len = if plan.config.out_channels > 1 { plan.output_len() } else { 0 };
-        4 * (logits_len + plan.input_len()) as u64
+        4 * (logits_len(plan) + plan.input_len()) as u64
+    }
+}
+
+/// The logits a CPU engine keeps for class maps: only a net of several classes has them.
+fn logits_len(plan: &Plan) -> usize {
+    if plan.config.out_channels > 1 {
+        plan.output_len()
+    } else {
+        0
     }
 }
 
@@ -171,15 +178,16 @@ pub(crate) struct GpuRunner {
     pub(crate) engine: GpuEngine,
     /// RGB8 rows compacted to the upload layout.
     rgb: Vec<u8>,
-    device: String,
+    /// What it was built at (for [`NetBackend::device`]).
+    precision: crate::numeric::Precision,
 }
 
 #[cfg(feature = "gpu")]
 impl GpuRunner {
-    pub(crate) fn new(engine: GpuEngine, device: String) -> Result<Self> {
+    pub(crate) fn new(engine: GpuEngine, precision: crate::numeric::Precision) -> Result<Self> {
         let c = engine.plan().config;
         let rgb = crate::alloc::zeroed(c.batch * c.height * c.width * 3, "the RGB8 upload rows")?;
-        Ok(GpuRunner { engine, rgb, device })
+        Ok(GpuRunner { engine, rgb, precision })
     }
 }
 
@@ -215,7 +223,7 @@ impl NetBackend for GpuRunner {
     }
 
     fn device(&self) -> String {
-        self.device.clone()
+        format!("gpu {} [{}]", crate::gpu::describe(self.engine.adapter()), self.precision.name())
     }
 
     fn kernels(&self) -> Vec<String> {

@@ -14,32 +14,26 @@ pub mod select;
 mod sources;
 pub mod tuning;
 
-#[cfg(feature = "gpu")]
-mod autotune;
-#[cfg(feature = "gpu")]
-pub mod build;
-#[cfg(feature = "gpu")]
-mod conv_build;
-#[cfg(feature = "gpu")]
-mod device;
-#[cfg(feature = "gpu")]
-mod engine;
-#[cfg(feature = "gpu")]
-mod frame;
-#[cfg(feature = "gpu")]
-mod guard;
-#[cfg(feature = "gpu")]
-mod kernels;
-#[cfg(feature = "gpu")]
-mod layers;
-#[cfg(feature = "gpu")]
-mod profile;
-#[cfg(feature = "gpu")]
-mod readback;
-#[cfg(feature = "gpu")]
-mod two_stage;
-#[cfg(feature = "gpu")]
-mod verify;
+/// Declares modules that exist only with the `gpu` feature (they name wgpu types).
+macro_rules! with_gpu {
+    ($($v:vis mod $m:ident;)*) => { $(#[cfg(feature = "gpu")] $v mod $m;)* };
+}
+
+with_gpu! {
+    mod autotune;
+    pub mod build;
+    mod conv_build;
+    mod device;
+    mod engine;
+    mod frame;
+    mod guard;
+    mod kernels;
+    mod layers;
+    mod profile;
+    mod readback;
+    mod two_stage;
+    mod verify;
+}
 
 #[cfg(feature = "gpu")]
 pub use device::{adapters, best_adapter, describe, Gpu};

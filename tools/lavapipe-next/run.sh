@@ -26,7 +26,6 @@ if [ -e "$root/.ready" ] && [ -n "$(find "$root/.ready" -mtime +14)" ]; then
 fi
 mirror=${DEBIAN_MIRROR:-http://deb.debian.org/debian}
 log=$root.log
-mkdir -p "$(dirname "$root")"
 trap 'echo "lavapipe-next: the chroot setup failed; the last of $log:" >&2; tail -20 "$log" >&2 2>/dev/null || true' ERR
 
 if ! [ -e "$root/.ready" ]; then
