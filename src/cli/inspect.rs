@@ -14,6 +14,9 @@ pub struct Args {
     json: bool,
 }
 
+/// Longest metadata value printed whole (the training command, the guard's provenance fit in it).
+const MAX_SHOWN: usize = 2000;
+
 pub fn run(a: Args) -> Result<()> {
     let ck = read_checkpoint(&a.file)?;
     let found = find_net(&ck, None);
@@ -62,7 +65,12 @@ pub fn run(a: Args) -> Result<()> {
     if !ck.metadata.is_empty() {
         out!("metadata:")?;
         for (k, v) in &ck.metadata {
-            out!("  {k} = {v}")?;
+            // The guard's arrays are base64 of up to a million bytes: the start and the size say
+            // enough on a terminal (--json has them whole).
+            match v.char_indices().nth(MAX_SHOWN) {
+                Some((end, _)) => out!("  {k} = {}... ({} characters)", &v[..end], v.len())?,
+                None => out!("  {k} = {v}")?,
+            }
         }
     }
     out!("{:<64} {:<6} shape", "tensor", "dtype")?;
