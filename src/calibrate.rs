@@ -202,19 +202,80 @@ pub fn gather(model: &Model, dir: &Path, config: &EngineConfig, limit: usize, sa
     Ok(pass)
 }
 
-/// Each validation folder refuses at most `refuse` of its frames: the largest of the folders' own
-/// thresholds (pooled, the refusals allowed could all fall on one world, and the other would be
-/// refused more often than asked).
-fn folder_threshold(guard: &Guard, val: &Pass, refuse: f64) -> f32 {
-    let mut start = 0;
-    let mut t = f32::MIN_POSITIVE;
-    for &end in &val.folders {
-        if end > start && end <= val.features.len() {
-            t = t.max(guard.threshold_refusing(&val.features[start..end], refuse));
+/// The guard's features of every picture of the `ood.json` folders `dirs` (pictures that are
+/// not aerial views: what the outlier head learns to refuse), at `size` (resized when they differ).
+pub fn gather_pictures(
+    model: &Model,
+    dirs: &[std::path::PathBuf],
+    config: &EngineConfig,
+    (h, w): (usize, usize),
+    progress: &dyn Fn(),
+) -> Result<Vec<Vec<f32>>> {
+    let config = EngineConfig { height: h, width: w, batch: 1, softmax: false, features: true, ..config.clone() };
+    let mut bare = model.clone();
+    bare.meta.temperature = None;
+    bare.meta.guard = None;
+    let mut engine = Engine::new(&bare, &config)?;
+    let (_, _, c) = engine.output_shape();
+    let mut out = vec![0f32; h * w * c];
+    let mut features = Vec::new();
+    for dir in dirs {
+        for (_, files) in crate::eval::domain::ood_pictures(dir)? {
+            for f in files {
+                let rgb = crate::images::load(&f, h, w)?.rgb;
+                engine.infer(crate::Input::Rgb8 { data: &rgb, row_stride: w * 3 }, Output::F32(&mut out))?;
+                features.push(engine.features().map(<[f32]>::to_vec).unwrap_or_default());
+                progress();
+            }
         }
-        start = end;
     }
-    t
+    Ok(features)
+}
+
+/// The smallest value keeping a share `1 - refuse` of `scores` at or below it (infinite when a
+/// score is NaN and would have to be kept).
+fn keeping(mut scores: Vec<f32>, refuse: f64) -> f32 {
+    if scores.is_empty() {
+        return f32::MIN;
+    }
+    scores.iter_mut().filter(|v| v.is_nan()).for_each(|v| *v = f32::INFINITY);
+    scores.sort_by(f32::total_cmp);
+    let keep = ((1.0 - refuse) * scores.len() as f64).ceil() as usize;
+    scores[keep.clamp(1, scores.len()) - 1]
+}
+
+/// Sets the guard's thresholds so that no validation folder has more than `refuse` of its frames
+/// refused by the two tests together: each test is set to refuse a share `s` of every folder
+/// (the largest of the folders' thresholds: pooled, the refusals allowed could all fall on one
+/// world, and the other would be refused more often than asked), `s` lowered from `refuse` in twentieths until the
+/// union is within it (the same as the distance alone at `refuse` without an outlier head).
+fn set_thresholds(guard: &mut Guard, val: &Pass, refuse: f64) {
+    let folders: Vec<&[Vec<f32>]> = {
+        let mut start = 0;
+        val.folders
+            .iter()
+            .map(|&end| {
+                let part = &val.features[start.min(end)..end.min(val.features.len())];
+                start = end;
+                part
+            })
+            .filter(|p| !p.is_empty())
+            .collect()
+    };
+    let mut share = refuse;
+    loop {
+        let distance = folders.iter().map(|p| keeping(p.iter().map(|f| guard.distance(f)).collect(), share)).fold(f32::MIN, f32::max);
+        guard.threshold = distance.max(f32::MIN_POSITIVE);
+        if let Some(o) = guard.outlier.clone() {
+            let logit =
+                folders.iter().map(|p| keeping(p.iter().map(|f| o.logit(&guard.mean, f)).collect(), share)).fold(f32::MIN, f32::max);
+            guard.outlier.as_mut().expect("checked").threshold = logit;
+        }
+        if share <= 0.0 || refused_per_folder(guard, val).iter().all(|&r| r <= refuse + 1e-12) {
+            return;
+        }
+        share = (share - refuse / 20.0).max(0.0);
+    }
 }
 
 /// The share of each validation folder's frames the guard refuses.
@@ -245,11 +306,13 @@ pub struct Calibrated {
     pub refused_per_folder: Vec<f64>,
 }
 
-/// Fits the guard on `fit` and its threshold (and the temperature) on `val`.
+/// Fits the guard on `fit` (and its outlier head against `outliers`, the features of non-aerial
+/// pictures, when there are any), its thresholds and the temperature on `val`.
 pub fn calibrate(
     model: &Model,
     fit: &Pass,
     val: &Pass,
+    outliers: &[Vec<f32>],
     refuse: f64,
     objective: Objective,
     provenance: serde_json::Value,
@@ -263,7 +326,10 @@ pub fn calibrate(
     let d = fit.features.first().map_or(1, Vec::len) as f64;
     let shrink = (d / (d + fit.features.len() as f64)).clamp(0.05, 1.0);
     let mut guard = Guard::fit(&fit.features, &val.features, shrink, refuse, String::new())?;
-    guard.threshold = guard.threshold.max(folder_threshold(&guard, val, refuse));
+    if !outliers.is_empty() {
+        guard.outlier = Some(crate::guard::Outlier::fit(&fit.features, outliers, crate::guard::outlier::LAMBDA)?);
+    }
+    set_thresholds(&mut guard, val, refuse);
     let per_folder = refused_per_folder(&guard, val);
     let refused = val.features.iter().filter(|f| !guard.judge(f).in_domain).count() as f64 / val.features.len() as f64;
     let mut out = model.clone();
@@ -278,6 +344,7 @@ pub fn calibrate(
     prov["fit_frames"] = serde_json::json!(fit.features.len());
     prov["shrinkage"] = serde_json::json!(shrink);
     prov["val_frames"] = serde_json::json!(val.features.len());
+    prov["outlier_pictures"] = serde_json::json!(outliers.len());
     prov["val_refused"] = serde_json::json!(refused);
     prov["val_refused_per_folder"] = serde_json::json!(per_folder);
     if let (Some(t), Some((a, b)), Some((c, d))) = (temperature, nll, ece) {
@@ -313,8 +380,31 @@ mod tests {
         let mut guard = Guard::fit(&fit, &val.features, 0.0, 0.01, "{}".into()).unwrap();
         let pooled = refused_per_folder(&guard, &val);
         assert!(pooled[1] > 0.1, "pooled threshold: {pooled:?}");
-        guard.threshold = guard.threshold.max(folder_threshold(&guard, &val, 0.01));
+        set_thresholds(&mut guard, &val, 0.01);
         let shares = refused_per_folder(&guard, &val);
         assert!(shares.iter().all(|&s| s <= 0.01), "{shares:?}");
+    }
+
+    /// With an outlier head refusing other frames than the distance does, each test alone at 1 %
+    /// would refuse about 2 %: the thresholds are raised together until the union is within 1 %.
+    #[test]
+    fn the_distance_and_the_head_together_refuse_at_most_the_share_asked() {
+        let mut state = 5u64;
+        let mut rnd = || {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (state >> 40) as f32 / (1u64 << 24) as f32 - 0.5
+        };
+        let fit: Vec<Vec<f32>> = (0..500).map(|_| vec![rnd(), rnd()]).collect();
+        let mut val = Pass::default();
+        val.append(Pass { features: (0..1000).map(|_| vec![rnd(), rnd()]).collect(), ..Default::default() });
+        let mut guard = Guard::fit(&fit, &val.features, 0.0, 0.01, "{}".into()).unwrap();
+        // A head that reads the first feature only, a direction the distance shares with the second.
+        guard.outlier = Some(crate::guard::Outlier { weights: vec![-1.0, 0.0], bias: 0.0, threshold: 0.0 });
+        set_thresholds(&mut guard, &val, 0.01);
+        let refused = refused_per_folder(&guard, &val)[0];
+        assert!((0.005..=0.01).contains(&refused), "{refused}");
+        let o = guard.outlier.as_ref().unwrap();
+        let head_alone = val.features.iter().filter(|f| o.logit(&guard.mean, f) > o.threshold).count();
+        assert!(head_alone > 0, "the head refuses nothing: its threshold {}", o.threshold);
     }
 }

@@ -5,7 +5,9 @@
 //! last decoder block (input of the final 1x1 conv) — make a feature vector; its Mahalanobis distance to a Gaussian fitted on
 //! training frames is the domain score. A frame scoring above the threshold (set by `safeuav
 //! calibrate` so that 1 % of validation frames are refused) is out of the model's domain: the
-//! engine says so and the landing layer offers no site on it.
+//! engine says so and the landing layer offers no site on it. Beside the distance, a guard can
+//! carry a learnt outlier head over the same features ([`outlier`]), fitted by `calibrate
+//! --outliers` against pictures that are not aerial views: a frame either refuses is out.
 //!
 //! Why these features: measured on synth test frames against pictures that are not aerial views
 //! (`tools/guard/measure.py`, `docs/GUARD.md`), output scores (max softmax, entropy, energy) do not
@@ -20,6 +22,9 @@ use crate::error::{Error, ModelError, Result};
 use crate::net::{Arch, Op, Plan};
 use serde::Serialize;
 use std::collections::BTreeMap;
+
+pub mod outlier;
+pub use outlier::Outlier;
 
 /// Most channel groups pooled per tap (wider tensors pool neighbouring channels together).
 pub const MAX_GROUPS: usize = 128;
@@ -169,6 +174,30 @@ pub struct Domain {
     /// The frame's grey levels vary by less than [`MIN_CONTRAST`]: a lens cap, a dead sensor, a
     /// flat card, fog or glare that hides the scene. Nothing in it can be judged, whatever the score.
     pub featureless: bool,
+    /// The outlier head's logit (above `outlier_threshold`: refused), when the guard has a head.
+    pub outlier: Option<f32>,
+    /// The head's threshold.
+    pub outlier_threshold: Option<f32>,
+}
+
+impl Domain {
+    /// One number to rank frames by, at most 1 for an in-domain frame: the larger of the distance
+    /// over its threshold and `exp(logit - head threshold)`; infinite when featureless or not finite.
+    pub fn ratio(&self) -> f32 {
+        if self.featureless {
+            return f32::INFINITY;
+        }
+        let head = match (self.outlier, self.outlier_threshold) {
+            (Some(l), Some(t)) => (l - t).exp(),
+            _ => 0.0,
+        };
+        let r = (self.score / self.threshold).max(head);
+        if r.is_nan() || head.is_nan() {
+            f32::INFINITY
+        } else {
+            r
+        }
+    }
 }
 
 /// Least standard deviation of a frame's grey level (0-255, the mean of its colour channels over
@@ -225,6 +254,8 @@ pub struct Guard {
     pub threshold: f32,
     /// Provenance of the fit (dataset, frames, refusal rate), free-form JSON.
     pub fit: String,
+    /// The learnt outlier head over the same features (`calibrate --outliers`), when fitted.
+    pub outlier: Option<Outlier>,
 }
 
 /// Metadata keys of the guard.
@@ -268,7 +299,7 @@ impl Guard {
     /// The guard a metadata map declares for `arch`: None when it has no `safeuav.guard.*` key;
     /// an error naming the key when one is missing, misshaped or not finite.
     pub fn from_map(map: &BTreeMap<String, String>, arch: Arch) -> std::result::Result<Option<Guard>, ModelError> {
-        if !KEYS.iter().any(|k| map.contains_key(*k)) {
+        if !KEYS.iter().chain(&outlier::KEYS).any(|k| map.contains_key(*k)) {
             return Ok(None);
         }
         let get = |key: &'static str, expected: &'static str| {
@@ -307,7 +338,8 @@ impl Guard {
             _ => return Err(bad("safeuav.guard.threshold", "a positive finite distance", t)),
         };
         let fit = map.get("safeuav.guard.fit").cloned().unwrap_or_default();
-        Ok(Some(Guard { dim, mean, precision, threshold, fit }))
+        let outlier = Outlier::from_map(map, dim)?;
+        Ok(Some(Guard { dim, mean, precision, threshold, fit, outlier }))
     }
 
     /// Its metadata keys.
@@ -318,6 +350,9 @@ impl Guard {
         map.insert("safeuav.guard.precision".into(), encode(&self.precision));
         map.insert("safeuav.guard.threshold".into(), self.threshold.to_string());
         map.insert("safeuav.guard.fit".into(), self.fit.clone());
+        if let Some(o) = &self.outlier {
+            o.to_map(map);
+        }
     }
 
     /// The Mahalanobis distance of `features` (`dim` values); infinite if any is missing or not finite.
@@ -350,7 +385,20 @@ impl Guard {
     /// The verdict on one image's features.
     pub fn judge(&self, features: &[f32]) -> Domain {
         let score = self.distance(features);
-        Domain { score, threshold: self.threshold, in_domain: score.is_finite() && score <= self.threshold, featureless: false }
+        // A non-finite distance means a missing or non-finite feature: the head is not consulted.
+        let outlier = self.outlier.as_ref().map(|o| if score.is_finite() { o.logit(&self.mean, features) } else { f32::NAN });
+        let head_ok = match (outlier, &self.outlier) {
+            (Some(l), Some(o)) => l <= o.threshold,
+            _ => true,
+        };
+        Domain {
+            score,
+            threshold: self.threshold,
+            in_domain: score.is_finite() && score <= self.threshold && head_ok,
+            featureless: false,
+            outlier,
+            outlier_threshold: self.outlier.as_ref().map(|o| o.threshold),
+        }
     }
 
     /// The verdict on one image's features and its contrast ([`contrast_rgb8`]).
@@ -420,6 +468,7 @@ impl Guard {
             precision: precision.iter().map(|&v| v as f32).collect(),
             threshold: 1.0,
             fit: provenance,
+            outlier: None,
         };
         guard.threshold = guard.threshold_refusing(val, refuse);
         if !guard.threshold.is_finite() {

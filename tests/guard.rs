@@ -80,7 +80,8 @@ fn guard_metadata_that_is_wrong_is_refused_on_load_naming_the_key() {
     // A guard fitted on made-up features of the right dimension.
     let dim = safeuav::guard::arch_dim(Arch::Small);
     let fit: Vec<Vec<f32>> = (0..40).map(|i| (0..dim).map(|j| ((i * 7 + j * 3) % 11) as f32 * 0.1 + j as f32 * 0.01).collect()).collect();
-    let g = safeuav::guard::Guard::fit(&fit, &fit[..10], 0.5, 0.01, "{}".into()).unwrap();
+    let mut g = safeuav::guard::Guard::fit(&fit, &fit[..10], 0.5, 0.01, "{}".into()).unwrap();
+    g.outlier = Some(safeuav::guard::Outlier { weights: vec![0.25; dim], bias: -3.0, threshold: 1.5 });
     let mut m = seeded();
     m.meta.guard = Some(g);
     m.meta.temperature = Some(1.3);
@@ -98,6 +99,11 @@ fn guard_metadata_that_is_wrong_is_refused_on_load_naming_the_key() {
         (vec![("safeuav.guard.threshold", None)], "safeuav.guard.threshold"),
         (vec![("safeuav.guard.precision", Some("not base64!"))], "safeuav.guard.precision"),
         (vec![("safeuav.guard.version", Some("other-2"))], "safeuav.guard.version"),
+        (vec![("safeuav.guard.outlier.weights", Some(nan.as_str()))], "safeuav.guard.outlier.weights"),
+        (vec![("safeuav.guard.outlier.weights", Some(short.as_str()))], "safeuav.guard.outlier.weights"),
+        (vec![("safeuav.guard.outlier.bias", None)], "safeuav.guard.outlier.bias"),
+        (vec![("safeuav.guard.outlier.threshold", Some("inf"))], "safeuav.guard.outlier.threshold"),
+        (vec![("safeuav.guard.mean", None), ("safeuav.guard.version", None)], "safeuav.guard.version"),
         (vec![("safeuav.temperature", Some("0"))], "safeuav.temperature"),
         (vec![("safeuav.temperature", Some("NaN"))], "safeuav.temperature"),
     ] {
@@ -128,11 +134,31 @@ fn calibration_fits_a_temperature_and_a_guard_on_synth_splits() {
     let fit = safeuav::calibrate::gather(&model, &dir.join("fit"), &config, usize::MAX, false, &|| {}).unwrap();
     let val = safeuav::calibrate::gather(&model, &dir.join("val"), &config, usize::MAX, true, &|| {}).unwrap();
     use safeuav::calibrate::Objective;
-    let by_nll = safeuav::calibrate::calibrate(&model, &fit, &val, 0.05, Objective::Nll, serde_json::json!({})).unwrap();
+    let by_nll = safeuav::calibrate::calibrate(&model, &fit, &val, &[], 0.05, Objective::Nll, serde_json::json!({})).unwrap();
     let (before, after) = by_nll.nll.unwrap();
     assert!(after <= before + 1e-9, "the NLL's temperature made the NLL worse: {before} -> {after}");
-    let c = safeuav::calibrate::calibrate(&model, &fit, &val, 0.05, Objective::Ece, serde_json::json!({})).unwrap();
-    assert!(c.refused <= 0.05 + 1e-9, "refused {} of the validation frames", c.refused);
+    // Pictures that are not aerial views, as an `ood.json` folder: the outlier head learns them.
+    let ood = dir.join("ood");
+    std::fs::create_dir_all(&ood).unwrap();
+    let mut names = Vec::new();
+    for (k, rgb) in not_aerial((h, w)).iter().enumerate() {
+        let name = format!("picture_{k}.png");
+        image::save_buffer(ood.join(&name), rgb, w as u32, h as u32, image::ColorType::Rgb8).unwrap();
+        names.push(name);
+    }
+    std::fs::write(ood.join("ood.json"), serde_json::json!({"kinds": {"made": names}}).to_string()).unwrap();
+    let outliers = safeuav::calibrate::gather_pictures(&model, &[ood], &config, (h, w), &|| {}).unwrap();
+    assert_eq!(outliers.len(), names.len());
+    let c = safeuav::calibrate::calibrate(&model, &fit, &val, &outliers, 0.05, Objective::Ece, serde_json::json!({})).unwrap();
+    assert!(c.refused <= 0.05 + 1e-9, "refused {} of the validation frames with the distance and the head together", c.refused);
+    let g = c.model.meta.guard.as_ref().unwrap();
+    let head = g.outlier.as_ref().expect("an outlier head, fitted against the pictures");
+    let refused_by_head = outliers.iter().filter(|f| g.judge(f).outlier.unwrap() > head.threshold).count();
+    assert!(
+        refused_by_head + 1 >= outliers.len(),
+        "the head refuses {refused_by_head} of the {} pictures it was fitted against",
+        outliers.len()
+    );
     let t = c.temperature.unwrap();
     assert!((0.05..=20.0).contains(&t));
     let (before, after) = c.ece.unwrap();
@@ -163,6 +189,10 @@ fn calibration_fits_a_temperature_and_a_guard_on_synth_splits() {
 fn the_shipped_hvo_model_refuses_pictures_that_are_not_aerial() {
     let model = Model::load(root().join("weights/small-hvo.safetensors")).unwrap();
     assert!(model.meta.guard.is_some() && model.meta.temperature.is_some(), "weights/small-hvo.safetensors is not calibrated");
+    assert!(
+        model.meta.guard.as_ref().unwrap().outlier.is_some(),
+        "weights/small-hvo.safetensors has no outlier head (calibrate --outliers)"
+    );
     let (h, w) = (240, 320);
     let mut e = Engine::new(&model, &EngineConfig { height: h, width: w, backend: Backend::Cpu, ..Default::default() }).unwrap();
     let mut out = vec![0.0; h * w * 3];

@@ -415,7 +415,8 @@ pub unsafe extern "C" fn suav_engine_run_f32(
 }
 
 /// The out-of-domain verdict on image `image` of the engine's last run: its score, the threshold,
-/// and 1 / 0 for in / out of the model's domain. SUAV_ERR_INVALID_ARGUMENT when the model has no
+/// and 1 / 0 for in / out of the model's domain (out also when featureless or refused by the
+/// guard's outlier head, whatever the score). SUAV_ERR_INVALID_ARGUMENT when the model has no
 /// calibrated guard (`safeuav calibrate`), the last run failed, or `image` is out of the batch.
 ///
 /// # Safety

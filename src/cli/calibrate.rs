@@ -19,6 +19,11 @@ pub struct Args {
     /// the first half of each --data folder, the threshold then set on the second halves).
     #[arg(long, num_args = 1..)]
     fit: Vec<PathBuf>,
+    /// Pictures that are not aerial views (folders with an `ood.json`, as `tools/guard/make_ood.py`
+    /// writes): the guard then learns an outlier head that refuses their like, beside the
+    /// distance. Not the pictures it will be measured on.
+    #[arg(long, num_args = 1..)]
+    outliers: Vec<PathBuf>,
     /// Most frames read from each --fit folder.
     #[arg(long, default_value_t = 2000)]
     max_fit: usize,
@@ -51,6 +56,12 @@ pub fn run(a: Args) -> Result<()> {
         total += safeuav::eval::dataset(dir)?.0.len().min(a.max_fit);
         io.read(dir.join("dataset.json"));
     }
+    for dir in &a.outliers {
+        io.read(dir.join("ood.json"));
+        let pictures: Vec<PathBuf> = safeuav::eval::domain::ood_pictures(dir)?.into_iter().flat_map(|(_, f)| f).collect();
+        total += pictures.len();
+        io.read_all(pictures);
+    }
     io.write(&a.out, "the calibrated model (-o)").check()?;
     // The engine is built per folder at its frame size (gather does), so folders may differ in size.
     let config = a.device.config(safeuav::eval::dataset(&a.data[0])?.1, 1)?;
@@ -76,6 +87,8 @@ pub fn run(a: Args) -> Result<()> {
     for dir in &a.fit {
         fit.append(safeuav::calibrate::gather(&model, dir, &config, a.max_fit, false, &|| bar.inc(1))?);
     }
+    let size = safeuav::eval::dataset(&a.data[0])?.1;
+    let outliers = safeuav::calibrate::gather_pictures(&model, &a.outliers, &config, size, &|| bar.inc(1))?;
     bar.finish_and_clear();
     let shown = |dirs: &[PathBuf]| dirs.iter().map(|p| p.display().to_string()).collect::<Vec<_>>();
     let provenance = serde_json::json!({
@@ -83,8 +96,9 @@ pub fn run(a: Args) -> Result<()> {
         "data": shown(&a.data),
         "fit": if a.fit.is_empty() { serde_json::Value::Null } else { shown(&a.fit).into() },
         "refuse": a.refuse,
+        "outliers": shown(&a.outliers),
     });
-    let c = safeuav::calibrate::calibrate(&model, &fit, &val, a.refuse, a.temperature_by, provenance)?;
+    let c = safeuav::calibrate::calibrate(&model, &fit, &val, &outliers, a.refuse, a.temperature_by, provenance)?;
     let dtype = model.dtype();
     c.model.save(&a.out, dtype)?;
     if let (Some(t), Some((before, after)), Some((e0, e1))) = (c.temperature, c.nll, c.ece) {
@@ -102,6 +116,9 @@ pub fn run(a: Args) -> Result<()> {
         100.0 * c.refused,
         val.features.len()
     )?;
+    if let Some(o) = &g.outlier {
+        out!("outlier head: fitted against {} pictures, logit threshold {:.3}", outliers.len(), o.threshold)?;
+    }
     for (dir, r) in a.data.iter().zip(&c.refused_per_folder) {
         out!("  {:.1} % of {}", 100.0 * r, dir.display())?;
     }

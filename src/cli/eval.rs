@@ -133,7 +133,8 @@ pub fn run(a: Args) -> Result<()> {
     let value = if !a.ood.is_empty() {
         let r = safeuav::eval::domain::evaluate(&model, &a.data, &a.ood, &a.device.config(size, 1)?, &|| bar.inc(1))?;
         bar.finish_and_clear();
-        out!("guard threshold {:.3}: {} in-domain frames, {:.1} % refused", r.threshold, r.frames, 100.0 * r.refused)?;
+        let head = r.outlier_threshold.map_or(String::new(), |t| format!(", outlier head's logit threshold {t:.3}"));
+        out!("guard threshold {:.3}{head}: {} in-domain frames, {:.1} % refused", r.threshold, r.frames, 100.0 * r.refused)?;
         for (kind, n, refused, auroc) in &r.kinds {
             out!("  {kind:<10} {n:>5} pictures, {:>5.1} % refused, AUROC {auroc:.4}", 100.0 * refused)?;
         }

@@ -1,7 +1,7 @@
 //! The out-of-domain guard measured (`eval --ood DIR`): the model's domain scores on a dataset's
 //! frames (in the domain) and on folders of pictures that are not (`tools/guard/make_ood.py`,
 //! `examples/ood_views.rs`: an `ood.json` listing files by kind): the share refused of each, and
-//! the AUROC of the score between the dataset and each kind and all of them.
+//! the AUROC of the score ([`crate::guard::Domain::ratio`]) between the dataset and each kind and all of them.
 
 use crate::engine::{Engine, EngineConfig, Output};
 use crate::error::{Error, Result};
@@ -14,6 +14,8 @@ use std::path::Path;
 pub struct DomainReport {
     /// The guard's threshold (from the model's metadata).
     pub threshold: f32,
+    /// Its outlier head's logit threshold, when it has a head.
+    pub outlier_threshold: Option<f32>,
     /// Frames of the dataset, and the share the guard refused.
     pub frames: usize,
     /// Share of the dataset's frames refused (false refusals).
@@ -107,6 +109,7 @@ pub fn evaluate(
     }
     Ok(DomainReport {
         threshold,
+        outlier_threshold: model.meta.guard.as_ref().and_then(|g| g.outlier.as_ref()).map(|o| o.threshold),
         frames: frames.len(),
         refused: refused as f64 / frames.len() as f64,
         kinds,
@@ -114,13 +117,10 @@ pub fn evaluate(
     })
 }
 
-/// The score a frame ranks by: a featureless frame is refused whatever its distance, as far as can be.
+/// The score a frame ranks by: [`crate::guard::Domain::ratio`] (the distance over its threshold,
+/// or the outlier head's odds over its threshold's when larger; infinite when featureless).
 fn effective(d: &crate::guard::Domain) -> f32 {
-    if d.featureless {
-        f32::INFINITY
-    } else {
-        d.score
-    }
+    d.ratio()
 }
 
 #[cfg(test)]

@@ -28,6 +28,12 @@ if has data; then
     $BIN synth --out "$DATA/v2-val3" --count 700 --split val --seed 3
     $BIN synth --out "$DATA/v2-test" --count 300 --split test --seed 2
     $BIN synth --out "$DATA/v2-train" --count 6000 --split train --seed 1
+    # Pictures that are not aerial views: seed 7 (corrupting world v1 test frames; and ground-level
+    # views, seed 17) are measured;
+    # seed 11, corrupting training frames, is what calibrate's outlier head is fitted against.
+    "$PY" tools/guard/make_ood.py --out "$DATA/ood" --per-kind 40 --seed 7 --corrupt "$DATA/v1-test"
+    "$PY" tools/guard/make_ood.py --out "$DATA/ood-train" --per-kind 100 --seed 11 --corrupt "$DATA/v2-train"
+    cargo run --release --locked --example ood_views -- "$DATA/ood-street" 40 17
     $BIN synth --generator v1 --out "$DATA/v1-train" --count 2000 --split train --seed 1
     $BIN synth --generator v1 --out "$DATA/v1-val" --count 100 --split val --seed 1
     $BIN synth --generator v1 --out "$DATA/v1-test" --count 200 --split test --seed 2
@@ -74,14 +80,15 @@ if has calibrate; then
     # Temperature (least ECE) and guard on the validation splits of every world a model was
     # trained on (a guard fitted on v2 alone refuses v1 frames), each folder refusing at most 1 %
     # (0.5 % refused 0.7 % of world v2 test but let 88 % of noise pictures through: the 1 % it is,
-    # docs/BENCHMARKS.md); the guard's Gaussian on 1,200 training frames each.
-    for m in small-hvo small-depth; do
-        $BIN calibrate --model "$OUT/$m.safetensors" --data "$DATA/v2-val" "$DATA/v2-val3" "$DATA/v1-val" --fit "$DATA/v2-train" "$DATA/v1-train" \
-            --max-fit 1200 --backend cpu -o "$OUT/$m.cal.safetensors"
-    done
+    # docs/BENCHMARKS.md); the guard's Gaussian on 1,200 training frames each, and the outlier
+    # head of the landing models (HVO, hazard) against the seed-11 non-aerial pictures.
+    $BIN calibrate --model "$OUT/small-hvo.safetensors" --data "$DATA/v2-val" "$DATA/v2-val3" "$DATA/v1-val" --fit "$DATA/v2-train" "$DATA/v1-train" \
+        --max-fit 1200 --outliers "$DATA/ood-train" --backend cpu -o "$OUT/small-hvo.cal.safetensors"
+    $BIN calibrate --model "$OUT/small-depth.safetensors" --data "$DATA/v2-val" "$DATA/v2-val3" "$DATA/v1-val" --fit "$DATA/v2-train" "$DATA/v1-train" \
+        --max-fit 1200 --backend cpu -o "$OUT/small-depth.cal.safetensors"
     # The hazard net: world v2 only (world v1 has no semantic labels).
     $BIN calibrate --model "$OUT/small-hazard.safetensors" --data "$DATA/v2-val" "$DATA/v2-val3" --fit "$DATA/v2-train" --max-fit 1200 \
-        --backend cpu -o "$OUT/small-hazard.cal.safetensors"
+        --outliers "$DATA/ood-train" --backend cpu -o "$OUT/small-hazard.cal.safetensors"
 fi
 if has eval; then
     L=$OUT/logs

@@ -1,0 +1,181 @@
+//! The guard's outlier head: a linear classifier over the same pooled features, learnt to tell the
+//! training frames from pictures that are not aerial views (outlier exposure).
+//!
+//! Why beside the Mahalanobis distance: a Gaussian over the training frames' features is wide,
+//! since world v2 is varied on purpose (haze, sensor noise, colours no camera gives), and measured
+//! on the pictures of `tools/guard/make_ood.py` (seed 7) with the shipped HVO model the distance
+//! alone accepted 143 of 360 non-aerial pictures at 1 % validation refusals. The directions that
+//! matter are few and learnable: an L2-regularised logistic regression fitted on other pictures of
+//! those kinds (seed 11) accepts 61 there, and when each kind is left out of its fit, that kind's
+//! pictures are still mostly refused (`docs/GUARD.md`), so it learns more than the kinds it saw.
+//! It is not a proof either: a picture unlike every kind it was shown can pass it.
+
+use crate::error::{Error, ModelError, Result};
+use std::collections::BTreeMap;
+
+/// Metadata keys of the outlier head (all or none).
+pub const KEYS: [&str; 3] = ["safeuav.guard.outlier.weights", "safeuav.guard.outlier.bias", "safeuav.guard.outlier.threshold"];
+
+/// L2 penalty of the fit, on standardised features (measured: 0.01 accepted 61 of 360 pictures
+/// where 0.1 accepted 82 and 0.001 56 at twice the test refusals).
+pub const LAMBDA: f64 = 0.01;
+
+/// The learnt head: `logit = weights . (features - mean) + bias`, `mean` the guard's.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Outlier {
+    /// One weight per feature, on the raw (not standardised) feature scale.
+    pub weights: Vec<f32>,
+    /// The logit's offset.
+    pub bias: f32,
+    /// Logit above which a frame is refused.
+    pub threshold: f32,
+}
+
+impl Outlier {
+    /// The logit of one image's features (`mean` the guard's); NaN when a feature is not finite.
+    pub fn logit(&self, mean: &[f32], features: &[f32]) -> f32 {
+        let mut s = self.bias as f64;
+        for ((w, m), f) in self.weights.iter().zip(mean).zip(features) {
+            s += *w as f64 * (*f as f64 - *m as f64);
+        }
+        s as f32
+    }
+
+    /// The head a metadata map declares (None without its keys; an error naming a missing or bad one).
+    pub fn from_map(map: &BTreeMap<String, String>, dim: usize) -> std::result::Result<Option<Outlier>, ModelError> {
+        if !KEYS.iter().any(|k| map.contains_key(*k)) {
+            return Ok(None);
+        }
+        let get = |key: &'static str, expected: &'static str| {
+            map.get(key).map(String::as_str).ok_or(ModelError::MissingMetadata { key, expected })
+        };
+        let weights = super::decode(KEYS[0], get(KEYS[0], "base64 f32 values")?, dim)?;
+        let number = |key: &'static str| -> std::result::Result<f32, ModelError> {
+            let t = get(key, "a finite number")?;
+            match t.parse::<f32>() {
+                Ok(v) if v.is_finite() => Ok(v),
+                _ => Err(super::bad(key, "a finite number", t)),
+            }
+        };
+        Ok(Some(Outlier { weights, bias: number(KEYS[1])?, threshold: number(KEYS[2])? }))
+    }
+
+    /// Its metadata keys.
+    pub fn to_map(&self, map: &mut BTreeMap<String, String>) {
+        map.insert(KEYS[0].into(), super::encode(&self.weights));
+        map.insert(KEYS[1].into(), self.bias.to_string());
+        map.insert(KEYS[2].into(), self.threshold.to_string());
+    }
+
+    /// Fits the head on `inside` (training frames' features) against `outside` (non-aerial
+    /// pictures'), each side weighted to half the total, by Newton's method on the L2-regularised
+    /// logistic loss over features standardised by `inside`'s mean and deviation. The threshold is
+    /// left at 0 (even odds): [`super::Guard`]'s calibration sets it on validation frames.
+    pub fn fit(inside: &[Vec<f32>], outside: &[Vec<f32>], lambda: f64) -> Result<Outlier> {
+        let dim = inside.first().map_or(0, Vec::len);
+        if dim == 0 || inside.len() < 2 || outside.is_empty() || inside.iter().chain(outside).any(|f| f.len() != dim) {
+            return Err(Error::InvalidArgument(format!(
+                "outlier head fit: expected feature vectors of one dimension, at least 2 inside and 1 outside, found {} and {}",
+                inside.len(),
+                outside.len()
+            )));
+        }
+        if let Some(i) = inside.iter().chain(outside).position(|f| f.iter().any(|v| !v.is_finite())) {
+            return Err(Error::InvalidArgument(format!("outlier head fit: feature vector {i} is not finite")));
+        }
+        let n = inside.len() as f64;
+        let mut mean = vec![0f64; dim];
+        for f in inside {
+            mean.iter_mut().zip(f).for_each(|(m, &v)| *m += v as f64 / n);
+        }
+        let mut sd = vec![0f64; dim];
+        for f in inside {
+            sd.iter_mut().zip(f).zip(&mean).for_each(|((s, &v), m)| *s += (v as f64 - m).powi(2) / n);
+        }
+        sd.iter_mut().for_each(|s| *s = s.sqrt() + 1e-6);
+        // Rows: standardised features and a constant 1; label 1 outside.
+        let d = dim + 1;
+        let row = |f: &[f32]| -> Vec<f64> { f.iter().zip(&mean).zip(&sd).map(|((&v, m), s)| (v as f64 - m) / s).chain([1.0]).collect() };
+        let rows: Vec<(Vec<f64>, f64, f64)> = inside
+            .iter()
+            .map(|f| (row(f), 0.0, 0.5 / n))
+            .chain(outside.iter().map(|f| (row(f), 1.0, 0.5 / outside.len() as f64)))
+            .collect();
+        let mut w = vec![0f64; d];
+        for _ in 0..50 {
+            let mut grad: Vec<f64> = w.iter().map(|v| lambda * v).collect();
+            let mut hess = vec![0f64; d * d];
+            for i in 0..dim {
+                hess[i * d + i] = lambda;
+            }
+            grad[dim] = 0.0; // the bias is not penalised
+            for (x, y, weight) in &rows {
+                let z: f64 = x.iter().zip(&w).map(|(a, b)| a * b).sum();
+                let p = 1.0 / (1.0 + (-z).exp());
+                let (g, h) = (weight * (p - y), weight * p * (1.0 - p));
+                for i in 0..d {
+                    grad[i] += g * x[i];
+                    let hx = h * x[i];
+                    for j in 0..=i {
+                        hess[i * d + j] += hx * x[j];
+                    }
+                }
+            }
+            for i in 0..d {
+                for j in 0..i {
+                    hess[j * d + i] = hess[i * d + j];
+                }
+            }
+            hess[dim * d + dim] += 1e-9;
+            let inv = super::invert_spd(&hess, d)
+                .ok_or_else(|| Error::InvalidArgument("outlier head fit: the Hessian is not positive definite".into()))?;
+            let mut largest = 0f64;
+            for i in 0..d {
+                let step: f64 = (0..d).map(|j| inv[i * d + j] * grad[j]).sum();
+                w[i] -= step;
+                largest = largest.max(step.abs());
+            }
+            if largest < 1e-9 {
+                break;
+            }
+        }
+        if w.iter().any(|v| !v.is_finite()) {
+            return Err(Error::InvalidArgument("outlier head fit: the weights diverged".into()));
+        }
+        // Back to the raw feature scale, centred on the guard's mean (the same `inside` mean).
+        Ok(Outlier { weights: (0..dim).map(|i| (w[i] / sd[i]) as f32).collect(), bias: w[dim] as f32, threshold: 0.0 })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_head_separates_two_clouds_and_round_trips() {
+        let mut state = 3u64;
+        let mut rnd = || {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (state >> 40) as f32 / (1u64 << 24) as f32 - 0.5
+        };
+        // Inside: around (0, 0, 0); outside: shifted along the second feature only.
+        let inside: Vec<Vec<f32>> = (0..300).map(|_| vec![rnd(), rnd(), rnd()]).collect();
+        let outside: Vec<Vec<f32>> = (0..100).map(|_| vec![rnd(), rnd() + 2.0, rnd()]).collect();
+        let h = Outlier::fit(&inside, &outside, LAMBDA).unwrap();
+        let mean = [0.0; 3];
+        assert!(h.weights[1] > 10.0 * h.weights[0].abs().max(h.weights[2].abs()), "{:?}", h.weights);
+        assert!(h.logit(&mean, &[0.0, 0.0, 0.0]) < 0.0 && h.logit(&mean, &[0.0, 2.0, 0.0]) > 0.0);
+        assert!(h.logit(&mean, &[f32::NAN, 0.0, 0.0]).is_nan());
+        let mut map = BTreeMap::new();
+        h.to_map(&mut map);
+        assert_eq!(Outlier::from_map(&map, 3).unwrap(), Some(h.clone()));
+        assert!(Outlier::from_map(&map, 4).unwrap_err().to_string().contains("safeuav.guard.outlier.weights"));
+        map.insert(KEYS[2].into(), "inf".into());
+        assert!(Outlier::from_map(&map, 3).unwrap_err().to_string().contains("safeuav.guard.outlier.threshold"));
+        map.remove(KEYS[1]);
+        assert!(Outlier::from_map(&map, 3).unwrap_err().to_string().contains("safeuav.guard.outlier.bias"));
+        assert_eq!(Outlier::from_map(&BTreeMap::new(), 3).unwrap(), None);
+        assert!(Outlier::fit(&inside, &[], LAMBDA).is_err());
+        assert!(Outlier::fit(&inside, &[vec![f32::NAN, 0.0, 0.0]], LAMBDA).is_err());
+    }
+}

@@ -1,0 +1,139 @@
+#!/usr/bin/env python3
+"""Does a learnt outlier head help the guard, and does it learn more than the kinds it is shown?
+Measured in PyTorch on the engine's 480 guard features (src/guard.rs: the first conv's output, the
+bottleneck and the last decoder block; per channel the mean, the deviation and its logarithm).
+
+    V/bin/python tools/guard/outlier_head.py --model weights/small-hvo.safetensors \\
+        --fit v2-train v1-train --max-fit 1200 --val v2-val v2-val3 v1-val --test v2-test v1-test \\
+        --train-ood ood-train --ood ood ood-street [--lambda 0.01 0.1]
+
+--train-ood: make_ood.py pictures the head is fitted on (another seed than the measured ones);
+--ood: the measured pictures. For each lambda: the Mahalanobis distance alone, the distance and the
+head together (thresholds raised together until each --val folder refuses at most 1 %, as
+`safeuav calibrate --outliers` does), and the head fitted without each kind in turn, measured on
+that kind alone (how it does on a kind of picture it never saw). Prints, per set, the pictures
+accepted (in the domain) and the share of --test frames refused.
+"""
+import argparse
+import os
+import sys
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from PIL import Image
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from measure import frames_of, load_model  # noqa: E402
+
+
+def guard_features(m, paths, batch=8):
+    """The engine's guard features of each picture, [n, 480]."""
+    out = []
+    pool = lambda t: [t.mean((2, 3)), t.std((2, 3), unbiased=False), torch.log(t.std((2, 3), unbiased=False) + 1e-3)]
+    with torch.no_grad():
+        for i in range(0, len(paths), batch):
+            x = torch.from_numpy(np.stack([np.asarray(Image.open(p).convert("RGB").resize((320, 240)), dtype=np.float32) / 255 for p in paths[i:i + batch]]))
+            x = x.permute(0, 3, 1, 2)
+            y1 = F.relu(m.down1(x))
+            y2 = F.relu(m.down2(F.relu(m.down1pool(y1))))
+            y3 = F.relu(m.down3(F.relu(m.down2pool(y2))))
+            t, s = F.relu(m.down3pool(y3)), 0
+            for k in range(6):
+                t = F.relu(getattr(m, f"dilate{k + 1}")(t))
+                s = s + t
+            up = lambda tr, t, y: F.pad(F.relu(tr(t)), (0, 1, 0, 1)) + y
+            u3 = F.relu(m.up3(up(m.up3_tr, s, y3)))
+            u2 = F.relu(m.up2(up(m.up2_tr, u3, y2)))
+            u1 = F.relu(m.up1(up(m.up1_tr, u2, y1)))
+            out.append(torch.cat(pool(y1) + pool(s) + pool(u1), 1).numpy().astype(np.float64))
+    return np.concatenate(out)
+
+
+def fit_gaussian(x):
+    """As guard::Guard::fit: covariance shrunk towards its diagonal by d / (d + n)."""
+    n, d = x.shape
+    mu = x.mean(0)
+    c = np.cov(x - mu, rowvar=False)
+    lam = min(max(d / (d + n), 0.05), 1.0)
+    c = (1 - lam) * c + lam * np.diag(np.diag(c)) + 1e-6 * np.eye(d)
+    return mu, np.linalg.inv(c)
+
+
+def maha(x, g):
+    d = x - g[0]
+    return np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", d, g[1], d), 0))
+
+
+def fit_head(inside, outside, lam):
+    """As guard::Outlier::fit: L2 logistic regression by Newton, standardised, each side half the weight."""
+    mu, sd = inside.mean(0), inside.std(0) + 1e-6
+    X = np.concatenate([outside, inside])
+    y = np.r_[np.ones(len(outside)), np.zeros(len(inside))]
+    wt = np.r_[np.full(len(outside), 0.5 / len(outside)), np.full(len(inside), 0.5 / len(inside))]
+    Z = np.c_[(X - mu) / sd, np.ones(len(X))]
+    R = lam * np.eye(Z.shape[1])
+    R[-1, -1] = 0
+    w = np.zeros(Z.shape[1])
+    for _ in range(50):
+        p = 1 / (1 + np.exp(-Z @ w))
+        step = np.linalg.solve((Z * (wt * p * (1 - p))[:, None]).T @ Z + R, Z.T @ (wt * (p - y)) + R @ w)
+        w -= step
+        if np.abs(step).max() < 1e-9:
+            break
+    return lambda x: np.c_[(x - mu) / sd, np.ones(len(x))] @ w
+
+
+def thresholds(val, dist, head, refuse=0.01):
+    """Each test at a share s of every folder, s lowered in twentieths until the union is within refuse."""
+    s = refuse
+    while True:
+        dt = max(np.quantile(dist(v), 1 - s, method="higher") for v in val)
+        ht = max(np.quantile(head(v), 1 - s, method="higher") for v in val) if head else np.inf
+        out = lambda x: (dist(x) > dt) | ((head(x) > ht) if head else False)
+        if s <= 0 or max(out(v).mean() for v in val) <= refuse + 1e-12:
+            return out
+        s = max(s - refuse / 20, 0)
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--model", required=True)
+    ap.add_argument("--fit", nargs="+", required=True)
+    ap.add_argument("--max-fit", type=int, default=1200)
+    ap.add_argument("--val", nargs="+", required=True)
+    ap.add_argument("--test", nargs="+", required=True)
+    ap.add_argument("--train-ood", nargs="+", required=True)
+    ap.add_argument("--ood", nargs="+", required=True)
+    ap.add_argument("--lambda", dest="lams", type=float, nargs="+", default=[0.01])
+    a = ap.parse_args()
+    torch.set_num_threads(2)
+    m = load_model(a.model)
+    feats = lambda paths: guard_features(m, paths)
+    inside = np.concatenate([feats(frames_of(d)[:a.max_fit]) for d in a.fit])
+    val = [feats(frames_of(d)) for d in a.val]
+    test = {os.path.basename(d.rstrip("/")): feats(frames_of(d)) for d in a.test}
+    train_ood = {k: feats(v) for d in a.train_ood for k, v in frames_of(d).items()}
+    ood = {k: feats(v) for d in a.ood for k, v in frames_of(d).items()}
+    g = fit_gaussian(inside)
+    dist = lambda x: maha(x, g)
+
+    def show(name, out, kinds):
+        tests = " ".join(f"{k} {100 * out(x).mean():.1f} %" for k, x in test.items())
+        acc = {k: int((~out(ood[k])).sum()) for k in kinds}
+        print(f"{name:34s} test refused: {tests}; accepted {sum(acc.values())} of {sum(len(ood[k]) for k in kinds)}: "
+              + " ".join(f"{k} {v}" for k, v in acc.items()), flush=True)
+
+    show("distance alone", thresholds(val, dist, None), list(ood))
+    for lam in a.lams:
+        head = fit_head(inside, np.concatenate(list(train_ood.values())), lam)
+        show(f"distance + head, lambda {lam}", thresholds(val, dist, head), list(ood))
+        for left in train_ood:
+            if left not in ood:
+                continue
+            head = fit_head(inside, np.concatenate([v for k, v in train_ood.items() if k != left]), lam)
+            show(f"  fitted without {left}", thresholds(val, dist, head), [left])
+
+
+if __name__ == "__main__":
+    main()
