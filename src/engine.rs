@@ -22,12 +22,14 @@ use crate::reference::CpuEngine;
 use std::str::FromStr;
 
 pub mod backend;
+mod domain;
 pub mod env;
 
 #[cfg(feature = "gpu")]
 use backend::GpuRunner;
 pub use backend::NetBackend;
 use backend::{HostPost, HostRunner};
+pub(crate) use domain::DomainCheck;
 
 /// Where the net runs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
@@ -222,20 +224,6 @@ pub enum Input<'a> {
     },
 }
 
-/// The out-of-domain guard of an engine: its taps, the features of the last run, and (with a
-/// fitted guard) the verdict on each image.
-struct GuardState {
-    taps: Vec<crate::guard::Tap>,
-    guard: Option<crate::guard::Guard>,
-    /// `[batch, dim]`.
-    features: Vec<f32>,
-    domain: Vec<crate::guard::Domain>,
-    /// Each image's grey-level spread ([`crate::guard::contrast_rgb8`]), measured on the input.
-    contrast: Vec<f32>,
-    /// Whether `features` hold the last run's (false after a failed run).
-    fresh: bool,
-}
-
 /// A model ready to run at one size and batch.
 pub struct Engine {
     meta: ModelMeta,
@@ -244,7 +232,7 @@ pub struct Engine {
     runner: Box<dyn NetBackend>,
     device: String,
     softmax: bool,
-    guard: Option<GuardState>,
+    guard: Option<DomainCheck>,
 }
 
 impl Engine {
@@ -254,30 +242,11 @@ impl Engine {
         if config.softmax && plan.config.out_channels < 2 {
             return Err(Error::InvalidArgument("softmax needs a model with several output channels; this one has 1".into()));
         }
-        let c = plan.config;
         let temperature = crate::model::temperature(&model.meta);
-        let guard = if model.meta.guard.is_some() || config.features {
-            let taps = crate::guard::taps(&plan)?;
-            let dim = crate::guard::dim(&taps);
-            if let Some(g) = &model.meta.guard {
-                if g.dim != dim {
-                    return Err(Error::InvalidArgument(format!("the model's guard has {} features, its net's taps make {dim}", g.dim)));
-                }
-            }
-            Some(GuardState {
-                features: crate::alloc::zeroed(c.batch * dim, "the guard's features")?,
-                domain: vec![crate::guard::Domain::default(); c.batch],
-                contrast: vec![0.0; c.batch],
-                taps,
-                guard: model.meta.guard.clone(),
-                fresh: false,
-            })
-        } else {
-            None
-        };
+        let guard = DomainCheck::new(model, &plan, config.features)?;
         #[cfg(feature = "gpu")]
         let post =
-            crate::gpu::Post { softmax: config.softmax, temperature, taps: guard.as_ref().map_or_else(Vec::new, |g| g.taps.clone()) };
+            crate::gpu::Post { softmax: config.softmax, temperature, taps: guard.as_ref().map_or_else(Vec::new, |g| g.taps().to_vec()) };
         #[cfg(not(feature = "gpu"))]
         let gpu = || -> Result<(Box<dyn NetBackend>, String)> { Err(Error::NoDevice(crate::gpu::NOT_BUILT.into())) };
         #[cfg(feature = "gpu")]
@@ -316,38 +285,22 @@ impl Engine {
     /// The out-of-domain verdict on each image of the last run (None when the model has no guard,
     /// or the last run failed).
     pub fn domain(&self) -> Option<&[crate::guard::Domain]> {
-        self.guard.as_ref().filter(|g| g.fresh && g.guard.is_some()).map(|g| &g.domain[..])
+        self.guard.as_ref().and_then(DomainCheck::domain)
     }
 
     /// The guard's features of each image of the last run, `[batch, dim]` (None without a guard
     /// or `EngineConfig::features`, or after a failed run).
     pub fn features(&self) -> Option<&[f32]> {
-        self.guard.as_ref().filter(|g| g.fresh).map(|g| &g.features[..])
+        self.guard.as_ref().and_then(DomainCheck::features)
     }
 
     /// Whether the model carries a fitted out-of-domain guard.
     pub fn has_guard(&self) -> bool {
-        self.guard.as_ref().is_some_and(|g| g.guard.is_some())
+        self.guard.as_ref().is_some_and(DomainCheck::has_guard)
     }
 
     /// The guard's features and verdicts after a successful run, from the backend's tensors (CPU)
     /// or pooled sums (GPU).
-    fn judge(&mut self) {
-        let Some(g) = &mut self.guard else { return };
-        let dim = crate::guard::dim(&g.taps);
-        let plan = &self.plan;
-        for image in 0..plan.config.batch {
-            let out = &mut g.features[image * dim..(image + 1) * dim];
-            if !self.runner.pool_features(plan, &g.taps, image, out) {
-                return;
-            }
-            if let Some(fitted) = &g.guard {
-                g.domain[image] = fitted.judge_frame(out, g.contrast[image]);
-            }
-        }
-        g.fresh = true;
-    }
-
     /// Device memory the GPU engine allocated (`None` on the CPU).
     pub fn device_memory(&self) -> Option<DeviceMemory> {
         #[cfg(feature = "gpu")]
@@ -459,38 +412,18 @@ impl Engine {
     /// invalid argument poisons the output (NaN values, [`frame::CLASS_UNKNOWN`] classes).
     pub fn infer(&mut self, input: Input<'_>, mut output: Output<'_>) -> Result<()> {
         if let Some(g) = &mut self.guard {
-            g.fresh = false;
+            g.start();
         }
         let result = self.infer_unpoisoned(input, &mut output);
-        if result.is_ok() {
-            self.measure_contrast(input);
-        }
         if matches!(&result, Err(e) if e.poisons()) {
             output.poison();
         }
-        if result.is_ok() {
-            self.judge();
+        if let (Ok(()), Some(g)) = (&result, &mut self.guard) {
+            g.measure(&self.plan, input);
+            let (plan, runner) = (&self.plan, &self.runner);
+            g.judge(plan.config.batch, |taps, image, out| runner.pool_features(plan, taps, image, out));
         }
         result
-    }
-
-    /// Each image's grey-level spread, for the guard's featureless test (a pass over the input,
-    /// about 0.1 ms at 240x320; only with a fitted guard).
-    fn measure_contrast(&mut self, input: Input<'_>) {
-        let Some(g) = self.guard.as_mut().filter(|g| g.guard.is_some()) else { return };
-        let c = self.plan.config;
-        let colour = if self.meta.inputs.first() == Some(&crate::model::InputMap::Gray) { 1 } else { 3 };
-        for (image, v) in g.contrast.iter_mut().enumerate() {
-            *v = match input {
-                Input::Rgb8 { data, row_stride } => {
-                    crate::guard::contrast_rgb8(&data[image * c.height * row_stride..], c.height, c.width, row_stride)
-                }
-                Input::F32(x) => {
-                    let len = c.height * c.width * c.in_channels;
-                    crate::guard::contrast_f32(&x[image * len..(image + 1) * len], c.in_channels, colour)
-                }
-            };
-        }
     }
 
     fn infer_unpoisoned(&mut self, input: Input<'_>, output: &mut Output<'_>) -> Result<()> {

@@ -66,5 +66,5 @@ pub use engine::{Backend, Engine, EngineConfig, Input, Output, Precision};
 pub use error::{ConfigError, Error, ModelError, Result};
 pub use model::Model;
 pub use net::{Arch, NetConfig, Plan};
-pub use pipeline::TwoStage;
+pub use pipeline::{Chain, TwoStage};
 pub mod gpu;

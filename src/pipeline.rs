@@ -2,6 +2,8 @@
 //! feeds a second model (e.g. HVO from RGB + depth). On the GPU both run in one submit and the
 //! intermediate never leaves the device; on the CPU the same computation runs step by step.
 
+#[cfg(feature = "gpu")]
+use crate::engine::DomainCheck;
 use crate::engine::{on_backend, Backend, CpuChoice, Engine, EngineConfig, Output};
 use crate::error::{Error, Result};
 use crate::frame;
@@ -14,6 +16,8 @@ enum Stages {
     Gpu {
         stages: GpuTwoStage,
         rgb: Vec<u8>,
+        /// The first model's guard (the CPU path's first engine has its own).
+        check: Option<DomainCheck>,
     },
     Cpu {
         first: Engine,
@@ -29,6 +33,8 @@ pub struct TwoStage {
     out_channels: (usize, usize),
     stages: Stages,
     device: String,
+    /// Whether the last run succeeded (its verdict stands).
+    judged: bool,
 }
 
 /// The second model must take RGB followed by exactly the first model's output channels.
@@ -57,15 +63,19 @@ impl TwoStage {
         #[cfg(feature = "gpu")]
         let gpu = || -> Result<(Stages, String)> {
             let (h, w, b) = (config.height, config.width, config.batch);
+            let first_plan = first.plan(h, w, b)?;
+            let check = DomainCheck::new(first, &first_plan, false)?;
+            let taps = check.as_ref().map_or(&[][..], DomainCheck::taps);
             let stages = GpuTwoStage::new(
-                (first, first.plan(h, w, b)?),
+                (first, first_plan.clone()),
                 (second, second.plan(h, w, b)?),
+                taps,
                 config.precision,
                 (config.adapter.as_deref(), &config.kernels()),
                 config.memory_limit,
             )?;
             let device = format!("gpu {} [{}]", describe(stages.first().adapter()), config.precision.name());
-            Ok((Stages::Gpu { stages, rgb: vec![0; b * h * w * 3] }, device))
+            Ok((Stages::Gpu { stages, rgb: vec![0; b * h * w * 3], check }, device))
         };
         let cpu = |choice: CpuChoice| -> Result<(Stages, String)> {
             let backend = if choice.reference { Backend::Reference } else { Backend::Cpu };
@@ -85,6 +95,7 @@ impl TwoStage {
             out_channels: (first.meta.out_channels, second.meta.out_channels),
             stages,
             device,
+            judged: false,
         })
     }
 
@@ -102,6 +113,29 @@ impl TwoStage {
         &self.device
     }
 
+    /// The first model's out-of-domain verdict on each image of the last run (None when it has no
+    /// calibrated guard, or the last run failed). The first model judges the frame: it is the one
+    /// that sees the frame alone, and the shipped second stages (RGB + depth) carry no guard.
+    pub fn domain(&self) -> Option<&[crate::guard::Domain]> {
+        if !self.judged {
+            return None;
+        }
+        match &self.stages {
+            #[cfg(feature = "gpu")]
+            Stages::Gpu { check, .. } => check.as_ref().and_then(DomainCheck::domain),
+            Stages::Cpu { first, .. } => first.domain(),
+        }
+    }
+
+    /// Whether the first model carries a calibrated guard.
+    pub fn has_guard(&self) -> bool {
+        match &self.stages {
+            #[cfg(feature = "gpu")]
+            Stages::Gpu { check, .. } => check.as_ref().is_some_and(DomainCheck::has_guard),
+            Stages::Cpu { first, .. } => first.has_guard(),
+        }
+    }
+
     /// Output channels of (first, second).
     pub fn out_channels(&self) -> (usize, usize) {
         self.out_channels
@@ -113,6 +147,7 @@ impl TwoStage {
     /// unknown classes).
     pub fn run_rgb8(&mut self, rgb: &[u8], row_stride: usize, first_out: &mut [f32], mut second_out: Output<'_>) -> Result<()> {
         let result = self.run_unpoisoned(rgb, row_stride, first_out, &mut second_out);
+        self.judged = result.is_ok();
         if matches!(&result, Err(e) if e.poisons()) {
             first_out.fill(f32::NAN);
             second_out.poison();
@@ -126,9 +161,18 @@ impl TwoStage {
         let second_out = second_out.reborrow();
         match &mut self.stages {
             #[cfg(feature = "gpu")]
-            Stages::Gpu { stages, rgb: packed } => {
+            Stages::Gpu { stages, rgb: packed, check } => {
                 frame::compact_rows(rgb, row_stride, c.width * 3, packed);
-                stages.run(packed, first_out, second_out)
+                if let Some(check) = check.as_mut() {
+                    check.start();
+                }
+                stages.run(packed, first_out, second_out)?;
+                if let Some(check) = check.as_mut() {
+                    let (engine, plan) = (stages.first(), stages.first().plan());
+                    check.measure(plan, crate::engine::Input::Rgb8 { data: rgb, row_stride });
+                    check.judge(c.batch, |taps, image, out| crate::engine::backend::gpu_features(engine, plan, taps, image, out));
+                }
+                Ok(())
             }
             Stages::Cpu { first, second, input } => {
                 first.run_rgb8(rgb, row_stride, first_out)?;
@@ -142,6 +186,101 @@ impl TwoStage {
                 }
                 second.infer(crate::engine::Input::F32(input), second_out)
             }
+        }
+    }
+}
+
+/// One model, or two chained (the first's output, with the frame, feeding the second): what
+/// `infer` and `eval` run, so that neither switches on how many models there are.
+pub struct Chain {
+    stages: Chained,
+    /// The model whose output is the chain's.
+    last: ModelMeta,
+}
+
+enum Chained {
+    One(Engine),
+    Two {
+        stages: TwoStage,
+        /// The first model's output of the last run.
+        first_out: Vec<f32>,
+    },
+}
+
+impl Chain {
+    /// `first` alone, or `first` then `second` (a model taking RGB plus the first's output).
+    pub fn new(first: &Model, second: Option<&Model>, config: &EngineConfig) -> Result<Chain> {
+        let stages = match second {
+            None => Chained::One(Engine::new(first, config)?),
+            Some(s) => {
+                let stages = TwoStage::new(first, s, config)?;
+                let first_out = crate::alloc::zeroed(
+                    config.batch * config.height * config.width * first.meta.out_channels,
+                    "the first stage's output",
+                )?;
+                Chained::Two { stages, first_out }
+            }
+        };
+        Ok(Chain { stages, last: second.unwrap_or(first).meta.clone() })
+    }
+
+    /// Runs on `batch` RGB8 frames (rows of `row_stride` bytes) into the last model's `output`
+    /// (values or classes); a failed run poisons it (and the first model's output).
+    pub fn run_rgb8(&mut self, rgb: &[u8], row_stride: usize, output: Output<'_>) -> Result<()> {
+        match &mut self.stages {
+            Chained::One(e) => e.infer(crate::engine::Input::Rgb8 { data: rgb, row_stride }, output),
+            Chained::Two { stages, first_out } => stages.run_rgb8(rgb, row_stride, first_out, output),
+        }
+    }
+
+    /// The first model's output of the last run, when there are two (its own pictures to write).
+    pub fn first_output(&self) -> Option<&[f32]> {
+        match &self.stages {
+            Chained::One(_) => None,
+            Chained::Two { first_out, .. } => Some(first_out),
+        }
+    }
+
+    /// The model whose output the chain gives.
+    pub fn last(&self) -> &ModelMeta {
+        &self.last
+    }
+
+    /// Whether two models run.
+    pub fn is_two(&self) -> bool {
+        matches!(self.stages, Chained::Two { .. })
+    }
+
+    /// The out-of-domain verdict of the (first) model on each image of the last run (None without
+    /// a calibrated guard, or after a failed run).
+    pub fn domain(&self) -> Option<&[crate::guard::Domain]> {
+        match &self.stages {
+            Chained::One(e) => e.domain(),
+            Chained::Two { stages, .. } => stages.domain(),
+        }
+    }
+
+    /// Whether the (first) model carries a calibrated guard.
+    pub fn has_guard(&self) -> bool {
+        match &self.stages {
+            Chained::One(e) => e.has_guard(),
+            Chained::Two { stages, .. } => stages.has_guard(),
+        }
+    }
+
+    /// What it runs on.
+    pub fn device(&self) -> &str {
+        match &self.stages {
+            Chained::One(e) => e.device(),
+            Chained::Two { stages, .. } => stages.device(),
+        }
+    }
+
+    /// The build warnings (a corrupt or stale tuning cache, ...).
+    pub fn warnings(&self) -> Vec<String> {
+        match &self.stages {
+            Chained::One(e) => e.warnings().to_vec(),
+            Chained::Two { stages, .. } => stages.warnings(),
         }
     }
 }

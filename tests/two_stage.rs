@@ -83,3 +83,49 @@ fn mismatched_stages_are_rejected() {
     assert!(two.run_rgb8(&[0; 10], W * 3, &mut d, Output::Classes(&mut c)).is_err());
     let _ = Input::F32(&[]);
 }
+
+/// The first model judges the frame: with a guard fitted on it, the two stages report the verdict
+/// the first model's own engine gives, on the CPU and on the GPU (whose first stage pools its
+/// taps on the device), and a flat grey frame is out of the domain on both.
+#[test]
+fn two_stages_report_the_first_models_domain_verdict() {
+    let (mut first, second) = models();
+    let cfg = EngineConfig { height: H, width: W, backend: Backend::Cpu, features: true, ..Default::default() };
+    let mut e = Engine::new(&first, &cfg).unwrap();
+    let mut out = vec![0.0; H * W];
+    let mut rng = safeuav::model::seeded::SplitMix64(5);
+    let mut fit = Vec::new();
+    for _ in 0..40 {
+        let rgb: Vec<u8> = (0..H * W * 3).map(|_| 30 + (rng.next_u64() % 180) as u8).collect();
+        e.run_rgb8(&rgb, W * 3, &mut out).unwrap();
+        fit.push(e.features().unwrap().to_vec());
+    }
+    first.meta.guard = Some(safeuav::guard::Guard::fit(&fit[..30], &fit[30..], 0.5, 0.01, "{}".into()).unwrap());
+    let plain = EngineConfig { features: false, ..cfg };
+    let mut alone = Engine::new(&first, &plain).unwrap();
+    let grey = vec![128u8; H * W * 3];
+    for backend in [Backend::Cpu, Backend::Gpu] {
+        let mut two = match TwoStage::new(&first, &second, &EngineConfig { backend, ..plain.clone() }) {
+            Ok(t) => t,
+            Err(Error::NoDevice(why)) if std::env::var("SAFEUAV_REQUIRE_GPU").as_deref() != Ok("1") => {
+                eprintln!("skipped GPU: {why}");
+                continue;
+            }
+            Err(e) => panic!("{e}"),
+        };
+        assert!(two.has_guard());
+        let (mut depth, mut hvo) = (vec![0.0; H * W], vec![0.0; H * W * 3]);
+        for rgb in [frames(1), grey.clone()] {
+            alone.run_rgb8(&rgb, W * 3, &mut out).unwrap();
+            let want = alone.domain().unwrap()[0];
+            two.run_rgb8(&rgb, W * 3, &mut depth, Output::F32(&mut hvo)).unwrap();
+            let got = two.domain().expect("a verdict after a run")[0];
+            assert_eq!((got.in_domain, got.featureless), (want.in_domain, want.featureless), "{backend:?}: {got:?} against {want:?}");
+            assert!((got.score - want.score).abs() <= 1e-3 * want.score.abs().max(1.0), "{backend:?}: {got:?} against {want:?}");
+        }
+        assert!(!two.domain().unwrap()[0].in_domain, "{backend:?}: the grey frame is accepted");
+        // A failed run leaves no verdict.
+        assert!(two.run_rgb8(&grey[1..], W * 3, &mut depth, Output::F32(&mut hvo)).is_err());
+        assert!(two.domain().is_none(), "{backend:?}: a verdict after a failed run");
+    }
+}

@@ -9,8 +9,8 @@ use image::ImageEncoder;
 use npyz::WriterBuilder;
 use safeuav::files::write_atomic;
 use safeuav::images::{self, Frame};
-use safeuav::model::Task;
-use safeuav::{frame, Engine, Error, Model, Output, Result, TwoStage};
+use safeuav::model::{ModelMeta, Task};
+use safeuav::{frame, Chain, Error, Model, Output, Result};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -40,7 +40,8 @@ pub struct Args {
     #[arg(long)]
     probs: bool,
     /// JSON lines, one object per frame: frame, whether it is in the model's domain (its score and
-    /// the threshold; null without a calibrated guard), output files.
+    /// the threshold, the outlier head's logit and threshold; null without a calibrated guard),
+    /// output files.
     #[arg(long)]
     json: Option<PathBuf>,
     /// A second model fed with the frame and the first model's output (e.g. HVO from RGB + depth),
@@ -54,12 +55,6 @@ pub struct Args {
     images: Vec<PathBuf>,
 }
 
-/// Runs one frame: the model alone, or both stages.
-enum Runner {
-    One(Engine),
-    Two { stages: TwoStage, second: Model, first_out: Vec<f32> },
-}
-
 /// Decoded frames kept for the run after the check, up to this many bytes; beyond, they are
 /// decoded again when their turn comes (memory stays bounded for any number of frames).
 const KEEP_DECODED: usize = 256 << 20;
@@ -70,41 +65,27 @@ pub fn run(a: Args) -> Result<()> {
     let (height, width) = a.size;
     let config = a.device.config(a.size, 1)?;
     let second = a.stage2.as_ref().map(Model::load).transpose()?;
-    let (mut runner, device) = match second {
-        None => {
-            if !frame::takes_rgb8(&model.meta) {
-                return Err(Error::InvalidArgument(format!(
-                    "{} takes inputs '{}': infer feeds RGB frames alone, so it runs 'rgb' and 'gray' models (use --stage2 for a model that also takes depth)",
-                    a.model.display(),
-                    model.meta.inputs_string()
-                )));
-            }
-            let e = Engine::new(&model, &config)?;
-            super::show_warnings(&e);
-            let d = e.device().to_string();
-            (Runner::One(e), d)
-        }
-        Some(second) => {
-            let stages = TwoStage::new(&model, &second, &config)?;
-            stages.warnings().iter().for_each(|w| note!("warning: {w}"));
-            let d = stages.device().to_string();
-            let first_out = vec![0.0; height * width * model.meta.out_channels];
-            (Runner::Two { stages, second, first_out }, d)
-        }
-    };
+    if second.is_none() && !frame::takes_rgb8(&model.meta) {
+        return Err(Error::InvalidArgument(format!(
+            "{} takes inputs '{}': infer feeds RGB frames alone, so it runs 'rgb' and 'gray' models (use --stage2 for a model that also takes depth)",
+            a.model.display(),
+            model.meta.inputs_string()
+        )));
+    }
+    let mut chain = Chain::new(&model, second.as_ref(), &config)?;
+    chain.warnings().iter().for_each(|w| note!("warning: {w}"));
+    let device = chain.device().to_string();
     if a.video.video.is_some() {
-        return video::run(&a, runner, &model, &device);
+        return video::run(&a, chain, &model.meta, &device);
     }
     let stems = stems(&a.images)?;
-    let plans = plan_outputs(&a, &model, &runner, &stems)?;
+    let plans = plan_outputs(&a, &model.meta, &chain, &stems)?;
     let frames = decode_all(&a.images, (height, width))?;
 
     std::fs::create_dir_all(&a.out).map_err(|e| Error::io(&a.out, e))?;
-    let second_desc = match &runner {
-        Runner::Two { second, .. } => {
-            format!(" -> {} ({} {})", a.stage2.as_deref().unwrap_or(Path::new("")).display(), second.meta.arch, second.meta.task.name())
-        }
-        Runner::One(_) => String::new(),
+    let second_desc = match &a.stage2 {
+        Some(path) => format!(" -> {} ({} {})", path.display(), chain.last().arch, chain.last().task.name()),
+        None => String::new(),
     };
     note!("{} ({} {}){second_desc} at {height}x{width} on {device}", a.model.display(), model.meta.arch, model.meta.task.name());
 
@@ -112,11 +93,7 @@ pub fn run(a: Args) -> Result<()> {
     if a.images.len() < 2 {
         bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
     }
-    let final_channels = match &runner {
-        Runner::One(_) => model.meta.out_channels,
-        Runner::Two { second, .. } => second.meta.out_channels,
-    };
-    let mut output = vec![0.0f32; height * width * final_channels];
+    let mut output = vec![0.0f32; height * width * chain.last().out_channels];
     let mut times = Vec::new();
     let mut json = a.json.as_deref().map(safeuav::files::LineFile::create).transpose()?;
     let (mut judged, mut outside) = (0usize, Vec::new());
@@ -127,16 +104,10 @@ pub fn run(a: Args) -> Result<()> {
         };
         let rgb = &frame.rgb;
         let start = Instant::now();
-        match &mut runner {
-            Runner::One(e) => e.run_rgb8(rgb, width * 3, &mut output)?,
-            Runner::Two { stages, first_out, .. } => stages.run_rgb8(rgb, width * 3, first_out, Output::F32(&mut output))?,
-        }
+        chain.run_rgb8(rgb, width * 3, Output::F32(&mut output))?;
         times.push(start.elapsed().as_secs_f64());
         // The out-of-domain verdict of the (first) model, when it carries a calibrated guard.
-        let domain = match &runner {
-            Runner::One(e) => e.domain().map(|d| d[0]),
-            Runner::Two { .. } => None,
-        };
+        let domain = chain.domain().map(|d| d[0]);
         if let Some(d) = domain {
             judged += 1;
             if !d.in_domain {
@@ -150,17 +121,19 @@ pub fn run(a: Args) -> Result<()> {
                 "in_domain": domain.map(|d| d.in_domain),
                 "domain_score": domain.map(|d| d.score),
                 "domain_threshold": domain.map(|d| d.threshold),
+                "domain_outlier": domain.and_then(|d| d.outlier),
+                "domain_outlier_threshold": domain.and_then(|d| d.outlier_threshold),
                 "featureless": domain.map(|d| d.featureless),
                 "ms": (times[times.len() - 1] * 1e6).round() / 1e3,
                 "outputs": files,
             });
             json.line(&line.to_string())?;
         }
-        let bad = match &runner {
-            Runner::One(_) => write_outputs(&outputs[0], &model, rgb, &output, (height, width))?,
-            Runner::Two { second, first_out, .. } => {
-                write_outputs(&outputs[0], &model, rgb, first_out, (height, width))?
-                    + write_outputs(&outputs[1], second, rgb, &output, (height, width))?
+        let bad = match chain.first_output() {
+            None => write_outputs(&outputs[0], &model.meta, rgb, &output, (height, width))?,
+            Some(first_out) => {
+                write_outputs(&outputs[0], &model.meta, rgb, first_out, (height, width))?
+                    + write_outputs(&outputs[1], chain.last(), rgb, &output, (height, width))?
             }
         };
         if bad > 0 {
@@ -175,8 +148,7 @@ pub fn run(a: Args) -> Result<()> {
     if let Some(json) = json {
         json.finish()?;
     }
-    let guarded = matches!(&runner, Runner::One(e) if e.has_guard());
-    if guarded {
+    if chain.has_guard() {
         note!(
             "out of the model's domain: {} of {judged} frame(s){}",
             outside.len(),
@@ -233,19 +205,23 @@ impl Outputs {
     }
 }
 
+/// The outputs of one frame: the model's, or with two, the first's as `<stem>.stage1.*` and the
+/// second's.
+fn outputs_of(a: &Args, first: &ModelMeta, chain: &Chain, stem: &str) -> Vec<Outputs> {
+    if chain.is_two() {
+        vec![
+            Outputs::new(&a.out, &format!("{stem}.stage1"), first.task, a.raw, false),
+            Outputs::new(&a.out, stem, chain.last().task, a.raw, a.probs),
+        ]
+    } else {
+        vec![Outputs::new(&a.out, stem, first.task, a.raw, a.probs)]
+    }
+}
+
 /// Every output path of every frame, checked before anything is written: no two outputs are one
 /// file, and no output is an input (a frame or a model), however either is spelled.
-fn plan_outputs(a: &Args, model: &Model, runner: &Runner, stems: &[String]) -> Result<Vec<Vec<Outputs>>> {
-    let plans: Vec<Vec<Outputs>> = stems
-        .iter()
-        .map(|stem| match runner {
-            Runner::One(_) => vec![Outputs::new(&a.out, stem, model.meta.task, a.raw, a.probs)],
-            Runner::Two { second, .. } => vec![
-                Outputs::new(&a.out, &format!("{stem}.stage1"), model.meta.task, a.raw, false),
-                Outputs::new(&a.out, stem, second.meta.task, a.raw, a.probs),
-            ],
-        })
-        .collect();
+fn plan_outputs(a: &Args, first: &ModelMeta, chain: &Chain, stems: &[String]) -> Result<Vec<Vec<Outputs>>> {
+    let plans: Vec<Vec<Outputs>> = stems.iter().map(|stem| outputs_of(a, first, chain, stem)).collect();
     let mut io = safeuav::files::Io::default();
     io.read_all(&a.images).read(&a.model).read_all(&a.stage2).folder(&a.out);
     for (image, outputs) in a.images.iter().zip(&plans) {
@@ -279,13 +255,13 @@ fn decode_all(images: &[PathBuf], (height, width): (usize, usize)) -> Result<Vec
 
 /// Writes one model's outputs for one frame; returns how many depth pixels were not a depth
 /// (negative, zero or not finite: the net is out of its domain there).
-fn write_outputs(outputs: &Outputs, model: &Model, rgb: &[u8], output: &[f32], (h, w): (usize, usize)) -> Result<usize> {
+fn write_outputs(outputs: &Outputs, model: &ModelMeta, rgb: &[u8], output: &[f32], (h, w): (usize, usize)) -> Result<usize> {
     let mut not_depth = 0;
     let mut metres = Vec::new();
-    let raw: &[f32] = match model.meta.task {
+    let raw: &[f32] = match model.task {
         Task::Depth => {
             // Metres, from the model's declared scale; what is not a depth is NaN in the raw file.
-            let scale = model.meta.depth_scale.unwrap_or(1.0);
+            let scale = model.depth_scale.unwrap_or(1.0);
             metres = output.iter().map(|&v| if v.is_finite() && v > 0.0 { v * scale } else { f32::NAN }).collect();
             let (picture, bad) = frame::depth_picture_m(&metres, h, w);
             not_depth = bad;
@@ -293,7 +269,7 @@ fn write_outputs(outputs: &Outputs, model: &Model, rgb: &[u8], output: &[f32], (
             &metres
         }
         Task::Hvo | Task::Hazard => {
-            let colors = if model.meta.task == Task::Hvo { frame::HVO_COLORS } else { frame::HAZARD_COLORS };
+            let colors = if model.task == Task::Hvo { frame::HVO_COLORS } else { frame::HAZARD_COLORS };
             let classes = frame::class_picture(output, &colors);
             write_png(&outputs.pictures[0], &classes, h, w)?;
             write_png(&outputs.pictures[1], &frame::blend(rgb, &classes, 0.45), h, w)?;
@@ -302,13 +278,13 @@ fn write_outputs(outputs: &Outputs, model: &Model, rgb: &[u8], output: &[f32], (
     };
     if let Some(path) = &outputs.probs {
         // softmax(logits / T) at the model's calibrated temperature: each pixel's row sums to 1.
-        let inv = 1.0 / safeuav::model::temperature(&model.meta);
+        let inv = 1.0 / safeuav::model::temperature(model);
         let mut probs = output.to_vec();
-        probs.chunks_exact_mut(model.meta.out_channels).for_each(|p| safeuav::engine::softmax_at(p, inv));
-        write_npy(path, &probs, [h as u64, w as u64, model.meta.out_channels as u64])?;
+        probs.chunks_exact_mut(model.out_channels).for_each(|p| safeuav::engine::softmax_at(p, inv));
+        write_npy(path, &probs, [h as u64, w as u64, model.out_channels as u64])?;
     }
     if let Some(path) = &outputs.raw {
-        write_npy(path, raw, [h as u64, w as u64, model.meta.out_channels as u64])?;
+        write_npy(path, raw, [h as u64, w as u64, model.out_channels as u64])?;
     }
     drop(metres);
     Ok(not_depth)

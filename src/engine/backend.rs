@@ -235,22 +235,28 @@ impl NetBackend for GpuRunner {
     }
 
     fn pool_features(&self, plan: &Plan, taps: &[Tap], image: usize, out: &mut [f32]) -> bool {
-        let Some((pooled, stride)) = self.engine.pooled() else { return false };
-        // The pooled buffer holds (sums, squares) per group; the features three values.
-        let sums = &pooled[image * stride..];
-        let (mut at, mut pooled_at) = (0, 0);
-        for tap in taps {
-            let t = &plan.tensors[tap.tensor];
-            let (s, q) = (&sums[pooled_at..pooled_at + tap.groups], &sums[pooled_at + tap.groups..pooled_at + 2 * tap.groups]);
-            let n = crate::guard::PER_GROUP * tap.groups;
-            crate::guard::from_sums(s, q, t.height * t.width * tap.per_group(), &mut out[at..at + n]);
-            at += n;
-            pooled_at += 2 * tap.groups;
-        }
-        true
+        gpu_features(&self.engine, plan, taps, image, out)
     }
 
     fn gpu(&self) -> Option<&GpuEngine> {
         Some(&self.engine)
     }
+}
+
+/// The guard's features of image `image` from a GPU engine's pooled sums of its last run (false
+/// when it pools none): per tap the (sums, squares) per group become the three values per group.
+#[cfg(feature = "gpu")]
+pub(crate) fn gpu_features(engine: &GpuEngine, plan: &Plan, taps: &[Tap], image: usize, out: &mut [f32]) -> bool {
+    let Some((pooled, stride)) = engine.pooled() else { return false };
+    let sums = &pooled[image * stride..];
+    let (mut at, mut pooled_at) = (0, 0);
+    for tap in taps {
+        let t = &plan.tensors[tap.tensor];
+        let (s, q) = (&sums[pooled_at..pooled_at + tap.groups], &sums[pooled_at + tap.groups..pooled_at + 2 * tap.groups]);
+        let n = crate::guard::PER_GROUP * tap.groups;
+        crate::guard::from_sums(s, q, t.height * t.width * tap.per_group(), &mut out[at..at + n]);
+        at += n;
+        pooled_at += 2 * tap.groups;
+    }
+    true
 }

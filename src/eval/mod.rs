@@ -14,10 +14,9 @@ pub mod corrupt;
 pub mod domain;
 pub mod reliability;
 
-use crate::engine::{Engine, EngineConfig, Output};
+use crate::engine::{EngineConfig, Output};
 use crate::error::{Error, Result};
 use crate::model::{Model, Task};
-use crate::pipeline::TwoStage;
 use serde::Serialize;
 use std::path::Path;
 
@@ -429,34 +428,24 @@ pub fn evaluate(
     let mut by_semantic = [[0u64; 2]; semantic::NAMES.len()];
     let mut sky_pixels = 0u64;
     let mut classes = vec![0u8; h * w];
-    enum Runner {
-        One(Engine),
-        Two(TwoStage),
+    if second.is_some() && !last_task.is_classes() {
+        return Err(Error::InvalidArgument("--stage2 evaluates a class model second; this one is a depth model".into()));
     }
-    let mut runner = match second {
-        None => Runner::One(Engine::new(model, &config)?),
-        Some(s) => Runner::Two(TwoStage::new(model, s, &config)?),
-    };
-    let (device, warnings) = match &runner {
-        Runner::One(e) => (e.device().to_string(), e.warnings().to_vec()),
-        Runner::Two(t) => (t.device().to_string(), t.warnings()),
-    };
+    let mut chain = crate::Chain::new(model, second, &config)?;
+    let (device, warnings) = (chain.device().to_string(), chain.warnings());
     let mut first_out = vec![0.0f32; h * w * model.meta.out_channels];
     for (index, name) in frames.iter().enumerate() {
         let mut rgb = read_rgb(&dir.join("rgb").join(format!("{name}.png")), (h, w))?;
         if let Some(c) = &options.corruption {
             c.apply(&mut rgb, (h, w), index as u64)?;
         }
-        match &mut runner {
-            Runner::One(e) => {
-                e.run_rgb8(&rgb, w * 3, &mut first_out)?;
-                if first_task.is_classes() {
-                    classes.iter_mut().zip(crate::frame::classes(&first_out, 3)).for_each(|(d, k)| *d = k);
-                }
-            }
-            Runner::Two(t) if last_task.is_classes() => t.run_rgb8(&rgb, w * 3, &mut first_out, Output::Classes(&mut classes))?,
-            Runner::Two(_) => {
-                return Err(Error::InvalidArgument("--stage2 evaluates a class model second; this one is a depth model".into()))
+        if chain.is_two() {
+            chain.run_rgb8(&rgb, w * 3, Output::Classes(&mut classes))?;
+            first_out.copy_from_slice(chain.first_output().expect("two stages"));
+        } else {
+            chain.run_rgb8(&rgb, w * 3, Output::F32(&mut first_out))?;
+            if first_task.is_classes() {
+                classes.iter_mut().zip(crate::frame::classes(&first_out, 3)).for_each(|(d, k)| *d = k);
             }
         }
         let sem = if semantic_labels {

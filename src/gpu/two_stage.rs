@@ -19,10 +19,13 @@ pub struct GpuTwoStage {
 }
 
 impl GpuTwoStage {
-    /// Builds both engines on one device; the first's `Cout` channels land at channel 3 of the second's input.
+    /// Builds both engines on one device; the first's `Cout` channels land at channel 3 of the
+    /// second's input. `first_taps`: the tensors of the first net its guard pools (it sees the
+    /// frame alone, so it judges the frame).
     pub fn new(
         first: (&Model, Plan),
         second: (&Model, Plan),
+        first_taps: &[crate::guard::Tap],
         precision: Precision,
         (adapter, kernels): (Option<&str>, &super::KernelConfig),
         memory_limit: Option<crate::alloc::MemoryLimit>,
@@ -33,7 +36,8 @@ impl GpuTwoStage {
         let (m2, p2) = second;
         let w1 = weights(m1, &p1);
         let w2 = weights(m2, &p2);
-        let first = GpuEngine::on_device(gpu.clone(), p1, w1, &m1.meta, (precision, &super::Post::default()), memory_limit)?;
+        let post = super::Post { taps: first_taps.to_vec(), ..Default::default() };
+        let first = GpuEngine::on_device(gpu.clone(), p1, w1, &m1.meta, (precision, &post), memory_limit)?;
         let second = GpuEngine::on_device(gpu.clone(), p2, w2, &m2.meta, (precision, &super::Post::default()), memory_limit)?;
         let c1 = first.plan().config;
         let c2 = second.plan().config;

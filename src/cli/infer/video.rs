@@ -3,17 +3,18 @@
 //! file runs; every Nth frame of a live source with --every N), a JSON line per frame, and
 //! `--out-video` (the HVO overlay or the depth picture).
 
-use super::{Args, Runner};
-use safeuav::{Model, Result};
+use super::Args;
+use safeuav::model::ModelMeta;
+use safeuav::{Chain, Result};
 
 #[cfg(not(feature = "video"))]
-pub(super) fn run(_: &Args, _: Runner, _: &Model, _: &str) -> Result<()> {
+pub(super) fn run(_: &Args, _: Chain, _: &ModelMeta, _: &str) -> Result<()> {
     Err(safeuav::Error::InvalidArgument("--video needs a safeuav built with --features video".into()))
 }
 
 #[cfg(feature = "video")]
-pub(super) fn run(a: &Args, mut runner: Runner, model: &Model, device: &str) -> Result<()> {
-    use super::{write_outputs, Outputs};
+pub(super) fn run(a: &Args, mut chain: Chain, model: &ModelMeta, device: &str) -> Result<()> {
+    use super::{outputs_of, write_outputs, Outputs};
     use crate::cli::video::{describe_no_frames, frame_fields, no_frames_line, stem, Loop, Next};
     use crate::cli::{note, out};
     use safeuav::files::{Io, LineFile};
@@ -37,14 +38,11 @@ pub(super) fn run(a: &Args, mut runner: Runner, model: &Model, device: &str) -> 
     io.check()?;
     // The model whose output the annotated stream shows: the last stage.
     let (last_task, depth_scale, channels) = {
-        let last = match &runner {
-            Runner::One(_) => model,
-            Runner::Two { second, .. } => second,
-        };
-        (last.meta.task, last.meta.depth_scale.unwrap_or(1.0), last.meta.out_channels)
+        let last = chain.last();
+        (last.task, last.depth_scale.unwrap_or(1.0), last.out_channels)
     };
     let mut lp = Loop::open(&a.video, a.size)?;
-    note!("{} ({} {}) on {} at {h}x{w} on {device}", a.model.display(), model.meta.arch, model.meta.task.name(), lp.input.source());
+    note!("{} ({} {}) on {} at {h}x{w} on {device}", a.model.display(), model.arch, model.task.name(), lp.input.source());
     std::fs::create_dir_all(&a.out).map_err(|e| Error::io(&a.out, e))?;
     let mut json = a.json.as_deref().map(LineFile::create).transpose()?;
     let mut writer: Option<VideoWriter> = None;
@@ -64,39 +62,25 @@ pub(super) fn run(a: &Args, mut runner: Runner, model: &Model, device: &str) -> 
             Next::Frame(f) => f,
         };
         let start = Instant::now();
-        match &mut runner {
-            Runner::One(e) => e.run_rgb8(&rgb, w * 3, &mut output)?,
-            Runner::Two { stages, first_out, .. } => stages.run_rgb8(&rgb, w * 3, first_out, Output::F32(&mut output))?,
-        }
+        chain.run_rgb8(&rgb, w * 3, Output::F32(&mut output))?;
         let ms = start.elapsed().as_secs_f64() * 1e3;
         let latency_ms = f.capture_instant.elapsed().as_secs_f64() * 1e3;
-        let domain = match &runner {
-            Runner::One(e) => e.domain().map(|d| d[0]),
-            Runner::Two { .. } => None,
-        };
+        let domain = chain.domain().map(|d| d[0]);
         if let Some(d) = domain {
             judged += 1;
             outside += u64::from(!d.in_domain);
         }
         let stem = stem(f.index);
         let keep = lp.keep_picture(&f);
-        let outputs: Vec<Outputs> = if !keep {
-            Vec::new()
-        } else {
-            match &runner {
-                Runner::One(_) => vec![Outputs::new(&a.out, &stem, model.meta.task, a.raw, a.probs)],
-                Runner::Two { second, .. } => vec![
-                    Outputs::new(&a.out, &format!("{stem}.stage1"), model.meta.task, a.raw, false),
-                    Outputs::new(&a.out, &stem, second.meta.task, a.raw, a.probs),
-                ],
-            }
-        };
+        let outputs: Vec<Outputs> = if keep { outputs_of(a, model, &chain, &stem) } else { Vec::new() };
         if let Some(json) = &mut json {
             let files: Vec<String> = outputs.iter().flat_map(Outputs::paths).map(|p| p.display().to_string()).collect();
             let mut line = serde_json::json!({
                 "in_domain": domain.map(|d| d.in_domain),
                 "domain_score": domain.map(|d| d.score),
                 "domain_threshold": domain.map(|d| d.threshold),
+                "domain_outlier": domain.and_then(|d| d.outlier),
+                "domain_outlier_threshold": domain.and_then(|d| d.outlier_threshold),
                 "featureless": domain.map(|d| d.featureless),
                 "ms": (ms * 1e3).round() / 1e3,
                 "outputs": files,
@@ -104,13 +88,13 @@ pub(super) fn run(a: &Args, mut runner: Runner, model: &Model, device: &str) -> 
             frame_fields(&mut line, &f, latency_ms);
             json.line(&line.to_string())?;
         }
-        match (&runner, outputs.as_slice()) {
-            (Runner::One(_), [o]) => {
+        match (chain.first_output(), outputs.as_slice()) {
+            (None, [o]) => {
                 write_outputs(o, model, &rgb, &output, (h, w))?;
             }
-            (Runner::Two { second, first_out, .. }, [o1, o2]) => {
+            (Some(first_out), [o1, o2]) => {
                 write_outputs(o1, model, &rgb, first_out, (h, w))?;
-                write_outputs(o2, second, &rgb, &output, (h, w))?;
+                write_outputs(o2, chain.last(), &rgb, &output, (h, w))?;
             }
             _ => {}
         }
