@@ -11,11 +11,13 @@ use safeuav::model::{layer_weights, DType, ModelMeta, Task};
 use safeuav::{Arch, Backend, Engine, EngineConfig, Error, Model, Precision};
 use std::sync::Arc;
 
+mod common;
+
 fn open_gpu() -> Option<Gpu> {
     match Gpu::open(None, &KernelConfig::default()) {
         Ok(g) => Some(g),
         Err(Error::NoDevice(why)) if std::env::var("SAFEUAV_REQUIRE_GPU").as_deref() != Ok("1") => {
-            eprintln!("skipped: no GPU adapter ({why})");
+            common::skipped(format_args!("no GPU adapter ({why})"));
             None
         }
         Err(e) => panic!("{e}"),

@@ -9,6 +9,8 @@ use safeuav::{Arch, Backend, Engine, EngineConfig, Model};
 use std::ffi::{CStr, CString};
 use std::path::PathBuf;
 
+mod common;
+
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
@@ -213,7 +215,7 @@ fn build_c_example(source: &str, exe_name: &str) -> Option<PathBuf> {
         .unwrap_or_else(|| profile_dir.join("libsafeuav.a"));
     if !lib.exists() || std::process::Command::new("cc").arg("--version").output().is_err() {
         assert!(std::env::var("CI").is_err(), "CI must build the C example: no {} or no cc", lib.display());
-        eprintln!("skipped: no static library at {} or no cc", lib.display());
+        common::skipped(format_args!("no static library at {} or no cc", lib.display()));
         return None;
     }
     let exe = profile_dir.join(exe_name);

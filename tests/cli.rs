@@ -3,6 +3,8 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+mod common;
+
 fn safeuav(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_safeuav")).args(args).output().expect("run safeuav")
 }
@@ -162,7 +164,7 @@ fn infer_on_the_gpu_and_the_fast_cpu_draws_the_reference_pictures() {
                 && stderr(&o).contains("no GPU device")
                 && std::env::var("SAFEUAV_REQUIRE_GPU").as_deref() != Ok("1")
             {
-                eprintln!("skipped: {}", stderr(&o));
+                common::skipped(format_args!("{}", stderr(&o)));
                 return;
             }
             assert!(o.status.success(), "{backend}: {}", stderr(&o));

@@ -165,7 +165,7 @@ fn auto_never_prefers_a_software_adapter_to_the_cpu_engine() {
     let model = Model::seeded(ModelMeta::new(Arch::Small, Task::Hvo, 3), 2, DType::F32).unwrap();
     let auto = EngineConfig { height: 16, width: 24, backend: Backend::Auto, ..Default::default() };
     if std::env::var("SAFEUAV_ADAPTER").is_ok_and(|a| !a.trim().is_empty()) {
-        eprintln!("skipped: SAFEUAV_ADAPTER names an adapter, which auto then uses");
+        common::skipped("SAFEUAV_ADAPTER names an adapter, which auto then uses");
         return;
     }
     let e = Engine::new(&model, &auto).unwrap();

@@ -6,6 +6,8 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 
+mod common;
+
 fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_safeuav"))
 }
@@ -171,7 +173,7 @@ fn special_files_are_never_replaced() {
             assert!(std::fs::symlink_metadata(&null).unwrap().file_type().is_char_device(), "{args:?} replaced the device");
         }
     } else {
-        eprintln!("skipped the device-node case: mknod needs root");
+        common::skipped("the device-node case: mknod needs root");
     }
     // As models: never read from a FIFO (it would block) or a device (it would never end).
     for model in [s(&fifo), "/dev/zero"] {

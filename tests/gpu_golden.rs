@@ -14,7 +14,7 @@ fn gpu_engine(model: &safeuav::Model, h: usize, w: usize, batch: usize, precisio
     match Engine::new(model, &config) {
         Ok(e) => Some(e),
         Err(Error::NoDevice(why)) if std::env::var("SAFEUAV_REQUIRE_GPU").as_deref() != Ok("1") => {
-            eprintln!("skipped: no GPU adapter ({why})");
+            common::skipped(format_args!("no GPU adapter ({why})"));
             None
         }
         Err(e) => panic!("GPU engine: {e}"),
@@ -140,7 +140,7 @@ fn every_tile_shape_matches_the_cpu_reference() {
                 let mut gpu = match Engine::new(&model, &config) {
                     Ok(e) => e,
                     Err(Error::NoDevice(why)) if std::env::var("SAFEUAV_REQUIRE_GPU").as_deref() != Ok("1") => {
-                        eprintln!("skipped: no GPU adapter ({why})");
+                        common::skipped(format_args!("no GPU adapter ({why})"));
                         return;
                     }
                     Err(e) => panic!("{}: GPU engine with {tiles:?}: {e}", case.name),

@@ -10,6 +10,8 @@ use safeuav::model::{DType, ModelMeta, Task};
 use safeuav::{Arch, Backend, Engine, EngineConfig, Input, Model, Output};
 use std::path::PathBuf;
 
+mod common;
+
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
@@ -275,7 +277,7 @@ fn gpu_and_cpu_agree_on_probabilities_and_features() {
     let mut gpu = match Engine::new(&model, &cfg(Backend::Gpu)) {
         Ok(e) => e,
         Err(e) if std::env::var_os("SAFEUAV_REQUIRE_GPU").is_none() => {
-            eprintln!("skipped: no GPU adapter ({e})");
+            common::skipped(format_args!("no GPU adapter ({e})"));
             return;
         }
         Err(e) => panic!("SAFEUAV_REQUIRE_GPU is set and no GPU engine: {e}"),

@@ -6,6 +6,8 @@
 use std::path::PathBuf;
 use std::process::{Command, Output};
 
+mod common;
+
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
@@ -57,7 +59,7 @@ fn run_peer(autopilot: &str, transport: &str) {
         Ok(p) => p,
         Err(why) => {
             assert!(std::env::var("CI").is_err(), "CI must run the pymavlink peer: {why}");
-            eprintln!("skipped: {why}");
+            common::skipped(format_args!("{why}"));
             return;
         }
     };

@@ -8,6 +8,8 @@ use safeuav::{Arch, Backend, Engine, EngineConfig, Error, Input, Model, Output};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
+mod common;
+
 struct Counting;
 
 static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
@@ -55,7 +57,7 @@ fn setup(backend: Backend) -> Option<(Engine, Vec<u8>, Vec<f32>, Vec<u8>)> {
     let engine = match Engine::new(&model, &config) {
         Ok(e) => e,
         Err(Error::NoDevice(why)) if std::env::var("SAFEUAV_REQUIRE_GPU").as_deref() != Ok("1") => {
-            eprintln!("skipped: {why}");
+            common::skipped(format_args!("{why}"));
             return None;
         }
         Err(e) => panic!("{e}"),

@@ -99,7 +99,7 @@ fn gpu_engine(case: &common::OpCase, precision: Precision, kernels: &KernelConfi
     match GpuEngine::with_weights(case.plan.clone(), case.weights.clone(), &meta, precision, (None, kernels), false) {
         Ok(e) => Some(e),
         Err(Error::NoDevice(why)) if std::env::var("SAFEUAV_REQUIRE_GPU").as_deref() != Ok("1") => {
-            eprintln!("skipped: no GPU adapter ({why})");
+            common::skipped(format_args!("no GPU adapter ({why})"));
             None
         }
         Err(e) => panic!("{}: {e}", case.name),

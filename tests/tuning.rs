@@ -188,7 +188,7 @@ fn c_abi_tunes_reads_the_cache_and_reports_warnings() {
     let tune = suav_tuning { mode: 2, cache_path: cache_c.as_ptr(), budget_ms: 600_000 };
     let (status, e) = create(&tune);
     if status == suav_status::SUAV_ERR_NO_DEVICE && std::env::var("SAFEUAV_REQUIRE_GPU").as_deref() != Ok("1") {
-        eprintln!("skipped: no GPU adapter");
+        common::skipped("no GPU adapter");
         return;
     }
     assert_eq!(status, suav_status::SUAV_OK);

@@ -5,6 +5,8 @@ use safeuav::compare::Agreement;
 use safeuav::model::{DType, ModelMeta, Normalize, Task};
 use safeuav::{Arch, Backend, Engine, EngineConfig, Error, Input, Model, Output, TwoStage};
 
+mod common;
+
 const H: usize = 16;
 const W: usize = 24;
 
@@ -49,7 +51,7 @@ fn two_stages_equal_the_models_run_separately() {
             let mut two = match TwoStage::new(&first, &second, &cfg) {
                 Ok(t) => t,
                 Err(Error::NoDevice(why)) if std::env::var("SAFEUAV_REQUIRE_GPU").as_deref() != Ok("1") => {
-                    eprintln!("skipped GPU: {why}");
+                    common::skipped(format_args!("the GPU case: {why}"));
                     continue;
                 }
                 Err(e) => panic!("{e}"),
@@ -108,7 +110,7 @@ fn two_stages_report_the_first_models_domain_verdict() {
         let mut two = match TwoStage::new(&first, &second, &EngineConfig { backend, ..plain.clone() }) {
             Ok(t) => t,
             Err(Error::NoDevice(why)) if std::env::var("SAFEUAV_REQUIRE_GPU").as_deref() != Ok("1") => {
-                eprintln!("skipped GPU: {why}");
+                common::skipped(format_args!("the GPU case: {why}"));
                 continue;
             }
             Err(e) => panic!("{e}"),

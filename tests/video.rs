@@ -17,6 +17,8 @@ use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Mutex, OnceLock};
 use std::time::{Duration, Instant};
 
+mod common;
+
 /// Counts allocations, for the frame loop's "nothing per frame".
 struct Counting;
 static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
@@ -84,7 +86,7 @@ fn gstreamer_or_skip() -> bool {
         Err(e) => e.to_string(),
     };
     assert!(std::env::var("SAFEUAV_REQUIRE_VIDEO").as_deref() != Ok("1"), "SAFEUAV_REQUIRE_VIDEO=1, but {why}");
-    eprintln!("skipped: {why}");
+    common::skipped(format_args!("{why}"));
     false
 }
 
@@ -719,7 +721,10 @@ fn the_mavlink_link_over_a_video_file() {
             "SAFEUAV_REQUIRE_VIDEO=1, but {} has no pymavlink",
             py.display()
         );
-        eprintln!("skipped: no pymavlink at {} (python3 -m venv target/pyv && target/pyv/bin/pip install pymavlink)", py.display());
+        common::skipped(format_args!(
+            "no pymavlink at {} (python3 -m venv target/pyv && target/pyv/bin/pip install pymavlink)",
+            py.display()
+        ));
         return;
     }
     let work = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("mavlink-video-{}", std::process::id()));

@@ -4,6 +4,27 @@
 use safeuav::model::{DType, ModelMeta, Task};
 use safeuav::{Arch, Engine, EngineConfig, Error, Model};
 use std::collections::BTreeMap;
+use std::path::Path;
+
+/// Says that the running test skips (part of) its case, and why. The line goes straight to the
+/// terminal, past libtest's capture of `eprintln!` (which hides a passing test's output, so a skip
+/// would read as a plain "ok"), and into `target/tmp/skipped.txt`, which `.ci/run` prints after
+/// the tests. A skip CI must not allow is an assertion under its `SAFEUAV_REQUIRE_*` variable.
+pub fn skipped(why: impl std::fmt::Display) {
+    use std::io::Write;
+    let binary = std::env::args().next().map_or_else(String::new, |p| {
+        let stem = Path::new(&p).file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+        // Cargo names test binaries `<name>-<hash>`.
+        stem.rsplit_once('-').map_or(stem.clone(), |(name, _)| name.to_string())
+    });
+    let test = std::thread::current().name().unwrap_or("main").to_string();
+    let line = format!("skipped: {binary}::{test}: {why}\n");
+    let _ = std::io::stderr().write_all(line.as_bytes());
+    let ledger = Path::new(env!("CARGO_TARGET_TMPDIR")).join("skipped.txt");
+    if let Ok(mut f) = std::fs::OpenOptions::new().create(true).append(true).open(ledger) {
+        let _ = f.write_all(line.as_bytes());
+    }
+}
 
 /// The engine, or `None` (the test is skipped, saying why) when no GPU adapter exists and
 /// `SAFEUAV_REQUIRE_GPU` is not `1`; any other error fails the test.
@@ -11,7 +32,7 @@ pub fn engine_or_skip(model: &Model, config: &EngineConfig) -> Option<Engine> {
     match Engine::new(model, config) {
         Ok(e) => Some(e),
         Err(Error::NoDevice(why)) if std::env::var("SAFEUAV_REQUIRE_GPU").as_deref() != Ok("1") => {
-            eprintln!("skipped: no GPU adapter ({why})");
+            skipped(format_args!("no GPU adapter ({why})"));
             None
         }
         Err(e) => panic!("{e}"),
@@ -23,7 +44,7 @@ pub fn engine_or_skip(model: &Model, config: &EngineConfig) -> Option<Engine> {
 pub fn matrix_unit_or_skip(gpu: &safeuav::gpu::Gpu) -> Option<safeuav::gpu::MatrixUnit> {
     if gpu.matrix.is_none() {
         assert!(std::env::var("SAFEUAV_REQUIRE_MATRIX").as_deref() != Ok("1"), "{}: no cooperative matrices", gpu.info.name);
-        eprintln!("skipped: {} has no cooperative matrices wgpu maps", gpu.info.name);
+        skipped(format_args!("{} has no cooperative matrices wgpu maps", gpu.info.name));
     }
     gpu.matrix
 }
