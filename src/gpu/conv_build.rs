@@ -69,7 +69,7 @@ impl Types {
 
 /// The sources, entry point and grid of `kernel` for `layer` (no device needed: the tests
 /// validate every variant with naga from here).
-pub(super) fn build(layer: &Layer, kernel: ConvKernel, types: Types, images: usize, max_groups: u32) -> Built {
+pub(super) fn build(layer: &Layer, kernel: ConvKernel, types: Types, images: usize, max_groups: u32) -> crate::Result<Built> {
     let shape = ConvShape::of(layer, cout_pad(layer, kernel));
     match kernel {
         ConvKernel::Register(tiles) => register(layer, &shape, tiles, types, images, max_groups),
@@ -106,7 +106,7 @@ pub(super) struct Built {
 
 /// The register-tiled family: `main`, `main_window` (stride-1 sliding window) or `main_phase`
 /// (transposed convs, one pipeline per output column parity).
-fn register(layer: &Layer, shape: &ConvShape, tiles: Tiles, types: Types, images: usize, max_groups: u32) -> Built {
+fn register(layer: &Layer, shape: &ConvShape, tiles: Tiles, types: Types, images: usize, max_groups: u32) -> crate::Result<Built> {
     let (input, output) = (layer.input, layer.output);
     // Stride-1 convs with dilation up to 4 use the sliding window: its PX+2D loads beat the
     // generic kernel's 3*PX until D reaches PX.
@@ -173,18 +173,18 @@ fn register(layer: &Layer, shape: &ConvShape, tiles: Tiles, types: Types, images
     let variant = format!("px{px}co{}", 4 * cov);
     let (name, sources, z) = if shape.transposed {
         // z = co blocks x row parity; a second pipeline for the other column parity.
-        (format!("convT-phase-{variant}"), vec![source(0), source(1)], co_blocks * 2)
+        (format!("convT-phase-{variant}"), vec![source(0)?, source(1)?], co_blocks * 2)
     } else if let Some(d) = window {
-        (format!("conv-window-d{d}-{variant}"), vec![source(0)], co_blocks)
+        (format!("conv-window-d{d}-{variant}"), vec![source(0)?], co_blocks)
     } else {
-        (format!("conv-{variant}"), vec![source(0)], co_blocks)
+        (format!("conv-{variant}"), vec![source(0)?], co_blocks)
     };
-    Built { name, entry, sources, groups: (gx, gy, z), row_invocations: row_inv }
+    Ok(Built { name, entry, sources, groups: (gx, gy, z), row_invocations: row_inv })
 }
 
 /// The workgroup-tiled implicit GEMM: one pipeline, z = channel blocks (x 4 output parities for a
 /// transposed conv).
-fn tiled(shape: &ConvShape, block: Block, types: Types, images: usize, max_groups: u32) -> Built {
+fn tiled(shape: &ConvShape, block: Block, types: Types, images: usize, max_groups: u32) -> crate::Result<Built> {
     // The A tile staged four channels a load where the source allows and every invocation's
     // passes cover whole vec4s (bk x pixels a multiple of 4 x 64).
     let a_vec4 = types.vec4.src && (block.bk * block.pixels()).is_multiple_of(256);
@@ -193,13 +193,13 @@ fn tiled(shape: &ConvShape, block: Block, types: Types, images: usize, max_group
     if a_vec4 {
         vec4_src(&mut subs);
     }
-    let source = kernels::instantiate(&format!("{}\n{}", kernels::CONV_COMMON, kernels::CONV_TILED), &subs);
-    gemm_built(shape, &block, (block.pixels(), block.channels()), "main_tiled", source, images, max_groups)
+    let source = kernels::instantiate(&format!("{}\n{}", kernels::CONV_COMMON, kernels::CONV_TILED), &subs)?;
+    Ok(gemm_built(shape, &block, (block.pixels(), block.channels()), "main_tiled", source, images, max_groups))
 }
 
 /// The cooperative-matrix implicit GEMM: one pipeline, one subgroup per workgroup, z = channel
 /// blocks (x 4 output parities for a transposed conv), as the tiled family.
-fn matrix(shape: &ConvShape, m: Matrix, types: Types, images: usize, max_groups: u32) -> Built {
+fn matrix(shape: &ConvShape, m: Matrix, types: Types, images: usize, max_groups: u32) -> crate::Result<Built> {
     let (a_len, b_len, c_len) = m.tile_lens();
     let mut subs = vec![
         ("SG", m.subgroup.to_string()),
@@ -213,9 +213,9 @@ fn matrix(shape: &ConvShape, m: Matrix, types: Types, images: usize, max_groups:
     subs.extend(types.subs());
     // Enables precede every declaration; the kernel's tiles are f16 whatever the tensors.
     let source =
-        kernels::instantiate(&format!("enable wgpu_cooperative_matrix;\n{}\n{}", kernels::CONV_COMMON, kernels::CONV_MATRIX), &subs);
+        kernels::instantiate(&format!("enable wgpu_cooperative_matrix;\n{}\n{}", kernels::CONV_COMMON, kernels::CONV_MATRIX), &subs)?;
     let source = if source.contains("enable f16;") { source } else { format!("enable f16;\n{source}") };
-    gemm_built(shape, &m, (m.pixels(), m.channels()), "main_matrix", source, images, max_groups)
+    Ok(gemm_built(shape, &m, (m.pixels(), m.channels()), "main_matrix", source, images, max_groups))
 }
 
 /// What both GEMM families build: one pipeline of `entry`, one workgroup per (pixels x channels)
@@ -368,7 +368,7 @@ mod tests {
                                 sum: DType::F32,
                                 vec4: Vec4Access::of(layer, |s| plan.tensors[s.tensor].channels),
                             };
-                            let built = build(layer, kernel, types, 1, 65535);
+                            let built = build(layer, kernel, types, 1, 65535).unwrap_or_else(|e| panic!("{arch} {} {kernel}: {e}", layer.name));
                             for (i, source) in built.sources.iter().enumerate() {
                                 if seen.insert(source.clone()) {
                                     validate(&format!("{arch} {} {kernel} {} #{i}", layer.name, built.name), source);
@@ -384,10 +384,10 @@ mod tests {
         assert!(seen.iter().any(|s| s.contains("buf ^= 1u")), "no double-buffered tiled source was validated");
         for ty in ["f32", "f16"] {
             let subs = [("SRC_T", ty.to_string()), ("DST_T", ty.to_string())];
-            validate("maxpool", &kernels::instantiate(kernels::MAXPOOL, &subs));
+            validate("maxpool", &kernels::instantiate(kernels::MAXPOOL, &subs).unwrap());
         }
-        validate("channels", &kernels::instantiate(kernels::CHANNELS, &[]));
-        validate("frame", &kernels::instantiate(kernels::FRAME, &[]));
-        validate("head", &kernels::instantiate(kernels::HEAD, &[]));
+        validate("channels", &kernels::instantiate(kernels::CHANNELS, &[]).unwrap());
+        validate("frame", &kernels::instantiate(kernels::FRAME, &[]).unwrap());
+        validate("head", &kernels::instantiate(kernels::HEAD, &[]).unwrap());
     }
 }

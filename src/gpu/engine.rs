@@ -292,7 +292,7 @@ impl GpuEngine {
         let input = (build.memory.buffer_of[plan.input], build.tensor_bytes[plan.input]);
         let output = (build.memory.buffer_of[plan.output], build.tensor_bytes[plan.output]);
         let max_groups = limits.max_compute_workgroups_per_dimension;
-        let frame = frame::FrameInput::new(&mut factory, &plan, meta, &buffers[input.0], input.1, max_groups);
+        let frame = frame::FrameInput::new(&mut factory, &plan, meta, &buffers[input.0], input.1, max_groups)?;
         let head = frame::HeadPost::new(
             &mut factory,
             &plan,
@@ -300,8 +300,8 @@ impl GpuEngine {
             &activations.faults,
             (softmax, post.temperature),
             max_groups,
-        );
-        let guard = guard::GuardPool::new(&mut factory, &tensors, &post.taps);
+        )?;
+        let guard = guard::GuardPool::new(&mut factory, &tensors, &post.taps)?;
         let pooled_bytes = guard.as_ref().map_or(0, |g| g.bytes());
         let readback = |label, size| {
             device.create_buffer(&wgpu::BufferDescriptor {

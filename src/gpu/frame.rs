@@ -26,7 +26,7 @@ impl FrameInput {
         input: &wgpu::Buffer,
         input_bytes: u64,
         max_groups: u32,
-    ) -> Self {
+    ) -> crate::Result<Self> {
         let c = plan.config;
         let pixels = (c.batch * c.height * c.width) as u64;
         let device = f.device();
@@ -55,7 +55,7 @@ impl FrameInput {
             ("GRAY", b(meta.inputs.first() == Some(&crate::model::InputMap::Gray))),
             ("ROW_INVOCATIONS", row_inv as f64),
         ];
-        let source = kernels::instantiate(kernels::FRAME, &[]);
+        let source = kernels::instantiate(kernels::FRAME, &[])?;
         let bindings = [true, false, false];
         let input_binding =
             || wgpu::BindingResource::Buffer(wgpu::BufferBinding { buffer: input, offset: 0, size: wgpu::BufferSize::new(input_bytes) });
@@ -66,7 +66,7 @@ impl FrameInput {
         };
         let range_pass = minmax.then(|| make("frame_range"));
         let normalize = make("normalize");
-        FrameInput { upload, ranges, range_pass, normalize }
+        Ok(FrameInput { upload, ranges, range_pass, normalize })
     }
 }
 
@@ -91,7 +91,7 @@ impl HeadPost {
         faults: &wgpu::Buffer,
         (softmax, temperature): (bool, f32),
         max_groups: u32,
-    ) -> Self {
+    ) -> crate::Result<Self> {
         let c = plan.config;
         let pixels = (c.batch * c.height * c.width) as u64;
         let classes = f.device().create_buffer(&wgpu::BufferDescriptor {
@@ -100,7 +100,7 @@ impl HeadPost {
             usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
             mapped_at_creation: false,
         });
-        let source = kernels::instantiate(kernels::HEAD, &[]);
+        let source = kernels::instantiate(kernels::HEAD, &[])?;
         let bindings = [false, false, false];
         let out_binding =
             || wgpu::BindingResource::Buffer(wgpu::BufferBinding { buffer: output, offset: 0, size: wgpu::BufferSize::new(output_bytes) });
@@ -118,6 +118,6 @@ impl HeadPost {
         };
         let softmax = softmax.then(|| make("softmax", pixels));
         let argmax = make("argmax", pixels.div_ceil(4));
-        HeadPost { softmax, argmax, classes }
+        Ok(HeadPost { softmax, argmax, classes })
     }
 }

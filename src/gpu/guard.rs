@@ -25,9 +25,9 @@ pub struct GuardPool {
 
 impl GuardPool {
     /// Builds the pools of `taps` (none: `None`).
-    pub fn new(f: &mut PipelineFactory<'_>, t: &Tensors<'_>, taps: &[Tap]) -> Option<GuardPool> {
+    pub fn new(f: &mut PipelineFactory<'_>, t: &Tensors<'_>, taps: &[Tap]) -> crate::Result<Option<GuardPool>> {
         if taps.is_empty() {
-            return None;
+            return Ok(None);
         }
         let plan = t.plan;
         let batch = plan.config.batch;
@@ -43,7 +43,7 @@ impl GuardPool {
         for tap in taps {
             let tensor = &plan.tensors[tap.tensor];
             let before = plan.layers.iter().position(|l| l.input.tensor == tap.tensor).unwrap_or(plan.layers.len());
-            let source = kernels::instantiate(kernels::GUARD, &[("SRC_T", t.ty[tap.tensor].name().into())]);
+            let source = kernels::instantiate(kernels::GUARD, &[("SRC_T", t.ty[tap.tensor].name().into())])?;
             let constants = [
                 ("PIXELS", (tensor.height * tensor.width) as f64),
                 ("CHANNELS", tap.channels as f64),
@@ -68,7 +68,7 @@ impl GuardPool {
             dispatches.push((before, Dispatch { label, kernel: "guard-pool".into(), pipelines, bind_groups }));
             offset += 2 * tap.groups;
         }
-        Some(GuardPool { dispatches, pooled, stride })
+        Ok(Some(GuardPool { dispatches, pooled, stride }))
     }
 
     /// Bytes of the pooled buffer.

@@ -223,7 +223,7 @@ pub fn conv(
         .flatten()
         .collect();
     let images = images_per_dispatch(t, &bound, limits, &layer.name)?;
-    let built = build(layer, kernel, types, images, limits.max_compute_workgroups_per_dimension);
+    let built = build(layer, kernel, types, images, limits.max_compute_workgroups_per_dimension)?;
     let mut constants = ConvShape::of(layer, cout_pad(layer, kernel)).constants(t, layer, index, images);
     constants.push(("ROW_INVOCATIONS", built.row_invocations as f64));
     let bindings = [!src_rw, true, true, false, true, false, false];
@@ -309,7 +309,7 @@ pub fn max_pool(f: &mut PipelineFactory<'_>, t: &Tensors<'_>, layer: &Layer, lim
     let source = kernels::instantiate(
         kernels::MAXPOOL,
         &[("SRC_T", t.ty[input.tensor].name().into()), ("DST_T", t.ty[output.tensor].name().into())],
-    );
+    )?;
     let images = images_per_dispatch(t, &[input.tensor, output.tensor], limits, &layer.name)?;
     let (in_h, in_w) = layer.in_size;
     let total = (images * layer.out_size.0 * layer.out_size.1 * output.channels) as u64;

@@ -52,7 +52,7 @@ impl GpuTwoStage {
         ];
         let mut f = PipelineFactory::new(&gpu.device);
         let bindings = [true, false];
-        let source = kernels::instantiate(kernels::CHANNELS, &[]);
+        let source = kernels::instantiate(kernels::CHANNELS, &[])?;
         let pipeline = f.pipeline("place first output", &source, "main", &bindings, &constants);
         fn binding((buffer, size): (&wgpu::Buffer, u64)) -> wgpu::BindingResource<'_> {
             wgpu::BindingResource::Buffer(wgpu::BufferBinding { buffer, offset: 0, size: wgpu::BufferSize::new(size) })
