@@ -302,7 +302,7 @@ mod tests {
 
     /// Parses and validates one source (types, bindings, f16 where used; naga 30 does not check
     /// that barriers sit in uniform control flow, so conv_tiled.wgsl's comments argue it).
-    fn validate(label: &str, source: &str) {
+    fn validate(label: &str, source: &str) -> naga::Module {
         let module = naga::front::wgsl::parse_str(source).unwrap_or_else(|e| panic!("{label}: {}", e.emit_to_string(source)));
         let info = naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::all())
             .validate(&module)
@@ -323,6 +323,7 @@ mod tests {
                 naga::back::spv::write_vec(&module, &info, &options, Some(&pipeline)).unwrap_or_else(|e| panic!("{label}: SPIR-V: {e}"));
             assert!(words.len() > 1000, "{label}: {} SPIR-V words", words.len());
         }
+        module
     }
 
     /// Every conv kernel variant the selector can choose (every candidate, both adapter defaults,
@@ -371,7 +372,10 @@ mod tests {
                             let built = build(layer, kernel, types, 1, 65535).unwrap_or_else(|e| panic!("{arch} {} {kernel}: {e}", layer.name));
                             for (i, source) in built.sources.iter().enumerate() {
                                 if seen.insert(source.clone()) {
-                                    validate(&format!("{arch} {} {kernel} {} #{i}", layer.name, built.name), source);
+                                    let label = format!("{arch} {} {kernel} {} #{i}", layer.name, built.name);
+                                    let module = validate(&label, source);
+                                    let bindings = super::super::contract::Contract::conv_bindings(types.src_rw);
+                                    super::super::contract::check_module(&super::super::contract::CONV, &bindings, &module, &label);
                                 }
                             }
                         }

@@ -55,13 +55,15 @@ impl FrameInput {
             ("GRAY", b(meta.inputs.first() == Some(&crate::model::InputMap::Gray))),
             ("ROW_INVOCATIONS", row_inv as f64),
         ];
-        let source = kernels::instantiate(kernels::FRAME, &[])?;
-        let bindings = [true, false, false];
+        let contract = &super::contract::FRAME;
+        let constants = contract.constants(&constants)?;
+        let source = kernels::instantiate(contract.source, &[])?;
+        let bindings = contract.read_only;
         let input_binding =
             || wgpu::BindingResource::Buffer(wgpu::BufferBinding { buffer: input, offset: 0, size: wgpu::BufferSize::new(input_bytes) });
         let mut make = |entry: &str| {
-            let pipeline = f.pipeline(entry, &source, entry, &bindings, &constants);
-            let bind_group = bind(f, &bindings, entry, [upload.as_entire_binding(), ranges.as_entire_binding(), input_binding()]);
+            let pipeline = f.pipeline(entry, &source, entry, bindings, constants);
+            let bind_group = bind(f, bindings, entry, [upload.as_entire_binding(), ranges.as_entire_binding(), input_binding()]);
             Dispatch::single(entry, entry, pipeline, bind_group, (gx, gy, 1))
         };
         let range_pass = minmax.then(|| make("frame_range"));
@@ -100,8 +102,9 @@ impl HeadPost {
             usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
             mapped_at_creation: false,
         });
-        let source = kernels::instantiate(kernels::HEAD, &[])?;
-        let bindings = [false, false, false];
+        let contract = &super::contract::HEAD;
+        let source = kernels::instantiate(contract.source, &[])?;
+        let bindings = contract.read_only;
         let out_binding =
             || wgpu::BindingResource::Buffer(wgpu::BufferBinding { buffer: output, offset: 0, size: wgpu::BufferSize::new(output_bytes) });
         let mut make = |entry: &str, items: u64| {
@@ -112,12 +115,12 @@ impl HeadPost {
                 ("ROW_INVOCATIONS", row_inv as f64),
                 ("INV_TEMPERATURE", 1.0 / temperature as f64),
             ];
-            let pipeline = f.pipeline(entry, &source, entry, &bindings, &constants);
-            let bind_group = bind(f, &bindings, entry, [out_binding(), classes.as_entire_binding(), faults.as_entire_binding()]);
-            Dispatch::single(entry, entry, pipeline, bind_group, (gx, gy, 1))
+            let pipeline = f.pipeline(entry, &source, entry, bindings, contract.constants(&constants)?);
+            let bind_group = bind(f, bindings, entry, [out_binding(), classes.as_entire_binding(), faults.as_entire_binding()]);
+            Ok::<_, crate::Error>(Dispatch::single(entry, entry, pipeline, bind_group, (gx, gy, 1)))
         };
-        let softmax = softmax.then(|| make("softmax", pixels));
-        let argmax = make("argmax", pixels.div_ceil(4));
+        let softmax = if softmax { Some(make("softmax", pixels)?) } else { None };
+        let argmax = make("argmax", pixels.div_ceil(4))?;
         Ok(HeadPost { softmax, argmax, classes })
     }
 }

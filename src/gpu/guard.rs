@@ -43,7 +43,8 @@ impl GuardPool {
         for tap in taps {
             let tensor = &plan.tensors[tap.tensor];
             let before = plan.layers.iter().position(|l| l.input.tensor == tap.tensor).unwrap_or(plan.layers.len());
-            let source = kernels::instantiate(kernels::GUARD, &[("SRC_T", t.ty[tap.tensor].name().into())])?;
+            let contract = &super::contract::GUARD;
+            let source = kernels::instantiate(contract.source, &[("SRC_T", t.ty[tap.tensor].name().into())])?;
             let constants = [
                 ("PIXELS", (tensor.height * tensor.width) as f64),
                 ("CHANNELS", tap.channels as f64),
@@ -51,9 +52,9 @@ impl GuardPool {
                 ("GROUPS", tap.groups as f64),
                 ("OUT_OFFSET", offset as f64),
             ];
-            let bindings = [true, false];
+            let bindings = contract.read_only;
             let label = format!("guard pool of {}", tensor.name);
-            let pipeline = f.pipeline(&label, &source, "main", &bindings, &constants);
+            let pipeline = f.pipeline(&label, &source, "main", bindings, contract.constants(&constants)?);
             let bind_groups = (0..batch)
                 .map(|image| {
                     let out = wgpu::BindingResource::Buffer(wgpu::BufferBinding {

@@ -226,9 +226,10 @@ pub fn conv(
     let built = build(layer, kernel, types, images, limits.max_compute_workgroups_per_dimension)?;
     let mut constants = ConvShape::of(layer, cout_pad(layer, kernel)).constants(t, layer, index, images);
     constants.push(("ROW_INVOCATIONS", built.row_invocations as f64));
-    let bindings = [!src_rw, true, true, false, true, false, false];
+    let bindings = super::contract::Contract::conv_bindings(src_rw);
+    let constants = super::contract::CONV.constants(&constants)?;
     let pipelines: Vec<wgpu::ComputePipeline> =
-        built.sources.iter().map(|s| f.pipeline(&layer.name, s, built.entry, &bindings, &constants)).collect();
+        built.sources.iter().map(|s| f.pipeline(&layer.name, s, built.entry, &bindings, constants)).collect();
     let chunks = t.plan.config.batch / images;
     let bind_groups = (0..chunks)
         .map(|c| {
@@ -306,8 +307,9 @@ impl ConvShape {
 /// The 2x2 max pool, over slices of the batch as [`images_per_dispatch`] says.
 pub fn max_pool(f: &mut PipelineFactory<'_>, t: &Tensors<'_>, layer: &Layer, limits: &wgpu::Limits) -> crate::Result<Dispatch> {
     let (input, output) = (layer.input, layer.output);
+    let contract = &super::contract::MAXPOOL;
     let source = kernels::instantiate(
-        kernels::MAXPOOL,
+        contract.source,
         &[("SRC_T", t.ty[input.tensor].name().into()), ("DST_T", t.ty[output.tensor].name().into())],
     )?;
     let images = images_per_dispatch(t, &[input.tensor, output.tensor], limits, &layer.name)?;
@@ -325,8 +327,8 @@ pub fn max_pool(f: &mut PipelineFactory<'_>, t: &Tensors<'_>, layer: &Layer, lim
         ("TOTAL", total as f64),
         ("ROW_INVOCATIONS", row_inv as f64),
     ];
-    let bindings = [true, false];
-    let pipeline = f.pipeline(&layer.name, &source, "main", &bindings, &constants);
+    let bindings = contract.read_only;
+    let pipeline = f.pipeline(&layer.name, &source, "main", bindings, contract.constants(&constants)?);
     let bind_groups = (0..t.plan.config.batch / images)
         .map(|c| {
             bind(f, &bindings, &layer.name, [t.binding(input.tensor, c * images, images), t.binding(output.tensor, c * images, images)])

@@ -22,6 +22,7 @@ macro_rules! with_gpu {
 with_gpu! {
     mod autotune;
     pub mod build;
+    mod contract;
     mod conv_build;
     mod device;
     mod engine;

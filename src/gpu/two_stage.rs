@@ -51,13 +51,14 @@ impl GpuTwoStage {
             ("ROW_INVOCATIONS", row_inv as f64),
         ];
         let mut f = PipelineFactory::new(&gpu.device);
-        let bindings = [true, false];
-        let source = kernels::instantiate(kernels::CHANNELS, &[])?;
-        let pipeline = f.pipeline("place first output", &source, "main", &bindings, &constants);
+        let contract = &super::contract::CHANNELS;
+        let bindings = contract.read_only;
+        let source = kernels::instantiate(contract.source, &[])?;
+        let pipeline = f.pipeline("place first output", &source, "main", bindings, contract.constants(&constants)?);
         fn binding((buffer, size): (&wgpu::Buffer, u64)) -> wgpu::BindingResource<'_> {
             wgpu::BindingResource::Buffer(wgpu::BufferBinding { buffer, offset: 0, size: wgpu::BufferSize::new(size) })
         }
-        let bind_group = bind(&mut f, &bindings, "place first output", [binding(first.output_buffer()), binding(second.input_buffer())]);
+        let bind_group = bind(&mut f, bindings, "place first output", [binding(first.output_buffer()), binding(second.input_buffer())]);
         let place = Dispatch::single("place first output", "channels", pipeline, bind_group, (gx, gy, 1));
         gpu.check()?;
         Ok(GpuTwoStage { first, second, place })
