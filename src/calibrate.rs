@@ -250,10 +250,11 @@ fn keeping(mut scores: Vec<f32>, refuse: f64) -> f32 {
 /// world, and the other would be refused more often than asked), `s` lowered from `refuse` in twentieths until the
 /// union is within it (the same as the distance alone at `refuse` without an outlier head).
 fn set_thresholds(guard: &mut Guard, val: &Pass, refuse: f64) {
+    // A pass without folder ends is one folder.
+    let ends = if val.folders.is_empty() { vec![val.features.len()] } else { val.folders.clone() };
     let folders: Vec<&[Vec<f32>]> = {
         let mut start = 0;
-        val.folders
-            .iter()
+        ends.iter()
             .map(|&end| {
                 let part = &val.features[start.min(end)..end.min(val.features.len())];
                 start = end;
@@ -271,7 +272,8 @@ fn set_thresholds(guard: &mut Guard, val: &Pass, refuse: f64) {
                 folders.iter().map(|p| keeping(p.iter().map(|f| o.logit(&guard.mean, f)).collect(), share)).fold(f32::MIN, f32::max);
             guard.outlier.as_mut().expect("checked").threshold = logit;
         }
-        if share <= 0.0 || refused_per_folder(guard, val).iter().all(|&r| r <= refuse + 1e-12) {
+        let within = |p: &&[Vec<f32>]| p.iter().filter(|f| !guard.judge(f).in_domain).count() as f64 / p.len() as f64 <= refuse + 1e-12;
+        if share <= 0.0 || folders.iter().all(within) {
             return;
         }
         share = (share - refuse / 20.0).max(0.0);
@@ -330,6 +332,11 @@ pub fn calibrate(
         guard.outlier = Some(crate::guard::Outlier::fit(&fit.features, outliers, crate::guard::outlier::LAMBDA)?);
     }
     set_thresholds(&mut guard, val, refuse);
+    if !guard.threshold.is_finite() || guard.outlier.as_ref().is_some_and(|o| !o.threshold.is_finite()) {
+        return Err(Error::InvalidArgument(
+            "calibration: a validation frame's features are not finite, so no threshold keeps it: check the --data frames".into(),
+        ));
+    }
     let per_folder = refused_per_folder(&guard, val);
     let refused = val.features.iter().filter(|f| !guard.judge(f).in_domain).count() as f64 / val.features.len() as f64;
     let mut out = model.clone();

@@ -30,6 +30,10 @@ pub use outlier::Outlier;
 pub const MAX_GROUPS: usize = 128;
 /// What `safeuav.guard.version` says: the features and the distance.
 pub const VERSION: &str = "pooled-mahalanobis-2";
+/// What it says for a guard with an outlier head: another version, so that a build that knows no
+/// head refuses the model instead of judging by the distance alone, whose threshold was set
+/// looser to make room for the head.
+pub const VERSION_WITH_OUTLIER: &str = "pooled-mahalanobis-2-outlier";
 /// Feature values per channel group: the mean, the standard deviation and its logarithm.
 pub const PER_GROUP: usize = 3;
 /// Most feature values (three taps of at most [`MAX_GROUPS`] groups).
@@ -306,8 +310,8 @@ impl Guard {
             map.get(key).map(String::as_str).ok_or(ModelError::MissingMetadata { key, expected })
         };
         let version = get("safeuav.guard.version", VERSION)?;
-        if version != VERSION {
-            return Err(bad("safeuav.guard.version", VERSION, version));
+        if version != VERSION && version != VERSION_WITH_OUTLIER {
+            return Err(bad("safeuav.guard.version", format!("{VERSION} or {VERSION_WITH_OUTLIER}"), version));
         }
         let want = arch_dim(arch);
         let dim_text = get("safeuav.guard.dim", "the feature dimension")?;
@@ -339,12 +343,19 @@ impl Guard {
         };
         let fit = map.get("safeuav.guard.fit").cloned().unwrap_or_default();
         let outlier = Outlier::from_map(map, dim)?;
+        match (version == VERSION_WITH_OUTLIER, outlier.is_some()) {
+            (true, false) => {
+                return Err(ModelError::MissingMetadata { key: outlier::KEYS[0], expected: "the outlier head its version declares" })
+            }
+            (false, true) => return Err(bad("safeuav.guard.version", VERSION_WITH_OUTLIER, format!("{version}, with an outlier head"))),
+            _ => {}
+        }
         Ok(Some(Guard { dim, mean, precision, threshold, fit, outlier }))
     }
 
     /// Its metadata keys.
     pub fn to_map(&self, map: &mut BTreeMap<String, String>) {
-        map.insert("safeuav.guard.version".into(), VERSION.into());
+        map.insert("safeuav.guard.version".into(), if self.outlier.is_some() { VERSION_WITH_OUTLIER } else { VERSION }.into());
         map.insert("safeuav.guard.dim".into(), self.dim.to_string());
         map.insert("safeuav.guard.mean".into(), encode(&self.mean));
         map.insert("safeuav.guard.precision".into(), encode(&self.precision));

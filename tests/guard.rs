@@ -91,6 +91,11 @@ fn guard_metadata_that_is_wrong_is_refused_on_load_naming_the_key() {
     let back = Model::from_bytes(&bytes, "m").unwrap();
     assert_eq!(back.meta.guard, m.meta.guard);
     assert_eq!(back.meta.temperature, Some(1.3));
+    // Saved again without its head (a recalibration without --outliers): no old head comes back.
+    let mut plain = back.clone();
+    plain.meta.guard.as_mut().unwrap().outlier = None;
+    let again = Model::from_bytes(&plain.to_bytes(DType::F32).unwrap(), "m").unwrap();
+    assert_eq!(again.meta.guard.as_ref().unwrap().outlier, None, "an old outlier head survived a re-save");
     let nan = safeuav::guard::encode(&vec![f32::NAN; dim]);
     let short = safeuav::guard::encode(&[1.0; 3]);
     for (set, key) in [
@@ -106,6 +111,13 @@ fn guard_metadata_that_is_wrong_is_refused_on_load_naming_the_key() {
         (vec![("safeuav.guard.outlier.bias", None)], "safeuav.guard.outlier.bias"),
         (vec![("safeuav.guard.outlier.threshold", Some("inf"))], "safeuav.guard.outlier.threshold"),
         (vec![("safeuav.guard.mean", None), ("safeuav.guard.version", None)], "safeuav.guard.version"),
+        // A head under the version of a guard without one (a build that knows no head would judge
+        // by a distance threshold set looser for it), and that version without its head.
+        (vec![("safeuav.guard.version", Some("pooled-mahalanobis-2"))], "safeuav.guard.version"),
+        (
+            vec![("safeuav.guard.outlier.weights", None), ("safeuav.guard.outlier.bias", None), ("safeuav.guard.outlier.threshold", None)],
+            "safeuav.guard.outlier.weights",
+        ),
         (vec![("safeuav.temperature", Some("0"))], "safeuav.temperature"),
         (vec![("safeuav.temperature", Some("NaN"))], "safeuav.temperature"),
     ] {

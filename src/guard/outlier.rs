@@ -34,6 +34,9 @@ pub struct Outlier {
 impl Outlier {
     /// The logit of one image's features (`mean` the guard's); NaN when a feature is not finite.
     pub fn logit(&self, mean: &[f32], features: &[f32]) -> f32 {
+        if features.len() != self.weights.len() || features.iter().any(|f| !f.is_finite()) {
+            return f32::NAN;
+        }
         let mut s = self.bias as f64;
         for ((w, m), f) in self.weights.iter().zip(mean).zip(features) {
             s += *w as f64 * (*f as f64 - *m as f64);
@@ -92,7 +95,9 @@ impl Outlier {
         for f in inside {
             sd.iter_mut().zip(f).zip(&mean).for_each(|((s, &v), m)| *s += (v as f64 - m).powi(2) / n);
         }
-        sd.iter_mut().for_each(|s| *s = s.sqrt() + 1e-6);
+        // The guard's variance floor (guard::Guard::fit): a feature constant over the training
+        // frames must not get a weight that a rounding-level change turns into a refusal.
+        sd.iter_mut().for_each(|s| *s = (s.max(1e-8) + 1e-6).sqrt());
         // Rows: standardised features and a constant 1; label 1 outside.
         let d = dim + 1;
         let row = |f: &[f32]| -> Vec<f64> { f.iter().zip(&mean).zip(&sd).map(|((&v, m), s)| (v as f64 - m) / s).chain([1.0]).collect() };
@@ -101,7 +106,21 @@ impl Outlier {
             .map(|f| (row(f), 0.0, 0.5 / n))
             .chain(outside.iter().map(|f| (row(f), 1.0, 0.5 / outside.len() as f64)))
             .collect();
+        // The weighted logistic loss with the L2 penalty (the bias free).
+        let loss = |w: &[f64]| -> f64 {
+            let data: f64 = rows
+                .iter()
+                .map(|(x, y, weight)| {
+                    let z: f64 = x.iter().zip(w).map(|(a, b)| a * b).sum();
+                    // log(1 + e^z) - y z, stable for large |z|.
+                    weight * (z.max(0.0) + (-z.abs()).exp().ln_1p() - y * z)
+                })
+                .sum();
+            data + 0.5 * lambda * w[..dim].iter().map(|v| v * v).sum::<f64>()
+        };
         let mut w = vec![0f64; d];
+        let mut current = loss(&w);
+        let mut converged = false;
         for _ in 0..50 {
             let mut grad: Vec<f64> = w.iter().map(|v| lambda * v).collect();
             let mut hess = vec![0f64; d * d];
@@ -129,15 +148,28 @@ impl Outlier {
             hess[dim * d + dim] += 1e-9;
             let inv = super::invert_spd(&hess, d)
                 .ok_or_else(|| Error::InvalidArgument("outlier head fit: the Hessian is not positive definite".into()))?;
-            let mut largest = 0f64;
-            for i in 0..d {
-                let step: f64 = (0..d).map(|j| inv[i * d + j] * grad[j]).sum();
-                w[i] -= step;
-                largest = largest.max(step.abs());
+            let step: Vec<f64> = (0..d).map(|i| (0..d).map(|j| inv[i * d + j] * grad[j]).sum()).collect();
+            // Newton's step, halved until the loss does not rise (it is convex, so a full step
+            // is taken near the optimum).
+            let mut scale = 1.0;
+            let mut next: Vec<f64> = w.iter().zip(&step).map(|(a, s)| a - s).collect();
+            let mut value = loss(&next);
+            while !(value <= current) && scale > 1e-6 {
+                scale *= 0.5;
+                next = w.iter().zip(&step).map(|(a, s)| a - scale * s).collect();
+                value = loss(&next);
             }
+            let largest = step.iter().fold(0f64, |m, s| m.max((scale * s).abs()));
+            (w, current) = (next, value);
             if largest < 1e-9 {
+                converged = true;
                 break;
             }
+        }
+        if !converged {
+            return Err(Error::InvalidArgument(format!(
+                "outlier head fit: Newton's method did not converge in 50 steps (loss {current}); the pictures may be inseparable in a way the penalty cannot settle"
+            )));
         }
         if w.iter().any(|v| !v.is_finite()) {
             return Err(Error::InvalidArgument("outlier head fit: the weights diverged".into()));

@@ -176,7 +176,9 @@ pub(crate) const KEYS: [&str; 10] = [
 /// The keys of a metadata map that are not the engine's own (provenance and the like).
 pub(crate) fn extra_keys(map: &BTreeMap<String, String>) -> BTreeMap<String, String> {
     map.iter()
-        .filter(|(k, _)| !KEYS.contains(&k.as_str()) && !crate::guard::KEYS.contains(&k.as_str()))
+        // Every guard key, the outlier head's too: a recalibration without a head must not carry an
+        // old head's keys over as provenance (they would be read back as the new guard's head).
+        .filter(|(k, _)| !KEYS.contains(&k.as_str()) && !k.starts_with("safeuav.guard."))
         .map(|(k, v)| (k.clone(), v.clone()))
         .collect()
 }
