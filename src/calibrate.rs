@@ -396,11 +396,8 @@ mod tests {
     /// would refuse about 2 %: the thresholds are raised together until the union is within 1 %.
     #[test]
     fn the_distance_and_the_head_together_refuse_at_most_the_share_asked() {
-        let mut state = 5u64;
-        let mut rnd = || {
-            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            (state >> 40) as f32 / (1u64 << 24) as f32 - 0.5
-        };
+        let mut rng = crate::model::seeded::SplitMix64(5);
+        let mut rnd = || (rng.next_u64() >> 40) as f32 / (1u64 << 24) as f32 - 0.5;
         let fit: Vec<Vec<f32>> = (0..500).map(|_| vec![rnd(), rnd()]).collect();
         let mut val = Pass::default();
         val.append(Pass { features: (0..1000).map(|_| vec![rnd(), rnd()]).collect(), ..Default::default() });

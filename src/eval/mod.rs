@@ -441,13 +441,14 @@ pub fn evaluate(
         }
         if chain.is_two() {
             chain.run_rgb8(&rgb, w * 3, Output::Classes(&mut classes))?;
-            first_out.copy_from_slice(chain.first_output().expect("two stages"));
         } else {
             chain.run_rgb8(&rgb, w * 3, Output::F32(&mut first_out))?;
             if first_task.is_classes() {
                 classes.iter_mut().zip(crate::frame::classes(&first_out, 3)).for_each(|(d, k)| *d = k);
             }
         }
+        // The first model's output: in the chain with two, in `first_out` with one.
+        let first = chain.first_output().unwrap_or(&first_out);
         let sem = if semantic_labels {
             Some(read_class_png(&dir.join("semantic").join(format!("{name}.png")), (h, w), (semantic::NAMES.len() - 1) as u8)?)
         } else {
@@ -464,7 +465,7 @@ pub fn evaluate(
                 hazard_confusion.add(&target, &classes)?;
             }
             if probabilities {
-                for (p, &t) in first_out.chunks_exact(3).zip(&truth) {
+                for (p, &t) in first.chunks_exact(3).zip(&truth) {
                     reliability.add(p, t);
                 }
             }
@@ -489,7 +490,7 @@ pub fn evaluate(
                 }
             }
             let f = depth_factor(model);
-            let metres: Vec<f32> = first_out.iter().map(|&v| (v as f64 * f) as f32).collect();
+            let metres: Vec<f32> = first.iter().map(|&v| (v as f64 * f) as f32).collect();
             depth.add(&metres, &truth, f)?;
             for &t in truth.iter().filter(|t| t.is_finite() && **t > 0.0) {
                 truth_sum += t as f64;

@@ -185,11 +185,8 @@ mod tests {
 
     #[test]
     fn the_head_separates_two_clouds_and_round_trips() {
-        let mut state = 3u64;
-        let mut rnd = || {
-            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            (state >> 40) as f32 / (1u64 << 24) as f32 - 0.5
-        };
+        let mut rng = crate::model::seeded::SplitMix64(3);
+        let mut rnd = || (rng.next_u64() >> 40) as f32 / (1u64 << 24) as f32 - 0.5;
         // Inside: around (0, 0, 0); outside: shifted along the second feature only.
         let inside: Vec<Vec<f32>> = (0..300).map(|_| vec![rnd(), rnd(), rnd()]).collect();
         let outside: Vec<Vec<f32>> = (0..100).map(|_| vec![rnd(), rnd() + 2.0, rnd()]).collect();

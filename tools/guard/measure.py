@@ -40,9 +40,9 @@ def load_model(path):
     return m.eval()
 
 
-def features(m, x):
-    """Logits and the pooled features of one batch x [N, H, W, 3] in [0, 1]."""
-    x = x.permute(0, 3, 1, 2)
+def taps(m, x):
+    """The Small net's forward pass on x [N, C, H, W], keeping what the guard pools: the first
+    conv's output, the bottleneck (the dilated convs' sum), the last decoder block, and the logits."""
     y1 = F.relu(m.down1(x))
     y2 = F.relu(m.down2(F.relu(m.down1pool(y1))))
     y3 = F.relu(m.down3(F.relu(m.down2pool(y2))))
@@ -54,7 +54,13 @@ def features(m, x):
     u3 = F.relu(m.up3(up(m.up3_tr, s, y3)))
     u2 = F.relu(m.up2(up(m.up2_tr, u3, y2)))
     u1 = F.relu(m.up1(up(m.up1_tr, u2, y1)))
-    logits = m.finalConv(u1).permute(0, 2, 3, 1)
+    return y1, s, u1, m.finalConv(u1)
+
+
+def features(m, x):
+    """Logits and the pooled features of one batch x [N, H, W, 3] in [0, 1]."""
+    _, s, u1, logits = taps(m, x.permute(0, 3, 1, 2))
+    logits = logits.permute(0, 2, 3, 1)
     pool = lambda t: (t.mean((2, 3)), t.std((2, 3)))
     (sm, ss), (um, us) = pool(s), pool(u1)
     return logits, {"maha-sum": sm, "maha-sum2": torch.cat([sm, ss], 1), "maha-up1": torch.cat([um, us], 1)}

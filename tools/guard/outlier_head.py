@@ -20,11 +20,10 @@ import sys
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 from PIL import Image
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from measure import frames_of, load_model  # noqa: E402
+from measure import frames_of, load_model, taps  # noqa: E402
 
 
 def guard_features(m, paths, batch=8):
@@ -34,18 +33,7 @@ def guard_features(m, paths, batch=8):
     with torch.no_grad():
         for i in range(0, len(paths), batch):
             x = torch.from_numpy(np.stack([np.asarray(Image.open(p).convert("RGB").resize((320, 240)), dtype=np.float32) / 255 for p in paths[i:i + batch]]))
-            x = x.permute(0, 3, 1, 2)
-            y1 = F.relu(m.down1(x))
-            y2 = F.relu(m.down2(F.relu(m.down1pool(y1))))
-            y3 = F.relu(m.down3(F.relu(m.down2pool(y2))))
-            t, s = F.relu(m.down3pool(y3)), 0
-            for k in range(6):
-                t = F.relu(getattr(m, f"dilate{k + 1}")(t))
-                s = s + t
-            up = lambda tr, t, y: F.pad(F.relu(tr(t)), (0, 1, 0, 1)) + y
-            u3 = F.relu(m.up3(up(m.up3_tr, s, y3)))
-            u2 = F.relu(m.up2(up(m.up2_tr, u3, y2)))
-            u1 = F.relu(m.up1(up(m.up1_tr, u2, y1)))
+            y1, s, u1, _ = taps(m, x.permute(0, 3, 1, 2))
             out.append(torch.cat(pool(y1) + pool(s) + pool(u1), 1).numpy().astype(np.float64))
     return np.concatenate(out)
 
