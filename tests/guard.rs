@@ -361,3 +361,54 @@ fn one_bad_cell_lowers_the_confidence_which_is_not_the_mean() {
     assert!(dented.confidence < 0.65 * clean.confidence, "one bad pixel: {} -> {}", clean.confidence, dented.confidence);
     assert!(dented.mean_p_h > 0.98, "{dented:?}");
 }
+
+/// The shipped depth model was trained on world v1 alone (its metres are 4.9 % off there and
+/// 84 % off on world v2): its guard, calibrated on world v1, takes v1 frames and refuses v2 frames
+/// and pictures that are not aerial views; in the landing pipeline its refusal is the frame's
+/// verdict, named as the depth model's, though the HVO model takes the frame.
+#[test]
+fn the_shipped_depth_model_refuses_the_world_it_never_learnt() {
+    use safeuav::landing::{Models, Pipeline, PipelineConfig, Role};
+    use safeuav::synth::{frame_seed, Generator, Split};
+    let depth = Model::load(root().join("weights/small-depth.safetensors")).unwrap();
+    assert!(depth.meta.guard.as_ref().is_some_and(|g| g.outlier.is_some()), "weights/small-depth.safetensors has no guard");
+    let (h, w) = (240, 320);
+    let config = EngineConfig { height: h, width: w, backend: Backend::Cpu, ..Default::default() };
+    let mut e = Engine::new(&depth, &config).unwrap();
+    let mut out = vec![0.0; h * w];
+    let n = 6u64;
+    let mut accepted = [0u64; 2];
+    for (g, generator) in [Generator::V1, Generator::V2].into_iter().enumerate() {
+        for i in 0..n {
+            let f = generator.render(frame_seed(77, Split::Test, i), (h, w));
+            e.run_rgb8(&f.rgb, w * 3, &mut out).unwrap();
+            accepted[g] += u64::from(e.domain().unwrap()[0].in_domain);
+        }
+    }
+    assert!(accepted[0] + 1 >= n && accepted[1] <= 1, "world v1 / v2 frames accepted: {accepted:?} of {n} each");
+    for (k, rgb) in not_aerial((h, w)).iter().enumerate() {
+        e.run_rgb8(rgb, w * 3, &mut out).unwrap();
+        assert!(!e.domain().unwrap()[0].in_domain, "non-aerial picture {k} accepted by the depth model's guard");
+    }
+    let hvo = Model::load(root().join("weights/small-hvo.safetensors")).unwrap();
+    let pc = PipelineConfig { engine: config, ..Default::default() };
+    let mut p = Pipeline::new(Models { hvo: &hvo, depth: Some(&depth), hazard: None }, &pc).unwrap();
+    let camera = Camera { intrinsics: Some(Intrinsics { fx: 300.0, fy: 300.0, cx: 160.0, cy: 120.0 }), pose: None };
+    let mut hvo_alone = Engine::new(&hvo, &EngineConfig { softmax: true, ..pc.engine.clone() }).unwrap();
+    let mut probs = vec![0.0; h * w * 3];
+    let mut refused = 0u64;
+    for i in 0..n {
+        let f = Generator::V2.render(frame_seed(77, Split::Test, i), (h, w));
+        hvo_alone.run_rgb8(&f.rgb, w * 3, &mut probs).unwrap();
+        let step = p.extract(&f.rgb, &camera).unwrap();
+        if hvo_alone.domain().unwrap()[0].in_domain && step.refused_by == Some(Role::Depth) {
+            assert!(step.sites.status == FrameStatus::OutOfDomain && step.sites.sites.is_empty());
+            assert!(!step.domain.unwrap().in_domain);
+            refused += 1;
+        }
+    }
+    assert!(refused + 1 >= n, "the depth model's refusal decided only {refused} of {n} world v2 frames the HVO model takes");
+    let f = Generator::V1.render(frame_seed(77, Split::Test, 0), (h, w));
+    let step = p.extract(&f.rgb, &camera).unwrap();
+    assert!(step.refused_by.is_none() && step.domain.unwrap().in_domain, "a world v1 frame: {:?}", step.domain);
+}

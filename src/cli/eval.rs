@@ -161,7 +161,14 @@ pub fn run(a: Args) -> Result<()> {
         bar.finish_and_clear();
         r.warnings.iter().for_each(|w| note!("warning: {w}"));
         if r.out_of_domain > 0 {
-            out!("  {} frame(s) refused as out of the HVO model's domain (no site)", r.out_of_domain)?;
+            let by = r.refused_by;
+            out!(
+                "  {} frame(s) refused as out of a model's domain (no site): by the HVO model's guard {}, the depth model's {}, the hazard model's {}",
+                r.out_of_domain,
+                by.hvo,
+                by.depth,
+                by.hazard
+            )?;
         }
         if !r.unsafe_classes.is_empty() {
             let names: Vec<&str> = r.unsafe_classes.iter().map(|&c| safeuav::synth::semantic::NAMES[c as usize]).collect();

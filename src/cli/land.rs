@@ -172,6 +172,7 @@ pub fn run(mut a: Args) -> Result<()> {
             let mut line = sites.to_json();
             line["frame"] = serde_json::json!(image.display().to_string());
             line["domain"] = step.domain.map_or(serde_json::Value::Null, |d| serde_json::json!(d));
+            line["refused_by"] = serde_json::json!(step.refused_by);
             line["infer_ms"] = serde_json::json!((step.infer_ms * 1000.0).round() / 1000.0);
             line["extract_ms"] = serde_json::json!((step.extract_ms * 1000.0).round() / 1000.0);
             if let Some(m) = mav_line {
@@ -179,7 +180,7 @@ pub fn run(mut a: Args) -> Result<()> {
             }
             json.line(&line.to_string())?;
         }
-        out!("{stem}: {}", describe(sites))?;
+        out!("{stem}: {}", describe(sites, step.refused_by))?;
         if let Some(s) = sites.sites.first() {
             path.push((s.x, s.y, sites.status));
         }
@@ -291,9 +292,12 @@ fn check_frames(a: &Args, stems: &[String], cameras: &Cameras) -> Result<Vec<Opt
         .collect()
 }
 
-fn describe(s: &landing::Sites) -> String {
+/// One frame's line: its status and best site, or why it has none (and which model's guard
+/// refused it, when one did).
+fn describe(s: &landing::Sites, refused_by: Option<landing::Role>) -> String {
     if s.sites.is_empty() {
-        return format!("{}: {}", s.status.name(), s.diagnosis.describe());
+        let by = refused_by.map_or(String::new(), |r| format!(" (the {} model's guard)", r.name()));
+        return format!("{}: {}{by}", s.status.name(), s.diagnosis.describe());
     }
     let first = s.sites[0];
     let radius = first.radius_m.map_or(format!("{:.0} px", first.radius_px), |m| format!("{m:.1} m"));

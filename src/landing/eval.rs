@@ -57,14 +57,27 @@ pub struct LandingReport {
     pub top_reaches_unsafe_class: usize,
     /// Whether a hazard model's no-land map was used.
     pub hazard_model: bool,
-    /// Frames the HVO model's guard refused (no site: out of its domain).
+    /// Frames a model's guard refused (no site: out of its domain).
     pub out_of_domain: usize,
+    /// Those frames by the model that refused them.
+    pub refused_by: Refusals,
     /// Every site's confidence against the truth, by decile: `(mean confidence, share truly safe, sites)`.
     pub confidence_deciles: Vec<(f64, f64, usize)>,
     /// Per frame: what was found and what was true.
     pub per_frame: Vec<FrameResult>,
     /// The engines' build warnings (a corrupt or stale tuning cache, ...).
     pub warnings: Vec<String>,
+}
+
+/// Frames refused as out of the domain, by the model whose guard refused them.
+#[derive(Clone, Copy, Debug, Default, Serialize)]
+pub struct Refusals {
+    /// By the HVO model's guard.
+    pub hvo: usize,
+    /// By the depth model's (which may refuse frames the HVO model takes).
+    pub depth: usize,
+    /// By the hazard model's.
+    pub hazard: usize,
 }
 
 /// One frame of [`LandingReport`].
@@ -78,6 +91,9 @@ pub struct FrameResult {
     pub top: Option<SiteCheck>,
     /// Every site, best first (the first is `top`), each checked the same way.
     pub sites: Vec<SiteCheck>,
+    /// Whether the first site's disc reaches a pixel of the unsafe classes (None without
+    /// `unsafe_classes` or without a site): the frames behind `top_reaches_unsafe_class`.
+    pub top_reaches_unsafe_class: Option<bool>,
 }
 
 /// A site of a frame in [`FrameResult`], against the truth.
@@ -203,6 +219,7 @@ pub fn evaluate(
         top_reaches_unsafe_class: 0,
         hazard_model: models.hazard.is_some(),
         out_of_domain: 0,
+        refused_by: Refusals::default(),
         confidence_deciles: Vec::new(),
         per_frame: Vec::with_capacity(frames.len()),
         warnings: pipeline.warnings(),
@@ -229,11 +246,18 @@ pub fn evaluate(
         let step = pipeline.extract(&rgb, &camera)?;
         times.push(step.extract_ms);
         r.out_of_domain += usize::from(step.sites.status == super::FrameStatus::OutOfDomain);
-        let checked: Vec<SiteCheck> = step.sites.sites.iter().map(|s| check(s, &hvo, &depth, &k, (h, w), params.radius_m)).collect();
-        if let (Some(f), Some(first)) = (&forbidden, step.sites.sites.first()) {
-            let reaches = true_clearance(first, f, &depth, &k, (h, w)).is_some_and(|c| c < params.radius_m as f64);
-            r.top_reaches_unsafe_class += usize::from(reaches);
+        match step.refused_by {
+            Some(super::Role::Hvo) => r.refused_by.hvo += 1,
+            Some(super::Role::Depth) => r.refused_by.depth += 1,
+            Some(super::Role::Hazard) => r.refused_by.hazard += 1,
+            None => {}
         }
+        let checked: Vec<SiteCheck> = step.sites.sites.iter().map(|s| check(s, &hvo, &depth, &k, (h, w), params.radius_m)).collect();
+        let reaches = match (&forbidden, step.sites.sites.first()) {
+            (Some(f), Some(first)) => Some(true_clearance(first, f, &depth, &k, (h, w)).is_some_and(|c| c < params.radius_m as f64)),
+            _ => None,
+        };
+        r.top_reaches_unsafe_class += usize::from(reaches == Some(true));
         confidences.extend(step.sites.sites.iter().zip(&checked).map(|(s, c)| (s.confidence, c.truly_safe)));
         let top = checked.first().map(|c| c.truly_safe);
         r.all_sites += checked.len();
@@ -254,7 +278,13 @@ pub fn evaluate(
             let truth = truth_lander.extract(&truth_probs, Some(&depth), &Camera { pose: None, ..camera })?;
             has = truth.sites.first().is_some_and(|s| check(s, &hvo, &depth, &k, (h, w), params.radius_m).truly_safe);
         }
-        r.per_frame.push(FrameResult { frame: name.clone(), has_area: has, top: checked.first().copied(), sites: checked });
+        r.per_frame.push(FrameResult {
+            frame: name.clone(),
+            has_area: has,
+            top: checked.first().copied(),
+            sites: checked,
+            top_reaches_unsafe_class: reaches,
+        });
         if has {
             r.with_area += 1;
             match top {

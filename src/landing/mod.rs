@@ -38,7 +38,7 @@ mod track;
 pub use diagnosis::{Diagnosis, Reason};
 pub use draw::{overlay, summary};
 pub use extract::{Lander, Maps, CONFIDENCE_CELL_PX, DEFAULT_MAX_THREADS, MAX_GROUND_RANGE_M, PROB_SUM_TOLERANCE};
-pub use pipeline::{Models, Pipeline, PipelineConfig, Step};
+pub use pipeline::{Models, Pipeline, PipelineConfig, Role, Step};
 pub use track::{LandingTracker, Motion, TrackerParams};
 
 use crate::{Error, Result};

@@ -33,13 +33,41 @@ pub struct Models<'a> {
     pub hazard: Option<&'a Model>,
 }
 
+/// One of a pipeline's models.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Role {
+    /// The HVO model.
+    Hvo,
+    /// The depth model.
+    Depth,
+    /// The hazard (no-land) model.
+    Hazard,
+}
+
+impl Role {
+    /// The model's name in messages ("the depth model").
+    pub fn name(self) -> &'static str {
+        match self {
+            Role::Hvo => "HVO",
+            Role::Depth => "depth",
+            Role::Hazard => "hazard",
+        }
+    }
+}
+
 /// What one frame gave.
 #[derive(Clone, Copy, Debug)]
 pub struct Step<'a> {
     /// The sites and the frame's status (out-of-domain frames have none).
     pub sites: &'a Sites,
-    /// The HVO model's out-of-domain verdict (None when it has no calibrated guard).
+    /// The out-of-domain verdict: the refusing model's when a guarded model refuses the frame,
+    /// else the HVO model's (None when no model carries a calibrated guard).
     pub domain: Option<Domain>,
+    /// The model whose guard refused the frame (None when none did). Each guard knows only the
+    /// world its model was trained on: the shipped depth model knows world v1 alone, so it
+    /// refuses frames the HVO model takes.
+    pub refused_by: Option<Role>,
     /// Milliseconds in the nets (all of them).
     pub infer_ms: f64,
     /// Milliseconds finding and tracking sites.
@@ -188,17 +216,18 @@ impl Pipeline {
         self.tracker.reset();
     }
 
-    /// Runs the nets on one RGB8 frame (`H` rows of `W * 3` bytes); the domain verdict.
-    fn infer(&mut self, rgb: &[u8]) -> Result<Option<Domain>> {
+    /// Runs the nets on one RGB8 frame (`H` rows of `W * 3` bytes); the domain verdict and the
+    /// model that gave it.
+    fn infer(&mut self, rgb: &[u8]) -> Result<Verdict> {
         let w = self.size.1;
         let input = || Input::Rgb8 { data: rgb, row_stride: w * 3 };
         self.hvo.infer(input(), Output::F32(&mut self.probs))?;
-        let mut domain = self.hvo.domain().map(|d| d[0]);
+        let mut domain = Verdict::of(Role::Hvo, &self.hvo);
         if let Some((e, scale)) = &mut self.depth {
             e.infer(input(), Output::F32(&mut self.depth_m))?;
             let s = *scale;
             self.depth_m.iter_mut().for_each(|d| *d *= s);
-            domain = worse(domain, e.domain().map(|d| d[0]));
+            domain = domain.worse(Verdict::of(Role::Depth, e));
         }
         if let Some(e) = &mut self.hazard {
             e.infer(input(), Output::F32(&mut self.hazard_probs))?;
@@ -209,7 +238,7 @@ impl Pipeline {
                     *nl = f32::NAN;
                 }
             }
-            domain = worse(domain, e.domain().map(|d| d[0]));
+            domain = domain.worse(Verdict::of(Role::Hazard, e));
         } else if self.mask.is_some() {
             self.no_land.fill(0.0);
         }
@@ -229,7 +258,7 @@ impl Pipeline {
     /// the tracks ended).
     pub fn run(&mut self, rgb: &[u8], camera: &Camera, motion: Motion) -> Result<Step<'_>> {
         let start = std::time::Instant::now();
-        let domain = self.infer(rgb)?;
+        let (domain, refused_by) = self.infer(rgb)?.split();
         let infer_ms = start.elapsed().as_secs_f64() * 1e3;
         let start = std::time::Instant::now();
         let maps = Maps {
@@ -238,13 +267,13 @@ impl Pipeline {
             no_land: (self.hazard.is_some() || self.mask.is_some()).then_some(&self.no_land[..]),
         };
         let sites = self.tracker.step(domain, &maps, camera, motion, Some(rgb))?;
-        Ok(Step { sites, domain, infer_ms, extract_ms: start.elapsed().as_secs_f64() * 1e3 })
+        Ok(Step { sites, domain, refused_by, infer_ms, extract_ms: start.elapsed().as_secs_f64() * 1e3 })
     }
 
     /// One frame alone (no fusion): the nets, then the lander.
     pub fn extract(&mut self, rgb: &[u8], camera: &Camera) -> Result<Step<'_>> {
         let start = std::time::Instant::now();
-        let domain = self.infer(rgb)?;
+        let (domain, refused_by) = self.infer(rgb)?.split();
         let infer_ms = start.elapsed().as_secs_f64() * 1e3;
         let start = std::time::Instant::now();
         let sites = if domain.is_some_and(|d| !d.in_domain) {
@@ -257,16 +286,31 @@ impl Pipeline {
             };
             self.lander.extract_with(&maps, camera)?
         };
-        Ok(Step { sites, domain, infer_ms, extract_ms: start.elapsed().as_secs_f64() * 1e3 })
+        Ok(Step { sites, domain, refused_by, infer_ms, extract_ms: start.elapsed().as_secs_f64() * 1e3 })
     }
 }
 
-/// The verdict that refuses, of two.
-fn worse(a: Option<Domain>, b: Option<Domain>) -> Option<Domain> {
-    match (a, b) {
-        (Some(a), Some(b)) if !b.in_domain && a.in_domain => Some(b),
-        (None, b) => b,
-        (a, _) => a,
+/// A model's out-of-domain verdict on the frame (None: the model has no calibrated guard).
+#[derive(Clone, Copy)]
+struct Verdict(Option<(Role, Domain)>);
+
+impl Verdict {
+    fn of(role: Role, e: &Engine) -> Verdict {
+        Verdict(e.domain().map(|d| (role, d[0])))
+    }
+
+    /// The verdict that refuses, of two (the first when both or neither do).
+    fn worse(self, b: Verdict) -> Verdict {
+        match (self.0, b.0) {
+            (Some((_, a)), Some((_, d))) if a.in_domain && !d.in_domain => b,
+            (None, _) => b,
+            _ => self,
+        }
+    }
+
+    /// The verdict, and the model that refused (None when the frame is in every guarded model's domain).
+    fn split(self) -> (Option<Domain>, Option<Role>) {
+        (self.0.map(|(_, d)| d), self.0.and_then(|(r, d)| (!d.in_domain).then_some(r)))
     }
 }
 

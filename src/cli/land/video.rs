@@ -128,6 +128,7 @@ pub(super) fn run(a: &Args, mut pipeline: landing::Pipeline, params: LandingPara
             let mut line = sites.to_json();
             frame_fields(&mut line, &f, latency_ms);
             line["domain"] = step.domain.map_or(serde_json::Value::Null, |d| serde_json::json!(d));
+            line["refused_by"] = serde_json::json!(step.refused_by);
             line["infer_ms"] = serde_json::json!((step.infer_ms * 1000.0).round() / 1000.0);
             line["extract_ms"] = serde_json::json!((step.extract_ms * 1000.0).round() / 1000.0);
             if let Some(m) = mav_line {
@@ -135,7 +136,7 @@ pub(super) fn run(a: &Args, mut pipeline: landing::Pipeline, params: LandingPara
             }
             json.line(&line.to_string())?;
         }
-        out!("frame {} ({latency_ms:.0} ms): {}", f.index, describe(sites))?;
+        out!("frame {} ({latency_ms:.0} ms): {}", f.index, describe(sites, step.refused_by))?;
         if let Some(dir) = &a.out {
             if lp.keep_picture(&f) {
                 write_png(&dir.join(format!("{}.land.png", stem(f.index))), &landing::overlay(&rgb, h, w, sites), h, w)?;
