@@ -326,9 +326,48 @@ mod tests {
         module
     }
 
+    /// Kernels drawn at random from the whole space that kernel names (`--kernel`, the tuning
+    /// cache) and `SAFEUAV_TILES` accept: each field from a superset of what its `check` allows,
+    /// kept when `check` passes and the name parses back to it. `n` of each family.
+    fn sampled_kernels(n: usize, seed: u64) -> Vec<ConvKernel> {
+        let mut r = crate::model::seeded::SplitMix64(seed);
+        let mut pick = |lo: u32, hi: u32| lo + (r.next_u64() % u64::from(hi - lo + 1)) as u32;
+        let (mut out, mut families, mut tries) = (Vec::new(), [0usize; 3], 0);
+        while families.iter().any(|&f| f < n) {
+            tries += 1;
+            assert!(tries < 100_000, "the space is nearly empty: {families:?} after {tries} draws");
+            let (family, k) = match pick(0, 2) {
+                0 => (0, ConvKernel::Register(Tiles { px: pick(0, 17), cov: pick(0, 5), window_px: pick(0, 17), narrow_cov: pick(0, 5) })),
+                1 => {
+                    let b = Block { wm: 1 << pick(0, 7), tm: pick(0, 9), tn: pick(0, 5), bk: 1 << pick(1, 7), double: pick(0, 1) == 1 };
+                    (1, ConvKernel::Tiled(b))
+                }
+                _ => {
+                    let m = Matrix { tm: pick(0, 9), tn: pick(0, 9), subgroup: 1 << pick(1, 8), frag: 8 * pick(0, 3) };
+                    (2, ConvKernel::Matrix(m))
+                }
+            };
+            if families[family] >= n || k.check().is_err() || out.contains(&k) {
+                continue;
+            }
+            // The tiles of SAFEUAV_TILES are the register names' with equal cov and narrow_cov.
+            assert_eq!(k.to_string().parse::<ConvKernel>().unwrap(), k, "{k}: its name does not parse back");
+            if let ConvKernel::Register(t) = k {
+                if t.cov == t.narrow_cov {
+                    assert_eq!(select::tiles_from_text(&format!("{}x{}x{}", t.px, 4 * t.cov, t.window_px)).unwrap(), t);
+                }
+            }
+            families[family] += 1;
+            out.push(k);
+        }
+        out
+    }
+
     /// Every conv kernel variant the selector can choose (every candidate, both adapter defaults,
     /// the register shapes the tests run) for every layer of both nets, at both precisions with
-    /// the tensor types the engine gives them, validates with naga; so do the other kernels.
+    /// the tensor types the engine gives them, validates with naga and matches its contract; so
+    /// does a sample of the whole space of shapes `--kernel`, the tuning cache and `SAFEUAV_TILES`
+    /// accept (each sampled kernel on a few layers drawn at random); so do the other kernels.
     #[test]
     fn every_kernel_variant_validates_with_naga() {
         let mut kernels: Vec<ConvKernel> = select::BLOCKS.iter().map(|b| ConvKernel::Tiled(*b)).collect();
@@ -341,49 +380,60 @@ mod tests {
         ] {
             kernels.push(ConvKernel::Register(tiles));
         }
+        let sampled = sampled_kernels(12, 0x5eed);
+        let mut draw = crate::model::seeded::SplitMix64(7);
         let mut seen = HashSet::new();
         for arch in [Arch::Large, Arch::Small] {
             for (cin, cout) in [(3, 3), (4, 1)] {
                 let plan = Plan::new(NetConfig { height: 48, width: 64, batch: 2, ..NetConfig::new(arch, cin, cout) }).unwrap();
-                for layer in plan.layers.iter().filter(|l| l.op != Op::MaxPool2x2) {
+                let convs: Vec<_> = plan.layers.iter().filter(|l| l.op != Op::MaxPool2x2).collect();
+                let mut jobs: Vec<(&crate::net::Layer, ConvKernel)> = Vec::new();
+                for &layer in &convs {
                     let mut all = kernels.clone();
                     for unit in [select::MatrixUnit { subgroup: 32, frag: 16 }, select::MatrixUnit { subgroup: 8, frag: 8 }] {
                         all.extend(select::candidates(layer, Tiles::HARDWARE, Some(unit)));
                     }
                     all.push(select::default_kernel(layer, Tiles::HARDWARE, false));
-                    for kernel in all {
-                        for f16 in [false, true] {
-                            if matches!(kernel, ConvKernel::Matrix(_)) && !f16 {
-                                continue; // f16 only (conv() refuses it at f32)
-                            }
-                            let (act, w) = if f16 { (DType::F16, DType::F16) } else { (DType::F32, DType::F32) };
-                            let ty = |t: usize| if t == plan.input || t == plan.output { DType::F32 } else { act };
-                            let ep = layer.epilogue;
-                            let types = Types {
-                                src: ty(layer.input.tensor),
-                                src_rw: layer.input.tensor == layer.output.tensor,
-                                dst: ty(layer.output.tensor),
-                                weights: w,
-                                skip: ep.add.map_or(DType::F32, |s| ty(s.tensor)),
-                                // Running sums stay f32 at f16 (gpu/mod.rs).
-                                sum: DType::F32,
-                                vec4: Vec4Access::of(layer, |s| plan.tensors[s.tensor].channels),
-                            };
-                            let built = build(layer, kernel, types, 1, 65535).unwrap_or_else(|e| panic!("{arch} {} {kernel}: {e}", layer.name));
-                            for (i, source) in built.sources.iter().enumerate() {
-                                if seen.insert(source.clone()) {
-                                    let label = format!("{arch} {} {kernel} {} #{i}", layer.name, built.name);
-                                    let module = validate(&label, source);
-                                    let bindings = super::super::contract::Contract::conv_bindings(types.src_rw);
-                                    super::super::contract::check_module(&super::super::contract::CONV, &bindings, &module, &label);
-                                }
+                    jobs.extend(all.into_iter().map(|k| (layer, k)));
+                }
+                for &k in &sampled {
+                    for _ in 0..2 {
+                        jobs.push((convs[(draw.next_u64() % convs.len() as u64) as usize], k));
+                    }
+                }
+                for (layer, kernel) in jobs {
+                    for f16 in [false, true] {
+                        if matches!(kernel, ConvKernel::Matrix(_)) && !f16 {
+                            continue; // f16 only (conv() refuses it at f32)
+                        }
+                        let (act, w) = if f16 { (DType::F16, DType::F16) } else { (DType::F32, DType::F32) };
+                        let ty = |t: usize| if t == plan.input || t == plan.output { DType::F32 } else { act };
+                        let ep = layer.epilogue;
+                        let types = Types {
+                            src: ty(layer.input.tensor),
+                            src_rw: layer.input.tensor == layer.output.tensor,
+                            dst: ty(layer.output.tensor),
+                            weights: w,
+                            skip: ep.add.map_or(DType::F32, |s| ty(s.tensor)),
+                            // Running sums stay f32 at f16 (gpu/mod.rs).
+                            sum: DType::F32,
+                            vec4: Vec4Access::of(layer, |s| plan.tensors[s.tensor].channels),
+                        };
+                        let built = build(layer, kernel, types, 1, 65535).unwrap_or_else(|e| panic!("{arch} {} {kernel}: {e}", layer.name));
+                        for (i, source) in built.sources.iter().enumerate() {
+                            if seen.insert(source.clone()) {
+                                let label = format!("{arch} {} {kernel} {} #{i}", layer.name, built.name);
+                                let module = validate(&label, source);
+                                let bindings = super::super::contract::Contract::conv_bindings(types.src_rw);
+                                super::super::contract::check_module(&super::super::contract::CONV, &bindings, &module, &label);
                             }
                         }
                     }
                 }
             }
         }
-        assert!(seen.len() > 100, "only {} distinct sources", seen.len());
+        // 308 distinct sources from the fixed list, 563 with the sample.
+        assert!(seen.len() > 500, "only {} distinct sources", seen.len());
         assert!(seen.iter().any(|s| s.contains("coopMultiplyAdd")), "no cooperative-matrix source was validated");
         assert!(seen.iter().any(|s| s.contains("buf ^= 1u")), "no double-buffered tiled source was validated");
         for ty in ["f32", "f16"] {
