@@ -1,14 +1,8 @@
 // Copies every channel of one NHWC f32 tensor into a channel slice of another: the two-stage pipeline
 // feeds the first net's output into the second net's input this way, without leaving the GPU.
 
-override ITEMS: u32;         // pixels * SRC_CHANNELS
-override SRC_CHANNELS: u32;
-override DST_CHANNELS: u32;
-override DST_OFFSET: u32;
-override ROW_INVOCATIONS: u32;
-
-@group(0) @binding(0) var<storage, read> src: array<f32>;
-@group(0) @binding(1) var<storage, read_write> dst: array<f32>;
+// The override constants and storage bindings, written from src/gpu/contract.rs (CHANNELS).
+{{DECLARATIONS}}
 
 @compute @workgroup_size(64, 1, 1)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>) {

@@ -3,64 +3,8 @@
 // epilogue. src/gpu/kernels.rs puts this file in front of either family's source.
 {{ENABLE_F16}}
 
-override MODE: u32;          // 0 = conv, 1 = transposed conv (stride 2, main_phase only)
-override KSIZE: u32;         // 3, or 1 for the head
-override STRIDE: u32;
-override DILATION: u32;
-override PAD: i32;
-override IN_H: u32;
-override IN_W: u32;
-override IN_STRIDE: u32;     // channels per pixel of the source tensor
-override IN_OFFSET: u32;     // first channel of the source slice
-override CIN: u32;
-override GRID_H: u32;        // rows of the dispatch grid (output rows, or q rows for MODE 1)
-override GRID_W: u32;
-override OUT_H: u32;
-override OUT_W: u32;
-override OUT_STRIDE: u32;
-override OUT_OFFSET: u32;
-override COUT: u32;
-override COUT_PAD: u32;      // COUT rounded up to 4*COV
-override IMAGES: u32;
-override ROW_INVOCATIONS: u32; // invocations per dispatch row (the grid is 2D past 65535 workgroups)
-override RELU: bool;
-override VALID_H: u32;       // outside [0, VALID_H) x [0, VALID_W) the conv value is 0
-override VALID_W: u32;
-override HAS_SKIP: bool;     // add skip[pixel, SKIP_OFFSET + co] after the ReLU
-override SKIP_STRIDE: u32;
-override SKIP_OFFSET: u32;
-override SUM_MODE: u32;      // 0 none, 1 sum = value, 2 sum += value
-override SUM_STRIDE: u32;
-override SUM_OFFSET: u32;
-override LAYER: u32;         // plan index, reported when this layer computes a non-finite value
-
-@group(0) @binding(0) var<storage, {{SRC_ACCESS}}> src: array<{{SRC_T}}>;
-@group(0) @binding(1) var<storage, read> weights: array<vec4<{{W_T}}>>;
-@group(0) @binding(2) var<storage, read> bias: array<vec4<f32>>;
-// dst, skip and sum are arrays of vec4 where every pixel's channels of that slice start on a vec4
-// and come in whole vec4s (the *_VEC4 flags), so the epilogue moves four channels an access (on
-// lavapipe each access is a loop over the SIMD lanes, whatever its width).
-// @if(DST_VEC4)
-@group(0) @binding(3) var<storage, read_write> dst: array<vec4<{{DST_T}}>>;
-// @end
-// @if(!DST_VEC4)
-@group(0) @binding(3) var<storage, read_write> dst: array<{{DST_T}}>;
-// @end
-// @if(SKIP_VEC4)
-@group(0) @binding(4) var<storage, read> skip: array<vec4<{{SKIP_T}}>>;
-// @end
-// @if(!SKIP_VEC4)
-@group(0) @binding(4) var<storage, read> skip: array<{{SKIP_T}}>;
-// @end
-// @if(SUM_VEC4)
-@group(0) @binding(5) var<storage, read_write> sum: array<vec4<{{SUM_T}}>>;
-// @end
-// @if(!SUM_VEC4)
-@group(0) @binding(5) var<storage, read_write> sum: array<{{SUM_T}}>;
-// @end
-// Numerical faults of the run, cleared before it and read back with the output: [0] stores that
-// met a NaN, an infinity or a value beyond DST_T's range; [1] 65535 - the first such layer.
-@group(0) @binding(6) var<storage, read_write> faults: array<atomic<u32>, 4>;
+// The override constants and storage bindings, written from src/gpu/contract.rs (CONV).
+{{DECLARATIONS}}
 
 // Input coordinate read by tap k of output coordinate o, or -1.
 fn source(o: u32, k: u32, n: u32) -> i32 {

@@ -1,18 +1,8 @@
 // Input normalisation of RGB8 frames on the GPU.
 // Frames arrive as packed bytes (4 per u32), rows of WIDTH*3 bytes, frames one after another.
 
-override WIDTH: u32;
-override HEIGHT: u32;
-override CHANNELS: u32;      // input channels of the net (RGB goes to 0..3, grey to 0)
-override PIXELS: u32;        // images * height * width
-override BGR: bool;
-override MINMAX: bool;       // per-frame (x - min) / (max - min), else x / 255
-override GRAY: bool;         // one grey channel: BT.601 luma of the normalised colours
-override ROW_INVOCATIONS: u32;
-
-@group(0) @binding(0) var<storage, read> rgb: array<u32>;
-@group(0) @binding(1) var<storage, read_write> ranges: array<atomic<u32>>; // per frame: [255 - min, max]
-@group(0) @binding(2) var<storage, read_write> net_input: array<f32>;
+// The override constants and storage bindings, written from src/gpu/contract.rs (FRAME).
+{{DECLARATIONS}}
 
 fn byte_at(i: u32) -> u32 {
     return (rgb[i / 4u] >> ((i % 4u) * 8u)) & 255u;

@@ -4,14 +4,8 @@
 // in workgroup memory adds their partial sums.
 {{ENABLE_F16}}
 
-override PIXELS: u32;     // pixels of one image
-override CHANNELS: u32;   // channels of the tensor
-override PER_GROUP: u32;  // neighbouring channels pooled together
-override GROUPS: u32;     // CHANNELS / PER_GROUP
-override OUT_OFFSET: u32; // this tap's first value in the image's slice of `pooled`
-
-@group(0) @binding(0) var<storage, read> src: array<{{SRC_T}}>;    // one image, [PIXELS, CHANNELS]
-@group(0) @binding(1) var<storage, read_write> pooled: array<f32>; // one image's slice
+// The override constants and storage bindings, written from src/gpu/contract.rs (GUARD).
+{{DECLARATIONS}}
 
 var<workgroup> part: array<vec2<f32>, 64>;
 

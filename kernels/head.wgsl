@@ -1,14 +1,7 @@
 // The head's post-processing on the GPU: softmax over classes, argmax to a packed u8 class map.
 
-override PIXELS: u32;        // images * height * width
-override CLASSES: u32;
-override ROW_INVOCATIONS: u32;
-override INV_TEMPERATURE: f32 = 1.0; // 1 / the model's softmax temperature (calibration)
-
-@group(0) @binding(0) var<storage, read_write> logits: array<f32>;
-@group(0) @binding(1) var<storage, read_write> classes: array<u32>; // 4 class indices per u32
-// The run's numerical faults (see conv.wgsl); [2] counts pixels whose logits were not all finite.
-@group(0) @binding(2) var<storage, read_write> faults: array<atomic<u32>, 4>;
+// The override constants and storage bindings, written from src/gpu/contract.rs (HEAD).
+{{DECLARATIONS}}
 
 // Class of a pixel whose logits are not all finite: "unknown", never H (index 0), which is what
 // an argmax over NaN would pick (every comparison with NaN is false).

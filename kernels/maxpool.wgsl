@@ -1,18 +1,8 @@
 // 2x2 max pool, stride 2, NHWC slices: one invocation per output element.
 {{ENABLE_F16}}
 
-override IN_H: u32;
-override IN_W: u32;
-override IN_STRIDE: u32;
-override IN_OFFSET: u32;
-override CHANNELS: u32;
-override OUT_STRIDE: u32;
-override OUT_OFFSET: u32;
-override TOTAL: u32;         // images * out pixels * channels
-override ROW_INVOCATIONS: u32; // invocations per dispatch row (the grid is 2D past 65535 workgroups)
-
-@group(0) @binding(0) var<storage, read> src: array<{{SRC_T}}>;
-@group(0) @binding(1) var<storage, read_write> dst: array<{{DST_T}}>;
+// The override constants and storage bindings, written from src/gpu/contract.rs (MAXPOOL).
+{{DECLARATIONS}}
 
 @compute @workgroup_size(64, 1, 1)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>) {

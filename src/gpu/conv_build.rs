@@ -2,6 +2,7 @@
 //! tiles, workgroup-tiled GEMM, cooperative matrices): text only, no device, so the tests
 //! validate every variant with naga from here. `layers.rs` compiles and binds what this builds.
 
+use super::contract::CONV;
 use super::kernels::{self, grid_1d};
 use super::select::{self, Block, ConvKernel, Matrix};
 use super::Tiles;
@@ -164,7 +165,7 @@ fn register(layer: &Layer, shape: &ConvShape, tiles: Tiles, types: Types, images
             ("CI_STEP", ci_step.to_string()),
         ]);
         subs.extend(types.iter().cloned());
-        kernels::instantiate(&format!("{}\n{}", kernels::CONV_COMMON, kernels::CONV), &subs)
+        CONV.instantiate(&format!("{}\n{}", kernels::CONV_COMMON, kernels::CONV), &subs)
     };
     let (grid_h, grid_w) = shape.grid;
     let co_blocks = (shape.co_pad / (4 * cov as usize)) as u32;
@@ -193,7 +194,7 @@ fn tiled(shape: &ConvShape, block: Block, types: Types, images: usize, max_group
     if a_vec4 {
         vec4_src(&mut subs);
     }
-    let source = kernels::instantiate(&format!("{}\n{}", kernels::CONV_COMMON, kernels::CONV_TILED), &subs)?;
+    let source = CONV.instantiate(&format!("{}\n{}", kernels::CONV_COMMON, kernels::CONV_TILED), &subs)?;
     Ok(gemm_built(shape, &block, (block.pixels(), block.channels()), "main_tiled", source, images, max_groups))
 }
 
@@ -213,7 +214,7 @@ fn matrix(shape: &ConvShape, m: Matrix, types: Types, images: usize, max_groups:
     subs.extend(types.subs());
     // Enables precede every declaration; the kernel's tiles are f16 whatever the tensors.
     let source =
-        kernels::instantiate(&format!("enable wgpu_cooperative_matrix;\n{}\n{}", kernels::CONV_COMMON, kernels::CONV_MATRIX), &subs)?;
+        CONV.instantiate(&format!("enable wgpu_cooperative_matrix;\n{}\n{}", kernels::CONV_COMMON, kernels::CONV_MATRIX), &subs)?;
     let source = if source.contains("enable f16;") { source } else { format!("enable f16;\n{source}") };
     Ok(gemm_built(shape, &m, (m.pixels(), m.channels()), "main_matrix", source, images, max_groups))
 }
@@ -296,6 +297,7 @@ fn phase_subs(parity: usize, pad: usize, px: u32) -> Vec<(&'static str, String)>
 
 #[cfg(test)]
 mod tests {
+    use super::super::contract;
     use super::*;
     use crate::net::{Arch, NetConfig, Plan};
     use std::collections::HashSet;
@@ -424,8 +426,7 @@ mod tests {
                             if seen.insert(source.clone()) {
                                 let label = format!("{arch} {} {kernel} {} #{i}", layer.name, built.name);
                                 let module = validate(&label, source);
-                                let bindings = super::super::contract::Contract::conv_bindings(types.src_rw);
-                                super::super::contract::check_module(&super::super::contract::CONV, &bindings, &module, &label);
+                                contract::check_module(&CONV, &CONV.read_only(types.src_rw), &module, &label);
                             }
                         }
                     }
@@ -438,10 +439,10 @@ mod tests {
         assert!(seen.iter().any(|s| s.contains("buf ^= 1u")), "no double-buffered tiled source was validated");
         for ty in ["f32", "f16"] {
             let subs = [("SRC_T", ty.to_string()), ("DST_T", ty.to_string())];
-            validate("maxpool", &kernels::instantiate(kernels::MAXPOOL, &subs).unwrap());
+            validate("maxpool", &contract::MAXPOOL.instantiate(kernels::MAXPOOL, &subs).unwrap());
         }
-        validate("channels", &kernels::instantiate(kernels::CHANNELS, &[]).unwrap());
-        validate("frame", &kernels::instantiate(kernels::FRAME, &[]).unwrap());
-        validate("head", &kernels::instantiate(kernels::HEAD, &[]).unwrap());
+        for c in [&contract::CHANNELS, &contract::FRAME, &contract::HEAD] {
+            validate(c.name, &c.instantiate(c.source, &[]).unwrap());
+        }
     }
 }

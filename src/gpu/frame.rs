@@ -1,6 +1,6 @@
 //! Dispatches around the net: RGB8 normalisation before it, softmax and argmax after it.
 
-use super::kernels::{self, grid_1d, PipelineFactory};
+use super::kernels::{grid_1d, PipelineFactory};
 use super::layers::{bind, Dispatch};
 use crate::model::{ColorOrder, ModelMeta, Normalize};
 use crate::net::Plan;
@@ -57,8 +57,8 @@ impl FrameInput {
         ];
         let contract = &super::contract::FRAME;
         let constants = contract.constants(&constants)?;
-        let source = kernels::instantiate(contract.source, &[])?;
-        let bindings = contract.read_only;
+        let source = contract.instantiate(contract.source, &[])?;
+        let bindings = &contract.read_only(false);
         let input_binding =
             || wgpu::BindingResource::Buffer(wgpu::BufferBinding { buffer: input, offset: 0, size: wgpu::BufferSize::new(input_bytes) });
         let mut make = |entry: &str| {
@@ -103,8 +103,8 @@ impl HeadPost {
             mapped_at_creation: false,
         });
         let contract = &super::contract::HEAD;
-        let source = kernels::instantiate(contract.source, &[])?;
-        let bindings = contract.read_only;
+        let source = contract.instantiate(contract.source, &[])?;
+        let bindings = &contract.read_only(false);
         let out_binding =
             || wgpu::BindingResource::Buffer(wgpu::BufferBinding { buffer: output, offset: 0, size: wgpu::BufferSize::new(output_bytes) });
         let mut make = |entry: &str, items: u64| {

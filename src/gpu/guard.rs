@@ -3,7 +3,7 @@
 //! same map. Recorded just before the layer that reads the tap, while the tensor is whole and its
 //! buffer not yet reused.
 
-use super::kernels::{self, PipelineFactory};
+use super::kernels::PipelineFactory;
 use super::layers::{bind, Dispatch, Tensors};
 use crate::guard::Tap;
 
@@ -44,7 +44,7 @@ impl GuardPool {
             let tensor = &plan.tensors[tap.tensor];
             let before = plan.layers.iter().position(|l| l.input.tensor == tap.tensor).unwrap_or(plan.layers.len());
             let contract = &super::contract::GUARD;
-            let source = kernels::instantiate(contract.source, &[("SRC_T", t.ty[tap.tensor].name().into())])?;
+            let source = contract.instantiate(contract.source, &[("SRC_T", t.ty[tap.tensor].name().into())])?;
             let constants = [
                 ("PIXELS", (tensor.height * tensor.width) as f64),
                 ("CHANNELS", tap.channels as f64),
@@ -52,7 +52,7 @@ impl GuardPool {
                 ("GROUPS", tap.groups as f64),
                 ("OUT_OFFSET", offset as f64),
             ];
-            let bindings = contract.read_only;
+            let bindings = &contract.read_only(false);
             let label = format!("guard pool of {}", tensor.name);
             let pipeline = f.pipeline(&label, &source, "main", bindings, contract.constants(&constants)?);
             let bind_groups = (0..batch)

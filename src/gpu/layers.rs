@@ -1,7 +1,7 @@
 //! One recorded dispatch per plan layer: pipeline (shapes baked in), bind group, grid. Built once.
 
 use super::conv_build::{build, cout_pad, ConvShape, Types, Vec4Access};
-use super::kernels::{self, grid_1d, PipelineFactory};
+use super::kernels::{grid_1d, PipelineFactory};
 use super::select::ConvKernel;
 use crate::model::ConvWeights;
 use crate::net::{Layer, Op, Plan, Slice};
@@ -226,7 +226,7 @@ pub fn conv(
     let built = build(layer, kernel, types, images, limits.max_compute_workgroups_per_dimension)?;
     let mut constants = ConvShape::of(layer, cout_pad(layer, kernel)).constants(t, layer, index, images);
     constants.push(("ROW_INVOCATIONS", built.row_invocations as f64));
-    let bindings = super::contract::Contract::conv_bindings(src_rw);
+    let bindings = super::contract::CONV.read_only(src_rw);
     let constants = super::contract::CONV.constants(&constants)?;
     let pipelines: Vec<wgpu::ComputePipeline> =
         built.sources.iter().map(|s| f.pipeline(&layer.name, s, built.entry, &bindings, constants)).collect();
@@ -308,7 +308,7 @@ impl ConvShape {
 pub fn max_pool(f: &mut PipelineFactory<'_>, t: &Tensors<'_>, layer: &Layer, limits: &wgpu::Limits) -> crate::Result<Dispatch> {
     let (input, output) = (layer.input, layer.output);
     let contract = &super::contract::MAXPOOL;
-    let source = kernels::instantiate(
+    let source = contract.instantiate(
         contract.source,
         &[("SRC_T", t.ty[input.tensor].name().into()), ("DST_T", t.ty[output.tensor].name().into())],
     )?;
@@ -327,7 +327,7 @@ pub fn max_pool(f: &mut PipelineFactory<'_>, t: &Tensors<'_>, layer: &Layer, lim
         ("TOTAL", total as f64),
         ("ROW_INVOCATIONS", row_inv as f64),
     ];
-    let bindings = contract.read_only;
+    let bindings = &contract.read_only(false);
     let pipeline = f.pipeline(&layer.name, &source, "main", bindings, contract.constants(&constants)?);
     let bind_groups = (0..t.plan.config.batch / images)
         .map(|c| {

@@ -1,7 +1,7 @@
 //! Two nets on one device, the first's output placed into the second's input channels by a copy
 //! kernel in the same command encoder: one upload of the frame, one submit, no host round trip.
 
-use super::kernels::{self, grid_1d, PipelineFactory};
+use super::kernels::{grid_1d, PipelineFactory};
 use super::layers::{bind, Dispatch};
 use super::{Gpu, GpuEngine, GpuInput};
 use crate::error::Result;
@@ -52,8 +52,8 @@ impl GpuTwoStage {
         ];
         let mut f = PipelineFactory::new(&gpu.device);
         let contract = &super::contract::CHANNELS;
-        let bindings = contract.read_only;
-        let source = kernels::instantiate(contract.source, &[])?;
+        let bindings = &contract.read_only(false);
+        let source = contract.instantiate(contract.source, &[])?;
         let pipeline = f.pipeline("place first output", &source, "main", bindings, contract.constants(&constants)?);
         fn binding((buffer, size): (&wgpu::Buffer, u64)) -> wgpu::BindingResource<'_> {
             wgpu::BindingResource::Buffer(wgpu::BufferBinding { buffer, offset: 0, size: wgpu::BufferSize::new(size) })
