@@ -13,6 +13,11 @@ head together (thresholds raised together until each --val folder refuses at mos
 `safeuav calibrate --outliers` does), and the head fitted without each kind in turn, measured on
 that kind alone (how it does on a kind of picture it never saw). Prints, per set, the pictures
 accepted (in the domain) and the share of --test frames refused.
+
+--real-ood (folders of real pictures that are not aerial, tools/guard/real_pictures.py --out) and
+--aerial (folders of real aerial frames it writes with --aerial, which a guard must take): the
+heads above measured on them, then heads fitted on --train-ood plus every real kind but one,
+measured on the kind left out and on the real aerial frames (how many of those they refuse).
 """
 import argparse
 import os
@@ -94,6 +99,8 @@ def main():
     ap.add_argument("--train-ood", nargs="+", required=True)
     ap.add_argument("--ood", nargs="+", required=True)
     ap.add_argument("--lambda", dest="lams", type=float, nargs="+", default=[0.01])
+    ap.add_argument("--real-ood", nargs="*", default=[])
+    ap.add_argument("--aerial", nargs="*", default=[])
     a = ap.parse_args()
     torch.set_num_threads(2)
     m = load_model(a.model)
@@ -103,8 +110,17 @@ def main():
     test = {os.path.basename(d.rstrip("/")): feats(frames_of(d)) for d in a.test}
     train_ood = {k: feats(v) for d in a.train_ood for k, v in frames_of(d).items()}
     ood = {k: feats(v) for d in a.ood for k, v in frames_of(d).items()}
+    real = {k: feats(v) for d in a.real_ood for k, v in frames_of(d).items()}
+    aerial = [feats(sorted(os.path.join(d, f) for f in os.listdir(d) if f.endswith(".png"))) for d in a.aerial]
+    aerial = np.concatenate(aerial) if aerial else None
     g = fit_gaussian(inside)
     dist = lambda x: maha(x, g)
+
+    def show_real(name, out, kinds):
+        acc = {k: int((~out(real[k])).sum()) for k in kinds}
+        refused = f"; real aerial refused {int(out(aerial).sum())} of {len(aerial)}" if aerial is not None else ""
+        print(f"{name:34s} real accepted {sum(acc.values())} of {sum(len(real[k]) for k in kinds)}: "
+              + " ".join(f"{k} {v}/{len(real[k])}" for k, v in acc.items()) + refused, flush=True)
 
     def show(name, out, kinds):
         tests = " ".join(f"{k} {100 * out(x).mean():.1f} %" for k, x in test.items())
@@ -113,9 +129,21 @@ def main():
               + " ".join(f"{k} {v}" for k, v in acc.items()), flush=True)
 
     show("distance alone", thresholds(val, dist, None), list(ood))
+    if real:
+        show_real("distance alone", thresholds(val, dist, None), list(real))
     for lam in a.lams:
         head = fit_head(inside, np.concatenate(list(train_ood.values())), lam)
         show(f"distance + head, lambda {lam}", thresholds(val, dist, head), list(ood))
+        if real:
+            show_real(f"distance + head, lambda {lam}", thresholds(val, dist, head), list(real))
+            everything = np.concatenate(list(train_ood.values()) + list(real.values()))
+            head = fit_head(inside, everything, lam)
+            out = thresholds(val, dist, head)
+            show(f"  + every real kind, lambda {lam}", out, list(ood))
+            show_real(f"  + every real kind (fitted on)", out, list(real))
+            for left in real:
+                head = fit_head(inside, np.concatenate(list(train_ood.values()) + [v for k, v in real.items() if k != left]), lam)
+                show_real(f"  + real kinds but {left}", thresholds(val, dist, head), [left])
         for left in train_ood:
             if left not in ood:
                 continue

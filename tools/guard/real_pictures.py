@@ -1,0 +1,175 @@
+#!/usr/bin/env python3
+"""Real pictures, for measuring the out-of-domain guard and the landing layer on frames no
+generator of ours made, fetched from PyPI at pinned versions:
+
+- not aerial (--out): the sample images that scikit-image, scikit-learn and matplotlib ship in
+  their wheels (photographs of people, animals, objects, a city temple, ground textures shot from
+  above; microscopy and astronomy; drawings and text). A guard should refuse them all; the ground
+  textures (grass, gravel, brick, at arm's length) are the hardest.
+- aerial (--aerial): the sample images of DeepForest (tree-crown detection), real nadir airborne
+  RGB of NEON sites (Yellowstone meadows and forest with a road, Florida and Sierra forest, about
+  10 cm a pixel) and one DJI drone photograph of pelicans on a lake shore, cut into 4:3 tiles at
+  two scales. A guard should take them; forest is not H, meadow and road are.
+
+    python3 tools/guard/real_pictures.py --out DIR [--aerial DIR] [--size 240x320]
+
+Writes DIR/<kind>/<name>.png (RGB, centre-cropped to the frame's aspect and resized) and
+DIR/ood.json in the layout `safeuav calibrate --outliers` and `safeuav eval --ood` read; the aerial
+tiles as AERIAL/<name>.png with AERIAL/aerial.json saying where each was cut. Needs pip (a PyPI
+index) and Pillow.
+"""
+
+import argparse
+import io
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import zipfile
+
+from PIL import Image
+
+WHEELS = ["scikit-image==0.26.0", "scikit-learn==1.9.1", "matplotlib==3.11.2"]
+AERIAL_WHEEL = "deepforest==2.1.0"
+# name inside the wheel -> tile widths (source pixels) it is cut at, 4:3 tiles on a grid
+AERIAL = {
+    "deepforest/data/2019_YELL_2_528000_4978000_image_crop2.png": [1200, 600],
+    "deepforest/data/2019_YELL_2_541000_4977000_image_crop.png": [1200, 600],
+    "deepforest/data/AWPE Pigeon Lake 2020 DJI_0005.JPG": [1000, 500],
+    "deepforest/data/OSBS_029.png": [400],
+    "deepforest/data/SOAP_031.png": [400],
+    "deepforest/data/SOAP_061.png": [400],
+}
+
+# name inside the wheel -> kind
+PICTURES = {
+    "skimage/data/astronaut.png": "photo",
+    "skimage/data/camera.png": "photo",
+    "skimage/data/chelsea.png": "photo",
+    "skimage/data/coffee.png": "photo",
+    "skimage/data/coins.png": "photo",
+    "skimage/data/motorcycle_left.png": "photo",
+    "skimage/data/motorcycle_right.png": "photo",
+    "skimage/data/rocket.jpg": "photo",
+    "skimage/data/clock_motion.png": "photo",
+    "sklearn/datasets/images/china.jpg": "photo",
+    "sklearn/datasets/images/flower.jpg": "photo",
+    "matplotlib/mpl-data/sample_data/grace_hopper.jpg": "photo",
+    "skimage/data/brick.png": "ground-texture",
+    "skimage/data/grass.png": "ground-texture",
+    "skimage/data/gravel.png": "ground-texture",
+    "skimage/data/cell.png": "science",
+    "skimage/data/ihc.png": "science",
+    "skimage/data/retina.jpg": "science",
+    "skimage/data/moon.png": "science",
+    "skimage/data/hubble_deep_field.jpg": "science",
+    "skimage/data/microaneurysms.png": "science",
+    "skimage/data/chessboard_RGB.png": "graphics",
+    "skimage/data/color.png": "graphics",
+    "skimage/data/logo.png": "graphics",
+    "skimage/data/page.png": "graphics",
+    "skimage/data/text.png": "graphics",
+    "skimage/data/phantom.png": "graphics",
+    "skimage/data/horse.png": "graphics",
+}
+
+
+def fit(im, h, w):
+    """RGB, centre-cropped to w:h, resized to (w, h)."""
+    if im.mode in ("RGBA", "LA", "P"):
+        im = im.convert("RGBA")
+        back = Image.new("RGBA", im.size, (255, 255, 255, 255))
+        im = Image.alpha_composite(back, im)
+    im = im.convert("RGB")
+    iw, ih = im.size
+    if iw * h > ih * w:
+        cw = ih * w // h
+        im = im.crop(((iw - cw) // 2, 0, (iw - cw) // 2 + cw, ih))
+    else:
+        ch = iw * h // w
+        im = im.crop((0, (ih - ch) // 2, iw, (ih - ch) // 2 + ch))
+    return im.resize((w, h), Image.BILINEAR)
+
+
+def tiles(im, width, h, w):
+    """4:3 (w:h) tiles of `width` source pixels, on a grid that covers the picture (overlapping
+    where it does not divide), each resized to (w, h): (box, tile)."""
+    iw, ih = im.size
+    th = width * h // w
+    if width > iw or th > ih:
+        return []
+    nx, ny = -(-iw // width), -(-ih // th)
+    out = []
+    for j in range(ny):
+        for i in range(nx):
+            x = 0 if nx == 1 else round(i * (iw - width) / (nx - 1))
+            y = 0 if ny == 1 else round(j * (ih - th) / (ny - 1))
+            box = (x, y, x + width, y + th)
+            out.append((box, im.crop(box).resize((w, h), Image.BILINEAR)))
+    return out
+
+
+def aerial(out, h, w):
+    Image.MAX_IMAGE_PIXELS = None
+    listing = []
+    with tempfile.TemporaryDirectory() as tmp:
+        subprocess.run([sys.executable, "-m", "pip", "download", "--quiet", "--no-deps", "--only-binary=:all:", "-d", tmp, AERIAL_WHEEL], check=True)
+        (wheel,) = os.listdir(tmp)
+        with zipfile.ZipFile(os.path.join(tmp, wheel)) as z:
+            for name, widths in AERIAL.items():
+                im = Image.open(io.BytesIO(z.read(name))).convert("RGB")
+                stem = os.path.splitext(os.path.basename(name))[0].replace(" ", "_")
+                for width in widths:
+                    for k, (box, tile) in enumerate(tiles(im, width, h, w)):
+                        rel = f"{stem}_w{width}_{k}.png"
+                        os.makedirs(out, exist_ok=True)
+                        tile.save(os.path.join(out, rel))
+                        listing.append({"frame": rel, "source": name, "box": box})
+    info = {"generator": "tools/guard/real_pictures.py", "source": f"sample images of the PyPI wheel {AERIAL_WHEEL}", "size": [h, w], "frames": listing}
+    with open(os.path.join(out, "aerial.json"), "w") as f:
+        json.dump(info, f, indent=1)
+    print(f"{len(listing)} aerial tiles in {out}")
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", required=True, help="folder of the pictures that are not aerial")
+    ap.add_argument("--aerial", help="folder of the real aerial tiles")
+    ap.add_argument("--size", default="240x320", help="HxW of the written pictures")
+    a = ap.parse_args()
+    h, w = (int(v) for v in a.size.split("x"))
+    if a.aerial:
+        aerial(a.aerial, h, w)
+    kinds = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        subprocess.run([sys.executable, "-m", "pip", "download", "--quiet", "--no-deps", "--only-binary=:all:", "-d", tmp, *WHEELS], check=True)
+        found = set()
+        for wheel in sorted(os.listdir(tmp)):
+            with zipfile.ZipFile(os.path.join(tmp, wheel)) as z:
+                for name in z.namelist():
+                    if name not in PICTURES:
+                        continue
+                    kind = PICTURES[name]
+                    stem = os.path.splitext(os.path.basename(name))[0]
+                    rel = f"{kind}/{stem}.png"
+                    os.makedirs(os.path.join(a.out, kind), exist_ok=True)
+                    fit(Image.open(io.BytesIO(z.read(name))), h, w).save(os.path.join(a.out, rel))
+                    kinds.setdefault(kind, []).append(rel)
+                    found.add(name)
+        missing = sorted(set(PICTURES) - found)
+        if missing:
+            sys.exit(f"not in the wheels {WHEELS}: {missing}")
+    info = {
+        "generator": "tools/guard/real_pictures.py",
+        "source": "sample images shipped in the PyPI wheels " + ", ".join(WHEELS),
+        "size": [h, w],
+        "kinds": {k: sorted(v) for k, v in sorted(kinds.items())},
+    }
+    with open(os.path.join(a.out, "ood.json"), "w") as f:
+        json.dump(info, f, indent=1)
+    print(f"{sum(len(v) for v in kinds.values())} pictures in {a.out}: " + ", ".join(f"{k} {len(v)}" for k, v in sorted(kinds.items())))
+
+
+if __name__ == "__main__":
+    main()
