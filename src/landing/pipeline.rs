@@ -46,7 +46,7 @@ pub enum Role {
 }
 
 impl Role {
-    /// The model's name in messages ("the depth model").
+    /// The model's name in messages ("HVO", "depth", "hazard": "the depth model's guard").
     pub fn name(self) -> &'static str {
         match self {
             Role::Hvo => "HVO",
@@ -62,7 +62,8 @@ pub struct Step<'a> {
     /// The sites and the frame's status (out-of-domain frames have none).
     pub sites: &'a Sites,
     /// The out-of-domain verdict: the refusing model's when a guarded model refuses the frame,
-    /// else the HVO model's (None when no model carries a calibrated guard).
+    /// else the first guarded model's, in the order HVO, depth, hazard (None when no model
+    /// carries a calibrated guard).
     pub domain: Option<Domain>,
     /// The model whose guard refused the frame (None when none did). Each guard knows only the
     /// world its model was trained on: the shipped depth model knows world v1 alone, so it
