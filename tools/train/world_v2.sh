@@ -53,7 +53,7 @@ if has hazard; then
     # Semantic labels exist in world v2 only; initialised from the HVO net (features transfer).
     # The shipped one: 1 epoch of 3,000 frames at 5e-4, then 6 of 2,000 at 3e-4 (best mIoU: 5),
     # then 1.42 h on a time cosine from 2e-4 with water weighted 1.5, best validation water IoU kept,
-    # then the fourth run below.
+    # then the fourth and fifth runs below.
     train --data "$DATA/v2-train" --val "$DATA/v2-val" --task hazard --init "$OUT/small-hvo1.pth" --epochs 1 --epoch-frames 3000 --lr 5e-4 \
         --crop 176x240 --out "$OUT/small-hazard1.pth" --log "$OUT/small-hazard1.log.json" --meta "$OUT/small-hazard1.meta.json"
     train --data "$DATA/v2-train" --val "$DATA/v2-val" --task hazard --init "$OUT/small-hazard1.pth" --epochs 6 --epoch-frames 2000 --lr 3e-4 \
@@ -61,10 +61,15 @@ if has hazard; then
     train --data "$DATA/v2-train" --val "$DATA/v2-val" --task hazard --init "$OUT/small-hazard2.pth" --epochs 100 --epoch-frames 2000 \
         --max-hours 1.42 --schedule time --lr 2e-4 --crop 176x240 --class-weights 1,1.5,1 --select-class 1 \
         --out "$OUT/small-hazard3.pth" --log "$OUT/small-hazard3.log.json" --meta "$OUT/small-hazard3.meta.json"
-    # Fourth run (shipped): water weighted 3 from lr 1.5e-4, best validation water IoU kept (the
-    # shipped run was one thread beside other work and stopped by hand after epoch 5 of the 1.05 h).
+    # Fourth run: water weighted 3 from lr 1.5e-4, best validation water IoU kept (one thread beside
+    # other work, stopped by hand after epoch 5 of the 1.05 h).
     train --data "$DATA/v2-train" --val "$DATA/v2-val" --task hazard --init "$OUT/small-hazard3.pth" --epochs 100 --epoch-frames 2000 \
         --max-hours 1.05 --schedule time --lr 1.5e-4 --crop 176x240 --class-weights 1,3,1 --select-class 1 \
+        --out "$OUT/small-hazard4.pth" --log "$OUT/small-hazard4.log.json" --meta "$OUT/small-hazard4.meta.json"
+    # Fifth run (shipped): the same from lr 1e-4 over 1.55 h (one thread; stopped by hand after
+    # epoch 15, best epoch 14 kept).
+    train --data "$DATA/v2-train" --val "$DATA/v2-val" --task hazard --init "$OUT/small-hazard4.pth" --epochs 100 --epoch-frames 2000 \
+        --max-hours 1.55 --schedule time --lr 1e-4 --crop 176x240 --class-weights 1,3,1 --select-class 1 \
         --out "$OUT/small-hazard.pth" --log "$OUT/small-hazard.log.json" --meta "$OUT/small-hazard.meta.json"
 fi
 if has depth; then
