@@ -1,9 +1,13 @@
-//! What each non-conv kernel declares to the host, in one place: its source, its override
-//! constants and its storage bindings. The host builds a pipeline's constants and bind group
-//! layout through it (a constant the kernel does not declare, or one it declares and is not given,
-//! is an error at engine build, not a validation failure on a device), and a device-free test
-//! reflects every instantiated module with naga and compares it with the contract (the conv
-//! families' every variant in `conv_build.rs`'s naga test).
+//! What each kernel family declares, in one table: its source, its override constants and its
+//! storage bindings. The WGSL declarations are written from it ([`Contract::instantiate`]); the
+//! host builds a pipeline's constants and bind group layout through it (a constant the kernel does
+//! not declare, or one it declares and is not given, is an error at engine build, not a validation
+//! failure on a device). Device-free tests reflect every instantiated module with naga against the
+//! table (the conv families' every variant in `conv_build.rs`'s naga test), and pin the table
+//! itself to the declarations the kernels were written against (`declarations_are_pinned`).
+
+// In the CPU-only build only the tuning cache's key reads the tables.
+#![cfg_attr(not(feature = "gpu"), allow(dead_code))]
 
 use super::sources;
 
@@ -31,7 +35,8 @@ impl Ty {
 pub struct Override {
     pub name: &'static str,
     pub ty: Ty,
-    /// The value when the host gives none (WGSL initialiser), if any.
+    /// Its WGSL initialiser, if any (the module's value until a pipeline is built; the host
+    /// still gives every override a value, [`Contract::constants`]).
     pub default: Option<&'static str>,
     /// What it is (emitted as the declaration's comment).
     pub doc: &'static str,
@@ -205,7 +210,12 @@ pub const HEAD: Contract = Contract {
     bindings: &[
         bind("logits", ReadWrite, Elem::Fixed("f32"), ""),
         bind("classes", ReadWrite, Elem::Fixed("u32"), "4 class indices per u32"),
-        bind("faults", ReadWrite, Elem::Atomics(Some(4)), "the run's numerical faults (see CONV); [2] counts pixels whose logits were not all finite"),
+        bind(
+            "faults",
+            ReadWrite,
+            Elem::Atomics(Some(4)),
+            "the run's numerical faults (see CONV); [2] counts pixels whose logits were not all finite",
+        ),
     ],
 };
 
@@ -279,7 +289,10 @@ impl Contract {
                     Some("1") => format!("vec4<{}>", param(p)),
                     Some("0") => param(p),
                     other => {
-                        return Err(crate::Error::Gpu(format!("kernel {}: binding {} needs the flag {f} as 0 or 1, found {other:?}", self.name, b.name)))
+                        return Err(crate::Error::Gpu(format!(
+                            "kernel {}: binding {} needs the flag {f} as 0 or 1, found {other:?}",
+                            self.name, b.name
+                        )))
                     }
                 },
                 Elem::Atomics(Some(n)) => format!("atomic<u32>, {n}"),
@@ -293,6 +306,7 @@ impl Contract {
     /// `template` (this kernel's source, or it after another's, as the conv families join
     /// `conv_common.wgsl` to theirs) with its `{{DECLARATIONS}}` written from the contract, then
     /// instantiated with `subs` ([`super::kernels::instantiate`]: every error there).
+    #[cfg(feature = "gpu")]
     pub fn instantiate(&self, template: &str, subs: &[(&str, String)]) -> crate::Result<String> {
         if template.matches("{{DECLARATIONS}}").count() != 1 {
             return Err(crate::Error::Gpu(format!("kernel {}: expected one {{{{DECLARATIONS}}}} in its template", self.name)));
@@ -325,7 +339,7 @@ impl Contract {
 /// one the contract gives, of its type, and every one it gives is declared; each storage binding
 /// in group 0 at the index, name and access the contract says (`read_only`). Panics naming the
 /// difference (tests only).
-#[cfg(test)]
+#[cfg(all(test, feature = "gpu"))]
 pub(super) fn check_module(c: &Contract, read_only: &[bool], module: &naga::Module, label: &str) {
     for (_, o) in module.overrides.iter() {
         let name = o.name.clone().expect("named override");
@@ -342,7 +356,11 @@ pub(super) fn check_module(c: &Contract, read_only: &[bool], module: &naga::Modu
         }
     }
     for o in c.overrides {
-        assert!(module.overrides.iter().any(|(_, m)| m.name.as_deref() == Some(o.name)), "{label}: the contract gives {}, which the module does not declare", o.name);
+        assert!(
+            module.overrides.iter().any(|(_, m)| m.name.as_deref() == Some(o.name)),
+            "{label}: the contract gives {}, which the module does not declare",
+            o.name
+        );
     }
     let mut bindings: Vec<(u32, String, bool)> = module
         .global_variables
@@ -364,7 +382,7 @@ pub(super) fn check_module(c: &Contract, read_only: &[bool], module: &naga::Modu
     assert_eq!(bindings, want, "{label}: the module's bindings (index, name, read-only) against the contract's");
 }
 
-#[cfg(test)]
+#[cfg(all(test, feature = "gpu"))]
 mod tests {
     use super::*;
 
@@ -388,6 +406,31 @@ mod tests {
         }
     }
 
+    /// The tables write exactly what the kernels declared by hand before them (pinned in
+    /// tests/fixtures/kernel_declarations.txt, from kernels/*.wgsl at 0066e30): a binding moved,
+    /// an access or a type changed in a table is a difference here, where naga and the reflection
+    /// test, reading the module the table wrote, would agree with it.
+    #[test]
+    fn declarations_are_pinned() {
+        let pinned = include_str!("../../tests/fixtures/kernel_declarations.txt");
+        let mut sections = std::collections::BTreeMap::new();
+        let mut name = String::new();
+        for line in pinned.lines().filter(|l| !l.starts_with('#')) {
+            match line.strip_prefix("== ") {
+                Some(n) => name = n.to_string(),
+                None => sections.entry(name.clone()).or_insert_with(Vec::new).push(line.to_string()),
+            }
+        }
+        let strip = |text: String| -> Vec<String> { text.lines().map(|l| l.split(" //").next().unwrap().trim_end().to_string()).collect() };
+        for c in [&MAXPOOL, &CHANNELS, &FRAME, &HEAD, &GUARD] {
+            assert_eq!(strip(c.declarations(&[]).unwrap()), sections[c.name], "{}", c.name);
+        }
+        for (tag, flags) in [("1 0 1", ["1", "0", "1"]), ("0 1 0", ["0", "1", "0"])] {
+            let subs: Vec<(&str, String)> = ["DST_VEC4", "SKIP_VEC4", "SUM_VEC4"].into_iter().zip(flags.map(String::from)).collect();
+            assert_eq!(strip(CONV.declarations(&subs).unwrap()), sections[&format!("conv {tag}")], "conv {tag}");
+        }
+    }
+
     /// The declarations come from the table: a flag a vec4 binding needs, missing or not 0/1, is
     /// an error; so is a template without exactly one `{{DECLARATIONS}}`.
     #[test]
@@ -398,7 +441,10 @@ mod tests {
         assert!(HEAD.declarations(&[]).unwrap().contains("override INV_TEMPERATURE: f32 = 1.0;"));
         let flags = |d: &str| vec![("DST_VEC4", d.to_string()), ("SKIP_VEC4", "0".to_string()), ("SUM_VEC4", "1".to_string())];
         let conv = CONV.declarations(&flags("1")).unwrap();
-        assert!(conv.contains("var<storage, read_write> dst: array<vec4<{{DST_T}}>>;") && conv.contains("skip: array<{{SKIP_T}}>;"), "{conv}");
+        assert!(
+            conv.contains("var<storage, read_write> dst: array<vec4<{{DST_T}}>>;") && conv.contains("skip: array<{{SKIP_T}}>;"),
+            "{conv}"
+        );
         assert!(conv.contains("var<storage, {{SRC_ACCESS}}> src"), "{conv}");
         for bad in [flags("2"), flags("1")[1..].to_vec()] {
             let e = CONV.declarations(&bad).unwrap_err().to_string();

@@ -9,6 +9,8 @@
 //! cache) and the memory plan are built: what the configuration types and the command line name,
 //! so that a CPU-only build keeps the same API and refuses `--backend gpu` with a clear error.
 
+// The kernel contracts are in every build: the tuning cache's key hashes the conv declarations.
+mod contract;
 pub mod memory;
 pub mod select;
 mod sources;
@@ -22,7 +24,6 @@ macro_rules! with_gpu {
 with_gpu! {
     mod autotune;
     pub mod build;
-    mod contract;
     mod conv_build;
     mod device;
     mod engine;

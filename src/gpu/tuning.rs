@@ -123,12 +123,21 @@ struct Entry {
     seconds: f64,
 }
 
-/// Hash of the conv kernels' sources: a cache written for other sources is stale.
+/// Hash of the conv kernels' sources and of their declarations (written from the contract's
+/// table, for every choice of vec4 bindings): a cache written for other kernels is stale.
 pub fn kernels_hash() -> String {
     use sha2::Digest;
     let mut h = sha2::Sha256::new();
     for s in [kernels::CONV_COMMON, kernels::CONV, kernels::CONV_TILED, kernels::CONV_MATRIX] {
         h.update(s.as_bytes());
+    }
+    for flags in 0..8u8 {
+        let flag = |bit: u8| ((flags >> bit) & 1).to_string();
+        let subs = [("DST_VEC4", flag(0)), ("SKIP_VEC4", flag(1)), ("SUM_VEC4", flag(2))];
+        // The table gives every flag it reads: an error here is a defect of the table, and the
+        // hash then still changes with the message.
+        let text = super::contract::CONV.declarations(&subs).unwrap_or_else(|e| e.to_string());
+        h.update(text.as_bytes());
     }
     h.finalize().iter().take(8).map(|b| format!("{b:02x}")).collect()
 }

@@ -69,12 +69,13 @@ pub struct LandingReport {
     pub warnings: Vec<String>,
 }
 
-/// Frames refused as out of the domain, by the model whose guard refused them.
+/// Frames refused as out of the domain, by the model whose guard refused them (the first in the
+/// order HVO, depth, hazard when several did: they add up to `out_of_domain`).
 #[derive(Clone, Copy, Debug, Default, Serialize)]
 pub struct Refusals {
     /// By the HVO model's guard.
     pub hvo: usize,
-    /// By the depth model's (which may refuse frames the HVO model takes).
+    /// By the depth model's and not the HVO model's (it may refuse frames the HVO model takes).
     pub depth: usize,
     /// By the hazard model's.
     pub hazard: usize,

@@ -65,7 +65,8 @@ pub struct Step<'a> {
     /// else the first guarded model's, in the order HVO, depth, hazard (None when no model
     /// carries a calibrated guard).
     pub domain: Option<Domain>,
-    /// The model whose guard refused the frame (None when none did). Each guard knows only the
+    /// The model whose guard refused the frame, the first in the order HVO, depth, hazard when
+    /// several did (None when none did). Each guard knows only the
     /// world its model was trained on: the shipped depth model knows world v1 alone, so it
     /// refuses frames the HVO model takes.
     pub refused_by: Option<Role>,
@@ -300,7 +301,8 @@ impl Verdict {
         Verdict(e.domain().map(|d| (role, d[0])))
     }
 
-    /// The verdict that refuses, of two (the first when both or neither do).
+    /// The verdict that refuses, of two: the first guarded one, unless only the later one
+    /// refuses (so of two refusals the earlier model, in the order HVO, depth, hazard, is named).
     fn worse(self, b: Verdict) -> Verdict {
         match (self.0, b.0) {
             (Some((_, a)), Some((_, d))) if a.in_domain && !d.in_domain => b,
@@ -319,5 +321,38 @@ impl Pipeline {
     /// The maps of the last frame, as the lander took them.
     pub fn last_maps(&self) -> Maps<'_> {
         self.maps()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn domain(in_domain: bool) -> Domain {
+        Domain { score: 1.0, threshold: 2.0, in_domain, featureless: false, outlier: None, outlier_threshold: None }
+    }
+
+    /// Every pair of verdicts (in, out, no guard): a refusal wins over an acceptance and over no
+    /// guard, the earlier of two refusals is named, an acceptance is named by nobody.
+    #[test]
+    fn the_refusing_verdict_wins_and_names_its_model() {
+        let v = |r: Role, d: Option<bool>| Verdict(d.map(|i| (r, domain(i))));
+        let cases = [None, Some(true), Some(false)];
+        for a in cases {
+            for b in cases {
+                let (d, by) = v(Role::Hvo, a).worse(v(Role::Depth, b)).split();
+                let want = match (a, b) {
+                    (Some(false), _) => Some(Role::Hvo),
+                    (_, Some(false)) => Some(Role::Depth),
+                    _ => None,
+                };
+                assert_eq!(by, want, "{a:?} then {b:?}");
+                let in_domain = if a.is_none() && b.is_none() { None } else { Some(want.is_none()) };
+                assert_eq!(d.map(|d| d.in_domain), in_domain, "{a:?} then {b:?}");
+            }
+        }
+        // Three models: the hazard model's refusal after two acceptances.
+        let (_, by) = v(Role::Hvo, Some(true)).worse(v(Role::Depth, Some(true))).worse(v(Role::Hazard, Some(false))).split();
+        assert_eq!(by, Some(Role::Hazard));
     }
 }

@@ -110,9 +110,16 @@ def main():
     test = {os.path.basename(d.rstrip("/")): feats(frames_of(d)) for d in a.test}
     train_ood = {k: feats(v) for d in a.train_ood for k, v in frames_of(d).items()}
     ood = {k: feats(v) for d in a.ood for k, v in frames_of(d).items()}
-    real = {k: feats(v) for d in a.real_ood for k, v in frames_of(d).items()}
-    aerial = [feats(sorted(os.path.join(d, f) for f in os.listdir(d) if f.endswith(".png"))) for d in a.aerial]
-    aerial = np.concatenate(aerial) if aerial else None
+    real = {}
+    for d in a.real_ood:
+        for k, v in frames_of(d).items():
+            if k in real:
+                sys.exit(f"--real-ood: the kind {k} is in two folders")
+            real[k] = feats(v)
+    aerial_paths = [sorted(os.path.join(d, f) for f in os.listdir(d) if f.endswith(".png")) for d in a.aerial]
+    if any(not p for p in aerial_paths):
+        sys.exit("--aerial: a folder holds no .png frame")
+    aerial = np.concatenate([feats(p) for p in aerial_paths]) if aerial_paths else None
     g = fit_gaussian(inside)
     dist = lambda x: maha(x, g)
 

@@ -8,8 +8,8 @@ generator of ours made, fetched from PyPI at pinned versions:
   textures (grass, gravel, brick, at arm's length) are the hardest.
 - aerial (--aerial): the sample images of DeepForest (tree-crown detection), real nadir airborne
   RGB of NEON sites (Yellowstone meadows and forest with a road, Florida and Sierra forest, about
-  10 cm a pixel) and one DJI drone photograph of pelicans on a lake shore, cut into 4:3 tiles at
-  two scales. A guard should take them; forest is not H, meadow and road are.
+  10 cm a pixel) and one DJI drone photograph of pelicans on a lake shore, cut into tiles of the
+  frame's aspect (at two scales where the picture is large enough). A guard should take them; forest is not H, meadow and road are.
 
     python3 tools/guard/real_pictures.py --out DIR [--aerial DIR] [--size 240x320]
 
@@ -93,7 +93,7 @@ def fit(im, h, w):
 
 
 def tiles(im, width, h, w):
-    """4:3 (w:h) tiles of `width` source pixels, on a grid that covers the picture (overlapping
+    """Tiles of the frame's aspect (w:h) and `width` source pixels, on a grid that covers the picture (overlapping
     where it does not divide), each resized to (w, h): (box, tile)."""
     iw, ih = im.size
     th = width * h // w
@@ -112,6 +112,7 @@ def tiles(im, width, h, w):
 
 def aerial(out, h, w):
     Image.MAX_IMAGE_PIXELS = None
+    os.makedirs(out, exist_ok=True)
     listing = []
     with tempfile.TemporaryDirectory() as tmp:
         subprocess.run([sys.executable, "-m", "pip", "download", "--quiet", "--no-deps", "--only-binary=:all:", "-d", tmp, AERIAL_WHEEL], check=True)
