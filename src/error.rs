@@ -33,9 +33,21 @@ pub enum Error {
         /// What is wrong.
         message: String,
     },
-    /// A caller's buffer or option that does not fit the engine (wrong length, unsupported option).
+    /// A caller's buffer or option that does not fit the engine (unsupported option, bad value).
     #[error("invalid argument: {0}")]
     InvalidArgument(String),
+    /// A caller's buffer of the wrong length (input, output, class map, tensor, no-land mask).
+    #[error("invalid argument: {what} buffer: expected {expected} {unit}, found {found}")]
+    BufferLength {
+        /// Which buffer: `input`, `output`, `class map`, `tensor`, or the C argument's name.
+        what: String,
+        /// What it counts: `f32 elements` or `bytes`.
+        unit: &'static str,
+        /// The length the engine needs.
+        expected: usize,
+        /// The length given.
+        found: usize,
+    },
     /// No GPU adapter could be found or opened.
     #[error("no GPU device: {0}")]
     NoDevice(String),
@@ -241,7 +253,7 @@ impl Error {
     /// Whether a run that fails with it poisons its output: every failure but an argument the
     /// engine refused before touching anything.
     pub fn poisons(&self) -> bool {
-        !matches!(self, Error::InvalidArgument(_) | Error::Config(_))
+        !matches!(self, Error::InvalidArgument(_) | Error::BufferLength { .. } | Error::Config(_))
     }
 
     /// An I/O error on `path`.

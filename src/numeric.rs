@@ -94,11 +94,11 @@ pub const F16_MAX: f32 = 65504.0;
 
 /// `Ok` when a caller's buffer holds exactly `expected` elements (`unit` names them in the error,
 /// e.g. `f32 elements` or `bytes`).
-pub fn check_len(what: &str, unit: &str, found: usize, expected: usize) -> Result<()> {
+pub fn check_len(what: &str, unit: &'static str, found: usize, expected: usize) -> Result<()> {
     if found == expected {
         Ok(())
     } else {
-        Err(Error::InvalidArgument(format!("{what} buffer: expected {expected} {unit}, found {found}")))
+        Err(Error::BufferLength { what: what.into(), unit, expected, found })
     }
 }
 

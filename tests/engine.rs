@@ -5,7 +5,7 @@ mod common;
 
 use safeuav::compare::Agreement;
 use safeuav::model::{ColorOrder, DType, ModelMeta, Normalize, Task};
-use safeuav::{Arch, Backend, Engine, EngineConfig, Error, Model, Output, Precision};
+use safeuav::{Arch, Backend, ConfigError, Engine, EngineConfig, Error, Model, Output, Precision};
 
 fn require_gpu() -> bool {
     std::env::var("SAFEUAV_REQUIRE_GPU").as_deref() == Ok("1")
@@ -100,8 +100,10 @@ fn bad_buffers_options_and_adapters_are_errors() {
     let model = Model::seeded(ModelMeta::new(Arch::Small, Task::Depth, 3), 1, DType::F32).unwrap();
     let mut cpu = engine(&model, Backend::Cpu, 1, false).unwrap();
     let mut out = vec![0.0; 16 * 24];
-    let short = cpu.run(&[0.0; 10], &mut out).unwrap_err().to_string();
-    assert!(short.contains("expected 1152") && short.contains("found 10"), "{short}");
+    match cpu.run(&[0.0; 10], &mut out) {
+        Err(Error::BufferLength { what, unit: "f32 elements", expected: 1152, found: 10 }) if what == "input" => {}
+        other => panic!("expected the input's length refused, found {other:?}"),
+    }
     assert!(cpu.run_rgb8(&[0; 100], 72, &mut out).unwrap_err().to_string().contains("expected at least 1152 bytes"));
     assert!(cpu.run_rgb8(&[0; 2000], 10, &mut out).unwrap_err().to_string().contains("row stride"));
     // Strides whose span overflows (before: `row_stride * (h - 1)` wrapped and the slice index
@@ -112,12 +114,19 @@ fn bad_buffers_options_and_adapters_are_errors() {
     }
     // A class map is counted in bytes (before: "f32 elements").
     let mut classes = vec![0u8; 7];
-    let e = cpu.infer(safeuav::Input::Rgb8 { data: &[0; 1152], row_stride: 72 }, Output::Classes(&mut classes)).unwrap_err().to_string();
-    assert!(e.contains("class map buffer: expected 384 bytes, found 7"), "{e}");
+    match cpu.infer(safeuav::Input::Rgb8 { data: &[0; 1152], row_stride: 72 }, Output::Classes(&mut classes)) {
+        Err(e @ Error::BufferLength { unit: "bytes", expected: 384, found: 7, .. }) => {
+            assert_eq!(e.to_string(), "invalid argument: class map buffer: expected 384 bytes, found 7")
+        }
+        other => panic!("expected the class map's length refused, found {other:?}"),
+    }
     let config = EngineConfig { height: 16, width: 24, backend: Backend::Cpu, softmax: true, ..Default::default() };
     assert!(matches!(Engine::new(&model, &config), Err(Error::InvalidArgument(_))));
     let config = EngineConfig { height: 12, width: 24, backend: Backend::Cpu, ..Default::default() };
-    assert!(Engine::new(&model, &config).unwrap_err().to_string().contains("height must be a positive multiple of 8, found 12"));
+    assert!(
+        matches!(Engine::new(&model, &config), Err(Error::Config(ConfigError::SizeNotMultipleOf8 { dim: "height", found: 12 }))),
+        "a height of 12 is not refused as such"
+    );
 
     let config =
         EngineConfig { height: 16, width: 24, backend: Backend::Gpu, adapter: Some("no-such-adapter-xyz".into()), ..Default::default() };

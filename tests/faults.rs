@@ -154,6 +154,10 @@ fn argument_errors_touch_nothing() {
     let model = Model::seeded(ModelMeta::new(Arch::Small, Task::Hvo, 3), 2, DType::F32).unwrap();
     let mut e = engine(&model, Backend::Cpu, Precision::F32).unwrap();
     let mut out = vec![7.0f32; 5];
-    assert!(matches!(e.run(&[0.0; 3], &mut out), Err(Error::InvalidArgument(_))));
+    match e.run(&[0.0; 3], &mut out) {
+        // The output is checked first: 16 x 24 x 3 classes' values, 5 given.
+        Err(Error::BufferLength { what, unit: "f32 elements", expected: 1152, found: 5 }) if what == "output" => {}
+        other => panic!("expected the output's length refused, found {other:?}"),
+    }
     assert_eq!(out, [7.0; 5]);
 }

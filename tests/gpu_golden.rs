@@ -73,10 +73,12 @@ fn whole_nets_f16_stay_close() {
 
 /// The batch-2 cases of both nets (every kernel, both input widths, both heads, batch offsets),
 /// one Large per head (a Large engine per kernel shape costs seconds on lavapipe), each with its
-/// model, a CPU config and the CPU reference's output.
-fn batch2_cases() -> Vec<(common::NetCase, safeuav::Model, EngineConfig, Vec<f32>)> {
+/// model, a CPU config and the CPU reference's output; `large` picks one net (`None`: both).
+fn batch2_cases(large: Option<bool>) -> Vec<(common::NetCase, safeuav::Model, EngineConfig, Vec<f32>)> {
     let cases = net_cases().into_iter().filter(|c| {
-        c.batch == 2 && (c.name.starts_with("small") || c.name == "large_cin3_cout3_24x32_b2" || c.name == "large_cin4_cout1_24x32_b2")
+        c.batch == 2
+            && (c.name.starts_with("small") || c.name == "large_cin3_cout3_24x32_b2" || c.name == "large_cin4_cout1_24x32_b2")
+            && large.is_none_or(|l| c.name.starts_with("large") == l)
     });
     cases
         .map(|case| {
@@ -91,14 +93,14 @@ fn batch2_cases() -> Vec<(common::NetCase, safeuav::Model, EngineConfig, Vec<f32
 }
 
 /// Every workgroup block the tuner can choose runs the nets as the CPU reference does, in f32 and
-/// (the default blocks, single and double-buffered) f16: the kernel real GPUs default to, which lavapipe never picks itself.
-#[test]
-fn every_tiled_block_matches_the_cpu_reference() {
+/// (the default blocks, single and double-buffered) f16: the kernel real GPUs default to, which
+/// lavapipe never picks itself. One test per net, so that the test threads share the work.
+fn every_tiled_block_matches_the_cpu_reference(large: bool) {
     use safeuav::gpu::{select::BLOCKS, Block};
-    for (case, model, config, reference) in batch2_cases() {
+    for (case, model, config, reference) in batch2_cases(Some(large)) {
         // Large (an engine build of many pipelines per block on lavapipe) runs the default blocks.
         let defaults = [Block::WIDE, Block::NARROW];
-        let blocks = if case.name.starts_with("large") { &defaults[..] } else { &BLOCKS[..] };
+        let blocks = if large { &defaults[..] } else { &BLOCKS[..] };
         for &block in blocks {
             // The defaults, in one buffer and two, at both precisions.
             let default = [Block::WIDE, Block::NARROW].contains(&Block { double: false, ..block });
@@ -120,10 +122,20 @@ fn every_tiled_block_matches_the_cpu_reference() {
     }
 }
 
-/// Every tile shape the engine can be given runs the nets as the CPU reference does, the real-GPU
-/// default (`Tiles::HARDWARE`, which lavapipe would not pick) included, in f32 and f16.
 #[test]
-fn every_tile_shape_matches_the_cpu_reference() {
+fn every_tiled_block_runs_small_as_the_cpu_reference_does() {
+    every_tiled_block_matches_the_cpu_reference(false);
+}
+
+#[test]
+fn every_tiled_block_runs_large_as_the_cpu_reference_does() {
+    every_tiled_block_matches_the_cpu_reference(true);
+}
+
+/// Every tile shape the engine can be given runs the nets as the CPU reference does, the real-GPU
+/// default (`Tiles::HARDWARE`, which lavapipe would not pick) included, in f32 and f16. One test per
+/// net, as above.
+fn every_tile_shape_matches_the_cpu_reference(large: bool) {
     use safeuav::gpu::Tiles;
     let shapes = [
         Tiles::HARDWARE,
@@ -132,7 +144,7 @@ fn every_tile_shape_matches_the_cpu_reference() {
         Tiles { px: 16, cov: 4, window_px: 16, narrow_cov: 4 },
         Tiles { px: 3, cov: 3, window_px: 5, narrow_cov: 1 },
     ];
-    for (case, model, config, reference) in batch2_cases() {
+    for (case, model, config, reference) in batch2_cases(Some(large)) {
         for (i, tiles) in shapes.iter().enumerate() {
             let precisions: &[Precision] = if i == 0 { &[Precision::F32, Precision::F16] } else { &[Precision::F32] };
             for &precision in precisions {
@@ -156,6 +168,22 @@ fn every_tile_shape_matches_the_cpu_reference() {
             }
         }
     }
+}
+
+#[test]
+fn every_tile_shape_runs_small_as_the_cpu_reference_does() {
+    every_tile_shape_matches_the_cpu_reference(false);
+}
+
+#[test]
+fn every_tile_shape_runs_large_as_the_cpu_reference_does() {
+    every_tile_shape_matches_the_cpu_reference(true);
+}
+
+/// A tile shape the engine cannot run is refused when the engine is built.
+#[test]
+fn a_zero_pixel_tile_is_refused() {
+    use safeuav::gpu::Tiles;
     let bad = EngineConfig { backend: Backend::Gpu, tiles: Some(Tiles { px: 0, ..Tiles::HARDWARE }), ..Default::default() };
     let model = net_cases()[0].model();
     match Engine::new(&model, &bad) {
@@ -172,7 +200,7 @@ fn every_tile_shape_matches_the_cpu_reference() {
 #[test]
 fn the_matrix_kernel_runs_both_nets_as_pytorch_does_at_f16() {
     use safeuav::gpu::{select, Matrix};
-    let cases = batch2_cases();
+    let cases = batch2_cases(None);
     assert!(cases.iter().any(|c| c.0.name.starts_with("large")) && cases.iter().any(|c| c.0.name.starts_with("small")));
     for (case, model, config, _) in cases {
         let probe = EngineConfig { backend: Backend::Gpu, precision: Precision::F16, ..config.clone() };

@@ -113,7 +113,9 @@ fn set_error(msg: &str) {
 
 fn status_of(e: &Error) -> suav_status {
     match e {
-        Error::Config(_) | Error::InvalidArgument(_) | Error::Image { .. } => suav_status::SUAV_ERR_INVALID_ARGUMENT,
+        Error::Config(_) | Error::InvalidArgument(_) | Error::BufferLength { .. } | Error::Image { .. } => {
+            suav_status::SUAV_ERR_INVALID_ARGUMENT
+        }
         Error::Io { .. } => suav_status::SUAV_ERR_IO,
         Error::Model { .. } => suav_status::SUAV_ERR_MODEL,
         Error::NoDevice(_) => suav_status::SUAV_ERR_NO_DEVICE,
@@ -297,7 +299,13 @@ pub(crate) fn rgb_frames<'a>(e: &Engine, rgb: *const u8, row_stride: usize) -> R
 ///
 /// # Safety
 /// `ptr` holds `len` writable elements (the caller's contract).
-pub(crate) unsafe fn caller_slice<'a, T>(ptr: *mut T, len: usize, expected: usize, what: &str, unit: &str) -> Result<&'a mut [T], Error> {
+pub(crate) unsafe fn caller_slice<'a, T>(
+    ptr: *mut T,
+    len: usize,
+    expected: usize,
+    what: &str,
+    unit: &'static str,
+) -> Result<&'a mut [T], Error> {
     if ptr.is_null() {
         return Err(null(what));
     }
