@@ -81,6 +81,17 @@ pub struct Refusals {
     pub hazard: usize,
 }
 
+impl Refusals {
+    /// Counts one frame refused by `role`'s guard.
+    pub fn add(&mut self, role: super::Role) {
+        match role {
+            super::Role::Hvo => self.hvo += 1,
+            super::Role::Depth => self.depth += 1,
+            super::Role::Hazard => self.hazard += 1,
+        }
+    }
+}
+
 /// One frame of [`LandingReport`].
 #[derive(Clone, Debug, Serialize)]
 pub struct FrameResult {
@@ -247,11 +258,8 @@ pub fn evaluate(
         let step = pipeline.extract(&rgb, &camera)?;
         times.push(step.extract_ms);
         r.out_of_domain += usize::from(step.sites.status == super::FrameStatus::OutOfDomain);
-        match step.refused_by {
-            Some(super::Role::Hvo) => r.refused_by.hvo += 1,
-            Some(super::Role::Depth) => r.refused_by.depth += 1,
-            Some(super::Role::Hazard) => r.refused_by.hazard += 1,
-            None => {}
+        if let Some(role) = step.refused_by {
+            r.refused_by.add(role);
         }
         let checked: Vec<SiteCheck> = step.sites.sites.iter().map(|s| check(s, &hvo, &depth, &k, (h, w), params.radius_m)).collect();
         let reaches = match (&forbidden, step.sites.sites.first()) {

@@ -204,7 +204,12 @@ impl Pipeline {
 
     /// The last frame's P(no-land) (with a hazard model or a mask).
     pub fn no_land(&self) -> Option<&[f32]> {
-        (self.hazard.is_some() || self.mask.is_some()).then_some(&self.no_land[..])
+        self.has_no_land().then_some(&self.no_land[..])
+    }
+
+    /// Whether a no-land map is made (a hazard model, a mask or both).
+    fn has_no_land(&self) -> bool {
+        self.hazard.is_some() || self.mask.is_some()
     }
 
     /// The tracker (counts, fused map).
@@ -252,8 +257,12 @@ impl Pipeline {
         Ok(domain)
     }
 
-    fn maps(&self) -> Maps<'_> {
-        Maps { probs: &self.probs, depth: self.depth_m(), no_land: self.no_land() }
+    /// The last frame's maps beside the lander and the tracker, borrowed apart (so that these can
+    /// take the maps mutably borrowed themselves).
+    fn parts(&mut self) -> (Maps<'_>, &mut Lander, &mut LandingTracker) {
+        let (depth, no_land) = (self.depth.is_some(), self.has_no_land());
+        let maps = Maps { probs: &self.probs, depth: depth.then_some(&self.depth_m[..]), no_land: no_land.then_some(&self.no_land[..]) };
+        (maps, &mut self.lander, &mut self.tracker)
     }
 
     /// One frame of a sequence: the nets, then the tracker (or, out of the domain, no site and
@@ -263,12 +272,8 @@ impl Pipeline {
         let (domain, refused_by) = self.infer(rgb)?.split();
         let infer_ms = start.elapsed().as_secs_f64() * 1e3;
         let start = std::time::Instant::now();
-        let maps = Maps {
-            probs: &self.probs,
-            depth: self.depth.as_ref().map(|_| &self.depth_m[..]),
-            no_land: (self.hazard.is_some() || self.mask.is_some()).then_some(&self.no_land[..]),
-        };
-        let sites = self.tracker.step(domain, &maps, camera, motion, Some(rgb))?;
+        let (maps, _, tracker) = self.parts();
+        let sites = tracker.step(domain, &maps, camera, motion, Some(rgb))?;
         Ok(Step { sites, domain, refused_by, infer_ms, extract_ms: start.elapsed().as_secs_f64() * 1e3 })
     }
 
@@ -278,16 +283,8 @@ impl Pipeline {
         let (domain, refused_by) = self.infer(rgb)?.split();
         let infer_ms = start.elapsed().as_secs_f64() * 1e3;
         let start = std::time::Instant::now();
-        let sites = if domain.is_some_and(|d| !d.in_domain) {
-            self.lander.out_of_domain()
-        } else {
-            let maps = Maps {
-                probs: &self.probs,
-                depth: self.depth.as_ref().map(|_| &self.depth_m[..]),
-                no_land: (self.hazard.is_some() || self.mask.is_some()).then_some(&self.no_land[..]),
-            };
-            self.lander.extract_with(&maps, camera)?
-        };
+        let (maps, lander, _) = self.parts();
+        let sites = if domain.is_some_and(|d| !d.in_domain) { lander.out_of_domain() } else { lander.extract_with(&maps, camera)? };
         Ok(Step { sites, domain, refused_by, infer_ms, extract_ms: start.elapsed().as_secs_f64() * 1e3 })
     }
 }
@@ -320,7 +317,7 @@ impl Verdict {
 impl Pipeline {
     /// The maps of the last frame, as the lander took them.
     pub fn last_maps(&self) -> Maps<'_> {
-        self.maps()
+        Maps { probs: &self.probs, depth: self.depth_m(), no_land: self.no_land() }
     }
 }
 
