@@ -3,6 +3,8 @@
 //! The binding limit the engine assumes is lowered here so that small shapes split on lavapipe;
 //! a real split of Large at batch 8 (a 157 MB first activation against lavapipe's 128 MiB) is in
 //! the notes of issue 13.
+// The GPU engine alone: nothing to run in a build without the `gpu` feature.
+#![cfg(feature = "gpu")]
 
 use safeuav::compare::Agreement;
 use safeuav::frame::Output;

@@ -1,5 +1,7 @@
 //! A lost GPU device (here: destroyed under the engine) is an error value on every later run, never
 //! a panic or a hang; the output is poisoned, and a new engine can be built afterwards.
+// The GPU engine alone: nothing to run in a build without the `gpu` feature.
+#![cfg(feature = "gpu")]
 
 mod common;
 

@@ -131,7 +131,7 @@ fn bad_buffers_options_and_adapters_are_errors() {
     let config =
         EngineConfig { height: 16, width: 24, backend: Backend::Gpu, adapter: Some("no-such-adapter-xyz".into()), ..Default::default() };
     match Engine::new(&model, &config) {
-        Err(Error::NoDevice(msg)) => assert!(msg.contains("no-such-adapter-xyz") || msg.contains("no adapter"), "{msg}"),
+        Err(Error::NoDevice(msg)) => assert!(names_the_adapter_or_the_build(&msg), "{msg}"),
         Err(e) => panic!("{e}"),
         Ok(_) => panic!("a missing adapter was found"),
     }
@@ -140,9 +140,19 @@ fn bad_buffers_options_and_adapters_are_errors() {
     let config =
         EngineConfig { adapter: Some("no-such-adapter-xyz".into()), backend: Backend::Auto, height: 16, width: 24, ..Default::default() };
     match Engine::new(&model, &config) {
-        Err(Error::NoDevice(msg)) => assert!(msg.contains("no-such-adapter-xyz"), "{msg}"),
+        Err(Error::NoDevice(msg)) => assert!(names_the_adapter_or_the_build(&msg), "{msg}"),
         Err(e) => panic!("{e}"),
         Ok(e) => panic!("auto with a missing adapter ran on {}", e.device()),
+    }
+}
+
+/// Why an engine on a missing adapter could not be had: the adapter it looked for, or (a build
+/// without the `gpu` feature) that there is no GPU engine at all.
+fn names_the_adapter_or_the_build(msg: &str) -> bool {
+    if cfg!(feature = "gpu") {
+        msg.contains("no-such-adapter-xyz") || msg.contains("no adapter")
+    } else {
+        msg.contains("without the `gpu` feature")
     }
 }
 
@@ -169,6 +179,7 @@ fn gray_models_take_rgb8_frames_alike_on_both_backends() {
 /// `auto` takes a hardware GPU, and never a software rasteriser (lavapipe here) over the fast CPU
 /// engine, which runs the same cores natively; it says why it chose the CPU. An adapter asked for
 /// by name is still used, software or not.
+#[cfg(feature = "gpu")]
 #[test]
 fn auto_never_prefers_a_software_adapter_to_the_cpu_engine() {
     let model = Model::seeded(ModelMeta::new(Arch::Small, Task::Hvo, 3), 2, DType::F32).unwrap();

@@ -376,7 +376,9 @@ fn minor_findings() {
         s(&frame("village.png")),
     ]);
     no_panic(&o);
-    assert!(!o.status.success() && err(&o).contains("no adapter matches 'nonsense'"), "{}", err(&o));
+    // A build without the gpu feature has no adapters to match.
+    let why = if cfg!(feature = "gpu") { "no adapter matches 'nonsense'" } else { "without the `gpu` feature" };
+    assert!(!o.status.success() && err(&o).contains(why), "{}", err(&o));
     // --depth-scale on an HVO model is refused (before: ignored), negative or not.
     for scale in ["--depth-scale=-5", "--depth-scale=2"] {
         let o = run(&["convert", s(&model), scale, "-o", s(&d.join("ds.safetensors"))]);

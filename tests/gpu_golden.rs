@@ -1,6 +1,8 @@
 //! The wgpu engine against the CPU reference and the PyTorch fixtures, on whatever adapter wgpu
 //! finds (lavapipe in CI). Without an adapter the tests skip with a reason, unless
 //! SAFEUAV_REQUIRE_GPU=1, where they fail.
+// The GPU engine alone: nothing to run in a build without the `gpu` feature.
+#![cfg(feature = "gpu")]
 
 mod common;
 

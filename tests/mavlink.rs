@@ -3,19 +3,25 @@
 //! install pymavlink`; CI makes it), a Rust peer on 127.0.0.1 for the library's link, addresses
 //! that cannot be used, and the C entry point's misuse.
 
+#[cfg(feature = "mavlink")]
 use std::path::PathBuf;
+#[cfg(feature = "mavlink")]
 use std::process::{Command, Output};
 
 mod common;
 
+// `land --mavlink` needs the mavlink feature (a default one).
+#[cfg(feature = "mavlink")]
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
+#[cfg(feature = "mavlink")]
 fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
+#[cfg(feature = "mavlink")]
 fn scratch(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("safeuav-mavlink-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
@@ -23,6 +29,7 @@ fn scratch(name: &str) -> PathBuf {
     dir
 }
 
+#[cfg(feature = "mavlink")]
 /// `land` on one example frame with its intrinsics, and `extra` arguments.
 fn land(extra: &[&str]) -> Output {
     let r = root();
@@ -40,6 +47,7 @@ fn land(extra: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_safeuav")).args(&args).output().expect("run safeuav")
 }
 
+#[cfg(feature = "mavlink")]
 /// The venv's python with pymavlink, or None (and why) where there is none.
 fn peer_python() -> Result<PathBuf, String> {
     let py = root().join("target/pyv/bin/python");
@@ -54,6 +62,7 @@ fn peer_python() -> Result<PathBuf, String> {
     }
 }
 
+#[cfg(feature = "mavlink")]
 fn run_peer(autopilot: &str, transport: &str) {
     let py = match peer_python() {
         Ok(p) => p,
@@ -80,16 +89,19 @@ fn run_peer(autopilot: &str, transport: &str) {
     let _ = std::fs::remove_dir_all(work);
 }
 
+#[cfg(feature = "mavlink")]
 #[test]
 fn px4_over_udp_against_the_pymavlink_peer() {
     run_peer("px4", "udpout");
 }
 
+#[cfg(feature = "mavlink")]
 #[test]
 fn ardupilot_over_tcp_against_the_pymavlink_peer() {
     run_peer("ardupilot", "tcpout");
 }
 
+#[cfg(feature = "mavlink")]
 #[test]
 fn addresses_that_cannot_be_used_are_errors_naming_them() {
     let cases: [(&[&str], &str); 7] = [
@@ -118,6 +130,7 @@ fn addresses_that_cannot_be_used_are_errors_naming_them() {
     assert!(!o.status.success() && stderr(&o).contains("--mavlink needs --camera"), "{}", stderr(&o));
 }
 
+#[cfg(feature = "mavlink")]
 /// UDP to a port nobody listens on: land runs (a UDP peer may come up later), sends no target,
 /// and says why per frame and in its summary.
 #[test]

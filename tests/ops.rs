@@ -5,11 +5,15 @@ mod common;
 use common::op_cases;
 use safeuav::compare::Agreement;
 use safeuav::fast::{FastEngine, Isa, Winograd};
+#[cfg(feature = "gpu")]
 use safeuav::gpu::{GpuEngine, KernelConfig};
 use safeuav::host::HostNet;
+#[cfg(feature = "gpu")]
 use safeuav::model::{ModelMeta, Task};
 use safeuav::reference::CpuEngine;
-use safeuav::{Arch, Error, Precision};
+use safeuav::Error;
+#[cfg(feature = "gpu")]
+use safeuav::{Arch, Precision};
 
 #[test]
 fn every_op_on_the_cpu_matches_pytorch() {
@@ -58,11 +62,13 @@ fn every_op_on_the_fast_cpu_engine_matches_pytorch_and_the_reference() {
     }
 }
 
+#[cfg(feature = "gpu")]
 #[test]
 fn every_op_on_the_gpu_matches_pytorch_and_the_cpu() {
     every_op_matches(&KernelConfig::default());
 }
 
+#[cfg(feature = "gpu")]
 /// The same single-op cases (odd widths, 1xN maps, dilation past the map, both transposed convs,
 /// stride 2, channel tails) on the workgroup-tiled kernel at every block the tuner can choose.
 #[test]
@@ -72,6 +78,7 @@ fn every_op_on_every_tiled_block_matches_pytorch_and_the_cpu() {
     }
 }
 
+#[cfg(feature = "gpu")]
 fn every_op_matches(kernels: &KernelConfig) {
     for case in op_cases() {
         let Some(mut gpu) = gpu_engine(&case, Precision::F32, kernels) else {
@@ -94,6 +101,7 @@ fn every_op_matches(kernels: &KernelConfig) {
     }
 }
 
+#[cfg(feature = "gpu")]
 fn gpu_engine(case: &common::OpCase, precision: Precision, kernels: &KernelConfig) -> Option<GpuEngine> {
     let meta = ModelMeta::new(Arch::Small, Task::Hvo, 3);
     match GpuEngine::with_weights(case.plan.clone(), case.weights.clone(), &meta, precision, (None, kernels), false) {
@@ -106,6 +114,7 @@ fn gpu_engine(case: &common::OpCase, precision: Precision, kernels: &KernelConfi
     }
 }
 
+#[cfg(feature = "gpu")]
 /// The f16 kernels on one-op plans, whose input and output tensors stay f32: the weights must be
 /// read as the f16 they were uploaded as (a plan without any f16 activation once read them as f32).
 /// Same tolerance as the whole nets at f16 (tests/gpu_golden.rs). The adapter's default kernels and
@@ -130,6 +139,7 @@ fn every_op_on_the_gpu_at_f16_stays_close_to_pytorch() {
     }
 }
 
+#[cfg(feature = "gpu")]
 /// The same single-op cases at f16 on the cooperative-matrix kernel, every shape the tuner times,
 /// where the adapter has matrix units (lavapipe of Mesa 26, tools/lavapipe-next/; a real GPU): the
 /// odd shapes, dilations, transposed convs and channel tails the nets never reach with whole

@@ -1,5 +1,7 @@
 //! Per-adapter tuning: timing every candidate kernel per layer shape, the cache it writes, and a
 //! cache that is corrupt, stale, unwritable or read-only never failing a build (on lavapipe in CI).
+// The GPU engine alone: nothing to run in a build without the `gpu` feature.
+#![cfg(feature = "gpu")]
 
 mod common;
 

@@ -41,6 +41,7 @@ pub fn engine_or_skip(model: &Model, config: &EngineConfig) -> Option<Engine> {
 
 /// The adapter's cooperative-matrix units, or `None` (the test is skipped, saying why) where it has
 /// none; tools/lavapipe-next/run.sh sets `SAFEUAV_REQUIRE_MATRIX=1`, where that fails the test.
+#[cfg(feature = "gpu")]
 pub fn matrix_unit_or_skip(gpu: &safeuav::gpu::Gpu) -> Option<safeuav::gpu::MatrixUnit> {
     if gpu.matrix.is_none() {
         assert!(std::env::var("SAFEUAV_REQUIRE_MATRIX").as_deref() != Ok("1"), "{}: no cooperative matrices", gpu.info.name);
