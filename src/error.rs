@@ -36,10 +36,11 @@ pub enum Error {
     /// A caller's buffer or option that does not fit the engine (unsupported option, bad value).
     #[error("invalid argument: {0}")]
     InvalidArgument(String),
-    /// A caller's buffer of the wrong length (input, output, class map, tensor, no-land mask).
+    /// A caller's buffer of the wrong length (an engine's input, output, class map or tensor; a C
+    /// caller's array).
     #[error("invalid argument: {what} buffer: expected {expected} {unit}, found {found}")]
     BufferLength {
-        /// Which buffer: `input`, `output`, `class map`, `tensor`, or the C argument's name.
+        /// Which buffer: `input`, `rgb8 input`, `output`, `class map`, `tensor`, or the C argument's name.
         what: String,
         /// What it counts: `f32 elements` or `bytes`.
         unit: &'static str,

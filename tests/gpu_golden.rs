@@ -99,7 +99,9 @@ fn batch2_cases(large: Option<bool>) -> Vec<(common::NetCase, safeuav::Model, En
 /// lavapipe never picks itself. One test per net, so that the test threads share the work.
 fn every_tiled_block_matches_the_cpu_reference(large: bool) {
     use safeuav::gpu::{select::BLOCKS, Block};
-    for (case, model, config, reference) in batch2_cases(Some(large)) {
+    let cases = batch2_cases(Some(large));
+    assert!(!cases.is_empty(), "no batch-2 case of that net in the fixtures");
+    for (case, model, config, reference) in cases {
         // Large (an engine build of many pipelines per block on lavapipe) runs the default blocks.
         let defaults = [Block::WIDE, Block::NARROW];
         let blocks = if large { &defaults[..] } else { &BLOCKS[..] };
@@ -146,7 +148,9 @@ fn every_tile_shape_matches_the_cpu_reference(large: bool) {
         Tiles { px: 16, cov: 4, window_px: 16, narrow_cov: 4 },
         Tiles { px: 3, cov: 3, window_px: 5, narrow_cov: 1 },
     ];
-    for (case, model, config, reference) in batch2_cases(Some(large)) {
+    let cases = batch2_cases(Some(large));
+    assert!(!cases.is_empty(), "no batch-2 case of that net in the fixtures");
+    for (case, model, config, reference) in cases {
         for (i, tiles) in shapes.iter().enumerate() {
             let precisions: &[Precision] = if i == 0 { &[Precision::F32, Precision::F16] } else { &[Precision::F32] };
             for &precision in precisions {
