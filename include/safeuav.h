@@ -117,8 +117,8 @@ suav_status suav_engine_run_f32(suav_engine *e, const float *nhwc, size_t in_len
 
 /* The out-of-domain guard's verdict on image `image` of the last run: score (a Mahalanobis distance
  * of pooled activations), the threshold, and in_domain 1 / 0 (0 also for a featureless frame: its grey
- * level varies by less than 1 of 255, and for one the guard's outlier head refuses, whatever the
- * score). SUAV_ERR_INVALID_ARGUMENT when the
+ * level varies by less than 1 of 255; for a colour model's frame without colour: mean chroma below 1
+ * of 255; and for one the guard's outlier head refuses, whatever the score). SUAV_ERR_INVALID_ARGUMENT when the
  * model has no calibrated guard (`safeuav calibrate`), the last run failed, or image is beyond the batch. */
 suav_status suav_engine_domain(suav_engine *e, uint32_t image, float *score, float *threshold, int32_t *in_domain);
 

@@ -178,6 +178,10 @@ pub struct Domain {
     /// The frame's grey levels vary by less than [`MIN_CONTRAST`]: a lens cap, a dead sensor, a
     /// flat card, fog or glare that hides the scene. Nothing in it can be judged, whatever the score.
     pub featureless: bool,
+    /// A colour model's frame has no colour (mean chroma below [`MIN_CHROMA`]): a monochrome or
+    /// thermal camera, a greyscale picture. The model learnt from colour frames alone (its
+    /// augmentation desaturates by 40 % at most), so it cannot judge one, whatever the score.
+    pub colourless: bool,
     /// The outlier head's logit (above `outlier_threshold`: refused), when the guard has a head.
     pub outlier: Option<f32>,
     /// The head's threshold.
@@ -188,7 +192,7 @@ impl Domain {
     /// One number to rank frames by, at most 1 for an in-domain frame: the larger of the distance
     /// over its threshold and `exp(logit - head threshold)`; infinite when featureless or not finite.
     pub fn ratio(&self) -> f32 {
-        if self.featureless {
+        if self.featureless || self.colourless {
             return f32::INFINITY;
         }
         let head = match (self.outlier, self.outlier_threshold) {
@@ -209,6 +213,37 @@ impl Domain {
 /// test splits (1,000) is below 3.1; a flat grey card, a black or white frame are at 0, and the
 /// Mahalanobis score alone let a grey card through (21.5 against 21.97; `docs/BENCHMARKS.md`).
 pub const MIN_CONTRAST: f32 = 1.0;
+
+/// Least mean chroma (0-255: per pixel the largest of R, G, B less the smallest, averaged over the
+/// frame) of a frame a colour model judges. Measured (`docs/GUARD.md`): the least of world v1 and
+/// v2's validation and test splits (1,600 frames) is 4.7, of 700 training frames 3.4, of 62 real
+/// aerial tiles 13.8; a greyscale picture is 0 (10 of the 28 real non-aerial pictures, which the
+/// distance and the head took).
+pub const MIN_CHROMA: f32 = 1.0;
+
+/// The mean chroma of one RGB8 frame (see [`MIN_CHROMA`]), 0-255.
+pub fn chroma_rgb8(rgb: &[u8], height: usize, width: usize, row_stride: usize) -> f32 {
+    let mut sum = 0u64;
+    for y in 0..height {
+        for px in rgb[y * row_stride..][..width * 3].chunks_exact(3) {
+            sum += (px[0].max(px[1]).max(px[2]) - px[0].min(px[1]).min(px[2])) as u64;
+        }
+    }
+    (sum as f64 / (height * width).max(1) as f64) as f32
+}
+
+/// The same for one normalised f32 image `[H, W, channels]` whose first three channels are the
+/// frame's colours in \[0, 1\], 0-255 (NaN stays NaN: not colourless by this test).
+pub fn chroma_f32(x: &[f32], channels: usize) -> f32 {
+    let (mut sum, mut n) = (0f64, 0usize);
+    for px in x.chunks_exact(channels.max(3)) {
+        let (hi, lo) = (px[0].max(px[1]).max(px[2]), px[0].min(px[1]).min(px[2]));
+        // f32::max ignores NaN: a NaN channel makes the whole sum NaN instead.
+        sum += if px[..3].iter().any(|c| c.is_nan()) { f64::NAN } else { (hi - lo) as f64 * 255.0 };
+        n += 1;
+    }
+    (sum / n.max(1) as f64) as f32
+}
 
 /// The standard deviation of one RGB8 frame's grey level (mean of R, G, B), 0-255.
 pub fn contrast_rgb8(rgb: &[u8], height: usize, width: usize, row_stride: usize) -> f32 {
@@ -407,16 +442,19 @@ impl Guard {
             threshold: self.threshold,
             in_domain: score.is_finite() && score <= self.threshold && head_ok,
             featureless: false,
+            colourless: false,
             outlier,
             outlier_threshold: self.outlier.as_ref().map(|o| o.threshold),
         }
     }
 
-    /// The verdict on one image's features and its contrast ([`contrast_rgb8`]).
-    pub fn judge_frame(&self, features: &[f32], contrast: f32) -> Domain {
+    /// The verdict on one image's features, its contrast ([`contrast_rgb8`]) and, for a colour
+    /// model, its chroma ([`chroma_rgb8`]; None for a grey model).
+    pub fn judge_frame(&self, features: &[f32], contrast: f32, chroma: Option<f32>) -> Domain {
         let mut d = self.judge(features);
         d.featureless = contrast < MIN_CONTRAST;
-        d.in_domain &= !d.featureless;
+        d.colourless = chroma.is_some_and(|c| c < MIN_CHROMA);
+        d.in_domain &= !d.featureless && !d.colourless;
         d
     }
 

@@ -258,6 +258,55 @@ fn the_shipped_hvo_model_refuses_a_flat_grey_card() {
     assert!(!e.domain().unwrap()[0].featureless, "{:?}", safeuav::guard::contrast_rgb8(&faint, h, w, w * 3));
 }
 
+/// A colour model refuses a frame without colour (a monochrome camera, a greyscale picture: 10 of
+/// the 28 real non-aerial pictures the distance and the head took), whether it comes as RGB8 or
+/// as normalised f32, and judges the same scene in colour by its score; a frame with a little
+/// colour is not colourless. Every shipped model has the test: all three are colour models.
+#[test]
+fn the_shipped_models_refuse_a_frame_without_colour() {
+    use safeuav::synth::{frame_seed, Generator, Split};
+    let (h, w) = (240, 320);
+    for name in ["small-hvo", "small-hazard", "small-depth"] {
+        let model = Model::load(root().join(format!("weights/{name}.safetensors"))).unwrap();
+        let mut e = Engine::new(&model, &EngineConfig { height: h, width: w, backend: Backend::Cpu, ..Default::default() }).unwrap();
+        let mut out = vec![0.0; h * w * model.meta.out_channels];
+        for (generator, i) in [(Generator::V1, 0), (Generator::V2, 1), (Generator::V2, 2)] {
+            let rgb = generator.render(frame_seed(91, Split::Test, i), (h, w)).rgb;
+            e.run_rgb8(&rgb, w * 3, &mut out).unwrap();
+            let colour = e.domain().unwrap()[0];
+            assert!(!colour.colourless, "{name}: a synth frame in colour read as colourless: {colour:?}");
+            let grey: Vec<u8> = rgb.chunks_exact(3).flat_map(|p| [((p[0] as u32 + p[1] as u32 + p[2] as u32) / 3) as u8; 3]).collect();
+            e.run_rgb8(&grey, w * 3, &mut out).unwrap();
+            let d = e.domain().unwrap()[0];
+            assert!(!d.in_domain && d.colourless && !d.featureless && d.ratio().is_infinite(), "{name}: grey frame: {d:?}");
+            let x: Vec<f32> = grey.iter().map(|&v| v as f32 / 255.0).collect();
+            e.infer(Input::F32(&x), Output::F32(&mut out)).unwrap();
+            assert!(e.domain().unwrap()[0].colourless, "{name}: grey f32 frame: {:?}", e.domain().unwrap()[0]);
+            // A tint of 2 levels in a pixel of two keeps it a colour frame (mean chroma 1).
+            let tinted: Vec<u8> =
+                grey.chunks_exact(3).enumerate().flat_map(|(k, p)| [p[0], p[1], p[2].saturating_add(2 * (k % 2) as u8)]).collect();
+            e.run_rgb8(&tinted, w * 3, &mut out).unwrap();
+            assert!(!e.domain().unwrap()[0].colourless, "{name}: tinted frame: {:?}", e.domain().unwrap()[0]);
+        }
+    }
+}
+
+/// The chroma measure: per pixel the largest channel less the smallest, averaged; the row
+/// stride's padding is not read; f32 input in [0, 1] reads the same, a NaN stays NaN.
+#[test]
+fn chroma_is_the_mean_spread_of_the_channels() {
+    use safeuav::guard::{chroma_f32, chroma_rgb8};
+    let (h, w, stride) = (2, 2, 9);
+    let mut rgb = vec![255u8; h * stride];
+    for (k, px) in [[10u8, 10, 10], [10, 20, 30], [0, 255, 0], [7, 7, 9]].iter().enumerate() {
+        rgb[k / w * stride + k % w * 3..][..3].copy_from_slice(px);
+    }
+    assert!((chroma_rgb8(&rgb, h, w, stride) - (0.0 + 20.0 + 255.0 + 2.0) / 4.0).abs() < 1e-4);
+    let x: Vec<f32> = [[0.0, 0.0, 0.0, 5.0], [0.0, 1.0, 0.5, -5.0]].concat();
+    assert!((chroma_f32(&x, 4) - 127.5).abs() < 1e-3, "depth channel left out");
+    assert!(chroma_f32(&[0.1, f32::NAN, 0.1], 3).is_nan());
+}
+
 /// The contrast measure itself: 0 for a flat frame, the grey level's standard deviation otherwise,
 /// over the frame's own rows (a row stride with padding bytes that differ changes nothing).
 #[test]

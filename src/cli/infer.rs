@@ -124,6 +124,7 @@ pub fn run(a: Args) -> Result<()> {
                 "domain_outlier": domain.and_then(|d| d.outlier),
                 "domain_outlier_threshold": domain.and_then(|d| d.outlier_threshold),
                 "featureless": domain.map(|d| d.featureless),
+                "colourless": domain.map(|d| d.colourless),
                 "ms": (times[times.len() - 1] * 1e6).round() / 1e3,
                 "outputs": files,
             });

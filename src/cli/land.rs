@@ -180,7 +180,7 @@ pub fn run(mut a: Args) -> Result<()> {
             }
             json.line(&line.to_string())?;
         }
-        out!("{stem}: {}", describe(sites, step.refused_by))?;
+        out!("{stem}: {}", describe(sites, step.refused_by, step.domain))?;
         if let Some(s) = sites.sites.first() {
             path.push((s.x, s.y, sites.status));
         }
@@ -293,10 +293,15 @@ fn check_frames(a: &Args, stems: &[String], cameras: &Cameras) -> Result<Vec<Opt
 }
 
 /// One frame's line: its status and best site, or why it has none (and which model's guard
-/// refused it, when one did).
-fn describe(s: &landing::Sites, refused_by: Option<landing::Role>) -> String {
+/// refused it, when one did, and why when the frame itself says: no colour, nothing to see).
+fn describe(s: &landing::Sites, refused_by: Option<landing::Role>, domain: Option<safeuav::guard::Domain>) -> String {
     if s.sites.is_empty() {
-        let by = refused_by.map_or(String::new(), |r| format!(" (the {} model's guard)", r.name()));
+        let why = match domain {
+            Some(d) if d.featureless => ": the frame shows nothing (featureless)",
+            Some(d) if d.colourless => ": the frame has no colour, and the model knows colour frames only",
+            _ => "",
+        };
+        let by = refused_by.map_or(String::new(), |r| format!(" (the {} model's guard{why})", r.name()));
         return format!("{}: {}{by}", s.status.name(), s.diagnosis.describe());
     }
     let first = s.sites[0];

@@ -17,6 +17,8 @@ pub(crate) struct DomainCheck {
     domain: Vec<Domain>,
     /// Each image's grey-level spread ([`crate::guard::contrast_rgb8`]), measured on the input.
     contrast: Vec<f32>,
+    /// Each image's mean chroma ([`crate::guard::chroma_rgb8`]; colour models only).
+    chroma: Vec<f32>,
     /// Colour channels of the input (1 for a grey model), for the f32 input's contrast.
     colour: usize,
     /// Whether `features` hold the last run's (false after a failed run).
@@ -42,6 +44,7 @@ impl DomainCheck {
             features: crate::alloc::zeroed(batch * dim, "the guard's features")?,
             domain: vec![Domain::default(); batch],
             contrast: vec![0.0; batch],
+            chroma: vec![0.0; batch],
             colour: if model.meta.inputs.first() == Some(&InputMap::Gray) { 1 } else { 3 },
             taps,
             guard: model.meta.guard.clone(),
@@ -60,21 +63,27 @@ impl DomainCheck {
         self.fresh = false;
     }
 
-    /// Each image's grey-level spread, for the guard's featureless test (a pass over the input,
-    /// about 0.1 ms at 240x320; only with a fitted guard).
+    /// Each image's grey-level spread and (colour models) mean chroma, for the guard's featureless
+    /// and colourless tests (a pass over the input each, about 0.1 ms at 240x320; only with a
+    /// fitted guard).
     pub(crate) fn measure(&mut self, plan: &Plan, input: Input<'_>) {
         if self.guard.is_none() {
             return;
         }
         let c = plan.config;
-        for (image, v) in self.contrast.iter_mut().enumerate() {
-            *v = match input {
+        for image in 0..self.contrast.len() {
+            (self.contrast[image], self.chroma[image]) = match input {
                 Input::Rgb8 { data, row_stride } => {
-                    crate::guard::contrast_rgb8(&data[image * c.height * row_stride..], c.height, c.width, row_stride)
+                    let rgb = &data[image * c.height * row_stride..];
+                    (
+                        crate::guard::contrast_rgb8(rgb, c.height, c.width, row_stride),
+                        crate::guard::chroma_rgb8(rgb, c.height, c.width, row_stride),
+                    )
                 }
                 Input::F32(x) => {
-                    let len = c.height * c.width * c.in_channels;
-                    crate::guard::contrast_f32(&x[image * len..(image + 1) * len], c.in_channels, self.colour)
+                    let x = &x[image * c.height * c.width * c.in_channels..][..c.height * c.width * c.in_channels];
+                    let chroma = if self.colour == 3 { crate::guard::chroma_f32(x, c.in_channels) } else { f32::INFINITY };
+                    (crate::guard::contrast_f32(x, c.in_channels, self.colour), chroma)
                 }
             };
         }
@@ -90,7 +99,8 @@ impl DomainCheck {
                 return;
             }
             if let Some(fitted) = &self.guard {
-                self.domain[image] = fitted.judge_frame(out, self.contrast[image]);
+                let chroma = (self.colour == 3).then_some(self.chroma[image]);
+                self.domain[image] = fitted.judge_frame(out, self.contrast[image], chroma);
             }
         }
         self.fresh = true;

@@ -326,7 +326,7 @@ mod tests {
     use super::*;
 
     fn domain(in_domain: bool) -> Domain {
-        Domain { score: 1.0, threshold: 2.0, in_domain, featureless: false, outlier: None, outlier_threshold: None }
+        Domain { score: 1.0, threshold: 2.0, in_domain, featureless: false, colourless: false, outlier: None, outlier_threshold: None }
     }
 
     /// Every pair of verdicts (in, out, no guard): a refusal wins over an acceptance and over no

@@ -82,6 +82,7 @@ pub(super) fn run(a: &Args, mut chain: Chain, model: &ModelMeta, device: &str) -
                 "domain_outlier": domain.and_then(|d| d.outlier),
                 "domain_outlier_threshold": domain.and_then(|d| d.outlier_threshold),
                 "featureless": domain.map(|d| d.featureless),
+                "colourless": domain.map(|d| d.colourless),
                 "ms": (ms * 1e3).round() / 1e3,
                 "outputs": files,
             });
