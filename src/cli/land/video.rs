@@ -136,7 +136,7 @@ pub(super) fn run(a: &Args, mut pipeline: landing::Pipeline, params: LandingPara
             }
             json.line(&line.to_string())?;
         }
-        out!("frame {} ({latency_ms:.0} ms): {}", f.index, describe(sites, step.refused_by))?;
+        out!("frame {} ({latency_ms:.0} ms): {}", f.index, describe(sites, step.refused_by, step.domain))?;
         if let Some(dir) = &a.out {
             if lp.keep_picture(&f) {
                 write_png(&dir.join(format!("{}.land.png", stem(f.index))), &landing::overlay(&rgb, h, w, sites), h, w)?;
