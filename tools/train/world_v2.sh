@@ -66,10 +66,15 @@ if has hazard; then
     train --data "$DATA/v2-train" --val "$DATA/v2-val" --task hazard --init "$OUT/small-hazard3.pth" --epochs 100 --epoch-frames 2000 \
         --max-hours 1.05 --schedule time --lr 1.5e-4 --crop 176x240 --class-weights 1,3,1 --select-class 1 \
         --out "$OUT/small-hazard4.pth" --log "$OUT/small-hazard4.log.json" --meta "$OUT/small-hazard4.meta.json"
-    # Fifth run (shipped): the same from lr 1e-4 over 1.55 h (one thread; stopped by hand after
-    # epoch 15, best epoch 14 kept).
+    # Fifth run: the same from lr 1e-4 over 1.55 h (one thread; stopped by hand after epoch 15,
+    # best epoch 14 kept).
     train --data "$DATA/v2-train" --val "$DATA/v2-val" --task hazard --init "$OUT/small-hazard4.pth" --epochs 100 --epoch-frames 2000 \
         --max-hours 1.55 --schedule time --lr 1e-4 --crop 176x240 --class-weights 1,3,1 --select-class 1 \
+        --out "$OUT/small-hazard5.pth" --log "$OUT/small-hazard5.log.json" --meta "$OUT/small-hazard5.meta.json"
+    # Sixth run (shipped): the same from lr 5e-5 over 1.75 h, seed 1 (one thread; stopped by hand in
+    # epoch 18 at 1.73 h, best epoch 11 kept).
+    train --data "$DATA/v2-train" --val "$DATA/v2-val" --task hazard --init "$OUT/small-hazard5.pth" --epochs 100 --epoch-frames 2000 \
+        --max-hours 1.75 --schedule time --lr 5e-5 --seed 1 --crop 176x240 --class-weights 1,3,1 --select-class 1 \
         --out "$OUT/small-hazard.pth" --log "$OUT/small-hazard.log.json" --meta "$OUT/small-hazard.meta.json"
 fi
 if has depth; then
