@@ -189,10 +189,23 @@ pub struct Domain {
 }
 
 impl Domain {
+    /// Why the frame itself cannot be judged, whatever its score: featureless (nothing to see) or,
+    /// for a colour model, colourless. None when neither holds.
+    pub fn unjudgeable(&self) -> Option<&'static str> {
+        if self.featureless {
+            Some("the frame shows nothing (featureless)")
+        } else if self.colourless {
+            Some("the frame has no colour, and the model knows colour frames only")
+        } else {
+            None
+        }
+    }
+
     /// One number to rank frames by, at most 1 for an in-domain frame: the larger of the distance
-    /// over its threshold and `exp(logit - head threshold)`; infinite when featureless or not finite.
+    /// over its threshold and `exp(logit - head threshold)`; infinite when featureless, colourless
+    /// or not finite.
     pub fn ratio(&self) -> f32 {
-        if self.featureless || self.colourless {
+        if self.unjudgeable().is_some() {
             return f32::INFINITY;
         }
         let head = match (self.outlier, self.outlier_threshold) {

@@ -296,11 +296,7 @@ fn check_frames(a: &Args, stems: &[String], cameras: &Cameras) -> Result<Vec<Opt
 /// refused it, when one did, and why when the frame itself says: no colour, nothing to see).
 fn describe(s: &landing::Sites, refused_by: Option<landing::Role>, domain: Option<safeuav::guard::Domain>) -> String {
     if s.sites.is_empty() {
-        let why = match domain {
-            Some(d) if d.featureless => ": the frame shows nothing (featureless)",
-            Some(d) if d.colourless => ": the frame has no colour, and the model knows colour frames only",
-            _ => "",
-        };
+        let why = domain.and_then(|d| d.unjudgeable()).map_or(String::new(), |w| format!(": {w}"));
         let by = refused_by.map_or(String::new(), |r| format!(" (the {} model's guard{why})", r.name()));
         return format!("{}: {}{by}", s.status.name(), s.diagnosis.describe());
     }
