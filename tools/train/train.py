@@ -197,6 +197,9 @@ def main():
     ap.add_argument("--class-weights", help="cross-entropy weight per class, e.g. 1,1.5,1 (HVO: V read H is the "
                     "costly error; validation loss stays unweighted)")
     ap.add_argument("--device", default="cpu", help="torch device, e.g. cuda for a GPU")
+    ap.add_argument("--oversample", metavar="CLASS:FACTOR",
+                    help="draw a training frame holding at least 0.5 %% of pixels of class CLASS FACTOR times as often "
+                         "(e.g. 1:3 for water in task hazard: the frames whose water the model misses are a minority)")
     ap.add_argument("--init", help="start from this state_dict (.pth) instead of random weights (to train on)")
     a = ap.parse_args()
     command = "python3 tools/train/train.py " + " ".join(sys.argv[1:])
@@ -238,11 +241,13 @@ def main():
     crop = tuple(int(v) for v in a.crop.split("x")) if a.crop else None
     if crop and (crop[0] % 8 or crop[1] % 8 or crop[0] > x.shape[1] or crop[1] > x.shape[2]):
         raise SystemExit(f"--crop {a.crop}: expected HxW, multiples of 8 within the frames' {tuple(x.shape[1:3])}")
+    draw = frame_weights(a, y, cout)
     for epoch in range(a.epochs):
         start, total = time.time(), 0.0
-        order = torch.randperm(len(x))
-        if a.epoch_frames:
-            order = order[:a.epoch_frames]
+        count = min(a.epoch_frames, len(x)) if a.epoch_frames else len(x)
+        # Without --oversample every frame once in a random order; with it a weighted draw
+        # without replacement (an epoch of fewer frames than the set favours the weighted ones).
+        order = torch.randperm(len(x))[:count] if draw is None else torch.multinomial(draw, count, replacement=False)
         for i in range(0, len(order), a.batch):
             idx = order[i:i + a.batch]
             xb, yb = as_input(x[idx], None if extra is None else extra[idx]), y[idx]
@@ -290,6 +295,24 @@ def main():
         if a.max_hours and time.time() - began > a.max_hours * 3600:
             print(f"stopping after {epoch + 1} epochs: --max-hours {a.max_hours}", flush=True)
             break
+
+
+def frame_weights(a, y, cout):
+    """Per-frame draw weights for --oversample, or None: FACTOR for a frame with at least 0.5 % of
+    its labelled pixels of the class, 1 for the rest."""
+    if not a.oversample:
+        return None
+    try:
+        cls, factor = a.oversample.split(":")
+        cls, factor = int(cls), float(factor)
+    except ValueError:
+        raise SystemExit(f"--oversample {a.oversample}: expected CLASS:FACTOR, e.g. 1:3")
+    if a.task == "depth" or not 0 <= cls < cout or not factor >= 1.0:
+        raise SystemExit(f"--oversample {a.oversample}: expected a class in 0..{cout - 1} of a class task and a factor >= 1")
+    share = ((y == cls).flatten(1).sum(1).double() / (y != 255).flatten(1).sum(1).clamp(min=1).double())
+    holds = share >= 0.005
+    print(f"--oversample: {int(holds.sum())} of {len(y)} frames hold class {cls}, drawn {factor} x as often", flush=True)
+    return torch.where(holds, factor, 1.0).double()
 
 
 def write_records(a, command, log, best_entry, began):
