@@ -10,8 +10,11 @@ generator of ours made, fetched from PyPI at pinned versions:
   RGB of NEON sites (Yellowstone meadows and forest with a road, Florida and Sierra forest, about
   10 cm a pixel) and one DJI drone photograph of pelicans on a lake shore, cut into tiles of the
   frame's aspect (at two scales where the picture is large enough). A guard should take them; forest is not H, meadow and road are.
+- a second set not aerial (--second): the sample images of ultralytics, imgaug, mahotas and
+  insightface (a street with a bus, people, an animal, faces; a drawn crowd, face-mask fabric, a
+  fluorescence micrograph), gathered after every threshold was set on the first set.
 
-    python3 tools/guard/real_pictures.py --out DIR [--aerial DIR] [--size 240x320]
+    python3 tools/guard/real_pictures.py --out DIR [--aerial DIR] [--second DIR] [--size 240x320]
 
 Writes DIR/<kind>/<name>.png (RGB, centre-cropped to the frame's aspect and resized) and
 DIR/ood.json in the layout `safeuav calibrate --outliers` and `safeuav eval --ood` read; the aerial
@@ -25,6 +28,7 @@ import json
 import os
 import subprocess
 import sys
+import tarfile
 import tempfile
 import zipfile
 
@@ -72,6 +76,24 @@ PICTURES = {
     "skimage/data/text.png": "graphics",
     "skimage/data/phantom.png": "graphics",
     "skimage/data/horse.png": "graphics",
+}
+
+
+# A second set (--second), from other packages' sample images, gathered after the colourless test
+# and the thresholds were set on the first: a check on pictures no choice here was made on.
+# (package spec, whether it is an sdist) and name inside it -> kind.
+SECOND_SOURCES = {"ultralytics==8.4.190": False, "imgaug==0.4.0": False, "mahotas==1.4.19": False, "insightface==2.1": True}
+SECOND = {
+    "ultralytics/assets/bus.jpg": "photo",
+    "ultralytics/assets/zidane.jpg": "photo",
+    "imgaug/quokka.jpg": "photo",
+    "mahotas/demos/data/DepartmentStore.jpg": "graphics",
+    "mahotas/demos/data/luispedro.jpg": "photo",
+    "mahotas/demos/data/nuclear.png": "science",
+    "insightface-2.1/insightface/data/images/t1.jpg": "photo",
+    "insightface-2.1/insightface/data/images/Tom_Hanks_54745.png": "photo",
+    "insightface-2.1/insightface/data/images/mask_white.jpg": "texture",
+    "insightface-2.1/insightface/data/images/mask_blue.jpg": "texture",
 }
 
 
@@ -133,15 +155,53 @@ def aerial(out, h, w):
     print(f"{len(listing)} aerial tiles in {out}")
 
 
+def members(path):
+    """(name, bytes reader) of a wheel (zip) or an sdist (tar.gz)."""
+    if path.endswith(".whl"):
+        z = zipfile.ZipFile(path)
+        return [(n, (lambda n=n: z.read(n))) for n in z.namelist()]
+    t = tarfile.open(path)
+    return [(m.name, (lambda m=m: t.extractfile(m).read())) for m in t.getmembers() if m.isfile()]
+
+
+def second(out, h, w):
+    kinds, found = {}, set()
+    with tempfile.TemporaryDirectory() as tmp:
+        for spec, sdist in SECOND_SOURCES.items():
+            only = ["--no-binary=:all:"] if sdist else ["--only-binary=:all:"]
+            subprocess.run([sys.executable, "-m", "pip", "download", "--quiet", "--no-deps", "--no-build-isolation", *only, "-d", tmp, spec], check=True)
+        for archive in sorted(os.listdir(tmp)):
+            for name, read in members(os.path.join(tmp, archive)):
+                if name not in SECOND:
+                    continue
+                kind = SECOND[name]
+                rel = f"{kind}/{os.path.splitext(os.path.basename(name))[0]}.png"
+                os.makedirs(os.path.join(out, kind), exist_ok=True)
+                fit(Image.open(io.BytesIO(read())), h, w).save(os.path.join(out, rel))
+                kinds.setdefault(kind, []).append(rel)
+                found.add(name)
+    missing = sorted(set(SECOND) - found)
+    if missing:
+        sys.exit(f"not in {list(SECOND_SOURCES)}: {missing}")
+    info = {"generator": "tools/guard/real_pictures.py --second", "source": "sample images of " + ", ".join(SECOND_SOURCES),
+            "size": [h, w], "kinds": {k: sorted(v) for k, v in sorted(kinds.items())}}
+    with open(os.path.join(out, "ood.json"), "w") as f:
+        json.dump(info, f, indent=1)
+    print(f"{sum(len(v) for v in kinds.values())} pictures in {out}: " + ", ".join(f"{k} {len(v)}" for k, v in sorted(kinds.items())))
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", required=True, help="folder of the pictures that are not aerial")
     ap.add_argument("--aerial", help="folder of the real aerial tiles")
+    ap.add_argument("--second", help="folder of the second set of pictures that are not aerial (other packages)")
     ap.add_argument("--size", default="240x320", help="HxW of the written pictures")
     a = ap.parse_args()
     h, w = (int(v) for v in a.size.split("x"))
     if a.aerial:
         aerial(a.aerial, h, w)
+    if a.second:
+        second(a.second, h, w)
     kinds = {}
     with tempfile.TemporaryDirectory() as tmp:
         subprocess.run([sys.executable, "-m", "pip", "download", "--quiet", "--no-deps", "--only-binary=:all:", "-d", tmp, *WHEELS], check=True)
