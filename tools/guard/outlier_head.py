@@ -11,10 +11,12 @@ bottleneck and the last decoder block; per channel the mean, the deviation and i
 --ood: the measured pictures. For each lambda: the Mahalanobis distance alone, the distance and the
 head together (thresholds raised together until each --val folder refuses at most 1 %, as
 `safeuav calibrate --outliers` does), and the head fitted without each kind in turn, measured on
-that kind alone (how it does on a kind of picture it never saw). Prints, per set, the pictures
+that kind alone (how it does on a kind of picture it never saw). --grid RxC also pools the two
+full-size taps per cell of an R x C grid (an experiment: the engine pools whole frames). Prints, per set, the pictures
 accepted (in the domain) and the share of --test frames refused.
 
---real-ood (folders of real pictures that are not aerial, tools/guard/real_pictures.py --out) and
+--real-ood (folders of real pictures that are not aerial, tools/guard/real_pictures.py --out; a
+colourless one, mean chroma under 1, counts as refused, as the engine refuses it) and
 --aerial (folders of real aerial frames it writes with --aerial, which a guard must take): the
 heads above measured on them, then heads fitted on --train-ood plus every real kind but one,
 measured on the kind left out and on the real aerial frames (how many of those they refuse).
@@ -31,15 +33,29 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from measure import frames_of, load_model, taps  # noqa: E402
 
 
+GRID = [(1, 1)]  # --grid: the full-size taps also pooled per cell of a rows x cols grid (an experiment)
+CHROMA = {}  # picture path -> mean chroma (guard::chroma_rgb8), for the colourless test
+
+
 def guard_features(m, paths, batch=8):
-    """The engine's guard features of each picture, [n, 480]."""
+    """The engine's guard features of each picture, [n, 480] (more with --grid)."""
     out = []
     pool = lambda t: [t.mean((2, 3)), t.std((2, 3), unbiased=False), torch.log(t.std((2, 3), unbiased=False) + 1e-3)]
+    rows, cols = GRID[0]
+
+    def cells(t):
+        if (rows, cols) == (1, 1):
+            return pool(t)
+        h, w = t.shape[2] // rows, t.shape[3] // cols
+        return [f for r in range(rows) for c in range(cols) for f in pool(t[:, :, r * h:(r + 1) * h, c * w:(c + 1) * w])]
     with torch.no_grad():
         for i in range(0, len(paths), batch):
-            x = torch.from_numpy(np.stack([np.asarray(Image.open(p).convert("RGB").resize((320, 240)), dtype=np.float32) / 255 for p in paths[i:i + batch]]))
+            rgb = np.stack([np.asarray(Image.open(p).convert("RGB").resize((320, 240)), dtype=np.uint8) for p in paths[i:i + batch]])
+            for p, im in zip(paths[i:i + batch], rgb):
+                CHROMA[p] = float((im.max(-1).astype(np.int32) - im.min(-1)).mean())
+            x = torch.from_numpy(rgb.astype(np.float32) / 255)
             y1, s, u1, _ = taps(m, x.permute(0, 3, 1, 2))
-            out.append(torch.cat(pool(y1) + pool(s) + pool(u1), 1).numpy().astype(np.float64))
+            out.append(torch.cat(cells(y1) + pool(s) + cells(u1), 1).numpy().astype(np.float64))
     return np.concatenate(out)
 
 
@@ -101,7 +117,9 @@ def main():
     ap.add_argument("--lambda", dest="lams", type=float, nargs="+", default=[0.01])
     ap.add_argument("--real-ood", nargs="*", default=[])
     ap.add_argument("--aerial", nargs="*", default=[])
+    ap.add_argument("--grid", default="1x1", help="ROWSxCOLS: pool the full-size taps per cell too (1x1: the engine's features)")
     a = ap.parse_args()
+    GRID[0] = tuple(int(v) for v in a.grid.split("x"))
     torch.set_num_threads(2)
     m = load_model(a.model)
     feats = lambda paths: guard_features(m, paths)
@@ -110,12 +128,13 @@ def main():
     test = {os.path.basename(d.rstrip("/")): feats(frames_of(d)) for d in a.test}
     train_ood = {k: feats(v) for d in a.train_ood for k, v in frames_of(d).items()}
     ood = {k: feats(v) for d in a.ood for k, v in frames_of(d).items()}
-    real = {}
+    real, colourless = {}, {}
     for d in a.real_ood:
         for k, v in frames_of(d).items():
             if k in real:
                 sys.exit(f"--real-ood: the kind {k} is in two folders")
             real[k] = feats(v)
+            colourless[k] = np.array([CHROMA[p] < 1.0 for p in v])
     aerial_paths = [sorted(os.path.join(d, f) for f in os.listdir(d) if f.endswith(".png")) for d in a.aerial]
     if any(not p for p in aerial_paths):
         sys.exit("--aerial: a folder holds no .png frame")
@@ -124,7 +143,7 @@ def main():
     dist = lambda x: maha(x, g)
 
     def show_real(name, out, kinds):
-        acc = {k: int((~out(real[k])).sum()) for k in kinds}
+        acc = {k: int((~out(real[k]) & ~colourless[k]).sum()) for k in kinds}
         refused = f"; real aerial refused {int(out(aerial).sum())} of {len(aerial)}" if aerial is not None else ""
         print(f"{name:34s} real accepted {sum(acc.values())} of {sum(len(real[k]) for k in kinds)}: "
               + " ".join(f"{k} {v}/{len(real[k])}" for k, v in acc.items()) + refused, flush=True)
