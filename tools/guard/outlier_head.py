@@ -131,8 +131,8 @@ def main():
     real, colourless = {}, {}
     for d in a.real_ood:
         for k, v in frames_of(d).items():
-            if k in real:
-                sys.exit(f"--real-ood: the kind {k} is in two folders")
+            if k in real:  # a second folder's kind of the same name: named by its folder
+                k = f"{os.path.basename(d.rstrip('/'))}:{k}"
             real[k] = feats(v)
             colourless[k] = np.array([CHROMA[p] < 1.0 for p in v])
     aerial_paths = [sorted(os.path.join(d, f) for f in os.listdir(d) if f.endswith(".png")) for d in a.aerial]
