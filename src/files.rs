@@ -180,6 +180,12 @@ fn sweep_once(dir: &Path) {
     }
 }
 
+/// Whether a file name is one of our temporary files (a [`write_atomic`] in progress, or a killed
+/// run's left to sweep).
+pub fn is_temp_name(name: &std::ffi::OsStr) -> bool {
+    name.to_str().and_then(temp_owner).is_some()
+}
+
 /// The pid in a temporary name of ours.
 fn temp_owner(name: &str) -> Option<u32> {
     let body = name.strip_prefix(TEMP_PREFIX)?.strip_suffix(TEMP_SUFFIX)?;

@@ -135,3 +135,36 @@ fn v1_frames_are_unchanged() {
         .collect();
     assert_eq!(got, [0xc3ba_592d_c613_fb16, 0x8e0d_118b_4119_6f6c, 0x98bf_2a82_4b41_7e06], "v1 hashes now {got:x?}");
 }
+
+/// Two ranges of one set started at the same moment on a new folder both write their frames and
+/// the set ends complete (the second once found the first's subfolders before its manifest and
+/// refused the folder as another set's: 2 of 7 sets made with two processes were left half-written).
+#[test]
+fn ranges_started_together_on_a_new_folder_both_go_on() {
+    use safeuav::synth::{write_set, Generator, SetSpec};
+    let spec = SetSpec { generator: Generator::V1, seed: 9, split: Split::Val, count: 4, height: 16, width: 16 };
+    let root = std::env::temp_dir().join(format!("safeuav-synth-together-{}", std::process::id()));
+    for attempt in 0..12 {
+        let dir = root.join(attempt.to_string());
+        let _ = std::fs::remove_dir_all(&dir);
+        let start = std::sync::Barrier::new(2);
+        let results: Vec<_> = std::thread::scope(|s| {
+            let workers: Vec<_> = [0..2, 2..4]
+                .into_iter()
+                .map(|range| {
+                    let (dir, spec, start) = (&dir, &spec, &start);
+                    s.spawn(move || {
+                        start.wait();
+                        write_set(dir, spec, Some(range), &|| {})
+                    })
+                })
+                .collect();
+            workers.into_iter().map(|w| w.join().unwrap()).collect()
+        });
+        for r in &results {
+            assert!(r.is_ok(), "attempt {attempt}: {:?}", r.as_ref().err().map(|e| e.to_string()));
+        }
+        assert!(dir.join("dataset.json").is_file(), "attempt {attempt}: the set is not complete");
+    }
+    let _ = std::fs::remove_dir_all(&root);
+}

@@ -148,7 +148,8 @@ heading uniform; hfov uniform 50-90 degrees; roll triangular +-10 degrees about 
 
 /// Writes frames `range` (all when None) of the set `spec` into `dir`, then `dataset.json` if
 /// every frame of the set is there. The folder keeps the set's description in `synth-set.json`;
-/// a range refuses a folder that holds another set (a whole set replaces it).
+/// a folder that holds anything else (another set, other files) is refused. Ranges of one set may
+/// be written at once by several processes, started together or not.
 pub fn write_set(dir: &Path, spec: &SetSpec, range: Option<Range<usize>>, progress: &(dyn Fn() + Sync)) -> Result<SetStatus> {
     let count = spec.count;
     if !(1..=MAX_FRAMES).contains(&count) {
@@ -160,7 +161,6 @@ pub fn write_set(dir: &Path, spec: &SetSpec, range: Option<Range<usize>>, progre
         }
     }
     let range = range.unwrap_or(0..count);
-    let whole = range == (0..count);
     if range.start >= range.end || range.end > count {
         return Err(Error::InvalidArgument(format!("range {}..{} must be a non-empty part of 0..{count}", range.start, range.end)));
     }
@@ -171,8 +171,11 @@ pub fn write_set(dir: &Path, spec: &SetSpec, range: Option<Range<usize>>, progre
     let manifest_path = dir.join(MANIFEST);
     // A folder that already holds anything but this set's own frames is refused: frames of
     // another set left beside this one's would be read as part of it by anything that lists
-    // the folder (a larger old set's extra frames, another generator's files).
-    if dir.is_dir() && std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?.next().is_some() {
+    // the folder (a larger old set's extra frames, another generator's files). A manifest being
+    // written by a process started beside this one (a temporary file of ours) is not "anything":
+    // two ranges started together on a new folder both go on.
+    let holds_other = |entries: std::fs::ReadDir| entries.flatten().any(|e| !crate::files::is_temp_name(&e.file_name()));
+    if dir.is_dir() && holds_other(std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?) {
         let same = std::fs::read(&manifest_path).is_ok_and(|old| old == manifest);
         if !same {
             return Err(Error::InvalidArgument(format!(
@@ -182,21 +185,15 @@ pub fn write_set(dir: &Path, spec: &SetSpec, range: Option<Range<usize>>, progre
             )));
         }
     }
+    // The manifest before anything else: a process started beside this one that finds the
+    // folder not empty then finds the manifest too (it once found the subfolders first, and
+    // refused the folder as another set's).
+    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    crate::files::write_atomic(&manifest_path, &manifest)?;
     let v2 = spec.generator == Generator::V2;
     let subs: &[&str] = if v2 { &["rgb", "depth", "hvo", "semantic", "camera"] } else { &["rgb", "depth", "hvo", "camera"] };
     for sub in subs {
         std::fs::create_dir_all(dir.join(sub)).map_err(|e| Error::io(dir.join(sub), e))?;
-    }
-    if !whole {
-        if let Ok(old) = std::fs::read(&manifest_path) {
-            if old != manifest {
-                return Err(Error::InvalidArgument(format!(
-                    "{} holds frames of another set ({}); write a range of a set into a new folder or one of the same set",
-                    dir.display(),
-                    manifest_path.display()
-                )));
-            }
-        }
     }
     // A folder being (re)written has no description until it is whole again.
     let described = dir.join("dataset.json");
@@ -204,7 +201,6 @@ pub fn write_set(dir: &Path, spec: &SetSpec, range: Option<Range<usize>>, progre
         Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(Error::io(described, e)),
         _ => {}
     }
-    crate::files::write_atomic(&manifest_path, &manifest)?;
     let names = frame_names(spec);
     let next = std::sync::atomic::AtomicUsize::new(range.start);
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).min(range.len());
