@@ -21,9 +21,14 @@ def frames(folder: pathlib.Path):
     return sorted(p for p in root.rglob("*") if p.suffix.lower() in (".png", ".jpg", ".jpeg"))
 
 
-def mean_chroma(path: pathlib.Path) -> float:
-    a = np.asarray(Image.open(path).convert("RGB")).astype(np.int16)
+def chroma_of(rgb) -> float:
+    """The mean chroma of an RGB8 array [H, W, 3] (guard::chroma_rgb8)."""
+    a = np.asarray(rgb).astype(np.int16)
     return float((a.max(axis=2) - a.min(axis=2)).mean())
+
+
+def mean_chroma(path: pathlib.Path) -> float:
+    return chroma_of(Image.open(path).convert("RGB"))
 
 
 def main():

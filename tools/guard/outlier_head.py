@@ -30,6 +30,7 @@ import torch
 from PIL import Image
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from chroma import chroma_of  # noqa: E402
 from measure import frames_of, load_model, taps  # noqa: E402
 
 
@@ -52,7 +53,7 @@ def guard_features(m, paths, batch=8):
         for i in range(0, len(paths), batch):
             rgb = np.stack([np.asarray(Image.open(p).convert("RGB").resize((320, 240)), dtype=np.uint8) for p in paths[i:i + batch]])
             for p, im in zip(paths[i:i + batch], rgb):
-                CHROMA[p] = float((im.max(-1).astype(np.int32) - im.min(-1)).mean())
+                CHROMA[p] = chroma_of(im)  # of what the net is given, as the engine measures it
             x = torch.from_numpy(rgb.astype(np.float32) / 255)
             y1, s, u1, _ = taps(m, x.permute(0, 3, 1, 2))
             out.append(torch.cat(cells(y1) + pool(s) + cells(u1), 1).numpy().astype(np.float64))
