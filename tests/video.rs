@@ -10,6 +10,7 @@
 use safeuav::video::{Event, InputConfig, Source, VideoInput};
 use serde_json::Value;
 use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
@@ -19,19 +20,35 @@ use std::time::{Duration, Instant};
 
 mod common;
 
-/// Counts allocations, for the frame loop's "nothing per frame".
+/// Counts allocations, for the frame loop's "nothing per frame". The count is of every thread (the
+/// pad probe runs on GStreamer's streaming thread), so whatever else the test binary does at the
+/// time must not allocate: each test takes [`serial`] first, and the tests' own helper threads are
+/// [`uncounted`].
 struct Counting;
 static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+thread_local! {
+    // Const-initialised and without a destructor: reading it never allocates.
+    static UNCOUNTED: Cell<bool> = const { Cell::new(false) };
+}
+fn count() {
+    if !UNCOUNTED.try_with(Cell::get).unwrap_or(false) {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+    }
+}
+/// This thread's allocations are the test's, not the code under test's.
+fn uncounted() {
+    UNCOUNTED.with(|u| u.set(true));
+}
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        count();
         unsafe { System.alloc(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
         unsafe { System.dealloc(ptr, layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        count();
         unsafe { System.realloc(ptr, layout, new_size) }
     }
 }
@@ -41,7 +58,9 @@ static GLOBAL: Counting = Counting;
 const BIN: &str = env!("CARGO_BIN_EXE_safeuav");
 const FRAMES: usize = 12;
 
-/// One test at a time: each runs the nets on both cores, and the live ones measure latency.
+/// One test at a time: each runs the nets on both cores, the live ones measure latency, and one
+/// counts allocations. Taken first, before anything else a test does (the GStreamer check too: a
+/// test checking beside the allocation count once added 3 to it in CI).
 static SERIAL: Mutex<()> = Mutex::new(());
 
 fn serial() -> std::sync::MutexGuard<'static, ()> {
@@ -207,10 +226,10 @@ fn same_sites(video: &[Value], pngs: &[Value], within_px: Option<f64>, what: &st
 
 #[test]
 fn a_file_gives_the_sites_its_pngs_give() {
+    let _serial = serial();
     if !gstreamer_or_skip() {
         return;
     }
-    let _serial = serial();
     let c = clips();
     let m = model();
     let cameras = c.dir.join("synth/camera");
@@ -367,10 +386,10 @@ fn count_frames(path: &Path) -> usize {
 
 #[test]
 fn the_api_gives_frames_in_order_at_the_nets_size_without_allocating() {
+    let _serial = serial();
     if !gstreamer_or_skip() {
         return;
     }
-    let _serial = serial();
     let c = clips();
     // Sources parse from what --video takes.
     assert_eq!(Source::parse("udp://0.0.0.0:5600").unwrap(), Source::Udp { host: "0.0.0.0".into(), port: 5600 });
@@ -454,6 +473,7 @@ fn receiver(port: u16, extra: &[&str]) -> Child {
     let stderr = child.stderr.take().unwrap();
     let (tx, rx) = std::sync::mpsc::channel();
     std::thread::spawn(move || {
+        uncounted();
         let mut said = String::new();
         for line in BufReader::new(stderr).lines().map_while(|l| l.ok()) {
             if line.starts_with("landing on") {
@@ -501,10 +521,10 @@ fn percentile(v: &mut [f64], p: f64) -> f64 {
 
 #[test]
 fn an_rtp_stream_is_received_live_with_its_latency() {
+    let _serial = serial();
     if !gstreamer_or_skip() {
         return;
     }
-    let _serial = serial();
     let c = clips();
     let port = free_port();
     let json = c.dir.join("live.jsonl");
@@ -540,10 +560,10 @@ fn an_rtp_stream_is_received_live_with_its_latency() {
 
 #[test]
 fn a_stream_killed_midway_gives_no_frames_then_a_clean_exit() {
+    let _serial = serial();
     if !gstreamer_or_skip() {
         return;
     }
-    let _serial = serial();
     let c = clips();
     let port = free_port();
     let json = c.dir.join("killed.jsonl");
@@ -585,10 +605,10 @@ fn a_stream_killed_midway_gives_no_frames_then_a_clean_exit() {
 
 #[test]
 fn ctrl_c_gives_the_summary_and_closes_every_file() {
+    let _serial = serial();
     if !gstreamer_or_skip() {
         return;
     }
-    let _serial = serial();
     let c = clips();
     let port = free_port();
     let json = c.dir.join("sigint.jsonl");
@@ -617,10 +637,10 @@ fn ctrl_c_gives_the_summary_and_closes_every_file() {
 
 #[test]
 fn damaged_files_are_clear_errors_never_hangs() {
+    let _serial = serial();
     if !gstreamer_or_skip() {
         return;
     }
-    let _serial = serial();
     let c = clips();
     let m = model();
     let damaged = c.dir.join("damaged");
@@ -665,10 +685,10 @@ fn clip_mkv() -> PathBuf {
 
 #[test]
 fn pipeline_and_camera_forms() {
+    let _serial = serial();
     if !gstreamer_or_skip() {
         return;
     }
-    let _serial = serial();
     let c = clips();
     let m = model();
     // gst:...appsink: any pipeline GStreamer builds (here a test picture at 640x480, scaled).
@@ -708,10 +728,10 @@ fn pipeline_and_camera_forms() {
 /// absurd and stale vehicle state). Needs the MAVLink peer's venv (`.ci/run` makes it).
 #[test]
 fn the_mavlink_link_over_a_video_file() {
+    let _one = serial();
     if !gstreamer_or_skip() {
         return;
     }
-    let _one = serial();
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let py = root.join("target/pyv/bin/python");
     let has_peer = Command::new(&py).args(["-c", "import pymavlink"]).output().is_ok_and(|o| o.status.success());
