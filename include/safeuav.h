@@ -149,6 +149,8 @@ typedef struct suav_landing_params {
     float max_pixel_slope_deg; /* steepest local slope of a safe pixel, depth only; the site's plane over
                                   its disc is held to max_slope_deg [30] */
     float max_no_land;     /* largest P(no-land) of a safe pixel, when a no-land map is given [0.5] */
+    float min_confidence;  /* least confidence of a site (the estimated probability that it is truly
+                              safe): a candidate below it is not offered, [0, 1] [0.1] */
 } suav_landing_params;
 
 /* fx, fy, cx, cy all NaN: no intrinsics (no bearings, no metres). altitude NaN: no pose (metres then
@@ -209,7 +211,8 @@ typedef enum suav_no_site_reason {
     SUAV_REASON_CLEARANCE_PIXELS = 9, /* safe pixels, but no area spans enough pixels */
     SUAV_REASON_DISC_SLOPE = 10,      /* wide areas, but their fitted planes too steep (depth) */
     SUAV_REASON_DISC_ROUGHNESS = 11,  /* wide areas, but too rough (depth) */
-    SUAV_REASON_OVERFLOW = 12         /* metres overflowed (absurd depth or intrinsics) */
+    SUAV_REASON_OVERFLOW = 12,        /* metres overflowed (absurd depth or intrinsics) */
+    SUAV_REASON_LOW_CONFIDENCE = 13   /* wide areas, but none likely enough to be safe (min_confidence) */
 } suav_no_site_reason;
 
 void suav_landing_params_default(suav_landing_params *p);

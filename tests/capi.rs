@@ -69,6 +69,7 @@ fn header_declares_exactly_the_exported_functions_and_values() {
         ("SUAV_OUT_OF_DOMAIN", suav_frame_status::SUAV_OUT_OF_DOMAIN as i32),
         ("SUAV_REASON_LOW_P_H", 4),
         ("SUAV_REASON_OVERFLOW", 12),
+        ("SUAV_REASON_LOW_CONFIDENCE", 13),
         ("SUAV_TUNING_CACHED", tuning::suav_tuning_mode::SUAV_TUNING_CACHED as i32),
         ("SUAV_TUNING_OFF", tuning::suav_tuning_mode::SUAV_TUNING_OFF as i32),
         ("SUAV_TUNING_TUNE", tuning::suav_tuning_mode::SUAV_TUNING_TUNE as i32),
@@ -83,6 +84,11 @@ fn header_declares_exactly_the_exported_functions_and_values() {
     let fields = ["uint32_t height, width, batch;", "suav_backend backend;", "suav_precision precision;", "} suav_config;"];
     let at: Vec<usize> = fields.iter().map(|f| header.find(f).unwrap_or_else(|| panic!("header lacks {f}"))).collect();
     assert!(at.windows(2).all(|w| w[0] < w[1]), "suav_config fields out of order");
+    // The landing parameters' last fields, in the Rust struct's order (repr(C)).
+    let fields = ["float max_pixel_slope_deg;", "float max_no_land;", "float min_confidence;", "} suav_landing_params;"];
+    let at: Vec<usize> = fields.iter().map(|f| header.find(f).unwrap_or_else(|| panic!("header lacks {f}"))).collect();
+    assert!(at.windows(2).all(|w| w[0] < w[1]), "suav_landing_params fields out of order");
+    assert_eq!(std::mem::size_of::<safeuav::capi::landing::suav_landing_params>(), 13 * 4, "suav_landing_params: 13 fields of 4 bytes");
 }
 
 fn seeded_file(name: &str, task: Task) -> (PathBuf, Model) {
@@ -280,7 +286,7 @@ fn the_c_landing_example_prints_what_the_rust_api_computes() {
     for y in 0..h {
         for x in 0..w {
             let inside = (30..61).contains(&x) && (10..41).contains(&y);
-            probs[(y * w + x) * 3..(y * w + x) * 3 + 3].copy_from_slice(if inside { &[0.9, 0.05, 0.05] } else { &[0.05, 0.9, 0.05] });
+            probs[(y * w + x) * 3..(y * w + x) * 3 + 3].copy_from_slice(if inside { &[0.98, 0.01, 0.01] } else { &[0.05, 0.9, 0.05] });
         }
     }
     let cam = Camera { intrinsics: Some(Intrinsics { fx: 200.0, fy: 200.0, cx: 48.0, cy: 32.0 }), pose: None };
@@ -304,6 +310,10 @@ fn the_c_landing_example_prints_what_the_rust_api_computes() {
     let all_o: Vec<f32> = (0..h * w).flat_map(|_| [0.1, 0.1, 0.8]).collect();
     let why = lander.extract(&all_o, None, &cam).unwrap().diagnosis.describe();
     assert!(text.contains(&format!("all O: status 0, 0 site(s), reason 4: {why}")), "C printed:\n{text}\nRust: {why}");
+    let unsure: Vec<f32> = probs.chunks_exact(3).flat_map(|p| if p[0] > 0.5 { [0.6, 0.3, 0.1] } else { [p[0], p[1], p[2]] }).collect();
+    let why = lander.extract(&unsure, None, &cam).unwrap().diagnosis.describe();
+    assert!(why.starts_with("low-confidence: "), "{why}");
+    assert!(text.contains(&format!("unsure: status 0, 0 site(s), reason 13: {why}")), "C printed:\n{text}\nRust: {why}");
     assert!(text.contains("logits -> status 1, 0 site(s)"), "{text}");
     // suav_landing_target against landing::mavlink::landing_target on the same confirmed site.
     use safeuav::landing::mavlink::{landing_target, Autopilot, Mount, VehicleState};

@@ -139,6 +139,24 @@ fn no_site_says_why() {
     assert!(s.to_json()["reason"].is_null());
     let s = lander.extract(&all_o, None, &metric).unwrap();
     assert_eq!(s.to_json()["reason"], "low-p-h");
+    // Wide areas that pass every check, but whose P(H) is only 0.6: each disc's cells multiply to
+    // far under the floor (about 20 cells of 0.6), so no site is offered, and that says why. At
+    // a floor of 0 the same areas are sites, every one under 0.1.
+    let weak = map(|_, _| [0.6, 0.2, 0.2]);
+    let s = lander.extract(&weak, None, &Camera::default()).unwrap();
+    assert!(s.sites.is_empty());
+    assert_eq!(s.reason(), Some(Reason::LowConfidence), "{}", s.diagnosis.describe());
+    let d = s.diagnosis;
+    assert!(d.low_confidence > 0 && d.best_refused_confidence.is_some_and(|c| c > 0.0 && c < 0.1), "{d:?}");
+    assert!(d.describe().contains("under min_confidence 0.10"), "{}", d.describe());
+    assert_eq!(s.to_json()["reason"], "low-confidence");
+    let mut open = Lander::new(H, W, LandingParams { min_confidence: 0.0, ..Default::default() }).unwrap();
+    let s = open.extract(&weak, None, &Camera::default()).unwrap();
+    assert!(!s.sites.is_empty() && s.sites.iter().all(|x| x.confidence < 0.1), "{:?}", s.sites);
+    // The floor is a probability.
+    for bad in [-0.1, 1.5, f32::NAN] {
+        assert!(Lander::new(H, W, LandingParams { min_confidence: bad, ..Default::default() }).is_err(), "{bad}");
+    }
 }
 
 #[test]
@@ -181,6 +199,7 @@ fn every_site_is_held_by_its_own_frame() {
             min_p_h: [0.2, 0.5, 0.7][case % 3],
             radius_px: 2.0 + rnd() * 5.0,
             top: 1 + (rnd() * 6.0) as usize,
+            min_confidence: [0.0, 0.1, 0.3][(case / 3) % 3],
             ..Default::default()
         };
         let mut lander = Lander::new(h, w, params).unwrap();
@@ -216,6 +235,11 @@ fn every_site_is_held_by_its_own_frame() {
             for (what, sites) in [("lander", &a), ("tracker", &b)] {
                 for s in &sites.sites {
                     assert_held_by(s, &probs, (h, w), params.min_p_h, &format!("case {case} frame {frame} {what}"));
+                    assert!(
+                        s.confidence >= params.min_confidence,
+                        "case {case} frame {frame} {what}: confidence {} under the floor",
+                        s.confidence
+                    );
                     sites_checked += 1;
                 }
                 assert_eq!(sites.sites.is_empty(), sites.reason().is_some());

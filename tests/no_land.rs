@@ -58,7 +58,8 @@ fn a_pond_in_a_lawn_holds_no_site() {
 /// of 0 leaves it as without a map.
 #[test]
 fn doubt_about_no_land_lowers_a_sites_confidence() {
-    let params = LandingParams { radius_px: 6.0, top: 1, ..Default::default() };
+    // The confidence itself is measured here, so no floor: the default (0.1) is checked at the end.
+    let params = LandingParams { radius_px: 6.0, top: 1, min_confidence: 0.0, ..Default::default() };
     let probs = lawn();
     let mut lander = Lander::new(H, W, params.clone()).unwrap();
     let first = |s: &safeuav::landing::Sites| s.sites.first().map(|s| (s.x, s.y, s.confidence)).unwrap();
@@ -77,6 +78,14 @@ fn doubt_about_no_land_lowers_a_sites_confidence() {
         last = s.sites[0].confidence;
     }
     assert!(last < plain.2 * 0.7 + 1e-6, "fused confidence {last} against {} without doubt", plain.2);
+    // At the default floor a site that doubt lowers under it is not offered, and the reason says so.
+    let mut floored = Lander::new(H, W, LandingParams { min_confidence: safeuav::landing::MIN_CONFIDENCE, ..params }).unwrap();
+    let s = floored.extract_with(&Maps { probs: &probs, depth: None, no_land: Some(&doubt) }, &Camera::default()).unwrap();
+    if low.2 < safeuav::landing::MIN_CONFIDENCE {
+        assert_eq!(s.reason(), Some(Reason::LowConfidence), "{}", s.diagnosis.describe());
+    } else {
+        assert!(s.sites.iter().all(|x| x.confidence >= safeuav::landing::MIN_CONFIDENCE));
+    }
 }
 
 #[test]

@@ -21,9 +21,11 @@ int main(int argc, char **argv) {
         for (int x = 0; x < W; x++) {
             int inside = x >= 30 && x < 61 && y >= 10 && y < 41;
             float *p = &probs[(y * W + x) * 3];
-            p[0] = inside ? 0.9f : 0.05f;
-            p[1] = inside ? 0.05f : 0.9f;
-            p[2] = 0.05f;
+            /* A square the net is sure of: at P(H) 0.9 a disc of 30 cells would be about
+             * 0.9^30 = 0.04 likely to be safe, under the default min_confidence (0.1). */
+            p[0] = inside ? 0.98f : 0.05f;
+            p[1] = inside ? 0.01f : 0.9f;
+            p[2] = inside ? 0.01f : 0.05f;
         }
     suav_landing_params params;
     suav_landing_params_default(&params);
@@ -46,6 +48,14 @@ int main(int argc, char **argv) {
     char why[256];
     suav_lander_reason(l, why, sizeof why);
     printf("all O: status %d, %zu site(s), reason %d: %s\n", (int)st, n, (int)suav_lander_reason_code(l), why);
+    /* The same square at P(H) 0.6: wide enough, but not likely enough to be safe. */
+    static float unsure[H * W * 3];
+    for (int i = 0; i < H * W * 3; i++) unsure[i] = probs[i];
+    for (int i = 0; i < H * W; i++)
+        if (probs[i * 3] > 0.5f) { unsure[i * 3] = 0.6f; unsure[i * 3 + 1] = 0.3f; unsure[i * 3 + 2] = 0.1f; }
+    if (suav_lander_extract(l, unsure, H * W * 3, NULL, 0, NULL, 0, &cam, sites, 8, &n, &st) != SUAV_OK) return 1;
+    suav_lander_reason(l, why, sizeof why);
+    printf("unsure: status %d, %zu site(s), reason %d: %s\n", (int)st, n, (int)suav_lander_reason_code(l), why);
     /* Logits are not probabilities: refused, with the call to make instead. */
     static float logits[H * W * 3];
     for (int i = 0; i < H * W * 3; i++) logits[i] = (float)(i % 3) * 4.0f;

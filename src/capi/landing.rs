@@ -53,6 +53,8 @@ pub struct suav_landing_params {
     pub max_pixel_slope_deg: f32,
     /// Largest P(no-land) of a safe pixel.
     pub max_no_land: f32,
+    /// Least confidence of a site (0..=1).
+    pub min_confidence: f32,
 }
 
 /// The camera of a frame (`suav_camera`): all four intrinsics NaN = unknown; NaN altitude = no
@@ -166,6 +168,7 @@ fn defaults() -> suav_landing_params {
         min_radius_px: l.min_radius_px,
         max_pixel_slope_deg: l.max_pixel_slope_deg,
         max_no_land: l.max_no_land,
+        min_confidence: l.min_confidence,
     }
 }
 
@@ -225,6 +228,7 @@ pub(super) fn params_of(params: Option<&suav_landing_params>) -> (LandingParams,
         min_radius_px: p.min_radius_px,
         max_pixel_slope_deg: p.max_pixel_slope_deg,
         max_no_land: p.max_no_land,
+        min_confidence: p.min_confidence,
         ..Default::default()
     };
     let tracking = TrackerParams { confirm_frames: p.confirm_frames, decay: p.decay, ..Default::default() };
@@ -558,6 +562,7 @@ fn reason_code(r: Reason) -> i32 {
         Reason::DiscSlope => 10,
         Reason::DiscRoughness => 11,
         Reason::Overflow => 12,
+        Reason::LowConfidence => 13,
     }
 }
 

@@ -49,6 +49,10 @@ pub struct Args {
     /// `land --max-no-land` [default: the lander's, 0.5].
     #[arg(long)]
     max_no_land: Option<f32>,
+    /// For --landing: the least confidence of a site, as in `land --min-confidence` [default:
+    /// the lander's, 0.1].
+    #[arg(long)]
+    min_confidence: Option<f32>,
     /// For --landing on world v2 data: count a site unsafe when its disc reaches water (with
     /// --unsafe-classes, any of those semantic classes), although HVO calls water H.
     #[arg(long)]
@@ -87,6 +91,7 @@ pub fn run(a: Args) -> Result<()> {
             ("--max-pixel-slope", a.max_pixel_slope.is_some()),
             ("--hazard-model", a.hazard_model.is_some()),
             ("--max-no-land", a.max_no_land.is_some()),
+            ("--min-confidence", a.min_confidence.is_some()),
             ("--semantic", a.semantic),
         ];
         if let Some((flag, _)) = given.iter().find(|(_, g)| *g) {
@@ -151,6 +156,7 @@ pub fn run(a: Args) -> Result<()> {
             min_radius_px: a.min_radius_px.unwrap_or(d.min_radius_px),
             max_pixel_slope_deg: a.max_pixel_slope.unwrap_or(d.max_pixel_slope_deg),
             max_no_land: a.max_no_land.unwrap_or(d.max_no_land),
+            min_confidence: a.min_confidence.unwrap_or(d.min_confidence),
             ..d
         };
         let depth_model = a.depth_model.as_deref().map(Model::load).transpose()?;

@@ -80,6 +80,11 @@ pub struct Args {
     /// Largest P(no-land) of a safe pixel (hazard model and mask).
     #[arg(long, default_value_t = 0.5)]
     max_no_land: f32,
+    /// Least confidence of a site (the estimated probability that it is truly safe, from this
+    /// frame's own map): a candidate below it is not offered (reason low-confidence); 0 offers
+    /// every candidate.
+    #[arg(long, default_value_t = safeuav::landing::MIN_CONFIDENCE)]
+    min_confidence: f32,
     /// Areas where no site may be, whatever the nets say: an 8-bit single-channel PNG, 0 allowed,
     /// anything else forbidden, in the frames' pixels (their own size, or --size), fixed in the
     /// image (it does not follow the ground as the camera moves).
@@ -114,6 +119,7 @@ pub fn run(mut a: Args) -> Result<()> {
         min_radius_px: a.min_radius_px,
         max_pixel_slope_deg: a.max_pixel_slope,
         max_no_land: a.max_no_land,
+        min_confidence: a.min_confidence,
         ..Default::default()
     };
     let config = landing::PipelineConfig {

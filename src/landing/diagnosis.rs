@@ -37,6 +37,12 @@ pub struct Diagnosis {
     pub disc_rough: u32,
     /// Refused: metres that overflowed (absurd depths or intrinsics).
     pub overflow: u32,
+    /// Refused: confidence below `min_confidence` (every other check passed).
+    pub low_confidence: u32,
+    /// The best confidence of those, when any.
+    pub best_refused_confidence: Option<f32>,
+    /// The least confidence a site needed (`min_confidence`).
+    pub min_confidence: f32,
     /// The largest clearance of a safe pixel, metres (when metric), over the candidate rows.
     pub best_clearance_m: Option<f32>,
     /// The largest clearance of a safe pixel, pixels.
@@ -76,6 +82,8 @@ pub enum Reason {
     DiscRoughness,
     /// Metres overflowed.
     Overflow,
+    /// Wide areas passed every check, but none is likely enough to be safe (`min_confidence`).
+    LowConfidence,
 }
 
 impl Reason {
@@ -94,6 +102,7 @@ impl Reason {
             Reason::DiscSlope => "disc-slope",
             Reason::DiscRoughness => "disc-roughness",
             Reason::Overflow => "overflow",
+            Reason::LowConfidence => "low-confidence",
         }
     }
 }
@@ -123,6 +132,7 @@ impl Diagnosis {
             (self.disc_slope, Reason::DiscSlope),
             (self.disc_rough, Reason::DiscRoughness),
             (self.overflow, Reason::Overflow),
+            (self.low_confidence, Reason::LowConfidence),
         ];
         match checks.iter().filter(|(n, _)| *n > 0).max_by_key(|(n, _)| *n) {
             Some(&(_, r)) => r,
@@ -172,6 +182,12 @@ impl Diagnosis {
                 self.disc_rough,
                 self.small_m + self.small_px,
                 self.overflow
+            ),
+            Reason::LowConfidence => format!(
+                "low-confidence: {} area(s) passed every check, but the likeliest to be safe is {:.3}, under min_confidence {:.2}",
+                self.low_confidence,
+                self.best_refused_confidence.unwrap_or(0.0),
+                self.min_confidence
             ),
         }
     }

@@ -385,6 +385,7 @@ impl Lander {
             pixels: (h * w) as u32,
             metric: frame.metric,
             required: if frame.metric { frame.required_m } else { self.params.radius_px },
+            min_confidence: self.params.min_confidence,
             ..Default::default()
         };
         self.mask(&frame);
@@ -814,6 +815,10 @@ impl Lander {
                         Reject::DiscSlope => &mut d.disc_slope,
                         Reject::DiscRough => &mut d.disc_rough,
                         Reject::Overflow => &mut d.overflow,
+                        Reject::LowConfidence(c) => {
+                            d.best_refused_confidence = Some(d.best_refused_confidence.map_or(c, |b| b.max(c)));
+                            &mut d.low_confidence
+                        }
                     } += 1;
                     self.suppress(x, y, (self.clear[i as usize] * 0.5).max(2.0))
                 }
@@ -949,6 +954,10 @@ impl Lander {
             (clear_px / p.radius_px, p.radius_px)
         };
         self.disc(frame, x, y, disc_px, &mut site)?;
+        // Written so that a confidence that is not a number is refused too.
+        if !(site.confidence >= p.min_confidence) {
+            return Err(Reject::LowConfidence(site.confidence));
+        }
         let dv = match (site.dist_v_m, frame.metric) {
             (Some(v), true) => v / frame.required_m,
             _ => site.dist_v_px / p.radius_px,
@@ -1051,6 +1060,8 @@ enum Reject {
     DiscSlope,
     DiscRough,
     Overflow,
+    /// Its confidence, below `min_confidence`.
+    LowConfidence(f32),
 }
 
 /// The documented score: each term in [0, 1], weighted.

@@ -260,7 +260,16 @@ pub struct LandingParams {
     /// Largest P(no-land) of a safe pixel, when a no-land map is given (default 0.5): above it a
     /// pixel is unsafe as a V pixel is.
     pub max_no_land: f32,
+    /// Least confidence of a site (the estimated probability that it is truly safe, from this
+    /// frame's own map) (default MIN_CONFIDENCE): a candidate below it is not offered. Out of its
+    /// world the net's P(H) is low and patchy, so every disc's product of cells is tiny (the real
+    /// non-aerial pictures' sites were all under it), where a site in the world it knows is
+    /// rarely under it (docs/BENCHMARKS.md, "confidence floor"). 0 offers every candidate.
+    pub min_confidence: f32,
 }
+
+/// The default [`LandingParams::min_confidence`].
+pub const MIN_CONFIDENCE: f32 = 0.1;
 
 impl Default for LandingParams {
     fn default() -> Self {
@@ -276,6 +285,7 @@ impl Default for LandingParams {
             flat_ground_margin: 0.1,
             min_radius_px: 3.0,
             max_no_land: 0.5,
+            min_confidence: MIN_CONFIDENCE,
         }
     }
 }
@@ -297,13 +307,14 @@ impl LandingParams {
             && self.weights.iter().sum::<f32>() > 0.0
             && (0.0..=1.0).contains(&self.flat_ground_margin)
             && (0.0..=64.0).contains(&self.min_radius_px)
-            && (0.0..=1.0).contains(&self.max_no_land);
+            && (0.0..=1.0).contains(&self.max_no_land)
+            && (0.0..=1.0).contains(&self.min_confidence);
         if ok {
             Ok(())
         } else {
             Err(Error::InvalidArgument(format!(
                 "landing parameters: expected radius_m, radius_px > 0, top in 1..={MAX_TOP}, min_p_h in [0, 1], max_slope_deg and max_pixel_slope_deg in [0, 90], \
-                 max_roughness_m >= 0, non-negative weights not all zero, flat_ground_margin in [0, 1], min_radius_px in [0, 64] and max_no_land in [0, 1], found {self:?}"
+                 max_roughness_m >= 0, non-negative weights not all zero, flat_ground_margin in [0, 1], min_radius_px in [0, 64], max_no_land in [0, 1] and min_confidence in [0, 1], found {self:?}"
             )))
         }
     }
