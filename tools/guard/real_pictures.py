@@ -13,8 +13,14 @@ generator of ours made, fetched from PyPI at pinned versions:
 - a second set not aerial (--second): the sample images of ultralytics, imgaug, mahotas and
   insightface (a street with a bus, people, an animal, faces; a drawn crowd, face-mask fabric, a
   fluorescence micrograph), gathered after every threshold was set on the first set.
+- a third set not aerial (--third): the sample images of OpenCV's sources (opencv-python's sdist:
+  fruit, animals, people, rooms, buildings and streets, a painting, a sudoku, charts, logos, text),
+  gathered after the landing layer's confidence floor was set (2026-12-18); every sample picture
+  but near-duplicates of another (a stereo pair's second view, a sequence's later frames) and the
+  two aerial photographs, which go to --third-aerial (whole, not tiled: they are small).
 
-    python3 tools/guard/real_pictures.py --out DIR [--aerial DIR] [--second DIR] [--size 240x320]
+    python3 tools/guard/real_pictures.py [--out DIR] [--aerial DIR] [--second DIR] [--third DIR
+        --third-aerial DIR] [--size 240x320]
 
 Writes DIR/<kind>/<name>.png (RGB, centre-cropped to the frame's aspect and resized) and
 DIR/ood.json in the layout `safeuav calibrate --outliers` and `safeuav eval --ood` read; the aerial
@@ -95,6 +101,22 @@ SECOND = {
     "insightface-2.1/insightface/data/images/mask_white.jpg": "texture",
     "insightface-2.1/insightface/data/images/mask_blue.jpg": "texture",
 }
+
+
+# opencv-python's sdist, by URL and hash: `pip download` of an sdist runs its build to read its
+# metadata, which for OpenCV is a compiler's hour.
+THIRD_URL = ("https://files.pythonhosted.org/packages/4a/e7/b70a2d9ab205110d715906fc8ec83fbb00404aeb3a37a0654fdb68eb0c8c/"
+             "opencv-python-4.10.0.84.tar.gz")
+THIRD_SHA256 = "72d234e4582e9658ffea8e9cae5b63d488ad06994ef12d81dc303b17472f3526"
+THIRD_DIR = "opencv-python-4.10.0.84/opencv/samples/data/"
+# Kinds of the samples taken; the others (and lena, by OpenCV's own retirement of it) are left out below.
+THIRD_PHOTO = ["HappyFish", "apple", "baboon", "basketball1", "board", "box_in_scene", "building", "butterfly", "ela_original",
+               "fruits", "graf1", "home", "left01", "leuvenA", "licenseplate_motion", "messi5", "orange", "rubberwhale1",
+               "smarties", "squirrel_cls", "stuff", "aloeL", "text_defocus"]
+THIRD_GRAPHICS = ["Blender_Suzanne1", "LinuxLogo", "WindowsLogo", "blox", "cards", "chessboard", "chicky_512", "detect_blob",
+                  "digits", "ellipses", "gradient", "imageTextN", "mask", "ml", "notes", "opencv-logo", "pca_test1", "pic1",
+                  "starry_night", "sudoku", "templ"]
+THIRD_AERIAL = ["aero1", "aero3"]
 
 
 def fit(im, h, w):
@@ -190,18 +212,73 @@ def second(out, h, w):
     print(f"{sum(len(v) for v in kinds.values())} pictures in {out}: " + ", ".join(f"{k} {len(v)}" for k, v in sorted(kinds.items())))
 
 
+def third(out, aerial_out, h, w):
+    import hashlib
+    import urllib.request
+
+    want = {**{n: "photo" for n in THIRD_PHOTO}, **{n: "graphics" for n in THIRD_GRAPHICS}, **{n: "aerial" for n in THIRD_AERIAL}}
+    kinds, found, aerial_frames = {}, set(), []
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, "opencv.tar.gz")
+        urllib.request.urlretrieve(THIRD_URL, path)
+        with open(path, "rb") as f:
+            got = hashlib.sha256(f.read()).hexdigest()
+        if got != THIRD_SHA256:
+            sys.exit(f"{THIRD_URL}: sha256 {got}, expected {THIRD_SHA256}")
+        for name, read in members(path):
+            stem, ext = os.path.splitext(name[len(THIRD_DIR):]) if name.startswith(THIRD_DIR) else ("", "")
+            if stem not in want or ext not in (".jpg", ".png"):
+                continue
+            kind = want[stem]
+            im = fit(Image.open(io.BytesIO(read())), h, w)
+            if kind == "aerial":
+                if aerial_out:
+                    os.makedirs(aerial_out, exist_ok=True)
+                    im.save(os.path.join(aerial_out, f"{stem}.png"))
+                    aerial_frames.append({"frame": f"{stem}.png", "source": name})
+            else:
+                rel = f"{kind}/{stem}.png"
+                os.makedirs(os.path.join(out, kind), exist_ok=True)
+                im.save(os.path.join(out, rel))
+                kinds.setdefault(kind, []).append(rel)
+            found.add(stem)
+    missing = sorted(set(want) - found)
+    if missing:
+        sys.exit(f"not in {THIRD_URL}: {missing}")
+    source = f"OpenCV's sample images (samples/data of {THIRD_URL.rsplit('/', 1)[1]})"
+    info = {"generator": "tools/guard/real_pictures.py --third", "source": source, "size": [h, w],
+            "kinds": {k: sorted(v) for k, v in sorted(kinds.items())}}
+    with open(os.path.join(out, "ood.json"), "w") as f:
+        json.dump(info, f, indent=1)
+    print(f"{sum(len(v) for v in kinds.values())} pictures in {out}: " + ", ".join(f"{k} {len(v)}" for k, v in sorted(kinds.items())))
+    if aerial_out:
+        with open(os.path.join(aerial_out, "aerial.json"), "w") as f:
+            json.dump({"generator": "tools/guard/real_pictures.py --third-aerial", "source": source, "size": [h, w], "frames": aerial_frames}, f, indent=1)
+        print(f"{len(aerial_frames)} aerial pictures in {aerial_out}")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--out", required=True, help="folder of the pictures that are not aerial")
+    ap.add_argument("--out", help="folder of the pictures that are not aerial")
     ap.add_argument("--aerial", help="folder of the real aerial tiles")
     ap.add_argument("--second", help="folder of the second set of pictures that are not aerial (other packages)")
+    ap.add_argument("--third", help="folder of the third set of pictures that are not aerial (OpenCV's samples)")
+    ap.add_argument("--third-aerial", help="folder of OpenCV's two aerial samples (with --third)")
     ap.add_argument("--size", default="240x320", help="HxW of the written pictures")
     a = ap.parse_args()
+    if not (a.out or a.aerial or a.second or a.third):
+        ap.error("give at least one of --out, --aerial, --second, --third")
+    if a.third_aerial and not a.third:
+        ap.error("--third-aerial comes with --third")
     h, w = (int(v) for v in a.size.split("x"))
     if a.aerial:
         aerial(a.aerial, h, w)
     if a.second:
         second(a.second, h, w)
+    if a.third:
+        third(a.third, a.third_aerial, h, w)
+    if not a.out:
+        return
     kinds = {}
     with tempfile.TemporaryDirectory() as tmp:
         subprocess.run([sys.executable, "-m", "pip", "download", "--quiet", "--no-deps", "--only-binary=:all:", "-d", tmp, *WHEELS], check=True)
