@@ -64,6 +64,27 @@ fn an_obstacle_appearing_in_a_confirmed_site_rules_it_out_at_once() {
     }
 }
 
+/// A confirmed site whose frame stops vouching for it enough (P(H) 0.6 everywhere: wide and H,
+/// but not likely enough to be safe) is dropped at once with the reason, not kept by its track;
+/// and the track confirms again only from frames that are sure again.
+#[test]
+fn a_confirmed_site_is_dropped_when_its_frame_is_unsure() {
+    let mut t = LandingTracker::new(H, W, LandingParams::default(), TrackerParams::default()).unwrap();
+    let sure = map(|_, _| [0.98, 0.01, 0.01]);
+    let unsure = map(|_, _| [0.6, 0.2, 0.2]);
+    for frame in 0..4 {
+        let s = t.update(&sure, None, &Camera::default(), Motion::Unknown, None).unwrap();
+        assert_eq!(s.status, if frame >= 2 { FrameStatus::Confirmed } else { FrameStatus::Candidate }, "frame {frame}");
+    }
+    for frame in 0..3 {
+        let s = t.update(&unsure, None, &Camera::default(), Motion::Unknown, None).unwrap();
+        assert!(s.sites.is_empty(), "unsure frame {frame}: {:?}", s.sites);
+        assert_eq!(s.reason(), Some(Reason::LowConfidence), "unsure frame {frame}: {}", s.diagnosis.describe());
+    }
+    let s = t.update(&sure, None, &Camera::default(), Motion::Unknown, None).unwrap();
+    assert_eq!(s.status, FrameStatus::Candidate, "confirmed again without the frames to confirm it");
+}
+
 #[test]
 fn a_pixel_not_called_h_is_never_safe_whatever_min_p_h() {
     // Every pixel V by argmax, with P(H) 0.45: above a lowered threshold, still never landable.
