@@ -177,6 +177,14 @@ def aerial(out, h, w):
     print(f"{len(listing)} aerial tiles in {out}")
 
 
+def write_listing(out, generator, source, h, w, kinds):
+    """OUT/ood.json (the layout `safeuav calibrate --outliers` and `eval --ood` read), and a line saying what was written."""
+    info = {"generator": generator, "source": source, "size": [h, w], "kinds": {k: sorted(v) for k, v in sorted(kinds.items())}}
+    with open(os.path.join(out, "ood.json"), "w") as f:
+        json.dump(info, f, indent=1)
+    print(f"{sum(len(v) for v in kinds.values())} pictures in {out}: " + ", ".join(f"{k} {len(v)}" for k, v in sorted(kinds.items())))
+
+
 def members(path):
     """(name, bytes reader) of a wheel (zip) or an sdist (tar.gz)."""
     if path.endswith(".whl"):
@@ -205,11 +213,7 @@ def second(out, h, w):
     missing = sorted(set(SECOND) - found)
     if missing:
         sys.exit(f"not in {list(SECOND_SOURCES)}: {missing}")
-    info = {"generator": "tools/guard/real_pictures.py --second", "source": "sample images of " + ", ".join(SECOND_SOURCES),
-            "size": [h, w], "kinds": {k: sorted(v) for k, v in sorted(kinds.items())}}
-    with open(os.path.join(out, "ood.json"), "w") as f:
-        json.dump(info, f, indent=1)
-    print(f"{sum(len(v) for v in kinds.values())} pictures in {out}: " + ", ".join(f"{k} {len(v)}" for k, v in sorted(kinds.items())))
+    write_listing(out, "tools/guard/real_pictures.py --second", "sample images of " + ", ".join(SECOND_SOURCES), h, w, kinds)
 
 
 def third(out, aerial_out, h, w):
@@ -246,11 +250,7 @@ def third(out, aerial_out, h, w):
     if missing:
         sys.exit(f"not in {THIRD_URL}: {missing}")
     source = f"OpenCV's sample images (samples/data of {THIRD_URL.rsplit('/', 1)[1]})"
-    info = {"generator": "tools/guard/real_pictures.py --third", "source": source, "size": [h, w],
-            "kinds": {k: sorted(v) for k, v in sorted(kinds.items())}}
-    with open(os.path.join(out, "ood.json"), "w") as f:
-        json.dump(info, f, indent=1)
-    print(f"{sum(len(v) for v in kinds.values())} pictures in {out}: " + ", ".join(f"{k} {len(v)}" for k, v in sorted(kinds.items())))
+    write_listing(out, "tools/guard/real_pictures.py --third", source, h, w, kinds)
     if aerial_out:
         with open(os.path.join(aerial_out, "aerial.json"), "w") as f:
             json.dump({"generator": "tools/guard/real_pictures.py --third-aerial", "source": source, "size": [h, w], "frames": aerial_frames}, f, indent=1)
@@ -298,15 +298,7 @@ def main():
         missing = sorted(set(PICTURES) - found)
         if missing:
             sys.exit(f"not in the wheels {WHEELS}: {missing}")
-    info = {
-        "generator": "tools/guard/real_pictures.py",
-        "source": "sample images shipped in the PyPI wheels " + ", ".join(WHEELS),
-        "size": [h, w],
-        "kinds": {k: sorted(v) for k, v in sorted(kinds.items())},
-    }
-    with open(os.path.join(a.out, "ood.json"), "w") as f:
-        json.dump(info, f, indent=1)
-    print(f"{sum(len(v) for v in kinds.values())} pictures in {a.out}: " + ", ".join(f"{k} {len(v)}" for k, v in sorted(kinds.items())))
+    write_listing(a.out, "tools/guard/real_pictures.py", "sample images shipped in the PyPI wheels " + ", ".join(WHEELS), h, w, kinds)
 
 
 if __name__ == "__main__":
