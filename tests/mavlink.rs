@@ -366,7 +366,19 @@ fn the_link_against_a_rust_peer() {
     std::thread::sleep(Duration::from_millis(550));
     state(to, 1.2);
     assert!(out.end(f5, &sites).why.unwrap().text().contains("frame too old"));
-    assert!(out.summary().contains("1 LANDING_TARGET sent for 5 frame(s)"), "{}", out.summary());
+    // The state is good when a frame begins, and an absurd attitude arrives before its target is
+    // ready (the link's reader runs beside inference): the state around the capture is absurd
+    // now, and nothing goes out.
+    state(to, 1.2);
+    std::thread::sleep(Duration::from_millis(30));
+    let (f6, pose) = out.begin();
+    assert!(pose.is_some());
+    send(to, &MavMessage::ATTITUDE(mav::ATTITUDE_DATA { time_boot_ms: ms(), roll: 0.02, pitch: 3.0, yaw: 1.2, ..Default::default() }));
+    std::thread::sleep(Duration::from_millis(30));
+    let o = out.end(f6, &sites);
+    let why = o.why.map(|w| w.text());
+    assert!(o.sent.is_none() && why.as_deref() == Some("no vehicle state (attitude bad, heard after the capture)"), "{why:?}");
+    assert!(out.summary().contains("1 LANDING_TARGET sent for 6 frame(s)"), "{}", out.summary());
 }
 
 /// suav_landing_target's misuse: a status with a message, zeroed fields, no crash.

@@ -225,34 +225,48 @@ impl Output {
         self.frames += 1;
         let state = frame.state.as_ref().ok().copied();
         let mut out = Outcome { time_usec: frame.time_usec, sent: None, why: None, state, latency_ms: None };
-        let why = match (&frame.state, sites.status, sites.sites.first()) {
-            (Err(e), _, _) => Some(Why::NoVehicleState(e.clone())),
-            (_, FrameStatus::OutOfDomain, _) => Some(Why::OutOfDomain),
-            (_, FrameStatus::NoSite, _) | (_, _, None) => Some(Why::NoSite),
-            (_, FrameStatus::Candidate, _) => Some(Why::NotConfirmed),
-            (Ok(state), FrameStatus::Confirmed, Some(site)) => match landing_target(site, state, &self.config.mount, self.config.autopilot)
-            {
-                Err(r) => Some(Why::Refused(r)),
-                Ok(fields) => {
-                    let age = frame.captured.elapsed();
-                    if age > self.config.max_age {
-                        Some(Why::Stale(age.as_millis() as u64))
-                    } else if self.link.landing_target(&fields) {
-                        let ms = age.as_secs_f64() * 1000.0;
-                        out.latency_ms = Some(ms);
-                        if self.latencies.len() < LATENCIES {
-                            self.latencies.push(ms);
+        // The state at the capture is looked up again with what the link has heard by now: the
+        // link's reader runs beside inference, so a sample stamped at or just before the capture
+        // (an absurd attitude, a bad range) can arrive after `begin` looked. If it makes the
+        // state at the capture missing or absurd, nothing goes out. The fields still use the
+        // state `begin` found, the one the frame's sites were measured with.
+        let recheck = match &frame.state {
+            Ok(_) => self
+                .state_at(frame.time_usec)
+                .and_then(|s| camera_pose(&s, &self.config.mount).map(|_| ()).map_err(|r| r.name().to_string()))
+                .map_err(|e| format!("{e}, heard after the capture")),
+            Err(_) => Ok(()),
+        };
+        let why = match (&frame.state, recheck, sites.status, sites.sites.first()) {
+            (Err(e), _, _, _) => Some(Why::NoVehicleState(e.clone())),
+            (_, Err(e), _, _) => Some(Why::NoVehicleState(e)),
+            (_, _, FrameStatus::OutOfDomain, _) => Some(Why::OutOfDomain),
+            (_, _, FrameStatus::NoSite, _) | (_, _, _, None) => Some(Why::NoSite),
+            (_, _, FrameStatus::Candidate, _) => Some(Why::NotConfirmed),
+            (Ok(state), Ok(()), FrameStatus::Confirmed, Some(site)) => {
+                match landing_target(site, state, &self.config.mount, self.config.autopilot) {
+                    Err(r) => Some(Why::Refused(r)),
+                    Ok(fields) => {
+                        let age = frame.captured.elapsed();
+                        if age > self.config.max_age {
+                            Some(Why::Stale(age.as_millis() as u64))
+                        } else if self.link.landing_target(&fields) {
+                            let ms = age.as_secs_f64() * 1000.0;
+                            out.latency_ms = Some(ms);
+                            if self.latencies.len() < LATENCIES {
+                                self.latencies.push(ms);
+                            } else {
+                                self.latencies[(self.sent as usize) % LATENCIES] = ms;
+                            }
+                            out.sent = Some(fields);
+                            self.sent += 1;
+                            None
                         } else {
-                            self.latencies[(self.sent as usize) % LATENCIES] = ms;
+                            Some(Why::SendFailed)
                         }
-                        out.sent = Some(fields);
-                        self.sent += 1;
-                        None
-                    } else {
-                        Some(Why::SendFailed)
                     }
                 }
-            },
+            }
         };
         if let Some(w) = &why {
             *self.not_sent.entry(w.key()).or_default() += 1;

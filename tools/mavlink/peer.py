@@ -417,7 +417,7 @@ def check(args, peer, s, lines, windows, rc, stderr, rss):
         texts = [t for t in peer.texts if w[0] <= t[0] and "no vehicle state" in t[1]]
         c(not bad, f"absurd attitudes and ranges for {(w[1] - w[0]) / 1e9:.1f} s: no target from a frame captured then ({len(bad)} sent)")
         c(len(texts) > 0, "STATUSTEXT during absurd state: " + (texts[0][1] if texts else "none"))
-        reasons = sorted(set(ln["mavlink"]["reason"] for ln in lines if ln.get("mavlink") and offset is not None and w[0] + 1e6 < ln["mavlink"]["time_usec"] * 1000 + offset <= w[1]))
+        reasons = sorted(set(str(ln["mavlink"]["reason"] or "sent") for ln in lines if ln.get("mavlink") and offset is not None and w[0] + 1e6 < ln["mavlink"]["time_usec"] * 1000 + offset <= w[1]))
         print(f"     frames captured during it said: {reasons}")
     if "flood" in windows:
         w = windows["flood"]
