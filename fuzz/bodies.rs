@@ -1,5 +1,5 @@
 //! The bodies of the fuzz targets, shared by `fuzz/fuzz_targets/*.rs` (libFuzzer, nightly) and by
-//! `tests/fuzz_corpus.rs` (stable, in CI), which replays every committed seed, corpus entry and
+//! `tests/it/fuzz_corpus.rs` (stable, in CI), which replays every committed seed, corpus entry and
 //! regression through them. Each body panics (which libFuzzer reports) only on a bug of the engine.
 #![allow(dead_code)]
 
@@ -102,7 +102,7 @@ pub fn capi(data: &[u8]) {
     // target is for do (reading the model under coverage instrumentation takes a second): configs
     // are fuzzed up to the point where the model would be read, and calls go to one engine kept
     // across executions with every argument the engine accepts skipped (the runs themselves are
-    // the tests' business: tests/capi.rs, tests/faults.rs).
+    // the tests' business: tests/it/capi.rs, tests/it/faults.rs).
     // A config: sizes from the fuzzer (the engine refuses what it cannot plan), backends limited to
     // the CPU or an invalid value (a GPU per execution would be too slow to fuzz).
     let backend = match b.u8() % 4 {
@@ -120,7 +120,7 @@ pub fn capi(data: &[u8]) {
     let mut created: *mut suav_engine = std::ptr::null_mut();
     let sizes_ok = |v: u32| v > 0 && v.is_multiple_of(8) && v <= 4096;
     // Configs refused before the model is read are cheap: every one is tried. The others would
-    // read the model; tests/capi.rs covers them.
+    // read the model; tests/it/capi.rs covers them.
     let refused_early = backend != 2 || config.precision > 1 || !sizes_ok(config.height) || !sizes_ok(config.width);
     if refused_early {
         let status = unsafe { suav_engine_create_from_memory(bytes.as_ptr(), bytes.len(), &config, &mut created) };
@@ -211,7 +211,7 @@ pub fn landing(data: &[u8]) {
         _ => (1 + b.u8() as u32 % 40, 1 + b.u8() as u32 % 40),
     };
     if h as u64 * w as u64 > 64 * 64 && h <= 4096 && w <= 4096 {
-        return; // accepted and too slow to fuzz; tests/landing.rs runs full frames
+        return; // accepted and too slow to fuzz; tests/it/landing.rs runs full frames
     }
     let mut params = std::mem::MaybeUninit::uninit();
     unsafe { suav_landing_params_default(params.as_mut_ptr()) };

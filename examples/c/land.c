@@ -1,5 +1,5 @@
 /* Landing sites from C: a painted map (an H square in O) and, with a model, an engine run whose
- * logits become probabilities for a sequence. tests/capi.rs compares what this prints with the
+ * logits become probabilities for a sequence. tests/it/capi.rs compares what this prints with the
  * Rust API.   usage: suav_land [MODEL backend] */
 #include <math.h>
 #include <stdio.h>

@@ -54,8 +54,8 @@ fi
 
 # The cooperative-matrix kernel against the CPU reference, f16, every shape on the adapter's units
 # (refused, with what the driver offers instead, where it has no 16x16x16 or 8x8x8 f16 matrices).
-if [ -x .dev/tuning-test ]; then
-    step 60 "cooperative-matrix test" env SAFEUAV_REQUIRE_GPU=1 .dev/tuning-test the_cooperative_matrix_kernel --nocapture
+if [ -x .dev/it-test ]; then
+    step 60 "cooperative-matrix test" env SAFEUAV_REQUIRE_GPU=1 .dev/it-test tuning::the_cooperative_matrix_kernel --nocapture
 fi
 
 CACHE="$OUT/tuning.json"

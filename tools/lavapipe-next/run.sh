@@ -45,25 +45,24 @@ fi
 trap - ERR
 chroot "$root" dpkg-query -W -f='lavapipe-next: ${Package} ${Version}\n' mesa-vulkan-drivers
 
-# The test binaries that run the matrix kernel, built as `cargo test --release` builds them (test harnesses
-# live in deps/; the JSON also lists the safeuav binary); the fixtures at the path they were
-# compiled with (CARGO_MANIFEST_DIR).
-tests=(tuning ops gpu_golden)
-json=$(cargo test --locked --release --no-run "${tests[@]/#/--test=}" --message-format=json)
-bins=$(echo "$json" | sed -n 's/.*"executable":"\([^"]*\)".*/\1/p' | grep '/deps/')
+# The test binary that runs the matrix kernel (the integration tests' one binary, tests/it/), built
+# as `cargo test --release` builds it (test harnesses live in deps/; the JSON also lists the safeuav
+# binary); the fixtures at the path they were compiled with (CARGO_MANIFEST_DIR).
+json=$(cargo test --locked --release --no-run --test it --message-format=json)
+bin=$(echo "$json" | sed -n 's/.*"executable":"\([^"]*\)".*/\1/p' | grep '/deps/it-' | tail -1)
+[ -x "$bin" ] || { echo "lavapipe-next: no test binary it" >&2; exit 1; }
 rm -rf "$root/opt/safeuav" && mkdir -p "$root/opt/safeuav" "$root$PWD/tests"
-for b in $bins; do cp "$b" "$root/opt/safeuav/$(basename "$b" | sed 's/-[0-9a-f]*$//')"; done
-for t in "${tests[@]}"; do [ -x "$root/opt/safeuav/$t" ] || { echo "lavapipe-next: no test binary $t" >&2; exit 1; }; done
+cp "$bin" "$root/opt/safeuav/it"
 rm -rf "$root$PWD/tests/fixtures" && cp -r tests/fixtures "$root$PWD/tests/fixtures"
 
-run() {  # run BINARY TEST: exactly that test, which must pass
+run() {  # run TEST: exactly that test (module::name), which must pass
     local out
     out=$(chroot "$root" env XDG_RUNTIME_DIR=/tmp SAFEUAV_REQUIRE_GPU=1 SAFEUAV_REQUIRE_MATRIX=1 \
-        "/opt/safeuav/$1" "$2" --exact --nocapture 2>&1) || { echo "$out"; echo "lavapipe-next: $1 $2 failed" >&2; return 1; }
+        /opt/safeuav/it "$1" --exact --nocapture 2>&1) || { echo "$out"; echo "lavapipe-next: $1 failed" >&2; return 1; }
     echo "$out" | grep -E "matrix-|test result"
-    echo "$out" | grep -q "test result: ok. 1 passed" || { echo "lavapipe-next: $1 $2 did not run" >&2; return 1; }
+    echo "$out" | grep -q "test result: ok. 1 passed" || { echo "lavapipe-next: $1 did not run" >&2; return 1; }
 }
-run tuning the_cooperative_matrix_kernel_matches_the_reference_or_is_refused
-run tuning tuning_times_every_candidate_caches_the_fastest_and_a_bad_cache_never_fails
-run ops every_op_on_the_matrix_units_at_f16_stays_close_to_pytorch
-run gpu_golden the_matrix_kernel_runs_both_nets_as_pytorch_does_at_f16
+run tuning::the_cooperative_matrix_kernel_matches_the_reference_or_is_refused
+run tuning::tuning_times_every_candidate_caches_the_fastest_and_a_bad_cache_never_fails
+run ops::every_op_on_the_matrix_units_at_f16_stays_close_to_pytorch
+run gpu_golden::the_matrix_kernel_runs_both_nets_as_pytorch_does_at_f16

@@ -8,7 +8,7 @@ use std::path::PathBuf;
 #[cfg(feature = "mavlink")]
 use std::process::{Command, Output};
 
-mod common;
+use crate::common;
 
 // `land --mavlink` needs the mavlink feature (a default one).
 #[cfg(feature = "mavlink")]

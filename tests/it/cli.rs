@@ -3,7 +3,7 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-mod common;
+use crate::common;
 
 fn safeuav(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_safeuav")).args(args).output().expect("run safeuav")

@@ -13,7 +13,7 @@ use safeuav::model::{layer_weights, DType, ModelMeta, Task};
 use safeuav::{Arch, Backend, Engine, EngineConfig, Error, Model, Precision};
 use std::sync::Arc;
 
-mod common;
+use crate::common;
 
 fn open_gpu() -> Option<Gpu> {
     match Gpu::open(None, &KernelConfig::default()) {

@@ -1,6 +1,6 @@
 //! Every op alone, through both engines' own runners, against PyTorch (tests/fixtures/ops.safetensors).
 
-mod common;
+use crate::common;
 
 use common::op_cases;
 use safeuav::compare::Agreement;
@@ -117,7 +117,7 @@ fn gpu_engine(case: &common::OpCase, precision: Precision, kernels: &KernelConfi
 #[cfg(feature = "gpu")]
 /// The f16 kernels on one-op plans, whose input and output tensors stay f32: the weights must be
 /// read as the f16 they were uploaded as (a plan without any f16 activation once read them as f32).
-/// Same tolerance as the whole nets at f16 (tests/gpu_golden.rs). The adapter's default kernels and
+/// Same tolerance as the whole nets at f16 (tests/it/gpu_golden.rs). The adapter's default kernels and
 /// every tiled block the tuner can choose, single and double-buffered.
 #[test]
 fn every_op_on_the_gpu_at_f16_stays_close_to_pytorch() {

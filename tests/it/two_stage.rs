@@ -5,7 +5,7 @@ use safeuav::compare::Agreement;
 use safeuav::model::{DType, ModelMeta, Normalize, Task};
 use safeuav::{Arch, Backend, Engine, EngineConfig, Error, Input, Model, Output, TwoStage};
 
-mod common;
+use crate::common;
 
 const H: usize = 16;
 const W: usize = 24;

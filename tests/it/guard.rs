@@ -10,7 +10,7 @@ use safeuav::model::{DType, ModelMeta, Task};
 use safeuav::{Arch, Backend, Engine, EngineConfig, Input, Model, Output};
 use std::path::PathBuf;
 
-mod common;
+use crate::common;
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))

@@ -1,7 +1,7 @@
 //! The Engine API on both backends: RGB8 frames normalised on the GPU as on the CPU, class maps and
 //! softmax, adapter choice, and errors for buffers that do not fit.
 
-mod common;
+use crate::common;
 
 use safeuav::compare::Agreement;
 use safeuav::model::{ColorOrder, DType, ModelMeta, Normalize, Task};

@@ -1,6 +1,6 @@
-//! The CPU reference against PyTorch on both whole nets (single ops: tests/ops.rs).
+//! The CPU reference against PyTorch on both whole nets (single ops: tests/it/ops.rs).
 
-mod common;
+use crate::common;
 
 use common::{net_cases, Fixtures};
 use safeuav::compare::Agreement;

@@ -2,7 +2,7 @@
 //! precision, a NaN or infinity in the input, inside the net or in its output is an error, and the
 //! output is poisoned (NaN values, unknown classes), never a class map of H.
 
-mod common;
+use crate::common;
 
 use safeuav::frame::CLASS_UNKNOWN;
 use safeuav::model::{DType, ModelMeta, Task};

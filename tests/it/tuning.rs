@@ -3,7 +3,7 @@
 // The GPU engine alone: nothing to run in a build without the `gpu` feature.
 #![cfg(feature = "gpu")]
 
-mod common;
+use crate::common;
 
 use safeuav::compare::Agreement;
 use safeuav::gpu::{Block, ConvKernel, Matrix, MatrixUnit, Source, Tiles, Tuning};

@@ -2,7 +2,7 @@
 //! fuzz/regressions: inputs that once crashed) replayed through the fuzz targets' own bodies, on
 //! the stable toolchain: a regression of anything the fuzzers found shows here in CI.
 
-#[path = "../fuzz/bodies.rs"]
+#[path = "../../fuzz/bodies.rs"]
 mod bodies;
 
 use std::path::Path;

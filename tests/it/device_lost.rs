@@ -3,7 +3,7 @@
 // The GPU engine alone: nothing to run in a build without the `gpu` feature.
 #![cfg(feature = "gpu")]
 
-mod common;
+use crate::common;
 
 use safeuav::frame::CLASS_UNKNOWN;
 use safeuav::model::{DType, ModelMeta, Task};

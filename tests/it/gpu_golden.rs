@@ -4,7 +4,7 @@
 // The GPU engine alone: nothing to run in a build without the `gpu` feature.
 #![cfg(feature = "gpu")]
 
-mod common;
+use crate::common;
 
 use common::net_cases;
 use safeuav::compare::Agreement;

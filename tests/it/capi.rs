@@ -9,7 +9,7 @@ use safeuav::{Arch, Backend, Engine, EngineConfig, Model};
 use std::ffi::{CStr, CString};
 use std::path::PathBuf;
 
-mod common;
+use crate::common;
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
