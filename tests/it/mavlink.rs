@@ -8,6 +8,7 @@ use std::path::PathBuf;
 #[cfg(feature = "mavlink")]
 use std::process::{Command, Output};
 
+#[cfg(feature = "mavlink")]
 use crate::common;
 
 // `land --mavlink` needs the mavlink feature (a default one).
