@@ -17,7 +17,7 @@ pub use link::{Link, LinkConfig, LinkStats, Peer, DEFAULT_COMPONENT_ID};
 pub use state::HeightSource;
 
 use crate::landing::mavlink::{camera_pose, landing_target, Autopilot, LandingTargetFields, Mount, Refusal, VehicleState};
-use crate::landing::{FrameStatus, Pose, Sites};
+use crate::landing::{FrameStatus, Pose, Site, Sites};
 use crate::Result;
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
@@ -225,48 +225,12 @@ impl Output {
         self.frames += 1;
         let state = frame.state.as_ref().ok().copied();
         let mut out = Outcome { time_usec: frame.time_usec, sent: None, why: None, state, latency_ms: None };
-        // The state at the capture is looked up again with what the link has heard by now: the
-        // link's reader runs beside inference, so a sample stamped at or just before the capture
-        // (an absurd attitude, a bad range) can arrive after `begin` looked. If it makes the
-        // state at the capture missing or absurd, nothing goes out. The fields still use the
-        // state `begin` found, the one the frame's sites were measured with.
-        let recheck = match &frame.state {
-            Ok(_) => self
-                .state_at(frame.time_usec)
-                .and_then(|s| camera_pose(&s, &self.config.mount).map(|_| ()).map_err(|r| r.name().to_string()))
-                .map_err(|e| format!("{e}, heard after the capture")),
-            Err(_) => Ok(()),
-        };
-        let why = match (&frame.state, recheck, sites.status, sites.sites.first()) {
-            (Err(e), _, _, _) => Some(Why::NoVehicleState(e.clone())),
-            (_, Err(e), _, _) => Some(Why::NoVehicleState(e)),
-            (_, _, FrameStatus::OutOfDomain, _) => Some(Why::OutOfDomain),
-            (_, _, FrameStatus::NoSite, _) | (_, _, _, None) => Some(Why::NoSite),
-            (_, _, FrameStatus::Candidate, _) => Some(Why::NotConfirmed),
-            (Ok(state), Ok(()), FrameStatus::Confirmed, Some(site)) => {
-                match landing_target(site, state, &self.config.mount, self.config.autopilot) {
-                    Err(r) => Some(Why::Refused(r)),
-                    Ok(fields) => {
-                        let age = frame.captured.elapsed();
-                        if age > self.config.max_age {
-                            Some(Why::Stale(age.as_millis() as u64))
-                        } else if self.link.landing_target(&fields) {
-                            let ms = age.as_secs_f64() * 1000.0;
-                            out.latency_ms = Some(ms);
-                            if self.latencies.len() < LATENCIES {
-                                self.latencies.push(ms);
-                            } else {
-                                self.latencies[(self.sent as usize) % LATENCIES] = ms;
-                            }
-                            out.sent = Some(fields);
-                            self.sent += 1;
-                            None
-                        } else {
-                            Some(Why::SendFailed)
-                        }
-                    }
-                }
-            }
+        let why = match (&frame.state, sites.status, sites.sites.first()) {
+            (Err(e), _, _) => Some(Why::NoVehicleState(e.clone())),
+            (_, FrameStatus::OutOfDomain, _) => Some(Why::OutOfDomain),
+            (_, FrameStatus::NoSite, _) | (_, _, None) => Some(Why::NoSite),
+            (_, FrameStatus::Candidate, _) => Some(Why::NotConfirmed),
+            (Ok(state), FrameStatus::Confirmed, Some(site)) => self.send_target(&frame, state, site, &mut out),
         };
         if let Some(w) = &why {
             *self.not_sent.entry(w.key()).or_default() += 1;
@@ -274,6 +238,41 @@ impl Output {
         }
         out.why = why;
         out
+    }
+
+    /// A confirmed site's `LANDING_TARGET`, or why it was not sent.
+    fn send_target(&mut self, frame: &FrameTime, state: &VehicleState, site: &Site, out: &mut Outcome) -> Option<Why> {
+        // The state at the capture is looked up again with what the link has heard by now: the
+        // link's reader runs beside inference, so a sample stamped at or just before the capture
+        // (an absurd attitude, a bad range) can arrive after `begin` looked. If it makes the
+        // state at the capture missing or absurd, nothing goes out. The fields still use the
+        // state `begin` found, the one the frame's sites were measured with.
+        let recheck =
+            self.state_at(frame.time_usec).and_then(|s| camera_pose(&s, &self.config.mount).map(|_| ()).map_err(|r| r.name().to_string()));
+        if let Err(e) = recheck {
+            return Some(Why::NoVehicleState(format!("{e}, heard after the capture")));
+        }
+        let fields = match landing_target(site, state, &self.config.mount, self.config.autopilot) {
+            Err(r) => return Some(Why::Refused(r)),
+            Ok(fields) => fields,
+        };
+        let age = frame.captured.elapsed();
+        if age > self.config.max_age {
+            return Some(Why::Stale(age.as_millis() as u64));
+        }
+        if !self.link.landing_target(&fields) {
+            return Some(Why::SendFailed);
+        }
+        let ms = age.as_secs_f64() * 1000.0;
+        out.latency_ms = Some(ms);
+        if self.latencies.len() < LATENCIES {
+            self.latencies.push(ms);
+        } else {
+            self.latencies[(self.sent as usize) % LATENCIES] = ms;
+        }
+        out.sent = Some(fields);
+        self.sent += 1;
+        None
     }
 
     fn status(&mut self, why: &Why) {
