@@ -4,7 +4,7 @@
 use safeuav::model::{DType, ModelMeta, Task};
 use safeuav::{Arch, Engine, EngineConfig, Error, Model};
 use std::collections::BTreeMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// Says that the running test skips (part of) its case, and why. The line goes straight to the
 /// terminal, past libtest's capture of `eprintln!` (which hides a passing test's output, so a skip
@@ -24,6 +24,15 @@ pub fn skipped(why: impl std::fmt::Display) {
     if let Ok(mut f) = std::fs::OpenOptions::new().create(true).append(true).open(ledger) {
         let _ = f.write_all(line.as_bytes());
     }
+}
+
+/// A fresh, empty scratch folder for one test: `<tmp>/safeuav-<area>-<name>-<pid>` (the area
+/// keeps the modules of the one test binary apart, the pid two runs).
+pub fn scratch(area: &str, name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("safeuav-{area}-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display()));
+    dir
 }
 
 /// The engine, or `None` (the test is skipped, saying why) when no GPU adapter exists and

@@ -15,10 +15,7 @@ fn stderr(o: &Output) -> String {
 
 /// A fresh scratch folder per test.
 fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("safeuav-cli-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+    crate::common::scratch("cli", name)
 }
 
 fn frame(name: &str) -> String {

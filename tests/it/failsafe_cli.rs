@@ -46,10 +46,7 @@ fn no_panic(o: &Output) {
 }
 
 fn scratch(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("safeuav-failsafe-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    crate::common::scratch("failsafe", name)
 }
 
 fn frame(name: &str) -> PathBuf {

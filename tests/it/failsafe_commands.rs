@@ -33,10 +33,7 @@ fn ok(o: &Output) {
 }
 
 fn scratch(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("safeuav-failsafe2-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    crate::common::scratch("failsafe2", name)
 }
 
 fn s(p: &Path) -> &str {

@@ -94,6 +94,19 @@ fn batch2_cases(large: Option<bool>) -> Vec<(common::NetCase, safeuav::Model, En
         .collect()
 }
 
+/// One GPU run of `case` against the CPU reference's output: f32 within f32 rounding, f16 within
+/// its nmse; `what` names the kernel configuration in the messages.
+fn assert_runs_as_the_reference(gpu: &mut Engine, case: &common::NetCase, reference: &[f32], precision: Precision, what: &str) {
+    let mut got = vec![0.0; case.output.len()];
+    gpu.run(&case.input, &mut got).unwrap();
+    let a = Agreement::of(&got, reference, case.cout);
+    eprintln!("{} {what} {}: vs CPU {a}", case.name, precision.name());
+    match precision {
+        Precision::F32 => assert!(a.within_f32(), "{} {what}: vs CPU {a}", case.name),
+        _ => assert!(a.nmse <= 1e-4, "{} {what} f16: vs CPU {a}", case.name),
+    }
+}
+
 /// Every workgroup block the tuner can choose runs the nets as the CPU reference does, in f32 and
 /// (the default blocks, single and double-buffered) f16: the kernel real GPUs default to, which
 /// lavapipe never picks itself. One test per net, so that the test threads share the work.
@@ -113,14 +126,7 @@ fn every_tiled_block_matches_the_cpu_reference(large: bool) {
                 let config = EngineConfig { backend: Backend::Gpu, precision, block: Some(block), ..config.clone() };
                 let Some(mut gpu) = common::engine_or_skip(&model, &config) else { return };
                 assert!(gpu.kernels().iter().any(|k| k.contains("tiled")), "{:?}", gpu.kernels());
-                let mut got = vec![0.0; case.output.len()];
-                gpu.run(&case.input, &mut got).unwrap();
-                let a = Agreement::of(&got, &reference, case.cout);
-                eprintln!("{} {block} {}: vs CPU {a}", case.name, precision.name());
-                match precision {
-                    Precision::F32 => assert!(a.within_f32(), "{} {block}: vs CPU {a}", case.name),
-                    _ => assert!(a.nmse <= 1e-4, "{} {block} f16: vs CPU {a}", case.name),
-                }
+                assert_runs_as_the_reference(&mut gpu, &case, &reference, precision, &block.to_string());
             }
         }
     }
@@ -163,14 +169,7 @@ fn every_tile_shape_matches_the_cpu_reference(large: bool) {
                     }
                     Err(e) => panic!("{}: GPU engine with {tiles:?}: {e}", case.name),
                 };
-                let mut got = vec![0.0; case.output.len()];
-                gpu.run(&case.input, &mut got).unwrap();
-                let a = Agreement::of(&got, &reference, case.cout);
-                eprintln!("{} {tiles:?} {}: vs CPU {a}", case.name, precision.name());
-                match precision {
-                    Precision::F32 => assert!(a.within_f32(), "{} {tiles:?}: vs CPU {a}", case.name),
-                    _ => assert!(a.nmse <= 1e-4, "{} {tiles:?} f16: vs CPU {a}", case.name),
-                }
+                assert_runs_as_the_reference(&mut gpu, &case, &reference, precision, &format!("{tiles:?}"));
             }
         }
     }

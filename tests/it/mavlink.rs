@@ -24,10 +24,7 @@ fn stderr(o: &Output) -> String {
 
 #[cfg(feature = "mavlink")]
 fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("safeuav-mavlink-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+    crate::common::scratch("mavlink", name)
 }
 
 #[cfg(feature = "mavlink")]
