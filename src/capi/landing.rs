@@ -55,6 +55,8 @@ pub struct suav_landing_params {
     pub max_no_land: f32,
     /// Least confidence of a site (0..=1).
     pub min_confidence: f32,
+    /// Least radius in pixels of the vehicle's disc where a site stands (0..=16).
+    pub min_disc_px: f32,
 }
 
 /// The camera of a frame (`suav_camera`): all four intrinsics NaN = unknown; NaN altitude = no
@@ -169,6 +171,7 @@ fn defaults() -> suav_landing_params {
         max_pixel_slope_deg: l.max_pixel_slope_deg,
         max_no_land: l.max_no_land,
         min_confidence: l.min_confidence,
+        min_disc_px: l.min_disc_px,
     }
 }
 
@@ -229,6 +232,7 @@ pub(super) fn params_of(params: Option<&suav_landing_params>) -> (LandingParams,
         max_pixel_slope_deg: p.max_pixel_slope_deg,
         max_no_land: p.max_no_land,
         min_confidence: p.min_confidence,
+        min_disc_px: p.min_disc_px,
         ..Default::default()
     };
     let tracking = TrackerParams { confirm_frames: p.confirm_frames, decay: p.decay, ..Default::default() };
@@ -563,6 +567,7 @@ fn reason_code(r: Reason) -> i32 {
         Reason::DiscRoughness => 11,
         Reason::Overflow => 12,
         Reason::LowConfidence => 13,
+        Reason::Coarse => 14,
     }
 }
 

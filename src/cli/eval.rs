@@ -53,6 +53,10 @@ pub struct Args {
     /// the lander's, 0.1].
     #[arg(long)]
     min_confidence: Option<f32>,
+    /// For --landing: the least radius in pixels of the vehicle's disc where a site stands, as
+    /// in `land --min-disc-px` [default: the lander's, 1.5].
+    #[arg(long)]
+    min_disc_px: Option<f32>,
     /// For --landing on world v2 data: count a site unsafe when its disc reaches water (with
     /// --unsafe-classes, any of those semantic classes), although HVO calls water H.
     #[arg(long)]
@@ -92,6 +96,7 @@ pub fn run(a: Args) -> Result<()> {
             ("--hazard-model", a.hazard_model.is_some()),
             ("--max-no-land", a.max_no_land.is_some()),
             ("--min-confidence", a.min_confidence.is_some()),
+            ("--min-disc-px", a.min_disc_px.is_some()),
             ("--semantic", a.semantic),
         ];
         if let Some((flag, _)) = given.iter().find(|(_, g)| *g) {
@@ -157,6 +162,7 @@ pub fn run(a: Args) -> Result<()> {
             max_pixel_slope_deg: a.max_pixel_slope.unwrap_or(d.max_pixel_slope_deg),
             max_no_land: a.max_no_land.unwrap_or(d.max_no_land),
             min_confidence: a.min_confidence.unwrap_or(d.min_confidence),
+            min_disc_px: a.min_disc_px.unwrap_or(d.min_disc_px),
             ..d
         };
         let depth_model = a.depth_model.as_deref().map(Model::load).transpose()?;

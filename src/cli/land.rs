@@ -85,6 +85,12 @@ pub struct Args {
     /// every candidate.
     #[arg(long, default_value_t = safeuav::landing::MIN_CONFIDENCE)]
     min_confidence: f32,
+    /// Least radius, in pixels, of the vehicle's own disc (--radius) where a site stands, when
+    /// metres are known: ground whose pixels span more than radius / this (far or oblique) is
+    /// too coarse for the maps to show it clear, and gets no site (reason coarse); 0 trusts any
+    /// pixel.
+    #[arg(long, default_value_t = safeuav::landing::MIN_DISC_PX)]
+    min_disc_px: f32,
     /// Areas where no site may be, whatever the nets say: an 8-bit single-channel PNG, 0 allowed,
     /// anything else forbidden, in the frames' pixels (their own size, or --size), fixed in the
     /// image (it does not follow the ground as the camera moves).
@@ -120,6 +126,7 @@ pub fn run(mut a: Args) -> Result<()> {
         max_pixel_slope_deg: a.max_pixel_slope,
         max_no_land: a.max_no_land,
         min_confidence: a.min_confidence,
+        min_disc_px: a.min_disc_px,
         ..Default::default()
     };
     let config = landing::PipelineConfig {

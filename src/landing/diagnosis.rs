@@ -43,6 +43,13 @@ pub struct Diagnosis {
     pub best_refused_confidence: Option<f32>,
     /// The least confidence a site needed (`min_confidence`).
     pub min_confidence: f32,
+    /// Refused: on ground too coarse, the vehicle's disc spanning fewer than `min_disc_px` pixels
+    /// (metric only; every check before the confidence passed).
+    pub coarse: u32,
+    /// The widest the vehicle's disc was among those, pixels, when any.
+    pub best_coarse_px: Option<f32>,
+    /// The least radius in pixels the vehicle's disc needed (`min_disc_px`).
+    pub min_disc_px: f32,
     /// The largest clearance of a safe pixel, metres (when metric), over the candidate rows.
     pub best_clearance_m: Option<f32>,
     /// The largest clearance of a safe pixel, pixels.
@@ -84,6 +91,9 @@ pub enum Reason {
     Overflow,
     /// Wide areas passed every check, but none is likely enough to be safe (`min_confidence`).
     LowConfidence,
+    /// Wide areas exist, but only on ground too coarse for the maps to show the vehicle's disc
+    /// (`min_disc_px`).
+    Coarse,
 }
 
 impl Reason {
@@ -103,6 +113,7 @@ impl Reason {
             Reason::DiscRoughness => "disc-roughness",
             Reason::Overflow => "overflow",
             Reason::LowConfidence => "low-confidence",
+            Reason::Coarse => "coarse",
         }
     }
 }
@@ -133,6 +144,7 @@ impl Diagnosis {
             (self.disc_rough, Reason::DiscRoughness),
             (self.overflow, Reason::Overflow),
             (self.low_confidence, Reason::LowConfidence),
+            (self.coarse, Reason::Coarse),
         ];
         match checks.iter().filter(|(n, _)| *n > 0).max_by_key(|(n, _)| *n) {
             Some(&(_, r)) => r,
@@ -188,6 +200,12 @@ impl Diagnosis {
                 self.low_confidence,
                 self.best_refused_confidence.unwrap_or(0.0),
                 self.min_confidence
+            ),
+            Reason::Coarse => format!(
+                "coarse: {} wide area(s), but only on ground too coarse to judge: the vehicle's disc (radius_m) spans at most {:.2} px there, under min_disc_px {:.2}",
+                self.coarse,
+                self.best_coarse_px.unwrap_or(0.0),
+                self.min_disc_px
             ),
         }
     }

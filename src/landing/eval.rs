@@ -31,6 +31,8 @@ pub struct LandingReport {
     pub flat_ground_margin: f32,
     /// The least confidence of a site offered.
     pub min_confidence: f32,
+    /// The least radius in pixels of the vehicle's disc where a site stood.
+    pub min_disc_px: f32,
     /// Whether the sites were measured on a depth model's depth.
     pub depth_model: bool,
     /// Frames evaluated.
@@ -208,9 +210,9 @@ pub fn evaluate(
     let config =
         PipelineConfig { engine: EngineConfig { height: h, width: w, batch: 1, ..config.clone() }, landing: params, ..Default::default() };
     let mut pipeline = Pipeline::new(models, &config)?;
-    // On the true classes every pixel is evidence: no least pixel clearance for the witness, and
+    // On the true classes every pixel is evidence: no least pixel clearance or disc for the witness, and
     // its confidences are 0 or 1 (no floor to pass).
-    let mut truth_lander = Lander::new(h, w, LandingParams { min_radius_px: 0.0, min_confidence: 0.0, ..params })?;
+    let mut truth_lander = Lander::new(h, w, LandingParams { min_radius_px: 0.0, min_confidence: 0.0, min_disc_px: 0.0, ..params })?;
     let mut edt = super::edt::Edt::new(h, w)?;
     let mut clear = vec![0.0f32; h * w];
     let mut truth_probs = vec![0.0f32; h * w * 3];
@@ -220,6 +222,7 @@ pub fn evaluate(
         radius_m: params.radius_m,
         flat_ground_margin: params.flat_ground_margin,
         min_confidence: params.min_confidence,
+        min_disc_px: params.min_disc_px,
         depth_model: models.depth.is_some(),
         frames: frames.len(),
         with_area: 0,

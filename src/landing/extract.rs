@@ -386,6 +386,7 @@ impl Lander {
             metric: frame.metric,
             required: if frame.metric { frame.required_m } else { self.params.radius_px },
             min_confidence: self.params.min_confidence,
+            min_disc_px: self.params.min_disc_px,
             ..Default::default()
         };
         self.mask(&frame);
@@ -819,6 +820,10 @@ impl Lander {
                             d.best_refused_confidence = Some(d.best_refused_confidence.map_or(c, |b| b.max(c)));
                             &mut d.low_confidence
                         }
+                        Reject::Coarse(px) => {
+                            d.best_coarse_px = Some(d.best_coarse_px.map_or(px, |b| b.max(px)));
+                            &mut d.coarse
+                        }
                     } += 1;
                     self.suppress(x, y, (self.clear[i as usize] * 0.5).max(2.0))
                 }
@@ -946,6 +951,12 @@ impl Lander {
             if clear_px < p.min_radius_px {
                 return Err(Reject::SmallPx);
             }
+            // The vehicle's own disc in this ground's pixels, along their longer side (the ray's
+            // stretch on the ground): under min_disc_px the maps cannot show it clear.
+            let vehicle_px = p.radius_m / (m * stretch);
+            if !(vehicle_px >= p.min_disc_px) {
+                return Err(Reject::Coarse(vehicle_px));
+            }
             (radius_m / frame.required_m, (frame.required_m / m).min(clear_px).max(1.0))
         } else {
             if clear_px < p.radius_px {
@@ -1062,6 +1073,8 @@ enum Reject {
     Overflow,
     /// Its confidence, below `min_confidence`.
     LowConfidence(f32),
+    /// The vehicle's disc in pixels there, below `min_disc_px`.
+    Coarse(f32),
 }
 
 /// The documented score: each term in [0, 1], weighted.

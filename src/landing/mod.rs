@@ -266,10 +266,22 @@ pub struct LandingParams {
     /// non-aerial pictures' sites were all under it), where a site in the world it knows is
     /// rarely under it (docs/BENCHMARKS.md, "confidence floor"). 0 offers every candidate.
     pub min_confidence: f32,
+    /// Least radius, in pixels, of the vehicle's own disc (`radius_m`) where a site stands, when
+    /// metres are known (default MIN_DISC_PX): a candidate on ground so far or so oblique that its
+    /// pixels span more than `radius_m / min_disc_px` (along their longer side on the ground) is
+    /// not offered (reason `coarse`). There one pixel of the maps averages more ground than the
+    /// vehicle needs, so they cannot show that ground clear, and sites on it were measured to be
+    /// wrong far more often while their confidence was higher (a disc of one or two pixels
+    /// multiplies one or two cells; docs/BENCHMARKS.md, "coarse ground"). 0 trusts any pixel; at
+    /// most 16.
+    pub min_disc_px: f32,
 }
 
 /// The default [`LandingParams::min_confidence`].
 pub const MIN_CONFIDENCE: f32 = 0.1;
+
+/// The default [`LandingParams::min_disc_px`].
+pub const MIN_DISC_PX: f32 = 1.5;
 
 impl Default for LandingParams {
     fn default() -> Self {
@@ -286,6 +298,7 @@ impl Default for LandingParams {
             min_radius_px: 3.0,
             max_no_land: 0.5,
             min_confidence: MIN_CONFIDENCE,
+            min_disc_px: MIN_DISC_PX,
         }
     }
 }
@@ -308,13 +321,14 @@ impl LandingParams {
             && (0.0..=1.0).contains(&self.flat_ground_margin)
             && (0.0..=64.0).contains(&self.min_radius_px)
             && (0.0..=1.0).contains(&self.max_no_land)
-            && (0.0..=1.0).contains(&self.min_confidence);
+            && (0.0..=1.0).contains(&self.min_confidence)
+            && (0.0..=16.0).contains(&self.min_disc_px);
         if ok {
             Ok(())
         } else {
             Err(Error::InvalidArgument(format!(
                 "landing parameters: expected radius_m, radius_px > 0, top in 1..={MAX_TOP}, min_p_h in [0, 1], max_slope_deg and max_pixel_slope_deg in [0, 90], \
-                 max_roughness_m >= 0, non-negative weights not all zero, flat_ground_margin in [0, 1], min_radius_px in [0, 64], max_no_land in [0, 1] and min_confidence in [0, 1], found {self:?}"
+                 max_roughness_m >= 0, non-negative weights not all zero, flat_ground_margin in [0, 1], min_radius_px in [0, 64], max_no_land in [0, 1], min_confidence in [0, 1] and min_disc_px in [0, 16], found {self:?}"
             )))
         }
     }

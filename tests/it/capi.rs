@@ -70,6 +70,7 @@ fn header_declares_exactly_the_exported_functions_and_values() {
         ("SUAV_REASON_LOW_P_H", 4),
         ("SUAV_REASON_OVERFLOW", 12),
         ("SUAV_REASON_LOW_CONFIDENCE", 13),
+        ("SUAV_REASON_COARSE", 14),
         ("SUAV_TUNING_CACHED", tuning::suav_tuning_mode::SUAV_TUNING_CACHED as i32),
         ("SUAV_TUNING_OFF", tuning::suav_tuning_mode::SUAV_TUNING_OFF as i32),
         ("SUAV_TUNING_TUNE", tuning::suav_tuning_mode::SUAV_TUNING_TUNE as i32),
@@ -85,10 +86,10 @@ fn header_declares_exactly_the_exported_functions_and_values() {
     let at: Vec<usize> = fields.iter().map(|f| header.find(f).unwrap_or_else(|| panic!("header lacks {f}"))).collect();
     assert!(at.windows(2).all(|w| w[0] < w[1]), "suav_config fields out of order");
     // The landing parameters' last fields, in the Rust struct's order (repr(C)).
-    let fields = ["float max_pixel_slope_deg;", "float max_no_land;", "float min_confidence;", "} suav_landing_params;"];
+    let fields = ["float max_pixel_slope_deg;", "float max_no_land;", "float min_confidence;", "float min_disc_px;", "} suav_landing_params;"];
     let at: Vec<usize> = fields.iter().map(|f| header.find(f).unwrap_or_else(|| panic!("header lacks {f}"))).collect();
     assert!(at.windows(2).all(|w| w[0] < w[1]), "suav_landing_params fields out of order");
-    assert_eq!(std::mem::size_of::<safeuav::capi::landing::suav_landing_params>(), 13 * 4, "suav_landing_params: 13 fields of 4 bytes");
+    assert_eq!(std::mem::size_of::<safeuav::capi::landing::suav_landing_params>(), 14 * 4, "suav_landing_params: 14 fields of 4 bytes");
 }
 
 fn seeded_file(name: &str, task: Task) -> (PathBuf, Model) {

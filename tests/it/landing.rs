@@ -427,7 +427,9 @@ fn a_disc_of_a_few_pixels_is_no_site_however_many_metres() {
     let with_depth = Camera { intrinsics: Some(K), pose: None };
     for (what, camera, d) in [("pose", with_pose, None), ("depth", with_depth, Some(&depth[..]))] {
         let sites = |min_radius_px: f32| {
-            let params = LandingParams { radius_m: 0.4, flat_ground_margin: 0.0, min_radius_px, ..Default::default() };
+            // min_disc_px off: this case is the clearance's pixels alone (the 0.4 m vehicle's own
+            // disc is about one pixel here, which min_disc_px refuses too).
+            let params = LandingParams { radius_m: 0.4, flat_ground_margin: 0.0, min_radius_px, min_disc_px: 0.0, ..Default::default() };
             Lander::new(H, W, params).unwrap().extract(&probs, d, &camera).unwrap().sites.clone()
         };
         let trusting = sites(0.0);

@@ -180,6 +180,41 @@ fn no_site_says_why() {
     }
 }
 
+/// Clear ground seen straight down from two heights through a 100-pixel focal length: at 50 m a
+/// pixel spans 0.5 m, so the vehicle's 1.5 m disc spans 3 pixels and the ground gets sites; at
+/// 400 m a pixel spans 4 m (more off the centre), the disc is under half a pixel, and however
+/// clear and wide the maps say the ground is, it is too coarse to judge: no site, reason coarse.
+#[test]
+fn ground_too_coarse_for_the_vehicles_disc_gets_no_site() {
+    let k = Intrinsics { fx: 100.0, fy: 100.0, cx: W as f32 / 2.0, cy: H as f32 / 2.0 };
+    let from = |altitude_m: f32| Camera {
+        intrinsics: Some(k),
+        pose: Some(Pose { altitude_m, tilt_deg: 0.0, heading_deg: 0.0, roll_deg: 0.0, position_m: None }),
+    };
+    let sure = map(|_, _| [0.98, 0.01, 0.01]);
+    let mut lander = Lander::new(H, W, LandingParams::default()).unwrap();
+    let s = lander.extract(&sure, None, &from(50.0)).unwrap();
+    assert!(!s.sites.is_empty(), "{}", s.diagnosis.describe());
+    let s = lander.extract(&sure, None, &from(400.0)).unwrap();
+    assert!(s.sites.is_empty(), "{:?}", s.sites);
+    assert_eq!(s.reason(), Some(Reason::Coarse), "{}", s.diagnosis.describe());
+    let d = s.diagnosis;
+    assert!(d.coarse > 0 && d.best_coarse_px.is_some_and(|px| px > 0.0 && px < 0.4), "{d:?}");
+    assert!(d.describe().contains("under min_disc_px 1.50"), "{}", d.describe());
+    assert_eq!(s.to_json()["reason"], "coarse");
+    // The limit moves with the vehicle: a 10 m disc spans 2.5 pixels at 400 m.
+    let mut wide = Lander::new(H, W, LandingParams { radius_m: 10.0, ..Default::default() }).unwrap();
+    assert!(!wide.extract(&sure, None, &from(400.0)).unwrap().sites.is_empty());
+    // 0 trusts any pixel.
+    let mut open = Lander::new(H, W, LandingParams { min_disc_px: 0.0, ..Default::default() }).unwrap();
+    assert!(!open.extract(&sure, None, &from(400.0)).unwrap().sites.is_empty());
+    // Without metres there is nothing to measure a pixel in: pixel mode is unchanged.
+    assert!(!lander.extract(&sure, None, &Camera::default()).unwrap().sites.is_empty());
+    for bad in [-0.5, 16.5, f32::NAN] {
+        assert!(Lander::new(H, W, LandingParams { min_disc_px: bad, ..Default::default() }).is_err(), "{bad}");
+    }
+}
+
 #[test]
 fn camera_files_say_what_they_mean() {
     let ok = r#"{"fx": 300, "fy": 300, "cx": 160, "cy": 120, "altitude": 50, "tilt_deg": 40, "heading_deg": 10, "roll_deg": 4,
