@@ -86,7 +86,8 @@ fn header_declares_exactly_the_exported_functions_and_values() {
     let at: Vec<usize> = fields.iter().map(|f| header.find(f).unwrap_or_else(|| panic!("header lacks {f}"))).collect();
     assert!(at.windows(2).all(|w| w[0] < w[1]), "suav_config fields out of order");
     // The landing parameters' last fields, in the Rust struct's order (repr(C)).
-    let fields = ["float max_pixel_slope_deg;", "float max_no_land;", "float min_confidence;", "float min_disc_px;", "} suav_landing_params;"];
+    let fields =
+        ["float max_pixel_slope_deg;", "float max_no_land;", "float min_confidence;", "float min_disc_px;", "} suav_landing_params;"];
     let at: Vec<usize> = fields.iter().map(|f| header.find(f).unwrap_or_else(|| panic!("header lacks {f}"))).collect();
     assert!(at.windows(2).all(|w| w[0] < w[1]), "suav_landing_params fields out of order");
     assert_eq!(std::mem::size_of::<safeuav::capi::landing::suav_landing_params>(), 14 * 4, "suav_landing_params: 14 fields of 4 bytes");
