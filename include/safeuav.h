@@ -151,8 +151,8 @@ typedef struct suav_landing_params {
     float max_no_land;     /* largest P(no-land) of a safe pixel, when a no-land map is given [0.5] */
     float min_confidence;  /* least confidence of a site (the estimated probability that it is truly
                               safe): a candidate below it is not offered, [0, 1] [0.1] */
-    float min_disc_px;     /* least radius in pixels of the vehicle's disc (radius_m) where a site
-                              stands, with metres: coarser ground is not judged, [0, 16] [1.5] */
+    float min_disc_px;     /* least radius in pixels of the vehicle's disc (radius_m) where a site is
+                              centred, with metres: no site on coarser ground, [0, 16] [1.5] */
 } suav_landing_params;
 
 /* fx, fy, cx, cy all NaN: no intrinsics (no bearings, no metres). altitude NaN: no pose (metres then
@@ -215,7 +215,7 @@ typedef enum suav_no_site_reason {
     SUAV_REASON_DISC_ROUGHNESS = 11,  /* wide areas, but too rough (depth) */
     SUAV_REASON_OVERFLOW = 12,        /* metres overflowed (absurd depth or intrinsics) */
     SUAV_REASON_LOW_CONFIDENCE = 13,  /* wide areas, but none likely enough to be safe (min_confidence) */
-    SUAV_REASON_COARSE = 14           /* wide areas, but only on ground too coarse to judge (min_disc_px) */
+    SUAV_REASON_COARSE = 14           /* safe pixels, but mostly on ground too coarse to judge (min_disc_px) */
 } suav_no_site_reason;
 
 void suav_landing_params_default(suav_landing_params *p);

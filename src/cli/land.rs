@@ -85,10 +85,10 @@ pub struct Args {
     /// every candidate.
     #[arg(long, default_value_t = safeuav::landing::MIN_CONFIDENCE)]
     min_confidence: f32,
-    /// Least radius, in pixels, of the vehicle's own disc (--radius) where a site stands, when
-    /// metres are known: ground whose pixels span more than radius / this (far or oblique) is
-    /// too coarse for the maps to show it clear, and gets no site (reason coarse); 0 trusts any
-    /// pixel.
+    /// Least radius, in pixels, of the vehicle's own disc (--radius-m) where a site is centred,
+    /// when metres are known: no site is centred on ground whose pixels span more than radius /
+    /// this (far or oblique: too coarse for the maps to show the vehicle fits; reason coarse when
+    /// that is what was left); 0 trusts any pixel.
     #[arg(long, default_value_t = safeuav::landing::MIN_DISC_PX)]
     min_disc_px: f32,
     /// Areas where no site may be, whatever the nets say: an 8-bit single-channel PNG, 0 allowed,

@@ -25,6 +25,9 @@ pub struct Diagnosis {
     pub steep: u32,
     /// Safe pixels left.
     pub safe: u32,
+    /// Of those, on ground too coarse to judge (with metres, the vehicle's disc spans fewer than
+    /// `min_disc_px` of them there): no site is centred on them, their clearance still counts.
+    pub coarse: u32,
     /// Candidates measured exactly.
     pub measured: u32,
     /// Of those, refused: clearance in metres below the required radius.
@@ -43,11 +46,6 @@ pub struct Diagnosis {
     pub best_refused_confidence: Option<f32>,
     /// The least confidence a site needed (`min_confidence`).
     pub min_confidence: f32,
-    /// Refused: on ground too coarse, the vehicle's disc spanning fewer than `min_disc_px` pixels
-    /// (metric only; every check before the confidence passed).
-    pub coarse: u32,
-    /// The widest the vehicle's disc was among those, pixels, when any.
-    pub best_coarse_px: Option<f32>,
     /// The least radius in pixels the vehicle's disc needed (`min_disc_px`).
     pub min_disc_px: f32,
     /// The largest clearance of a safe pixel, metres (when metric), over the candidate rows.
@@ -91,8 +89,7 @@ pub enum Reason {
     Overflow,
     /// Wide areas passed every check, but none is likely enough to be safe (`min_confidence`).
     LowConfidence,
-    /// Wide areas exist, but only on ground too coarse for the maps to show the vehicle's disc
-    /// (`min_disc_px`).
+    /// What was left is ground too coarse for the maps to show the vehicle's disc (`min_disc_px`).
     Coarse,
 }
 
@@ -144,10 +141,11 @@ impl Diagnosis {
             (self.disc_rough, Reason::DiscRoughness),
             (self.overflow, Reason::Overflow),
             (self.low_confidence, Reason::LowConfidence),
-            (self.coarse, Reason::Coarse),
         ];
         match checks.iter().filter(|(n, _)| *n > 0).max_by_key(|(n, _)| *n) {
             Some(&(_, r)) => r,
+            // Nothing measured, and most of what was left lay where no site may be centred.
+            None if self.coarse > 0 && 2 * self.coarse >= self.safe => Reason::Coarse,
             None if self.metric => Reason::ClearanceMetres,
             None => Reason::ClearancePixels,
         }
@@ -183,6 +181,12 @@ impl Diagnosis {
             Reason::Unknown | Reason::Horizon | Reason::LowPH | Reason::NotH | Reason::NoLand | Reason::Slope => {
                 format!("{}: no safe pixel ({})", reason.name(), ruled())
             }
+            Reason::Coarse => format!(
+                "coarse: {} of {} safe pixel(s) on ground too coarse to judge (the vehicle's disc spans fewer than min_disc_px {:.2} of its pixels there), the rest too small: {best}",
+                self.coarse,
+                self.safe,
+                self.min_disc_px
+            ),
             Reason::ClearanceMetres | Reason::ClearancePixels => {
                 format!("{}: {} safe pixel(s), but no area clears {need}: {best}", reason.name(), self.safe)
             }
@@ -200,12 +204,6 @@ impl Diagnosis {
                 self.low_confidence,
                 self.best_refused_confidence.unwrap_or(0.0),
                 self.min_confidence
-            ),
-            Reason::Coarse => format!(
-                "coarse: {} wide area(s), but only on ground too coarse to judge: the vehicle's disc (radius_m) spans at most {:.2} px there, under min_disc_px {:.2}",
-                self.coarse,
-                self.best_coarse_px.unwrap_or(0.0),
-                self.min_disc_px
             ),
         }
     }

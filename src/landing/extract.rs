@@ -46,6 +46,8 @@ pub struct Lander {
     evidence: Vec<u8>,
     is_v: Vec<bool>,
     safe: Vec<bool>,
+    /// Whether a site may be centred on the pixel: its ground is fine enough (`Lander::coarse`).
+    fine: Vec<bool>,
     /// Depth along the optical axis per pixel (NaN: unknown).
     z: Vec<f32>,
     /// The ray through each column's and each row's pixel centres: x / z and y / z.
@@ -250,6 +252,7 @@ impl Lander {
             evidence: crate::alloc::filled(n, cause::UNKNOWN, &format!("landing map {height}x{width}: evidence"))?,
             is_v: flags(n, "V mask")?,
             safe: flags(n, "safe mask")?,
+            fine: flags(n, "fine-ground mask")?,
             z: crate::alloc::filled(n, f32::NAN, "landing depth")?,
             ray_u: buf(width, "rays")?,
             ray_v: buf(height, "rays")?,
@@ -390,6 +393,7 @@ impl Lander {
             ..Default::default()
         };
         self.mask(&frame);
+        self.coarse(&frame);
         self.transforms();
         self.scores(&frame);
         self.pick(&frame);
@@ -596,6 +600,28 @@ impl Lander {
         (d.steep, d.safe) = (d.safe - left, left);
     }
 
+    /// With metres, no site is centred on a pixel whose ground is so far or oblique that the
+    /// vehicle's own disc (`radius_m`) spans fewer than `min_disc_px` of its pixels, along their
+    /// longer side on the ground: one pixel of the maps there averages more ground than the
+    /// vehicle needs, so they cannot show that it fits. Such a pixel stays safe for the clearance
+    /// of a site beside it (ruling it unsafe, as the horizon does, cut the clearance of right
+    /// sites on the fine ground next to it: measured in docs/BENCHMARKS.md, "coarse ground").
+    fn coarse(&mut self, frame: &Frame) {
+        if !frame.metric || self.params.min_disc_px <= 0.0 {
+            self.fine.fill(true);
+            return;
+        }
+        let (w, need) = (self.width, self.params.min_disc_px);
+        let mut coarse = 0u32;
+        for i in 0..self.safe.len() {
+            // An unknown scale (no depth there) is no evidence either.
+            let fine = self.scale(frame, i % w, i / w).is_some_and(|(m, stretch)| self.params.radius_m / (m * stretch) >= need);
+            self.fine[i] = fine;
+            coarse += u32::from(self.safe[i] & !fine);
+        }
+        self.out.diagnosis.coarse = coarse;
+    }
+
     /// Marks unsafe the pixels of row `y` whose depth normal (the cross product of central
     /// differences, NORMAL_STEP pixels either side) is steeper than max_slope from `up`, or unknown.
     /// Compared squared, unnormalised: (up . n)^2 >= cos^2 |n|^2 with up . n > 0 (n facing the camera).
@@ -702,7 +728,7 @@ impl Lander {
         // of the best; each pick is then measured exactly at full resolution.
         for x in (0..w).step_by(2) {
             let c = clear[x];
-            if !self.safe[y * w + x] {
+            if !(self.safe[y * w + x] & self.fine[y * w + x]) {
                 continue;
             }
             // (clearance, distance to V, required) in one unit; candidates by the optimistic bound.
@@ -796,7 +822,8 @@ impl Lander {
             }
             for yy in y0.saturating_sub(1)..(y0 + 2).min(self.height) {
                 for xx in x0.saturating_sub(1)..(x0 + 2).min(self.width) {
-                    if self.safe[yy * self.width + xx] && self.clear[yy * self.width + xx] > self.clear[y * self.width + x] {
+                    let j = yy * self.width + xx;
+                    if self.safe[j] && self.fine[j] && self.clear[j] > self.clear[y * self.width + x] {
                         (x, y) = (xx, yy);
                     }
                 }
@@ -819,10 +846,6 @@ impl Lander {
                         Reject::LowConfidence(c) => {
                             d.best_refused_confidence = Some(d.best_refused_confidence.map_or(c, |b| b.max(c)));
                             &mut d.low_confidence
-                        }
-                        Reject::Coarse(px) => {
-                            d.best_coarse_px = Some(d.best_coarse_px.map_or(px, |b| b.max(px)));
-                            &mut d.coarse
                         }
                     } += 1;
                     self.suppress(x, y, (self.clear[i as usize] * 0.5).max(2.0))
@@ -951,12 +974,6 @@ impl Lander {
             if clear_px < p.min_radius_px {
                 return Err(Reject::SmallPx);
             }
-            // The vehicle's own disc in this ground's pixels, along their longer side (the ray's
-            // stretch on the ground): under min_disc_px the maps cannot show it clear.
-            let vehicle_px = p.radius_m / (m * stretch);
-            if !(vehicle_px >= p.min_disc_px) {
-                return Err(Reject::Coarse(vehicle_px));
-            }
             (radius_m / frame.required_m, (frame.required_m / m).min(clear_px).max(1.0))
         } else {
             if clear_px < p.radius_px {
@@ -1073,8 +1090,6 @@ enum Reject {
     Overflow,
     /// Its confidence, below `min_confidence`.
     LowConfidence(f32),
-    /// The vehicle's disc in pixels there, below `min_disc_px`.
-    Coarse(f32),
 }
 
 /// The documented score: each term in [0, 1], weighted.

@@ -266,14 +266,14 @@ pub struct LandingParams {
     /// non-aerial pictures' sites were all under it), where a site in the world it knows is
     /// rarely under it (docs/BENCHMARKS.md, "confidence floor"). 0 offers every candidate.
     pub min_confidence: f32,
-    /// Least radius, in pixels, of the vehicle's own disc (`radius_m`) where a site stands, when
-    /// metres are known (default MIN_DISC_PX): a candidate on ground so far or so oblique that its
-    /// pixels span more than `radius_m / min_disc_px` (along their longer side on the ground) is
-    /// not offered (reason `coarse`). There one pixel of the maps averages more ground than the
-    /// vehicle needs, so they cannot show that ground clear, and sites on it were measured to be
-    /// wrong far more often while their confidence was higher (a disc of one or two pixels
-    /// multiplies one or two cells; docs/BENCHMARKS.md, "coarse ground"). 0 trusts any pixel; at
-    /// most 16.
+    /// Least radius, in pixels, of the vehicle's own disc (`radius_m`) where a site is centred,
+    /// when metres are known (default MIN_DISC_PX): no site is centred on ground so far or so
+    /// oblique that its pixels span more than `radius_m / min_disc_px` (along their longer side on
+    /// the ground); such pixels still count as clear for a site beside them (reason `coarse` when
+    /// they are what was left). There one pixel of the maps averages more ground than the vehicle
+    /// needs, so they cannot show that it fits, and sites there were measured to be wrong far
+    /// more often while their confidence was higher (a disc of one or two pixels multiplies one or
+    /// two cells; docs/BENCHMARKS.md, "coarse ground"). 0 trusts any pixel; at most 16.
     pub min_disc_px: f32,
 }
 

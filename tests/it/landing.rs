@@ -437,9 +437,10 @@ fn a_disc_of_a_few_pixels_is_no_site_however_many_metres() {
         assert!(trusting.iter().all(|s| s.radius_px < 3.0 && s.radius_m.unwrap() >= 0.4), "{what}: {trusting:?}");
         assert!(sites(LandingParams::default().min_radius_px).is_empty(), "{what}: a disc under 3 pixels is a site");
     }
-    // The same metres over more pixels (a 2 m disc) are a site with the defaults.
+    // The same metres over more pixels (a 2 m disc) are a site with the default min_radius_px
+    // (min_disc_px off as above: a 0.4 m vehicle's disc is about one pixel on this ground).
     let (probs, _) = painted(&p, &[([centre[0], centre[1]], 2.0)]);
-    let params = LandingParams { radius_m: 0.4, flat_ground_margin: 0.0, ..Default::default() };
+    let params = LandingParams { radius_m: 0.4, flat_ground_margin: 0.0, min_disc_px: 0.0, ..Default::default() };
     assert!(!Lander::new(H, W, params).unwrap().extract(&probs, None, &with_pose).unwrap().sites.is_empty());
     assert!(Lander::new(H, W, LandingParams { min_radius_px: -1.0, ..Default::default() }).is_err());
     assert!(Lander::new(H, W, LandingParams { min_radius_px: f32::NAN, ..Default::default() }).is_err());

@@ -184,6 +184,7 @@ fn no_site_says_why() {
 /// pixel spans 0.5 m, so the vehicle's 1.5 m disc spans 3 pixels and the ground gets sites; at
 /// 400 m a pixel spans 4 m (more off the centre), the disc is under half a pixel, and however
 /// clear and wide the maps say the ground is, it is too coarse to judge: no site, reason coarse.
+/// Tilted, only the far part of the view is coarse: sites stay in the near part.
 #[test]
 fn ground_too_coarse_for_the_vehicles_disc_gets_no_site() {
     let k = Intrinsics { fx: 100.0, fy: 100.0, cx: W as f32 / 2.0, cy: H as f32 / 2.0 };
@@ -199,9 +200,19 @@ fn ground_too_coarse_for_the_vehicles_disc_gets_no_site() {
     assert!(s.sites.is_empty(), "{:?}", s.sites);
     assert_eq!(s.reason(), Some(Reason::Coarse), "{}", s.diagnosis.describe());
     let d = s.diagnosis;
-    assert!(d.coarse > 0 && d.best_coarse_px.is_some_and(|px| px > 0.0 && px < 0.4), "{d:?}");
-    assert!(d.describe().contains("under min_disc_px 1.50"), "{}", d.describe());
+    assert!(d.coarse > 0 && d.coarse == d.safe && d.measured == 0, "every safe pixel is too coarse: {d:?}");
+    assert!(d.describe().contains("too coarse to judge") && d.describe().contains("min_disc_px 1.50"), "{}", d.describe());
     assert_eq!(s.to_json()["reason"], "coarse");
+    // Tilted 60° from 60 m: the top rows look 100 m and more away, and their pixels are coarse;
+    // the sites are centred on the fine ground below.
+    let tilted = Camera {
+        intrinsics: Some(k),
+        pose: Some(Pose { altitude_m: 60.0, tilt_deg: 60.0, heading_deg: 0.0, roll_deg: 0.0, position_m: None }),
+    };
+    let s = lander.extract(&sure, None, &tilted).unwrap();
+    let d = s.diagnosis;
+    assert!(d.coarse > 0 && d.safe > 0 && !s.sites.is_empty(), "{d:?}");
+    assert!(s.sites.iter().all(|x| x.distance_m.is_some_and(|m| m < 150.0)), "{:?}", s.sites);
     // The limit moves with the vehicle: a 10 m disc spans 2.5 pixels at 400 m.
     let mut wide = Lander::new(H, W, LandingParams { radius_m: 10.0, ..Default::default() }).unwrap();
     assert!(!wide.extract(&sure, None, &from(400.0)).unwrap().sites.is_empty());
