@@ -611,11 +611,31 @@ impl Lander {
             self.fine.fill(true);
             return;
         }
-        let (w, need) = (self.width, self.params.min_disc_px);
+        let Some(k) = frame.k else {
+            self.fine.fill(false);
+            return;
+        };
+        // Fine when the pixel's ground size m x stretch (as `scale` gives it: m = z / fx, stretch
+        // = min(|ray| / |up . ray|, 5)) is at most radius_m / min_disc_px; compared squared, in
+        // f32, without a square root per pixel (this runs on every safe pixel of every frame).
+        let w = self.width;
+        let most = self.params.radius_m / self.params.min_disc_px;
+        let up = frame.up.map(|u| u.map(|c| c as f32));
         let mut coarse = 0u32;
         for i in 0..self.safe.len() {
-            // An unknown scale (no depth there) is no evidence either.
-            let fine = self.scale(frame, i % w, i / w).is_some_and(|(m, stretch)| self.params.radius_m / (m * stretch) >= need);
+            let fine = self.safe[i] && {
+                let m = self.z[i] / k.fx;
+                let (u, v) = (self.ray_u[i % w], self.ray_v[i / w]);
+                // NaN (no depth there: no evidence) fails every comparison.
+                let capped = 5.0 * m <= most;
+                match up {
+                    Some(up) => {
+                        let along = up[0] * u + up[1] * v + up[2];
+                        capped || m * m * (u * u + v * v + 1.0) <= most * most * along * along
+                    }
+                    None => capped,
+                }
+            };
             self.fine[i] = fine;
             coarse += u32::from(self.safe[i] & !fine);
         }
