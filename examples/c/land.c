@@ -56,6 +56,12 @@ int main(int argc, char **argv) {
     if (suav_lander_extract(l, unsure, H * W * 3, NULL, 0, NULL, 0, &cam, sites, 8, &n, &st) != SUAV_OK) return 1;
     suav_lander_reason(l, why, sizeof why);
     printf("unsure: status %d, %zu site(s), reason %d: %s\n", (int)st, n, (int)suav_lander_reason_code(l), why);
+    /* The painted square seen straight down from 600 m: 93 m wide, but each pixel spans 3 m, so the
+     * vehicle's 1.5 m disc is half a pixel: too coarse to judge (min_disc_px), and it says so. */
+    suav_camera far = {200.0f, 200.0f, W / 2.0f, H / 2.0f, 600.0f, 0.0f, 0.0f, {NAN, NAN, NAN}, 0.0f};
+    if (suav_lander_extract(l, probs, H * W * 3, NULL, 0, NULL, 0, &far, sites, 8, &n, &st) != SUAV_OK) return 1;
+    suav_lander_reason(l, why, sizeof why);
+    printf("far: status %d, %zu site(s), reason %d: %s\n", (int)st, n, (int)suav_lander_reason_code(l), why);
     /* Logits are not probabilities: refused, with the call to make instead. */
     static float logits[H * W * 3];
     for (int i = 0; i < H * W * 3; i++) logits[i] = (float)(i % 3) * 4.0f;

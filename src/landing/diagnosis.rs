@@ -181,12 +181,17 @@ impl Diagnosis {
             Reason::Unknown | Reason::Horizon | Reason::LowPH | Reason::NotH | Reason::NoLand | Reason::Slope => {
                 format!("{}: no safe pixel ({})", reason.name(), ruled())
             }
-            Reason::Coarse => format!(
-                "coarse: {} of {} safe pixel(s) on ground too coarse to judge (the vehicle's disc spans fewer than min_disc_px {:.2} of its pixels there), the rest too small: {best}",
-                self.coarse,
-                self.safe,
-                self.min_disc_px
-            ),
+            Reason::Coarse => {
+                let why = format!("the vehicle's disc spans fewer than min_disc_px {:.2} of their pixels", self.min_disc_px);
+                if self.coarse == self.safe {
+                    format!("coarse: all {} safe pixel(s) on ground too coarse to judge ({why}): {best}", self.safe)
+                } else {
+                    format!(
+                        "coarse: {} of {} safe pixel(s) on ground too coarse to judge ({why}), and no area of the rest clears {need}: {best}",
+                        self.coarse, self.safe
+                    )
+                }
+            }
             Reason::ClearanceMetres | Reason::ClearancePixels => {
                 format!("{}: {} safe pixel(s), but no area clears {need}: {best}", reason.name(), self.safe)
             }

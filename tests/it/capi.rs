@@ -316,6 +316,13 @@ fn the_c_landing_example_prints_what_the_rust_api_computes() {
     let why = lander.extract(&unsure, None, &cam).unwrap().diagnosis.describe();
     assert!(why.starts_with("low-confidence: "), "{why}");
     assert!(text.contains(&format!("unsure: status 0, 0 site(s), reason 13: {why}")), "C printed:\n{text}\nRust: {why}");
+    let far = Camera {
+        pose: Some(safeuav::landing::Pose { altitude_m: 600.0, tilt_deg: 0.0, heading_deg: 0.0, roll_deg: 0.0, position_m: None }),
+        ..cam
+    };
+    let why = lander.extract(&probs, None, &far).unwrap().diagnosis.describe();
+    assert!(why.starts_with("coarse: "), "{why}");
+    assert!(text.contains(&format!("far: status 0, 0 site(s), reason 14: {why}")), "C printed:\n{text}\nRust: {why}");
     assert!(text.contains("logits -> status 1, 0 site(s)"), "{text}");
     // suav_landing_target against landing::mavlink::landing_target on the same confirmed site.
     use safeuav::landing::mavlink::{landing_target, Autopilot, Mount, VehicleState};
