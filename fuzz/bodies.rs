@@ -225,6 +225,8 @@ pub fn landing(data: &[u8]) {
         params.max_roughness_m = float(&mut b);
         params.confirm_frames = b.u8() as u32 % 6;
         params.decay = float(&mut b);
+        params.min_confidence = float(&mut b);
+        params.min_disc_px = float(&mut b) * 16.0;
     }
     let mut l = std::ptr::null_mut();
     let with_params = b.u8() & 1 == 1;

@@ -215,7 +215,7 @@ typedef enum suav_no_site_reason {
     SUAV_REASON_DISC_ROUGHNESS = 11,  /* wide areas, but too rough (depth) */
     SUAV_REASON_OVERFLOW = 12,        /* metres overflowed (absurd depth or intrinsics) */
     SUAV_REASON_LOW_CONFIDENCE = 13,  /* wide areas, but none likely enough to be safe (min_confidence) */
-    SUAV_REASON_COARSE = 14           /* safe pixels, but mostly on ground too coarse to judge (min_disc_px) */
+    SUAV_REASON_COARSE = 14           /* wide areas only on ground too coarse to judge (min_disc_px) */
 } suav_no_site_reason;
 
 void suav_landing_params_default(suav_landing_params *p);

@@ -88,7 +88,7 @@ pub struct Args {
     /// Least radius, in pixels, of the vehicle's own disc (--radius-m) where a site is centred,
     /// when metres are known: no site is centred on ground whose pixels span more than radius /
     /// this (far or oblique: too coarse for the maps to show the vehicle fits; reason coarse when
-    /// that is what was left); 0 trusts any pixel.
+    /// only such areas were wide enough); 0 trusts any pixel.
     #[arg(long, default_value_t = safeuav::landing::MIN_DISC_PX)]
     min_disc_px: f32,
     /// Areas where no site may be, whatever the nets say: an 8-bit single-channel PNG, 0 allowed,
@@ -170,11 +170,9 @@ pub fn run(mut a: Args) -> Result<()> {
             Some(k) => k,
             None => load_frame(image, stem, &cameras, a.size)?,
         };
-        // The least clearance in the frame's own pixels: an upscaled frame's map pixels are
-        // smaller than what the frame can show.
         let (fh, fw) = frame.resized_from.unwrap_or((h, w));
         let upscale = (h as f32 / fh as f32).max(w as f32 / fw as f32).max(1.0);
-        pipeline.set_landing_params(LandingParams { min_radius_px: (a.min_radius_px * upscale).min(64.0), ..params })?;
+        pipeline.set_landing_params(in_own_pixels(&params, upscale))?;
         let mav_frame = mav.as_mut().map(|m| m.begin(&mut camera));
         let step = pipeline.run(&frame.rgb, &camera, motion)?;
         let sites = step.sites;
@@ -225,6 +223,17 @@ pub fn run(mut a: Args) -> Result<()> {
 /// A user's no-land mask: an 8-bit single-channel PNG, 0 = allowed and anything else forbidden,
 /// in the frames' pixels (of the frames' own size, which every frame must then have, or of the
 /// nets' --size), fixed in the image; nearest-resized to the nets' size.
+/// The pixel limits counted in the frame's own pixels: an upscaled frame's map pixels are smaller
+/// than what the frame can show, so the least clearance and the vehicle's least disc in map pixels
+/// grow with the upscale (`upscale` >= 1; each capped at the most its check allows).
+pub(crate) fn in_own_pixels(params: &LandingParams, upscale: f32) -> LandingParams {
+    LandingParams {
+        min_radius_px: (params.min_radius_px * upscale).min(64.0),
+        min_disc_px: (params.min_disc_px * upscale).min(16.0),
+        ..*params
+    }
+}
+
 fn read_mask(path: &Path, (h, w): (usize, usize), images: &[PathBuf]) -> Result<Vec<f32>> {
     let bytes = safeuav::files::read_limited(path, safeuav::images::MAX_IMAGE_FILE)?;
     let bad = |m: String| Error::Image { path: path.into(), message: m };

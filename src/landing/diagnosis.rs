@@ -48,10 +48,14 @@ pub struct Diagnosis {
     pub min_confidence: f32,
     /// The least radius in pixels the vehicle's disc needed (`min_disc_px`).
     pub min_disc_px: f32,
-    /// The largest clearance of a safe pixel, metres (when metric), over the candidate rows.
+    /// The largest clearance of a safe pixel a site may be centred on (not coarse), metres (when
+    /// metric), over the candidate rows; counted when the frame has fewer than `top` sites.
     pub best_clearance_m: Option<f32>,
-    /// The largest clearance of a safe pixel, pixels.
+    /// The largest clearance of such a pixel, pixels.
     pub best_clearance_px: f32,
+    /// Coarse safe pixels of the candidate rows wide enough to have been candidates but for the
+    /// coarse rule; counted when the frame has fewer than `top` sites.
+    pub coarse_candidates: u32,
     /// The clearance a site needed: metres when metric (the radius, with the flat-ground margin
     /// when no depth), else pixels.
     pub required: f32,
@@ -144,8 +148,8 @@ impl Diagnosis {
         ];
         match checks.iter().filter(|(n, _)| *n > 0).max_by_key(|(n, _)| *n) {
             Some(&(_, r)) => r,
-            // Nothing measured, and most of what was left lay where no site may be centred.
-            None if self.coarse > 0 && 2 * self.coarse >= self.safe => Reason::Coarse,
+            // Nothing measured, and the only areas wide enough lay where no site may be centred.
+            None if self.coarse_candidates > 0 => Reason::Coarse,
             None if self.metric => Reason::ClearanceMetres,
             None => Reason::ClearancePixels,
         }
@@ -184,10 +188,10 @@ impl Diagnosis {
             Reason::Coarse => {
                 let why = format!("the vehicle's disc spans fewer than min_disc_px {:.2} of their pixels", self.min_disc_px);
                 if self.coarse == self.safe {
-                    format!("coarse: all {} safe pixel(s) on ground too coarse to judge ({why}): {best}", self.safe)
+                    format!("coarse: the {} safe pixel(s) are all on ground too coarse to judge ({why})", self.safe)
                 } else {
                     format!(
-                        "coarse: {} of {} safe pixel(s) on ground too coarse to judge ({why}), and no area of the rest clears {need}: {best}",
+                        "coarse: wide areas only on ground too coarse to judge ({} of {} safe pixels; {why}); elsewhere no area clears {need}: {best}",
                         self.coarse, self.safe
                     )
                 }

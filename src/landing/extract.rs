@@ -637,7 +637,8 @@ impl Lander {
                 }
             };
             self.fine[i] = fine;
-            coarse += u32::from(self.safe[i] & !fine);
+            // A pixel without depth is unknown, not coarse.
+            coarse += u32::from(self.safe[i] & !fine & self.z[i].is_finite());
         }
         self.out.diagnosis.coarse = coarse;
     }
@@ -888,10 +889,21 @@ impl Lander {
     fn widest(&mut self, frame: &Frame) {
         let (h, w) = (self.height, self.width);
         let (mut best_px, mut best_m) = (0.0f32, None::<f32>);
+        let mut wide_coarse = 0u32;
         for y in (0..h).step_by(2) {
             for x in 0..w {
                 let i = y * w + x;
                 if !self.safe[i] {
+                    continue;
+                }
+                if !self.fine[i] {
+                    // Wide enough to have been a candidate (score_row's bound) but for the
+                    // coarse rule: what that rule cost. Not a "widest safe area" a site could use.
+                    let c = self.clear[i];
+                    let wide = self
+                        .scale(frame, x, y)
+                        .is_some_and(|(m, stretch)| c * m * stretch * 1.25 >= frame.required_m && c >= self.params.min_radius_px);
+                    wide_coarse += u32::from(wide);
                     continue;
                 }
                 best_px = best_px.max(self.clear[i]);
@@ -905,6 +917,7 @@ impl Lander {
         }
         self.out.diagnosis.best_clearance_px = best_px;
         self.out.diagnosis.best_clearance_m = best_m;
+        self.out.diagnosis.coarse_candidates = wide_coarse;
     }
 
     /// The exact site at (x, y), or why it fails the checks; with its disc's radius in pixels.

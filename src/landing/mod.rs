@@ -270,7 +270,7 @@ pub struct LandingParams {
     /// when metres are known (default MIN_DISC_PX): no site is centred on ground so far or so
     /// oblique that its pixels span more than `radius_m / min_disc_px` (along their longer side on
     /// the ground); such pixels still count as clear for a site beside them (reason `coarse` when
-    /// they are what was left). There one pixel of the maps averages more ground than the vehicle
+    /// only they were wide enough). There one pixel of the maps averages more ground than the vehicle
     /// needs, so they cannot show that it fits, and sites there were measured to be wrong far
     /// more often while their confidence was higher (a disc of one or two pixels multiplies one or
     /// two cells; docs/BENCHMARKS.md, "coarse ground"). 0 trusts any pixel; at most 16.

@@ -203,6 +203,12 @@ fn ground_too_coarse_for_the_vehicles_disc_gets_no_site() {
     assert!(d.coarse > 0 && d.coarse == d.safe && d.measured == 0, "every safe pixel is too coarse: {d:?}");
     assert!(d.describe().contains("too coarse to judge") && d.describe().contains("min_disc_px 1.50"), "{}", d.describe());
     assert_eq!(s.to_json()["reason"], "coarse");
+    // Stripes two pixels wide at 400 m: coarse too, but no wider than min_radius_px would take
+    // anywhere, so the coarse rule is not what cost a site, and the reason says clearance.
+    let stripes = map(|x, _| if x % 6 < 2 { [0.98, 0.01, 0.01] } else { [0.1, 0.1, 0.8] });
+    let s = lander.extract(&stripes, None, &from(400.0)).unwrap();
+    assert!(s.sites.is_empty() && s.diagnosis.coarse > 0 && s.diagnosis.coarse_candidates == 0, "{:?}", s.diagnosis);
+    assert_eq!(s.reason(), Some(Reason::ClearanceMetres), "{}", s.diagnosis.describe());
     // Tilted 60° from 60 m: the top rows look 100 m and more away, and their pixels are coarse;
     // the sites are centred on the fine ground below.
     let tilted = Camera {

@@ -72,7 +72,7 @@ pub(super) fn run(a: &Args, mut pipeline: landing::Pipeline, params: LandingPara
     let mut last_sites: Option<landing::Sites> = None;
     let mut path = Vec::new();
     let mut times = Vec::with_capacity(1 << 16);
-    let (mut refused, mut min_radius) = (0u64, params.min_radius_px);
+    let (mut refused, mut upscaled) = (0u64, 1.0f32);
     let mut checked_native = None;
     let end = loop {
         let f = match lp.next(&mut rgb)? {
@@ -108,12 +108,11 @@ pub(super) fn run(a: &Args, mut pipeline: landing::Pipeline, params: LandingPara
             }
             None => cameras.get("", native, a.size)?,
         };
-        // The least clearance in the frame's own pixels, as `land` counts it.
+        // The pixel limits in the frame's own pixels, as `land` counts them.
         let upscale = (h as f32 / fh as f32).max(w as f32 / fw as f32).max(1.0);
-        let wanted = (a.min_radius_px * upscale).min(64.0);
-        if wanted != min_radius {
-            pipeline.set_landing_params(LandingParams { min_radius_px: wanted, ..params })?;
-            min_radius = wanted;
+        if upscale != upscaled {
+            pipeline.set_landing_params(super::in_own_pixels(&params, upscale))?;
+            upscaled = upscale;
         }
         // The vehicle's pose at the frame's capture time (not at its decision): --motion poses and
         // LANDING_TARGET's time_usec follow the capture.
