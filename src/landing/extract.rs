@@ -654,7 +654,9 @@ impl Lander {
             if !*safe {
                 continue;
             }
-            if x < s || y < s || x + s >= w || y + s >= h {
+            // Its own depth too: the normal below comes from neighbours two pixels away, which a
+            // hole in the depth map up to three pixels wide leaves with depth.
+            if x < s || y < s || x + s >= w || y + s >= h || !self.z[y * w + x].is_finite() {
                 *safe = false;
                 continue;
             }

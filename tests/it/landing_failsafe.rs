@@ -232,6 +232,36 @@ fn ground_too_coarse_for_the_vehicles_disc_gets_no_site() {
     }
 }
 
+/// A pixel without depth is unknown ground: never safe, however clear the maps and the depth
+/// around it (its normal comes from neighbours two pixels away, which have depth), and no site
+/// holds it.
+#[test]
+fn a_pixel_without_depth_is_never_safe() {
+    let k = Intrinsics { fx: 100.0, fy: 100.0, cx: W as f32 / 2.0, cy: H as f32 / 2.0 };
+    let camera = Camera { intrinsics: Some(k), pose: None };
+    let sure = map(|_, _| [0.98, 0.01, 0.01]);
+    let (hx, hy) = (64usize, 48usize);
+    let mut depth = vec![20.0f32; H * W];
+    depth[hy * W + hx] = f32::NAN;
+    let mut lander = Lander::new(H, W, LandingParams::default()).unwrap();
+    let s = lander.extract(&sure, Some(&depth), &camera).unwrap();
+    assert!(!s.sites.is_empty(), "{}", s.diagnosis.describe());
+    // Ruled out by depth: the 2-pixel border (no central differences), the four pixels whose
+    // normals reach the hole, and the hole itself.
+    let border = H * W - (H - 4) * (W - 4);
+    assert_eq!(s.diagnosis.steep as usize, border + 4 + 1, "{:?}", s.diagnosis);
+    for site in &s.sites {
+        let d = (hx as f32 + 0.5 - site.x).hypot(hy as f32 + 0.5 - site.y);
+        assert!(
+            site.radius_px <= d + 0.5,
+            "site at ({}, {}) r {} px holds the pixel without depth {d} px away",
+            site.x,
+            site.y,
+            site.radius_px
+        );
+    }
+}
+
 #[test]
 fn camera_files_say_what_they_mean() {
     let ok = r#"{"fx": 300, "fy": 300, "cx": 160, "cy": 120, "altitude": 50, "tilt_deg": 40, "heading_deg": 10, "roll_deg": 4,
