@@ -93,7 +93,8 @@ pub enum Reason {
     Overflow,
     /// Wide areas passed every check, but none is likely enough to be safe (`min_confidence`).
     LowConfidence,
-    /// What was left is ground too coarse for the maps to show the vehicle's disc (`min_disc_px`).
+    /// The only areas wide enough are on ground too coarse for the maps to show the vehicle's disc
+    /// (`min_disc_px`).
     Coarse,
 }
 
