@@ -55,7 +55,7 @@ pub struct suav_landing_params {
     pub max_no_land: f32,
     /// Least confidence of a site (0..=1).
     pub min_confidence: f32,
-    /// Least radius in pixels of the vehicle's disc where a site stands (0..=16).
+    /// Least radius in pixels of the vehicle's disc where a site is centred (0..=16).
     pub min_disc_px: f32,
 }
 

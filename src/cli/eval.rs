@@ -53,7 +53,7 @@ pub struct Args {
     /// the lander's, 0.1].
     #[arg(long)]
     min_confidence: Option<f32>,
-    /// For --landing: the least radius in pixels of the vehicle's disc where a site stands, as
+    /// For --landing: the least radius in pixels of the vehicle's disc where a site is centred, as
     /// in `land --min-disc-px` [default: the lander's, 1.5].
     #[arg(long)]
     min_disc_px: Option<f32>,
