@@ -607,12 +607,9 @@ impl Lander {
     /// of a site beside it (ruling it unsafe, as the horizon does, cut the clearance of right
     /// sites on the fine ground next to it: measured in docs/BENCHMARKS.md, "coarse ground").
     fn coarse(&mut self, frame: &Frame) {
-        if !frame.metric || self.params.min_disc_px <= 0.0 {
+        // Metres (which need the intrinsics) and a limit, or every safe pixel may hold a site.
+        let Some(k) = frame.k.filter(|_| frame.metric && self.params.min_disc_px > 0.0) else {
             self.fine.fill(true);
-            return;
-        }
-        let Some(k) = frame.k else {
-            self.fine.fill(false);
             return;
         };
         // Fine when the pixel's ground size m x stretch (as `scale` gives it: m = z / fx, stretch

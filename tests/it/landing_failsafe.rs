@@ -15,6 +15,10 @@ fn map(f: impl Fn(usize, usize) -> [f32; 3]) -> Vec<f32> {
 }
 
 const CLEAR: [f32; 3] = [0.9, 0.05, 0.05];
+/// A pixel the net is sure is H: a wide disc of it stays over the confidence floor.
+const SURE: [f32; 3] = [0.98, 0.01, 0.01];
+/// A 100-pixel focal length centred on the map.
+const K: Intrinsics = Intrinsics { fx: 100.0, fy: 100.0, cx: W as f32 / 2.0, cy: H as f32 / 2.0 };
 const OBSTACLE: [f32; 3] = [0.10, 0.85, 0.05];
 
 /// Every pixel whose centre lies within the site's clearance, checked against this frame's own
@@ -70,7 +74,7 @@ fn an_obstacle_appearing_in_a_confirmed_site_rules_it_out_at_once() {
 #[test]
 fn a_confirmed_site_is_dropped_when_its_frame_is_unsure() {
     let mut t = LandingTracker::new(H, W, LandingParams::default(), TrackerParams::default()).unwrap();
-    let sure = map(|_, _| [0.98, 0.01, 0.01]);
+    let sure = map(|_, _| SURE);
     let unsure = map(|_, _| [0.6, 0.2, 0.2]);
     for frame in 0..4 {
         let s = t.update(&sure, None, &Camera::default(), Motion::Unknown, None).unwrap();
@@ -135,9 +139,8 @@ fn what_is_not_a_probability_map_is_refused() {
 
 #[test]
 fn no_site_says_why() {
-    let k = Intrinsics { fx: 100.0, fy: 100.0, cx: W as f32 / 2.0, cy: H as f32 / 2.0 };
     let pose = Pose { altitude_m: 40.0, tilt_deg: 30.0, heading_deg: 0.0, roll_deg: 0.0, position_m: None };
-    let metric = Camera { intrinsics: Some(k), pose: Some(pose) };
+    let metric = Camera { intrinsics: Some(K), pose: Some(pose) };
     let mut lander = Lander::new(H, W, LandingParams::default()).unwrap();
     let all_o = map(|_, _| [0.1, 0.1, 0.8]);
     let s = lander.extract(&all_o, None, &metric).unwrap();
@@ -187,12 +190,11 @@ fn no_site_says_why() {
 /// Tilted, only the far part of the view is coarse: sites stay in the near part.
 #[test]
 fn ground_too_coarse_for_the_vehicles_disc_gets_no_site() {
-    let k = Intrinsics { fx: 100.0, fy: 100.0, cx: W as f32 / 2.0, cy: H as f32 / 2.0 };
     let from = |altitude_m: f32| Camera {
-        intrinsics: Some(k),
+        intrinsics: Some(K),
         pose: Some(Pose { altitude_m, tilt_deg: 0.0, heading_deg: 0.0, roll_deg: 0.0, position_m: None }),
     };
-    let sure = map(|_, _| [0.98, 0.01, 0.01]);
+    let sure = map(|_, _| SURE);
     let mut lander = Lander::new(H, W, LandingParams::default()).unwrap();
     let s = lander.extract(&sure, None, &from(50.0)).unwrap();
     assert!(!s.sites.is_empty(), "{}", s.diagnosis.describe());
@@ -212,7 +214,7 @@ fn ground_too_coarse_for_the_vehicles_disc_gets_no_site() {
     // Tilted 60° from 60 m: the top rows look 100 m and more away, and their pixels are coarse;
     // the sites are centred on the fine ground below.
     let tilted = Camera {
-        intrinsics: Some(k),
+        intrinsics: Some(K),
         pose: Some(Pose { altitude_m: 60.0, tilt_deg: 60.0, heading_deg: 0.0, roll_deg: 0.0, position_m: None }),
     };
     let s = lander.extract(&sure, None, &tilted).unwrap();
@@ -237,9 +239,8 @@ fn ground_too_coarse_for_the_vehicles_disc_gets_no_site() {
 /// holds it.
 #[test]
 fn a_pixel_without_depth_is_never_safe() {
-    let k = Intrinsics { fx: 100.0, fy: 100.0, cx: W as f32 / 2.0, cy: H as f32 / 2.0 };
-    let camera = Camera { intrinsics: Some(k), pose: None };
-    let sure = map(|_, _| [0.98, 0.01, 0.01]);
+    let camera = Camera { intrinsics: Some(K), pose: None };
+    let sure = map(|_, _| SURE);
     let (hx, hy) = (64usize, 48usize);
     let mut depth = vec![20.0f32; H * W];
     depth[hy * W + hx] = f32::NAN;
