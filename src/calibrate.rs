@@ -202,34 +202,52 @@ pub fn gather(model: &Model, dir: &Path, config: &EngineConfig, limit: usize, sa
     Ok(pass)
 }
 
-/// The guard's features of every picture of the `ood.json` folders `dirs` (pictures that are
-/// not aerial views: what the outlier head learns to refuse), at `size` (resized when they differ).
+/// The guard's features of the pictures of each `ood.json` folder of `dirs` (pictures that are not
+/// aerial views: what the outlier head learns to refuse), one group per folder, at `size`
+/// (resized when they differ). A picture the engine refuses whatever its features say (featureless,
+/// or without colour for a colour model: [`crate::guard::MIN_CONTRAST`], [`crate::guard::MIN_CHROMA`])
+/// is left out: the head need not spend itself on it. Returns the groups and how many were left out.
 pub fn gather_pictures(
     model: &Model,
     dirs: &[std::path::PathBuf],
     config: &EngineConfig,
     (h, w): (usize, usize),
     progress: &dyn Fn(),
-) -> Result<Vec<Vec<f32>>> {
+) -> Result<(Vec<Vec<Vec<f32>>>, usize)> {
     let config = EngineConfig { height: h, width: w, batch: 1, softmax: false, features: true, ..config.clone() };
     let mut bare = model.clone();
     bare.meta.temperature = None;
     bare.meta.guard = None;
+    let colour = bare.meta.inputs.first() != Some(&crate::model::InputMap::Gray);
     let mut engine = Engine::new(&bare, &config)?;
     let (_, _, c) = engine.output_shape();
     let mut out = vec![0f32; h * w * c];
-    let mut features = Vec::new();
+    let (mut groups, mut skipped) = (Vec::new(), 0);
     for dir in dirs {
+        let mut features = Vec::new();
         for (_, files) in crate::eval::domain::ood_pictures(dir)? {
             for f in files {
+                progress();
                 let rgb = crate::images::load(&f, h, w)?.rgb;
+                if crate::guard::contrast_rgb8(&rgb, h, w, w * 3) < crate::guard::MIN_CONTRAST
+                    || (colour && crate::guard::chroma_rgb8(&rgb, h, w, w * 3) < crate::guard::MIN_CHROMA)
+                {
+                    skipped += 1;
+                    continue;
+                }
                 engine.infer(crate::Input::Rgb8 { data: &rgb, row_stride: w * 3 }, Output::F32(&mut out))?;
                 features.push(engine.features().map(<[f32]>::to_vec).unwrap_or_default());
-                progress();
             }
         }
+        if features.is_empty() {
+            return Err(Error::InvalidArgument(format!(
+                "{}: expected pictures the guard judges by their features, found none (every one featureless or without colour)",
+                dir.display()
+            )));
+        }
+        groups.push(features);
     }
-    Ok(features)
+    Ok((groups, skipped))
 }
 
 /// The smallest value keeping a share `1 - refuse` of `scores` at or below it (infinite when a
@@ -309,12 +327,12 @@ pub struct Calibrated {
 }
 
 /// Fits the guard on `fit` (and its outlier head against `outliers`, the features of non-aerial
-/// pictures, when there are any), its thresholds and the temperature on `val`.
+/// pictures in groups of equal weight, when there are any), its thresholds and the temperature on `val`.
 pub fn calibrate(
     model: &Model,
     fit: &Pass,
     val: &Pass,
-    outliers: &[Vec<f32>],
+    outliers: &[Vec<Vec<f32>>],
     refuse: f64,
     objective: Objective,
     provenance: serde_json::Value,
@@ -328,7 +346,7 @@ pub fn calibrate(
     let d = fit.features.first().map_or(1, Vec::len) as f64;
     let shrink = (d / (d + fit.features.len() as f64)).clamp(0.05, 1.0);
     let mut guard = Guard::fit(&fit.features, &val.features, shrink, refuse, String::new())?;
-    if !outliers.is_empty() {
+    if outliers.iter().any(|g| !g.is_empty()) {
         guard.outlier = Some(crate::guard::Outlier::fit(&fit.features, outliers, crate::guard::outlier::LAMBDA)?);
     }
     set_thresholds(&mut guard, val, refuse);
@@ -351,7 +369,8 @@ pub fn calibrate(
     prov["fit_frames"] = serde_json::json!(fit.features.len());
     prov["shrinkage"] = serde_json::json!(shrink);
     prov["val_frames"] = serde_json::json!(val.features.len());
-    prov["outlier_pictures"] = serde_json::json!(outliers.len());
+    prov["outlier_pictures"] = serde_json::json!(outliers.iter().map(Vec::len).sum::<usize>());
+    prov["outlier_pictures_per_folder"] = serde_json::json!(outliers.iter().map(Vec::len).collect::<Vec<_>>());
     prov["val_refused"] = serde_json::json!(refused);
     prov["val_refused_per_folder"] = serde_json::json!(per_folder);
     if let (Some(t), Some((a, b)), Some((c, d))) = (temperature, nll, ece) {

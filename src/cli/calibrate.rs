@@ -20,8 +20,9 @@ pub struct Args {
     #[arg(long, num_args = 1..)]
     fit: Vec<PathBuf>,
     /// Pictures that are not aerial views (folders with an `ood.json`, as `tools/guard/make_ood.py`
-    /// writes): the guard then learns an outlier head that refuses their like, beside the
-    /// distance. Not the pictures it will be measured on.
+    /// and `tools/guard/real_fourth.py` write): the guard then learns an outlier head that refuses
+    /// their like, beside the distance; each folder weighs the same in its fit, however many
+    /// pictures it holds. Not the pictures it will be measured on.
     #[arg(long, num_args = 1..)]
     outliers: Vec<PathBuf>,
     /// Most frames read from each --fit folder.
@@ -88,7 +89,7 @@ pub fn run(a: Args) -> Result<()> {
         fit.append(safeuav::calibrate::gather(&model, dir, &config, a.max_fit, false, &|| bar.inc(1))?);
     }
     let size = safeuav::eval::dataset(&a.data[0])?.1;
-    let outliers = safeuav::calibrate::gather_pictures(&model, &a.outliers, &config, size, &|| bar.inc(1))?;
+    let (outliers, skipped) = safeuav::calibrate::gather_pictures(&model, &a.outliers, &config, size, &|| bar.inc(1))?;
     bar.finish_and_clear();
     let shown = |dirs: &[PathBuf]| dirs.iter().map(|p| p.display().to_string()).collect::<Vec<_>>();
     let provenance = serde_json::json!({
@@ -117,7 +118,12 @@ pub fn run(a: Args) -> Result<()> {
         val.features.len()
     )?;
     if let Some(o) = &g.outlier {
-        out!("outlier head: fitted against {} pictures, logit threshold {:.3}", outliers.len(), o.threshold)?;
+        let per: Vec<String> = outliers.iter().zip(&a.outliers).map(|(g, d)| format!("{} of {}", g.len(), d.display())).collect();
+        out!(
+            "outlier head: fitted against {} ({skipped} featureless or colourless left out: the engine refuses them anyway), logit threshold {:.3}",
+            per.join(", "),
+            o.threshold
+        )?;
     }
     for (dir, r) in a.data.iter().zip(&c.refused_per_folder) {
         out!("  {:.1} % of {}", 100.0 * r, dir.display())?;

@@ -71,19 +71,26 @@ impl Outlier {
     }
 
     /// Fits the head on `inside` (training frames' features) against `outside` (non-aerial
-    /// pictures'), each side weighted to half the total, by Newton's method on the L2-regularised
-    /// logistic loss over features standardised by `inside`'s mean and deviation. The threshold is
-    /// left at 0 (even odds): [`super::Guard`]'s calibration sets it on validation frames.
-    pub fn fit(inside: &[Vec<f32>], outside: &[Vec<f32>], lambda: f64) -> Result<Outlier> {
+    /// pictures', in groups), each side weighted to half the total and the outside half split
+    /// equally between its non-empty groups, by Newton's method on the L2-regularised logistic
+    /// loss over features standardised by `inside`'s mean and deviation. The threshold is left at
+    /// 0 (even odds): [`super::Guard`]'s calibration sets it on validation frames.
+    ///
+    /// Why groups: the 158 real photographs of `tools/guard/real_fourth.py` pooled with the 800
+    /// made-here pictures would weigh a sixth of the outside; as a group of their own they weigh
+    /// half (measured: `docs/GUARD.md`).
+    pub fn fit(inside: &[Vec<f32>], outside: &[Vec<Vec<f32>>], lambda: f64) -> Result<Outlier> {
         let dim = inside.first().map_or(0, Vec::len);
-        if dim == 0 || inside.len() < 2 || outside.is_empty() || inside.iter().chain(outside).any(|f| f.len() != dim) {
+        let groups: Vec<&Vec<Vec<f32>>> = outside.iter().filter(|g| !g.is_empty()).collect();
+        let all_outside = || groups.iter().flat_map(|g| g.iter());
+        if dim == 0 || inside.len() < 2 || groups.is_empty() || inside.iter().chain(all_outside()).any(|f| f.len() != dim) {
             return Err(Error::InvalidArgument(format!(
                 "outlier head fit: expected feature vectors of one dimension, at least 2 inside and 1 outside, found {} and {}",
                 inside.len(),
-                outside.len()
+                all_outside().count()
             )));
         }
-        if let Some(i) = inside.iter().chain(outside).position(|f| f.iter().any(|v| !v.is_finite())) {
+        if let Some(i) = inside.iter().chain(all_outside()).position(|f| f.iter().any(|v| !v.is_finite())) {
             return Err(Error::InvalidArgument(format!("outlier head fit: feature vector {i} is not finite")));
         }
         let n = inside.len() as f64;
@@ -104,7 +111,7 @@ impl Outlier {
         let rows: Vec<(Vec<f64>, f64, f64)> = inside
             .iter()
             .map(|f| (row(f), 0.0, 0.5 / n))
-            .chain(outside.iter().map(|f| (row(f), 1.0, 0.5 / outside.len() as f64)))
+            .chain(groups.iter().flat_map(|g| g.iter().map(|f| (row(f), 1.0, 0.5 / groups.len() as f64 / g.len() as f64))))
             .collect();
         // The weighted logistic loss with the L2 penalty (the bias free).
         let loss = |w: &[f64]| -> f64 {
@@ -190,7 +197,7 @@ mod tests {
         // Inside: around (0, 0, 0); outside: shifted along the second feature only.
         let inside: Vec<Vec<f32>> = (0..300).map(|_| vec![rnd(), rnd(), rnd()]).collect();
         let outside: Vec<Vec<f32>> = (0..100).map(|_| vec![rnd(), rnd() + 2.0, rnd()]).collect();
-        let h = Outlier::fit(&inside, &outside, LAMBDA).unwrap();
+        let h = Outlier::fit(&inside, std::slice::from_ref(&outside), LAMBDA).unwrap();
         let mean = [0.0; 3];
         assert!(h.weights[1] > 10.0 * h.weights[0].abs().max(h.weights[2].abs()), "{:?}", h.weights);
         assert!(h.logit(&mean, &[0.0, 0.0, 0.0]) < 0.0 && h.logit(&mean, &[0.0, 2.0, 0.0]) > 0.0);
@@ -204,7 +211,16 @@ mod tests {
         map.remove(KEYS[1]);
         assert!(Outlier::from_map(&map, 3).unwrap_err().to_string().contains("safeuav.guard.outlier.bias"));
         assert_eq!(Outlier::from_map(&BTreeMap::new(), 3).unwrap(), None);
+        // Groups weigh the same whatever their size: a small group beside a large one
+        // (shifted along the third feature, within the inside's spread) gets a weight it would
+        // not get pooled with the large one.
+        let few: Vec<Vec<f32>> = (0..5).map(|_| vec![rnd(), rnd(), rnd() + 0.6]).collect();
+        let grouped = Outlier::fit(&inside, &[outside.clone(), few.clone()], LAMBDA).unwrap();
+        let pooled = Outlier::fit(&inside, &[[outside.clone(), few.clone()].concat()], LAMBDA).unwrap();
+        assert!(grouped.weights[2] > 1.5 * pooled.weights[2].max(0.0), "grouped {:?}, pooled {:?}", grouped.weights, pooled.weights);
+        assert!(grouped.logit(&mean, &[0.0, 0.0, 0.6]) > pooled.logit(&mean, &[0.0, 0.0, 0.6]));
         assert!(Outlier::fit(&inside, &[], LAMBDA).is_err());
-        assert!(Outlier::fit(&inside, &[vec![f32::NAN, 0.0, 0.0]], LAMBDA).is_err());
+        assert!(Outlier::fit(&inside, &[vec![]], LAMBDA).is_err());
+        assert!(Outlier::fit(&inside, &[vec![vec![f32::NAN, 0.0, 0.0]]], LAMBDA).is_err());
     }
 }

@@ -161,17 +161,18 @@ fn calibration_fits_a_temperature_and_a_guard_on_synth_splits() {
         names.push(name);
     }
     std::fs::write(ood.join("ood.json"), serde_json::json!({"kinds": {"made": names}}).to_string()).unwrap();
-    let outliers = safeuav::calibrate::gather_pictures(&model, &[ood], &config, (h, w), &|| {}).unwrap();
-    assert_eq!(outliers.len(), names.len());
+    let (outliers, skipped) = safeuav::calibrate::gather_pictures(&model, &[ood], &config, (h, w), &|| {}).unwrap();
+    // The grey card is left out of the fit: the featureless test refuses it whatever the head says.
+    assert_eq!((outliers.len(), outliers[0].len(), skipped), (1, names.len() - 1, 1));
     let c = safeuav::calibrate::calibrate(&model, &fit, &val, &outliers, 0.05, Objective::Ece, serde_json::json!({})).unwrap();
     assert!(c.refused <= 0.05 + 1e-9, "refused {} of the validation frames with the distance and the head together", c.refused);
     let g = c.model.meta.guard.as_ref().unwrap();
     let head = g.outlier.as_ref().expect("an outlier head, fitted against the pictures");
-    let refused_by_head = outliers.iter().filter(|f| g.judge(f).outlier.unwrap() > head.threshold).count();
+    let refused_by_head = outliers[0].iter().filter(|f| g.judge(f).outlier.unwrap() > head.threshold).count();
     assert!(
-        refused_by_head + 1 >= outliers.len(),
+        refused_by_head + 1 >= outliers[0].len(),
         "the head refuses {refused_by_head} of the {} pictures it was fitted against",
-        outliers.len()
+        outliers[0].len()
     );
     let t = c.temperature.unwrap();
     assert!((0.05..=20.0).contains(&t));
