@@ -31,6 +31,7 @@ from make_golden import Large, Small  # noqa: E402  (one definition of the nets)
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from augment import augment  # noqa: E402
+from outliers import Exposure, taps  # noqa: E402  (taps: tools/guard/measure.py)
 
 
 # The hazard (no-land) model's classes (task "hazard"), from the semantic codes of `safeuav synth`
@@ -201,6 +202,13 @@ def main():
                     help="draw a training frame holding at least 0.5 %% of pixels of class CLASS FACTOR times as often "
                          "(e.g. 1:3 for water in task hazard: the frames whose water the model misses are a minority)")
     ap.add_argument("--init", help="start from this state_dict (.pth) instead of random weights (to train on)")
+    ap.add_argument("--outliers", nargs="+", help="folders of pictures that are not aerial views (ood.json): outlier "
+                    "exposure of the guard's features (tools/train/outliers.py; Small only)")
+    ap.add_argument("--outlier-weight", type=float, default=0.5, help="weight of the outlier loss beside the task's")
+    ap.add_argument("--outlier-batch", type=int, default=4, help="pictures drawn per step")
+    ap.add_argument("--keep", choices=["best", "last"], default="best",
+                    help="write the epoch of the best validation figure, or the last epoch (a run whose other loss, "
+                         "e.g. --outliers, the validation figure does not see)")
     a = ap.parse_args()
     command = "python3 tools/train/train.py " + " ".join(sys.argv[1:])
     torch.set_num_threads(a.threads)
@@ -224,7 +232,14 @@ def main():
         if a.task == "depth" or len(weights) != cout or not bool((weights > 0).all()):
             raise SystemExit(f"--class-weights {a.class_weights}: expected {cout} positive numbers for task {a.task}")
     amp_device = "cuda" if a.device.startswith("cuda") else "cpu"
-    opt = torch.optim.Adam(model.parameters(), lr=a.lr)
+    exposure, params = None, list(model.parameters())
+    if a.outliers:
+        if a.arch != "small":
+            raise SystemExit("--outliers: the Small net only (its guard taps)")
+        exposure = Exposure(a.outliers, tuple(x.shape[1:3]), a.outlier_batch, a.outlier_weight, a.seed)
+        params += exposure.start(model, x[torch.randperm(len(x))[:256]], a.device)
+        print(f"outlier exposure: {exposure.describe()} pictures, {a.outlier_batch} a step, weight {a.outlier_weight}", flush=True)
+    opt = torch.optim.Adam(params, lr=a.lr)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(1, a.epochs))
     # Depth keeps the epoch of least validation loss; classes the epoch of highest validation
     # mIoU (the metric the targets are in: with H at ~80 % of pixels the loss is dominated by H).
@@ -243,7 +258,7 @@ def main():
         raise SystemExit(f"--crop {a.crop}: expected HxW, multiples of 8 within the frames' {tuple(x.shape[1:3])}")
     draw = frame_weights(a, y, cout)
     for epoch in range(a.epochs):
-        start, total = time.time(), 0.0
+        start, total, outlier_total = time.time(), 0.0, 0.0
         count = min(a.epoch_frames, len(x)) if a.epoch_frames else len(x)
         # Without --oversample every frame once in a random order; with it a weighted draw
         # without replacement (an epoch of fewer frames than the set favours the weighted ones).
@@ -251,6 +266,13 @@ def main():
         for i in range(0, len(order), a.batch):
             idx = order[i:i + a.batch]
             xb, yb = as_input(x[idx], None if extra is None else extra[idx]), y[idx]
+            frames = len(xb)
+            if exposure:
+                # The pictures ride along in the batch (their targets ignored) and are cropped
+                # and augmented as the frames are.
+                pictures = as_input(exposure.draw(), None)
+                xb = torch.cat([xb, pictures])
+                yb = torch.cat([yb, torch.full((len(pictures), *yb.shape[1:]), 255, dtype=yb.dtype)])
             if a.augment == "on":
                 xb, yb = augment(xb, yb, a.seed * 1_000_003 + step)
             elif a.flip == "on" and torch.rand(()) < 0.5:
@@ -269,8 +291,16 @@ def main():
                     g["lr"] = a.lr * 0.5 * (1.0 + np.cos(np.pi * done_share))
             xb, yb = xb.to(a.device), yb.to(a.device)
             with torch.autocast(amp_device, dtype=torch.bfloat16, enabled=a.amp == "bf16"):
-                out = model(xb)
-            loss = loss_of(a.task, out.float(), yb, weights)
+                if exposure:
+                    y1, bottleneck, u1, logits = taps(model, xb.permute(0, 3, 1, 2))
+                    out = logits.permute(0, 2, 3, 1)
+                else:
+                    out = model(xb)
+            loss = loss_of(a.task, out.float()[:frames], yb[:frames], weights)
+            if exposure:
+                extra_loss = exposure.loss(y1.float(), bottleneck.float(), u1.float(), frames)
+                outlier_total += extra_loss.item() * frames
+                loss = loss + extra_loss
             opt.zero_grad()
             loss.backward()
             opt.step()
@@ -283,11 +313,13 @@ def main():
             sched.step()
         entry = {"epoch": epoch + 1, "train_loss": total / len(order), **evaluate(model, a.task, val, a.depth_factor, a.batch),
                  "seconds": round(time.time() - start, 1)}
+        if exposure:
+            entry["train_outlier_loss"] = outlier_total / len(order)
         log.append(entry)
         print(json.dumps(entry), flush=True)
         score = -entry["val_iou"][a.select_class] if a.select_class is not None else sign * entry[key]
-        if score < best:
-            best, best_entry = score, entry
+        if score < best or a.keep == "last":
+            best, best_entry = min(score, best), entry
             torch.save({k: v.cpu() for k, v in model.state_dict().items()}, a.out + ".tmp")
             os.replace(a.out + ".tmp", a.out)
         # Log and provenance after every epoch, so a run stopped early still says what it made.
