@@ -218,7 +218,7 @@ pub fn gather_pictures(
     let mut bare = model.clone();
     bare.meta.temperature = None;
     bare.meta.guard = None;
-    let colour = bare.meta.inputs.first() != Some(&crate::model::InputMap::Gray);
+    let colour = !bare.meta.gray_input();
     let mut engine = Engine::new(&bare, &config)?;
     let (_, _, c) = engine.output_shape();
     let mut out = vec![0f32; h * w * c];

@@ -113,7 +113,7 @@ pub fn normalize_rgb8(meta: &ModelMeta, rgb: &[u8], height: usize, width: usize,
         ColorOrder::Rgb => [0, 1, 2],
         ColorOrder::Bgr => [2, 1, 0],
     };
-    let gray = meta.inputs.first() == Some(&InputMap::Gray);
+    let gray = meta.gray_input();
     for y in 0..height {
         let row = &rgb[y * row_stride..][..width * 3];
         for (x, px) in row.chunks_exact(3).enumerate() {

@@ -5,7 +5,7 @@
 use super::Input;
 use crate::error::Result;
 use crate::guard::{Domain, Guard, Tap};
-use crate::model::{InputMap, Model};
+use crate::model::Model;
 use crate::net::Plan;
 
 /// The guard's state for one built net.
@@ -45,7 +45,7 @@ impl DomainCheck {
             domain: vec![Domain::default(); batch],
             contrast: vec![0.0; batch],
             chroma: vec![0.0; batch],
-            colour: if model.meta.inputs.first() == Some(&InputMap::Gray) { 1 } else { 3 },
+            colour: if model.meta.gray_input() { 1 } else { 3 },
             taps,
             guard: model.meta.guard.clone(),
             fresh: false,

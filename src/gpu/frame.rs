@@ -52,7 +52,7 @@ impl FrameInput {
             ("PIXELS", pixels as f64),
             ("BGR", b(meta.color_order == ColorOrder::Bgr)),
             ("MINMAX", b(minmax)),
-            ("GRAY", b(meta.inputs.first() == Some(&crate::model::InputMap::Gray))),
+            ("GRAY", b(meta.gray_input())),
             ("ROW_INVOCATIONS", row_inv as f64),
         ];
         let contract = &super::contract::FRAME;

@@ -210,6 +210,11 @@ impl ModelMeta {
         }
     }
 
+    /// Whether the net reads one grey channel where a colour net reads RGB (its first input map).
+    pub fn gray_input(&self) -> bool {
+        self.inputs.first() == Some(&InputMap::Gray)
+    }
+
     /// Parses and cross-checks the metadata map.
     pub fn from_map(map: &BTreeMap<String, String>) -> Result<Self, ModelError> {
         let get = |key: &'static str, expected: &'static str| {

@@ -33,28 +33,6 @@ import outlier_head as oh  # noqa: E402
 from measure import frames_of, load_model  # noqa: E402
 
 
-def fit_head(inside, groups, lam):
-    """outlier_head.fit_head with the outside weight split between groups: [(features, share)]."""
-    mu, sd = inside.mean(0), inside.std(0) + 1e-6
-    outside = np.concatenate([g for g, _ in groups])
-    X = np.concatenate([outside, inside])
-    y = np.r_[np.ones(len(outside)), np.zeros(len(inside))]
-    total = sum(s for _, s in groups)
-    wt = np.r_[np.concatenate([np.full(len(g), 0.5 * s / total / len(g)) for g, s in groups]),
-               np.full(len(inside), 0.5 / len(inside))]
-    Z = np.c_[(X - mu) / sd, np.ones(len(X))]
-    R = lam * np.eye(Z.shape[1])
-    R[-1, -1] = 0
-    w = np.zeros(Z.shape[1])
-    for _ in range(100):
-        p = 1 / (1 + np.exp(-Z @ w))
-        step = np.linalg.solve((Z * (wt * p * (1 - p))[:, None]).T @ Z + R, Z.T @ (wt * (p - y)) + R @ w)
-        w -= step
-        if np.abs(step).max() < 1e-9:
-            break
-    return lambda x: np.c_[(x - mu) / sd, np.ones(len(x))] @ w
-
-
 def fit_mlp(inside, groups, lam, hidden=64, epochs=300, seed=0):
     """A one-hidden-layer head over the same standardised features, the same weights per group,
     weight decay lam, full-batch Adam: does a nonlinear head separate what the linear one cannot?"""
@@ -156,7 +134,7 @@ def main():
 
     report("distance alone", oh.thresholds(val, dist, None), list(real))
     for lam in a.lams:
-        head = fit_head(inside, [(train_ood, 1.0)], lam)
+        head = oh.fit_head(inside, train_ood, lam)
         report(f"head on made-here only, lambda {lam}", oh.thresholds(val, dist, head), list(real))
         for share in a.real_share:
             if a.real_test:  # the --real sets fitted on, the --real-test sets measured
@@ -164,7 +142,7 @@ def main():
                 held = [os.path.basename(d.rstrip("/")) for d in a.real_test]
                 groups = [(train_ood, 1.0)] + [(real[k][0][~real[k][1]], share / len(fitted)) for k in fitted]
                 for kind in a.heads:
-                    h = fit_head(inside, groups, lam) if kind == "linear" else fit_mlp(inside, groups, lam)
+                    h = oh.fit_head_groups(inside, groups, lam) if kind == "linear" else fit_mlp(inside, groups, lam)
                     out = oh.thresholds(val, dist, h)
                     report(f"{kind} lambda {lam} share {share}: held out", out, held)
                     report(f"   ... the sets fitted on", out, fitted)
@@ -173,7 +151,7 @@ def main():
                 fitted = [k for k in real if k != left]
                 # colour pictures only: the colourless test refuses the grey ones whatever the head says
                 groups = [(train_ood, 1.0)] + [(real[k][0][~real[k][1]], share / len(fitted)) for k in fitted]
-                out = oh.thresholds(val, dist, fit_head(inside, groups, lam))
+                out = oh.thresholds(val, dist, oh.fit_head_groups(inside, groups, lam))
                 report(f"lambda {lam} share {share}, left out {left}", out, [left])
                 report(f"   ... the sets fitted on", out, fitted)
 

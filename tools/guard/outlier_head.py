@@ -77,10 +77,19 @@ def maha(x, g):
 
 def fit_head(inside, outside, lam):
     """As guard::Outlier::fit: L2 logistic regression by Newton, standardised, each side half the weight."""
+    return fit_head_groups(inside, [(outside, 1.0)], lam)
+
+
+def fit_head_groups(inside, groups, lam):
+    """The same with the outside half split between groups [(features, share)] by their shares
+    (`calibrate --outliers` gives each folder the same share)."""
     mu, sd = inside.mean(0), inside.std(0) + 1e-6
+    outside = np.concatenate([g for g, _ in groups])
+    total = sum(s for _, s in groups)
     X = np.concatenate([outside, inside])
     y = np.r_[np.ones(len(outside)), np.zeros(len(inside))]
-    wt = np.r_[np.full(len(outside), 0.5 / len(outside)), np.full(len(inside), 0.5 / len(inside))]
+    wt = np.r_[np.concatenate([np.full(len(g), 0.5 * s / total / len(g)) for g, s in groups]),
+               np.full(len(inside), 0.5 / len(inside))]
     Z = np.c_[(X - mu) / sd, np.ones(len(X))]
     R = lam * np.eye(Z.shape[1])
     R[-1, -1] = 0

@@ -79,9 +79,8 @@ def main():
         for archive, paths in sorted(want.items()):
             sha, url = archives[archive]
             local = fetch(archive, sha, url, cache)
-            entries = zip_members(local) if local.endswith(".zip") else members(local)
             prefix = re.sub(r"[-_]v?[0-9].*$", "", archive).lower()  # the package, without its version
-            for name, read in entries:
+            for name, read in members(local):
                 if name not in paths:
                     continue
                 kind = paths[name]
@@ -98,14 +97,6 @@ def main():
     if len(taken) != len(pictures):
         sys.exit(f"{len(pictures) - len(taken)} of the {len(pictures)} listed pictures not found in their archives")
     write_listing(a.out, "tools/guard/real_fourth.py", f"sample and test images of the packages in {os.path.basename(LIST)}", h, w, kinds)
-
-
-def zip_members(path):
-    """(name, bytes reader) of a zip sdist."""
-    import zipfile
-
-    z = zipfile.ZipFile(path)
-    return [(n, (lambda n=n: z.read(n))) for n in z.namelist()]
 
 
 if __name__ == "__main__":

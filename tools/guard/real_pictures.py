@@ -186,8 +186,8 @@ def write_listing(out, generator, source, h, w, kinds):
 
 
 def members(path):
-    """(name, bytes reader) of a wheel (zip) or an sdist (tar.gz)."""
-    if path.endswith(".whl"):
+    """(name, bytes reader) of a wheel or a zip sdist, or a tar.gz / tgz sdist."""
+    if path.endswith((".whl", ".zip")):
         z = zipfile.ZipFile(path)
         return [(n, (lambda n=n: z.read(n))) for n in z.namelist()]
     t = tarfile.open(path)
