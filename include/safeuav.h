@@ -135,6 +135,8 @@ void suav_engine_destroy(suav_engine *e);
 typedef struct suav_lander suav_lander;
 
 typedef struct suav_landing_params {
+    uint32_t struct_size;  /* sizeof(suav_landing_params): set by suav_landing_params_default; a struct of
+                              another size (built against another safeuav.h) is refused */
     float radius_m;        /* clearance the vehicle needs, metres [1.5] */
     float radius_px;       /* clearance in pixels when nothing metric is known [8] */
     uint32_t top;          /* most sites per frame, 1..64 [5] */

@@ -29,6 +29,10 @@ pub struct suav_lander {
 #[repr(C)]
 #[derive(Clone, Copy, Debug)]
 pub struct suav_landing_params {
+    /// `sizeof(suav_landing_params)` of the header the caller was built with (the defaults set
+    /// it): the struct has grown a field at a time, and a program built against an older header
+    /// passes a shorter struct, whose missing fields this library would read past its end.
+    pub struct_size: u32,
     /// Clearance radius the vehicle needs, metres.
     pub radius_m: f32,
     /// Clearance radius in pixels when nothing metric is known.
@@ -155,9 +159,13 @@ pub enum suav_frame_status {
     SUAV_OUT_OF_DOMAIN = 3,
 }
 
+/// This library's `sizeof(suav_landing_params)`.
+const LANDING_PARAMS_SIZE: u32 = std::mem::size_of::<suav_landing_params>() as u32;
+
 fn defaults() -> suav_landing_params {
     let (l, t) = (LandingParams::default(), TrackerParams::default());
     suav_landing_params {
+        struct_size: LANDING_PARAMS_SIZE,
         radius_m: l.radius_m,
         radius_px: l.radius_px,
         top: l.top as u32,
@@ -203,7 +211,7 @@ pub unsafe extern "C" fn suav_lander_create(
             return Err(null("out"));
         }
         // SAFETY: null or valid by the caller's contract.
-        let (landing, tracking) = params_of(unsafe { params.as_ref() });
+        let (landing, tracking) = unsafe { params_of(params) }?;
         let (h, w) = (height as usize, width as usize);
         let lander = Lander::new(h, w, landing)?;
         let tracker = LandingTracker::new(h, w, landing, tracking)?;
@@ -217,9 +225,31 @@ pub unsafe extern "C" fn suav_lander_create(
     })
 }
 
-/// The landing and tracking parameters a `suav_landing_params` (NULL: the defaults) says.
-pub(super) fn params_of(params: Option<&suav_landing_params>) -> (LandingParams, TrackerParams) {
-    let p = params.copied().unwrap_or_else(defaults);
+/// The landing and tracking parameters a `suav_landing_params` (NULL: the defaults) says; one of
+/// another size (a caller built against another `safeuav.h`, or one that did not start from
+/// `suav_landing_params_default`) is refused before any other field is read.
+///
+/// # Safety
+/// `params` is null or points to at least 4 readable bytes, and to a whole `suav_landing_params`
+/// when those hold this library's size.
+pub(super) unsafe fn params_of(params: *const suav_landing_params) -> Result<(LandingParams, TrackerParams), Error> {
+    if params.is_null() {
+        return Ok(convert(defaults()));
+    }
+    // SAFETY: the first field alone, which every version of the struct begins with (or, for one
+    // older than the field, whose first four bytes are its radius_m: a float, never this size).
+    let size = unsafe { params.cast::<u32>().read_unaligned() };
+    if size != LANDING_PARAMS_SIZE {
+        return Err(Error::InvalidArgument(format!(
+            "suav_landing_params: struct_size {size}, expected {LANDING_PARAMS_SIZE} (this library's \
+             sizeof(suav_landing_params)): start from suav_landing_params_default() with this library's safeuav.h"
+        )));
+    }
+    // SAFETY: the caller's contract, the size being this library's.
+    Ok(convert(unsafe { *params }))
+}
+
+fn convert(p: suav_landing_params) -> (LandingParams, TrackerParams) {
     let landing = LandingParams {
         radius_m: p.radius_m,
         radius_px: p.radius_px,

@@ -74,7 +74,7 @@ pub unsafe extern "C" fn suav_pipeline_create(
         let depth = load(path_of(depth_path, "depth_path", true)?)?;
         let hazard = load(path_of(hazard_path, "hazard_path", true)?)?;
         // SAFETY: null or valid by the caller's contract.
-        let (landing, tracker) = params_of(unsafe { params.as_ref() });
+        let (landing, tracker) = unsafe { params_of(params) }?;
         let (height, width) = (engine.height, engine.width);
         let config = PipelineConfig { engine, landing, tracker };
         let pipeline = Pipeline::new(Models { hvo: &hvo, depth: depth.as_ref(), hazard: hazard.as_ref() }, &config)?;

@@ -85,12 +85,19 @@ fn header_declares_exactly_the_exported_functions_and_values() {
     let fields = ["uint32_t height, width, batch;", "suav_backend backend;", "suav_precision precision;", "} suav_config;"];
     let at: Vec<usize> = fields.iter().map(|f| header.find(f).unwrap_or_else(|| panic!("header lacks {f}"))).collect();
     assert!(at.windows(2).all(|w| w[0] < w[1]), "suav_config fields out of order");
-    // The landing parameters' last fields, in the Rust struct's order (repr(C)).
-    let fields =
-        ["float max_pixel_slope_deg;", "float max_no_land;", "float min_confidence;", "float min_disc_px;", "} suav_landing_params;"];
+    // The landing parameters' first and last fields, in the Rust struct's order (repr(C)).
+    let fields = [
+        "typedef struct suav_landing_params {\n    uint32_t struct_size;",
+        "float radius_m;",
+        "float max_pixel_slope_deg;",
+        "float max_no_land;",
+        "float min_confidence;",
+        "float min_disc_px;",
+        "} suav_landing_params;",
+    ];
     let at: Vec<usize> = fields.iter().map(|f| header.find(f).unwrap_or_else(|| panic!("header lacks {f}"))).collect();
     assert!(at.windows(2).all(|w| w[0] < w[1]), "suav_landing_params fields out of order");
-    assert_eq!(std::mem::size_of::<safeuav::capi::landing::suav_landing_params>(), 14 * 4, "suav_landing_params: 14 fields of 4 bytes");
+    assert_eq!(std::mem::size_of::<safeuav::capi::landing::suav_landing_params>(), 15 * 4, "suav_landing_params: 15 fields of 4 bytes");
 }
 
 fn seeded_file(name: &str, task: Task) -> (PathBuf, Model) {
@@ -361,6 +368,22 @@ fn landing_misuse_is_refused() {
     let (h, w) = (24u32, 32u32);
     let n = (h * w) as usize;
     let mut l = std::ptr::null_mut();
+    // Parameters of another size (a program built against another safeuav.h, or one that did not
+    // start from the defaults): refused, naming the field, before any other field is read.
+    let mut params = std::mem::MaybeUninit::uninit();
+    unsafe { suav_landing_params_default(params.as_mut_ptr()) };
+    let mut params = unsafe { params.assume_init() };
+    assert_eq!(params.struct_size as usize, std::mem::size_of::<suav_landing_params>());
+    unsafe { assert_eq!(suav_lander_create(h, w, &params, &mut l), suav_status::SUAV_OK) };
+    unsafe { suav_lander_destroy(l) };
+    for size in [0, 56, 1.5f32.to_bits()] {
+        params.struct_size = size;
+        l = std::ptr::null_mut();
+        unsafe { assert_eq!(suav_lander_create(h, w, &params, &mut l), suav_status::SUAV_ERR_INVALID_ARGUMENT) };
+        assert!(l.is_null(), "a refused create returned a handle");
+        let e = last_error();
+        assert!(e.contains(&format!("struct_size {size}, expected 60")), "{e}");
+    }
     unsafe { assert_eq!(suav_lander_create(h, w, std::ptr::null(), &mut l), suav_status::SUAV_OK) };
     let probs: Vec<f32> = (0..n).flat_map(|_| [0.9, 0.05, 0.05]).collect();
     let cam = suav_camera {
