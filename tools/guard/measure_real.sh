@@ -2,18 +2,22 @@
 # The guard's figures of one pair of calibrated models, side by side runs for docs/BENCHMARKS.md:
 #   bash tools/guard/measure_real.sh DATA HVO HAZARD TAG
 # DATA holds v2-test, v1-test, ood (make_ood.py --seed 7), real-nonaerial{,-2,-3} and real-aerial{,-3}
-# (real_pictures.py), real-nonaerial-4 (real_fourth.py). Writes DATA/m-TAG/ and prints a summary.
+# (real_pictures.py), real-nonaerial-4 (real_fourth.py) and, when present, real-nonaerial-5
+# (real_fourth.py --list real-fifth.tsv). Writes DATA/m-TAG/ and prints a summary.
 set -euo pipefail
 S=${SAFEUAV:-$(cd "$(dirname "$0")/../.." && pwd)/target/release/safeuav}
 cd "$1"
 M=$(realpath "$2"); Z=$(realpath "$3"); T=$4
 mkdir -p "m-$T"
+REAL=(real-nonaerial real-nonaerial-2 real-nonaerial-3 real-nonaerial-4)
+[ -d real-nonaerial-5 ] && REAL+=(real-nonaerial-5)
+OOD=()
+for set in "${REAL[@]}"; do OOD+=(--ood "$set"); done
 O=$(mktemp -d)
 trap 'rm -rf "$O"' EXIT
-$S eval --model "$M" --data v2-test --ood ood --ood real-nonaerial --ood real-nonaerial-2 --ood real-nonaerial-3 \
-    --ood real-nonaerial-4 --backend cpu --json "m-$T/eval-guard-v2.json" > "m-$T/eval-guard-v2.log" 2>&1
+$S eval --model "$M" --data v2-test --ood ood "${OOD[@]}" --backend cpu --json "m-$T/eval-guard-v2.json" > "m-$T/eval-guard-v2.log" 2>&1
 $S eval --model "$M" --data v1-test --ood ood --backend cpu --json "m-$T/eval-guard-v1.json" > "m-$T/eval-guard-v1.log" 2>&1
-for set in real-nonaerial real-nonaerial-2 real-nonaerial-3 real-nonaerial-4 ood; do
+for set in "${REAL[@]}" ood; do
     $S land --backend cpu --model "$M" --hazard-model "$Z" --out "$O" --json "m-$T/land-$set.json" "$set"/*/*.png > "m-$T/land-$set.log" 2>&1
 done
 $S land --backend cpu --model "$M" --hazard-model "$Z" --out "$O" --json "m-$T/land-real-aerial.json" real-aerial/*.png real-aerial-3/*.png \

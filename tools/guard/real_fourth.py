@@ -5,7 +5,13 @@ ground, close-ups, paintings, documents), listed with each archive's URL and sha
 tools/guard/real-fourth.tsv. Gathered on 2026-12-25, after every earlier set had been measured;
 what the guard is fitted on is said where it is used (docs/GUARD.md).
 
-    python3 tools/guard/real_fourth.py --out DIR [--size 240x320] [--cache DIR]
+A fifth set, in the same layout, is tools/guard/real-fifth.tsv (`--list`): 203 pictures of 40
+other packages (16 PyPI, 24 npm), none of them in an earlier set, gathered so that the guard can
+be taught on one set of real photographs and tested on another it has not seen. `--half a` or
+`b` writes one of two halves of a list, split by archive (tools/guard/measure_real.sh measures
+the whole fifth set, which no shipped model has been fitted on).
+
+    python3 tools/guard/real_fourth.py --out DIR [--list TSV] [--half a|b] [--size 240x320] [--cache DIR]
 
 Writes DIR/<kind>/<name>.png (RGB, centre-cropped to the frame's aspect and resized, as
 real_pictures.py does) and DIR/ood.json. Archives are fetched by URL (PyPI's files host, npm's
@@ -28,10 +34,11 @@ from real_pictures import fit, members, write_listing  # noqa: E402
 LIST = os.path.join(os.path.dirname(os.path.abspath(__file__)), "real-fourth.tsv")
 
 
-def listing():
-    """{archive: (sha256, url)} and [(archive, path, kind, description)] of real-fourth.tsv."""
+def listing(path):
+    """{archive: (sha256, url)} and [(archive, path, kind, description)] of a list in real-fourth.tsv's layout."""
     archives, pictures = {}, []
-    with open(LIST) as f:
+    name = os.path.basename(path)
+    with open(path) as f:
         for line in f:
             if line.startswith("#") or not line.strip():
                 continue
@@ -41,11 +48,42 @@ def listing():
             elif row[0] == "picture":
                 pictures.append(tuple(row[1:5]))
             else:
-                sys.exit(f"{LIST}: a line of neither archive nor picture: {line!r}")
+                sys.exit(f"{name}: a line of neither archive nor picture: {line!r}")
     unknown = sorted({p[0] for p in pictures} - set(archives))
     if unknown:
-        sys.exit(f"{LIST}: pictures of archives not listed: {unknown}")
+        sys.exit(f"{name}: pictures of archives not listed: {unknown}")
     return archives, pictures
+
+
+def file_names(pictures):
+    """{(archive, path): file stem}: the package (its archive's name without the version) and the
+    picture's own stem, with its folder's name between them where two listed pictures would share one
+    (the engine writes a frame's outputs by stem, so names must differ across kinds too)."""
+    def stem(archive, path, folder):
+        package = re.sub(r"[-_]v?[0-9].*$", "", archive).lower()
+        name = os.path.splitext(os.path.basename(path))[0].replace("%2C", ",")
+        parent = os.path.basename(os.path.dirname(path))
+        return f"{package}-{parent}-{name}" if folder else f"{package}-{name}"
+    short = [stem(a, p, False) for a, p, _, _ in pictures]
+    names = {(a, p): stem(a, p, short.count(s) > 1) for (a, p, _, _), s in zip(pictures, short)}
+    if len(set(names.values())) != len(names):
+        sys.exit("two listed pictures would have the same file name")
+    return names
+
+
+def halves(pictures):
+    """{archive: "a" | "b"}: the archives, most pictures first (ties by the sha256 of their names),
+    each given to the half with fewer pictures so far. By archive, so that one package's pictures
+    (a web template's stock photographs share a style) are never on both sides."""
+    count = {}
+    for p in pictures:
+        count[p[0]] = count.get(p[0], 0) + 1
+    side, n = {}, {"a": 0, "b": 0}
+    for archive in sorted(count, key=lambda x: (-count[x], hashlib.sha256(x.encode()).hexdigest())):
+        half = "a" if n["a"] <= n["b"] else "b"
+        side[archive] = half
+        n[half] += count[archive]
+    return side
 
 
 def fetch(name, sha, url, cache):
@@ -64,14 +102,23 @@ def fetch(name, sha, url, cache):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", required=True)
+    ap.add_argument("--list", default=LIST, help="the pictures and their archives (default: tools/guard/real-fourth.tsv, the fourth set)")
+    ap.add_argument("--half", choices=["a", "b"], help="only one of two halves of the list, split by archive (one can "
+                    "be fitted on and the other measured, no package in both)")
     ap.add_argument("--size", default="240x320", help="HxW of the written pictures")
     ap.add_argument("--cache", help="folder keeping the fetched archives (default: a temporary one)")
     a = ap.parse_args()
     h, w = (int(v) for v in a.size.split("x"))
-    archives, pictures = listing()
+    archives, pictures = listing(a.list)
+    listed = os.path.basename(a.list)
+    if a.half:
+        side = halves(pictures)
+        pictures = [p for p in pictures if side[p[0]] == a.half]
+        listed += f" (half {a.half})"
     want = {}
     for archive, path, kind, _ in pictures:
         want.setdefault(archive, {})[path] = kind
+    where = file_names(pictures)
     kinds, taken = {}, set()
     with tempfile.TemporaryDirectory() as tmp:
         cache = a.cache or tmp
@@ -79,13 +126,11 @@ def main():
         for archive, paths in sorted(want.items()):
             sha, url = archives[archive]
             local = fetch(archive, sha, url, cache)
-            prefix = re.sub(r"[-_]v?[0-9].*$", "", archive).lower()  # the package, without its version
             for name, read in members(local):
                 if name not in paths:
                     continue
                 kind = paths[name]
-                stem = os.path.splitext(os.path.basename(name))[0].replace("%2C", ",")
-                rel = f"{kind}/{prefix}-{stem}.png"
+                rel = f"{kind}/{where[archive, name]}.png"
                 if rel in taken:
                     sys.exit(f"two pictures would be written to {rel}")
                 os.makedirs(os.path.join(a.out, kind), exist_ok=True)
@@ -95,8 +140,12 @@ def main():
                 kinds.setdefault(kind, []).append(rel)
                 taken.add(rel)
     if len(taken) != len(pictures):
-        sys.exit(f"{len(pictures) - len(taken)} of the {len(pictures)} listed pictures not found in their archives")
-    write_listing(a.out, "tools/guard/real_fourth.py", f"sample and test images of the packages in {os.path.basename(LIST)}", h, w, kinds)
+        sys.exit(f"{listed}: {len(pictures) - len(taken)} of the {len(pictures)} listed pictures not found in their archives")
+    # The generator names the list when it is not the default one, so that a folder says which set it holds
+    # (the fourth set's ood.json stays as it was).
+    generator = "tools/guard/real_fourth.py" + ("" if os.path.abspath(a.list) == LIST else f" --list {os.path.basename(a.list)}")
+    generator += f" --half {a.half}" if a.half else ""
+    write_listing(a.out, generator, f"sample and test images of the packages in {listed}", h, w, kinds)
 
 
 if __name__ == "__main__":
