@@ -327,11 +327,14 @@ pub struct Calibrated {
 }
 
 /// Fits the guard on `fit` (and its outlier head against `outliers`, the features of non-aerial
-/// pictures in groups of equal weight, when there are any), its thresholds and the temperature on `val`.
+/// pictures in groups of equal weight, when there are any, with `inliers`, real aerial frames' in
+/// groups, on the inside: [`crate::guard::Outlier::fit`]), its thresholds and the temperature on `val`.
+#[allow(clippy::too_many_arguments)]
 pub fn calibrate(
     model: &Model,
     fit: &Pass,
     val: &Pass,
+    inliers: &[Vec<Vec<f32>>],
     outliers: &[Vec<Vec<f32>>],
     refuse: f64,
     objective: Objective,
@@ -347,7 +350,7 @@ pub fn calibrate(
     let shrink = (d / (d + fit.features.len() as f64)).clamp(0.05, 1.0);
     let mut guard = Guard::fit(&fit.features, &val.features, shrink, refuse, String::new())?;
     if outliers.iter().any(|g| !g.is_empty()) {
-        guard.outlier = Some(crate::guard::Outlier::fit(&fit.features, outliers, crate::guard::outlier::LAMBDA)?);
+        guard.outlier = Some(crate::guard::Outlier::fit(&fit.features, inliers, outliers, crate::guard::outlier::LAMBDA)?);
     }
     set_thresholds(&mut guard, val, refuse);
     if !guard.threshold.is_finite() || guard.outlier.as_ref().is_some_and(|o| !o.threshold.is_finite()) {
@@ -371,6 +374,7 @@ pub fn calibrate(
     prov["val_frames"] = serde_json::json!(val.features.len());
     prov["outlier_pictures"] = serde_json::json!(outliers.iter().map(Vec::len).sum::<usize>());
     prov["outlier_pictures_per_folder"] = serde_json::json!(outliers.iter().map(Vec::len).collect::<Vec<_>>());
+    prov["inlier_pictures_per_folder"] = serde_json::json!(inliers.iter().map(Vec::len).collect::<Vec<_>>());
     prov["val_refused"] = serde_json::json!(refused);
     prov["val_refused_per_folder"] = serde_json::json!(per_folder);
     if let (Some(t), Some((a, b)), Some((c, d))) = (temperature, nll, ece) {

@@ -25,6 +25,13 @@ pub struct Args {
     /// pictures it holds. Not the pictures it will be measured on.
     #[arg(long, num_args = 1..)]
     outliers: Vec<PathBuf>,
+    /// Real aerial frames (folders with an `ood.json`, as `tools/guard/real_fourth.py` writes):
+    /// with --outliers, they join the training frames on the inside of the outlier head's fit
+    /// (together half of the inside, each folder the same), so that a head taught real
+    /// photographs as outliers does not learn to refuse a real camera's aerial frames. Not the
+    /// frames it will be measured on.
+    #[arg(long, num_args = 1.., requires = "outliers")]
+    inliers: Vec<PathBuf>,
     /// Most frames read from each --fit folder.
     #[arg(long, default_value_t = 2000)]
     max_fit: usize,
@@ -57,7 +64,7 @@ pub fn run(a: Args) -> Result<()> {
         total += safeuav::eval::dataset(dir)?.0.len().min(a.max_fit);
         io.read(dir.join("dataset.json"));
     }
-    for dir in &a.outliers {
+    for dir in a.outliers.iter().chain(&a.inliers) {
         io.read(dir.join("ood.json"));
         let pictures: Vec<PathBuf> = safeuav::eval::domain::ood_pictures(dir)?.into_iter().flat_map(|(_, f)| f).collect();
         total += pictures.len();
@@ -90,6 +97,7 @@ pub fn run(a: Args) -> Result<()> {
     }
     let size = safeuav::eval::dataset(&a.data[0])?.1;
     let (outliers, skipped) = safeuav::calibrate::gather_pictures(&model, &a.outliers, &config, size, &|| bar.inc(1))?;
+    let (inliers, skipped_in) = safeuav::calibrate::gather_pictures(&model, &a.inliers, &config, size, &|| bar.inc(1))?;
     bar.finish_and_clear();
     let shown = |dirs: &[PathBuf]| dirs.iter().map(|p| p.display().to_string()).collect::<Vec<_>>();
     let provenance = serde_json::json!({
@@ -98,8 +106,9 @@ pub fn run(a: Args) -> Result<()> {
         "fit": if a.fit.is_empty() { serde_json::Value::Null } else { shown(&a.fit).into() },
         "refuse": a.refuse,
         "outliers": shown(&a.outliers),
+        "inliers": shown(&a.inliers),
     });
-    let c = safeuav::calibrate::calibrate(&model, &fit, &val, &outliers, a.refuse, a.temperature_by, provenance)?;
+    let c = safeuav::calibrate::calibrate(&model, &fit, &val, &inliers, &outliers, a.refuse, a.temperature_by, provenance)?;
     let dtype = model.dtype();
     c.model.save(&a.out, dtype)?;
     if let (Some(t), Some((before, after)), Some((e0, e1))) = (c.temperature, c.nll, c.ece) {
@@ -124,6 +133,11 @@ pub fn run(a: Args) -> Result<()> {
             per.join(", "),
             o.threshold
         )?;
+        for (group, dir) in inliers.iter().zip(&a.inliers) {
+            // Measured on the frames it was fitted with: a floor on what it refuses of their like.
+            let refused = group.iter().filter(|f| !g.judge(f).in_domain).count();
+            out!("  inliers: {} of {} ({skipped_in} left out in all), {refused} of them refused", group.len(), dir.display())?;
+        }
     }
     for (dir, r) in a.data.iter().zip(&c.refused_per_folder) {
         out!("  {:.1} % of {}", 100.0 * r, dir.display())?;

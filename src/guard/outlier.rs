@@ -79,13 +79,19 @@ impl Outlier {
     /// Why groups: the 158 real photographs of `tools/guard/real_fourth.py` pooled with the 800
     /// made-here pictures would weigh a sixth of the outside; as a group of their own they weigh
     /// half (measured: `docs/GUARD.md`).
-    pub fn fit(inside: &[Vec<f32>], outside: &[Vec<Vec<f32>>], lambda: f64) -> Result<Outlier> {
+    ///
+    /// `inliers`: groups of real aerial frames, which share the inside half equally with
+    /// `inside` (whose statistics alone standardise the features). Why: taught real photographs
+    /// as outliers and only rendered frames as inliers, a head can learn "a real camera" instead
+    /// of "not a view from above", and it refused 7 of 64 real aerial frames (`docs/GUARD.md`).
+    pub fn fit(inside: &[Vec<f32>], inliers: &[Vec<Vec<f32>>], outside: &[Vec<Vec<f32>>], lambda: f64) -> Result<Outlier> {
         let dim = inside.first().map_or(0, Vec::len);
         let groups: Vec<&Vec<Vec<f32>>> = outside.iter().filter(|g| !g.is_empty()).collect();
-        let all_outside = || groups.iter().flat_map(|g| g.iter());
+        let real: Vec<&Vec<Vec<f32>>> = inliers.iter().filter(|g| !g.is_empty()).collect();
+        let all_outside = || groups.iter().flat_map(|g| g.iter()).chain(real.iter().flat_map(|g| g.iter()));
         if dim == 0 || inside.len() < 2 || groups.is_empty() || inside.iter().chain(all_outside()).any(|f| f.len() != dim) {
             return Err(Error::InvalidArgument(format!(
-                "outlier head fit: expected feature vectors of one dimension, at least 2 inside and 1 outside, found {} and {}",
+                "outlier head fit: expected feature vectors of one dimension, at least 2 inside and 1 outside, found {} and {} (with the inliers)",
                 inside.len(),
                 all_outside().count()
             )));
@@ -108,9 +114,11 @@ impl Outlier {
         // Rows: standardised features and a constant 1; label 1 outside.
         let d = dim + 1;
         let row = |f: &[f32]| -> Vec<f64> { f.iter().zip(&mean).zip(&sd).map(|((&v, m), s)| (v as f64 - m) / s).chain([1.0]).collect() };
+        let share_in = 0.5 / (1 + real.len()) as f64;
         let rows: Vec<(Vec<f64>, f64, f64)> = inside
             .iter()
-            .map(|f| (row(f), 0.0, 0.5 / n))
+            .map(|f| (row(f), 0.0, share_in / n))
+            .chain(real.iter().flat_map(|g| g.iter().map(|f| (row(f), 0.0, share_in / g.len() as f64))))
             .chain(groups.iter().flat_map(|g| g.iter().map(|f| (row(f), 1.0, 0.5 / groups.len() as f64 / g.len() as f64))))
             .collect();
         // The weighted logistic loss with the L2 penalty (the bias free).
@@ -197,7 +205,7 @@ mod tests {
         // Inside: around (0, 0, 0); outside: shifted along the second feature only.
         let inside: Vec<Vec<f32>> = (0..300).map(|_| vec![rnd(), rnd(), rnd()]).collect();
         let outside: Vec<Vec<f32>> = (0..100).map(|_| vec![rnd(), rnd() + 2.0, rnd()]).collect();
-        let h = Outlier::fit(&inside, std::slice::from_ref(&outside), LAMBDA).unwrap();
+        let h = Outlier::fit(&inside, &[], std::slice::from_ref(&outside), LAMBDA).unwrap();
         let mean = [0.0; 3];
         assert!(h.weights[1] > 10.0 * h.weights[0].abs().max(h.weights[2].abs()), "{:?}", h.weights);
         assert!(h.logit(&mean, &[0.0, 0.0, 0.0]) < 0.0 && h.logit(&mean, &[0.0, 2.0, 0.0]) > 0.0);
@@ -215,12 +223,25 @@ mod tests {
         // (shifted along the third feature, within the inside's spread) gets a weight it would
         // not get pooled with the large one.
         let few: Vec<Vec<f32>> = (0..5).map(|_| vec![rnd(), rnd(), rnd() + 0.6]).collect();
-        let grouped = Outlier::fit(&inside, &[outside.clone(), few.clone()], LAMBDA).unwrap();
-        let pooled = Outlier::fit(&inside, &[[outside.clone(), few.clone()].concat()], LAMBDA).unwrap();
+        let grouped = Outlier::fit(&inside, &[], &[outside.clone(), few.clone()], LAMBDA).unwrap();
+        let pooled = Outlier::fit(&inside, &[], &[[outside.clone(), few.clone()].concat()], LAMBDA).unwrap();
         assert!(grouped.weights[2] > 1.5 * pooled.weights[2].max(0.0), "grouped {:?}, pooled {:?}", grouped.weights, pooled.weights);
         assert!(grouped.logit(&mean, &[0.0, 0.0, 0.6]) > pooled.logit(&mean, &[0.0, 0.0, 0.6]));
-        assert!(Outlier::fit(&inside, &[], LAMBDA).is_err());
-        assert!(Outlier::fit(&inside, &[vec![]], LAMBDA).is_err());
-        assert!(Outlier::fit(&inside, &[vec![vec![f32::NAN, 0.0, 0.0]]], LAMBDA).is_err());
+        assert!(Outlier::fit(&inside, &[], &[], LAMBDA).is_err());
+        assert!(Outlier::fit(&inside, &[], &[vec![]], LAMBDA).is_err());
+        assert!(Outlier::fit(&inside, &[], &[vec![vec![f32::NAN, 0.0, 0.0]]], LAMBDA).is_err());
+        assert!(Outlier::fit(&inside, &[vec![vec![0.0, f32::NAN, 0.0]]], std::slice::from_ref(&outside), LAMBDA).is_err());
+        // Inliers: real frames that sit towards the outside along the second feature (a real
+        // camera's look, say) are kept in by the fit that is given them, and the outside stays
+        // out (in numpy, over five seeds: mean logit 1.4-1.8 without, -1.7 to -2.9 with, 94-97 %
+        // of the outside still out).
+        let real: Vec<Vec<f32>> = (0..20).map(|_| vec![rnd(), rnd() + 1.3, rnd()]).collect();
+        let without = Outlier::fit(&inside, &[], std::slice::from_ref(&outside), LAMBDA).unwrap();
+        let with = Outlier::fit(&inside, std::slice::from_ref(&real), std::slice::from_ref(&outside), LAMBDA).unwrap();
+        let mean_logit = |h: &Outlier, set: &[Vec<f32>]| set.iter().map(|f| h.logit(&mean, f)).sum::<f32>() / set.len() as f32;
+        assert!(mean_logit(&without, &real) > 0.0, "without inliers the real frames read outside: {}", mean_logit(&without, &real));
+        assert!(mean_logit(&with, &real) < 0.0, "with them they read inside: {}", mean_logit(&with, &real));
+        let out = outside.iter().filter(|f| with.logit(&mean, f) > 0.0).count();
+        assert!(out >= 90, "the outside stays out: {out} of 100");
     }
 }
