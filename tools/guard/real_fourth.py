@@ -35,7 +35,8 @@ LIST = os.path.join(os.path.dirname(os.path.abspath(__file__)), "real-fourth.tsv
 
 
 def listing(path):
-    """{archive: (sha256, url)} and [(archive, path, kind, description)] of a list in real-fourth.tsv's layout."""
+    """{archive: (sha256, url)} and [(archive, path, kind, description, crop box or None)] of a list in
+    real-fourth.tsv's layout."""
     archives, pictures = {}, []
     name = os.path.basename(path)
     with open(path) as f:
@@ -46,7 +47,12 @@ def listing(path):
             if row[0] == "archive":
                 archives[row[1]] = (row[2], row[3])
             elif row[0] == "picture":
-                pictures.append(tuple(row[1:5]))
+                # An optional sixth column, x0,y0,x1,y1: a box of the source's pixels, cut before fit()
+                # (one line per box; several boxes of one picture are written as <name>_c0, _c1, ...).
+                crop = tuple(int(v) for v in row[5].split(",")) if len(row) > 5 and row[5] else None
+                if crop is not None and (len(crop) != 4 or crop[0] >= crop[2] or crop[1] >= crop[3]):
+                    sys.exit(f"{name}: a crop box that is not x0,y0,x1,y1: {line!r}")
+                pictures.append(tuple(row[1:5]) + (crop,))
             else:
                 sys.exit(f"{name}: a line of neither archive nor picture: {line!r}")
     unknown = sorted({p[0] for p in pictures} - set(archives))
@@ -56,7 +62,7 @@ def listing(path):
 
 
 def file_names(pictures):
-    """{(archive, path): file stem}: the package (its archive's name without the version) and the
+    """{(archive, path, crop box): file stem}: the package (its archive's name without the version) and the
     picture's own stem, with its folder's name between them where two listed pictures would share one
     (the engine writes a frame's outputs by stem, so names must differ across kinds too)."""
     def stem(archive, path, folder):
@@ -64,9 +70,17 @@ def file_names(pictures):
         name = os.path.splitext(os.path.basename(path))[0].replace("%2C", ",")
         parent = os.path.basename(os.path.dirname(path))
         return f"{package}-{parent}-{name}" if folder else f"{package}-{name}"
-    short = [stem(a, p, False) for a, p, _, _ in pictures]
-    names = {(a, p): stem(a, p, short.count(s) > 1) for (a, p, _, _), s in zip(pictures, short)}
-    if len(set(names.values())) != len(names):
+    sources = list(dict.fromkeys((a, p) for a, p, _, _, _ in pictures))
+    short = [stem(a, p, False) for a, p in sources]
+    base = {(a, p): stem(a, p, short.count(s) > 1) for (a, p), s in zip(sources, short)}
+    names, cuts = {}, {}
+    for a, p, _, _, crop in pictures:
+        if crop is None:
+            names[a, p, crop] = base[a, p]
+        else:
+            cuts[a, p] = cuts.get((a, p), -1) + 1
+            names[a, p, crop] = f"{base[a, p]}_c{cuts[a, p]}"
+    if len(names) != len(pictures) or len(set(names.values())) != len(names):
         sys.exit("two listed pictures would have the same file name")
     return names
 
@@ -116,8 +130,8 @@ def main():
         pictures = [p for p in pictures if side[p[0]] == a.half]
         listed += f" (half {a.half})"
     want = {}
-    for archive, path, kind, _ in pictures:
-        want.setdefault(archive, {})[path] = kind
+    for archive, path, kind, _, crop in pictures:
+        want.setdefault(archive, {}).setdefault(path, []).append((kind, crop))
     where = file_names(pictures)
     kinds, taken = {}, set()
     with tempfile.TemporaryDirectory() as tmp:
@@ -129,16 +143,21 @@ def main():
             for name, read in members(local):
                 if name not in paths:
                     continue
-                kind = paths[name]
-                rel = f"{kind}/{where[archive, name]}.png"
-                if rel in taken:
-                    sys.exit(f"two pictures would be written to {rel}")
-                os.makedirs(os.path.join(a.out, kind), exist_ok=True)
-                im = Image.open(io.BytesIO(read()))
-                im.seek(0)  # an animated GIF: its first frame
-                fit(im, h, w).save(os.path.join(a.out, rel))
-                kinds.setdefault(kind, []).append(rel)
-                taken.add(rel)
+                data = read()
+                for kind, crop in paths[name]:
+                    rel = f"{kind}/{where[archive, name, crop]}.png"
+                    if rel in taken:
+                        sys.exit(f"two pictures would be written to {rel}")
+                    os.makedirs(os.path.join(a.out, kind), exist_ok=True)
+                    im = Image.open(io.BytesIO(data))
+                    im.seek(0)  # an animated GIF: its first frame
+                    if crop is not None:
+                        if crop[2] > im.size[0] or crop[3] > im.size[1]:
+                            sys.exit(f"{archive}: {name}: crop box {crop} outside its {im.size[0]}x{im.size[1]} pixels")
+                        im = im.crop(crop)
+                    fit(im, h, w).save(os.path.join(a.out, rel))
+                    kinds.setdefault(kind, []).append(rel)
+                    taken.add(rel)
     if len(taken) != len(pictures):
         sys.exit(f"{listed}: {len(pictures) - len(taken)} of the {len(pictures)} listed pictures not found in their archives")
     # The generator names the list when it is not the default one, so that a folder says which set it holds
