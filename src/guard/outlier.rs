@@ -88,15 +88,18 @@ impl Outlier {
         let dim = inside.first().map_or(0, Vec::len);
         let groups: Vec<&Vec<Vec<f32>>> = outside.iter().filter(|g| !g.is_empty()).collect();
         let real: Vec<&Vec<Vec<f32>>> = inliers.iter().filter(|g| !g.is_empty()).collect();
-        let all_outside = || groups.iter().flat_map(|g| g.iter()).chain(real.iter().flat_map(|g| g.iter()));
-        if dim == 0 || inside.len() < 2 || groups.is_empty() || inside.iter().chain(all_outside()).any(|f| f.len() != dim) {
+        let outside_rows = || groups.iter().flat_map(|g| g.iter());
+        // Every vector: the training frames, the outside, then the inliers.
+        let all = || inside.iter().chain(outside_rows()).chain(real.iter().flat_map(|g| g.iter()));
+        if dim == 0 || inside.len() < 2 || groups.is_empty() || all().any(|f| f.len() != dim) {
             return Err(Error::InvalidArgument(format!(
-                "outlier head fit: expected feature vectors of one dimension, at least 2 inside and 1 outside, found {} and {} (with the inliers)",
+                "outlier head fit: expected feature vectors of one dimension, at least 2 inside and 1 outside, found {} inside, {} outside and {} inliers",
                 inside.len(),
-                all_outside().count()
+                outside_rows().count(),
+                real.iter().map(|g| g.len()).sum::<usize>()
             )));
         }
-        if let Some(i) = inside.iter().chain(all_outside()).position(|f| f.iter().any(|v| !v.is_finite())) {
+        if let Some(i) = all().position(|f| f.iter().any(|v| !v.is_finite())) {
             return Err(Error::InvalidArgument(format!("outlier head fit: feature vector {i} is not finite")));
         }
         let n = inside.len() as f64;

@@ -18,6 +18,7 @@ real_pictures.py does) and DIR/ood.json. Archives are fetched by URL (PyPI's fil
 registry) and checked against their sha256; --cache keeps them between runs. Needs Pillow.
 """
 import argparse
+import collections
 import hashlib
 import io
 import os
@@ -89,9 +90,7 @@ def halves(pictures):
     """{archive: "a" | "b"}: the archives, most pictures first (ties by the sha256 of their names),
     each given to the half with fewer pictures so far. By archive, so that one package's pictures
     (a web template's stock photographs share a style) are never on both sides."""
-    count = {}
-    for p in pictures:
-        count[p[0]] = count.get(p[0], 0) + 1
+    count = collections.Counter(p[0] for p in pictures)
     side, n = {}, {"a": 0, "b": 0}
     for archive in sorted(count, key=lambda x: (-count[x], hashlib.sha256(x.encode()).hexdigest())):
         half = "a" if n["a"] <= n["b"] else "b"
@@ -133,7 +132,7 @@ def main():
     for archive, path, kind, _, crop in pictures:
         want.setdefault(archive, {}).setdefault(path, []).append((kind, crop))
     where = file_names(pictures)
-    kinds, taken = {}, set()
+    kinds, written = {}, 0
     with tempfile.TemporaryDirectory() as tmp:
         cache = a.cache or tmp
         os.makedirs(cache, exist_ok=True)
@@ -145,9 +144,7 @@ def main():
                     continue
                 data = read()
                 for kind, crop in paths[name]:
-                    rel = f"{kind}/{where[archive, name, crop]}.png"
-                    if rel in taken:
-                        sys.exit(f"two pictures would be written to {rel}")
+                    rel = f"{kind}/{where[archive, name, crop]}.png"  # unique: file_names checks
                     os.makedirs(os.path.join(a.out, kind), exist_ok=True)
                     im = Image.open(io.BytesIO(data))
                     im.seek(0)  # an animated GIF: its first frame
@@ -157,9 +154,9 @@ def main():
                         im = im.crop(crop)
                     fit(im, h, w).save(os.path.join(a.out, rel))
                     kinds.setdefault(kind, []).append(rel)
-                    taken.add(rel)
-    if len(taken) != len(pictures):
-        sys.exit(f"{listed}: {len(pictures) - len(taken)} of the {len(pictures)} listed pictures not found in their archives")
+                    written += 1
+    if written != len(pictures):
+        sys.exit(f"{listed}: {len(pictures) - written} of the {len(pictures)} listed pictures not found in their archives")
     # The generator names the list when it is not the default one, so that a folder says which set it holds
     # (the fourth set's ood.json stays as it was).
     generator = "tools/guard/real_fourth.py" + ("" if os.path.abspath(a.list) == LIST else f" --list {os.path.basename(a.list)}")
