@@ -326,20 +326,24 @@ pub struct Calibrated {
     pub refused_per_folder: Vec<f64>,
 }
 
-/// Fits the guard on `fit` (and its outlier head against `outliers`, the features of non-aerial
-/// pictures in groups of equal weight, when there are any, with `inliers`, real aerial frames' in
-/// groups, on the inside: [`crate::guard::Outlier::fit`]), its thresholds and the temperature on `val`.
-#[allow(clippy::too_many_arguments)]
-pub fn calibrate(
-    model: &Model,
-    fit: &Pass,
-    val: &Pass,
-    inliers: &[Vec<Vec<f32>>],
-    outliers: &[Vec<Vec<f32>>],
-    refuse: f64,
-    objective: Objective,
-    provenance: serde_json::Value,
-) -> Result<Calibrated> {
+/// What a calibration is fitted on, each set by its role. Named, as `inliers` and `outliers`
+/// have one type and a call that swapped them would compile and fit the head backwards.
+pub struct Sets<'a> {
+    /// The fitting frames: the guard's Gaussian.
+    pub fit: &'a Pass,
+    /// The validation frames: the thresholds and the temperature.
+    pub val: &'a Pass,
+    /// Real aerial frames' features in groups, on the inside of the outlier head's fit.
+    pub inliers: &'a [Vec<Vec<f32>>],
+    /// Non-aerial pictures' features in groups of equal weight, on its outside.
+    pub outliers: &'a [Vec<Vec<f32>>],
+}
+
+/// Fits the guard on `sets.fit` (and its outlier head against `sets.outliers` when there are any,
+/// with `sets.inliers` on the inside: [`crate::guard::Outlier::fit`]), its thresholds and the
+/// temperature on `sets.val`.
+pub fn calibrate(model: &Model, sets: Sets, refuse: f64, objective: Objective, provenance: serde_json::Value) -> Result<Calibrated> {
+    let Sets { fit, val, inliers, outliers } = sets;
     if !(0.0..0.5).contains(&refuse) {
         return Err(Error::InvalidArgument(format!("calibration: the share refused must be in [0, 0.5), found {refuse}")));
     }

@@ -108,7 +108,13 @@ pub fn run(a: Args) -> Result<()> {
         "outliers": shown(&a.outliers),
         "inliers": shown(&a.inliers),
     });
-    let c = safeuav::calibrate::calibrate(&model, &fit, &val, &inliers, &outliers, a.refuse, a.temperature_by, provenance)?;
+    let c = safeuav::calibrate::calibrate(
+        &model,
+        safeuav::calibrate::Sets { fit: &fit, val: &val, inliers: &inliers, outliers: &outliers },
+        a.refuse,
+        a.temperature_by,
+        provenance,
+    )?;
     let dtype = model.dtype();
     c.model.save(&a.out, dtype)?;
     if let (Some(t), Some((before, after)), Some((e0, e1))) = (c.temperature, c.nll, c.ece) {

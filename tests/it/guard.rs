@@ -147,8 +147,15 @@ fn calibration_fits_a_temperature_and_a_guard_on_synth_splits() {
     let config = EngineConfig { height: h, width: w, backend: Backend::Cpu, ..Default::default() };
     let fit = safeuav::calibrate::gather(&model, &dir.join("fit"), &config, usize::MAX, false, &|| {}).unwrap();
     let val = safeuav::calibrate::gather(&model, &dir.join("val"), &config, usize::MAX, true, &|| {}).unwrap();
-    use safeuav::calibrate::Objective;
-    let by_nll = safeuav::calibrate::calibrate(&model, &fit, &val, &[], &[], 0.05, Objective::Nll, serde_json::json!({})).unwrap();
+    use safeuav::calibrate::{Objective, Sets};
+    let by_nll = safeuav::calibrate::calibrate(
+        &model,
+        Sets { fit: &fit, val: &val, inliers: &[], outliers: &[] },
+        0.05,
+        Objective::Nll,
+        serde_json::json!({}),
+    )
+    .unwrap();
     let (before, after) = by_nll.nll.unwrap();
     assert!(after <= before + 1e-9, "the NLL's temperature made the NLL worse: {before} -> {after}");
     // Pictures that are not aerial views, as an `ood.json` folder: the outlier head learns them.
@@ -164,7 +171,14 @@ fn calibration_fits_a_temperature_and_a_guard_on_synth_splits() {
     let (outliers, skipped) = safeuav::calibrate::gather_pictures(&model, &[ood], &config, (h, w), &|| {}).unwrap();
     // The grey card is left out of the fit: the featureless test refuses it whatever the head says.
     assert_eq!((outliers.len(), outliers[0].len(), skipped), (1, names.len() - 1, 1));
-    let c = safeuav::calibrate::calibrate(&model, &fit, &val, &[], &outliers, 0.05, Objective::Ece, serde_json::json!({})).unwrap();
+    let c = safeuav::calibrate::calibrate(
+        &model,
+        Sets { fit: &fit, val: &val, inliers: &[], outliers: &outliers },
+        0.05,
+        Objective::Ece,
+        serde_json::json!({}),
+    )
+    .unwrap();
     assert!(c.refused <= 0.05 + 1e-9, "refused {} of the validation frames with the distance and the head together", c.refused);
     let g = c.model.meta.guard.as_ref().unwrap();
     let head = g.outlier.as_ref().expect("an outlier head, fitted against the pictures");
