@@ -32,6 +32,7 @@ from make_golden import Large, Small  # noqa: E402  (one definition of the nets)
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from augment import augment  # noqa: E402
 from outliers import Exposure, taps  # noqa: E402  (taps: tools/guard/measure.py)
+from lovasz import lovasz_softmax  # noqa: E402
 
 
 # The hazard (no-land) model's classes (task "hazard"), from the semantic codes of `safeuav synth`
@@ -112,11 +113,13 @@ def as_input(rgb, extra):
     return torch.cat([x, extra.float()], -1) if extra is not None else x
 
 
-def loss_of(task, out, y, weights=None):
+def loss_of(task, out, y, weights=None, lovasz=0.0):
     if task == "depth":
         known = torch.isfinite(y)
         return F.mse_loss(out[known], y[known])
-    return F.cross_entropy(out.permute(0, 3, 1, 2), y, weight=weights, ignore_index=255)
+    loss = F.cross_entropy(out.permute(0, 3, 1, 2), y, weight=weights, ignore_index=255)
+    # Validation calls this without lovasz: its loss stays the plain cross-entropy of every run.
+    return loss + lovasz * lovasz_softmax(out, y) if lovasz else loss
 
 
 def evaluate(model, task, data, factor, batch):
@@ -206,6 +209,9 @@ def main():
                     "exposure of the guard's features (tools/train/outliers.py; Small only)")
     ap.add_argument("--outlier-weight", type=float, default=0.5, help="weight of the outlier loss beside the task's")
     ap.add_argument("--outlier-batch", type=int, default=4, help="pictures drawn per step")
+    ap.add_argument("--lovasz", type=float, default=0.0,
+                    help="add this weight x the Lovász-softmax loss (a surrogate of 1 - IoU per class, "
+                         "tools/train/lovasz.py) to the cross-entropy of a class task")
     ap.add_argument("--keep", choices=["best", "last"], default="best",
                     help="write the epoch of the best validation figure, or the last epoch (a run whose other loss, "
                          "e.g. --outliers, the validation figure does not see)")
@@ -231,6 +237,8 @@ def main():
         weights = torch.tensor([float(v) for v in a.class_weights.split(",")], device=a.device)
         if a.task == "depth" or len(weights) != cout or not bool((weights > 0).all()):
             raise SystemExit(f"--class-weights {a.class_weights}: expected {cout} positive numbers for task {a.task}")
+    if a.lovasz and (a.task == "depth" or not a.lovasz > 0):
+        raise SystemExit(f"--lovasz {a.lovasz}: expected a positive weight for a class task, not task {a.task}")
     amp_device = "cuda" if a.device.startswith("cuda") else "cpu"
     exposure, params = None, list(model.parameters())
     if a.outliers:
@@ -296,7 +304,7 @@ def main():
                     out = logits.permute(0, 2, 3, 1)
                 else:
                     out = model(xb)
-            loss = loss_of(a.task, out.float()[:frames], yb[:frames], weights)
+            loss = loss_of(a.task, out.float()[:frames], yb[:frames], weights, a.lovasz)
             if exposure:
                 extra_loss = exposure.loss(y1.float(), bottleneck.float(), u1.float(), frames)
                 outlier_total += extra_loss.item() * frames
