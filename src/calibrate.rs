@@ -154,14 +154,22 @@ impl Pass {
 }
 
 /// The true classes of a frame for a class model: HVO labels, or the semantic map's codes turned
-/// into the hazard classes (other / water / avoid).
-pub fn truth_of(task: Task, dir: &Path, name: &str, (h, w): (usize, usize)) -> Result<Vec<u8>> {
+/// into the hazard classes (other / water / avoid). With semantic labels (world v2) an HVO model's
+/// truth is the target it is trained for, a hazard's pixels never H ([`crate::eval::hazard_target`]):
+/// its P(H) means "horizontal and not a person, vehicle, pole, facade or tree", and the temperature
+/// should make that probability honest, not the geometric label's (under which its confident V on a
+/// car is a confident error; `eval` reports the ECE against both).
+pub fn truth_of(task: Task, dir: &Path, name: &str, (h, w): (usize, usize), semantic: bool) -> Result<Vec<u8>> {
+    let codes = || crate::eval::read_class_png(&dir.join("semantic").join(format!("{name}.png")), (h, w), 254);
     match task {
-        Task::Hvo => crate::eval::read_labels(&dir.join("hvo").join(format!("{name}.png")), (h, w)),
-        Task::Hazard => {
-            let codes = crate::eval::read_class_png(&dir.join("semantic").join(format!("{name}.png")), (h, w), 254)?;
-            Ok(codes.iter().map(|&c| crate::eval::hazard_class(c)).collect())
+        Task::Hvo => {
+            let labels = crate::eval::read_labels(&dir.join("hvo").join(format!("{name}.png")), (h, w))?;
+            if !semantic {
+                return Ok(labels);
+            }
+            Ok(labels.iter().zip(&codes()?).map(|(&t, &c)| crate::eval::hazard_target(t, c)).collect())
         }
+        Task::Hazard => Ok(codes()?.iter().map(|&c| crate::eval::hazard_class(c)).collect()),
         Task::Depth => Err(Error::InvalidArgument("a depth model has no classes".into())),
     }
 }
@@ -180,12 +188,13 @@ pub fn gather(model: &Model, dir: &Path, config: &EngineConfig, limit: usize, sa
     let mut out = vec![0f32; h * w * c];
     let mut pass = Pass { features: Vec::new(), folders: Vec::new(), samples: Samples { classes: c, ..Default::default() } };
     let task = model.meta.task;
+    let semantic = sample && task.is_classes() && crate::eval::has_semantic(dir)?;
     for name in frames.iter().take(limit) {
         let rgb = crate::eval::read_rgb(&dir.join("rgb").join(format!("{name}.png")), (h, w))?;
         engine.infer(crate::Input::Rgb8 { data: &rgb, row_stride: w * 3 }, Output::F32(&mut out))?;
         pass.features.push(engine.features().map(<[f32]>::to_vec).unwrap_or_default());
         if sample && task.is_classes() {
-            let truth = truth_of(task, dir, name, (h, w))?;
+            let truth = truth_of(task, dir, name, (h, w), semantic)?;
             for y in (0..h).step_by(PIXEL_STEP) {
                 for x in (0..w).step_by(PIXEL_STEP) {
                     let i = y * w + x;

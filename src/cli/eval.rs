@@ -347,6 +347,9 @@ fn print(r: &Report) -> Result<()> {
     if let Some(rel) = &r.reliability {
         out!("      calibration: ECE {:.4} (15 bins, top label) at temperature {:.3}", rel.ece, rel.temperature)?;
     }
+    if let Some(rel) = &r.reliability_hazards_not_h {
+        out!("      against the trained target (a hazard's pixels never H): ECE {:.4}", rel.ece)?;
+    }
     if let Some(shares) = &r.read_h_by_semantic {
         let parts: Vec<String> = shares.iter().filter(|s| s.pixels > 0).map(|s| format!("{} {:.2} %", s.class, 100.0 * s.read_h)).collect();
         out!("      read as H, by true semantic class: {}", parts.join(", "))?;

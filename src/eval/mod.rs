@@ -187,6 +187,10 @@ pub struct Report {
     /// The calibration of the class probabilities (single class models): ECE over 15 bins of the
     /// top label, and the bins.
     pub reliability: Option<ReliabilityReport>,
+    /// With semantic labels, the same against the trained target of [`Report::hvo_hazards_not_h`]
+    /// (an HVO model's P(H) is trained to mean "horizontal and not a hazard", so against the
+    /// geometric labels its confident V on a car counts as a confident error).
+    pub reliability_hazards_not_h: Option<ReliabilityReport>,
     /// With semantic labels (world v2), per semantic class: its pixels and the share of them the
     /// HVO model read as H (hazards and sky should be near 0).
     pub read_h_by_semantic: Option<Vec<SemanticShare>>,
@@ -424,6 +428,7 @@ pub fn evaluate(
     let depth_factor = |m: &Model| m.meta.depth_scale.map(f64::from).unwrap_or(1.0);
     let (mut confusion, mut depth, mut truth_sum, mut truth_n) = (Confusion::default(), DepthSums::default(), 0.0, 0u64);
     let mut reliability = reliability::Reliability::default();
+    let mut reliability_target = reliability::Reliability::default();
     let mut hazard_confusion = Confusion::default();
     let mut by_semantic = [[0u64; 2]; semantic::NAMES.len()];
     let mut sky_pixels = 0u64;
@@ -460,13 +465,19 @@ pub fn evaluate(
                 _ => read_labels(&dir.join("hvo").join(format!("{name}.png")), (h, w))?,
             };
             confusion.add(&truth, &classes)?;
-            if let (Task::Hvo, Some(sem)) = (last_task, &sem) {
-                let target: Vec<u8> = truth.iter().zip(sem).map(|(&t, &c)| hazard_target(t, c)).collect();
-                hazard_confusion.add(&target, &classes)?;
+            let target: Option<Vec<u8>> = match (last_task, &sem) {
+                (Task::Hvo, Some(sem)) => Some(truth.iter().zip(sem).map(|(&t, &c)| hazard_target(t, c)).collect()),
+                _ => None,
+            };
+            if let Some(target) = &target {
+                hazard_confusion.add(target, &classes)?;
             }
             if probabilities {
                 for (p, &t) in first.chunks_exact(3).zip(&truth) {
                     reliability.add(p, t);
+                }
+                for (p, &t) in first.chunks_exact(3).zip(target.iter().flatten()) {
+                    reliability_target.add(p, t);
                 }
             }
             if let (Task::Hvo, Some(sem)) = (last_task, &sem) {
@@ -518,6 +529,11 @@ pub fn evaluate(
             ece: reliability.ece(),
             temperature: crate::model::temperature(&model.meta),
             bins: reliability.bins(),
+        }),
+        reliability_hazards_not_h: (probabilities && semantic_labels && last_task == Task::Hvo).then(|| ReliabilityReport {
+            ece: reliability_target.ece(),
+            temperature: crate::model::temperature(&model.meta),
+            bins: reliability_target.bins(),
         }),
         read_h_by_semantic: (semantic_labels && last_task == Task::Hvo).then(|| {
             semantic::NAMES
