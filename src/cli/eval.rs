@@ -198,7 +198,8 @@ pub fn run(a: Args) -> Result<()> {
         }
         if let Some(png) = &a.reliability {
             let bins: Vec<(f64, f64, u64)> = r.confidence_deciles.iter().map(|&(c, s, n)| (c, s, n as u64)).collect();
-            let img = safeuav::eval::reliability::diagram(&bins, 10, 0.0, "site confidence", (240, 320));
+            let img =
+                safeuav::eval::reliability::diagram(&bins, 10, safeuav::eval::reliability::ece_of(&bins), "site confidence", (240, 320));
             super::infer::write_png(png, &img, 240, 320)?;
             note!("wrote {}", png.display());
         }

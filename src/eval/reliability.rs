@@ -51,6 +51,17 @@ impl Reliability {
     }
 }
 
+/// The calibration error of binned `(mean confidence, accuracy, count)`: the count-weighted mean
+/// |accuracy - confidence|, as [`Reliability::ece`] over its own bins (0 with no counts). For the
+/// landing sites' confidence deciles, which are not `Reliability`'s equal bins.
+pub fn ece_of(bins: &[(f64, f64, u64)]) -> f64 {
+    let n: u64 = bins.iter().map(|b| b.2).sum();
+    if n == 0 {
+        return 0.0;
+    }
+    bins.iter().map(|&(c, a, k)| (a - c).abs() * k as f64).sum::<f64>() / n as f64
+}
+
 /// A reliability diagram, `h x w` RGB8, of `nbins` equal bins: per bin a bar of its accuracy (blue) beside the diagonal
 /// of perfect calibration (grey), the bin's mean confidence a tick; the title says `label` and ECE.
 pub fn diagram(bins: &[(f64, f64, u64)], nbins: usize, ece: f64, label: &str, (h, w): (usize, usize)) -> Vec<u8> {
@@ -77,4 +88,20 @@ pub fn diagram(bins: &[(f64, f64, u64)], nbins: usize, ece: f64, label: &str, (h
     text(&mut img, h, w, x0, h as i64 - 14, "confidence 0 to 1", white);
     text(&mut img, h, w, 2, y0, "acc", white);
     img
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ece_of_bins_is_the_ece_of_the_pixels() {
+        let mut r = Reliability::default();
+        for (p, t) in [([0.9f32, 0.1], 0u8), ([0.9, 0.1], 1), ([0.6, 0.4], 0), ([0.3, 0.7], 1), ([0.45, 0.55], 0)] {
+            r.add(&p, t);
+        }
+        assert!((ece_of(&r.bins()) - r.ece()).abs() < 1e-12);
+        assert!(r.ece() > 0.1);
+        assert_eq!(ece_of(&[]), 0.0);
+    }
 }
