@@ -155,7 +155,7 @@ impl Pass {
 
 /// The true classes of a frame for a class model: HVO labels, or the semantic map's codes turned
 /// into the hazard classes (other / water / avoid). With semantic labels (world v2) an HVO model's
-/// truth is the target it is trained for, a hazard's pixels never H ([`crate::eval::hazard_target`]):
+/// truth is the target it is trained for, a hazard's pixels never H ([`crate::eval::hazard_targets`]):
 /// its P(H) means "horizontal and not a person, vehicle, pole, facade or tree", and the temperature
 /// should make that probability honest, not the geometric label's (under which its confident V on a
 /// car is a confident error; `eval` reports the ECE against both).
@@ -167,7 +167,7 @@ pub fn truth_of(task: Task, dir: &Path, name: &str, (h, w): (usize, usize), sema
             if !semantic {
                 return Ok(labels);
             }
-            Ok(labels.iter().zip(&codes()?).map(|(&t, &c)| crate::eval::hazard_target(t, c)).collect())
+            Ok(crate::eval::hazard_targets(&labels, &codes()?))
         }
         Task::Hazard => Ok(codes()?.iter().map(|&c| crate::eval::hazard_class(c)).collect()),
         Task::Depth => Err(Error::InvalidArgument("a depth model has no classes".into())),

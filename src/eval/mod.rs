@@ -344,6 +344,11 @@ pub fn hazard_target(hvo: u8, code: u8) -> u8 {
     }
 }
 
+/// [`hazard_target`] of every pixel of a frame: its HVO labels and semantic codes.
+pub fn hazard_targets(hvo: &[u8], codes: &[u8]) -> Vec<u8> {
+    hvo.iter().zip(codes).map(|(&t, &c)| hazard_target(t, c)).collect()
+}
+
 /// Class of a label pixel that is not labelled (left out of every count).
 pub const UNLABELLED: u8 = 255;
 
@@ -466,7 +471,7 @@ pub fn evaluate(
             };
             confusion.add(&truth, &classes)?;
             let target: Option<Vec<u8>> = match (last_task, &sem) {
-                (Task::Hvo, Some(sem)) => Some(truth.iter().zip(sem).map(|(&t, &c)| hazard_target(t, c)).collect()),
+                (Task::Hvo, Some(sem)) => Some(hazard_targets(&truth, sem)),
                 _ => None,
             };
             if let Some(target) = &target {
@@ -517,6 +522,11 @@ pub fn evaluate(
         )));
     }
     let metrics = last_task.is_classes().then(|| confusion.metrics());
+    let report = |r: &reliability::Reliability| ReliabilityReport {
+        ece: r.ece(),
+        temperature: crate::model::temperature(&model.meta),
+        bins: r.bins(),
+    };
     Ok(Report {
         frames: frames.len(),
         size: (h, w),
@@ -525,16 +535,8 @@ pub fn evaluate(
         hvo: metrics.clone().filter(|_| last_task == Task::Hvo),
         hvo_hazards_not_h: (semantic_labels && last_task == Task::Hvo).then(|| hazard_confusion.metrics()),
         hazard: metrics.filter(|_| last_task == Task::Hazard),
-        reliability: probabilities.then(|| ReliabilityReport {
-            ece: reliability.ece(),
-            temperature: crate::model::temperature(&model.meta),
-            bins: reliability.bins(),
-        }),
-        reliability_hazards_not_h: (probabilities && semantic_labels && last_task == Task::Hvo).then(|| ReliabilityReport {
-            ece: reliability_target.ece(),
-            temperature: crate::model::temperature(&model.meta),
-            bins: reliability_target.bins(),
-        }),
+        reliability: probabilities.then(|| report(&reliability)),
+        reliability_hazards_not_h: (probabilities && semantic_labels && last_task == Task::Hvo).then(|| report(&reliability_target)),
         read_h_by_semantic: (semantic_labels && last_task == Task::Hvo).then(|| {
             semantic::NAMES
                 .iter()

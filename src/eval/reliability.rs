@@ -32,14 +32,7 @@ impl Reliability {
 
     /// Expected calibration error: the count-weighted mean |accuracy - confidence| over bins.
     pub fn ece(&self) -> f64 {
-        let n: u64 = self.count.iter().sum();
-        (0..BINS)
-            .filter(|&b| self.count[b] > 0)
-            .map(|b| {
-                let c = self.count[b] as f64;
-                (self.correct[b] as f64 / c - self.confidence[b] / c).abs() * c / n as f64
-            })
-            .sum()
+        ece_of(&self.bins())
     }
 
     /// `(mean confidence, accuracy, count)` per non-empty bin.
@@ -52,7 +45,7 @@ impl Reliability {
 }
 
 /// The calibration error of binned `(mean confidence, accuracy, count)`: the count-weighted mean
-/// |accuracy - confidence|, as [`Reliability::ece`] over its own bins (0 with no counts). For the
+/// |accuracy - confidence| (0 with no counts): [`Reliability::ece`] over its own bins, and the
 /// landing sites' confidence deciles, which are not `Reliability`'s equal bins.
 pub fn ece_of(bins: &[(f64, f64, u64)]) -> f64 {
     let n: u64 = bins.iter().map(|b| b.2).sum();
@@ -102,6 +95,9 @@ mod tests {
         }
         assert!((ece_of(&r.bins()) - r.ece()).abs() < 1e-12);
         assert!(r.ece() > 0.1);
+        // By hand: bins of 0.9 (2 pixels, 1 right), 0.6, 0.7 (right), 0.55 (wrong):
+        // (2 x 0.4 + 0.4 + 0.3 + 0.55) / 5.
+        assert!((r.ece() - 0.41).abs() < 1e-6, "{}", r.ece());
         assert_eq!(ece_of(&[]), 0.0);
     }
 }

@@ -25,12 +25,11 @@ import os
 import re
 import sys
 import tempfile
-import urllib.request
 
 from PIL import Image
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from real_pictures import fit, members, write_listing  # noqa: E402
+from real_pictures import fetch, fit, members, write_listing  # noqa: E402
 
 LIST = os.path.join(os.path.dirname(os.path.abspath(__file__)), "real-fourth.tsv")
 
@@ -97,19 +96,6 @@ def halves(pictures):
         side[archive] = half
         n[half] += count[archive]
     return side
-
-
-def fetch(name, sha, url, cache):
-    path = os.path.join(cache, name)
-    if not os.path.exists(path):
-        urllib.request.urlretrieve(url, path + ".part")
-        os.replace(path + ".part", path)
-    with open(path, "rb") as f:
-        got = hashlib.sha256(f.read()).hexdigest()
-    if got != sha:
-        os.remove(path)
-        sys.exit(f"{url}: sha256 {got}, expected {sha}")
-    return path
 
 
 def main():

@@ -29,6 +29,7 @@ index) and Pillow.
 """
 
 import argparse
+import hashlib
 import io
 import json
 import os
@@ -36,6 +37,7 @@ import subprocess
 import sys
 import tarfile
 import tempfile
+import urllib.request
 import zipfile
 
 from PIL import Image
@@ -216,19 +218,26 @@ def second(out, h, w):
     write_listing(out, "tools/guard/real_pictures.py --second", "sample images of " + ", ".join(SECOND_SOURCES), h, w, kinds)
 
 
-def third(out, aerial_out, h, w):
-    import hashlib
-    import urllib.request
+def fetch(name, sha, url, cache):
+    """The path of `url` in folder `cache` as `name` (downloaded unless there), checked against its
+    sha256: a mismatch removes it and exits."""
+    path = os.path.join(cache, name)
+    if not os.path.exists(path):
+        urllib.request.urlretrieve(url, path + ".part")
+        os.replace(path + ".part", path)
+    with open(path, "rb") as f:
+        got = hashlib.sha256(f.read()).hexdigest()
+    if got != sha:
+        os.remove(path)
+        sys.exit(f"{url}: sha256 {got}, expected {sha}")
+    return path
 
+
+def third(out, aerial_out, h, w):
     want = {**{n: "photo" for n in THIRD_PHOTO}, **{n: "graphics" for n in THIRD_GRAPHICS}, **{n: "aerial" for n in THIRD_AERIAL}}
     kinds, found, aerial_frames = {}, set(), []
     with tempfile.TemporaryDirectory() as tmp:
-        path = os.path.join(tmp, "opencv.tar.gz")
-        urllib.request.urlretrieve(THIRD_URL, path)
-        with open(path, "rb") as f:
-            got = hashlib.sha256(f.read()).hexdigest()
-        if got != THIRD_SHA256:
-            sys.exit(f"{THIRD_URL}: sha256 {got}, expected {THIRD_SHA256}")
+        path = fetch("opencv.tar.gz", THIRD_SHA256, THIRD_URL, tmp)
         for name, read in members(path):
             stem, ext = os.path.splitext(name[len(THIRD_DIR):]) if name.startswith(THIRD_DIR) else ("", "")
             if stem not in want or ext not in (".jpg", ".png"):
