@@ -342,7 +342,7 @@ fn the_c_landing_example_prints_what_the_rust_api_computes() {
     let s = t.update(&probs, None, &posed, Motion::Unknown, None).unwrap().sites[0];
     let state = VehicleState {
         time_usec: 123456789,
-        attitude_rad: Some([0.0, 0.0, 1.5707963]),
+        attitude_rad: Some([0.0, 0.0, std::f32::consts::FRAC_PI_2]),
         position_ned_m: Some([10.0, -5.0, -30.0]),
         height_m: Some(30.0),
     };

@@ -417,7 +417,7 @@ fn the_c_entry_point_refuses_misuse() {
         let half = suav_vehicle_state { position_ned_m: [0.0, f32::NAN, 1.0], ..state };
         assert_eq!(suav_landing_target(&site, &half, std::ptr::null(), 0, &mut out, &mut why), suav_status::SUAV_ERR_INVALID_ARGUMENT);
         assert!(err().contains("all finite or all NaN"), "{}", err());
-        let upside_down = suav_vehicle_state { roll: 3.14159, ..state };
+        let upside_down = suav_vehicle_state { roll: std::f32::consts::PI, ..state };
         assert_eq!(
             suav_landing_target(&site, &upside_down, std::ptr::null(), 0, &mut out, &mut why),
             suav_status::SUAV_ERR_INVALID_ARGUMENT
