@@ -5,7 +5,8 @@
 The nets are the reference definitions the golden fixtures use (tests/fixtures/make_golden.py), not a
 copy. Losses are the paper's: L2 on depth divided by a stated factor F (so targets are in [0, ~1]),
 cross-entropy on HVO. The two-stage second net (RGB + depth -> HVO) is trained on the ground-truth depth
-divided by F as its fourth channel: what a first-stage depth model outputs in its own units.
+divided by F as its fourth channel: what a first-stage depth model outputs in its own units; or, with
+--stage1 MODEL, on that depth model's own outputs (what `--stage2` feeds it at inference).
 
     V/bin/python tools/train/train.py --data TRAIN_DIR --val VAL_DIR --arch small --task hvo \\
         --epochs 10 --out target/small-hvo.pth --log target/small-hvo.log.json
@@ -72,10 +73,12 @@ def hazard_targets(info):
     return lut
 
 
-def load(folders, task, factor):
+def load(folders, task, factor, truth_depth=True):
     """(RGB uint8 [N, H, W, 3], extra input float16 [N, H, W, 1] or None, targets) of one or more
     dataset folders in the synth layout. RGB stays uint8 (10,000 frames of 240x320 fit in 2.3 GB)
-    and becomes float in [0, 1] per batch (`as_input`); a second-stage depth channel is float16."""
+    and becomes float in [0, 1] per batch (`as_input`); a second-stage depth channel is float16
+    (none read with truth_depth False: --stage1 makes it); class targets are uint8 (255: left out
+    of the loss), widened per batch (`widened`), which is an eighth of int64's 4.9 GB for 8,000 frames."""
     rgbs, extras, ys = [], [], []
     for folder in folders:
         with open(os.path.join(folder, "dataset.json")) as f:
@@ -84,14 +87,14 @@ def load(folders, task, factor):
         hazards = hazard_targets(info) if task in ("hvo", "rgbd-hvo") and HAZARD_LABELS[0] else None
         for name in info["frames"]:
             rgbs.append(np.asarray(Image.open(os.path.join(folder, "rgb", name + ".png")).convert("RGB"), dtype=np.uint8))
-            if task in ("depth", "rgbd-hvo"):
+            if task == "depth" or (task == "rgbd-hvo" and truth_depth):
                 depth = np.load(os.path.join(folder, "depth", name + ".npy")).astype(np.float32)
             if task == "depth":
                 # Rays that meet nothing (NaN, world v1) stay NaN: the loss and metrics leave them
                 # out. World v2 caps every depth (the sky's too) at its depth_cap.
                 ys.append(depth[..., None] / factor)
             elif task == "hazard":
-                ys.append(lut[np.asarray(Image.open(os.path.join(folder, "semantic", name + ".png")), dtype=np.uint8)])
+                ys.append(lut[np.asarray(Image.open(os.path.join(folder, "semantic", name + ".png")), dtype=np.uint8)].astype(np.uint8))
             else:
                 hvo = np.asarray(Image.open(os.path.join(folder, "hvo", name + ".png")), dtype=np.int64)
                 if hazards is not None:
@@ -99,12 +102,38 @@ def load(folders, task, factor):
                     # pixels come out H): a pixel of a hazard is never H in the training target.
                     sem = np.asarray(Image.open(os.path.join(folder, "semantic", name + ".png")), dtype=np.uint8)
                     hvo = np.where((hvo == 0) & (hazards[sem] >= 0), hazards[sem], hvo)
-                ys.append(hvo)
-                if task == "rgbd-hvo":
+                ys.append(hvo.astype(np.uint8))
+                if task == "rgbd-hvo" and truth_depth:
                     # As a second-stage input, no depth reads as far: F metres (1.0).
                     extras.append(np.nan_to_num(depth / factor, nan=1.0, posinf=1.0, neginf=1.0)[..., None].astype(np.float16))
     extra = torch.from_numpy(np.stack(extras)) if extras else None
     return torch.from_numpy(np.stack(rgbs)), extra, torch.from_numpy(np.stack(ys))
+
+
+def stage1_outputs(path, rgb, batch=16):
+    """A depth model's raw outputs (metres / F, float16 [N, H, W, 1]) on uint8 RGB frames: the
+    second stage's fourth channel as the engine's two-stage pipeline feeds it."""
+    model = Small(3, 1)
+    model.load_state_dict(read_state(path))
+    model.eval()
+    outs = []
+    with torch.no_grad():
+        for i in range(0, len(rgb), batch):
+            outs.append(model(as_input(rgb[i:i + batch], None)).to(torch.float16))
+    return torch.cat(outs)
+
+
+def read_state(path):
+    """A state_dict (.pth), or a model file of the engine's (.safetensors: f16 widened)."""
+    if path.endswith(".safetensors"):
+        from safetensors.torch import load_file
+        return {k: v.float() for k, v in load_file(path).items()}
+    return torch.load(path, map_location="cpu")
+
+
+def widened(y):
+    """A batch of targets as the losses take them: class labels (uint8) as int64, depth as is."""
+    return y.long() if y.dtype == torch.uint8 else y
 
 
 def as_input(rgb, extra):
@@ -113,10 +142,14 @@ def as_input(rgb, extra):
     return torch.cat([x, extra.float()], -1) if extra is not None else x
 
 
-def loss_of(task, out, y, weights=None, lovasz=0.0):
+def loss_of(task, out, y, weights=None, lovasz=0.0, depth_loss="l2"):
     if task == "depth":
         known = torch.isfinite(y)
-        return F.mse_loss(out[known], y[known])
+        # l2 is the paper's loss; l1's minimiser is the conditional median, the estimate that
+        # minimises the mean absolute error the depth target is stated in, and its bounded
+        # gradient keeps the sky (at the depth cap, twice the farthest ground) from ruling a step.
+        fn = F.l1_loss if depth_loss == "l1" else F.mse_loss
+        return fn(out[known], y[known])
     loss = F.cross_entropy(out.permute(0, 3, 1, 2), y, weight=weights, ignore_index=255)
     # Validation calls this without lovasz: its loss stays the plain cross-entropy of every run.
     return loss + lovasz * lovasz_softmax(out, y) if lovasz else loss
@@ -133,7 +166,7 @@ def evaluate(model, task, data, factor, batch):
     with torch.no_grad():
         for i in range(0, len(x), batch):
             out = model(as_input(x[i:i + batch], None if extra is None else extra[i:i + batch]))
-            yb = y[i:i + batch]
+            yb = widened(y[i:i + batch])
             total += loss_of(task, out, yb).item() * len(yb)
             if task == "depth":
                 known = torch.isfinite(yb)
@@ -212,6 +245,11 @@ def main():
     ap.add_argument("--lovasz", type=float, default=0.0,
                     help="add this weight x the Lovász-softmax loss (a surrogate of 1 - IoU per class, "
                          "tools/train/lovasz.py) to the cross-entropy of a class task")
+    ap.add_argument("--stage1", help="task rgbd-hvo: a depth model (.pth or .safetensors, Small) whose outputs, not the "
+                    "ground truth, are the fourth channel (its depth scale must be --depth-factor)")
+    ap.add_argument("--depth-loss", choices=["l2", "l1"], default="l2",
+                    help="task depth: the paper's L2, or L1 (then the epoch of least validation metres is kept; "
+                         "the logged val_loss stays L2)")
     ap.add_argument("--keep", choices=["best", "last"], default="best",
                     help="write the epoch of the best validation figure, or the last epoch (a run whose other loss, "
                          "e.g. --outliers, the validation figure does not see)")
@@ -220,17 +258,24 @@ def main():
     torch.set_num_threads(a.threads)
     HAZARD_LABELS[0] = a.hazard_labels == "on"
     torch.manual_seed(a.seed)
-    x, extra, y = load(a.data, a.task, a.depth_factor)
-    val = load([a.val], a.task, a.depth_factor)
+    x, extra, y = load(a.data, a.task, a.depth_factor, truth_depth=not a.stage1)
+    val = load([a.val], a.task, a.depth_factor, truth_depth=not a.stage1)
+    if a.stage1:
+        if a.task != "rgbd-hvo":
+            raise SystemExit(f"--stage1: the depth input of task rgbd-hvo, not task {a.task}")
+        # The second stage learns from the depth it will be given, the first stage's, not the truth.
+        extra, val = stage1_outputs(a.stage1, x), (val[0], stage1_outputs(a.stage1, val[0]), val[2])
+        print(f"fourth channel: {a.stage1}'s outputs", flush=True)
     cin, cout = 3 + (0 if extra is None else extra.shape[-1]), (1 if a.task == "depth" else 3)
     model = (Large if a.arch == "large" else Small)(cin, cout).to(a.device)
     if a.init:
-        # A state_dict (.pth), or a model file of the engine's (.safetensors: f16 widened).
-        if a.init.endswith(".safetensors"):
-            from safetensors.torch import load_file
-            state = {k: v.float() for k, v in load_file(a.init).items()}
-        else:
-            state = torch.load(a.init, map_location=a.device)
+        state = read_state(a.init)
+        first = state["down1.weight"]
+        if first.shape[1] < cin:
+            # An RGB net starting a second stage: the extra input channels begin with zero weight,
+            # so training starts from exactly the RGB net's outputs and learns what depth adds.
+            state["down1.weight"] = torch.cat([first, first.new_zeros(first.shape[0], cin - first.shape[1], *first.shape[2:])], 1)
+            print(f"--init {a.init}: {first.shape[1]} input channels widened to {cin} (zero weights)", flush=True)
         model.load_state_dict(state)
     weights = None
     if a.class_weights:
@@ -252,6 +297,8 @@ def main():
     # Depth keeps the epoch of least validation loss; classes the epoch of highest validation
     # mIoU (the metric the targets are in: with H at ~80 % of pixels the loss is dominated by H).
     key, sign = ("val_loss", 1.0) if a.task == "depth" else ("val_miou", -1.0)
+    if a.task == "depth" and a.depth_loss == "l1":
+        key = "val_meters"
     if a.select_class is not None:
         if a.task == "depth" or not 0 <= a.select_class < cout:
             raise SystemExit(f"--select-class {a.select_class}: expected a class in 0..{cout - 1} of a class task")
@@ -273,7 +320,7 @@ def main():
         order = torch.randperm(len(x))[:count] if draw is None else torch.multinomial(draw, count, replacement=False)
         for i in range(0, len(order), a.batch):
             idx = order[i:i + a.batch]
-            xb, yb = as_input(x[idx], None if extra is None else extra[idx]), y[idx]
+            xb, yb = as_input(x[idx], None if extra is None else extra[idx]), widened(y[idx])
             frames = len(xb)
             if exposure:
                 # The pictures ride along in the batch (their targets ignored) and are cropped
@@ -304,7 +351,7 @@ def main():
                     out = logits.permute(0, 2, 3, 1)
                 else:
                     out = model(xb)
-            loss = loss_of(a.task, out.float()[:frames], yb[:frames], weights, a.lovasz)
+            loss = loss_of(a.task, out.float()[:frames], yb[:frames], weights, a.lovasz, a.depth_loss)
             if exposure:
                 extra_loss = exposure.loss(y1.float(), bottleneck.float(), u1.float(), frames)
                 outlier_total += extra_loss.item() * frames
