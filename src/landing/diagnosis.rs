@@ -61,6 +61,10 @@ pub struct Diagnosis {
     pub required: f32,
     /// Whether `required` and `best_clearance_m` are metres.
     pub metric: bool,
+    /// With a depth map and a pose: the factor the depth was multiplied by to agree with the flat
+    /// ground below the pose (1: it did not run longer; below 1: it did, and every metre was
+    /// measured on the shortened depth); None without both, or when too few pixels hold both.
+    pub depth_scale: Option<f32>,
 }
 
 /// The main reason for no site, as a word a program can match.

@@ -4,7 +4,7 @@
 
 use super::diagnosis::Diagnosis;
 use super::edt::{Edt, Envelope};
-use super::geometry::{cross, dot, inverse, norm, sub, V3};
+use super::geometry::{cross, depth_scale_to_pose, dot, inverse, norm, sub, V3};
 use super::{Camera, FrameStatus, LandingParams, Site, Sites};
 use crate::threads::{RowPool, RowSlice};
 use crate::{Error, Result};
@@ -50,6 +50,8 @@ pub struct Lander {
     fine: Vec<bool>,
     /// Depth along the optical axis per pixel (NaN: unknown).
     z: Vec<f32>,
+    /// Scratch of `depth_scale_to_pose`, one value per pixel.
+    ratios: Vec<f32>,
     /// The ray through each column's and each row's pixel centres: x / z and y / z.
     ray_u: Vec<f32>,
     ray_v: Vec<f32>,
@@ -218,6 +220,8 @@ struct Frame {
     pose_up: Option<V3>,
     altitude: Option<f32>,
     k: Option<super::Intrinsics>,
+    /// The factor the depth was multiplied by to agree with the pose (at most 1), when judged.
+    depth_scale: Option<f32>,
 }
 
 impl Lander {
@@ -254,6 +258,7 @@ impl Lander {
             safe: flags(n, "safe mask")?,
             fine: flags(n, "fine-ground mask")?,
             z: crate::alloc::filled(n, f32::NAN, "landing depth")?,
+            ratios: buf(n, "depth-to-pose ratios")?,
             ray_u: buf(width, "rays")?,
             ray_v: buf(height, "rays")?,
             clear: buf(n, "clearance")?,
@@ -390,6 +395,7 @@ impl Lander {
             required: if frame.metric { frame.required_m } else { self.params.radius_px },
             min_confidence: self.params.min_confidence,
             min_disc_px: self.params.min_disc_px,
+            depth_scale: frame.depth_scale,
             ..Default::default()
         };
         self.mask(&frame);
@@ -468,12 +474,42 @@ impl Lander {
             }
             _ => self.z.fill(f32::NAN),
         }
+        // A depth model that sees one frame often cannot tell 40 m from 120 m (its depth runs
+        // 1.7x long at low altitude and 0.7x short high up on world v2: docs/BENCHMARKS.md, "The
+        // depth model's scale"), and overstated depth overstates every clearance in metres. With a
+        // pose, depth is scaled down to the flat ground below the camera where, over this frame's
+        // candidate pixels (H by its own evidence), it runs longer in the median; never up, since
+        // flat ground itself overstates metres wherever the ground rises towards the camera.
+        let depth_scale = match (depth, k, camera.pose) {
+            (Some(_), Some(_), Some(p)) => {
+                // Over too few candidate pixels, over every pixel with a depth (V and O ones are
+                // nearer than flat ground: they pull the factor up, towards no change).
+                let evidence = &self.evidence;
+                let (z, u, v, ratios) = (&self.z, &self.ray_u, &self.ray_v, &mut self.ratios);
+                let s = depth_scale_to_pose(z, |i| evidence[i] == cause::OK, u, v, p.up(), p.altitude_m, MAX_GROUND_RANGE_M, ratios)
+                    .or_else(|| depth_scale_to_pose(z, |_| true, u, v, p.up(), p.altitude_m, MAX_GROUND_RANGE_M, ratios))
+                    .map(|s| s.min(1.0));
+                if let Some(s) = s.filter(|&s| s < 1.0) {
+                    self.z.iter_mut().for_each(|z| *z *= s);
+                }
+                s
+            }
+            _ => None,
+        };
         let metric = k.is_some() && (depth.is_some() || camera.pose.is_some());
         // Without depth the metres come from flat ground below the pose, which overstates them
         // wherever the ground rises towards the camera: a site must clear the margin too.
         let required_m = self.params.radius_m * if depth.is_some() { 1.0 } else { 1.0 + self.params.flat_ground_margin };
-        let mut frame =
-            Frame { metric, required_m, depth: depth.is_some(), up: pose_up, pose_up, altitude: camera.pose.map(|p| p.altitude_m), k };
+        let mut frame = Frame {
+            metric,
+            required_m,
+            depth: depth.is_some(),
+            up: pose_up,
+            pose_up,
+            altitude: camera.pose.map(|p| p.altitude_m),
+            k,
+            depth_scale,
+        };
         if frame.depth && frame.up.is_none() {
             frame.up = self.estimate_up(&frame);
         }

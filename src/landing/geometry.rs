@@ -123,6 +123,52 @@ pub fn ground_homography(ka: &Intrinsics, a: &Pose, kb: &Intrinsics, b: &Pose) -
     Some(mul(&gb, &inverse(&ga)?))
 }
 
+/// Least share of a frame's pixels that must hold both a depth and the pose's flat ground for
+/// [`depth_scale_to_pose`] to judge the depth's scale.
+pub const MIN_ANCHOR_SHARE: f32 = 0.05;
+
+/// The median, over the pixels `usable` keeps that have a finite positive depth `z` and whose ray
+/// meets the flat ground `altitude` below the pose within `max_range` metres, of (flat-ground depth
+/// / depth): the factor that would bring the depth to the pose. None when fewer than
+/// [`MIN_ANCHOR_SHARE`] of the pixels count. `scratch` holds at least `z.len()` values (made once
+/// by the caller: the frame loop allocates nothing).
+#[allow(clippy::too_many_arguments)]
+pub fn depth_scale_to_pose(
+    z: &[f32],
+    usable: impl Fn(usize) -> bool,
+    ray_u: &[f32],
+    ray_v: &[f32],
+    up: V3,
+    altitude: f32,
+    max_range: f32,
+    scratch: &mut [f32],
+) -> Option<f32> {
+    let w = ray_u.len();
+    let up = up.map(|c| c as f32);
+    let mut n = 0;
+    for (y, &v) in ray_v.iter().enumerate() {
+        for (x, &u) in ray_u.iter().enumerate() {
+            let i = y * w + x;
+            let d = z[i];
+            if !(d.is_finite() && d > 0.0) || !usable(i) {
+                continue;
+            }
+            let down = -(up[0] * u + up[1] * v + up[2]);
+            let flat = altitude / down;
+            if !(down > 1e-6 && flat * (u * u + v * v + 1.0).sqrt() <= max_range) {
+                continue;
+            }
+            scratch[n] = flat / d;
+            n += 1;
+        }
+    }
+    if n == 0 || (n as f32) < MIN_ANCHOR_SHARE * z.len() as f32 {
+        return None;
+    }
+    let (_, median, _) = scratch[..n].select_nth_unstable_by(n / 2, f32::total_cmp);
+    median.is_finite().then_some(*median)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

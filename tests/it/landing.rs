@@ -445,3 +445,34 @@ fn a_disc_of_a_few_pixels_is_no_site_however_many_metres() {
     assert!(Lander::new(H, W, LandingParams { min_radius_px: -1.0, ..Default::default() }).is_err());
     assert!(Lander::new(H, W, LandingParams { min_radius_px: f32::NAN, ..Default::default() }).is_err());
 }
+
+#[test]
+fn with_a_pose_depth_is_brought_down_to_flat_ground_never_up() {
+    // A depth model that reads the ground twice as far overstates every clearance twice over; the
+    // pose's flat ground brings it back. One that reads it half as far is left as it is (short
+    // metres are the safe error). A 10 m disc holds enough candidate pixels to judge on; a 4 m one
+    // is judged on every pixel with a depth.
+    let p = pose(0.0, 40.0);
+    let centre = ground(&p, 160, 130).unwrap();
+    for radius in [10.0, 4.0] {
+        let (probs, depth) = painted(&p, &[([centre[0], centre[1]], radius)]);
+        let scaled = |f: f32| depth.iter().map(|d| d * f).collect::<Vec<f32>>();
+        let run = |d: &[f32], pose: Option<Pose>| {
+            let camera = Camera { intrinsics: Some(K), pose };
+            let sites = Lander::new(H, W, LandingParams::default()).unwrap().extract(&probs, Some(d), &camera).unwrap().clone();
+            (sites.sites[0].radius_m.unwrap(), sites.diagnosis.depth_scale)
+        };
+        let (truth, s) = run(&depth, Some(p));
+        assert!(s.is_some_and(|s| (s - 1.0).abs() < 1e-3), "{radius} m, true depth: factor {s:?}");
+        let (long, unanchored) = run(&scaled(2.0), None);
+        assert!(unanchored.is_none() && (long / truth - 2.0).abs() < 0.05, "{radius} m: without a pose {long} m against {truth} m");
+        let (anchored, s) = run(&scaled(2.0), Some(p));
+        assert!(s.is_some_and(|s| (s - 0.5).abs() < 1e-3), "{radius} m, depth x 2: factor {s:?}");
+        assert!((anchored / truth - 1.0).abs() < 0.02, "{radius} m, depth x 2 with a pose: {anchored} m against {truth} m");
+        let (short, s) = run(&scaled(0.5), Some(p));
+        assert_eq!(s, Some(1.0), "{radius} m: depth x 0.5 is never scaled up");
+        // Half the metres per pixel (the best site moves a little, so not exactly half): not
+        // brought up to the truth.
+        assert!(short < 0.75 * truth, "{radius} m, depth x 0.5: {short} m against {truth} m");
+    }
+}
