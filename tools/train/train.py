@@ -3,8 +3,8 @@
 `safeuav convert` turns into a model file (the same path a user's own checkpoint takes).
 
 The nets are the reference definitions the golden fixtures use (tests/fixtures/make_golden.py), not a
-copy. Losses are the paper's: L2 on depth divided by a stated factor F (so targets are in [0, ~1]),
-cross-entropy on HVO. The two-stage second net (RGB + depth -> HVO) is trained on the ground-truth depth
+copy. Losses are the paper's: L2 on depth divided by a stated factor F (so targets are in [0, ~1];
+--depth-loss l1 for the median), cross-entropy on HVO. The two-stage second net (RGB + depth -> HVO) is trained on the ground-truth depth
 divided by F as its fourth channel: what a first-stage depth model outputs in its own units; or, with
 --stage1 MODEL, on that depth model's own outputs (what `--stage2` feeds it at inference).
 
