@@ -426,15 +426,15 @@ fn one_bad_cell_lowers_the_confidence_which_is_not_the_mean() {
     assert!(dented.mean_p_h > 0.98, "{dented:?}");
 }
 
-/// The shipped depth model was trained on world v1 alone (its metres are 4.9 % off there and
-/// 84 % off on world v2): its guard, calibrated on world v1, takes v1 frames and refuses v2 frames
-/// and pictures that are not aerial views; in the landing pipeline its refusal is the frame's
-/// verdict, named as the depth model's, though the HVO model takes the frame.
+/// The shipped depth model was trained on worlds v2 and v1: its guard, calibrated on both, takes
+/// frames of either and refuses pictures that are not aerial views. In the landing pipeline a
+/// depth model's refusal is the frame's verdict, named as the depth model's, though the HVO model
+/// takes the frame (shown with its guard's threshold cut to nothing: it refuses every frame).
 #[test]
-fn the_shipped_depth_model_refuses_the_world_it_never_learnt() {
+fn the_shipped_depth_model_takes_its_worlds_and_its_refusal_decides_the_frame() {
     use safeuav::landing::{Models, Pipeline, PipelineConfig, Role};
     use safeuav::synth::{frame_seed, Generator, Split};
-    let depth = Model::load(root().join("weights/small-depth.safetensors")).unwrap();
+    let mut depth = Model::load(root().join("weights/small-depth.safetensors")).unwrap();
     assert!(depth.meta.guard.as_ref().is_some_and(|g| g.outlier.is_some()), "weights/small-depth.safetensors has no guard");
     let (h, w) = (240, 320);
     let config = EngineConfig { height: h, width: w, backend: Backend::Cpu, ..Default::default() };
@@ -449,10 +449,13 @@ fn the_shipped_depth_model_refuses_the_world_it_never_learnt() {
             accepted[g] += u64::from(e.domain().unwrap()[0].in_domain);
         }
     }
-    assert!(accepted[0] + 1 >= n && accepted[1] <= 1, "world v1 / v2 frames accepted: {accepted:?} of {n} each");
+    assert!(accepted.iter().all(|&a| a + 1 >= n), "world v1 / v2 frames accepted: {accepted:?} of {n} each");
     for (k, rgb) in not_aerial((h, w)).iter().enumerate() {
         e.run_rgb8(rgb, w * 3, &mut out).unwrap();
         assert!(!e.domain().unwrap()[0].in_domain, "non-aerial picture {k} accepted by the depth model's guard");
+    }
+    if let Some(g) = depth.meta.guard.as_mut() {
+        g.threshold = 1e-6;
     }
     let hvo = Model::load(root().join("weights/small-hvo.safetensors")).unwrap();
     let pc = PipelineConfig { engine: config, ..Default::default() };
@@ -472,7 +475,4 @@ fn the_shipped_depth_model_refuses_the_world_it_never_learnt() {
         }
     }
     assert!(refused + 1 >= n, "the depth model's refusal decided only {refused} of {n} world v2 frames the HVO model takes");
-    let f = Generator::V1.render(frame_seed(77, Split::Test, 0), (h, w));
-    let step = p.extract(&f.rgb, &camera).unwrap();
-    assert!(step.refused_by.is_none() && step.domain.unwrap().in_domain, "a world v1 frame: {:?}", step.domain);
 }
