@@ -130,10 +130,10 @@ pub const MIN_ANCHOR_SHARE: f32 = 0.05;
 /// The median, over the pixels `usable` keeps that have a finite positive depth `z` and whose ray
 /// meets the flat ground `altitude` below the pose within `max_range` metres, of (flat-ground depth
 /// / depth): the factor that would bring the depth to the pose. None when fewer than
-/// [`MIN_ANCHOR_SHARE`] of the pixels count. `scratch` holds at least `z.len()` values (made once
-/// by the caller: the frame loop allocates nothing).
+/// [`MIN_ANCHOR_SHARE`] of the pixels count, or when the sizes disagree. `scratch` holds at least
+/// `z.len()` values (made once by the caller: the frame loop allocates nothing).
 #[allow(clippy::too_many_arguments)]
-pub fn depth_scale_to_pose(
+pub(crate) fn depth_scale_to_pose(
     z: &[f32],
     usable: impl Fn(usize) -> bool,
     ray_u: &[f32],
@@ -144,6 +144,9 @@ pub fn depth_scale_to_pose(
     scratch: &mut [f32],
 ) -> Option<f32> {
     let w = ray_u.len();
+    if w * ray_v.len() != z.len() || scratch.len() < z.len() {
+        return None;
+    }
     let up = up.map(|c| c as f32);
     let mut n = 0;
     for (y, &v) in ray_v.iter().enumerate() {
