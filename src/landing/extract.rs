@@ -474,9 +474,10 @@ impl Lander {
             }
             _ => self.z.fill(f32::NAN),
         }
-        // A depth model that sees one frame often cannot tell 40 m from 120 m (its depth runs
-        // 1.7x long at low altitude and 0.7x short high up on world v2: docs/BENCHMARKS.md, "The
-        // depth model's scale"), and overstated depth overstates every clearance in metres. With a
+        // A depth model that sees one frame often cannot tell 40 m from 120 m (on world v2 test
+        // the shipped one reads 1.5x long at 15-50 m and 0.56x short above 200 m, in the median:
+        // docs/BENCHMARKS.md, "Depth and RGB + depth on world v2"), and overstated depth
+        // overstates every clearance in metres. With a
         // pose, depth is scaled down to the flat ground below the camera where, over this frame's
         // candidate pixels (H by its own evidence), it runs longer in the median; never up, since
         // flat ground itself overstates metres wherever the ground rises towards the camera.
