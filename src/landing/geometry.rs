@@ -125,7 +125,7 @@ pub fn ground_homography(ka: &Intrinsics, a: &Pose, kb: &Intrinsics, b: &Pose) -
 
 /// Least share of a frame's pixels that must hold both a depth and the pose's flat ground for
 /// [`depth_scale_to_pose`] to judge the depth's scale.
-pub const MIN_ANCHOR_SHARE: f32 = 0.05;
+pub(crate) const MIN_ANCHOR_SHARE: f32 = 0.05;
 
 /// The median, over the pixels `usable` keeps that have a finite positive depth `z` and whose ray
 /// meets the flat ground `altitude` below the pose within `max_range` metres, of (flat-ground depth
