@@ -4,7 +4,7 @@
 
 use super::diagnosis::Diagnosis;
 use super::edt::{Edt, Envelope};
-use super::geometry::{cross, depth_scale_to_pose, dot, inverse, norm, sub, V3};
+use super::geometry::{cross, depth_scale_to_pose, dot, flat_ground_depth, inverse, norm, sub, V3};
 use super::{Camera, FrameStatus, LandingParams, Site, Sites};
 use crate::threads::{RowPool, RowSlice};
 use crate::{Error, Result};
@@ -602,10 +602,7 @@ impl Lander {
                     if !self.safe[i] {
                         continue;
                     }
-                    let u = self.ray_u[x];
-                    let down = -(up[0] * u + up[1] * v + up[2]);
-                    let range = alt / down * (u * u + v * v + 1.0).sqrt();
-                    if !(down > 1e-6 && range <= MAX_GROUND_RANGE_M) {
+                    if flat_ground_depth(up, alt, self.ray_u[x], v, MAX_GROUND_RANGE_M).is_none() {
                         self.safe[i] = false;
                         ruled += 1;
                     }

@@ -123,6 +123,15 @@ pub fn ground_homography(ka: &Intrinsics, a: &Pose, kb: &Intrinsics, b: &Pose) -
     Some(mul(&gb, &inverse(&ga)?))
 }
 
+/// Depth along the optical axis of the flat ground `altitude` below a camera whose up direction
+/// is `up`, on the ray (u, v, 1); None when the ray does not meet it (the sky) or meets it beyond
+/// `max_range` metres along the ray.
+pub(crate) fn flat_ground_depth(up: [f32; 3], altitude: f32, u: f32, v: f32, max_range: f32) -> Option<f32> {
+    let down = -(up[0] * u + up[1] * v + up[2]);
+    let z = altitude / down;
+    (down > 1e-6 && z * (u * u + v * v + 1.0).sqrt() <= max_range).then_some(z)
+}
+
 /// Least share of a frame's pixels that must hold both a depth and the pose's flat ground for
 /// [`depth_scale_to_pose`] to judge the depth's scale.
 pub(crate) const MIN_ANCHOR_SHARE: f32 = 0.05;
@@ -156,11 +165,7 @@ pub(crate) fn depth_scale_to_pose(
             if !(d.is_finite() && d > 0.0) || !usable(i) {
                 continue;
             }
-            let down = -(up[0] * u + up[1] * v + up[2]);
-            let flat = altitude / down;
-            if !(down > 1e-6 && flat * (u * u + v * v + 1.0).sqrt() <= max_range) {
-                continue;
-            }
+            let Some(flat) = flat_ground_depth(up, altitude, u, v, max_range) else { continue };
             scratch[n] = flat / d;
             n += 1;
         }
